@@ -1,0 +1,1 @@
+"""HARP mission-control server and the harp command."""

@@ -1,0 +1,8 @@
+"""The ``harp`` command. Each sub-command lives in a module of its own and registers itself here."""
+
+from __future__ import annotations
+
+from backend.cli import map_cmd as _map_cmd  # noqa: F401  (registers `harp map`, `harp demo-cloud`)
+from backend.cli.common import app
+
+__all__ = ["app"]

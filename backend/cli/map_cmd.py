@@ -1,0 +1,127 @@
+"""``harp map``: a scout point cloud to a 2.5-D terrain map; ``harp demo-cloud``: synthetic scout clouds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from tqdm import tqdm
+
+from backend.cli.common import app, fail, print_json
+from planner.errors import InputError
+
+
+def _crop(text: str | None) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        fail(f"--crop must be six numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX, got {text!r}")
+    if len(values) != 6:
+        fail(f"--crop must be six numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX, got {text!r}")
+    return values
+
+
+@app.command("map")
+def map_command(
+    input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Point cloud: .pcd .ply .xyz .pts .las .laz")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Terrain map to write (.npz).")],
+    resolution: Annotated[float, typer.Option(help="Cell side in metres.")] = 0.1,
+    min_returns: Annotated[int, typer.Option(help="Fewest returns for a cell to count as observed.")] = 3,
+    max_step: Annotated[float, typer.Option(help="Abrupt height step (m) the tracks climb.")] = 0.07,
+    max_slope: Annotated[float, typer.Option(help="Steepest drivable slope (deg).")] = 20.0,
+    max_roughness: Annotated[float, typer.Option(help="Roughest safe landing cell: IQR of z (m).")] = 0.05,
+    voxel: Annotated[float | None, typer.Option(help="Voxel down-sampling size (m); off by default.")] = None,
+    remove_outliers: Annotated[
+        bool,
+        typer.Option("--remove-outliers", help="Statistical outlier removal (open3d) before rasterizing."),
+    ] = False,
+    crop: Annotated[
+        str | None, typer.Option(help="Keep points inside XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX (m, map frame).")
+    ] = None,
+    geo_origin: Annotated[
+        str | None,
+        typer.Option(help="LAT,LON[,ALT] of the map frame's origin (WGS84); LAS/LAZ with a CRS set their own."),
+    ] = None,
+    max_cells: Annotated[int, typer.Option(help="Largest grid accepted (cells).")] = 50_000_000,
+    preview: Annotated[
+        Path | None, typer.Option(help="Also write a PNG preview of the layers (elevation, classes...).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")] = False,
+) -> None:
+    """Rasterize a scout point cloud into a terrain map: elevation, roughness, slope, obstacles, unsafe landing."""
+    from planner.geo import GeoOrigin
+    from planner.ingest import CloudFilters, map_from_file
+    from planner.terrain import TerrainParams
+
+    try:
+        params = TerrainParams(
+            resolution_m=resolution,
+            min_returns=min_returns,
+            max_step_m=max_step,
+            max_slope_deg=max_slope,
+            max_landing_roughness_m=max_roughness,
+            max_cells=max_cells,
+        )
+        filters = CloudFilters(voxel_size_m=voxel, remove_outliers=remove_outliers, crop_box=_crop(crop))
+        origin = GeoOrigin.parse(geo_origin) if geo_origin else None
+        with tqdm(total=4, desc="harp map", unit="stage", disable=None, leave=False) as bar:
+
+            def progress(stage: str) -> None:
+                bar.set_postfix_str(stage)
+                bar.update(1)
+
+            terrain = map_from_file(input_path, params, filters=filters, geo_origin=origin, progress=progress)
+        written = terrain.save(output)
+        if preview is not None:
+            from backend.plots import save_map_preview
+
+            save_map_preview(terrain, preview)
+    except InputError as exc:
+        fail(str(exc))
+    except OSError as exc:
+        fail(f"cannot write {output}: {exc.strerror or exc}")
+    summary = {**terrain.summary(), "output": str(written), "preview": str(preview) if preview else None}
+    if as_json:
+        print_json(summary)
+        return
+    rows, cols = summary["shape"]
+    elev = summary["elevation"]
+    typer.echo(
+        f"{written}: {rows} x {cols} cells at {summary['resolution']} m, "
+        f"{summary['points_used']:,} of {summary['points_in']:,} points used\n"
+        f"  observed {summary['observed_fraction']:.1%}, obstacle {summary['obstacle_fraction']:.1%}, "
+        f"unsafe landing {summary['unsafe_landing_fraction']:.1%}\n"
+        f"  elevation {elev['min']:.2f} .. {elev['max']:.2f} m"
+        if elev["min"] is not None
+        else f"{written}: {rows} x {cols} cells, nothing observed"
+    )
+
+
+@app.command("demo-cloud")
+def demo_cloud_command(
+    output: Annotated[Path, typer.Argument(help="Cloud to write: .ply or .pcd (binary) or .xyz (text).")],
+    scene: Annotated[str, typer.Option(help="field-course, case1, case2 or case3.")] = "field-course",
+    seed: Annotated[int, typer.Option(help="Random seed of the simulated scan.")] = 0,
+) -> None:
+    """Write a synthetic scout scan: the paper's field course or one of its three planner cases."""
+    from planner.synthetic import SCENES
+
+    if scene not in SCENES:
+        fail(f"unknown scene {scene!r}; choose one of {', '.join(SCENES)}")
+    if output.suffix.lower() not in (".ply", ".pcd", ".xyz"):
+        fail(f"{output.name}: write a .ply, .pcd or .xyz cloud")
+    made = SCENES[scene](seed)
+    from planner.ingest import write_point_cloud
+
+    try:
+        write_point_cloud(made.points, output)
+    except OSError as exc:
+        fail(f"cannot write {output}: {exc.strerror or exc}")
+    typer.echo(
+        f"{output}: {made.points.shape[0]:,} points, scene {made.name} ({made.description}); "
+        f"goal {made.goal}, starts {made.starts}",
+        err=True,
+    )

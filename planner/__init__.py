@@ -1,0 +1,1 @@
+"""HARP numerical core: terrain maps, energy model, air-ground planner. Pure: arrays in, arrays out."""

@@ -1,0 +1,111 @@
+"""Geo reference: the local map frame (ENU, metres) tied to WGS84.
+
+The map frame is East-North-Up around a geo origin ``(lat_deg, lon_deg, alt_m)``: the point
+``(0, 0, 0)`` of the map is that geodetic position. All conversions live here (pymap3d for ENU,
+pyproj for projected coordinate reference systems such as UTM carried by LAS/LAZ files).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import pymap3d
+from numpy.typing import ArrayLike, NDArray
+
+from planner.errors import InputError
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GeoOrigin:
+    """WGS84 position of the map frame's origin: latitude and longitude (deg), ellipsoidal altitude (m)."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        values = (self.lat_deg, self.lon_deg, self.alt_m)
+        if not all(np.isfinite(v) for v in values):
+            raise InputError(f"geo origin must be finite numbers, got {values}")
+        if not -90.0 <= self.lat_deg <= 90.0:
+            raise InputError(f"geo origin latitude must be within [-90, 90] degrees, got {self.lat_deg}")
+        if not -180.0 <= self.lon_deg <= 180.0:
+            raise InputError(f"geo origin longitude must be within [-180, 180] degrees, got {self.lon_deg}")
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GeoOrigin:
+        return cls(float(data["lat_deg"]), float(data["lon_deg"]), float(data.get("alt_m", 0.0)))
+
+    @classmethod
+    def parse(cls, text: str) -> GeoOrigin:
+        """Parse ``"LAT,LON[,ALT]"`` (degrees, degrees, metres)."""
+        parts = [p.strip() for p in text.split(",")]
+        if len(parts) not in (2, 3):
+            raise InputError(f"geo origin must be LAT,LON or LAT,LON,ALT, got {text!r}")
+        try:
+            values = [float(p) for p in parts]
+        except ValueError:
+            raise InputError(f"geo origin must be numbers LAT,LON[,ALT], got {text!r}") from None
+        return cls(*values)
+
+
+def local_to_geodetic(
+    x_m: ArrayLike, y_m: ArrayLike, z_m: ArrayLike, origin: GeoOrigin
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Map-frame ENU ``(x, y, z)`` in metres to WGS84 ``(lat_deg, lon_deg, alt_m)``."""
+    lat, lon, alt = pymap3d.enu2geodetic(
+        np.asarray(x_m, dtype=np.float64),
+        np.asarray(y_m, dtype=np.float64),
+        np.asarray(z_m, dtype=np.float64),
+        origin.lat_deg,
+        origin.lon_deg,
+        origin.alt_m,
+    )
+    return np.asarray(lat), np.asarray(lon), np.asarray(alt)
+
+
+def geodetic_to_local(
+    lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike, origin: GeoOrigin
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """WGS84 ``(lat_deg, lon_deg, alt_m)`` to map-frame ENU ``(x, y, z)`` in metres."""
+    e, n, u = pymap3d.geodetic2enu(
+        np.asarray(lat_deg, dtype=np.float64),
+        np.asarray(lon_deg, dtype=np.float64),
+        np.asarray(alt_m, dtype=np.float64),
+        origin.lat_deg,
+        origin.lon_deg,
+        origin.alt_m,
+    )
+    return np.asarray(e), np.asarray(n), np.asarray(u)
+
+
+def projected_to_local(xyz: FloatArray, crs_wkt: str) -> tuple[FloatArray, GeoOrigin]:
+    """Re-express points given in a coordinate reference system in a local ENU frame.
+
+    ``xyz`` is ``(N, 3)`` in the CRS's horizontal units with heights in metres. The geo origin is placed at
+    the centre of the points' horizontal bounding box with altitude 0, so local ``z`` keeps the file's
+    heights (a height datum offset, if any, is not modelled). Returns the ``(N, 3)`` local points and the
+    origin.
+    """
+    from pyproj import CRS, Transformer
+    from pyproj.exceptions import CRSError
+
+    try:
+        crs = CRS.from_wkt(crs_wkt)
+    except CRSError as exc:
+        raise InputError(f"the file's coordinate reference system is not understood: {exc}") from None
+    to_wgs84 = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    cx = 0.5 * (xyz[:, 0].min() + xyz[:, 0].max())
+    cy = 0.5 * (xyz[:, 1].min() + xyz[:, 1].max())
+    lon0, lat0 = to_wgs84.transform(cx, cy)
+    origin = GeoOrigin(float(lat0), float(lon0), 0.0)
+    lon, lat = to_wgs84.transform(xyz[:, 0], xyz[:, 1])
+    e, n, u = geodetic_to_local(lat, lon, xyz[:, 2], origin)
+    return np.column_stack([e, n, u]), origin

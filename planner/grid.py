@@ -1,0 +1,75 @@
+"""The one place where grid indices and metres meet.
+
+Grid convention (used by every room of the project):
+
+- A grid has ``rows x cols`` square cells of side ``resolution`` metres.
+- Row ``i`` grows with ``y``; column ``j`` grows with ``x``. Arrays are indexed ``[i, j]``.
+- ``origin = (origin_x, origin_y)`` is the lower-left corner of cell ``[0, 0]`` in the map frame (m).
+- The centre of cell ``(i, j)`` is ``(origin_x + (j + 0.5) * res, origin_y + (i + 0.5) * res)``.
+- A point ``(x, y)`` lies in cell ``(floor((y - origin_y) / res), floor((x - origin_x) / res))``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Geometry of a raster: shape, cell size (m) and lower-left corner (m)."""
+
+    rows: int
+    cols: int
+    resolution: float
+    origin_x: float
+    origin_y: float
+
+    def __post_init__(self) -> None:
+        if self.rows <= 0 or self.cols <= 0:
+            raise ValueError(f"grid shape must be positive, got {self.rows} x {self.cols}")
+        if not (np.isfinite(self.resolution) and self.resolution > 0):
+            raise ValueError(f"resolution must be a positive number of metres, got {self.resolution}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.rows, self.cols)
+
+    @property
+    def origin(self) -> tuple[float, float]:
+        return (self.origin_x, self.origin_y)
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` of the whole grid in metres."""
+        return (
+            self.origin_x,
+            self.origin_x + self.cols * self.resolution,
+            self.origin_y,
+            self.origin_y + self.rows * self.resolution,
+        )
+
+    def cell_centers(self, i: ArrayLike, j: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Metric ``(x, y)`` of the centres of cells ``(i, j)``."""
+        x = self.origin_x + (np.asarray(j, dtype=np.float64) + 0.5) * self.resolution
+        y = self.origin_y + (np.asarray(i, dtype=np.float64) + 0.5) * self.resolution
+        return x, y
+
+    def cell_of(self, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Indices ``(i, j)`` of the cells holding points ``(x, y)``; may lie outside the grid."""
+        j = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution)
+        i = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution)
+        return i.astype(np.int64), j.astype(np.int64)
+
+    def contains(self, i: ArrayLike, j: ArrayLike) -> NDArray[np.bool_]:
+        i = np.asarray(i)
+        j = np.asarray(j)
+        return (i >= 0) & (i < self.rows) & (j >= 0) & (j < self.cols)
+
+    def axes(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Cell-centre coordinates along x (length ``cols``) and y (length ``rows``)."""
+        xs, _ = self.cell_centers(0, np.arange(self.cols))
+        _, ys = self.cell_centers(np.arange(self.rows), 0)
+        return xs, ys

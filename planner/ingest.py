@@ -1,0 +1,207 @@
+"""Read a scout point cloud from disk, clean it, and turn it into a :class:`~planner.terrain.TerrainMap`.
+
+Formats: ``.pcd .ply .xyz .pts`` through open3d, ``.las .laz`` through laspy (LAZ via lazrs). open3d is
+imported lazily: it costs over a second, and most of the product never needs it.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from planner.errors import CloudReadError, InputError
+from planner.geo import GeoOrigin, projected_to_local
+from planner.terrain import FloatArray, Progress, TerrainMap, TerrainParams, build_terrain_map
+
+OPEN3D_FORMATS = {".pcd": "pcd", ".ply": "ply", ".xyz": "xyz", ".pts": "pts"}
+LAS_FORMATS = {".las", ".laz"}
+SUPPORTED = sorted([*OPEN3D_FORMATS, *LAS_FORMATS])
+
+
+@dataclass(frozen=True)
+class PointCloud:
+    """Points ``(N, 3)`` in metres as read, and the file's coordinate reference system (WKT) if any."""
+
+    xyz: FloatArray
+    crs_wkt: str | None = None
+
+
+@dataclass(frozen=True)
+class CloudFilters:
+    """Optional clean-up before rasterizing, applied in this order: crop, outlier removal, voxel grid."""
+
+    crop_box: tuple[float, ...] | None = None
+    """``(x_min, y_min, z_min, x_max, y_max, z_max)`` in metres, map frame."""
+    remove_outliers: bool = False
+    outlier_neighbors: int = 20
+    """Neighbours whose mean distance a point is compared with (open3d statistical outlier removal)."""
+    outlier_std_ratio: float = 2.0
+    """Points farther than mean + ratio * std of those distances are dropped."""
+    voxel_size_m: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.crop_box is not None:
+            box = self.crop_box
+            if len(box) != 6 or not all(np.isfinite(box)):
+                raise InputError(f"crop box must be six finite numbers, got {box}")
+            if not all(box[k] < box[k + 3] for k in range(3)):
+                raise InputError(f"crop box minimum must be below its maximum on every axis, got {box}")
+        if self.voxel_size_m is not None and not (np.isfinite(self.voxel_size_m) and self.voxel_size_m > 0):
+            raise InputError(f"voxel size must be a positive number of metres, got {self.voxel_size_m}")
+        if self.outlier_neighbors < 1 or not (self.outlier_std_ratio > 0):
+            raise InputError("outlier removal needs neighbours >= 1 and a positive std ratio")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "crop_box": list(self.crop_box) if self.crop_box else None,
+            "remove_outliers": self.remove_outliers,
+            "outlier_neighbors": self.outlier_neighbors,
+            "outlier_std_ratio": self.outlier_std_ratio,
+            "voxel_size_m": self.voxel_size_m,
+        }
+
+
+def _open3d() -> Any:
+    import open3d
+
+    open3d.utility.set_verbosity_level(open3d.utility.VerbosityLevel.Error)
+    return open3d
+
+
+def read_point_cloud(path: str | os.PathLike[str]) -> PointCloud:
+    """Read the points of a cloud file; raise :class:`CloudReadError` with a clear message if it cannot."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in OPEN3D_FORMATS and suffix not in LAS_FORMATS:
+        raise CloudReadError(
+            f"{path.name}: unknown point-cloud extension {suffix or '(none)'!r}; supported: {' '.join(SUPPORTED)}"
+        )
+    if not path.is_file():
+        raise CloudReadError(f"{path}: no such file")
+    if path.stat().st_size == 0:
+        raise CloudReadError(f"{path.name}: the file is empty")
+    cloud = _read_las(path) if suffix in LAS_FORMATS else _read_open3d(path, OPEN3D_FORMATS[suffix])
+    if cloud.xyz.shape[0] == 0:
+        raise CloudReadError(f"{path.name}: the file holds no points")
+    return cloud
+
+
+def _read_open3d(path: Path, fmt: str) -> PointCloud:
+    o3d = _open3d()
+    pcd = o3d.io.read_point_cloud(str(path), format=fmt, remove_nan_points=False, remove_infinite_points=False)
+    xyz = np.asarray(pcd.points, dtype=np.float64)
+    if xyz.shape[0] == 0:
+        # open3d reports a bad header or a truncated body only as an empty cloud.
+        raise CloudReadError(f"{path.name}: no points could be read (corrupt or truncated {fmt.upper()} file?)")
+    return PointCloud(xyz.reshape(-1, 3))
+
+
+def _read_las(path: Path) -> PointCloud:
+    import laspy
+    from laspy.errors import LaspyException
+
+    try:
+        with laspy.open(path) as reader:
+            header = reader.header
+            total = int(header.point_count)
+            xyz = np.empty((total, 3), dtype=np.float64)
+            filled = 0
+            for chunk in reader.chunk_iterator(2_000_000):
+                n = len(chunk)
+                xyz[filled : filled + n, 0] = chunk.x
+                xyz[filled : filled + n, 1] = chunk.y
+                xyz[filled : filled + n, 2] = chunk.z
+                filled += n
+            crs = header.parse_crs()
+    except (LaspyException, OSError, ValueError, EOFError) as exc:
+        raise CloudReadError(f"{path.name}: not a readable LAS/LAZ file ({exc})") from None
+    if filled < total:
+        raise CloudReadError(f"{path.name}: truncated: header promises {total:,} points, found {filled:,}")
+    return PointCloud(xyz, crs.to_wkt() if crs is not None else None)
+
+
+def write_point_cloud(xyz: FloatArray, path: str | os.PathLike[str]) -> Path:
+    """Write ``xyz`` ``(N, 3)`` (m) as a binary PLY/PCD or a text XYZ file (open3d), atomically."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".ply", ".pcd", ".xyz"):
+        raise InputError(f"{path.name}: can write .ply, .pcd or .xyz clouds only")
+    o3d = _open3d()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{suffix}")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, dtype=np.float64)))
+    if not o3d.io.write_point_cloud(str(tmp), pcd, write_ascii=suffix == ".xyz"):
+        tmp.unlink(missing_ok=True)
+        raise OSError(f"open3d could not write {path}")
+    os.replace(tmp, path)
+    return path
+
+
+def clean_points(xyz: FloatArray, filters: CloudFilters) -> FloatArray:
+    """Drop non-finite points, then crop, remove statistical outliers and voxel-down-sample as asked."""
+    xyz = xyz[np.isfinite(xyz).all(axis=1)]
+    if xyz.shape[0] == 0:
+        raise InputError("every point of the cloud is NaN or infinite")
+    if filters.crop_box is not None:
+        lo, hi = np.asarray(filters.crop_box[:3]), np.asarray(filters.crop_box[3:])
+        xyz = xyz[((xyz >= lo) & (xyz <= hi)).all(axis=1)]
+        if xyz.shape[0] == 0:
+            raise InputError(f"no point lies inside the crop box {list(filters.crop_box)}")
+    if filters.remove_outliers or filters.voxel_size_m:
+        o3d = _open3d()
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+        if filters.remove_outliers:
+            pcd, _ = pcd.remove_statistical_outlier(filters.outlier_neighbors, filters.outlier_std_ratio)
+        if filters.voxel_size_m:
+            pcd = pcd.voxel_down_sample(filters.voxel_size_m)
+        xyz = np.asarray(pcd.points, dtype=np.float64)
+    return xyz
+
+
+def map_from_file(
+    path: str | os.PathLike[str],
+    params: TerrainParams | None = None,
+    *,
+    filters: CloudFilters | None = None,
+    geo_origin: GeoOrigin | None = None,
+    progress: Progress | None = None,
+) -> TerrainMap:
+    """Read, clean and rasterize a cloud file into a terrain map.
+
+    A LAS/LAZ file with a CRS is re-expressed in a local ENU frame whose geo origin is derived from the CRS;
+    otherwise ``geo_origin`` (if given) ties the file's own frame to WGS84.
+    """
+    params = params or TerrainParams()
+    filters = filters or CloudFilters()
+    cloud = read_point_cloud(path)
+    if progress:
+        progress("read")
+    points_in = int(cloud.xyz.shape[0])
+    xyz = cloud.xyz[np.isfinite(cloud.xyz).all(axis=1)]
+    crs_name = None
+    if cloud.crs_wkt is not None and xyz.shape[0]:
+        xyz, geo_origin = projected_to_local(xyz, cloud.crs_wkt)
+        crs_name = _crs_name(cloud.crs_wkt)
+    xyz = clean_points(xyz if xyz.shape[0] else cloud.xyz, filters)
+    if progress:
+        progress("filter")
+    metadata = {
+        "source": Path(path).name,
+        "points_in": points_in,
+        "filters": filters.to_dict(),
+        "geo_origin": geo_origin.to_dict() if geo_origin else None,
+        "source_crs": crs_name,
+    }
+    return build_terrain_map(xyz, params, metadata=metadata, progress=progress)
+
+
+def _crs_name(wkt: str) -> str:
+    from pyproj import CRS
+
+    crs = CRS.from_wkt(wkt)
+    epsg = crs.to_epsg()
+    return f"EPSG:{epsg}" if epsg else crs.name

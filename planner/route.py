@@ -1,0 +1,85 @@
+"""What a plan hands to the rest of the product: routes made of ground and air segments.
+
+Shared by the planner (which makes them), the fleet (which executes them) and the server (which stores
+and shows them). Coordinates are metres in the map frame (see :mod:`planner.grid`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+Mode = Literal["ground", "air"]
+TransitionKind = Literal["undock", "dock"]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A stretch of a route in one mobility mode; ``points`` is ``(K, 3)`` ``(x, y, z)`` in metres."""
+
+    mode: Mode
+    points: NDArray[np.float64]
+    length_m: float
+    team_energy_wh: float
+    payload_energy_wh: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "mode": self.mode,
+            "length_m": float(self.length_m),
+            "team_energy_wh": float(self.team_energy_wh),
+            "payload_energy_wh": float(self.payload_energy_wh),
+            "points": np.asarray(self.points, dtype=np.float64).round(4).tolist(),
+        }
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A change of mode: ``undock`` (ground to air) or ``dock`` (air to ground) at ``(x, y)`` (m).
+
+    ``heading_deg`` is the assembled vehicle's heading there, counter-clockwise from +x.
+    """
+
+    kind: TransitionKind
+    x: float
+    y: float
+    heading_deg: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "x": float(self.x),
+            "y": float(self.y),
+            "heading_deg": float(self.heading_deg),
+        }
+
+
+@dataclass(frozen=True)
+class Route:
+    """The minimum-energy route from one start, or why there is none (``feasible`` False, ``reason``)."""
+
+    start: tuple[float, float]
+    feasible: bool
+    reason: str | None = None
+    segments: list[Segment] = field(default_factory=list)
+    transitions: list[Transition] = field(default_factory=list)
+    team_energy_wh: float = 0.0
+    payload_energy_wh: float = 0.0
+    ground_length_m: float = 0.0
+    air_length_m: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "start": [float(self.start[0]), float(self.start[1])],
+            "feasible": self.feasible,
+            "reason": self.reason,
+            "team_energy_wh": float(self.team_energy_wh),
+            "payload_energy_wh": float(self.payload_energy_wh),
+            "ground_length_m": float(self.ground_length_m),
+            "air_length_m": float(self.air_length_m),
+            "segments": [s.to_dict() for s in self.segments],
+            "transitions": [t.to_dict() for t in self.transitions],
+        }

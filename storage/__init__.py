@@ -1,0 +1,1 @@
+"""HARP storage: ORM models, migrations, metrics and exports."""

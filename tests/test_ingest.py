@@ -1,0 +1,141 @@
+"""Reading clouds from disk (open3d, laspy), cleaning, and the real LiDAR samples."""
+
+from __future__ import annotations
+
+import laspy
+import numpy as np
+import pytest
+from pyproj import CRS
+
+from planner.errors import CloudReadError, InputError
+from planner.ingest import CloudFilters, map_from_file, read_point_cloud, write_point_cloud
+from planner.terrain import TerrainParams
+
+
+def grid_points(n: int = 20, res: float = 0.1, per_cell: int = 4) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, n * res, size=(n * n * per_cell, 2))
+    return np.column_stack([xy, rng.normal(0.0, 0.005, len(xy))])
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".pcd", ".xyz"])
+def test_open3d_formats_round_trip(tmp_path, suffix):
+    pts = grid_points()
+    path = write_point_cloud(pts, tmp_path / f"c{suffix}")
+    cloud = read_point_cloud(path)
+    np.testing.assert_allclose(cloud.xyz, pts, atol=1e-6)
+    assert cloud.crs_wkt is None
+
+
+def test_pts_format(tmp_path):
+    pts = grid_points(5)
+    path = tmp_path / "c.pts"
+    lines = [str(len(pts))] + [f"{x} {y} {z} 10 1 2 3" for x, y, z in pts]
+    path.write_text("\n".join(lines) + "\n")
+    np.testing.assert_allclose(read_point_cloud(path).xyz, pts, atol=1e-6)
+
+
+def write_las(path, pts, crs=None):
+    header = laspy.LasHeader(point_format=1, version="1.2")
+    header.scales = np.array([0.001, 0.001, 0.001])
+    header.offsets = pts.min(axis=0)
+    if crs is not None:
+        header.add_crs(crs)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = pts[:, 0], pts[:, 1], pts[:, 2]
+    las.write(path)
+
+
+@pytest.mark.parametrize("suffix", [".las", ".laz"])
+def test_las_and_laz(tmp_path, suffix):
+    pts = grid_points() + np.array([500_000.0, 4_000_000.0, 100.0])
+    write_las(tmp_path / f"c{suffix}", pts, CRS.from_epsg(32617))
+    cloud = read_point_cloud(tmp_path / f"c{suffix}")
+    np.testing.assert_allclose(cloud.xyz, pts, atol=1e-3)
+    terrain = map_from_file(tmp_path / f"c{suffix}", TerrainParams(resolution_m=0.5))
+    assert terrain.metadata["source_crs"] == "EPSG:32617"
+    assert terrain.geo_origin is not None and 35.0 < terrain.geo_origin.lat_deg < 37.0
+    assert abs(terrain.origin[0]) < 2.0 and abs(terrain.origin[1]) < 2.0  # re-centred on the cloud
+
+
+def test_bad_files(tmp_path):
+    empty = tmp_path / "e.pcd"
+    empty.write_bytes(b"")
+    with pytest.raises(CloudReadError, match="empty"):
+        read_point_cloud(empty)
+    corrupt = tmp_path / "c.pcd"
+    corrupt.write_text("VERSION banana\nFIELDS q\n")
+    with pytest.raises(CloudReadError, match="corrupt or truncated"):
+        read_point_cloud(corrupt)
+    bad_las = tmp_path / "c.laz"
+    bad_las.write_bytes(b"LASF" + b"\x00" * 50)
+    with pytest.raises(CloudReadError, match="not a readable LAS/LAZ"):
+        read_point_cloud(bad_las)
+    with pytest.raises(CloudReadError, match=r"unknown point-cloud extension '\.txt'"):
+        read_point_cloud(tmp_path / "c.txt")
+    with pytest.raises(CloudReadError, match="no such file"):
+        read_point_cloud(tmp_path / "missing.ply")
+
+
+def test_truncated_las(tmp_path):
+    path = tmp_path / "t.las"
+    write_las(path, grid_points())
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CloudReadError):
+        read_point_cloud(path)
+
+
+def test_filters_drop_nonfinite_crop_and_voxel(tmp_path):
+    pts = grid_points(per_cell=6)
+    pts[:10] = np.nan
+    pts[10:12, 2] = np.inf
+    path = tmp_path / "c.ply"
+    write_point_cloud(pts, path)
+    terrain = map_from_file(path, TerrainParams(resolution_m=0.1))
+    assert terrain.metadata["points_in"] == len(pts)
+    assert terrain.metadata["points_used"] == len(pts) - 12
+    cropped = map_from_file(path, filters=CloudFilters(crop_box=(0, 0, -1, 1, 1, 1)))
+    assert cropped.shape == (10, 10)
+    voxel = map_from_file(path, filters=CloudFilters(voxel_size_m=0.1, remove_outliers=True))
+    assert voxel.metadata["points_used"] <= 21 * 21  # at most one point per 0.1 m voxel
+    with pytest.raises(InputError, match="crop box"):
+        CloudFilters(crop_box=(1, 0, 0, 0, 1, 1))
+    all_nan = tmp_path / "n.xyz"
+    all_nan.write_text("nan nan nan\ninf 1 2\n")
+    with pytest.raises(InputError):
+        map_from_file(all_nan)
+
+
+@pytest.mark.shared_data
+def test_mid360_fastlio_map_has_unobserved_holes(shared_lidar):
+    terrain = map_from_file(shared_lidar / "mid360_fastlio_scans.pcd", TerrainParams(resolution_m=0.5))
+    assert terrain.metadata["points_in"] == 57_075
+    # Sparse ground: most of the bounding box is unobserved, and unobserved cells are never obstacles.
+    assert 0.005 < terrain.observed.mean() < 0.2
+    assert not (terrain.obstacle & ~terrain.observed).any()
+    assert terrain.unsafe_landing[~terrain.observed].all()
+    # Holes inside the scanned area: unobserved cells with observed cells on both sides along a row.
+    rows = terrain.observed
+    inside = np.maximum.accumulate(rows, axis=1) & np.maximum.accumulate(rows[:, ::-1], axis=1)[:, ::-1]
+    assert (inside & ~rows).sum() > 1000
+
+
+@pytest.mark.shared_data
+def test_lidr_topography_elevations_and_geo_origin(shared_lidar):
+    path = shared_lidar / "lidR_Topography.laz"
+    las = laspy.read(path)
+    ground_z = np.asarray(las.z)[np.asarray(las.classification) == 2]
+    terrain = map_from_file(path, TerrainParams(resolution_m=5.0))
+    h = terrain.elevation[terrain.observed]
+    assert terrain.observed.mean() > 0.8
+    assert ground_z.min() - 0.5 <= h.min() and h.max() <= ground_z.max() + 0.5
+    assert terrain.metadata["source_crs"] == "EPSG:2949"
+    origin = terrain.geo_origin
+    assert origin is not None
+    from pyproj import Transformer
+
+    lon, lat = Transformer.from_crs("EPSG:2949", "EPSG:4326", always_xy=True).transform(
+        0.5 * (las.x.min() + las.x.max()), 0.5 * (las.y.min() + las.y.max())
+    )
+    assert (origin.lat_deg, origin.lon_deg) == pytest.approx((lat, lon), abs=1e-9)

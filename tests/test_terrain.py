@@ -1,0 +1,172 @@
+"""Terrain map from points: percentiles, smoothing, classification, unobserved cells, save/load."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.errors import GridTooLargeError, InputError, MapFormatError
+from planner.grid import Grid
+from planner.terrain import (
+    TerrainMap,
+    TerrainParams,
+    build_terrain_map,
+    cell_statistics,
+    slope_degrees,
+    smooth_observed,
+    step_obstacle,
+)
+
+
+def cell_cloud(zs_per_cell: dict[tuple[int, int], list[float]], res: float = 1.0) -> np.ndarray:
+    """Points at the centres of cells (i, j) of a grid anchored at (0, 0), with the given heights."""
+    rows = [((j + 0.5) * res, (i + 0.5) * res, z) for (i, j), zs in zs_per_cell.items() for z in zs]
+    return np.asarray(rows, dtype=np.float64)
+
+
+def test_grid_convention_cell_centres_and_lookup():
+    grid = Grid(rows=3, cols=4, resolution=0.5, origin_x=10.0, origin_y=-2.0)
+    x, y = grid.cell_centers(2, 1)
+    assert (float(x), float(y)) == (10.75, -0.75)
+    i, j = grid.cell_of([10.74, 11.99], [-0.76, -2.0])
+    assert i.tolist() == [2, 0] and j.tolist() == [1, 3]
+    assert grid.extent == (10.0, 12.0, -2.0, -0.5)
+
+
+def test_quantiles_match_numpy_percentiles_exactly():
+    zs = {
+        (0, 0): [1.0, 2.0, 3.0, 4.0, 5.0],
+        (0, 1): [0.3, -0.7, 2.2, 9.0],
+        (1, 0): [7.0],
+        (1, 1): [2.5, 2.5, 2.5],
+    }
+    points = cell_cloud(zs)
+    stats = cell_statistics(points, grid=Grid(2, 2, 1.0, 0.0, 0.0))
+    assert stats.count.tolist() == [[5, 4], [1, 3]]
+    for (i, j), values in zs.items():
+        for q, layer in ((10, stats.q10), (25, stats.q25), (75, stats.q75)):
+            assert layer[i, j] == pytest.approx(np.percentile(values, q), abs=1e-9)
+    # Hand-computed: 10th percentile of 1..5 is 1.4, IQR of 1..5 is 4 - 2 = 2.
+    assert stats.q10[0, 0] == pytest.approx(1.4, abs=1e-12)
+    assert stats.q75[0, 0] - stats.q25[0, 0] == pytest.approx(2.0, abs=1e-12)
+
+
+def test_quantiles_on_random_cloud_match_per_cell_numpy():
+    rng = np.random.default_rng(7)
+    points = np.column_stack([rng.uniform(0, 3, 4000), rng.uniform(0, 2, 4000), rng.normal(50, 3, 4000)])
+    grid = Grid(4, 6, 0.5, 0.0, 0.0)
+    stats = cell_statistics(points, grid=grid)
+    i, j = grid.cell_of(points[:, 0], points[:, 1])
+    for ci in range(4):
+        for cj in range(6):
+            z = points[(i == ci) & (j == cj), 2]
+            assert stats.count[ci, cj] == z.size
+            assert stats.q10[ci, cj] == pytest.approx(np.percentile(z, 10), abs=1e-9)
+            assert stats.q75[ci, cj] == pytest.approx(np.percentile(z, 75), abs=1e-9)
+
+
+def test_smoothing_averages_observed_neighbours_only():
+    values = np.array([[1.0, 2.0, np.nan], [4.0, 5.0, 6.0]])
+    observed = np.isfinite(values)
+    out = smooth_observed(values, observed, 1)
+    assert out[0, 0] == pytest.approx((1 + 2 + 4 + 5) / 4)
+    assert out[1, 2] == pytest.approx((2 + 5 + 6) / 3)
+    assert np.isnan(out[0, 2])
+
+
+def test_slope_of_a_plane_and_edges():
+    res = 0.5
+    x = np.arange(5) * res
+    plane = np.tile(x * np.tan(np.radians(30.0)), (4, 1))  # rises 30 deg along x
+    slope = slope_degrees(plane, res)
+    np.testing.assert_allclose(slope, 30.0, atol=1e-9)
+    plane[1, 2] = np.nan
+    slope = slope_degrees(plane, res)
+    assert np.isnan(slope[1, 2])
+    np.testing.assert_allclose(slope[1, [1, 3]], 30.0, atol=1e-9)  # one-sided next to the hole
+
+
+def test_step_threshold_allows_grade_plus_step():
+    res, max_step, max_slope = 0.1, 0.07, 20.0
+    limit = max_step + res * np.tan(np.radians(max_slope))
+    ground = np.array([[0.0, limit - 1e-6, 2 * limit - 2e-6]])
+    assert not step_obstacle(ground, res, max_step, max_slope).any()
+    ground = np.array([[0.0, 0.0, limit + 1e-6]])
+    assert step_obstacle(ground, res, max_step, max_slope).tolist() == [[False, True, True]]
+
+
+def flat_patch(n: int, res: float, z: float = 0.0, per_cell: int = 5, spread: float = 0.0) -> list:
+    return {(i, j): list(z + np.linspace(-spread, spread, per_cell)) for i in range(n) for j in range(n)}
+
+
+def test_classification_obstacles_roughness_and_unobserved():
+    res = 0.1
+    zs = flat_patch(7, res, per_cell=5)
+    zs[(3, 3)] = [0.0, 0.0, 0.0, 0.3, 0.35]  # two returns 30 cm up: an object in the body band
+    zs[(1, 5)] = [0.0, 0.0, 0.0, 1.5, 1.6]  # returns 1.5 m up: overhead, drivable under
+    zs[(5, 1)] = [-0.06, -0.03, 0.0, 0.03, 0.06]  # IQR 6 cm: rough, unsafe to land, still drivable
+    zs[(6, 6)] = [0.0, 0.0]  # two returns: unobserved with min_returns=3
+    terrain = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res))
+    assert terrain.shape == (7, 7)
+    assert terrain.obstacle[3, 3] and terrain.unsafe_landing[3, 3]
+    assert not terrain.obstacle[1, 5]
+    assert not terrain.obstacle[5, 1] and terrain.unsafe_landing[5, 1]
+    assert terrain.roughness[5, 1] == pytest.approx(0.06)
+    assert not terrain.observed[6, 6] and np.isnan(terrain.elevation[6, 6])
+    assert terrain.unsafe_landing[6, 6] and not terrain.obstacle[6, 6]
+    assert terrain.count[6, 6] == 2
+    free = terrain.observed & ~terrain.obstacle
+    assert free.sum() == 49 - 1 - 1
+
+
+def test_wall_blocks_both_sides_of_the_step():
+    res = 0.1
+    zs = {(i, j): [0.0 if j < 4 else 0.3] * 4 for i in range(3) for j in range(8)}
+    terrain = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res))
+    assert terrain.obstacle[:, 3].all() and terrain.obstacle[:, 4].all()
+    assert not terrain.obstacle[:, [0, 7]].any()
+
+
+def test_bad_inputs_raise_clear_errors():
+    with pytest.raises(InputError, match="resolution_m"):
+        TerrainParams(resolution_m=0.0)
+    with pytest.raises(InputError, match="resolution_m"):
+        TerrainParams(resolution_m=float("nan"))
+    with pytest.raises(InputError, match="no points"):
+        build_terrain_map(np.empty((0, 3)))
+    with pytest.raises(InputError, match="finite"):
+        build_terrain_map(np.array([[0.0, 0.0, np.inf]]))
+    far = np.array([[0.0, 0.0, 0.0], [1000.0, 1000.0, 0.0]])
+    with pytest.raises(GridTooLargeError, match=r"coarser resolution \(at least"):
+        build_terrain_map(far, TerrainParams(resolution_m=0.01, max_cells=1_000_000))
+    with pytest.raises(InputError, match="unknown terrain parameter"):
+        TerrainParams.from_dict({"resolution": 1.0})
+
+
+def test_save_load_round_trip(tmp_path):
+    zs = flat_patch(5, 0.2, per_cell=4, spread=0.01)
+    zs[(0, 0)] = [0.0]
+    terrain = build_terrain_map(cell_cloud(zs, 0.2), TerrainParams(resolution_m=0.2), metadata={"source": "t"})
+    path = terrain.save(tmp_path / "maps" / "m.npz")
+    assert [p.name for p in path.parent.iterdir()] == ["m.npz"]  # no temporary left behind
+    loaded = TerrainMap.load(path)
+    for name in ("elevation", "roughness", "count", "observed", "obstacle", "unsafe_landing", "slope"):
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(terrain, name))
+    assert loaded.resolution == 0.2 and loaded.origin == terrain.origin
+    assert loaded.metadata["source"] == "t" and loaded.metadata["params"]["resolution_m"] == 0.2
+    with np.load(path) as npz:
+        assert set(npz.files) >= {"elevation", "resolution", "origin", "metadata"}
+        assert str(npz["elevation"].dtype) == "float64"
+
+
+def test_load_rejects_foreign_files(tmp_path):
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(MapFormatError, match="not a readable terrain map"):
+        TerrainMap.load(junk)
+    other = tmp_path / "other.npz"
+    np.savez(other, a=np.zeros(3))
+    with pytest.raises(MapFormatError, match="missing"):
+        TerrainMap.load(other)
+    with pytest.raises(MapFormatError, match="does not exist"):
+        TerrainMap.load(tmp_path / "none.npz")
