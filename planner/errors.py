@@ -15,6 +15,10 @@ class CloudReadError(InputError):
     """A point-cloud file that cannot be read (missing, empty, corrupt, unknown format)."""
 
 
+class CloudTooLargeError(InputError):
+    """A cloud with more points than the configured limit."""
+
+
 class GridTooLargeError(InputError):
     """A raster that would exceed the configured cell limit."""
 

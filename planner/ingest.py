@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.errors import CloudReadError, InputError
+from planner.errors import CloudReadError, CloudTooLargeError, InputError
 from planner.geo import GeoOrigin, projected_to_local
 from planner.terrain import FloatArray, Progress, TerrainMap, TerrainParams, build_terrain_map
 
@@ -162,6 +162,40 @@ def clean_points(xyz: FloatArray, filters: CloudFilters) -> FloatArray:
     return xyz
 
 
+def prepare_points(
+    path: str | os.PathLike[str],
+    filters: CloudFilters | None = None,
+    *,
+    geo_origin: GeoOrigin | None = None,
+    max_points: int | None = None,
+) -> tuple[FloatArray, dict[str, Any]]:
+    """Read and clean a cloud file into map-frame points ``(N, 3)`` (m) and the map's metadata.
+
+    A LAS/LAZ file with a CRS is re-expressed in a local ENU frame whose geo origin is derived from the CRS;
+    otherwise ``geo_origin`` (if given) ties the file's own frame to WGS84. More than ``max_points`` points
+    raise :class:`CloudTooLargeError`.
+    """
+    filters = filters or CloudFilters()
+    cloud = read_point_cloud(path)
+    points_in = int(cloud.xyz.shape[0])
+    if max_points is not None and points_in > max_points:
+        raise CloudTooLargeError(f"the cloud has {points_in:,} points; the limit is {max_points:,}")
+    xyz = cloud.xyz[np.isfinite(cloud.xyz).all(axis=1)]
+    crs_name = None
+    if cloud.crs_wkt is not None and xyz.shape[0]:
+        xyz, geo_origin = projected_to_local(xyz, cloud.crs_wkt)
+        crs_name = _crs_name(cloud.crs_wkt)
+    xyz = clean_points(xyz if xyz.shape[0] else cloud.xyz, filters)
+    metadata = {
+        "source": Path(path).name,
+        "points_in": points_in,
+        "filters": filters.to_dict(),
+        "geo_origin": geo_origin.to_dict() if geo_origin else None,
+        "source_crs": crs_name,
+    }
+    return xyz, metadata
+
+
 def map_from_file(
     path: str | os.PathLike[str],
     params: TerrainParams | None = None,
@@ -170,33 +204,11 @@ def map_from_file(
     geo_origin: GeoOrigin | None = None,
     progress: Progress | None = None,
 ) -> TerrainMap:
-    """Read, clean and rasterize a cloud file into a terrain map.
-
-    A LAS/LAZ file with a CRS is re-expressed in a local ENU frame whose geo origin is derived from the CRS;
-    otherwise ``geo_origin`` (if given) ties the file's own frame to WGS84.
-    """
-    params = params or TerrainParams()
-    filters = filters or CloudFilters()
-    cloud = read_point_cloud(path)
+    """Read, clean and rasterize a cloud file into a terrain map (see :func:`prepare_points`)."""
+    xyz, metadata = prepare_points(path, filters, geo_origin=geo_origin)
     if progress:
         progress("read")
-    points_in = int(cloud.xyz.shape[0])
-    xyz = cloud.xyz[np.isfinite(cloud.xyz).all(axis=1)]
-    crs_name = None
-    if cloud.crs_wkt is not None and xyz.shape[0]:
-        xyz, geo_origin = projected_to_local(xyz, cloud.crs_wkt)
-        crs_name = _crs_name(cloud.crs_wkt)
-    xyz = clean_points(xyz if xyz.shape[0] else cloud.xyz, filters)
-    if progress:
-        progress("filter")
-    metadata = {
-        "source": Path(path).name,
-        "points_in": points_in,
-        "filters": filters.to_dict(),
-        "geo_origin": geo_origin.to_dict() if geo_origin else None,
-        "source_crs": crs_name,
-    }
-    return build_terrain_map(xyz, params, metadata=metadata, progress=progress)
+    return build_terrain_map(xyz, params or TerrainParams(), metadata=metadata, progress=progress)
 
 
 def _crs_name(wkt: str) -> str:

@@ -39,6 +39,8 @@ BoolArray = NDArray[np.bool_]
 Progress = Callable[[str], None]
 
 MAP_FORMAT_VERSION = 1
+MAX_RESOLUTION_M = 100.0
+"""Coarsest cell accepted: beyond it a cell is larger than any site the team works on."""
 ARRAY_NAMES = ("elevation", "roughness", "count", "observed", "obstacle", "unsafe_landing", "slope")
 
 
@@ -72,6 +74,8 @@ class TerrainParams:
     """Largest grid accepted (rows x cols); a bigger one asks for a coarser resolution."""
 
     def __post_init__(self) -> None:
+        if self.resolution_m > MAX_RESOLUTION_M:
+            raise InputError(f"resolution_m must be at most {MAX_RESOLUTION_M} m, got {self.resolution_m}")
         for name in ("resolution_m", "max_step_m", "max_slope_deg", "obstacle_height_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -459,6 +463,11 @@ def build_terrain_map(
     if progress:
         progress("rasterize")
     surface = ground_surface(stats, params)
+    if not surface.observed.any():
+        raise InputError(
+            f"no cell has {params.min_returns} or more returns at {params.resolution_m} m: use a coarser "
+            "resolution or a lower min_returns"
+        )
     low, high = body_band(surface.ground, surface.slope, grid.resolution, params)
     body = returns.count_between(low, high)
     del returns

@@ -15,3 +15,6 @@ def shared_lidar() -> Path:
     if not SHARED_LIDAR.is_dir():
         pytest.skip(f"real LiDAR samples not found at {SHARED_LIDAR} (a clone on its own has no ../shared)")
     return SHARED_LIDAR
+
+
+pytest_plugins = ["tests.api_fixtures"]

@@ -67,7 +67,7 @@ def map_command(
         )
         filters = CloudFilters(voxel_size_m=voxel, remove_outliers=remove_outliers, crop_box=_crop(crop))
         origin = GeoOrigin.parse(geo_origin) if geo_origin else None
-        with tqdm(total=4, desc="harp map", unit="stage", disable=None, leave=False) as bar:
+        with tqdm(total=3, desc="harp map", unit="stage", disable=None, leave=False) as bar:
 
             def progress(stage: str) -> None:
                 bar.set_postfix_str(stage)

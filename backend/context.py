@@ -1,0 +1,23 @@
+"""What lives for the whole life of the app: settings, database, content store, mission manager."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from backend.services.files import ContentStore
+from backend.settings import Settings
+
+
+@dataclass
+class AppContext:
+    settings: Settings
+    engine: Engine
+    sessions: sessionmaker[Session]
+    store: ContentStore
+    missions: Any = None
+    """The :class:`backend.executor.MissionManager` (set in the lifespan)."""
+    extras: dict[str, Any] = field(default_factory=dict)

@@ -1,0 +1,132 @@
+"""Maps: upload a point cloud, list, read, layers, delete."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, File, Form, Query, UploadFile, status
+from fastapi.concurrency import run_in_threadpool
+
+from backend.deps import ContextDep, SessionDep
+from backend.errors import InvalidInput
+from backend.schemas import ErrorBody, LayerName, LayerRead, MapList, MapRead
+from backend.services import maps as service
+from planner.errors import InputError
+from planner.geo import GeoOrigin
+from planner.ingest import CloudFilters
+from planner.terrain import TerrainParams
+from storage.models import PlanRecord
+
+router = APIRouter(prefix="/maps", tags=["maps"])
+ERRORS = {404: {"model": ErrorBody}, 413: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+
+
+@router.post(
+    "",
+    response_model=MapRead,
+    status_code=status.HTTP_201_CREATED,
+    responses=ERRORS,
+    summary="Upload a scout point cloud and build its terrain map",
+)
+async def upload_map(
+    ctx: ContextDep,
+    file: Annotated[UploadFile, File(description="Point cloud: .pcd .ply .xyz .pts .las .laz")],
+    resolution: Annotated[float, Form(description="Cell side (m)", examples=[0.1])] = 0.1,
+    name: Annotated[str | None, Form(max_length=200, description="Display name; default: the file name")] = None,
+    min_returns: Annotated[int, Form(ge=1)] = 3,
+    max_step_m: Annotated[float, Form(gt=0)] = 0.07,
+    max_slope_deg: Annotated[float, Form(gt=0, lt=90)] = 20.0,
+    max_landing_roughness_m: Annotated[float, Form(ge=0)] = 0.05,
+    voxel_size_m: Annotated[float | None, Form(gt=0)] = None,
+    remove_outliers: Annotated[bool, Form()] = False,
+    geo_origin: Annotated[str | None, Form(description="LAT,LON[,ALT] of the map frame's origin")] = None,
+) -> MapRead:
+    filename = file.filename or ""
+    try:
+        params = TerrainParams(
+            resolution_m=resolution,
+            min_returns=min_returns,
+            max_step_m=max_step_m,
+            max_slope_deg=max_slope_deg,
+            max_landing_roughness_m=max_landing_roughness_m,
+            max_cells=ctx.settings.max_cells,
+        )
+        filters = CloudFilters(voxel_size_m=voxel_size_m, remove_outliers=remove_outliers)
+        origin = GeoOrigin.parse(geo_origin) if geo_origin else None
+    except InputError as exc:
+        raise InvalidInput(str(exc)) from None
+    max_bytes = int(ctx.settings.max_upload_mb * 2**20)
+    spooled = await run_in_threadpool(service.spool_upload, file.file, filename, ctx.store.root / "uploads", max_bytes)
+    try:
+        terrain, display = await run_in_threadpool(
+            service.build_map,
+            spooled,
+            source_filename=filename,
+            params=params,
+            filters=filters,
+            geo_origin=origin,
+            max_points=ctx.settings.max_points,
+        )
+    finally:
+        spooled.unlink(missing_ok=True)
+    with ctx.sessions() as session, session.begin():
+        record = service.record_map(
+            session, ctx.store, terrain, display, name=name or filename, source_filename=filename
+        )
+        return MapRead.model_validate(service.map_read(record))
+
+
+@router.get("", response_model=MapList, summary="List maps")
+def list_maps(session: SessionDep) -> MapList:
+    return MapList(maps=[MapRead.model_validate(service.map_read(r)) for r in service.list_map_records(session)])
+
+
+@router.get("/{map_id}", response_model=MapRead, responses=ERRORS, summary="A map's metadata and summary")
+def get_map(map_id: int, session: SessionDep) -> MapRead:
+    return MapRead.model_validate(service.map_read(service.get_map_record(session, map_id)))
+
+
+@router.get(
+    "/{map_id}/layers/{name}",
+    response_model=LayerRead,
+    responses=ERRORS,
+    summary="One layer of a map (or a plan's cost-to-go on it) as rows of values",
+)
+def get_layer(
+    map_id: int,
+    name: LayerName,
+    session: SessionDep,
+    ctx: ContextDep,
+    plan_id: Annotated[int | None, Query(description="for cost_to_go_ground / cost_to_go_air")] = None,
+) -> LayerRead:
+    record = service.get_map_record(session, map_id)
+    plan = None
+    if plan_id is not None:
+        plan = session.get(PlanRecord, plan_id)
+        if plan is None:
+            raise service.NotFound(f"plan {plan_id} not found")
+    values = service.layer_values(ctx.store, record, name, plan)
+    rows = np.where(np.isfinite(values), np.round(values, 5), np.nan).tolist()
+    cleaned = [[None if v != v else v for v in row] for row in rows]  # NaN -> null
+    return LayerRead(
+        map_id=map_id,
+        name=name,
+        shape=list(values.shape),
+        resolution=record.resolution_m,
+        origin=[record.origin_x, record.origin_y],
+        values=cleaned,
+    )
+
+
+@router.delete(
+    "/{map_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=ERRORS,
+    summary="Delete a map, its plans and their missions",
+)
+def delete_map(map_id: int, ctx: ContextDep) -> None:
+    with ctx.sessions() as session:
+        with session.begin():
+            service.delete_map(session, map_id)
+        service.remove_unreferenced_files(session, ctx.store)

@@ -1,0 +1,166 @@
+"""Maps: build from an uploaded cloud, list, read, read layers, delete."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.errors import InvalidInput, NotFound, TooLarge
+
+__all__ = ["NotFound"]
+from backend.services.files import ContentStore
+from planner.errors import CloudTooLargeError, InputError
+from planner.geo import GeoOrigin
+from planner.ingest import SUPPORTED, CloudFilters, prepare_points
+from planner.terrain import TerrainMap, TerrainParams, build_terrain_map
+from storage.models import MapRecord, PlanRecord
+
+DISPLAY_CLOUD_POINTS = 300_000
+"""Points kept (a fixed-seed random subset) for the 3-D view."""
+
+
+def spool_upload(source: BinaryIO, filename: str, folder: Path, max_bytes: int) -> Path:
+    """Copy an upload to a private temporary file, keeping only its (checked) extension from ``filename``."""
+    suffix = Path(filename or "").suffix.lower()
+    if suffix not in SUPPORTED:
+        raise InvalidInput(f"unknown point-cloud extension {suffix or '(none)'!r}; supported: {' '.join(SUPPORTED)}")
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=folder, prefix=".upload-", suffix=suffix)
+    written = 0
+    try:
+        with os.fdopen(fd, "wb") as out:
+            for block in iter(lambda: source.read(1 << 20), b""):
+                written += len(block)
+                if written > max_bytes:
+                    raise TooLarge(f"upload exceeds the limit of {max_bytes / 2**20:.0f} MiB")
+                out.write(block)
+    except BaseException:
+        Path(name).unlink(missing_ok=True)
+        raise
+    return Path(name)
+
+
+def build_map(
+    cloud_path: Path,
+    *,
+    source_filename: str,
+    params: TerrainParams,
+    filters: CloudFilters,
+    geo_origin: GeoOrigin | None,
+    max_points: int,
+) -> tuple[TerrainMap, np.ndarray]:
+    """Read, clean and rasterize; also return the display cloud. Blocking (run it in a worker thread)."""
+    shown = Path(source_filename).name or "upload"  # a user's file name is shown, never used as a path
+    try:
+        xyz, metadata = prepare_points(cloud_path, filters, geo_origin=geo_origin, max_points=max_points)
+    except CloudTooLargeError as exc:
+        raise TooLarge(str(exc).replace(cloud_path.name, shown)) from None
+    except InputError as exc:
+        raise InvalidInput(str(exc).replace(cloud_path.name, shown)) from None
+    metadata["source"] = source_filename
+    terrain = build_terrain_map(xyz, params, metadata=metadata)
+    if xyz.shape[0] > DISPLAY_CLOUD_POINTS:
+        xyz = xyz[np.random.default_rng(0).choice(xyz.shape[0], DISPLAY_CLOUD_POINTS, replace=False)]
+    return terrain, xyz.astype(np.float32)
+
+
+def record_map(
+    session: Session,
+    store: ContentStore,
+    terrain: TerrainMap,
+    display: np.ndarray | None,
+    *,
+    name: str,
+    source_filename: str,
+) -> MapRecord:
+    summary = terrain.summary()
+    record = MapRecord(
+        name=name,
+        source_filename=source_filename,
+        content_hash=store.put_map(terrain),
+        cloud_hash=store.put_array("clouds", display) if display is not None else None,
+        rows=terrain.shape[0],
+        cols=terrain.shape[1],
+        resolution_m=float(terrain.resolution),
+        origin_x=float(terrain.origin[0]),
+        origin_y=float(terrain.origin[1]),
+        geo_origin=terrain.metadata.get("geo_origin"),
+        summary=summary,
+        meta={k: v for k, v in terrain.metadata.items() if k != "params"} | {"params": terrain.metadata.get("params")},
+    )
+    session.add(record)
+    session.flush()
+    return record
+
+
+def map_read(record: MapRecord) -> dict[str, Any]:
+    s = record.summary
+    return {
+        "id": record.id,
+        "name": record.name,
+        "created_at": record.created_at,
+        "source_filename": record.source_filename,
+        "shape": [record.rows, record.cols],
+        "resolution": record.resolution_m,
+        "origin": [record.origin_x, record.origin_y],
+        "points_in": s.get("points_in"),
+        "points_used": s.get("points_used"),
+        "observed_fraction": s["observed_fraction"],
+        "obstacle_fraction": s["obstacle_fraction"],
+        "unsafe_landing_fraction": s["unsafe_landing_fraction"],
+        "elevation": s["elevation"],
+        "geo_origin": record.geo_origin,
+        "params": record.meta.get("params") or {},
+    }
+
+
+def get_map_record(session: Session, map_id: int) -> MapRecord:
+    record = session.get(MapRecord, map_id)
+    if record is None:
+        raise NotFound(f"map {map_id} not found")
+    return record
+
+
+def list_map_records(session: Session) -> list[MapRecord]:
+    return list(session.scalars(select(MapRecord).order_by(MapRecord.id)))
+
+
+def delete_map(session: Session, map_id: int) -> None:
+    record = get_map_record(session, map_id)
+    session.delete(record)
+
+
+def remove_unreferenced_files(session: Session, store: ContentStore) -> int:
+    """Delete stored arrays that no map or plan references any more; returns how many were removed."""
+    referenced = {("maps", h) for h in session.scalars(select(MapRecord.content_hash))}
+    referenced |= {("clouds", h) for h in session.scalars(select(MapRecord.cloud_hash)) if h}
+    referenced |= {("cost_to_go", h) for h in session.scalars(select(PlanRecord.cost_to_go_hash)) if h}
+    return store.remove_except(referenced)
+
+
+def load_terrain(store: ContentStore, record: MapRecord) -> TerrainMap:
+    try:
+        return store.get_map(record.content_hash)
+    except InputError as exc:
+        raise NotFound(f"the arrays of map {record.id} are missing from the data folder ({exc})") from None
+
+
+def layer_values(store: ContentStore, record: MapRecord, name: str, plan: PlanRecord | None = None) -> np.ndarray:
+    """One layer as a float array (booleans as 0/1; NaN where undefined)."""
+    if name.startswith("cost_to_go_"):
+        if plan is None:
+            raise InvalidInput(f"layer {name} needs a plan_id")
+        if plan.map_id != record.id:
+            raise InvalidInput(f"plan {plan.id} was made on map {plan.map_id}, not map {record.id}")
+        if plan.cost_to_go_hash is None:
+            raise NotFound(f"plan {plan.id} kept no cost-to-go")
+        layers = store.get_arrays("cost_to_go", plan.cost_to_go_hash)
+        return np.where(np.isfinite(layers[name]), layers[name], np.nan)
+    terrain = load_terrain(store, record)
+    return np.asarray(getattr(terrain, name), dtype=np.float64)

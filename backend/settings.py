@@ -1,0 +1,34 @@
+"""The one settings class. Every field is read from an ``HARP_``-prefixed environment variable (or ``.env``)."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    """Server settings; e.g. ``HARP_DATABASE_URL=postgresql+psycopg://...`` or ``HARP_PORT=8080``."""
+
+    model_config = SettingsConfigDict(env_prefix="HARP_", env_file=".env", extra="ignore")
+
+    data_dir: Path = Field(Path("data"), description="Folder for the SQLite file, map arrays and exports.")
+    database_url: str | None = Field(None, description="SQLAlchemy URL; default: SQLite file data_dir/harp.db.")
+    host: str = Field("127.0.0.1", description="Address `harp serve` binds to (loopback by default).")
+    port: int = Field(8000, ge=1, le=65535, description="Port of the API and the browser page.")
+    telemetry_rate_hz: float = Field(5.0, gt=0, le=100, description="Telemetry samples per module kept per second.")
+    max_upload_mb: float = Field(512.0, gt=0, description="Largest point-cloud upload accepted (MiB).")
+    max_points: int = Field(50_000_000, gt=0, description="Most points accepted in one uploaded cloud.")
+    max_cells: int = Field(50_000_000, gt=0, description="Largest terrain grid accepted (cells).")
+    demo_map: bool = Field(True, description="Load the synthetic field-course map on first start.")
+    default_fleet: str = Field("sim", description="Fleet backend used when a mission names none.")
+    docking_retries: int = Field(2, ge=0, le=10, description="Docking re-tries before asking an operator.")
+    cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; none by default.")
+
+    @cached_property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'harp.db').resolve()}"

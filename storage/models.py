@@ -1,0 +1,215 @@
+"""ORM models (SQLAlchemy 2, typed). The schema is created and changed only by Alembic migrations.
+
+Times: ``*_at`` columns are wall-clock UTC; ``t_s`` columns are mission time in seconds since the mission
+started, on the fleet's clock (simulated time for the simulated team, so a mission run 20x faster than
+real time still measures its autonomy ratio in mission seconds).
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any, ClassVar
+
+from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text, TypeDecorator
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+
+def utcnow() -> datetime:
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """Timezone-aware UTC timestamps on every backend (SQLite stores them naive; this gives UTC back)."""
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is not None and value.tzinfo is None:
+            raise ValueError("naive datetime given; use timezone-aware UTC")
+        return value.astimezone(UTC) if value is not None else None
+
+    def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
+        if value is None:
+            return None
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map: ClassVar[dict[Any, Any]] = {dict[str, Any]: JSON, list[Any]: JSON}
+
+
+class MapRecord(Base):
+    """A terrain map; its arrays live in ``maps/<content_hash>.npz`` under the data folder."""
+
+    __tablename__ = "maps"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(200))
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    source_filename: Mapped[str] = mapped_column(String(255))
+    content_hash: Mapped[str] = mapped_column(String(64), index=True)
+    cloud_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    """Content hash of the (down-sampled) display cloud ``clouds/<hash>.npy``, if kept."""
+    rows: Mapped[int] = mapped_column(Integer)
+    cols: Mapped[int] = mapped_column(Integer)
+    resolution_m: Mapped[float] = mapped_column(Float)
+    origin_x: Mapped[float] = mapped_column(Float)
+    origin_y: Mapped[float] = mapped_column(Float)
+    geo_origin: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    summary: Mapped[dict[str, Any]] = mapped_column(JSON)
+    meta: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+    plans: Mapped[list[PlanRecord]] = relationship(back_populates="map", cascade="all, delete-orphan")
+
+
+class PlanRecord(Base):
+    """A plan on a map: inputs, the parameters used, the routes and their energies (``harp plan --json``)."""
+
+    __tablename__ = "plans"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    map_id: Mapped[int] = mapped_column(ForeignKey("maps.id", ondelete="CASCADE"), index=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    platform: Mapped[str] = mapped_column(String(32))
+    goal: Mapped[list[Any]] = mapped_column(JSON)
+    starts: Mapped[list[Any]] = mapped_column(JSON)
+    params: Mapped[dict[str, Any]] = mapped_column(JSON)
+    routes: Mapped[list[Any]] = mapped_column(JSON)
+    """Route dicts, one per start (:meth:`planner.route.Route.to_dict`)."""
+    cost_to_go_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    """Content hash of ``cost_to_go/<hash>.npz`` (ground and air layers of V), if kept."""
+
+    map: Mapped[MapRecord] = relationship(back_populates="plans")
+    missions: Mapped[list[MissionRecord]] = relationship(back_populates="plan", cascade="all, delete-orphan")
+
+
+class MissionRecord(Base):
+    """One execution of one route of a plan by a fleet backend."""
+
+    __tablename__ = "missions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id", ondelete="CASCADE"), index=True)
+    route_index: Mapped[int] = mapped_column(Integer, default=0)
+    fleet: Mapped[str] = mapped_column(String(32))
+    fleet_options: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    state: Mapped[str] = mapped_column(String(20), index=True)
+    """created, running, paused, completed, failed, aborted, interrupted."""
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    started_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    ended_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    mission_time_s: Mapped[float] = mapped_column(Float, default=0.0)
+    """Mission time reached so far (s), updated as the mission runs."""
+    current_segment: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    last_completed_segment: Mapped[int] = mapped_column(Integer, default=-1)
+    owner: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    """The server process that executes the mission, if any."""
+    failure: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+    plan: Mapped[PlanRecord] = relationship(back_populates="missions")
+
+
+class SegmentExecution(Base):
+    """One fleet command of a mission (drive, undock, fly, dock...) and how it ended."""
+
+    __tablename__ = "segment_executions"
+    __table_args__ = (Index("ix_segments_mission_index", "mission_id", "index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"))
+    index: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(32))
+    mode: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    state: Mapped[str] = mapped_column(String(20))
+    """running, succeeded, failed, aborted."""
+    attempt: Mapped[int] = mapped_column(Integer, default=1)
+    started_t_s: Mapped[float] = mapped_column(Float)
+    ended_t_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    length_m: Mapped[float] = mapped_column(Float, default=0.0)
+    planned_energy_wh: Mapped[float] = mapped_column(Float, default=0.0)
+    energy_wh: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    failure: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+
+class EventRecord(Base):
+    """Everything that happened, in order: segment and command events, faults, operator actions."""
+
+    __tablename__ = "events"
+    __table_args__ = (Index("ix_events_mission_t", "mission_id", "t_s"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"))
+    t_s: Mapped[float] = mapped_column(Float)
+    wall_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    kind: Mapped[str] = mapped_column(String(48))
+    module: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    data: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+
+
+class TelemetrySample(Base):
+    """One module's state at one instant (kept at the configured telemetry rate)."""
+
+    __tablename__ = "telemetry"
+    __table_args__ = (Index("ix_telemetry_mission_t", "mission_id", "t_s"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"))
+    t_s: Mapped[float] = mapped_column(Float)
+    module: Mapped[str] = mapped_column(String(16))
+    x_m: Mapped[float] = mapped_column(Float)
+    y_m: Mapped[float] = mapped_column(Float)
+    z_m: Mapped[float] = mapped_column(Float)
+    yaw_deg: Mapped[float] = mapped_column(Float)
+    vx_mps: Mapped[float] = mapped_column(Float, default=0.0)
+    vy_mps: Mapped[float] = mapped_column(Float, default=0.0)
+    vz_mps: Mapped[float] = mapped_column(Float, default=0.0)
+    mode: Mapped[str] = mapped_column(String(16))
+    battery_fraction: Mapped[float] = mapped_column(Float)
+    energy_used_wh: Mapped[float] = mapped_column(Float)
+    link_ok: Mapped[bool] = mapped_column(Boolean, default=True)
+    locks: Mapped[list[Any] | None] = mapped_column(JSON, nullable=True)
+    lat_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
+    lon_deg: Mapped[float | None] = mapped_column(Float, nullable=True)
+    alt_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+
+
+class Intervention(Base):
+    """A span of human control: of the whole team (``module`` null) or of one module."""
+
+    __tablename__ = "interventions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"), index=True)
+    started_t_s: Mapped[float] = mapped_column(Float)
+    ended_t_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    module: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    reason: Mapped[str] = mapped_column(Text)
+    operator: Mapped[str] = mapped_column(String(100))
+    requested_by_system: Mapped[bool] = mapped_column(Boolean, default=False)
+    """True when the executor asked for help (docking retries exhausted, link lost...)."""
+
+
+class DockingAttempt(Base):
+    """One vertical docking attempt: touchdown error and which locks engaged."""
+
+    __tablename__ = "docking_attempts"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"), index=True)
+    segment_index: Mapped[int] = mapped_column(Integer)
+    attempt: Mapped[int] = mapped_column(Integer)
+    t_s: Mapped[float] = mapped_column(Float)
+    touchdown_error_m: Mapped[float] = mapped_column(Float)
+    locks_engaged: Mapped[list[Any]] = mapped_column(JSON)
+    success: Mapped[bool] = mapped_column(Boolean)
+
+
+class MissionMetrics(Base):
+    """Metrics of a mission computed from its stored events (refreshed when the mission ends)."""
+
+    __tablename__ = "mission_metrics"
+
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"), primary_key=True)
+    computed_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    metrics: Mapped[dict[str, Any]] = mapped_column(JSON)

@@ -1,0 +1,38 @@
+"""App fixtures for API tests: a real app on a real database file, started and stopped per test."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.app import create_app
+from backend.settings import Settings
+
+
+@pytest.fixture
+def api_factory(tmp_path, request) -> Iterator[Any]:
+    clients: list[TestClient] = []
+    database_url = None
+    if "database_url" in request.fixturenames:
+        database_url = request.getfixturevalue("database_url")
+
+    def make(**overrides: Any) -> tuple[TestClient, Any]:
+        settings = Settings(
+            data_dir=tmp_path / f"data{len(clients)}", database_url=database_url, demo_map=False, **overrides
+        )
+        client = TestClient(create_app(settings))
+        client.__enter__()
+        clients.append(client)
+        return client, client.app.state.ctx
+
+    yield make
+    for client in clients:
+        client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def api(api_factory) -> tuple[TestClient, Any]:
+    return api_factory()

@@ -1,0 +1,107 @@
+"""Maps API: upload, list, read, layers, delete, and every bad input a client can send."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from planner.ingest import write_point_cloud
+from planner.synthetic import planner_case
+from storage.models import MapRecord
+
+
+@pytest.fixture(scope="module")
+def case_cloud(tmp_path_factory):
+    path = tmp_path_factory.mktemp("clouds") / "case2.ply"
+    write_point_cloud(planner_case(2).points, path)
+    return path
+
+
+def upload(client, path, **form):
+    with open(path, "rb") as fh:
+        return client.post("/api/v1/maps", files={"file": (path.name, fh)}, data={"resolution": "0.25", **form})
+
+
+def test_upload_list_get_layers_delete(api, case_cloud):
+    client, ctx = api
+    response = upload(client, case_cloud, name="rolling")
+    assert response.status_code == 201, response.text
+    body = response.json()
+    assert body["name"] == "rolling" and body["shape"] == [120, 120] and body["resolution"] == 0.25
+    assert body["points_in"] == planner_case(2).points.shape[0]
+    assert 0.9 < body["observed_fraction"] <= 1.0
+    map_id = body["id"]
+    assert [m["id"] for m in client.get("/api/v1/maps").json()["maps"]] == [map_id]
+    assert client.get(f"/api/v1/maps/{map_id}").json() == body
+
+    layer = client.get(f"/api/v1/maps/{map_id}/layers/elevation").json()
+    assert layer["shape"] == [120, 120] and len(layer["values"]) == 120
+    stored = ctx.store.get_map(ctx.sessions().get(MapRecord, map_id).content_hash)
+    i, j = np.argwhere(stored.observed)[0]
+    assert layer["values"][i][j] == pytest.approx(stored.elevation[i, j], abs=1e-5)
+    unobserved = np.argwhere(~stored.observed)
+    if unobserved.size:
+        ui, uj = unobserved[0]
+        assert layer["values"][ui][uj] is None
+    obstacle = client.get(f"/api/v1/maps/{map_id}/layers/obstacle").json()
+    assert sum(map(sum, obstacle["values"])) == int(stored.obstacle.sum())
+
+    assert client.delete(f"/api/v1/maps/{map_id}").status_code == 204
+    assert client.get(f"/api/v1/maps/{map_id}").status_code == 404
+    assert not list((ctx.store.root / "maps").glob("*.npz"))  # its arrays went with it
+
+
+@pytest.mark.parametrize(
+    ("filename", "content", "form", "status", "message"),
+    [
+        ("cloud.txt", b"1 2 3\n", {}, 422, "unknown point-cloud extension"),
+        ("cloud", b"1 2 3\n", {}, 422, "unknown point-cloud extension"),
+        ("empty.pcd", b"", {}, 422, "the file is empty"),
+        ("bad.ply", b"ply\nformat nonsense\n", {}, 422, "bad.ply: no points could be read"),
+        ("bad.laz", b"LASF" + b"\0" * 40, {}, 422, "not a readable LAS/LAZ"),
+        ("nan.xyz", b"nan nan nan\n", {}, 422, "NaN or infinite"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "0"}, 422, "resolution"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "-2"}, 422, "resolution"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "nan"}, 422, "resolution"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "abc"}, 422, "resolution"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "1e308"}, 422, "at most 100"),
+        ("two.xyz", b"0 0 0\n1 1 0\n", {}, 422, "no cell has 3 or more returns"),
+        ("far.xyz", b"0 0 0\n90000 90000 0\n", {"resolution": "0.1"}, 422, "coarser resolution"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"geo_origin": "95,0"}, 422, "latitude"),
+        ("../../etc/passwd.xyz", b"0 0 0\n0.1 0 0\n0 0.1 0\n", {}, 201, ""),
+    ],
+)
+def test_bad_uploads_are_clear_4xx_and_leave_nothing(api, filename, content, form, status, message):
+    client, ctx = api
+    form = {"resolution": "0.5", **form}
+    response = client.post("/api/v1/maps", files={"file": (filename, content)}, data=form)
+    assert response.status_code == status, response.text
+    if status != 201:
+        assert message in response.json()["error"]
+        with ctx.sessions() as session:
+            assert session.scalar(select(func.count()).select_from(MapRecord)) == 0
+        assert not list((ctx.store.root / "maps").glob("*"))
+    else:
+        assert response.json()["source_filename"] == filename  # kept as text, never used as a path
+    assert not list((ctx.store.root / "uploads").glob("*"))
+
+
+def test_upload_limits(api_factory, tmp_path):
+    client, _ = api_factory(max_upload_mb=0.001, max_points=10)
+    big = tmp_path / "big.xyz"
+    big.write_text("".join(f"{i} {i} 0\n" for i in range(200)))
+    response = client.post("/api/v1/maps", files={"file": ("big.xyz", big.read_bytes())})
+    assert response.status_code == 413 and "MiB" in response.json()["error"]
+    small = tmp_path / "pts.xyz"
+    small.write_text("".join(f"{i} {i} 0\n" for i in range(20)))
+    response = client.post("/api/v1/maps", files={"file": ("pts.xyz", small.read_bytes())})
+    assert response.status_code == 413 and "limit is 10" in response.json()["error"]
+
+
+def test_unknown_ids_and_layers(api):
+    client, _ = api
+    assert client.get("/api/v1/maps/12345").json() == {"error": "map 12345 not found"}
+    assert client.get("/api/v1/maps/abc").status_code == 422
+    assert client.get("/api/v1/maps/1/layers/nonsense").status_code == 422
+    assert client.delete("/api/v1/maps/777").status_code == 404
