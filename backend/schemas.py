@@ -77,3 +77,89 @@ class Health(Model):
     status: Literal["ok"] = "ok"
     database: str = Field(examples=["sqlite"])
     version: str = Field(examples=["0.1.0"])
+
+
+class FaultSpec(BaseModel):
+    """An injected fault of the simulated team (see fleet.sim.faults)."""
+
+    model_config = ConfigDict(allow_inf_nan=False, extra="allow")
+    kind: str = Field(examples=["link_loss"], description="lock_failure, docking_miss, link_loss, low_battery, ...")
+
+
+class FleetOptions(BaseModel):
+    """Options of the fleet backend; for the simulated team: speed (x real time), seed and faults."""
+
+    model_config = ConfigDict(allow_inf_nan=False, extra="allow")
+    speed: float | None = Field(None, gt=0, le=10_000, examples=[20.0], description="faster-than-real-time factor")
+    seed: int | None = Field(None, ge=0, le=2**32 - 1, examples=[7])
+    faults: list[FaultSpec] = Field(default_factory=list)
+
+
+class MissionCreate(Model):
+    plan_id: int = Field(examples=[1])
+    route_index: int = Field(0, ge=0, description="which start's route of the plan to execute")
+    fleet: Literal["sim", "mavlink"] = Field("sim", examples=["sim"])
+    fleet_options: FleetOptions = Field(default_factory=FleetOptions)
+    start: bool = Field(False, description="start at once")
+
+    model_config = ConfigDict(
+        allow_inf_nan=False,
+        extra="forbid",
+        json_schema_extra={"examples": [{"plan_id": 1, "fleet": "sim", "fleet_options": {"speed": 20, "seed": 7}}]},
+    )
+
+
+MissionState = Literal["created", "running", "paused", "completed", "failed", "aborted", "interrupted"]
+
+
+class MissionRead(Model):
+    id: int
+    plan_id: int
+    route_index: int
+    fleet: str
+    fleet_options: dict[str, Any]
+    state: MissionState
+    phase: str | None = Field(None, examples=["formation_flight"])
+    created_at: datetime
+    started_at: datetime | None
+    ended_at: datetime | None
+    mission_time_s: float
+    current_segment: int | None
+    last_completed_segment: int
+    segments: int = Field(description="number of segment commands")
+    awaiting_operator: bool = False
+    autonomy_ratio: float | None = Field(None, examples=[0.9075], description="1 - intervention time / mission time")
+    failure: dict[str, Any] | None = None
+    modules: list[dict[str, Any]] = Field(default_factory=list, description="latest telemetry per module")
+    open_intervention: int | None = None
+
+
+class MissionList(Model):
+    missions: list[MissionRead]
+
+
+class InterventionAction(Model):
+    action: Literal["begin", "end"]
+    reason: str = Field("", max_length=2000, examples=["final formation adjustment before docking"])
+    operator: str = Field("operator", min_length=1, max_length=100)
+    module: Literal["scout", "rover1", "rover2", "rover3", "rover4", "payload"] | None = Field(
+        None, description="the module taken over; null for the whole team"
+    )
+
+
+class InterventionRead(Model):
+    id: int
+    mission_id: int
+    started_t_s: float
+    ended_t_s: float | None
+    module: str | None
+    reason: str
+    operator: str
+
+
+class MissionMetricsRead(Model):
+    mission_id: int
+    metrics: dict[str, Any] = Field(
+        description="autonomy_ratio, autonomy_ratio_by_module, interventions, mean_time_between_interventions_s, "
+        "docking, by_mode, energy (planned vs executed)"
+    )

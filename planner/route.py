@@ -26,6 +26,16 @@ class Segment:
     team_energy_wh: float
     payload_energy_wh: float
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Segment:
+        return cls(
+            mode=data["mode"],
+            points=np.asarray(data["points"], dtype=np.float64).reshape(-1, 3),
+            length_m=float(data["length_m"]),
+            team_energy_wh=float(data["team_energy_wh"]),
+            payload_energy_wh=float(data["payload_energy_wh"]),
+        )
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "mode": self.mode,
@@ -47,6 +57,10 @@ class Transition:
     x: float
     y: float
     heading_deg: float
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Transition:
+        return cls(data["kind"], float(data["x"]), float(data["y"]), float(data["heading_deg"]))
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -70,6 +84,21 @@ class Route:
     payload_energy_wh: float = 0.0
     ground_length_m: float = 0.0
     air_length_m: float = 0.0
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Route:
+        """The inverse of :meth:`to_dict` (as stored with a plan)."""
+        return cls(
+            start=(float(data["start"][0]), float(data["start"][1])),
+            feasible=bool(data["feasible"]),
+            reason=data.get("reason"),
+            segments=[Segment.from_dict(s) for s in data.get("segments", [])],
+            transitions=[Transition.from_dict(t) for t in data.get("transitions", [])],
+            team_energy_wh=float(data.get("team_energy_wh", 0.0)),
+            payload_energy_wh=float(data.get("payload_energy_wh", 0.0)),
+            ground_length_m=float(data.get("ground_length_m", 0.0)),
+            air_length_m=float(data.get("air_length_m", 0.0)),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -3,6 +3,8 @@
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 cd "$ROOT"
+# A throwaway PostgreSQL server so the storage and API tests run on it too (HARP_TEST_POSTGRES=0 skips it).
+[ "${HARP_TEST_POSTGRES:-1}" = 0 ] || source "$ROOT/scripts/postgres.sh"
 "$VENV/bin/ruff" check .
 "$VENV/bin/ruff" format --check .
 "$VENV/bin/python" -m pytest "$@"

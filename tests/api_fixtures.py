@@ -13,11 +13,9 @@ from backend.settings import Settings
 
 
 @pytest.fixture
-def api_factory(tmp_path, request) -> Iterator[Any]:
+def api_factory(tmp_path, database_url) -> Iterator[Any]:
+    """``make(**settings)`` starts an app on a migrated database (each test runs on SQLite and PostgreSQL)."""
     clients: list[TestClient] = []
-    database_url = None
-    if "database_url" in request.fixturenames:
-        database_url = request.getfixturevalue("database_url")
 
     def make(**overrides: Any) -> tuple[TestClient, Any]:
         settings = Settings(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from backend.cli import map_cmd as _map_cmd  # noqa: F401  (registers `harp map`, `harp demo-cloud`)
+from backend.cli import serve_cmd as _serve_cmd  # noqa: F401  (registers `harp serve`)
 from backend.cli.common import app
 
 __all__ = ["app"]

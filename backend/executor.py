@@ -1,0 +1,600 @@
+"""The mission executor: runs a mission's segment commands through a fleet adapter, records everything, and
+fans telemetry and events out to WebSocket clients and the 3-D view.
+
+One :class:`MissionRun` per running mission, owned by the :class:`MissionManager` of this server process.
+Rules it keeps:
+
+- Every fleet event is committed to the database before the next command is submitted.
+- A docking failure is retried inside the dock command (``settings.docking_retries``: re-ascend, re-align,
+  descend); when those are used up, or a link is lost or a module fails, the team holds and the mission
+  pauses with an intervention request. The operator takes over (an intervention, timed for the autonomy
+  ratio) and hands back; the failed segment is then tried again.
+- A server that stops mid-mission loses nothing committed; at the next start its unfinished missions are
+  marked ``interrupted`` and can be resumed from the segment after the last completed one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import logging
+import math
+import os
+import socket
+import uuid
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from backend.errors import Conflict, InvalidInput, NotFound
+from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, Subscription, create_adapter
+from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, Undock, commands_from_route
+from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.sim.team import StartPose, start_pose_for_route
+from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.route import Route
+from planner.terrain import TerrainMap
+from storage.models import (
+    DockingAttempt,
+    EventRecord,
+    Intervention,
+    MissionRecord,
+    PlanRecord,
+    SegmentExecution,
+    TelemetrySample,
+    utcnow,
+)
+
+log = logging.getLogger("harp.executor")
+
+ACTIVE_STATES = ("running", "paused")
+FINAL_STATES = ("completed", "failed", "aborted")
+STREAM_QUEUE = 4096
+"""Messages buffered per WebSocket client; a client that falls further behind loses the oldest ones."""
+
+
+class Recorder:
+    """Writes a mission's rows. Each call is one short transaction (SQLite WAL or PostgreSQL)."""
+
+    def __init__(self, sessions: sessionmaker[Session], mission_id: int, telemetry_rate_hz: float) -> None:
+        self.sessions = sessions
+        self.mission_id = mission_id
+        self.period_s = 1.0 / telemetry_rate_hz
+        self._last_sample_t = -1e9
+
+    def events(self, events: list[FleetEvent], segment_index: int | None) -> None:
+        if not events:
+            return
+        with self.sessions() as session, session.begin():
+            for event in events:
+                session.add(
+                    EventRecord(
+                        mission_id=self.mission_id,
+                        t_s=event.t_s,
+                        kind=event.kind,
+                        module=event.module,
+                        data={**event.data, "seq": event.seq, "command_id": event.command_id},
+                    )
+                )
+                if event.kind == "docking_attempt":
+                    a = event.data
+                    session.add(
+                        DockingAttempt(
+                            mission_id=self.mission_id,
+                            segment_index=segment_index if segment_index is not None else -1,
+                            attempt=int(a.get("attempt", 1)),
+                            t_s=float(a.get("t_s", event.t_s)),
+                            touchdown_error_m=float(a["touchdown_error_m"]),
+                            locks_engaged=list(a.get("locks_engaged", [])),
+                            success=bool(a.get("success", False)),
+                        )
+                    )
+
+    def note(self, t_s: float, kind: str, data: dict[str, Any] | None = None, module: str | None = None) -> None:
+        """An executor's own event (state changes, operator actions)."""
+        with self.sessions() as session, session.begin():
+            session.add(EventRecord(mission_id=self.mission_id, t_s=t_s, kind=kind, module=module, data=data or {}))
+
+    def telemetry(self, frames: list[TeamTelemetry]) -> None:
+        rows = []
+        for frame in frames:
+            if frame.t_s - self._last_sample_t < self.period_s - 1e-9:
+                continue
+            self._last_sample_t = frame.t_s
+            for m in frame.modules:
+                geo = m.geo or (None, None, None)
+                rows.append(
+                    TelemetrySample(
+                        mission_id=self.mission_id,
+                        t_s=m.t_s,
+                        module=m.module,
+                        x_m=m.position_m[0],
+                        y_m=m.position_m[1],
+                        z_m=m.position_m[2],
+                        yaw_deg=m.yaw_deg,
+                        vx_mps=m.velocity_mps[0],
+                        vy_mps=m.velocity_mps[1],
+                        vz_mps=m.velocity_mps[2],
+                        mode=m.mode,
+                        battery_fraction=m.battery_soc,
+                        energy_used_wh=m.energy_used_wh,
+                        link_ok=m.link == "ok",
+                        locks=list(m.locks),
+                        lat_deg=geo[0],
+                        lon_deg=geo[1],
+                        alt_m=geo[2],
+                    )
+                )
+        if rows:
+            with self.sessions() as session, session.begin():
+                session.add_all(rows)
+
+    def mission(self, **values: Any) -> None:
+        with self.sessions() as session, session.begin():
+            session.execute(update(MissionRecord).where(MissionRecord.id == self.mission_id).values(**values))
+
+    def segment_started(self, index: int, command: Command, t_s: float, planned_wh: float, length_m: float) -> int:
+        with self.sessions() as session, session.begin():
+            row = SegmentExecution(
+                mission_id=self.mission_id,
+                index=index,
+                kind=command.kind,
+                mode=_command_mode(command),
+                state="running",
+                started_t_s=t_s,
+                length_m=length_m,
+                planned_energy_wh=planned_wh,
+            )
+            session.add(row)
+            session.flush()
+            return row.id
+
+    def segment_finished(self, row_id: int, state: str, t_s: float, energy: dict[str, float], failure: Any) -> None:
+        with self.sessions() as session, session.begin():
+            row = session.get(SegmentExecution, row_id)
+            if row is not None:
+                row.state, row.ended_t_s, row.energy_wh, row.failure = state, t_s, energy, failure
+
+
+def _command_mode(command: Command) -> str | None:
+    return {"drive_assembled": "ground", "fly_formation": "air"}.get(command.kind)
+
+
+@dataclasses.dataclass
+class SegmentPlan:
+    """What the planner expected of one command: length (m) and team energy (Wh)."""
+
+    length_m: float = 0.0
+    team_energy_wh: float = 0.0
+
+
+class MissionRun:
+    """A mission being executed by this process."""
+
+    def __init__(
+        self,
+        manager: MissionManager,
+        record: MissionRecord,
+        route: Route,
+        *,
+        start_at: int,
+        terrain: TerrainMap | None = None,
+    ) -> None:
+        self.terrain = terrain
+        self.manager = manager
+        self.mission_id = record.id
+        self.fleet = record.fleet
+        self.fleet_options = dict(record.fleet_options or {})
+        self.route = route
+        retries = manager.docking_retries
+        self.commands = [
+            dataclasses.replace(c, max_attempts=retries + 1) if isinstance(c, Dock) else c
+            for c in commands_from_route(route)
+        ]
+        self.expected = [self._expected(c) for c in self.commands]
+        self.next_index = start_at
+        self.recorder = Recorder(manager.sessions, record.id, manager.telemetry_rate_hz)
+        self.stream: Broadcast[dict[str, Any]] = Broadcast()
+        self.state = "running"
+        self.phase = "starting"
+        self.adapter: FleetAdapter | None = None
+        self.handle: CommandHandle | None = None
+        self.latest: TeamTelemetry | None = None
+        self.awaiting_operator = asyncio.Event()
+        self.awaiting_operator.set()  # set = not waiting
+        self.abort_requested = False
+        self.open_intervention: int | None = None
+        self.task: asyncio.Task[None] | None = None
+
+    def _expected(self, command: Command) -> SegmentPlan:
+        k = command.segment_index
+        if k is None:
+            return SegmentPlan()
+        seg = self.route.segments[k]
+        return SegmentPlan(seg.length_m, seg.team_energy_wh)
+
+    @property
+    def t_s(self) -> float:
+        if self.adapter is not None:
+            return float(self.adapter.telemetry().t_s)
+        return self.latest.t_s if self.latest else 0.0
+
+    # -- the run -------------------------------------------------------------------------------------------
+
+    async def run(self) -> None:
+        outcome = "failed"
+        failure: dict[str, Any] | None = None
+        try:
+            adapter = create_adapter(self.fleet, **self._adapter_options())
+            async with adapter:
+                self.adapter = adapter
+                events = adapter.subscribe_events()
+                telemetry = adapter.subscribe_telemetry(maxsize=1024)
+                pump = asyncio.create_task(self._pump(events, telemetry))
+                try:
+                    outcome, failure = await self._execute(adapter, events)
+                finally:
+                    pump.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await pump
+                    self._persist(events.pending(), telemetry.pending())
+        except asyncio.CancelledError:
+            self._finish("interrupted", {"code": "interrupted", "message": "the server stopped during the mission"})
+            raise
+        except (ValueError, TypeError) as exc:
+            failure = {"code": "bad_fleet_options", "message": str(exc)}
+        except Exception as exc:
+            log.exception("mission %s failed unexpectedly", self.mission_id)
+            failure = {"code": "internal", "message": f"the executor failed: {exc}"}
+        self._finish(outcome, failure)
+
+    def _adapter_options(self) -> dict[str, Any]:
+        """Constructor options of the chosen fleet backend, from the mission's fleet options."""
+        options = dict(self.fleet_options)
+        if self.fleet != "sim":
+            return options
+        speed = options.pop("speed", 1.0)
+        return {
+            **options,
+            "speed_factor": float(speed),
+            "start": sim_start_pose(self.route, self.commands, self.next_index, self.terrain),
+            "terrain": self.terrain,
+            "geo_origin": self.terrain.geo_origin if self.terrain is not None else None,
+        }
+
+    async def _execute(self, adapter: FleetAdapter, events: Subscription[FleetEvent]) -> tuple[str, Any]:
+        self._set_state("running")
+        while self.next_index < len(self.commands):
+            index = self.next_index
+            command = self.commands[index]
+            await self.awaiting_operator.wait()
+            if self.abort_requested:
+                return "aborted", None
+            self.phase = _phase(command)
+            self.recorder.mission(current_segment=index, mission_time_s=self.t_s)
+            row = self.recorder.segment_started(
+                index, command, self.t_s, self.expected[index].team_energy_wh, self.expected[index].length_m
+            )
+            self._publish({"type": "segment", "index": index, "kind": command.kind, "phase": self.phase})
+            try:
+                self.handle = await adapter.submit(command)
+            except CommandRejected as exc:
+                self.recorder.segment_finished(row, "failed", self.t_s, {}, {"code": "rejected", "message": str(exc)})
+                return "failed", {"code": "rejected", "message": str(exc)}
+            result = await self.handle.wait()
+            self.handle = None
+            # Every event of this command is committed before anything else is decided or submitted.
+            self._persist(events.pending(), [])
+            state = "succeeded" if result.ok else "failed"
+            fail = result.failure.to_dict() if result.failure else None
+            self.recorder.segment_finished(row, state, result.ended_s, result.energy_wh, fail)
+            if result.ok:
+                self.next_index = index + 1
+                self.recorder.mission(last_completed_segment=index, mission_time_s=self.t_s)
+                continue
+            if isinstance(result.failure, CommandAborted) or self.abort_requested:
+                return "aborted", fail
+            await self._ask_operator(result.failure)
+        return "completed", None
+
+    async def _ask_operator(self, failure: CommandFailure | None) -> None:
+        """Hold the team, pause the mission and wait until an operator hands back (or aborts)."""
+        reason = failure.message if failure else "the command failed"
+        data = {"reason": reason, "failure": failure.to_dict() if failure else None}
+        self.recorder.note(self.t_s, "intervention_requested", data, failure.module if failure else None)
+        self._publish({"type": "event", "data": {"kind": "intervention_requested", "t_s": self.t_s, **data}})
+        self.awaiting_operator.clear()
+        self._set_state("paused")
+
+    async def _pump(self, events: Subscription[FleetEvent], telemetry: Subscription[TeamTelemetry]) -> None:
+        """Move fleet output to the database and the stream, in small batches."""
+        while True:
+            await asyncio.sleep(0.02)
+            self._persist(events.pending(), telemetry.pending())
+
+    def _persist(self, events: list[FleetEvent], frames: list[TeamTelemetry]) -> None:
+        if events:
+            self.recorder.events(
+                events, self.commands[self.next_index].segment_index if self.next_index < len(self.commands) else None
+            )
+            for event in events:
+                self._publish({"type": "event", "data": event.to_dict()})
+        if frames:
+            self.latest = frames[-1]
+            self.recorder.telemetry(frames)
+            for frame in frames:
+                self._publish({"type": "telemetry", "data": frame.to_dict()})
+            self.manager.notify_telemetry(self.mission_id, frames[-1])
+
+    def _publish(self, message: dict[str, Any]) -> None:
+        self.stream.publish(message)
+
+    def _set_state(self, state: str) -> None:
+        self.state = state
+        self.recorder.mission(state=state, mission_time_s=self.t_s)
+        self._publish({"type": "state", "state": state, "t_s": self.t_s})
+
+    def _finish(self, outcome: str, failure: dict[str, Any] | None) -> None:
+        t = self.t_s
+        if self.open_intervention is not None:
+            self._close_intervention(t)
+        self.state = outcome
+        self.phase = outcome
+        self.recorder.mission(
+            state=outcome, ended_at=utcnow(), mission_time_s=t, failure=failure, current_segment=None, owner=None
+        )
+        self.recorder.note(t, f"mission_{outcome}", {"failure": failure} if failure else {})
+        self._publish({"type": "state", "state": outcome, "t_s": t, "failure": failure})
+        self.manager.mission_finished(self.mission_id)
+        self.stream.close()
+
+    # -- operator commands ---------------------------------------------------------------------------------
+
+    async def pause(self) -> None:
+        if self.state != "running":
+            raise Conflict(f"mission {self.mission_id} is {self.state}; only a running mission can be paused")
+        await self._hold()
+        self.recorder.note(self.t_s, "paused_by_operator")
+        self._set_state("paused")
+
+    async def resume(self) -> None:
+        if self.state != "paused":
+            raise Conflict(f"mission {self.mission_id} is {self.state}; only a paused mission can be resumed")
+        if self.open_intervention is not None:
+            raise Conflict("an intervention is open: end it (hand back) to resume autonomy")
+        await self._release()
+        self.recorder.note(self.t_s, "resumed_by_operator")
+        self._set_state("running")
+
+    async def abort(self) -> None:
+        self.abort_requested = True
+        self.awaiting_operator.set()
+        if self.adapter is not None:
+            with contextlib.suppress(CommandRejected):
+                await self.adapter.abort()
+        self.recorder.note(self.t_s, "abort_requested")
+
+    async def begin_intervention(self, reason: str, operator: str, module: str | None) -> int:
+        if self.open_intervention is not None:
+            raise Conflict("an intervention is already open on this mission")
+        if self.state not in ACTIVE_STATES:
+            raise Conflict(f"mission {self.mission_id} is {self.state}; there is nothing to take over")
+        await self._hold()
+        t = self.t_s
+        with self.manager.sessions() as session, session.begin():
+            row = Intervention(
+                mission_id=self.mission_id, started_t_s=t, module=module, reason=reason, operator=operator
+            )
+            session.add(row)
+            session.flush()
+            self.open_intervention = row.id
+        self.recorder.note(t, "intervention_begin", {"reason": reason, "operator": operator}, module)
+        self._set_state("paused")
+        return self.open_intervention
+
+    async def end_intervention(self, operator: str) -> int:
+        if self.open_intervention is None:
+            raise Conflict("no intervention is open on this mission")
+        row_id = self._close_intervention(self.t_s)
+        self.recorder.note(self.t_s, "intervention_end", {"operator": operator})
+        await self._release()
+        self._set_state("running")
+        return row_id
+
+    def _close_intervention(self, t: float) -> int:
+        row_id = self.open_intervention
+        assert row_id is not None
+        with self.manager.sessions() as session, session.begin():
+            session.execute(update(Intervention).where(Intervention.id == row_id).values(ended_t_s=t))
+        self.open_intervention = None
+        return row_id
+
+    async def _hold(self) -> None:
+        if self.adapter is not None and self.handle is not None and not self.handle.done():
+            with contextlib.suppress(CommandRejected):
+                await self.adapter.hold()
+
+    async def _release(self) -> None:
+        if not self.awaiting_operator.is_set():
+            self.awaiting_operator.set()  # the failed segment is tried again
+        elif self.adapter is not None and self.handle is not None and not self.handle.done():
+            with contextlib.suppress(CommandRejected):
+                await self.adapter.resume()
+
+    def snapshot(self) -> dict[str, Any]:
+        frame = self.adapter.telemetry() if self.adapter is not None else self.latest
+        return {
+            "type": "snapshot",
+            "mission_id": self.mission_id,
+            "state": self.state,
+            "phase": self.phase,
+            "current_segment": self.next_index if self.state in ACTIVE_STATES else None,
+            "segments": len(self.commands),
+            "awaiting_operator": not self.awaiting_operator.is_set(),
+            "telemetry": frame.to_dict() if frame is not None else None,
+        }
+
+
+def sim_start_pose(route: Route, commands: list[Command], index: int, terrain: TerrainMap | None) -> StartPose:
+    """Where the simulated team stands before ``commands[index]``: the route's start, or, when a mission
+    resumes after an interruption, the start of the next command (assembled, or hovering for a flight)."""
+    if index == 0:
+        return start_pose_for_route(route)
+    command = commands[index]
+
+    def ground_z(x: float, y: float) -> float:
+        if terrain is None:
+            return 0.0
+        i, j = terrain.grid.cell_of(x, y)
+        if terrain.grid.contains(i, j) and terrain.observed[i, j]:
+            return float(terrain.elevation[i, j])
+        return 0.0
+
+    if isinstance(command, DriveAssembled):
+        p = command.path
+        d = p[min(1, len(p) - 1), :2] - p[0, :2]
+        heading = math.degrees(math.atan2(d[1], d[0])) if np.hypot(*d) > 1e-9 else 0.0
+        return StartPose(float(p[0, 0]), float(p[0, 1]), float(p[0, 2]), heading)
+    if isinstance(command, Undock):
+        return StartPose(command.x, command.y, ground_z(command.x, command.y), command.heading_deg)
+    if isinstance(command, FlyFormation):
+        x, y, z = (float(v) for v in command.path[0])
+        return StartPose(x, y, ground_z(x, y), command.heading_deg, flying_altitude_m=z)
+    assert isinstance(command, Dock)
+    previous = commands[index - 1]
+    z = ground_z(command.x, command.y)
+    altitude = float(previous.path[-1, 2]) if isinstance(previous, FlyFormation) else z + 3.0
+    return StartPose(command.x, command.y, z, command.heading_deg, flying_altitude_m=max(altitude, z + 1.0))
+
+
+def _phase(command: Command) -> str:
+    return {
+        "drive_assembled": "ground",
+        "undock": "undock",
+        "fly_formation": "formation_flight",
+        "dock": "dock",
+    }.get(command.kind, command.kind)
+
+
+class MissionManager:
+    """The missions this server process executes; created and closed in the app's lifespan."""
+
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        *,
+        telemetry_rate_hz: float,
+        docking_retries: int,
+        load_terrain: Any = None,
+    ) -> None:
+        self.sessions = sessions
+        self.load_terrain = load_terrain
+        """``load_terrain(map_record) -> TerrainMap`` for the fleet's ground heights and geo origin."""
+        self.telemetry_rate_hz = telemetry_rate_hz
+        self.docking_retries = docking_retries
+        self.owner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        self.runs: dict[int, MissionRun] = {}
+        self.telemetry_listeners: list[Any] = []
+
+    def recover(self) -> list[int]:
+        """Mark missions left running or paused by a server that stopped as ``interrupted``."""
+        with self.sessions() as session, session.begin():
+            ids = list(session.scalars(select(MissionRecord.id).where(MissionRecord.state.in_(ACTIVE_STATES))))
+            for mission_id in ids:
+                session.execute(
+                    update(MissionRecord)
+                    .where(MissionRecord.id == mission_id)
+                    .values(state="interrupted", owner=None, current_segment=None)
+                )
+                last_t = session.scalar(
+                    select(EventRecord.t_s)
+                    .where(EventRecord.mission_id == mission_id)
+                    .order_by(EventRecord.id.desc())
+                    .limit(1)
+                )
+                session.add(
+                    EventRecord(
+                        mission_id=mission_id,
+                        t_s=last_t or 0.0,
+                        kind="mission_interrupted",
+                        data={"message": "the server stopped during the mission"},
+                    )
+                )
+                session.execute(
+                    update(Intervention)
+                    .where(Intervention.mission_id == mission_id, Intervention.ended_t_s.is_(None))
+                    .values(ended_t_s=last_t or 0.0)
+                )
+        return ids
+
+    async def start(self, mission_id: int) -> MissionRun:
+        if mission_id in self.runs:
+            raise Conflict(f"mission {mission_id} is already running")
+        with self.sessions() as session, session.begin():
+            record = session.get(MissionRecord, mission_id)
+            if record is None:
+                raise NotFound(f"mission {mission_id} not found")
+            if record.state not in ("created", "interrupted"):
+                raise Conflict(f"mission {mission_id} is {record.state}; only a new or interrupted mission starts")
+            plan = session.get(PlanRecord, record.plan_id)
+            assert plan is not None
+            route = Route.from_dict(plan.routes[record.route_index])
+            start_at = record.last_completed_segment + 1
+            try:
+                commands_from_route(route)
+            except ValueError as exc:
+                raise InvalidInput(f"the plan's route cannot be executed: {exc}") from None
+            terrain = self.load_terrain(plan.map) if self.load_terrain is not None else None
+            claimed = session.execute(
+                update(MissionRecord)
+                .where(MissionRecord.id == mission_id, MissionRecord.state == record.state)
+                .values(state="running", owner=self.owner, started_at=record.started_at or utcnow())
+            )
+            if claimed.rowcount != 1:  # type: ignore[attr-defined]
+                raise Conflict(f"mission {mission_id} was started by another process")
+        run = MissionRun(self, record, route, start_at=start_at, terrain=terrain)
+        self.runs[mission_id] = run
+        run.recorder.note(
+            0.0 if start_at == 0 else -1.0,
+            "mission_started" if start_at == 0 else "mission_resumed",
+            {"from_segment": start_at, "owner": self.owner},
+        )
+        run.task = asyncio.create_task(run.run(), name=f"mission-{mission_id}")
+        return run
+
+    def get(self, mission_id: int) -> MissionRun | None:
+        return self.runs.get(mission_id)
+
+    def running(self, mission_id: int) -> MissionRun:
+        run = self.runs.get(mission_id)
+        if run is None:
+            raise Conflict(f"mission {mission_id} is not running on this server")
+        return run
+
+    def mission_finished(self, mission_id: int) -> None:
+        self.runs.pop(mission_id, None)
+        from storage.metrics import store_mission_metrics
+
+        try:
+            with self.sessions() as session, session.begin():
+                store_mission_metrics(session, mission_id)
+        except Exception:
+            log.exception("metrics of mission %s could not be computed", mission_id)
+
+    def notify_telemetry(self, mission_id: int, frame: TeamTelemetry) -> None:
+        for listener in list(self.telemetry_listeners):
+            listener(mission_id, frame)
+
+    async def close(self) -> None:
+        """Stop every run: each is marked interrupted and can be resumed by the next server."""
+        for run in list(self.runs.values()):
+            if run.task is not None:
+                run.task.cancel()
+        for run in list(self.runs.values()):
+            if run.task is not None:
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await run.task
+        self.runs.clear()

@@ -1,0 +1,115 @@
+"""Missions: create from a plan, read state (with the autonomy ratio so far), list with filters."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from backend.errors import InvalidInput, NotFound
+from backend.executor import MissionManager
+from fleet.commands import commands_from_route
+from planner.route import Route
+from storage.metrics import autonomy_ratio
+from storage.models import Intervention, MissionRecord, PlanRecord
+
+
+def create_mission(
+    session: Session, *, plan_id: int, route_index: int, fleet: str, fleet_options: dict[str, Any]
+) -> MissionRecord:
+    plan = session.get(PlanRecord, plan_id)
+    if plan is None:
+        raise NotFound(f"plan {plan_id} not found")
+    if route_index >= len(plan.routes):
+        raise InvalidInput(f"plan {plan_id} has {len(plan.routes)} route(s); route_index {route_index} does not exist")
+    route = Route.from_dict(plan.routes[route_index])
+    if not route.feasible:
+        raise InvalidInput(f"route {route_index} of plan {plan_id} is infeasible ({route.reason})")
+    if fleet == "sim":
+        _check_sim_options(fleet_options)
+    mission = MissionRecord(
+        plan_id=plan_id, route_index=route_index, fleet=fleet, fleet_options=fleet_options, state="created"
+    )
+    session.add(mission)
+    session.flush()
+    return mission
+
+
+def get_mission(session: Session, mission_id: int) -> MissionRecord:
+    mission = session.get(MissionRecord, mission_id)
+    if mission is None:
+        raise NotFound(f"mission {mission_id} not found")
+    return mission
+
+
+def list_missions(
+    session: Session,
+    *,
+    state: str | None = None,
+    map_id: int | None = None,
+    since: datetime | None = None,
+    until: datetime | None = None,
+    limit: int = 100,
+) -> list[MissionRecord]:
+    query = select(MissionRecord).order_by(MissionRecord.id.desc()).limit(limit)
+    if state:
+        query = query.where(MissionRecord.state == state)
+    if map_id is not None:
+        query = query.join(PlanRecord).where(PlanRecord.map_id == map_id)
+    if since is not None:
+        query = query.where(MissionRecord.created_at >= since)
+    if until is not None:
+        query = query.where(MissionRecord.created_at < until)
+    return list(session.scalars(query))
+
+
+def intervals(session: Session, mission_id: int) -> list[Intervention]:
+    return list(
+        session.scalars(select(Intervention).where(Intervention.mission_id == mission_id).order_by(Intervention.id))
+    )
+
+
+def mission_read(session: Session, mission: MissionRecord, manager: MissionManager) -> dict[str, Any]:
+    run = manager.get(mission.id)
+    snapshot = run.snapshot() if run is not None else None
+    mission_time = run.t_s if run is not None else mission.mission_time_s
+    spans = [(iv.started_t_s, iv.ended_t_s) for iv in intervals(session, mission.id)]
+    plan = session.get(PlanRecord, mission.plan_id)
+    segments = len(commands_from_route(Route.from_dict(plan.routes[mission.route_index]))) if plan else 0
+    return {
+        "id": mission.id,
+        "plan_id": mission.plan_id,
+        "route_index": mission.route_index,
+        "fleet": mission.fleet,
+        "fleet_options": mission.fleet_options,
+        "state": run.state if run is not None else mission.state,
+        "phase": snapshot["phase"] if snapshot else None,
+        "created_at": mission.created_at,
+        "started_at": mission.started_at,
+        "ended_at": mission.ended_at,
+        "mission_time_s": mission_time,
+        "current_segment": snapshot["current_segment"] if snapshot else mission.current_segment,
+        "last_completed_segment": mission.last_completed_segment,
+        "segments": segments,
+        "awaiting_operator": bool(snapshot and snapshot["awaiting_operator"]),
+        "autonomy_ratio": autonomy_ratio(mission_time, spans) if mission_time > 0 else None,
+        "failure": mission.failure,
+        "modules": (snapshot["telemetry"] or {}).get("modules", []) if snapshot else [],
+        "open_intervention": run.open_intervention if run is not None else None,
+    }
+
+
+def _check_sim_options(options: dict[str, Any]) -> None:
+    """Reject bad simulated-team options when the mission is created, not when it starts."""
+    from fleet.sim.faults import Fault
+
+    for k, fault in enumerate(options.get("faults", [])):
+        try:
+            Fault.from_dict(fault)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput(f"fleet_options.faults[{k}]: {exc}") from None
+    unknown = sorted(set(options) - {"speed", "seed", "faults"})
+    if unknown:
+        raise InvalidInput(f"unknown simulated-fleet option(s): {', '.join(unknown)}; use speed, seed, faults")

@@ -1,0 +1,309 @@
+"""Mission metrics from stored rows: autonomy ratio, interventions, docking, distance and energy by mode.
+
+Pure functions first (intervals and figures in, numbers out), then :func:`compute_mission_metrics`, which
+reads one mission's rows, and :func:`store_mission_metrics`, which keeps the result in ``mission_metrics``.
+
+Units: times are mission seconds (``t_s``, the fleet's clock), distances metres, energies Wh.
+
+The autonomy ratio (paper, after MOSAIC) is ``AR = 1 - T_h / T`` with ``T`` the mission time and ``T_h``
+the time under human intervention: the union of the intervention intervals, clipped to ``[0, T]``, an
+intervention still open counting up to ``T``. The team's AR counts every intervention (the team is not
+autonomous while a person controls any of its modules); a module's AR counts its own interventions and the
+team interventions (``module`` null), which control every module.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Iterable, Mapping
+from datetime import UTC, datetime
+from typing import Any, Protocol
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from storage.models import (
+    DockingAttempt,
+    Intervention,
+    MissionMetrics,
+    MissionRecord,
+    SegmentExecution,
+    TelemetrySample,
+)
+
+Interval = tuple[float, float | None]
+"""``(start_s, end_s)`` in mission seconds; ``end_s`` None while the interval is still open."""
+ModuleInterval = tuple[str | None, float, float | None]
+"""``(module, start_s, end_s)``; ``module`` None for a team intervention."""
+
+PAYLOAD = "payload"
+TEAM = "team"
+TRANSITION = "transition"
+"""Mode key of segments without a mobility mode (undock, dock...)."""
+
+
+class MissionNotFound(LookupError):
+    """No mission with that id."""
+
+
+class SegmentLike(Protocol):
+    """What the mode and energy totals read from a segment execution (a :class:`SegmentExecution` row)."""
+
+    index: int
+    attempt: int
+    mode: str | None
+    state: str
+    started_t_s: float
+    ended_t_s: float | None
+    length_m: float
+    planned_energy_wh: float
+    energy_wh: dict[str, Any]
+
+
+def _check_mission_time(mission_time_s: float) -> None:
+    if not math.isfinite(mission_time_s) or mission_time_s < 0:
+        raise ValueError(f"mission_time_s must be a finite number >= 0, got {mission_time_s!r}")
+
+
+def _clip(start_s: float, end_s: float | None, mission_time_s: float) -> tuple[float, float] | None:
+    if not math.isfinite(start_s) or (end_s is not None and not math.isfinite(end_s)):
+        raise ValueError(f"interventions must have finite times, got ({start_s!r}, {end_s!r})")
+    if end_s is not None and end_s < start_s:
+        raise ValueError(f"an intervention ends ({end_s} s) before it starts ({start_s} s)")
+    begin = max(start_s, 0.0)
+    stop = mission_time_s if end_s is None else min(end_s, mission_time_s)
+    return (begin, stop) if stop > begin else None
+
+
+def merge_intervals(intervals: Iterable[Interval], mission_time_s: float) -> list[tuple[float, float]]:
+    """The union of ``intervals`` within ``[0, mission_time_s]`` as sorted, disjoint ``(start_s, end_s)``.
+
+    An open interval (``end_s`` None) runs to ``mission_time_s``; intervals that overlap or touch merge;
+    intervals left empty by the clipping are dropped. Raises ``ValueError`` for an interval that ends before
+    it starts or for non-finite times.
+    """
+    _check_mission_time(mission_time_s)
+    clipped = sorted(span for start, end in intervals if (span := _clip(start, end, mission_time_s)))
+    merged: list[tuple[float, float]] = []
+    for begin, stop in clipped:
+        if merged and begin <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], stop))
+        else:
+            merged.append((begin, stop))
+    return merged
+
+
+def intervention_time_s(mission_time_s: float, intervals: Iterable[Interval]) -> float:
+    """Time under human intervention ``T_h`` (s): the length of the union of ``intervals`` in ``[0, T]``."""
+    return sum(stop - begin for begin, stop in merge_intervals(intervals, mission_time_s))
+
+
+def autonomy_ratio(mission_time_s: float, intervals: Iterable[Interval]) -> float:
+    """``AR = 1 - T_h / T`` in ``[0, 1]``; 1.0 for a mission that has not run yet (``T = 0``).
+
+    >>> autonomy_ratio(100.0, [(10.0, 20.0), (15.0, 30.0)])
+    0.8
+    """
+    spent = intervention_time_s(mission_time_s, intervals)
+    return 1.0 if mission_time_s == 0 else 1.0 - spent / mission_time_s
+
+
+def autonomy_ratio_by_module(
+    mission_time_s: float, interventions: Iterable[ModuleInterval], modules: Iterable[str]
+) -> dict[str, float]:
+    """AR of each module: its own interventions and every team intervention (``module`` None) count.
+
+    Returns one entry per name in ``modules`` plus any module that has an intervention, in that order.
+    """
+    rows = list(interventions)
+    team = [(start, end) for module, start, end in rows if module is None]
+    names = list(dict.fromkeys([*modules, *(module for module, _, _ in rows if module is not None)]))
+    return {
+        name: autonomy_ratio(mission_time_s, team + [(start, end) for module, start, end in rows if module == name])
+        for name in names
+    }
+
+
+def mean_time_between_interventions(mission_time_s: float, intervals: Iterable[Interval]) -> float | None:
+    """Autonomous time divided by the number of intervention spans (s); None when there was no intervention.
+
+    Spans are the merged intervals: overlapping interventions interrupt autonomy once. Autonomous time is
+    ``T - T_h``, so a 100 s mission with one 20 s span gives 80 s.
+    """
+    spans = merge_intervals(intervals, mission_time_s)
+    if not spans:
+        return None
+    return (mission_time_s - sum(stop - begin for begin, stop in spans)) / len(spans)
+
+
+def intervention_counts(modules: Iterable[str | None]) -> dict[str, int]:
+    """Number of interventions per module name (``"team"`` for team interventions), from each one's module."""
+    counts: dict[str, int] = {}
+    for module in modules:
+        key = TEAM if module is None else module
+        counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
+def docking_statistics(attempts: Iterable[tuple[float, bool]]) -> dict[str, Any]:
+    """Docking success rate and touchdown error statistics from ``(touchdown_error_m, success)`` attempts.
+
+    ``success_rate`` is successes / attempts (None without attempts). Touchdown error (m): mean, sample
+    standard deviation (``n - 1``, as the paper's 0.11 +- 0.04 m; None below two attempts), min and max.
+    """
+    rows = list(attempts)
+    errors = [float(error) for error, _ in rows]
+    successes = sum(1 for _, success in rows if success)
+    return {
+        "attempts": len(rows),
+        "successes": successes,
+        "success_rate": successes / len(rows) if rows else None,
+        "touchdown_error_m": {
+            "mean": statistics.fmean(errors) if errors else None,
+            "std": statistics.stdev(errors) if len(errors) > 1 else None,
+            "min": min(errors) if errors else None,
+            "max": max(errors) if errors else None,
+        },
+    }
+
+
+def _mode_key(mode: str | None) -> str:
+    return TRANSITION if mode is None else mode
+
+
+def mode_totals(segments: Iterable[SegmentLike]) -> dict[str, dict[str, Any]]:
+    """Distance, duration and energy per mobility mode, over every execution (retries included).
+
+    Keys are the segments' modes (``"ground"`` and ``"air"`` always present) and ``"transition"`` for
+    segments without a mode. Each entry: ``executions``, ``distance_m`` (sum of ``length_m``),
+    ``duration_s`` (of ended executions), ``energy_wh`` (team: every module) and ``energy_wh_by_module``.
+    """
+    totals: dict[str, dict[str, Any]] = {}
+    for mode in ("ground", "air"):
+        totals[mode] = _empty_mode_total()
+    for seg in segments:
+        entry = totals.setdefault(_mode_key(seg.mode), _empty_mode_total())
+        entry["executions"] += 1
+        entry["distance_m"] += float(seg.length_m)
+        if seg.ended_t_s is not None:
+            entry["duration_s"] += float(seg.ended_t_s) - float(seg.started_t_s)
+        for module, wh in (seg.energy_wh or {}).items():
+            entry["energy_wh_by_module"][module] = entry["energy_wh_by_module"].get(module, 0.0) + float(wh)
+            entry["energy_wh"] += float(wh)
+    return totals
+
+
+def _empty_mode_total() -> dict[str, Any]:
+    return {"executions": 0, "distance_m": 0.0, "duration_s": 0.0, "energy_wh": 0.0, "energy_wh_by_module": {}}
+
+
+def energy_totals(segments: Iterable[SegmentLike], *, planned_route: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Planned against executed energy (Wh).
+
+    Executed energy sums every execution's ``energy_wh`` (failed attempts and retries used energy too).
+    ``segments_planned_team_wh`` sums ``planned_energy_wh`` (the team's planned energy of a segment) over
+    the segment indices that were executed, each once, so ``executed_over_planned`` compares like with like
+    on a mission that stopped early. ``planned_team_wh`` / ``planned_payload_wh`` are the whole route's
+    (``team_energy_wh`` / ``payload_energy_wh`` of ``planned_route``), falling back to the segment sum.
+    """
+    by_module: dict[str, float] = {}
+    planned_by_index: dict[int, float] = {}
+    for seg in sorted(segments, key=lambda s: (s.index, s.attempt)):
+        planned_by_index[seg.index] = float(seg.planned_energy_wh)
+        for module, wh in (seg.energy_wh or {}).items():
+            by_module[module] = by_module.get(module, 0.0) + float(wh)
+    executed = sum(by_module.values())
+    segments_planned = sum(planned_by_index.values())
+    route = planned_route or {}
+    return {
+        "planned_team_wh": float(route.get("team_energy_wh", segments_planned)),
+        "planned_payload_wh": _float_or_none(route.get("payload_energy_wh")),
+        "segments_planned_team_wh": segments_planned,
+        "executed_team_wh": executed,
+        "executed_payload_wh": by_module.get(PAYLOAD, 0.0),
+        "executed_by_module_wh": by_module,
+        "executed_over_planned": executed / segments_planned if segments_planned > 0 else None,
+    }
+
+
+def _float_or_none(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
+def _planned_route(mission: MissionRecord) -> Mapping[str, Any] | None:
+    routes = mission.plan.routes if mission.plan is not None else []
+    if 0 <= mission.route_index < len(routes) and isinstance(routes[mission.route_index], Mapping):
+        return routes[mission.route_index]  # type: ignore[no-any-return]
+    return None
+
+
+def _mission_modules(session: Session, mission_id: int) -> list[str]:
+    stmt = select(TelemetrySample.module).where(TelemetrySample.mission_id == mission_id).distinct()
+    return sorted(session.scalars(stmt))
+
+
+def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]:
+    """Every metric of one mission from its stored rows, as a JSON-ready dict (see the module docstring).
+
+    Keys: ``mission_time_s``, ``autonomy_ratio``, ``autonomy_ratio_by_module`` (modules seen in telemetry,
+    segment energies or interventions), ``intervention_time_s``, ``interventions``,
+    ``interventions_by_module``, ``interventions_requested_by_system``,
+    ``mean_time_between_interventions_s``, ``docking`` (:func:`docking_statistics`), ``by_mode``
+    (:func:`mode_totals`), ``energy`` (:func:`energy_totals`) and ``segments`` (executions per state).
+    Raises :class:`MissionNotFound`.
+    """
+    mission = session.get(MissionRecord, mission_id)
+    if mission is None:
+        raise MissionNotFound(f"mission {mission_id} not found")
+    mission_time_s = float(mission.mission_time_s)
+    interventions = session.execute(
+        select(Intervention.module, Intervention.started_t_s, Intervention.ended_t_s, Intervention.requested_by_system)
+        .where(Intervention.mission_id == mission_id)
+        .order_by(Intervention.started_t_s, Intervention.id)
+    ).all()
+    spans: list[ModuleInterval] = [(row.module, row.started_t_s, row.ended_t_s) for row in interventions]
+    intervals = [(start, end) for _, start, end in spans]
+    attempts = session.execute(
+        select(DockingAttempt.touchdown_error_m, DockingAttempt.success)
+        .where(DockingAttempt.mission_id == mission_id)
+        .order_by(DockingAttempt.t_s, DockingAttempt.id)
+    ).all()
+    segments = session.scalars(
+        select(SegmentExecution)
+        .where(SegmentExecution.mission_id == mission_id)
+        .order_by(SegmentExecution.index, SegmentExecution.attempt, SegmentExecution.id)
+    ).all()
+    modules = _mission_modules(session, mission_id)
+    modules += sorted({m for seg in segments for m in (seg.energy_wh or {})} - set(modules))
+    segment_states: dict[str, int] = {}
+    for seg in segments:
+        segment_states[seg.state] = segment_states.get(seg.state, 0) + 1
+    return {
+        "mission_time_s": mission_time_s,
+        "autonomy_ratio": autonomy_ratio(mission_time_s, intervals),
+        "autonomy_ratio_by_module": autonomy_ratio_by_module(mission_time_s, spans, modules),
+        "intervention_time_s": intervention_time_s(mission_time_s, intervals),
+        "interventions": len(spans),
+        "interventions_by_module": intervention_counts(module for module, _, _ in spans),
+        "interventions_requested_by_system": sum(1 for row in interventions if row.requested_by_system),
+        "mean_time_between_interventions_s": mean_time_between_interventions(mission_time_s, intervals),
+        "docking": docking_statistics((row.touchdown_error_m, row.success) for row in attempts),
+        "by_mode": mode_totals(segments),
+        "energy": energy_totals(segments, planned_route=_planned_route(mission)),
+        "segments": {"executions": len(segments), "by_state": segment_states},
+    }
+
+
+def store_mission_metrics(session: Session, mission_id: int) -> MissionMetrics:
+    """Compute the mission's metrics and insert or update its ``mission_metrics`` row (flushed, not committed)."""
+    metrics = compute_mission_metrics(session, mission_id)
+    row = session.get(MissionMetrics, mission_id)
+    if row is None:
+        row = MissionMetrics(mission_id=mission_id, metrics=metrics, computed_at=datetime.now(UTC))
+        session.add(row)
+    else:
+        row.metrics = metrics
+        row.computed_at = datetime.now(UTC)
+    session.flush()
+    return row

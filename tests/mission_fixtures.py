@@ -1,0 +1,47 @@
+"""A map and a plan with a hand-checked route on the synthetic field course, for mission tests."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from backend.services.maps import record_map
+from planner.route import Route, Segment, Transition
+from planner.synthetic import field_course, scene_map
+from storage.models import PlanRecord
+
+
+def _segment(mode: str, points: list[tuple[float, float, float]]) -> Segment:
+    pts = np.asarray(points, dtype=np.float64)
+    length = float(np.sum(np.hypot(*np.diff(pts[:, :2], axis=0).T)))
+    return Segment(mode, pts, length, team_energy_wh=0.5 * length, payload_energy_wh=0.05 * length)  # type: ignore[arg-type]
+
+
+FIELD_ROUTE = Route(
+    start=(1.0, 1.5),
+    feasible=True,
+    segments=[
+        _segment("ground", [(1.0, 1.5, 0.0), (3.0, 1.5, 0.02)]),
+        _segment("air", [(3.0, 1.5, 2.0), (8.0, 3.0, 2.0), (13.0, 5.0, 2.0)]),
+        _segment("ground", [(13.0, 5.0, 0.1), (16.5, 6.0, 0.1)]),
+    ],
+    transitions=[Transition("undock", 3.0, 1.5, 0.0), Transition("dock", 13.0, 5.0, 15.0)],
+)
+"""Drive 2 m, undock, fly over the obstacle band, dock, drive to the goal: 5 segment commands."""
+
+
+def seed_plan(ctx: Any, route: Route = FIELD_ROUTE) -> int:
+    with ctx.sessions() as session, session.begin():
+        record = record_map(session, ctx.store, scene_map(field_course()), None, name="field", source_filename="f")
+        plan = PlanRecord(
+            map_id=record.id,
+            platform="harp",
+            goal=[16.5, 6.0],
+            starts=[list(route.start)],
+            params={},
+            routes=[route.to_dict()],
+        )
+        session.add(plan)
+        session.flush()
+        return plan.id

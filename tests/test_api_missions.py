@@ -1,0 +1,226 @@
+"""Missions through the API on the simulated team: stream, persistence, operator actions, faults."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from sqlalchemy import func, select
+
+from storage.models import DockingAttempt, EventRecord, SegmentExecution, TelemetrySample
+from tests.mission_fixtures import seed_plan
+
+
+def wait_for(client, mission_id, states, timeout_s=60.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        body = client.get(f"/api/v1/missions/{mission_id}").json()
+        if body["state"] in states:
+            return body
+        time.sleep(0.02)
+    raise AssertionError(f"mission {mission_id} never reached {states}; last {body}")
+
+
+def create(client, plan_id, start=True, **options):
+    options = {"speed": 1000, "seed": 3, **options}
+    response = client.post("/api/v1/missions", json={"plan_id": plan_id, "fleet_options": options, "start": start})
+    assert response.status_code == 201, response.text
+    return response.json()
+
+
+def count(ctx, model, mission_id):
+    with ctx.sessions() as session:
+        return session.scalar(select(func.count()).select_from(model).where(model.mission_id == mission_id))
+
+
+def test_whole_mission_with_a_websocket_watching(api):
+    client, ctx = api
+    mission = create(client, seed_plan(ctx))
+    seen = {"telemetry": 0, "event": []}
+    with client.websocket_connect(f"/api/v1/missions/{mission['id']}/stream") as ws:
+        first = ws.receive_json()
+        assert first["type"] == "snapshot" and first["segments"] == 5
+        while True:
+            message = ws.receive_json()
+            if message["type"] == "telemetry":
+                seen["telemetry"] += 1
+                assert {m["module"] for m in message["data"]["modules"]} == {
+                    "scout",
+                    "rover1",
+                    "rover2",
+                    "rover3",
+                    "rover4",
+                    "payload",
+                }
+            elif message["type"] == "event":
+                seen["event"].append(message["data"]["kind"])
+            elif message["type"] == "state" and message["state"] in ("completed", "failed", "aborted"):
+                assert message["state"] == "completed"
+                break
+    body = wait_for(client, mission["id"], {"completed"})
+    assert body["last_completed_segment"] == 4 and body["autonomy_ratio"] == 1.0 and body["mission_time_s"] > 30
+    assert seen["telemetry"] > 100
+    assert seen["event"].count("segment_completed") == 5 and "docking_attempt" in seen["event"]
+    with ctx.sessions() as session:
+        kinds = [r.kind for r in session.scalars(select(SegmentExecution).order_by(SegmentExecution.id))]
+        assert kinds == ["drive_assembled", "undock", "fly_formation", "dock", "drive_assembled"]
+        stored = session.scalars(select(EventRecord.kind).where(EventRecord.mission_id == mission["id"])).all()
+    assert stored.count("segment_completed") == 5  # every streamed event is in the database
+    assert count(ctx, DockingAttempt, mission["id"]) >= 1
+    assert count(ctx, TelemetrySample, mission["id"]) > 6 * 100  # 5 Hz of mission time, 6 modules
+
+
+def test_intervention_lowers_autonomy_ratio_by_its_share(api):
+    client, ctx = api
+    mission = create(client, seed_plan(ctx), speed=200)
+    wait_for(client, mission["id"], {"running"})
+    begin = client.post(
+        f"/api/v1/missions/{mission['id']}/interventions",
+        json={"action": "begin", "reason": "adjust formation", "operator": "ana"},
+    )
+    assert begin.status_code == 200, begin.text
+    assert client.get(f"/api/v1/missions/{mission['id']}").json()["state"] == "paused"
+    time.sleep(0.05)
+    end = client.post(f"/api/v1/missions/{mission['id']}/interventions", json={"action": "end", "operator": "ana"})
+    assert end.status_code == 200, end.text
+    span = end.json()["ended_t_s"] - end.json()["started_t_s"]
+    assert span > 0 and end.json()["operator"] == "ana" and end.json()["reason"] == "adjust formation"
+    body = wait_for(client, mission["id"], {"completed"})
+    assert body["autonomy_ratio"] == pytest.approx(1.0 - span / body["mission_time_s"], abs=1e-9)
+    assert body["autonomy_ratio"] < 1.0
+
+
+def test_pause_resume_abort_and_conflicts(api):
+    client, ctx = api
+    plan_id = seed_plan(ctx)
+    mission = create(client, plan_id, speed=50)
+    mid = mission["id"]
+    assert client.post(f"/api/v1/missions/{mid}/resume").status_code == 409
+    assert client.post(f"/api/v1/missions/{mid}/pause").json()["state"] == "paused"
+    assert client.post(f"/api/v1/missions/{mid}/pause").status_code == 409
+    assert client.post(f"/api/v1/missions/{mid}/resume").json()["state"] == "running"
+    assert client.post(f"/api/v1/missions/{mid}/start").status_code == 409
+    client.post(f"/api/v1/missions/{mid}/abort")
+    body = wait_for(client, mid, {"aborted"})
+    assert body["ended_at"] is not None
+    assert client.post(f"/api/v1/missions/{mid}/abort").status_code == 409
+    end = client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "end"})
+    assert end.status_code == 409
+
+
+def test_docking_failure_is_retried_then_handed_to_an_operator(api):
+    client, ctx = api
+    faults = [{"kind": "lock_failure", "module": "rover3", "attempts": 3}]  # spoils 3 attempts: retries are 2
+    mission = create(client, seed_plan(ctx), faults=faults)
+    body = wait_for(client, mission["id"], {"paused", "completed", "failed"})
+    assert body["state"] == "paused" and body["awaiting_operator"], body
+    with ctx.sessions() as session:
+        kinds = session.scalars(select(EventRecord.kind).where(EventRecord.mission_id == mission["id"])).all()
+    assert "intervention_requested" in kinds and kinds.count("docking_attempt") == 3
+    mid = mission["id"]
+    client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "re-align by hand"})
+    client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "end"})
+    body = wait_for(client, mid, {"completed", "failed"})
+    assert body["state"] == "completed" and body["autonomy_ratio"] < 1.0
+
+
+def test_link_loss_holds_and_asks_for_help(api):
+    client, ctx = api
+    mission = create(
+        client,
+        seed_plan(ctx),
+        faults=[{"kind": "link_loss", "module": "rover2", "during": "fly_formation", "after_s": 1.0}],
+    )
+    body = wait_for(client, mission["id"], {"paused", "failed", "completed"})
+    assert body["state"] == "paused" and body["awaiting_operator"]
+    client.post(f"/api/v1/missions/{mission['id']}/abort")
+    assert wait_for(client, mission["id"], {"aborted"})["state"] == "aborted"
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "message"),
+    [
+        ({"plan_id": 999}, 404, "plan 999 not found"),
+        ({"plan_id": "x"}, 422, "plan_id"),
+        ({}, 422, "plan_id"),
+        ({"plan_id": 1, "fleet": "warp"}, 422, "fleet"),
+        ({"plan_id": 1, "route_index": 5}, 422, "route_index 5 does not exist"),
+        ({"plan_id": 1, "fleet_options": {"speed": -1}}, 422, "speed"),
+        ({"plan_id": 1, "fleet_options": {"speed": float("inf")}}, 422, ""),
+        ({"plan_id": 1, "fleet_options": {"faults": [{"kind": "gremlin"}]}}, 422, "unknown fault kind"),
+        ({"plan_id": 1, "fleet_options": {"warp": 9}}, 422, "unknown simulated-fleet option"),
+        ({"plan_id": 1, "extra": True}, 422, "extra"),
+    ],
+)
+def test_bad_mission_requests(api, body, status, message):
+    client, ctx = api
+    seed_plan(ctx)
+    if body.get("fleet_options", {}).get("speed") == float("inf"):
+        response = client.post(
+            "/api/v1/missions",
+            content=b'{"plan_id": 1, "fleet_options": {"speed": Infinity}}',
+            headers={"content-type": "application/json"},
+        )
+    else:
+        response = client.post("/api/v1/missions", json=body)
+    assert response.status_code == status, response.text
+    assert message in response.json()["error"]
+
+
+def test_unknown_missions(api):
+    client, _ = api
+    for method, path in [
+        ("get", "/api/v1/missions/42"),
+        ("post", "/api/v1/missions/42/start"),
+        ("post", "/api/v1/missions/42/pause"),
+        ("post", "/api/v1/missions/42/abort"),
+    ]:
+        response = getattr(client, method)(path)
+        assert response.status_code == 404 and response.json()["error"] == "mission 42 not found"
+    with client.websocket_connect("/api/v1/missions/42/stream") as ws:
+        assert ws.receive_json() == {"type": "error", "error": "mission 42 not found"}
+
+
+def test_metrics_and_exports_of_a_finished_mission(api):
+    import io
+    import json
+    import zipfile
+
+    from mcap.reader import make_reader
+
+    client, ctx = api
+    mission = create(client, seed_plan(ctx))
+    mid = mission["id"]
+    wait_for(client, mid, {"completed"})
+    metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
+    assert metrics["autonomy_ratio"] == 1.0 and metrics["interventions"] == 0
+    assert metrics["docking"]["attempts"] >= 1
+    assert metrics["by_mode"]["air"]["distance_m"] > 5 and metrics["by_mode"]["ground"]["distance_m"] > 3
+    stored = client.get("/api/v1/metrics", params={"state": "completed"}).json()
+    assert [m["mission_id"] for m in stored] == [mid]
+
+    jsonl = client.get(f"/api/v1/missions/{mid}/export", params={"format": "jsonl"})
+    assert jsonl.status_code == 200
+    lines = [json.loads(line) for line in jsonl.text.splitlines()]
+    tables = {line["table"] for line in lines}
+    assert {"missions", "events", "telemetry", "segment_executions", "docking_attempts"} <= tables
+
+    archive = client.get(f"/api/v1/missions/{mid}/export", params={"format": "csv"})
+    with zipfile.ZipFile(io.BytesIO(archive.content)) as zf:
+        assert "telemetry.csv" in zf.namelist()
+        header = zf.read("telemetry.csv").decode().splitlines()[0]
+        assert "battery_fraction" in header
+
+    mcap = client.get(f"/api/v1/missions/{mid}/export", params={"format": "mcap"})
+    reader = make_reader(io.BytesIO(mcap.content))
+    topics = {channel.topic for channel in reader.get_summary().channels.values()}
+    assert "/harp/events" in topics and "/harp/pose/payload" in topics
+    schemas = {schema.name for schema in reader.get_summary().schemas.values()}
+    assert "foxglove.PoseInFrame" in schemas
+
+    table = client.get("/api/v1/exports/events", params={"format": "csv", "mission_id": mid})
+    assert table.status_code == 200 and table.text.splitlines()[0].startswith("id,")
+    assert client.get("/api/v1/exports/nope").status_code == 422
+    assert client.get(f"/api/v1/missions/{mid}/export", params={"format": "pdf"}).status_code == 422
+    assert client.get("/api/v1/missions/999/export").status_code == 404
+    assert client.get("/api/v1/exports/maps", params={"state": "completed"}).status_code == 422
