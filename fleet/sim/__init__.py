@@ -1,0 +1,30 @@
+"""The simulated HARP team: :class:`SimTeam` (synchronous core) and :class:`SimFleetAdapter` (asyncio)."""
+
+from fleet.sim.adapter import SimFleetAdapter
+from fleet.sim.faults import FAULT_KINDS, Fault
+from fleet.sim.params import (
+    FailsafeParams,
+    FlightParams,
+    GroundParams,
+    NoiseParams,
+    SimParams,
+    TouchdownParams,
+    WindParams,
+)
+from fleet.sim.team import SimTeam, StartPose, start_pose_for_route
+
+__all__ = [
+    "FAULT_KINDS",
+    "FailsafeParams",
+    "Fault",
+    "FlightParams",
+    "GroundParams",
+    "NoiseParams",
+    "SimFleetAdapter",
+    "SimParams",
+    "SimTeam",
+    "StartPose",
+    "TouchdownParams",
+    "WindParams",
+    "start_pose_for_route",
+]

@@ -1,0 +1,185 @@
+"""The simulated team behind the :class:`~fleet.adapter.FleetAdapter` contract (asyncio).
+
+A clock task on the event loop steps the :class:`~fleet.sim.team.SimTeam` in chunks of ``chunk_s``
+simulated seconds and yields to the loop between chunks, so the server stays responsive:
+
+- ``speed_factor`` finite (1.0 for demos in real time, 20.0 for twenty times faster): simulated time
+  is paced against the loop's clock; the team keeps flying (hovering, draining batteries) between commands.
+- ``speed_factor = math.inf`` (the default, for tests and benchmarks): as fast as the machine goes while a
+  command runs; between commands the clock waits, so idle time takes no simulated time. With the same seed,
+  faults and command sequence every run is identical.
+
+Telemetry frames are published at ``telemetry_hz`` of simulated time; events and command results as they
+happen. If the simulation itself raised (a bug), the running command fails with a ``CommandFailure``
+of code ``failed`` and the adapter refuses further commands: a caller never waits forever.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections.abc import Sequence
+from typing import Any
+
+from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter
+from fleet.commands import Command
+from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.sim.faults import Fault
+from fleet.sim.params import SimParams
+from fleet.sim.team import SimTeam, StartPose
+from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.geo import GeoOrigin
+from planner.terrain import TerrainMap
+
+log = logging.getLogger(__name__)
+
+
+class SimFleetAdapter(FleetAdapter):
+    """Fleet adapter over a simulated team; see the module docstring for the clock."""
+
+    name = "sim"
+
+    def __init__(
+        self,
+        *,
+        params: SimParams | None = None,
+        seed: int = 0,
+        start: StartPose | None = None,
+        faults: Sequence[Fault | dict[str, Any]] = (),
+        terrain: TerrainMap | None = None,
+        geo_origin: GeoOrigin | None = None,
+        speed_factor: float = math.inf,
+        chunk_s: float = 0.1,
+    ) -> None:
+        super().__init__()
+        if not (speed_factor > 0):
+            raise ValueError(f"speed_factor must be positive (math.inf: as fast as possible), got {speed_factor}")
+        if not (math.isfinite(chunk_s) and chunk_s > 0):
+            raise ValueError(f"chunk_s must be a positive number of seconds, got {chunk_s}")
+        parsed = [f if isinstance(f, Fault) else Fault.from_dict(f) for f in faults]
+        self.team = SimTeam(params, seed=seed, start=start, faults=parsed, terrain=terrain, geo_origin=geo_origin)
+        self.speed_factor = float(speed_factor)
+        self.chunk_steps = max(1, round(chunk_s / self.team.params.dt_s))
+        self._handles: dict[int, CommandHandle] = {}
+        self._task: asyncio.Task[None] | None = None
+        self._wake: asyncio.Event | None = None
+        self._closed = False
+        self._broken: str | None = None
+        self.team.on_event = self._on_event
+        self.team.on_telemetry = self._on_telemetry
+        self.team.on_progress = self._on_progress
+        self.team.on_finish = self._on_finish
+
+    # --- contract -----------------------------------------------------------------------------------------
+    async def start(self) -> None:
+        if self._closed:
+            raise CommandRejected("this simulated fleet was closed; make a new one")
+        if self._task is None:
+            self._wake = asyncio.Event()
+            self._task = asyncio.get_running_loop().create_task(self._clock(), name="harp-sim-clock")
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self.team.cancel("the simulated fleet was closed")
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+            self._task = None
+        for handle in list(self._handles.values()):
+            if not handle.done():
+                handle.finish(self._closed_result(handle))
+        self._events.close()
+        self._telemetry.close()
+
+    async def submit(self, command: Command) -> CommandHandle:
+        if self._closed:
+            raise CommandRejected(f"{command.kind} rejected: the simulated fleet is closed")
+        if self._broken is not None:
+            raise CommandRejected(f"{command.kind} rejected: the simulation stopped ({self._broken})")
+        if self._task is None:
+            await self.start()
+        cid = self._next_id()
+        handle = CommandHandle(cid, command, self.team.t)
+        self._handles[cid] = handle
+        try:
+            self.team.start(command, command_id=cid)
+        except CommandRejected:
+            del self._handles[cid]
+            raise
+        if self._wake is not None:
+            self._wake.set()
+        return handle
+
+    def telemetry(self) -> TeamTelemetry:
+        return self.team.telemetry()
+
+    @property
+    def active(self) -> CommandHandle | None:
+        cid = self.team.active
+        return None if cid is None else self._handles.get(cid)
+
+    @property
+    def sim_time_s(self) -> float:
+        return self.team.t
+
+    # --- team callbacks (on the loop's thread, inside the clock task or submit) -------------------------
+    def _on_event(self, event: FleetEvent) -> None:
+        self._events.publish(event)
+
+    def _on_telemetry(self, frame: TeamTelemetry) -> None:
+        self._telemetry.publish(frame)
+
+    def _on_progress(self, command_id: int, progress: CommandProgress) -> None:
+        handle = self._handles.get(command_id)
+        if handle is not None:
+            handle.update(progress)
+
+    def _on_finish(self, result: CommandResult) -> None:
+        handle = self._handles.pop(result.command_id, None)
+        if handle is not None:
+            handle.finish(result)
+
+    def _closed_result(self, handle: CommandHandle) -> CommandResult:
+        failure: CommandFailure = CommandAborted("the simulated fleet was closed", t_s=self.team.t)
+        if self._broken is not None:
+            failure = CommandFailure(f"the simulation stopped: {self._broken}", t_s=self.team.t)
+        return CommandResult(handle.id, handle.command.kind, handle.progress.t_s, self.team.t, failure)
+
+    # --- clock --------------------------------------------------------------------------------------------
+    async def _clock(self) -> None:
+        loop = asyncio.get_running_loop()
+        assert self._wake is not None
+        wall0, sim0 = loop.time(), self.team.t
+        try:
+            while True:
+                if math.isinf(self.speed_factor):
+                    if self.team.active is None:
+                        self._wake.clear()
+                        await self._wake.wait()
+                        continue
+                    for _ in range(self.chunk_steps):
+                        self.team.step()
+                        if self.team.active is None:
+                            break
+                    await asyncio.sleep(0)
+                    continue
+                for _ in range(self.chunk_steps):
+                    self.team.step()
+                delay = wall0 + (self.team.t - sim0) / self.speed_factor - loop.time()
+                if delay < -1.0:  # the machine cannot keep up: continue from here rather than race to catch up
+                    wall0, sim0 = loop.time(), self.team.t
+                await asyncio.sleep(max(0.0, delay))
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # a bug in the simulation must end commands, not leave them waiting
+            log.exception("simulated fleet stopped")
+            self._broken = f"{type(exc).__name__}: {exc}"
+            for handle in list(self._handles.values()):
+                if not handle.done():
+                    handle.finish(self._closed_result(handle))
+            self._handles.clear()
