@@ -6,21 +6,53 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from fastapi import APIRouter, FastAPI
+from fastapi.concurrency import run_in_threadpool
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.staticfiles import StaticFiles
 
 from backend.context import AppContext
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
-from backend.routers import health, logs, maps, missions
+from backend.routers import health, logs, maps, missions, plans
+from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
 from backend.services.files import ContentStore
-from backend.services.maps import load_terrain
+from backend.services.maps import load_demo_map, load_terrain
 from backend.settings import Settings
+from backend.viewer import ViewerService
 from storage.db import make_engine, migrate, session_factory
 
 log = logging.getLogger("harp")
 API_PREFIX = "/api/v1"
+FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend_static"
+
+
+@asynccontextmanager
+async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
+    """Database (migrated), data folder, mission manager; the demo map on a first start. Closed on exit."""
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(settings.resolved_database_url)
+    migrate(engine)
+    sessions = session_factory(engine)
+    store = ContentStore(settings.data_dir)
+    manager = MissionManager(
+        sessions,
+        telemetry_rate_hz=settings.telemetry_rate_hz,
+        docking_retries=settings.docking_retries,
+        load_terrain=lambda record: load_terrain(store, record),
+    )
+    if settings.demo_map:
+        await run_in_threadpool(load_demo_map, sessions, store)
+    interrupted = manager.recover()
+    if interrupted:
+        log.warning("missions %s were left unfinished by a stopped server: marked interrupted", interrupted)
+    try:
+        yield AppContext(settings=settings, engine=engine, sessions=sessions, store=store, missions=manager)
+    finally:
+        await manager.close()
+        engine.dispose()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -28,27 +60,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        settings.data_dir.mkdir(parents=True, exist_ok=True)
-        engine = make_engine(settings.resolved_database_url)
-        migrate(engine)
-        sessions = session_factory(engine)
-        store = ContentStore(settings.data_dir)
-        manager = MissionManager(
-            sessions,
-            telemetry_rate_hz=settings.telemetry_rate_hz,
-            docking_retries=settings.docking_retries,
-            load_terrain=lambda record: load_terrain(store, record),
-        )
-        interrupted = manager.recover()
-        if interrupted:
-            log.warning("missions %s were left unfinished by a stopped server: marked interrupted", interrupted)
-        ctx = AppContext(settings=settings, engine=engine, sessions=sessions, store=store, missions=manager)
-        app.state.ctx = ctx
-        try:
-            yield
-        finally:
-            await manager.close()
-            engine.dispose()
+        async with open_context(settings) as ctx:
+            app.state.ctx = ctx
+            viewer = ctx.extras["viewer"] = await ViewerService(ctx).start()  # issue 6: the 3-D view
+            try:
+                yield
+            finally:
+                await viewer.close()  # issue 6
 
     app = FastAPI(
         title="HARP Mission Control",
@@ -62,7 +80,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]
         )
     api = APIRouter(prefix=API_PREFIX)
-    for module in (health, maps, missions, logs):
+    for module in (health, maps, plans, missions, logs):
         api.include_router(module.router)
+    api.include_router(viewer_routes.router)  # issue 6: /api/v1/viewer
     app.include_router(api)
+    app.include_router(viewer_routes.page_router)  # issue 6: /viser page and WebSocket bridge
+    app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")  # issue 6: keep last
     return app

@@ -9,6 +9,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.services.files import ContentStore
+from backend.services.plans import PlannerCache
 from backend.settings import Settings
 
 
@@ -18,6 +19,8 @@ class AppContext:
     engine: Engine
     sessions: sessionmaker[Session]
     store: ContentStore
+    planners: PlannerCache = field(default_factory=PlannerCache)
+    """Cost-to-go of recent plans, so that a new start is answered without a new search."""
     missions: Any = None
     """The :class:`backend.executor.MissionManager` (set in the lifespan)."""
     extras: dict[str, Any] = field(default_factory=dict)

@@ -18,10 +18,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
+import json
 import logging
 import math
 import os
 import socket
+import time
 import uuid
 from typing import Any
 
@@ -33,6 +35,7 @@ from backend.errors import Conflict, InvalidInput, NotFound
 from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, Subscription, create_adapter
 from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, Undock, commands_from_route
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.sim.params import SimParams
 from fleet.sim.team import StartPose, start_pose_for_route
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.route import Route
@@ -197,7 +200,8 @@ class MissionRun:
         self.expected = [self._expected(c) for c in self.commands]
         self.next_index = start_at
         self.recorder = Recorder(manager.sessions, record.id, manager.telemetry_rate_hz)
-        self.stream: Broadcast[dict[str, Any]] = Broadcast()
+        self.stream: Broadcast[str] = Broadcast()
+        """Messages for WebSocket clients, serialized once as JSON text however many clients listen."""
         self.state = "running"
         self.phase = "starting"
         self.adapter: FleetAdapter | None = None
@@ -257,6 +261,9 @@ class MissionRun:
         if self.fleet != "sim":
             return options
         speed = options.pop("speed", 1.0)
+        telemetry_hz = options.pop("telemetry_hz", None)
+        if telemetry_hz is not None:
+            options["params"] = SimParams(telemetry_hz=float(telemetry_hz))
         return {
             **options,
             "speed_factor": float(speed),
@@ -330,7 +337,9 @@ class MissionRun:
             self.manager.notify_telemetry(self.mission_id, frames[-1])
 
     def _publish(self, message: dict[str, Any]) -> None:
-        self.stream.publish(message)
+        message["wall_time"] = time.time()  # lets a client see how far behind it is
+        if self.stream.subscribers:
+            self.stream.publish(json.dumps(message, separators=(",", ":")))
 
     def _set_state(self, state: str) -> None:
         self.state = state

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -93,6 +93,7 @@ class FleetOptions(BaseModel):
     speed: float | None = Field(None, gt=0, le=10_000, examples=[20.0], description="faster-than-real-time factor")
     seed: int | None = Field(None, ge=0, le=2**32 - 1, examples=[7])
     faults: list[FaultSpec] = Field(default_factory=list)
+    telemetry_hz: float | None = Field(None, gt=0, le=100, description="telemetry frames per simulated second")
 
 
 class MissionCreate(Model):
@@ -163,3 +164,83 @@ class MissionMetricsRead(Model):
         description="autonomy_ratio, autonomy_ratio_by_module, interventions, mean_time_between_interventions_s, "
         "docking, by_mode, energy (planned vs executed)"
     )
+
+
+Platform = Literal["harp", "monolithic", "aerial", "ground"]
+XYPair = Annotated[list[float], Field(min_length=2, max_length=2, examples=[[16.5, 6.0]], description="[x, y] (m)")]
+
+
+class PlanCreate(Model):
+    map_id: int = Field(examples=[1])
+    goal: XYPair
+    starts: list[XYPair] = Field(min_length=1, max_length=32, examples=[[[1.0, 1.5]]])
+    platform: Platform = "harp"
+    params: dict[str, Any] = Field(
+        default_factory=dict,
+        description="overrides of the platform's parameters, as in `harp plan --params FILE` (energy, lattice)",
+        examples=[{"energy": {"flight_clearance_m": 1.5}}],
+    )
+
+
+class PlanCompare(Model):
+    map_id: int = Field(examples=[1])
+    goal: XYPair
+    starts: list[XYPair] = Field(min_length=1, max_length=32, examples=[[[1.0, 1.5]]])
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class SegmentBody(Model):
+    mode: Literal["ground", "air"]
+    length_m: float
+    team_energy_wh: float
+    payload_energy_wh: float
+    points: list[list[float]] = Field(description="[[x, y, z], ...] (m, map frame)")
+
+
+class TransitionBody(Model):
+    kind: Literal["undock", "dock"]
+    x: float
+    y: float
+    heading_deg: float
+    team_energy_wh: float = 0.0
+    payload_energy_wh: float = 0.0
+
+
+class RouteBody(Model):
+    """One start's route, with the same fields as `harp plan --json`."""
+
+    start: list[float]
+    feasible: bool
+    reason: str | None = None
+    team_energy_wh: float = Field(examples=[11.35])
+    payload_energy_wh: float = Field(examples=[4.18])
+    ground_length_m: float
+    air_length_m: float
+    module_energy_wh: dict[str, float] = Field(default_factory=dict)
+    battery_warnings: list[dict[str, Any]] = Field(default_factory=list)
+    segments: list[SegmentBody]
+    transitions: list[TransitionBody]
+
+
+class PlanRead(Model):
+    id: int
+    map_id: int
+    created_at: datetime
+    platform: Platform
+    goal: list[float]
+    starts: list[list[float]]
+    params: dict[str, Any] = Field(description="every parameter the plan used")
+    routes: list[RouteBody]
+    mean_payload_energy_wh: float | None
+    mean_team_energy_wh: float | None
+
+
+class StartAdd(Model):
+    start: XYPair
+
+
+class CompareRead(Model):
+    map_id: int
+    goal: list[float]
+    starts: list[list[float]]
+    platforms: list[PlanRead] = Field(description="harp, monolithic, aerial, ground: each stored as a plan")

@@ -5,11 +5,14 @@ The mission is the paper's end-to-end field demonstration (26.12 m: 1.31 m assem
 driving): RTK noise, gusts, touchdown dispersion, energy accounting, watchdogs and 10 Hz telemetry with
 geo positions, run through the asyncio adapter at unlimited speed exactly as the mission executor drives it.
 
+``--route planned`` runs instead the planner's own route on the synthetic field course (about 17 m, two
+transitions), with its terrain map.
+
 Prints simulated seconds per wall second (goal: at least 50x real time) and the ratio of the full
 simulation's cost per step to a baseline measured in the same run: the bare integrator loop (the compiled
 sense and flight kernels alone, same number of steps, no controllers, events or telemetry).
 
-    .venv/bin/python benchmarks/bench_fleet_sim.py [--repeat 3] [--json]
+    .venv/bin/python benchmarks/bench_fleet_sim.py [--route paper|planned] [--repeat 3] [--json]
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from fleet.sim.adapter import SimFleetAdapter
 from fleet.sim.kernels import flight_step, sense_step
 from planner.route import Route, Segment, Transition
 from planner.synthetic import DEMO_GEO_ORIGIN
+from planner.terrain import TerrainMap
 
 
 def polyline(points: list[tuple[float, float]], z: float, spacing: float = 0.1) -> np.ndarray:
@@ -68,8 +72,20 @@ def field_course_route() -> Route:
     )
 
 
-async def run_mission(route: Route, seed: int) -> tuple[float, int, list[str], dict[str, float], float]:
-    fleet = SimFleetAdapter(seed=seed, start=start_pose_for_route(route), geo_origin=DEMO_GEO_ORIGIN)
+def planned_field_course_route() -> tuple[Route, TerrainMap]:
+    """The planner's route on the synthetic field course, and the map it was planned on."""
+    from planner.plan import plan
+    from planner.synthetic import field_course, scene_map
+
+    scene = field_course()
+    terrain = scene_map(scene)
+    return plan(terrain, scene.goal, scene.starts).routes[0], terrain
+
+
+async def run_mission(
+    route: Route, seed: int, terrain: TerrainMap | None = None
+) -> tuple[float, int, list[str], dict[str, float], float]:
+    fleet = SimFleetAdapter(seed=seed, start=start_pose_for_route(route), terrain=terrain, geo_origin=DEMO_GEO_ORIGIN)
     async with fleet:
         telemetry = fleet.subscribe_telemetry(maxsize=0)
         events = fleet.subscribe_events()
@@ -114,18 +130,20 @@ def bare_integrator(steps: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--route", choices=["paper", "planned"], default="paper", help="which field-course mission")
     parser.add_argument("--repeat", type=int, default=3, help="runs of the mission (best is reported)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
 
-    route = field_course_route()
-    asyncio.run(run_mission(route, args.seed))  # warm-up: numba's cached kernels load, caches fill
+    route, terrain = (field_course_route(), None) if args.route == "paper" else planned_field_course_route()
+    asyncio.run(run_mission(route, args.seed, terrain))  # warm-up: numba's cached kernels load, caches fill
     bare_integrator(100)
-    runs = [asyncio.run(run_mission(route, args.seed)) for _ in range(args.repeat)]
+    runs = [asyncio.run(run_mission(route, args.seed, terrain)) for _ in range(args.repeat)]
     wall, steps, outcomes, energy, sim_s = min(runs, key=lambda r: r[0])
     bare = min(bare_integrator(steps) for _ in range(args.repeat))
     figures = {
+        "route": args.route,
         "mission_length_m": round(route.ground_length_m + route.air_length_m, 2),
         "ground_m": round(route.ground_length_m, 2),
         "air_m": round(route.air_length_m, 2),
@@ -143,7 +161,7 @@ def main() -> None:
     if args.json:
         print(json.dumps(figures))
         return
-    print(f"field-course mission: {figures['mission_length_m']} m ({figures['ground_m']} m ground, "
+    print(f"field-course mission ({args.route}): {figures['mission_length_m']} m ({figures['ground_m']} m ground, "
           f"{figures['air_m']} m air), {figures['transitions']} transitions")  # fmt: skip
     print(f"commands: {', '.join(outcomes)}")
     print(f"simulated {sim_s:.1f} s in {wall:.3f} s wall ({steps} steps of {1000 * 0.02:.0f} ms)")

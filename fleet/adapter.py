@@ -363,7 +363,9 @@ def create_adapter(kind: str, **options: Any) -> FleetAdapter:
         if exc.name is not None and module_name.startswith(exc.name):
             raise ValueError(f"fleet adapter {kind!r} is not available in this build ({module_name})") from None
         raise
-    cls = getattr(module, class_name)
+    cls = getattr(module, class_name, None)
+    if cls is None:
+        raise ValueError(f"fleet adapter {kind!r} is not available in this build ({module_name} has no {class_name})")
     adapter = cls(**options)
     if not isinstance(adapter, FleetAdapter):
         raise TypeError(f"{target} is not a FleetAdapter")

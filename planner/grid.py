@@ -58,10 +58,17 @@ class Grid:
         return x, y
 
     def cell_of(self, x: ArrayLike, y: ArrayLike) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-        """Indices ``(i, j)`` of the cells holding points ``(x, y)``; may lie outside the grid."""
-        j = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution)
-        i = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution)
-        return i.astype(np.int64), j.astype(np.int64)
+        """Indices ``(i, j)`` of the cells holding points ``(x, y)``; may lie outside the grid.
+
+        Non-finite or astronomically far coordinates give indices far outside any grid (never a wrap-around).
+        """
+        return self._index(y, self.origin_y), self._index(x, self.origin_x)
+
+    def _index(self, v: ArrayLike, origin: float) -> NDArray[np.int64]:
+        far = float(2**62)
+        with np.errstate(over="ignore", invalid="ignore"):
+            k = np.floor((np.asarray(v, dtype=np.float64) - origin) / self.resolution)
+        return np.clip(np.nan_to_num(k, nan=-far, posinf=far, neginf=-far), -far, far).astype(np.int64)
 
     def contains(self, i: ArrayLike, j: ArrayLike) -> NDArray[np.bool_]:
         i = np.asarray(i)

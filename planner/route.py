@@ -50,17 +50,29 @@ class Segment:
 class Transition:
     """A change of mode: ``undock`` (ground to air) or ``dock`` (air to ground) at ``(x, y)`` (m).
 
-    ``heading_deg`` is the assembled vehicle's heading there, counter-clockwise from +x.
+    ``heading_deg`` is the assembled vehicle's heading there, counter-clockwise from +x. For platforms that
+    do not dock (monolithic, aerial-only) ``undock`` and ``dock`` are a plain takeoff and landing.
+    ``team_energy_wh`` and ``payload_energy_wh`` are the transition's own energy (undock + takeoff, or
+    landing + dock).
     """
 
     kind: TransitionKind
     x: float
     y: float
     heading_deg: float
+    team_energy_wh: float = 0.0
+    payload_energy_wh: float = 0.0
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Transition:
-        return cls(data["kind"], float(data["x"]), float(data["y"]), float(data["heading_deg"]))
+        return cls(
+            data["kind"],
+            float(data["x"]),
+            float(data["y"]),
+            float(data["heading_deg"]),
+            float(data.get("team_energy_wh", 0.0)),
+            float(data.get("payload_energy_wh", 0.0)),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -68,12 +80,20 @@ class Transition:
             "x": float(self.x),
             "y": float(self.y),
             "heading_deg": float(self.heading_deg),
+            "team_energy_wh": float(self.team_energy_wh),
+            "payload_energy_wh": float(self.payload_energy_wh),
         }
 
 
 @dataclass(frozen=True)
 class Route:
-    """The minimum-energy route from one start, or why there is none (``feasible`` False, ``reason``)."""
+    """The minimum-energy route from one start, or why there is none (``feasible`` False, ``reason``).
+
+    Energies in Wh: ``team_energy_wh`` sums the segments' and transitions' team energy;
+    ``module_energy_wh`` gives one module of each kind (``rover``: each rover); ``battery_warnings`` lists
+    the modules this route would take into their battery reserve (``module``, ``energy_wh``,
+    ``budget_wh``, ``deficit_wh``).
+    """
 
     start: tuple[float, float]
     feasible: bool
@@ -84,6 +104,8 @@ class Route:
     payload_energy_wh: float = 0.0
     ground_length_m: float = 0.0
     air_length_m: float = 0.0
+    module_energy_wh: dict[str, float] = field(default_factory=dict)
+    battery_warnings: list[dict[str, Any]] = field(default_factory=list)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Route:
@@ -98,6 +120,8 @@ class Route:
             payload_energy_wh=float(data.get("payload_energy_wh", 0.0)),
             ground_length_m=float(data.get("ground_length_m", 0.0)),
             air_length_m=float(data.get("air_length_m", 0.0)),
+            module_energy_wh={k: float(v) for k, v in data.get("module_energy_wh", {}).items()},
+            battery_warnings=[dict(w) for w in data.get("battery_warnings", [])],
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -111,4 +135,6 @@ class Route:
             "air_length_m": float(self.air_length_m),
             "segments": [s.to_dict() for s in self.segments],
             "transitions": [t.to_dict() for t in self.transitions],
+            "module_energy_wh": {k: float(v) for k, v in self.module_energy_wh.items()},
+            "battery_warnings": [dict(w) for w in self.battery_warnings],
         }

@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
-# Set up (idempotent) and run the main job: build a terrain map from the demo scout cloud.
+# Set up (idempotent) and run the main job: the mission-control server with the demo field-course map and
+# the simulated team, on http://127.0.0.1:8000/ (extra arguments go to `harp serve`, e.g. --port 8080).
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 cd "$ROOT"
-mkdir -p data
-"$VENV/bin/harp" demo-cloud data/field_course.ply
-"$VENV/bin/harp" map data/field_course.ply -o data/field_course.npz "$@"
+exec "$VENV/bin/harp" serve "$@"

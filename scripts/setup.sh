@@ -8,11 +8,9 @@ PYTHON="${PYTHON:-python3}"
 
 # Debian packages the project needs at run time (open3d needs libusb to import).
 SYSTEM_PACKAGES=(libusb-1.0-0 libgomp1)
-SYSTEM_PACKAGES+=("${HARP_EXTRA_SYSTEM_PACKAGES[@]:-}")
 
 missing=()
 for pkg in "${SYSTEM_PACKAGES[@]}"; do
-  [ -n "$pkg" ] || continue
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || missing+=("$pkg")
 done
 if [ "${#missing[@]}" -gt 0 ]; then

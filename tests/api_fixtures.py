@@ -18,9 +18,8 @@ def api_factory(tmp_path, database_url) -> Iterator[Any]:
     clients: list[TestClient] = []
 
     def make(**overrides: Any) -> tuple[TestClient, Any]:
-        settings = Settings(
-            data_dir=tmp_path / f"data{len(clients)}", database_url=database_url, demo_map=False, **overrides
-        )
+        options = {"data_dir": tmp_path / f"data{len(clients)}", "database_url": database_url, "demo_map": False}
+        settings = Settings(**{**options, **overrides})
         client = TestClient(create_app(settings))
         client.__enter__()
         clients.append(client)

@@ -105,3 +105,13 @@ def test_unknown_ids_and_layers(api):
     assert client.get("/api/v1/maps/abc").status_code == 422
     assert client.get("/api/v1/maps/1/layers/nonsense").status_code == 422
     assert client.delete("/api/v1/maps/777").status_code == 404
+
+
+def test_first_start_loads_the_demo_map_once(api_factory):
+    client, ctx = api_factory(demo_map=True)
+    maps = client.get("/api/v1/maps").json()["maps"]
+    assert [m["name"] for m in maps] == ["demo: field course (synthetic)"]
+    assert maps[0]["shape"] == [80, 180] and maps[0]["geo_origin"]["lat_deg"] == pytest.approx(36.0014)
+    from backend.services.maps import load_demo_map
+
+    assert load_demo_map(ctx.sessions, ctx.store) is None  # not twice

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import importlib
 import importlib.util
 import itertools
 import math
@@ -179,7 +180,10 @@ def test_broadcast_drops_the_oldest_for_bounded_subscribers_and_keeps_everything
 def test_adapters_are_chosen_by_name():
     with pytest.raises(ValueError, match="unknown fleet adapter 'ros'"):
         create_adapter("ros")
-    if importlib.util.find_spec("fleet.mavlink") is None:
+    built = importlib.util.find_spec("fleet.mavlink") is not None and hasattr(
+        importlib.import_module("fleet.mavlink"), "MavlinkFleetAdapter"
+    )
+    if not built:  # until the MAVLink backend lands, choosing it is a clear error
         with pytest.raises(ValueError, match="not available in this build"):
             create_adapter("mavlink")
     with pytest.raises(ValueError, match="speed_factor"):

@@ -172,3 +172,18 @@ def test_faults_are_validated_and_read_from_configuration():
         Fault.from_dict({"kind": "link_loss", "when": 3})
     with pytest.raises(ValueError, match="'during' must be one of"):
         Fault("link_loss", during="landing")
+
+
+def test_after_a_failed_dock_a_new_dock_command_reuses_the_landed_rovers():
+    """The paper's loop: the attempts fail, a person is asked, then the dock is tried again."""
+    faults = [Fault("docking_miss", during="dock", attempts=2)]
+    team = SimTeam(STEADY, seed=9, start=FLYING, faults=faults)
+    failed = team.execute(dock_command())
+    assert isinstance(failed.failure, DockingMiss)
+    assert [team.mode[k] for k in range(1, 5)] == ["landed"] * 4  # the rovers wait in the docking geometry
+    rovers_before = team.pos[1:, :2].copy()
+    again = team.execute(dock_command())
+    assert again.ok and len(again.data["attempts"]) == 1
+    moved = np.abs(team.pos[1:, :2] - rovers_before).max()
+    assert moved < 0.05  # rovers did not take off again: the guides only nudged them
+    assert team.mode == ["assembled"] * 5

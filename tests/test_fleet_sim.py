@@ -283,3 +283,30 @@ def test_executed_energy_compares_with_the_planned_energy():
     assert all(1.0 <= r <= 1.3 for r in ratios["drive_assembled"]), ratios
     assert all(1.0 <= r <= 1.4 for r in ratios["fly_formation"]), ratios
     assert all(1.0 <= r <= 4.0 for r in ratios["undock"] + ratios["dock"]), ratios
+
+
+def test_abort_on_the_ground_stops_the_vehicle_and_a_landed_team_can_fly_again():
+    team = SimTeam(seed=12, start=StartPose(0, 0, 0, 0))
+    cid = team.start(DriveAssembled(path=line((0, 0), (3, 0), 0.0)))
+    team.advance(3.0)
+    abort = team.execute(Abort())
+    assert isinstance(team.results[cid].failure, CommandAborted) and abort.ok
+    x = team.pose[0]
+    team.advance(2.0)
+    assert team.pose[0] == x and team.mode == ["assembled"] * 5
+    # a team that an abort landed in the field takes off again for the next flight
+    team = SimTeam(seed=13, start=StartPose(0, 0, 0, 0, flying_altitude_m=1.5), terrain=flat_map(safe=True))
+    team.execute(Abort())
+    assert team.mode == ["landed"] * 5
+    r = team.execute(FlyFormation(path=line((0, 0), (3, 0), 1.5), heading_deg=0))
+    assert r.ok and team.mode == ["flying"] * 5
+
+
+def test_track_figures_have_one_source():
+    from fleet.geometry import AssemblyGeometry
+
+    slow = EnergyParams().with_overrides({"sprocket_radius_m": 0.02})
+    with pytest.raises(ValueError, match="disagree on the tracks"):
+        SimParams(energy=slow)
+    params = SimParams(energy=slow, geometry=AssemblyGeometry.from_energy(slow))
+    assert params.geometry.max_track_speed_mps == pytest.approx(slow.ground_speed_m_s)

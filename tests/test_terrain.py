@@ -170,3 +170,9 @@ def test_load_rejects_foreign_files(tmp_path):
         TerrainMap.load(other)
     with pytest.raises(MapFormatError, match="does not exist"):
         TerrainMap.load(tmp_path / "none.npz")
+
+
+def test_cell_lookup_of_absurd_coordinates_stays_outside():
+    grid = Grid(rows=3, cols=4, resolution=0.5, origin_x=0.0, origin_y=0.0)
+    i, j = grid.cell_of([1e308, -1e308, np.nan, np.inf], [1e308, 0.1, 0.1, 0.1])
+    assert not grid.contains(i, j).any()

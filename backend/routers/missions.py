@@ -10,6 +10,7 @@ from sqlalchemy import select
 
 from backend.deps import ContextDep, SessionDep
 from backend.errors import NotFound
+from backend.executor import STREAM_QUEUE
 from backend.schemas import (
     ErrorBody,
     InterventionAction,
@@ -164,11 +165,11 @@ async def stream(websocket: WebSocket, mission_id: int) -> None:
         await websocket.send_json({"type": "snapshot", **mission.model_dump(mode="json")})
         await websocket.close()
         return
-    subscription = run.stream.subscribe(maxsize=4096)
+    subscription = run.stream.subscribe(maxsize=STREAM_QUEUE)
     try:
         await websocket.send_json({**run.snapshot(), "mission": mission.model_dump(mode="json")})
         async for message in subscription:
-            await websocket.send_json(message)
+            await websocket.send_text(message)
         await websocket.close()
     except WebSocketDisconnect:
         pass

@@ -9,7 +9,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, sessionmaker
 
 from backend.errors import InvalidInput, NotFound, TooLarge
 
@@ -164,3 +164,22 @@ def layer_values(store: ContentStore, record: MapRecord, name: str, plan: PlanRe
         return np.where(np.isfinite(layers[name]), layers[name], np.nan)
     terrain = load_terrain(store, record)
     return np.asarray(getattr(terrain, name), dtype=np.float64)
+
+
+def load_demo_map(sessions: sessionmaker[Session], store: ContentStore, *, force: bool = False) -> MapRecord | None:
+    """On a first start (no map at all), add the synthetic field course so the product shows itself at once;
+    with ``force``, add it whatever is there."""
+    from planner.synthetic import field_course, scene_map
+
+    with sessions() as session, session.begin():
+        if not force and session.scalar(select(MapRecord.id).limit(1)) is not None:
+            return None
+        scene = field_course()
+        return record_map(
+            session,
+            store,
+            scene_map(scene),
+            scene.points.astype(np.float32),
+            name="demo: field course (synthetic)",
+            source_filename="synthetic:field-course",
+        )

@@ -13,7 +13,9 @@ from backend.executor import MissionManager
 from fleet.commands import commands_from_route
 from planner.route import Route
 from storage.metrics import autonomy_ratio
-from storage.models import Intervention, MissionRecord, PlanRecord
+from storage.models import Intervention, MissionRecord, PlanRecord, SegmentExecution
+
+EXECUTABLE_PLATFORMS = ("harp", "ground")
 
 
 def create_mission(
@@ -24,6 +26,11 @@ def create_mission(
         raise NotFound(f"plan {plan_id} not found")
     if route_index >= len(plan.routes):
         raise InvalidInput(f"plan {plan_id} has {len(plan.routes)} route(s); route_index {route_index} does not exist")
+    if plan.platform not in EXECUTABLE_PLATFORMS:
+        raise InvalidInput(
+            f"plan {plan_id} is a {plan.platform} baseline, made for comparison; the HARP team executes harp and "
+            "ground plans"
+        )
     route = Route.from_dict(plan.routes[route_index])
     if not route.feasible:
         raise InvalidInput(f"route {route_index} of plan {plan_id} is infeasible ({route.reason})")
@@ -110,6 +117,13 @@ def _check_sim_options(options: dict[str, Any]) -> None:
             Fault.from_dict(fault)
         except (TypeError, ValueError) as exc:
             raise InvalidInput(f"fleet_options.faults[{k}]: {exc}") from None
-    unknown = sorted(set(options) - {"speed", "seed", "faults"})
+    unknown = sorted(set(options) - {"speed", "seed", "faults", "telemetry_hz"})
     if unknown:
-        raise InvalidInput(f"unknown simulated-fleet option(s): {', '.join(unknown)}; use speed, seed, faults")
+        raise InvalidInput(
+            f"unknown simulated-fleet option(s): {', '.join(unknown)}; use speed, seed, faults, telemetry_hz"
+        )
+
+
+def segment_rows(session: Session, mission_id: int) -> list[SegmentExecution]:
+    query = select(SegmentExecution).where(SegmentExecution.mission_id == mission_id).order_by(SegmentExecution.id)
+    return list(session.scalars(query))

@@ -959,28 +959,30 @@ class SimTeam:
         self._set_mode(None, "landed")
         self.vel[:] = 0.0
 
-        # payload lifts off the supports
+        # the payload lifts off the supports; once it is clear of them the rovers take off under it
         self._run_phase("payload_takeoff", 0.2)
         self._take_off(PAYLOAD)
         hold = self.est_pos.copy()
         payload_z = zg + geom.payload_support_height_m + fp.payload_clearance_m
+        clear_z = zg + geom.payload_support_height_m + 0.3
         z_ref = float(self.est_pos[PAYLOAD, 2])
-        while abs(self.est_pos[PAYLOAD, 2] - payload_z) > 0.1:
+        while self.est_pos[PAYLOAD, 2] < clear_z:
             z_ref, vz = self._ramp(z_ref, payload_z, e.climb_rate_m_s)
             self._u = self._pd(hold)
             self._u[PAYLOAD] = self._pd_one(PAYLOAD, np.array([site[0], site[1], z_ref]), np.array([0, 0, vz]))
             self._yaw_ref[:] = psi
             yield
 
-        # rovers climb clear of the ground
+        # rovers climb clear of the ground while the payload goes on climbing
         self._run_phase("rover_takeoff", 0.45)
         rover_z = zg + fp.rover_hover_agl_m
         refs = {k: float(self.est_pos[k, 2]) for k in ROVER_IDX}
         for k in ROVER_IDX:
             self._take_off(int(k))
         while True:
+            z_ref, vz = self._ramp(z_ref, payload_z, e.climb_rate_m_s)
             self._u = self._pd(hold)
-            self._u[PAYLOAD] = self._pd_one(PAYLOAD, np.array([site[0], site[1], payload_z]))
+            self._u[PAYLOAD] = self._pd_one(PAYLOAD, np.array([site[0], site[1], z_ref]), np.array([0, 0, vz]))
             done = True
             for k in ROVER_IDX:
                 refs[k], vz = self._ramp(refs[k], rover_z, e.climb_rate_m_s)
@@ -994,7 +996,6 @@ class SimTeam:
         self._run_phase("formation", 0.7)
         ctrl = self._flight_formation(psi)
         target = np.array([site[0], site[1], altitude])
-        z_ref = float(self.est_pos[PAYLOAD, 2])
         timer = 0.0
         while timer < fp.settle_s:
             z_ref, vz = self._ramp(z_ref, altitude, e.climb_rate_m_s)
@@ -1190,13 +1191,13 @@ class SimTeam:
             err = max(lead_err, float(np.hypot(*q.T).max()))
             yaw_err = float(np.abs((self.est_yaw[1:] - psi + math.pi) % (2.0 * math.pi) - math.pi).max())
             ok = (
-                err < fp.converge_position_m
+                err < fp.rover_converge_m
                 and float(np.abs(self.est_pos[1:, 2] - rover_z).max()) < 0.1
                 and float(np.linalg.norm(self.est_vel[1:], axis=1).max()) < fp.converge_speed_mps
                 and yaw_err < math.radians(fp.converge_yaw_deg)
             )
             timer = self._settled(ok, timer)
-            self._run_phase("rover_alignment", 0.3 * min(1.0, 0.05 / max(err, 1e-3)))
+            self._run_phase("rover_alignment", 0.3 * min(1.0, fp.rover_converge_m / max(err, 1e-3)))
             yield
         return {}
 

@@ -1,0 +1,161 @@
+"""``harp plan``: energy-aware route and mobility-mode plan; ``harp compare``: the four platforms side by side.
+
+JSON (``--json``) of ``harp plan``: ``platform``, ``goal``, ``params`` (everything the plan used),
+``routes`` (one per start: ``start``, ``feasible``, ``reason``, ``team_energy_wh``, ``payload_energy_wh``,
+``ground_length_m``, ``air_length_m``, ``segments``, ``transitions``, ``module_energy_wh``,
+``battery_warnings``), ``mean_payload_energy_wh``, ``mean_team_energy_wh`` and ``lattice`` (its size).
+``harp compare --json``: ``goal``, ``starts`` and ``platforms``, an object keyed by platform name whose
+values are ``harp plan``'s JSON for that platform.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from backend.cli.common import app, fail, print_json
+from planner.errors import InputError
+
+XY = tuple[float, float]
+
+
+def _point(text: str, option: str) -> XY:
+    parts = text.split(",")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        x, y = (float(p) for p in parts)
+    except ValueError:
+        fail(f"{option} must be X,Y in metres (map frame), got {text!r}")
+    return (x, y)
+
+
+def _inputs(map_path: Path, goal: str, starts: list[str], params: Path | None) -> tuple[Any, XY, list[XY], Any]:
+    from planner.platforms import load_overrides
+    from planner.terrain import TerrainMap
+
+    goal_xy = _point(goal, "--goal")
+    if not starts:
+        fail("give at least one --start X,Y")
+    start_xy = [_point(s, "--start") for s in starts]
+    try:
+        terrain = TerrainMap.load(map_path)
+        overrides = load_overrides(params) if params is not None else None
+    except InputError as exc:
+        fail(str(exc))
+    return terrain, goal_xy, start_xy, overrides
+
+
+MapArg = Annotated[Path, typer.Argument(metavar="MAP.npz", help="Terrain map written by `harp map`.")]
+GoalOpt = Annotated[str, typer.Option("--goal", metavar="X,Y", help="Goal position (m, map frame).")]
+StartOpt = Annotated[
+    list[str], typer.Option("--start", metavar="X,Y", help="Start position (m, map frame); repeat for more.")
+]
+ParamsOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--params",
+        metavar="FILE",
+        help='JSON overrides: {"energy": {...}, "lattice": {...}} and/or per-platform sections {"harp": {...}}.',
+    ),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print the plan as JSON on stdout.")]
+
+
+@app.command("plan")
+def plan_command(
+    map_path: MapArg,
+    goal: GoalOpt,
+    start: StartOpt,
+    platform: Annotated[
+        str, typer.Option(metavar="harp|monolithic|aerial|ground", help="Platform to plan for.")
+    ] = "harp",
+    params: ParamsOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Plan minimum-energy routes and mobility modes from each start to the goal on one cost-to-go."""
+    from planner.plan import plan
+
+    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params)
+    try:
+        result = plan(terrain, goal_xy, starts, platform=platform, overrides=overrides)
+    except InputError as exc:
+        fail(str(exc))
+    if as_json:
+        print_json(result.to_dict())
+        return
+    typer.echo(f"{result.platform} plan to goal ({goal_xy[0]:g}, {goal_xy[1]:g}) on {map_path}")
+    for route in result.routes:
+        typer.echo(_route_text(route))
+
+
+def _route_text(route: Any) -> str:
+    start = f"  start ({route.start[0]:g}, {route.start[1]:g}): "
+    if not route.feasible:
+        return start + f"infeasible: {route.reason}"
+    modes = " -> ".join(s.mode for s in route.segments)
+    lines = [
+        start + f"team {route.team_energy_wh:.2f} Wh, payload {route.payload_energy_wh:.2f} Wh; "
+        f"ground {route.ground_length_m:.2f} m, air {route.air_length_m:.2f} m; {modes}"
+    ]
+    lines += [f"    {t.kind} at ({t.x:.2f}, {t.y:.2f}), heading {t.heading_deg:.0f} deg" for t in route.transitions]
+    lines += [
+        f"    battery: {w['module']} {w['energy_wh']:.2f} of {w['budget_wh']:.2f} Wh, "
+        f"{w['deficit_wh']:.2f} Wh into its reserve"
+        for w in route.battery_warnings
+    ]
+    return "\n".join(lines)
+
+
+@app.command("compare")
+def compare_command(
+    map_path: MapArg, goal: GoalOpt, start: StartOpt, params: ParamsOpt = None, as_json: JsonOpt = False
+) -> None:
+    """Plan the four platforms (harp, monolithic, aerial, ground) on the same map, goal and starts."""
+    from planner.plan import compare_platforms
+
+    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params)
+    try:
+        plans = compare_platforms(terrain, goal_xy, starts, overrides=overrides)
+    except InputError as exc:
+        fail(str(exc))
+    if as_json:
+        print_json(
+            {
+                "goal": list(goal_xy),
+                "starts": [list(s) for s in starts],
+                "platforms": {name: p.to_dict() for name, p in plans.items()},
+            }
+        )
+        return
+    typer.echo(_compare_table(plans, starts))
+
+
+def _compare_table(plans: dict[str, Any], starts: list[XY]) -> str:
+    """Payload / team energy (Wh) per platform and start, and the means over the feasible starts."""
+    head = ["platform", *(f"start ({x:g}, {y:g})" for x, y in starts), "mean payload Wh", "mean team Wh"]
+    rows = [head]
+    for name, p in plans.items():
+        cells = [
+            f"{r.payload_energy_wh:.2f} / {r.team_energy_wh:.2f}" if r.feasible else "infeasible" for r in p.routes
+        ]
+        mean_p, mean_t = p.mean_energy("payload_energy_wh"), p.mean_energy("team_energy_wh")
+        rows.append([name, *cells, _fmt(mean_p), _fmt(mean_t)])
+    widths = [max(len(row[k]) for row in rows) for k in range(len(head))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip() for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    reasons = {
+        f"{name}, start ({r.start[0]:g}, {r.start[1]:g})": r.reason
+        for name, p in plans.items()
+        for r in p.routes
+        if not r.feasible
+    }
+    lines.append("cells: payload / team energy (Wh)")
+    lines += [f"{where}: {reason}" for where, reason in reasons.items()]
+    return "\n".join(lines)
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f}"

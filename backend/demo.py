@@ -1,0 +1,91 @@
+"""The paper's end-to-end field mission on the simulated team, without a browser (``harp demo``).
+
+Map (the synthetic field course), plan, mission: ground, undock, formation flight, dock, ground; then the
+metrics and the log files (JSON Lines, MCAP, a ZIP of CSVs) under ``<data_dir>/exports``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy import func, select
+
+from backend.app import open_context
+from backend.services import missions as mission_service
+from backend.services import plans as plan_service
+from backend.services.maps import get_map_record, load_demo_map, load_terrain
+from backend.settings import Settings
+from planner.synthetic import field_course
+from storage import exports
+from storage.metrics import compute_mission_metrics
+from storage.models import DockingAttempt, MapRecord
+
+
+async def run_demo(settings: Settings, *, speed: float, seed: int) -> dict[str, Any]:
+    """Run the field mission and return its summary (the ``harp demo --json`` object)."""
+    scene = field_course()
+    async with open_context(settings) as ctx:
+        with ctx.sessions() as session:
+            map_id = session.scalar(
+                select(func.min(MapRecord.id)).where(MapRecord.source_filename == "synthetic:field-course")
+            )
+        if map_id is None:
+            map_id = (await run_in_threadpool(load_demo_map, ctx.sessions, ctx.store, force=True)).id  # type: ignore[union-attr]
+        with ctx.sessions() as session:
+            terrain = load_terrain(ctx.store, get_map_record(session, map_id))
+        result = await run_in_threadpool(
+            plan_service.compute_plan, terrain, list(scene.goal), [list(scene.starts[0])], "harp", {}
+        )
+        with ctx.sessions() as session, session.begin():
+            plan_id = plan_service.record_plan(session, ctx.store, map_id, result).id
+            mission_id = mission_service.create_mission(
+                session, plan_id=plan_id, route_index=0, fleet="sim", fleet_options={"speed": speed, "seed": seed}
+            ).id
+        run = await ctx.missions.start(mission_id)
+        assert run.task is not None
+        await run.task
+        return _summary(ctx, mission_id, result.routes[0].to_dict(), Path(settings.data_dir))
+
+
+def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -> dict[str, Any]:
+    with ctx.sessions() as session:
+        mission = mission_service.get_mission(session, mission_id)
+        metrics = compute_mission_metrics(session, mission_id)
+        attempts = session.scalars(select(DockingAttempt).where(DockingAttempt.mission_id == mission_id)).all()
+        segments = mission_service.segment_rows(session, mission_id)
+    logs = {}
+    for fmt, suffix in (("jsonl", "jsonl"), ("mcap", "mcap"), ("csv", "csv.zip")):
+        path = data_dir / "exports" / f"mission-{mission_id}.{suffix}"
+        exports.write_chunks(exports.export_mission(ctx.sessions, mission_id, fmt), path)  # type: ignore[arg-type]
+        logs[fmt] = str(path)
+    executed = metrics["energy"]
+    return {
+        "mission_id": mission_id,
+        "state": mission.state,
+        "mission_time_s": round(mission.mission_time_s, 2),
+        "segments": [
+            {
+                "index": s.index,
+                "kind": s.kind,
+                "mode": s.mode,
+                "state": s.state,
+                "duration_s": round((s.ended_t_s or s.started_t_s) - s.started_t_s, 2),
+            }
+            for s in segments
+        ],
+        "transitions": route["transitions"],
+        "docking_attempts": [
+            {"attempt": a.attempt, "touchdown_error_m": a.touchdown_error_m, "success": a.success} for a in attempts
+        ],
+        "autonomy_ratio": metrics["autonomy_ratio"],
+        "team_energy_wh": executed.get("executed_team_wh"),
+        "payload_energy_wh": executed.get("executed_payload_wh"),
+        "planned_team_energy_wh": route["team_energy_wh"],
+        "planned_payload_energy_wh": route["payload_energy_wh"],
+        "ground_length_m": route["ground_length_m"],
+        "air_length_m": route["air_length_m"],
+        "logs": logs,
+        "database": ctx.settings.resolved_database_url,
+    }

@@ -1,0 +1,78 @@
+"""Plans: create on a map, compare the four platforms, read, and add a start on the stored cost-to-go."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, status
+from fastapi.concurrency import run_in_threadpool
+from sqlalchemy.orm.attributes import flag_modified
+
+from backend.deps import ContextDep
+from backend.schemas import CompareRead, ErrorBody, PlanCompare, PlanCreate, PlanRead, RouteBody, StartAdd
+from backend.services import plans as service
+
+router = APIRouter(prefix="/plans", tags=["plans"])
+ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+
+
+@router.post(
+    "",
+    response_model=PlanRead,
+    status_code=status.HTTP_201_CREATED,
+    responses=ERRORS,
+    summary="Plan minimum-energy routes (and mobility modes) from each start to the goal",
+)
+async def create_plan(body: PlanCreate, ctx: ContextDep) -> PlanRead:
+    with ctx.sessions() as session:
+        _, terrain = service.load_map_terrain(session, ctx.store, body.map_id)
+    result = await run_in_threadpool(service.compute_plan, terrain, body.goal, body.starts, body.platform, body.params)
+    with ctx.sessions() as session, session.begin():
+        record = service.record_plan(session, ctx.store, body.map_id, result)
+        ctx.planners.put(record.id, result.planner)
+        return PlanRead.model_validate(service.plan_read(record))
+
+
+@router.post(
+    "/compare",
+    response_model=CompareRead,
+    status_code=status.HTTP_201_CREATED,
+    responses=ERRORS,
+    summary="HARP against the monolithic, aerial-only and ground-only baselines on the same inputs",
+)
+async def compare(body: PlanCompare, ctx: ContextDep) -> CompareRead:
+    with ctx.sessions() as session:
+        _, terrain = service.load_map_terrain(session, ctx.store, body.map_id)
+    results = await run_in_threadpool(service.compute_comparison, terrain, body.goal, body.starts, body.params)
+    plans = []
+    with ctx.sessions() as session, session.begin():
+        for result in results.values():
+            record = service.record_plan(session, ctx.store, body.map_id, result)
+            ctx.planners.put(record.id, result.planner)
+            plans.append(PlanRead.model_validate(service.plan_read(record)))
+    return CompareRead(map_id=body.map_id, goal=body.goal, starts=body.starts, platforms=plans)
+
+
+@router.get("/{plan_id}", response_model=PlanRead, responses=ERRORS, summary="A plan: inputs, parameters, routes")
+def get_plan(plan_id: int, ctx: ContextDep) -> PlanRead:
+    with ctx.sessions() as session:
+        return PlanRead.model_validate(service.plan_read(service.get_plan_record(session, plan_id)))
+
+
+@router.post(
+    "/{plan_id}/starts",
+    response_model=RouteBody,
+    status_code=status.HTTP_201_CREATED,
+    responses=ERRORS,
+    summary="Add a start: its route is read from the plan's existing cost-to-go (no new search)",
+)
+async def add_start(plan_id: int, body: StartAdd, ctx: ContextDep) -> RouteBody:
+    with ctx.sessions() as session:
+        record = service.get_plan_record(session, plan_id)
+        map_record = record.map
+    planner = await run_in_threadpool(service.planner_for, record, map_record, ctx.store, ctx.planners)
+    route = service.route_for_start(planner, body.start)
+    with ctx.sessions() as session, session.begin():
+        stored = service.get_plan_record(session, plan_id)
+        stored.starts = [*stored.starts, list(body.start)]
+        stored.routes = [*stored.routes, route.to_dict()]
+        flag_modified(stored, "routes")
+    return RouteBody.model_validate(route.to_dict())

@@ -1,0 +1,191 @@
+"""The 3-D view through the API's own port: the ``/viser`` page, its WebSocket bridge to the loopback-only
+viser server, and ``/api/v1/viewer`` to choose what it shows and to pick goal and starts on the terrain.
+
+Access to all of it goes through :func:`viewer_access` (one place for the authentication guard). Browsers
+cannot put headers on an iframe or a WebSocket, so that guard reads a token from the ``Authorization`` header
+*or* a cookie.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from functools import lru_cache
+from pathlib import Path
+from typing import Annotated, Any
+
+import viser
+import websockets
+from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect
+from fastapi.concurrency import run_in_threadpool
+from fastapi.requests import HTTPConnection
+from fastapi.responses import HTMLResponse
+from websockets.asyncio.client import ClientConnection, connect
+
+from backend.errors import Conflict
+from backend.schemas import ErrorBody
+from backend.viewer.schemas import ViewerPick, ViewerRead, ViewerShow
+from backend.viewer.service import ViewerService
+
+VISER_CLIENT = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
+RELAY_ENDS = (asyncio.CancelledError, WebSocketDisconnect, websockets.exceptions.ConnectionClosed, RuntimeError)
+"""How a relay direction ends: cancelled, or either side closed."""
+ERRORS = {404: {"model": ErrorBody}, 409: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+
+
+async def viewer_access(connection: HTTPConnection) -> None:
+    """Who may see the 3-D view and its events: every caller for now. The authentication issue checks the
+    caller's token here (``Authorization: Bearer`` or the login cookie) for HTTP and WebSocket alike."""
+    del connection
+
+
+def get_viewer(connection: HTTPConnection) -> ViewerService:
+    viewer = connection.app.state.ctx.extras.get("viewer")
+    if viewer is None or viewer.server is None:
+        raise Conflict("the 3-D view is not running on this server")
+    return viewer  # type: ignore[no-any-return]
+
+
+ViewerDep = Annotated[ViewerService, Depends(get_viewer)]
+page_router = APIRouter(dependencies=[Depends(viewer_access)], include_in_schema=False)
+router = APIRouter(prefix="/viewer", tags=["viewer"], dependencies=[Depends(viewer_access)])
+
+
+@lru_cache(maxsize=1)
+def _client_page() -> bytes:
+    return VISER_CLIENT.read_bytes()
+
+
+@page_router.get("/viser", response_class=HTMLResponse, summary="The 3-D view (viser's client page)")
+async def viser_page() -> HTMLResponse:
+    return HTMLResponse(await run_in_threadpool(_client_page))
+
+
+@page_router.websocket("/viser")
+async def viser_bridge(websocket: WebSocket, viewer: ViewerDep) -> None:
+    """Relay one browser's viser WebSocket to the loopback viser server, frame by frame, both ways.
+
+    viser's client asks for the subprotocol ``viser-v<version>``; it is forwarded and the one viser chose is
+    accepted, so the client and server check their versions as if connected directly.
+    """
+    offered = list(websocket.scope.get("subprotocols") or [])
+    try:
+        upstream = await connect(
+            f"ws://127.0.0.1:{viewer.port}/",
+            subprotocols=[p for p in offered if p.startswith("viser-v")] or None,  # type: ignore[misc]
+            max_size=None,
+            compression=None,
+            open_timeout=10,
+        )
+    except (OSError, TimeoutError, websockets.exceptions.WebSocketException):
+        await websocket.close(code=1011, reason="the 3-D view is unavailable")
+        return
+    await websocket.accept(subprotocol=upstream.subprotocol)
+    try:
+        await _relay(websocket, upstream)
+    finally:
+        await upstream.close()
+        await _close_quietly(websocket)
+
+
+async def _relay(websocket: WebSocket, upstream: ClientConnection) -> None:
+    async def browser_to_viser() -> None:
+        while True:
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            data = message.get("bytes")
+            await upstream.send(data if data is not None else message.get("text") or "")
+
+    async def viser_to_browser() -> None:
+        async for data in upstream:
+            if isinstance(data, bytes):
+                await websocket.send_bytes(data)
+            else:
+                await websocket.send_text(data)
+
+    tasks = [asyncio.create_task(browser_to_viser()), asyncio.create_task(viser_to_browser())]
+    try:
+        await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+    finally:
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            with contextlib.suppress(*RELAY_ENDS):
+                await task
+
+
+# -- /api/v1/viewer ----------------------------------------------------------------------------------------------
+
+
+@router.get("", response_model=ViewerRead, responses=ERRORS, summary="What the 3-D view shows now")
+def viewer_state(viewer: ViewerDep) -> ViewerRead:
+    return ViewerRead.model_validate(viewer.state())
+
+
+@router.put(
+    "",
+    response_model=ViewerRead,
+    responses=ERRORS,
+    summary="Show a map, a plan (cost-to-go layers and routes) or a mission; toggle layers",
+)
+async def show(body: ViewerShow, viewer: ViewerDep) -> ViewerRead:
+    if body.map_id is not None or body.plan_id is not None or body.mission_id is not None:
+        await viewer.show(
+            map_id=body.map_id, plan_id=body.plan_id, mission_id=body.mission_id, follow_missions=body.follow_missions
+        )
+    elif body.follow_missions is not None:
+        viewer.view.follow_missions = body.follow_missions
+    for layer, visible in body.layers.items():
+        viewer.scene.set_visible(layer, visible)  # type: ignore[union-attr]
+    return ViewerRead.model_validate(viewer.state())
+
+
+@router.post(
+    "/pick",
+    response_model=ViewerRead,
+    responses=ERRORS,
+    summary="Make the next click on the terrain set the goal or add a start (picks arrive on /viewer/events)",
+)
+def pick(body: ViewerPick, viewer: ViewerDep) -> ViewerRead:
+    return ViewerRead.model_validate(viewer.set_pick_target(body.target))
+
+
+@router.websocket("/events")
+async def events(websocket: WebSocket, viewer: ViewerDep) -> None:
+    """First the view's state, then every pick (``{"type": "pick", "target", "x", "y", "z"}``) and view change."""
+    await websocket.accept()
+    subscription = viewer.events.subscribe(maxsize=256)
+    receiver = asyncio.create_task(_until_disconnect(websocket))
+    try:
+        await websocket.send_json({"type": "view", **viewer.state()})
+        while not receiver.done():
+            getter = asyncio.ensure_future(subscription.get())
+            done, _ = await asyncio.wait({getter, receiver}, return_when=asyncio.FIRST_COMPLETED)
+            if getter not in done:
+                getter.cancel()
+                break
+            try:
+                message: dict[str, Any] = getter.result()
+            except StopAsyncIteration:
+                break
+            await websocket.send_json(message)
+    except WebSocketDisconnect:
+        pass
+    finally:
+        subscription.close()
+        receiver.cancel()
+        with contextlib.suppress(asyncio.CancelledError, WebSocketDisconnect, RuntimeError):
+            await receiver
+        await _close_quietly(websocket)
+
+
+async def _close_quietly(websocket: WebSocket) -> None:
+    """Close our side unless the browser already went away."""
+    with contextlib.suppress(RuntimeError, WebSocketDisconnect):
+        await websocket.close()
+
+
+async def _until_disconnect(websocket: WebSocket) -> None:
+    while (await websocket.receive())["type"] != "websocket.disconnect":
+        pass

@@ -1,0 +1,53 @@
+"""Bodies of the viewer API (``/api/v1/viewer``): what the 3-D view shows, its layers, terrain picking."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+LayerToggle = Literal["cloud", "terrain", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(allow_inf_nan=False, extra="forbid")
+
+
+class ViewerShow(_Model):
+    """What to show: a mission (with its plan and map), else a plan (with its map), else a map."""
+
+    map_id: int | None = Field(None, examples=[1])
+    plan_id: int | None = Field(None, examples=[3])
+    mission_id: int | None = Field(None, examples=[None])
+    follow_missions: bool | None = Field(
+        None, description="switch to any mission that starts sending telemetry (default: on unless a mission is named)"
+    )
+    layers: dict[LayerToggle, bool] = Field(default_factory=dict, examples=[{"cloud": False}])
+
+
+class ViewerPick(_Model):
+    target: Literal["goal", "start"] | None = Field(
+        examples=["start"], description="what the next click on the terrain sets; null turns picking off"
+    )
+
+
+class PickRead(_Model):
+    type: Literal["pick"] = "pick"
+    target: Literal["goal", "start"]
+    x: float
+    y: float
+    z: float
+
+
+class ViewerRead(_Model):
+    map_id: int | None
+    plan_id: int | None
+    mission_id: int | None
+    follow_missions: bool
+    routes: int = Field(description="routes of the plan drawn")
+    layers: dict[str, bool] = Field(examples=[{"cloud": True, "cost_to_go_air": True}])
+    pick_target: Literal["goal", "start"] | None
+    last_pick: PickRead | None
+    live_updates: int = Field(description="module-pose updates drawn since start")
+    live_rate_hz: float = Field(description="module-pose updates per second over the last 2 s")
+    clients: int = Field(description="browsers connected to the view")

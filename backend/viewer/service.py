@@ -1,0 +1,273 @@
+"""The 3-D view as a server component: a viser server on loopback, fed from the database and live missions.
+
+:class:`ViewerService` is opened and closed in the app's lifespan. It
+
+- runs viser on ``127.0.0.1`` on a free port; browsers reach it only through the API's own port
+  (:mod:`backend.routers.viewer` bridges the WebSocket), so the API decides who may see it;
+- shows what the page asks for (a map, a plan's cost-to-go layers and routes, a mission): data is read and
+  meshes are built in a worker thread, never on the event loop;
+- moves the modules of the followed mission from the mission manager's telemetry listeners, at most
+  :data:`LIVE_RATE_HZ` times a second, and highlights the segment being executed;
+- publishes picks on the terrain (goal or new start) to the page through :attr:`events`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import viser
+from fastapi.concurrency import run_in_threadpool
+
+from backend.context import AppContext
+from backend.errors import InvalidInput, NotFound
+from backend.services.maps import get_map_record, load_terrain
+from backend.viewer.scene import LAYERS, MissionScene, Pick, PickTarget
+from fleet.adapter import Broadcast
+from fleet.commands import Dock, Undock
+from fleet.telemetry import TeamTelemetry
+from storage.models import MissionRecord, PlanRecord
+
+log = logging.getLogger("harp.viewer")
+LIVE_RATE_HZ = 20.0
+"""Most module-pose updates sent to the view per second (the executor delivers up to 50)."""
+VIEWER_HOST = "127.0.0.1"
+"""viser binds to loopback only, whatever address the API listens on."""
+
+
+@dataclass
+class ViewState:
+    """What the view shows now."""
+
+    map_id: int | None = None
+    plan_id: int | None = None
+    mission_id: int | None = None
+    follow_missions: bool = True
+    """Switch to any mission that starts sending telemetry (the newest wins) unless one was chosen."""
+    routes: int = 0
+    """Routes of the plan drawn so far."""
+    plan_key: tuple[Any, ...] = field(default_factory=tuple)
+    """(plan id, cost-to-go hash, goal) of the layers drawn."""
+    mission_route: int = 0
+    """The route of the plan that the shown mission executes."""
+
+
+class ViewerService:
+    """The viser view of one app; see the module docstring."""
+
+    def __init__(self, ctx: AppContext, *, port: int = 0) -> None:
+        self.ctx = ctx
+        self.requested_port = port
+        self.server: viser.ViserServer | None = None
+        self.scene: MissionScene | None = None
+        self.view = ViewState()
+        self.events: Broadcast[dict[str, Any]] = Broadcast()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._draw_lock = asyncio.Lock()
+        self._last_live = 0.0
+        self._following: asyncio.Task[None] | None = None
+
+    # -- lifecycle ---------------------------------------------------------------------------------------------
+
+    async def start(self) -> ViewerService:
+        self._loop = asyncio.get_running_loop()
+        self.server = await run_in_threadpool(
+            viser.ViserServer, host=VIEWER_HOST, port=self.requested_port, verbose=False
+        )
+        self.scene = MissionScene(self.server)
+        self.scene.pick_listeners.append(self._pick_from_any_thread)
+        self.ctx.missions.telemetry_listeners.append(self.on_telemetry)
+        log.info("3-D view (viser) on %s:%s, bridged at /viser", VIEWER_HOST, self.port)
+        return self
+
+    async def close(self) -> None:
+        if self.on_telemetry in self.ctx.missions.telemetry_listeners:
+            self.ctx.missions.telemetry_listeners.remove(self.on_telemetry)
+        if self._following is not None:
+            self._following.cancel()
+        self.events.close()
+        if self.server is not None:
+            server, self.server = self.server, None
+            await run_in_threadpool(server.stop)
+
+    @property
+    def port(self) -> int:
+        if self.server is None:
+            raise RuntimeError("the viewer is not running")
+        return int(self.server.get_port())
+
+    def _scene(self) -> MissionScene:
+        if self.scene is None:
+            raise RuntimeError("the viewer is not running")
+        return self.scene
+
+    # -- what is shown ---------------------------------------------------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        scene = self._scene()
+        pick = scene.last_pick
+        return {
+            "map_id": self.view.map_id,
+            "plan_id": self.view.plan_id,
+            "mission_id": self.view.mission_id,
+            "follow_missions": self.view.follow_missions,
+            "routes": self.view.routes,
+            "layers": dict(scene.visible),
+            "pick_target": scene.pick_target,
+            "last_pick": pick.to_dict() if pick else None,
+            "live_updates": scene.live_updates,
+            "live_rate_hz": round(scene.live_rate_hz(), 2),
+            "clients": len(self.server.get_clients()) if self.server is not None else 0,
+        }
+
+    async def show(
+        self,
+        *,
+        map_id: int | None = None,
+        plan_id: int | None = None,
+        mission_id: int | None = None,
+        follow_missions: bool | None = None,
+    ) -> dict[str, Any]:
+        """Show a mission (its plan and map), else a plan (and its map), else a map; reloads a changed plan."""
+        async with self._draw_lock:
+            await run_in_threadpool(self._show_blocking, map_id, plan_id, mission_id)
+            if follow_missions is not None:
+                self.view.follow_missions = follow_missions
+            elif mission_id is not None:
+                self.view.follow_missions = False
+        state = self.state()
+        self.events.publish({"type": "view", **state})
+        return state
+
+    def _show_blocking(self, map_id: int | None, plan_id: int | None, mission_id: int | None) -> None:
+        with self.ctx.sessions() as session:
+            mission = None
+            if mission_id is not None:
+                mission = session.get(MissionRecord, mission_id)
+                if mission is None:
+                    raise NotFound(f"mission {mission_id} not found")
+                plan_id = mission.plan_id
+            plan = None
+            if plan_id is not None:
+                plan = session.get(PlanRecord, plan_id)
+                if plan is None:
+                    raise NotFound(f"plan {plan_id} not found")
+                if map_id is not None and map_id != plan.map_id:
+                    raise InvalidInput(f"plan {plan_id} was made on map {plan.map_id}, not map {map_id}")
+                map_id = plan.map_id
+            if map_id is None:
+                raise InvalidInput("name a map_id, plan_id or mission_id to show")
+            record = get_map_record(session, map_id)
+            scene = self._scene()
+            if map_id != self.view.map_id:
+                terrain = load_terrain(self.ctx.store, record)
+                cloud = self.ctx.store.get_array("clouds", record.cloud_hash) if record.cloud_hash else None
+                scene.show_map(
+                    name=record.name,
+                    grid=terrain.grid,
+                    elevation=terrain.elevation,
+                    obstacle=terrain.obstacle,
+                    cloud=cloud,
+                )
+                self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
+            if plan is not None:
+                self._show_plan(scene, plan)
+            elif self.view.plan_id is not None:
+                scene.clear_plan()
+                self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
+            if mission is not None and mission.id != self.view.mission_id:
+                scene.clear_modules()
+                self.view.mission_id = mission.id
+                self.view.mission_route = mission.route_index
+
+    def _show_plan(self, scene: MissionScene, plan: PlanRecord) -> None:
+        """Draw a plan; a plan already shown that only gained starts gets just its new routes drawn."""
+        layers_key = (plan.id, plan.cost_to_go_hash, tuple(plan.goal))
+        if layers_key == self.view.plan_key and len(plan.routes) >= self.view.routes:
+            for k in range(self.view.routes, len(plan.routes)):  # new starts on the same cost-to-go
+                scene.show_route(k, plan.routes[k])
+            self.view.routes = len(plan.routes)
+            return
+        scene.clear_plan()
+        if plan.cost_to_go_hash:
+            layers = self.ctx.store.get_arrays("cost_to_go", plan.cost_to_go_hash)
+            if "cost_to_go_ground" in layers:
+                scene.show_cost_to_go(
+                    layers["cost_to_go_ground"], layers.get("cost_to_go_air"), air_z=_flight_height(plan.routes)
+                )
+                scene.set_visible("cloud", False)  # Fig. 4's lower row: the layers, not the cloud over them
+        scene.show_plan(plan.goal, plan.routes)
+        self.view.plan_id = plan.id
+        self.view.plan_key = layers_key
+        self.view.routes = len(plan.routes)
+
+    # -- picking ---------------------------------------------------------------------------------------------
+
+    def set_pick_target(self, target: PickTarget | None) -> dict[str, Any]:
+        self._scene().set_pick_target(target)
+        state = self.state()
+        self.events.publish({"type": "view", **state})
+        return state
+
+    def _pick_from_any_thread(self, pick: Pick) -> None:
+        """Called by the scene (in viser's threads) with a picked point: hand it to the event loop."""
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        loop.call_soon_threadsafe(self.events.publish, pick.to_dict())
+
+    # -- live modules ----------------------------------------------------------------------------------------
+
+    def on_telemetry(self, mission_id: int, frame: TeamTelemetry) -> None:
+        """A mission's latest telemetry frame (on the event loop): move the modules, highlight the segment."""
+        if self.scene is None:
+            return
+        if mission_id != self.view.mission_id:
+            if self.view.follow_missions and (self._following is None or self._following.done()):
+                self._following = asyncio.get_running_loop().create_task(self._follow(mission_id))
+            return
+        now = time.monotonic()
+        if now - self._last_live < 1.0 / LIVE_RATE_HZ:
+            return
+        self._last_live = now
+        self.scene.update_modules(frame)
+        self._highlight_current(mission_id)
+
+    async def _follow(self, mission_id: int) -> None:
+        try:
+            await self.show(mission_id=mission_id, follow_missions=True)
+        except Exception:
+            log.exception("the view could not follow mission %s", mission_id)
+
+    def _highlight_current(self, mission_id: int) -> None:
+        run = self.ctx.missions.get(mission_id)
+        scene = self._scene()
+        route_index = self.view.mission_route
+        if run is None or run.next_index >= len(run.commands):
+            scene.highlight(None)
+            return
+        command = run.commands[run.next_index]
+        if isinstance(command, Undock | Dock):
+            scene.highlight(route_index, "transition", command.transition_index)
+        else:
+            scene.highlight(route_index, "segment", command.segment_index)
+
+
+def _flight_height(routes: list[dict[str, Any]]) -> float | None:
+    """Median height of the routes' air segments (m), where the air layer is drawn; None without flight."""
+    z = [
+        p[2]
+        for r in routes
+        if r.get("feasible")
+        for s in r.get("segments", [])
+        if s["mode"] == "air"
+        for p in s["points"]
+    ]
+    return float(np.median(z)) if z else None
+
+
+__all__ = ["LAYERS", "ViewerService"]

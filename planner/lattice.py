@@ -1,0 +1,437 @@
+"""The hybrid air-ground lattice: which states exist and what every edge costs (paper, Method and Appendix).
+
+Grid convention: :mod:`planner.grid` (row ``i`` along y, column ``j`` along x). Directions ``d = 0..7``
+point counter-clockwise from +x in 45 degree steps: ``(di, dj) = DIRECTIONS[d]``.
+
+States, per flight-leg layer (one layer, or ``max_flight_legs + 1`` when legs are capped):
+
+- ``ground(h, i, j)``: the vehicle stands on cell ``(i, j)`` with heading class ``h``. Assembled vehicles
+  have ``H = 4`` classes, ``h * 45`` degrees modulo 180 (a tracked vehicle drives both ways along its
+  axis, and its rectangle is symmetric); the aerial platform's parked payload has ``H = 1``.
+  A ground state exists where the footprint at that heading lies on observed, non-obstacle cells inside
+  the map and the pitch and roll on its four support points (the rovers) are within limits.
+- ``air(i, j)``: the team flies over cell ``(i, j)`` at ``flight_clearance_m`` above the terrain. Aerial
+  edges join all 8 neighbours anywhere on the map: flying over unobserved cells is allowed.
+- ``takeoff(i, j)``: a bookkeeping state between undocking at ``(i, j)`` and free flight (see below).
+
+Edges (costs in Wh of the whole team, from :class:`~planner.platforms.PlatformModel`):
+
+- ground moves along the heading axis (``d = h`` or ``h + 4``); the swept footprint of a one-cell move
+  along the vehicle's own axis is the union of its footprints at both ends, so the move is feasible when
+  both ground states exist;
+- turns in place between neighbouring heading classes (45 degrees), feasible when the footprint swept
+  by the rotation stays free; their cost is the turn energy;
+- dock (air to ground) and undock (ground to takeoff): only where the assembled footprint, grown by the
+  landing tolerance, lies outside the unsafe-landing set ``L``;
+- minimum flight leg: after takeoff at ``x`` the team climbs out straight, ``K = ceil(min_flight_leg_m /
+  res)`` air steps in one of the 8 directions, before it may land or turn; so every leg is at least
+  ``min_flight_leg_m`` long. The climb-out states (bookkeeping states ``(cell, direction, steps flown)``
+  in a plain lattice) have one successor each, so they are folded into 8 edges ``takeoff(x) ->
+  air(x + K e_d)`` costing the undock energy plus ``K`` air steps. A straight climb-out costs nothing
+  against free flight for landing sites at least ``2K`` cells (Chebyshev) away (an octile path to them
+  starts with ``K`` equal steps); closer hops pay a little more than the octile distance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.grid import Grid
+from planner.platforms import PlatformModel
+from planner.terrain import TerrainMap
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
+
+DIRECTIONS = np.array([(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)], dtype=np.int64)
+"""``(di, dj)`` of direction ``d``: ``d * 45`` degrees counter-clockwise from +x."""
+ASSEMBLED_HEADINGS = 4
+TURN_STEP_RAD = math.pi / 4
+SWEEP_STEP_DEG = 0.25
+
+
+def direction_length(d: int, resolution: float) -> float:
+    """Horizontal length (m) of one step in direction ``d``."""
+    return resolution * (math.sqrt(2.0) if d % 2 else 1.0)
+
+
+# --- footprints -----------------------------------------------------------------------------------------
+
+
+def rectangle_contains(dx: FloatArray, dy: FloatArray, length: float, width: float, heading_rad: float) -> BoolArray:
+    """Whether offsets ``(dx, dy)`` (m) lie in a ``length x width`` rectangle centred at 0, long axis at heading."""
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    along = dx * c + dy * s
+    across = -dx * s + dy * c
+    eps = 1e-9
+    return (np.abs(along) <= length / 2 + eps) & (np.abs(across) <= width / 2 + eps)
+
+
+def _candidate_offsets(length: float, width: float, resolution: float) -> tuple[IntArray, IntArray]:
+    reach = math.ceil(math.hypot(length, width) / 2 / resolution) + 1
+    di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+    return di.ravel().astype(np.int64), dj.ravel().astype(np.int64)
+
+
+def footprint_offsets(length: float, width: float, heading_rad: float, resolution: float) -> IntArray:
+    """Cells ``(di, dj)`` (``(M, 2)``) whose centres lie in the rectangle at ``heading_rad``, centred on a cell."""
+    di, dj = _candidate_offsets(length, width, resolution)
+    inside = rectangle_contains(dj * resolution, di * resolution, length, width, heading_rad)
+    return np.stack([di[inside], dj[inside]], axis=1)
+
+
+def sweep_offsets(length: float, width: float, heading0_rad: float, heading1_rad: float, resolution: float) -> IntArray:
+    """Cells (``(M, 2)``) covered by the rectangle while it rotates in place from ``heading0`` to ``heading1``.
+
+    The rotation is sampled every 0.25 degrees, both ends included.
+    """
+    di, dj = _candidate_offsets(length, width, resolution)
+    steps = max(2, math.ceil(abs(math.degrees(heading1_rad - heading0_rad)) / SWEEP_STEP_DEG) + 1)
+    angles = np.linspace(heading0_rad, heading1_rad, steps)[:, None]
+    x, y = dj * resolution, di * resolution
+    along = x * np.cos(angles) + y * np.sin(angles)
+    across = -x * np.sin(angles) + y * np.cos(angles)
+    eps = 1e-9
+    inside = ((np.abs(along) <= length / 2 + eps) & (np.abs(across) <= width / 2 + eps)).any(axis=0)
+    return np.stack([di[inside], dj[inside]], axis=1)
+
+
+def row_intervals(offsets: IntArray) -> IntArray:
+    """The offsets as runs ``(di, dj_lo, dj_hi)`` (``(R, 3)``) of consecutive columns per row."""
+    if offsets.size == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    order = np.lexsort((offsets[:, 1], offsets[:, 0]))
+    rows, cols = offsets[order, 0], offsets[order, 1]
+    starts = np.ones(rows.size, dtype=bool)
+    starts[1:] = (np.diff(rows) != 0) | (np.diff(cols) > 1)
+    first = np.flatnonzero(starts)
+    last = np.concatenate([first[1:], [rows.size]]) - 1
+    return np.stack([rows[first], cols[first], cols[last]], axis=1).astype(np.int64)
+
+
+def footprint_fits(free: BoolArray, offsets: IntArray) -> BoolArray:
+    """``(rows, cols)``: whether every cell of the footprint ``offsets`` centred on a cell is ``free``.
+
+    Cells outside the grid are not free. Uses per-row prefix sums of blocked cells, one pair of lookups per
+    row run of the footprint.
+    """
+    rows, cols = free.shape
+    runs = row_intervals(offsets)
+    m = int(np.abs(offsets).max()) if offsets.size else 0
+    blocked = np.pad(~free, m, constant_values=True)
+    prefix = np.zeros((rows + 2 * m, cols + 2 * m + 1), dtype=np.int32)
+    np.cumsum(blocked, axis=1, dtype=np.int32, out=prefix[:, 1:])
+    count = np.zeros((rows, cols), dtype=np.int32)
+    for di, lo, hi in runs:
+        band = prefix[m + di : m + di + rows]
+        count += band[:, m + hi + 1 : m + hi + 1 + cols]
+        count -= band[:, m + lo : m + lo + cols]
+    return count == 0
+
+
+# --- attitude -------------------------------------------------------------------------------------------
+
+
+def support_steps(heading_class: int, length: float, width: float, rover: float, resolution: float) -> tuple[int, int]:
+    """Steps ``(n_along, n_across)`` from the centre to the rovers' cells along the heading's 8-directions.
+
+    A rover's centre sits ``(length - rover) / 2`` along and ``(width - rover) / 2`` across the vehicle's
+    centre; each is rounded to whole steps in directions ``h`` and ``h + 2``. A count of 0 (the vehicle is
+    about one cell across) leaves that axis's attitude to the map's slope and step classification.
+    """
+    step_along = direction_length(heading_class, resolution)
+    step_across = direction_length(heading_class + 2, resolution)
+    n_along = round((length - rover) / 2 / step_along)
+    n_across = round((width - rover) / 2 / step_across)
+    return n_along, n_across
+
+
+def _shifted(values: FloatArray, di: int, dj: int) -> FloatArray:
+    """``out[i, j] = values[i + di, j + dj]``, NaN outside the grid (a view into a padded copy)."""
+    rows, cols = values.shape
+    p = max(abs(di), abs(dj))
+    padded = np.pad(values.astype(np.float64, copy=False), p, constant_values=np.nan) if p else values
+    return padded[p + di : p + di + rows, p + dj : p + dj + cols]
+
+
+def support_rises(
+    elevation: FloatArray, heading_class: int, length: float, width: float, rover: float, resolution: float
+) -> tuple[FloatArray, FloatArray, float, float]:
+    """Rise (m) of the vehicle along and across its heading on every cell, and the baselines (m) they span.
+
+    The four rovers rest on the cells ``centre +- n_along e_h +- n_across e_(h+2)`` (see
+    :func:`support_steps`): the along rise is front pair's mean height minus the back pair's, the across
+    rise left minus right. NaN where a support cell is unobserved or off the grid; 0 along an axis with no
+    support steps.
+    """
+    n_along, n_across = support_steps(heading_class, length, width, rover, resolution)
+    ea, ec = DIRECTIONS[heading_class], DIRECTIONS[(heading_class + 2) % 8]
+    reach = int(n_along * np.abs(ea).max() + n_across * np.abs(ec).max())
+    rows, cols = elevation.shape
+    padded = np.pad(elevation.astype(np.float64, copy=False), reach, constant_values=np.nan)
+    z = {}
+    for sa in (1, -1):
+        for sc in (1, -1):
+            di = int(sa * n_along * ea[0] + sc * n_across * ec[0])
+            dj = int(sa * n_along * ea[1] + sc * n_across * ec[1])
+            z[sa, sc] = padded[reach + di : reach + di + rows, reach + dj : reach + dj + cols]
+    rise_along = (z[1, 1] + z[1, -1] - z[-1, 1] - z[-1, -1]) / 2
+    rise_across = (z[1, 1] + z[-1, 1] - z[1, -1] - z[-1, -1]) / 2
+    base_along = 2 * n_along * direction_length(heading_class, resolution)
+    base_across = 2 * n_across * direction_length(heading_class + 2, resolution)
+    return rise_along, rise_across, base_along, base_across
+
+
+def attitude_deg(
+    elevation: FloatArray, heading_class: int, length: float, width: float, rover: float, resolution: float
+) -> tuple[FloatArray, FloatArray]:
+    """Pitch and roll (deg, ``(rows, cols)``) of the vehicle at heading class ``h`` on every cell.
+
+    Pitch and roll are the slopes of :func:`support_rises` over their baselines; NaN where unknown (and
+    along an axis the grid cannot resolve).
+    """
+    along, across, base_along, base_across = support_rises(elevation, heading_class, length, width, rover, resolution)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.degrees(np.arctan(along / base_along)), np.degrees(np.arctan(across / base_across))
+
+
+def attitude_within(elevation: FloatArray, heading_class: int, model: PlatformModel, resolution: float) -> BoolArray:
+    """``(rows, cols)``: pitch and roll at heading class ``h`` are within the platform's limits (and known)."""
+    lat = model.lattice
+    length, width = model.footprint_m
+    along, across, base_along, base_across = support_rises(
+        elevation, heading_class, length, width, lat.rover_size_m, resolution
+    )
+    with np.errstate(invalid="ignore"):
+        pitch_ok = np.abs(along) <= base_along * math.tan(math.radians(lat.max_pitch_deg))
+        roll_ok = np.abs(across) <= base_across * math.tan(math.radians(lat.max_roll_deg))
+    return pitch_ok & roll_ok
+
+
+# --- edges ----------------------------------------------------------------------------------------------
+
+
+def ground_edge_geometry(
+    elevation: FloatArray, roughness: FloatArray, resolution: float, cells: IntArray, d: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Surface length (m), roughness (m) and grade (rad, uphill > 0) of one step from ``cells`` in direction ``d``.
+
+    ``cells`` are flat indices ``i * cols + j`` into the ``(rows, cols)`` maps; the step must stay on the
+    grid. Grade from the cell-centre elevations, roughness the mean of both cells', length along the
+    surface ``sqrt(run^2 + rise^2)``.
+    """
+    cols = elevation.shape[1]
+    di, dj = (int(v) for v in DIRECTIONS[d])
+    to = cells + di * cols + dj
+    h, r = elevation.ravel(), roughness.ravel()
+    run = direction_length(d, resolution)
+    rise = h[to] - h[cells]
+    return np.sqrt(run * run + rise * rise), 0.5 * (r[to] + r[cells]), np.arctan(rise / run)
+
+
+def departure_offsets(k: int) -> tuple[IntArray, NDArray[np.int64]]:
+    """Offsets ``(M, 2)`` where a climb-out of ``k`` straight steps ends, and whether each is diagonal.
+
+    ``k = 0`` (no minimum leg) gives the takeoff cell itself.
+    """
+    if k == 0:
+        return np.zeros((1, 2), dtype=np.int64), np.zeros(1, dtype=np.int64)
+    return k * DIRECTIONS, np.arange(8, dtype=np.int64) % 2
+
+
+def straight_path(start: tuple[int, int], offset: tuple[int, int]) -> IntArray:
+    """Cells ``(n + 1, 2)`` from ``start`` along a straight 8-direction ``offset`` (both ends included)."""
+    n = max(abs(offset[0]), abs(offset[1]))
+    steps = np.arange(n + 1)[:, None] * np.sign(np.asarray(offset, dtype=np.int64))[None, :]
+    return np.asarray(start, dtype=np.int64) + steps
+
+
+@dataclass
+class Lattice:
+    """Feasibility and team costs (Wh) of every lattice edge on one map, for one platform.
+
+    Arrays are indexed ``[i, j, h]`` (row, column, heading class) or ``[i, j, d]`` (direction of a move
+    starting at ``(i, j)``), cell-major so that a state's edges sit together in memory; ``inf`` marks an
+    infeasible move. States are numbered cell-major too (see :meth:`state`).
+    """
+
+    grid: Grid
+    model: PlatformModel
+    headings: int
+    ground_valid: BoolArray
+    """``(rows, cols, H)``: the ground state exists (footprint free, attitude within limits)."""
+    move_cost: FloatArray
+    """``(rows, cols, 8)``: team energy of one ground step from ``(i, j)`` in direction ``d``; inf if infeasible."""
+    turn_ok: BoolArray
+    """``(rows, cols, H)``: turning in place between classes ``h`` and ``(h + 1) % H`` is collision-free."""
+    turn_cost: float
+    """Team energy of one 45 degree turn in place."""
+    undock_ok: BoolArray
+    """``(rows, cols, H)``: ground state ``(i, j, h)`` may undock (take off)."""
+    dock_ok: BoolArray
+    """``(rows, cols, H)``: the team may land and dock into ground state ``(i, j, h)``."""
+    flies: bool
+    air_step_cost: tuple[float, float]
+    """Team energy of one axial and one diagonal air step."""
+    undock_cost: float
+    dock_cost: float
+    departure_steps: int
+    """K: straight air steps of every climb-out before the team may land or turn."""
+    departure: IntArray
+    """``(M, 2)`` offsets where a climb-out ends (``K`` times each direction; the cell itself if K = 0)."""
+    departure_cost: FloatArray
+    """``(M,)`` team energy of the air steps of each climb-out (the undock energy is ``undock_cost``)."""
+    layers: int
+    """Flight-leg layers: 1, or ``max_flight_legs + 1`` (layer = legs still allowed)."""
+
+    @property
+    def capped(self) -> bool:
+        return self.model.lattice.max_flight_legs is not None
+
+    @property
+    def cells(self) -> int:
+        return self.grid.rows * self.grid.cols
+
+    @property
+    def kinds(self) -> int:
+        """State kinds per cell: H ground headings, air, takeoff."""
+        return self.headings + 2
+
+    @property
+    def slots(self) -> int:
+        """States reserved per cell: ``kinds`` rounded up to a power of two (spare slots stay unreachable).
+
+        A power of two turns the search's state decoding into shifts instead of integer divisions.
+        """
+        return 1 << (self.kinds - 1).bit_length()
+
+    @property
+    def n_states(self) -> int:
+        """Size of the state arrays (``slots`` per cell, spare slots included)."""
+        return self.layers * self.cells * self.slots
+
+    @property
+    def state_count(self) -> int:
+        """Number of lattice states: ``kinds`` per cell and flight-leg layer."""
+        return self.layers * self.cells * self.kinds
+
+    def heading_rad(self, h: int) -> float:
+        return h * TURN_STEP_RAD if self.headings == ASSEMBLED_HEADINGS else 0.0
+
+    def state(self, kind: int, i: int, j: int, layer: int = 0) -> int:
+        """Index of state ``kind`` (``0..H-1`` ground heading, ``H`` air, ``H + 1`` takeoff) at ``(i, j)``.
+
+        ``((layer * rows + i) * cols + j) * slots + kind``.
+        """
+        return ((layer * self.grid.rows + i) * self.grid.cols + j) * self.slots + kind
+
+    def decode(self, states: IntArray) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+        """``(layer, kind, i, j)`` arrays of state indices."""
+        states = np.asarray(states, dtype=np.int64)
+        kind = states % self.slots
+        cell = states // self.slots
+        layer = cell // self.cells
+        cell = cell % self.cells
+        return layer, kind, cell // self.grid.cols, cell % self.grid.cols
+
+
+def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
+    """Build the lattice of ``model``'s platform on ``terrain`` (see the module docstring for the rules)."""
+    grid = terrain.grid
+    res = grid.resolution
+    lat = model.lattice
+    headings = ASSEMBLED_HEADINGS if model.drives else 1
+    ground_valid, transition_safe = _ground_states(terrain, model, headings)
+    turn_ok = _turns(terrain, model, ground_valid)
+    flies = model.flies
+    air_axial = float(model.air(res).team_wh)
+    air_diag = float(model.air(res * math.sqrt(2.0)).team_wh)
+    k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
+    departure, diagonal = departure_offsets(k)
+    # the aerial platform's parked payload may take off wherever it stands
+    undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies
+    return Lattice(
+        grid=grid,
+        model=model,
+        headings=headings,
+        ground_valid=ground_valid,
+        move_cost=_move_costs(terrain, model, ground_valid),
+        turn_ok=turn_ok,
+        turn_cost=float(model.turn(TURN_STEP_RAD).team_wh),
+        undock_ok=undock_ok,
+        dock_ok=transition_safe & flies,
+        flies=flies,
+        air_step_cost=(air_axial, air_diag),
+        undock_cost=float(model.undock().team_wh),
+        dock_cost=float(model.dock().team_wh),
+        departure_steps=k,
+        departure=departure,
+        departure_cost=k * np.where(diagonal == 1, air_diag, air_axial),
+        layers=(lat.max_flight_legs + 1) if lat.max_flight_legs is not None else 1,
+    )
+
+
+def _ground_states(terrain: TerrainMap, model: PlatformModel, headings: int) -> tuple[BoolArray, BoolArray]:
+    """``(rows, cols, H)`` masks: ground state exists; and it is also a safe transition site.
+
+    A transition site needs the footprint grown by the landing tolerance on every side outside ``L``.
+    """
+    res = terrain.resolution
+    lat = model.lattice
+    length, width = model.footprint_m
+    free = terrain.observed & ~terrain.obstacle
+    safe = terrain.observed & ~terrain.unsafe_landing
+    margin = 2 * lat.landing_tolerance_m
+    valid = np.zeros((*terrain.shape, headings), dtype=bool)
+    transition = np.zeros_like(valid)
+    for h in range(headings):
+        theta = h * TURN_STEP_RAD
+        ok = footprint_fits(free, footprint_offsets(length, width, theta, res))
+        if model.drives:
+            ok &= attitude_within(terrain.elevation, h, model, res)
+        valid[:, :, h] = ok
+        grown = footprint_offsets(length + margin, width + margin, theta, res)
+        transition[:, :, h] = ok & footprint_fits(safe, grown)
+    return valid, transition
+
+
+def _turns(terrain: TerrainMap, model: PlatformModel, ground_valid: BoolArray) -> BoolArray:
+    """``(rows, cols, H)``: the rotation from class ``h`` to ``h + 1`` sweeps only free cells."""
+    turn_ok = np.zeros_like(ground_valid)
+    headings = ground_valid.shape[2]
+    if not model.drives:
+        return turn_ok
+    length, width = model.footprint_m
+    free = terrain.observed & ~terrain.obstacle
+    for h in range(headings):
+        sweep = sweep_offsets(length, width, h * TURN_STEP_RAD, (h + 1) * TURN_STEP_RAD, terrain.resolution)
+        both = ground_valid[:, :, h] & ground_valid[:, :, (h + 1) % headings]
+        turn_ok[:, :, h] = both & footprint_fits(free, sweep)
+    return turn_ok
+
+
+def _move_costs(terrain: TerrainMap, model: PlatformModel, ground_valid: BoolArray) -> FloatArray:
+    """``(rows, cols, 8)`` team energy of each ground step; inf where either end's ground state is missing.
+
+    A step and its reverse share length and roughness and have opposite grades: directions ``d`` and
+    ``d + 4`` are priced together, on the cells where both ends exist.
+    """
+    rows, cols = terrain.shape
+    cost = np.full((rows * cols, 8), np.inf)
+    if model.drives:
+        elevation = np.where(terrain.observed, terrain.elevation, np.nan)
+        roughness = np.where(terrain.observed, np.nan_to_num(terrain.roughness), np.nan)
+        for d in range(4):
+            di, dj = (int(v) for v in DIRECTIONS[d])
+            here = ground_valid[:, :, d]
+            there = np.pad(here, 1)[1 + di : 1 + di + rows, 1 + dj : 1 + dj + cols]
+            cells = np.flatnonzero(here & there)
+            length, rough, grade = ground_edge_geometry(elevation, roughness, terrain.resolution, cells, d)
+            cost[cells, d] = model.ground_move(length, rough, grade).team_wh
+            cost[cells + di * cols + dj, d + 4] = model.ground_move(length, rough, -grade).team_wh
+    return cost.reshape(rows, cols, 8)

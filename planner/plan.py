@@ -1,0 +1,434 @@
+"""Plans: one cost-to-go per goal and platform, then a minimum-energy route per start.
+
+:class:`Planner` builds the lattice of a platform on a terrain map, runs the reverse Dijkstra from the
+goal once, and reads any number of starts' routes from it (:meth:`Planner.route`). :func:`plan` does that
+for a list of starts and returns a :class:`Plan` that records the parameters it used;
+:func:`compare_platforms` plans the four platforms side by side.
+
+Coordinates are metres in the map frame (``(x, y)``, see :mod:`planner.grid`). A start or goal outside
+the map, on an obstacle or on an unobserved cell raises :class:`~planner.errors.InputError` naming which
+one and where; a start the goal cannot be reached from gets a route with ``feasible`` False and a reason.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.energy import battery_warnings
+from planner.errors import InputError
+from planner.lattice import (
+    DIRECTIONS,
+    TURN_STEP_RAD,
+    Lattice,
+    build_lattice,
+    ground_edge_geometry,
+    straight_path,
+)
+from planner.platforms import PLATFORMS, EdgeEnergy, PlatformModel, PlatformParams, platform_model
+from planner.route import Route, Segment, Transition
+from planner.search import CostToGo, cost_to_go
+from planner.terrain import TerrainMap
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+XY = tuple[float, float]
+
+# direction index of a one-cell step (di, dj): _STEP_DIRECTION[di + 1, dj + 1]
+_STEP_DIRECTION = np.full((3, 3), -1, dtype=np.int64)
+for _d, (_di, _dj) in enumerate(DIRECTIONS):
+    _STEP_DIRECTION[_di + 1, _dj + 1] = _d
+
+
+def locate(terrain: TerrainMap, xy: XY, what: str) -> tuple[int, int]:
+    """Cell ``(i, j)`` of ``xy`` (m); :class:`InputError` naming ``what`` if it is off the map, unobserved or
+    on an obstacle."""
+    x, y = (float(v) for v in xy)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise InputError(f"{what} ({x}, {y}) is not a finite position")
+    grid = terrain.grid
+    (i,), (j,) = grid.cell_of([x], [y])
+    if not grid.contains(i, j):
+        x0, x1, y0, y1 = grid.extent
+        raise InputError(f"{what} ({x:g}, {y:g}) is outside the map (x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m)")
+    if not terrain.observed[i, j]:
+        raise InputError(f"{what} ({x:g}, {y:g}) is on an unobserved cell (row {i}, column {j})")
+    if terrain.obstacle[i, j]:
+        raise InputError(f"{what} ({x:g}, {y:g}) is on an obstacle cell (row {i}, column {j})")
+    return int(i), int(j)
+
+
+class Planner:
+    """The cost-to-go of one platform towards one goal on one map; routes for any number of starts.
+
+    Construction validates the goal, builds the lattice and runs the search (the expensive part, once);
+    :meth:`route` then costs a few milliseconds per start.
+    """
+
+    def __init__(
+        self, terrain: TerrainMap, goal: XY, *, platform: str = "harp", overrides: dict[str, Any] | None = None
+    ) -> None:
+        self.terrain = terrain
+        self.goal = (float(goal[0]), float(goal[1]))
+        self.goal_cell = locate(terrain, goal, "goal")
+        self.model: PlatformModel = platform_model(platform, overrides)
+        self.lattice: Lattice = build_lattice(terrain, self.model)
+        self.cost_to_go: CostToGo = cost_to_go(self.lattice, self.goal_cell)
+        # observed layers (NaN elsewhere), shared by every route read from this cost-to-go
+        self._elevation = np.where(terrain.observed, terrain.elevation, np.nan)
+        self._roughness = np.where(terrain.observed, np.nan_to_num(terrain.roughness), np.nan)
+        self._observed_top = float(np.nanmax(self._elevation))
+        self._padded_elevation: FloatArray | None = None
+
+    @property
+    def platform(self) -> str:
+        return self.model.name
+
+    @property
+    def params(self) -> PlatformParams:
+        return self.model.params
+
+    def ground_layer(self) -> FloatArray:
+        """``(rows, cols)`` cost-to-go (Wh) in ground mode, min over headings and bookkeeping; inf: infeasible."""
+        return self.cost_to_go.ground_layer()
+
+    def air_layer(self) -> FloatArray:
+        """``(rows, cols)`` cost-to-go (Wh) in the air; inf where flight cannot reach the goal."""
+        return self.cost_to_go.air_layer()
+
+    def route(self, start: XY, what: str = "start") -> Route:
+        """The minimum-energy route from ``start`` (m), or an infeasible :class:`Route` with the reason."""
+        start = (float(start[0]), float(start[1]))
+        i, j = locate(self.terrain, start, what)
+        if self.lattice.ground_valid[i, j].any():
+            state = self.cost_to_go.start_state(i, j)
+            if np.isfinite(self.cost_to_go.value[state]):
+                return self._assemble(start, self.cost_to_go.states_from(state))
+        return Route(start=start, feasible=False, reason=self._why_infeasible(i, j))
+
+    # --- reasons ---------------------------------------------------------------------------------------
+
+    def _body(self) -> str:
+        length, width = self.model.footprint_m
+        what = "payload module" if self.model.name == "aerial" else "assembled vehicle"
+        return f"{what} ({length:g} x {width:g} m)"
+
+    def _why_not_fit(self) -> str:
+        if self.model.drives:
+            return "its footprint touches obstacle, unobserved or off-map cells, or pitch/roll exceed the limits"
+        return "its footprint touches obstacle, unobserved or off-map cells"
+
+    def _why_infeasible(self, i: int, j: int) -> str:
+        goal = self._goal_problem()
+        if goal is not None:
+            return goal
+        if not self.lattice.ground_valid[i, j].any():
+            return f"the {self._body()} does not fit at the start at any heading ({self._why_not_fit()})"
+        return self._unreachable()
+
+    def _goal_problem(self) -> str | None:
+        gi, gj = self.goal_cell
+        if not self.lattice.ground_valid[gi, gj].any():
+            return f"the {self._body()} does not fit at the goal at any heading ({self._why_not_fit()})"
+        if self.model.lands_only_at_goal and not self.lattice.dock_ok[gi, gj].any():
+            tol = self.model.lattice.landing_tolerance_m
+            return (
+                f"the payload cannot land at the goal: its footprint grown by the {tol:g} m landing tolerance "
+                "touches unsafe-landing cells"
+            )
+        return None
+
+    def _unreachable(self) -> str:
+        legs = self.model.lattice.max_flight_legs
+        if not self.model.flies:
+            return "no ground route reaches the goal from this start: the ground layer is cut between them"
+        if legs is not None:
+            return f"the goal cannot be reached from this start with at most {legs} flight leg(s)"
+        if not self.model.drives:
+            return "no flight from this start reaches the goal"
+        return (
+            "the goal cannot be reached from this start: no ground route, and no pair of safe transition "
+            "sites links the start's and the goal's ground regions by air"
+        )
+
+    # --- route assembly --------------------------------------------------------------------------------
+
+    def _assemble(self, start: XY, states: IntArray) -> Route:
+        _, kind, ci, cj = self.lattice.decode(states)
+        edges = _classify_edges(self.lattice, kind, ci, cj)
+        energy = self._edge_energies(edges, ci, cj)
+        return _route_from_edges(self, start, kind, ci, cj, edges, energy)
+
+    def _edge_energies(self, edges: _Edges, ci: IntArray, cj: IntArray) -> _EdgeEnergy:
+        """Energy of every edge of the route: the team's as the search priced it, and each module's share.
+
+        The undock energy sits on the climb-out edge, next to its air steps, and is kept apart as a
+        transition energy, like the dock energy.
+        """
+        lat, model = self.lattice, self.model
+        out = _EdgeEnergy.zeros(edges.kind.size, model.modules)
+        moves = edges.kind == MOVE
+        if moves.any():
+            i, j, d = ci[:-1][moves], cj[:-1][moves], edges.direction[moves]
+            geometry = self._geometry(i * lat.grid.cols + j, d)
+            out.put(moves, lat.move_cost[i, j, d], model.ground_move(*geometry))
+        out.put(edges.kind == TURN, lat.turn_cost, model.turn(TURN_STEP_RAD))
+        climbs = edges.kind == CLIMB
+        if climbs.any():
+            m = edges.direction[climbs]
+            out.put(climbs, lat.departure_cost[m], model.air(lat.departure_steps * _step_lengths(lat, m)))
+            out.put(climbs, lat.undock_cost, model.undock(), transition=True)
+        flights = edges.kind == FLY
+        if flights.any():
+            d = edges.direction[flights]
+            out.put(flights, np.asarray(lat.air_step_cost)[d % 2], model.air(_step_lengths(lat, d)))
+        out.put(edges.kind == DOCK, lat.dock_cost, model.dock(), transition=True)
+        return out
+
+    def flight_altitude(self, i: IntArray, j: IntArray) -> FloatArray:
+        """Cruise altitude (m) over cells ``(i, j)``: the highest observed terrain within the formation's
+        reach (half the footprint's diagonal, a square window) plus ``flight_clearance_m``; where the window
+        holds no observed cell, the highest observed terrain of the map."""
+        length, width = self.model.footprint_m
+        reach = math.ceil(math.hypot(length, width) / 2 / self.terrain.resolution)
+        if self._padded_elevation is None:  # once per planner, at its first flight
+            self._padded_elevation = np.pad(self._elevation, reach, constant_values=np.nan)
+        padded = self._padded_elevation
+        windows = np.lib.stride_tricks.sliding_window_view(padded, (2 * reach + 1, 2 * reach + 1))[i, j]
+        seen = np.isfinite(windows).any(axis=(1, 2))
+        top = np.full(i.size, self._observed_top)
+        top[seen] = np.nanmax(windows[seen], axis=(1, 2))
+        return top + self.model.energy.flight_clearance_m
+
+    def _geometry(self, cells: IntArray, d: IntArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:func:`ground_edge_geometry` of route steps from flat ``cells`` in per-step directions ``d``."""
+        length, rough, grade = (np.empty(cells.size) for _ in range(3))
+        for direction in np.unique(d):
+            sel = d == direction
+            length[sel], rough[sel], grade[sel] = ground_edge_geometry(
+                self._elevation, self._roughness, self.terrain.resolution, cells[sel], int(direction)
+            )
+        return length, rough, grade
+
+
+def _step_lengths(lat: Lattice, d: IntArray) -> FloatArray:
+    """Horizontal length (m) of one step in each direction of ``d`` (a climb-out index is its direction)."""
+    res = lat.grid.resolution
+    return np.where(np.asarray(d) % 2 == 1, res * math.sqrt(2.0), res)
+
+
+MOVE, TURN, UNDOCK, CLIMB, FLY, DOCK = range(6)
+
+
+@dataclass
+class _Edges:
+    """The route's edges, one per consecutive state pair: kind, and direction (or climb-out index)."""
+
+    kind: IntArray
+    direction: IntArray
+
+
+@dataclass
+class _EdgeEnergy:
+    """Per edge (Wh): team and per-module energy of the segment it belongs to, and of its transition."""
+
+    team: FloatArray
+    modules: dict[str, FloatArray]
+    transition_team: FloatArray
+    transition_modules: dict[str, FloatArray]
+
+    @classmethod
+    def zeros(cls, n: int, modules: dict[str, int]) -> _EdgeEnergy:
+        return cls(np.zeros(n), {m: np.zeros(n) for m in modules}, np.zeros(n), {m: np.zeros(n) for m in modules})
+
+    def put(self, mask: NDArray[np.bool_], team_wh: Any, energy: EdgeEnergy, transition: bool = False) -> None:
+        team, modules = (self.transition_team, self.transition_modules) if transition else (self.team, self.modules)
+        team[mask] = team_wh
+        for name, values in modules.items():
+            values[mask] = energy.modules[name]
+
+
+def _classify_edges(lat: Lattice, kind: IntArray, ci: IntArray, cj: IntArray) -> _Edges:
+    h = lat.headings
+    ground, air, takeoff = kind < h, kind == h, kind == h + 1
+    di, dj = np.diff(ci), np.diff(cj)
+    same = (di == 0) & (dj == 0)
+    edge = np.full(di.size, -1, dtype=np.int64)
+    edge[ground[:-1] & ground[1:] & ~same] = MOVE
+    edge[ground[:-1] & ground[1:] & same] = TURN
+    edge[ground[:-1] & takeoff[1:]] = UNDOCK
+    edge[takeoff[:-1] & air[1:]] = CLIMB
+    edge[air[:-1] & air[1:]] = FLY
+    edge[air[:-1] & ground[1:]] = DOCK
+    if (edge < 0).any():
+        raise RuntimeError("the route has an edge the lattice does not define")
+    direction = np.full(di.size, -1, dtype=np.int64)
+    step = (edge == MOVE) | (edge == FLY)
+    direction[step] = _STEP_DIRECTION[di[step] + 1, dj[step] + 1]
+    climbs = np.flatnonzero(edge == CLIMB)
+    if climbs.size:
+        offsets = np.stack([di[climbs], dj[climbs]], axis=1)
+        direction[climbs] = (lat.departure[None, :, :] == offsets[:, None, :]).all(axis=2).argmax(axis=1)
+    return _Edges(edge, direction)
+
+
+def _route_from_edges(
+    planner: Planner, start: XY, kind: IntArray, ci: IntArray, cj: IntArray, edges: _Edges, energy: _EdgeEnergy
+) -> Route:
+    """Cut the route into ground and air segments at its transitions and total the energies."""
+    lat, model = planner.lattice, planner.model
+    key = model.payload_key
+    lengths = np.zeros(edges.kind.size)
+    steps = (edges.kind == MOVE) | (edges.kind == FLY)
+    lengths[steps] = _step_lengths(lat, edges.direction[steps])
+    climbs = edges.kind == CLIMB
+    lengths[climbs] = lat.departure_steps * _step_lengths(lat, edges.direction[climbs])
+    segments: list[Segment] = []
+    transitions: list[Transition] = []
+    cuts = np.flatnonzero((edges.kind == UNDOCK) | (edges.kind == DOCK))
+    bounds = [0, *(cuts + 1).tolist(), kind.size]
+    for a, b in itertools.pairwise(bounds):
+        # states a .. b-1 are in one mode; edges a .. b-2 lie inside it
+        inner = slice(a, b - 1)
+        cells = _segment_cells(kind, ci, cj, edges, a, b)
+        if kind[a] < lat.headings:
+            mode, z = "ground", planner.terrain.elevation[cells[:, 0], cells[:, 1]]
+        else:
+            mode, z = "air", planner.flight_altitude(cells[:, 0], cells[:, 1])
+        x, y = lat.grid.cell_centers(cells[:, 0], cells[:, 1])
+        team = float(energy.team[inner].sum())
+        # a segment of one point and no energy (undocking where the route starts...) says nothing,
+        # unless it is all there is (the start is the goal)
+        if cells.shape[0] > 1 or team > 0 or (b == kind.size and not segments):
+            points = np.stack([x, y, z], axis=1)
+            payload = float(energy.modules[key][inner].sum())
+            segments.append(Segment(mode, points, float(lengths[inner].sum()), team, payload))  # type: ignore[arg-type]
+        if b < kind.size:
+            transitions.append(_transition(planner, kind, ci, cj, edges, energy, b - 1))
+    modules = {
+        name: float(energy.modules[name].sum() + energy.transition_modules[name].sum()) for name in model.modules
+    }
+    return Route(
+        start=start,
+        feasible=True,
+        segments=segments,
+        transitions=transitions,
+        team_energy_wh=float(energy.team.sum() + energy.transition_team.sum()),
+        payload_energy_wh=modules[key],
+        ground_length_m=float(sum(s.length_m for s in segments if s.mode == "ground")),
+        air_length_m=float(sum(s.length_m for s in segments if s.mode == "air")),
+        module_energy_wh=modules,
+        battery_warnings=[w.to_dict() for w in battery_warnings(modules, model.energy)],
+    )
+
+
+def _segment_cells(kind: IntArray, ci: IntArray, cj: IntArray, edges: _Edges, a: int, b: int) -> IntArray:
+    """Cells ``(K, 2)`` a segment (states ``a .. b-1``) passes over, in order, without repeats from turns.
+
+    A climb-out edge jumps ``K`` cells in a straight line: its intermediate cells are filled in.
+    """
+    cells = np.stack([ci[a:b], cj[a:b]], axis=1)
+    climbs = np.flatnonzero(edges.kind[a : b - 1] == CLIMB) if b - 1 > a else np.zeros(0, np.int64)
+    for k in climbs[::-1]:  # from the back, so earlier indices stay valid
+        path = straight_path((int(cells[k, 0]), int(cells[k, 1])), tuple(int(v) for v in cells[k + 1] - cells[k]))
+        cells = np.concatenate([cells[: k + 1], path[1:-1], cells[k + 1 :]])
+    keep = np.ones(cells.shape[0], dtype=bool)
+    keep[1:] = (np.diff(cells, axis=0) != 0).any(axis=1)
+    return cells[keep]
+
+
+def _transition(
+    planner: Planner, kind: IntArray, ci: IntArray, cj: IntArray, edges: _Edges, energy: _EdgeEnergy, k: int
+) -> Transition:
+    """The transition at edge ``k``: undock (ground -> takeoff) or dock (air -> ground).
+
+    Its heading is the direction of the ground move next to it when there is one, else the heading class.
+    """
+    lat = planner.lattice
+    undock = edges.kind[k] == UNDOCK
+    ground_state = k if undock else k + 1
+    heading = lat.heading_rad(int(kind[ground_state]))
+    near = k - 1 if undock else k + 1
+    if 0 <= near < edges.kind.size and edges.kind[near] == MOVE:
+        heading = float(edges.direction[near]) * math.pi / 4
+    x, y = lat.grid.cell_centers(ci[ground_state], cj[ground_state])
+    priced = k + 1 if undock else k  # the undock energy sits on the climb-out edge after it
+    return Transition(
+        "undock" if undock else "dock",
+        float(x),
+        float(y),
+        math.degrees(heading) % 360.0,
+        float(energy.transition_team[priced]),
+        float(energy.transition_modules[planner.model.payload_key][priced]),
+    )
+
+
+@dataclass
+class Plan:
+    """Routes of one platform from several starts to one goal, and the parameters they were planned with."""
+
+    platform: str
+    goal: XY
+    params: PlatformParams
+    routes: list[Route]
+    planner: Planner
+
+    def feasible_routes(self) -> list[Route]:
+        return [r for r in self.routes if r.feasible]
+
+    def mean_energy(self, attribute: str) -> float | None:
+        """Mean of ``team_energy_wh`` or ``payload_energy_wh`` over the feasible routes (None if none)."""
+        values = [getattr(r, attribute) for r in self.feasible_routes()]
+        return float(np.mean(values)) if values else None
+
+    def to_dict(self) -> dict[str, Any]:
+        lat = self.planner.lattice
+        return {
+            "platform": self.platform,
+            "goal": [self.goal[0], self.goal[1]],
+            "params": self.params.to_dict(),
+            "routes": [r.to_dict() for r in self.routes],
+            "mean_payload_energy_wh": self.mean_energy("payload_energy_wh"),
+            "mean_team_energy_wh": self.mean_energy("team_energy_wh"),
+            "lattice": {
+                "shape": [lat.grid.rows, lat.grid.cols],
+                "resolution": lat.grid.resolution,
+                "headings": lat.headings,
+                "flight_leg_layers": lat.layers,
+                "climb_out_steps": lat.departure_steps,
+                "states": lat.state_count,
+                "reachable_states": int(np.isfinite(self.planner.cost_to_go.value).sum()),
+            },
+        }
+
+
+def plan(
+    terrain: TerrainMap,
+    goal: XY,
+    starts: list[XY],
+    *,
+    platform: str = "harp",
+    overrides: dict[str, Any] | None = None,
+) -> Plan:
+    """Plan ``platform``'s minimum-energy routes from every start to ``goal`` on one cost-to-go."""
+    if not starts:
+        raise InputError("give at least one start")
+    names = [f"start {k}" if len(starts) > 1 else "start" for k in range(1, len(starts) + 1)]
+    locate(terrain, goal, "goal")
+    for name, start in zip(names, starts, strict=True):
+        locate(terrain, start, name)  # fail on a bad start before the search, not after
+    planner = Planner(terrain, goal, platform=platform, overrides=overrides)
+    routes = [planner.route(s, name) for name, s in zip(names, starts, strict=True)]
+    return Plan(planner.platform, planner.goal, planner.params, routes, planner)
+
+
+def compare_platforms(
+    terrain: TerrainMap, goal: XY, starts: list[XY], *, overrides: dict[str, Any] | None = None
+) -> dict[str, Plan]:
+    """:func:`plan` for every platform (``harp``, ``monolithic``, ``aerial``, ``ground``) on the same inputs."""
+    return {name: plan(terrain, goal, starts, platform=name, overrides=overrides) for name in PLATFORMS}

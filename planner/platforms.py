@@ -1,0 +1,322 @@
+"""The four platforms compared on one map and goal, and the parameter set each plans with.
+
+- ``harp``: the reconfigurable team. Assembled ground travel (four rovers carrying the payload) and
+  disassembled formation flight, with undock + takeoff and landing + dock transitions.
+- ``monolithic``: one 19.9 kg air-ground vehicle with the assembled footprint: one drivetrain, flight
+  power at its own mass, takeoff and landing but no docking.
+- ``aerial``: the payload module flies the whole way: it takes off at the start and lands at the goal.
+- ``ground``: the assembled vehicle on the ground only.
+
+A platform's parameters are a :class:`PlatformParams`: its :class:`~planner.energy.EnergyParams` and its
+:class:`LatticeParams` (geometry, attitude limits, flight-leg rules, allowed modes). Every plan records
+them. :func:`platform_params` applies user overrides (a dict, or a JSON file via
+:func:`load_overrides`) to a platform's defaults; unknown keys are rejected naming them.
+
+:class:`PlatformModel` prices each kind of lattice edge for a platform, per module (one rover, the
+payload...) and for the team, with the functions of :mod:`planner.energy`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from planner import energy as en
+from planner.energy import EnergyParams
+from planner.errors import InputError
+
+FloatArray = NDArray[np.float64]
+PLATFORMS: tuple[str, ...] = ("harp", "monolithic", "aerial", "ground")
+MODES: tuple[str, ...] = ("ground", "air")
+
+
+@dataclass(frozen=True)
+class LatticeParams:
+    """Geometry and rules of the hybrid lattice. Paper values are marked "paper"; others give a reason."""
+
+    vehicle_length_m: float = 1.41
+    """Paper: the assembled system measures 141 x 137 cm; length is taken along the direction of travel."""
+    vehicle_width_m: float = 1.37
+    """Paper: the assembled system measures 141 x 137 cm."""
+    rover_size_m: float = 0.50
+    """Paper: a rover measures 50 x 50 cm; the four rovers at the corners are the vehicle's support points."""
+    payload_size_m: float = 0.90
+    """Paper: the payload module measures 90 x 90 cm (the aerial platform's landing footprint)."""
+    max_pitch_deg: float = 20.0
+    """Steepest grade along travel: the map's drivable slope (grip and 85 rpm motor torque)."""
+    max_roll_deg: float = 15.0
+    """Side slope limit: keeps the drill near vertical and the tracks from slipping sideways."""
+    landing_tolerance_m: float = 0.10
+    """Paper: the landing guides tolerate 10 cm of lateral error, so a transition needs that margin free."""
+    min_flight_leg_m: float = 1.5
+    """A hop shorter than the vehicle's 1.41 m length cannot clear what blocked it; 0 disables the rule."""
+    max_flight_legs: int | None = None
+    """Optional cap on the number of flight legs of a route (None: no cap)."""
+    allowed_modes: tuple[str, ...] = MODES
+    """Modes the platform may use: ``ground`` (assembled travel), ``air`` (flight)."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name in ("max_flight_legs", "allowed_modes"):
+                continue
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InputError(f"lattice parameter {f.name} must be a finite number, got {value!r}")
+            if value < 0 or (value == 0 and f.name not in ("min_flight_leg_m", "landing_tolerance_m")):
+                raise InputError(f"lattice parameter {f.name} must be > 0, got {value!r}")
+        for name in ("max_pitch_deg", "max_roll_deg"):
+            if getattr(self, name) >= 90:
+                raise InputError(f"lattice parameter {name} must be below 90 degrees, got {getattr(self, name)}")
+        legs = self.max_flight_legs
+        if legs is not None and (isinstance(legs, bool) or not isinstance(legs, int) or legs < 0):
+            raise InputError(f"lattice parameter max_flight_legs must be null or an integer >= 0, got {legs!r}")
+        modes = self.allowed_modes
+        if isinstance(modes, str) or not modes or any(m not in MODES for m in modes) or len(set(modes)) != len(modes):
+            raise InputError(f"lattice parameter allowed_modes must list distinct modes of {MODES}, got {modes!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data["allowed_modes"] = list(self.allowed_modes)
+        return data
+
+    def with_overrides(self, data: dict[str, Any]) -> LatticeParams:
+        """A copy with the values in ``data`` replaced; unknown keys raise :class:`InputError` naming them."""
+        if not isinstance(data, dict):
+            raise InputError(f"lattice parameters must be a JSON object, got {type(data).__name__}")
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise InputError(f"unknown lattice parameter(s): {', '.join(unknown)}")
+        data = dict(data)
+        if isinstance(data.get("allowed_modes"), list):
+            data["allowed_modes"] = tuple(data["allowed_modes"])
+        return replace(self, **data)
+
+
+@dataclass(frozen=True)
+class PlatformParams:
+    """Everything a platform plans with; ``to_dict`` is what a plan records."""
+
+    platform: str
+    energy: EnergyParams
+    lattice: LatticeParams
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"platform": self.platform, "energy": self.energy.to_dict(), "lattice": self.lattice.to_dict()}
+
+
+_DEFAULT_MODES = {"harp": MODES, "monolithic": MODES, "aerial": ("air",), "ground": ("ground",)}
+
+
+def default_platform_params(platform: str) -> PlatformParams:
+    """The defaults of ``platform``: paper energy parameters, and the platform's allowed modes."""
+    check_platform(platform)
+    return PlatformParams(platform, EnergyParams(), LatticeParams(allowed_modes=_DEFAULT_MODES[platform]))
+
+
+def check_platform(platform: str) -> None:
+    if platform not in PLATFORMS:
+        raise InputError(f"unknown platform {platform!r}; choose one of {', '.join(PLATFORMS)}")
+
+
+def platform_params(platform: str, overrides: dict[str, Any] | None = None) -> PlatformParams:
+    """``platform``'s defaults with ``overrides`` applied.
+
+    ``overrides`` is ``{"energy": {...}, "lattice": {...}}`` (applies to every platform), optionally with
+    per-platform sections ``{"aerial": {"energy": {...}, "lattice": {...}}}`` applied after it.
+    """
+    params = default_platform_params(platform)
+    if not overrides:
+        return params
+    if not isinstance(overrides, dict):
+        raise InputError(f"parameter overrides must be a JSON object, got {type(overrides).__name__}")
+    unknown = sorted(set(overrides) - {"energy", "lattice", *PLATFORMS})
+    if unknown:
+        raise InputError(f"unknown parameter section(s): {', '.join(unknown)}; use energy, lattice or a platform name")
+    for section in (overrides, overrides.get(platform) or {}):
+        params = _apply_section(params, section, where=platform if section is not overrides else None)
+    return params
+
+
+def _apply_section(params: PlatformParams, section: dict[str, Any], where: str | None) -> PlatformParams:
+    if not isinstance(section, dict):
+        raise InputError(f"parameter section {where} must be a JSON object")
+    if where is not None:
+        unknown = sorted(set(section) - {"energy", "lattice"})
+        if unknown:
+            raise InputError(f"unknown parameter section(s) in {where}: {', '.join(unknown)}")
+    energy, lattice = params.energy, params.lattice
+    try:
+        if "energy" in section:
+            energy = energy.with_overrides(section["energy"])
+        if "lattice" in section:
+            lattice = lattice.with_overrides(section["lattice"])
+    except TypeError as exc:
+        raise InputError(f"bad parameter value: {exc}") from None
+    return PlatformParams(params.platform, energy, lattice)
+
+
+def load_overrides(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read a parameter-override JSON file (see :func:`platform_params` for its shape)."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise InputError(f"cannot read parameter file {path}: {exc.strerror or exc}") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"parameter file {path} is not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"parameter file {path} must hold a JSON object")
+    return data
+
+
+@dataclass(frozen=True)
+class EdgeEnergy:
+    """Energy (Wh) of an edge: the whole team's and one module of each kind's (``modules``)."""
+
+    team_wh: FloatArray
+    modules: dict[str, FloatArray]
+    payload_key: str
+
+    @property
+    def payload_wh(self) -> FloatArray:
+        """The payload module's energy (the monolithic vehicle carries its payload: all of its energy)."""
+        return self.modules[self.payload_key]
+
+
+@dataclass(frozen=True)
+class PlatformModel:
+    """Edge prices of one platform. Arrays broadcast; lengths in m, angles in rad, energies in Wh."""
+
+    params: PlatformParams
+
+    @property
+    def name(self) -> str:
+        return self.params.platform
+
+    @property
+    def energy(self) -> EnergyParams:
+        return self.params.energy
+
+    @property
+    def lattice(self) -> LatticeParams:
+        return self.params.lattice
+
+    @property
+    def modules(self) -> dict[str, int]:
+        """Module kinds of the platform and how many of each."""
+        if self.name == "monolithic":
+            return {"monolithic": 1}
+        if self.name == "aerial":
+            return {"payload": 1}
+        return {"rover": self.energy.n_rovers, "payload": 1}
+
+    @property
+    def payload_key(self) -> str:
+        return "monolithic" if self.name == "monolithic" else "payload"
+
+    @property
+    def footprint_m(self) -> tuple[float, float]:
+        """(length, width) (m) of what stands on the ground: the assembled vehicle, or the payload alone."""
+        if self.name == "aerial":
+            return (self.lattice.payload_size_m, self.lattice.payload_size_m)
+        return (self.lattice.vehicle_length_m, self.lattice.vehicle_width_m)
+
+    @property
+    def drives(self) -> bool:
+        return "ground" in self.lattice.allowed_modes
+
+    @property
+    def flies(self) -> bool:
+        return "air" in self.lattice.allowed_modes
+
+    @property
+    def lands_only_at_goal(self) -> bool:
+        """The aerial platform's payload lands once, at the goal; the others may land wherever it is safe."""
+        return self.name == "aerial"
+
+    def _edge(self, team: ArrayLike, modules: dict[str, ArrayLike]) -> EdgeEnergy:
+        return EdgeEnergy(
+            np.asarray(team, np.float64),
+            {k: np.asarray(v, np.float64) for k, v in modules.items()},
+            self.payload_key,
+        )
+
+    def ground_move(self, length_m: ArrayLike, roughness_m: ArrayLike, grade_rad: ArrayLike) -> EdgeEnergy:
+        """Driving ``length_m`` (along the surface) on ``roughness_m`` at ``grade_rad``.
+
+        Team: the appendix's ``4 dE_g`` plus the carried payload's electronics; monolithic: one drivetrain
+        of its own mass and electronics.
+        """
+        p = self.energy
+        if self.name == "monolithic":
+            e = en.ground_energy_wh(
+                length_m, roughness_m, grade_rad, p, load_mass_kg=p.monolithic_mass_kg,
+                electronics_w=p.monolithic_electronics_w,
+            )  # fmt: skip
+            return self._edge(e, {"monolithic": e})
+        rover = en.ground_energy_wh(length_m, roughness_m, grade_rad, p)
+        payload = en.carried_payload_energy_wh(length_m, p)
+        # n_rovers * dE_g is en.assembled_ground_energy_wh, bit for bit, without computing dE_g twice.
+        return self._edge(p.n_rovers * rover + payload, {"rover": rover, "payload": payload})
+
+    def turn(self, angle_rad: ArrayLike) -> EdgeEnergy:
+        """Turning in place by ``angle_rad`` (the payload, carried, spends its electronics meanwhile)."""
+        p = self.energy
+        if self.name == "monolithic":
+            e = en.turn_energy_wh(
+                angle_rad, p, load_mass_kg=p.monolithic_mass_kg, electronics_w=p.monolithic_electronics_w
+            )
+            return self._edge(e, {"monolithic": e})
+        rover = en.turn_energy_wh(angle_rad, p)
+        arc = p.turn_radius_m * np.abs(np.asarray(angle_rad, np.float64))
+        payload = en.carried_payload_energy_wh(arc, p)
+        return self._edge(p.n_rovers * rover + payload, {"rover": rover, "payload": payload})
+
+    def air(self, length_m: ArrayLike) -> EdgeEnergy:
+        """Flying ``length_m``: the appendix's ``[4 P_cr(m_r) + P_cr(m_p)] d / (3600 v_a)`` for the team."""
+        p = self.energy
+        if self.name == "monolithic":
+            e = en.flight_energy_wh(length_m, p, "monolithic")
+            return self._edge(e, {"monolithic": e})
+        payload = en.flight_energy_wh(length_m, p, "payload")
+        if self.name == "aerial":
+            return self._edge(payload, {"payload": payload})
+        rover = en.flight_energy_wh(length_m, p, "rover")
+        return self._edge(en.aerial_edge_energy_wh(length_m, p), {"rover": rover, "payload": payload})
+
+    def undock(self) -> EdgeEnergy:
+        """Ground to air: undock + takeoff (harp), takeoff (monolithic, aerial)."""
+        p = self.energy
+        if self.name == "monolithic":
+            e = en.takeoff_energy_wh(p, "monolithic")
+            return self._edge(e, {"monolithic": e})
+        if self.name == "aerial":
+            e = en.takeoff_energy_wh(p, "payload")
+            return self._edge(e, {"payload": e})
+        t = en.undock_energy(p)
+        return self._edge(t.team_wh, {"rover": t.rover_wh, "payload": t.payload_wh})
+
+    def dock(self) -> EdgeEnergy:
+        """Air to ground: landing + dock (harp), landing (monolithic, aerial)."""
+        p = self.energy
+        if self.name == "monolithic":
+            e = en.landing_energy_wh(p, "monolithic", p.free_landing_align_s)
+            return self._edge(e, {"monolithic": e})
+        if self.name == "aerial":
+            e = en.landing_energy_wh(p, "payload", p.free_landing_align_s)
+            return self._edge(e, {"payload": e})
+        t = en.dock_energy(p)
+        return self._edge(t.team_wh, {"rover": t.rover_wh, "payload": t.payload_wh})
+
+
+def platform_model(platform: str, overrides: dict[str, Any] | None = None) -> PlatformModel:
+    """The :class:`PlatformModel` of ``platform`` with ``overrides`` applied (see :func:`platform_params`)."""
+    return PlatformModel(platform_params(platform, overrides))

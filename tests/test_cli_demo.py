@@ -1,0 +1,47 @@
+"""`harp demo --json`: the paper's end-to-end field mission on the simulated team, as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_demo_runs_the_field_mission(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "demo", "--json", "--data-dir", str(tmp_path / "data")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    assert summary["state"] == "completed" and summary["autonomy_ratio"] == 1.0
+    kinds = [s["kind"] for s in summary["segments"] if s["state"] == "succeeded"]
+    assert kinds == ["drive_assembled", "undock", "fly_formation", "dock", "drive_assembled"]
+    assert [t["kind"] for t in summary["transitions"]] == ["undock", "dock"]
+    assert summary["docking_attempts"] and summary["docking_attempts"][-1]["success"]
+    assert summary["team_energy_wh"] > summary["payload_energy_wh"] > 0
+    for path in summary["logs"].values():
+        assert Path(path).stat().st_size > 0
+    assert summary["mission_id"] >= 1 and summary["air_length_m"] > 0 < summary["ground_length_m"]
+
+
+def test_demo_rejects_a_bad_speed(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "demo", "--speed", "-3"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 2 and result.stderr.strip().startswith("harp: error: --speed")

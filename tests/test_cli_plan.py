@@ -1,0 +1,175 @@
+"""`harp plan` and `harp compare` as a user runs them: real processes, stdout JSON, exit codes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner.synthetic import planner_case, scene_map
+from tests.planner_helpers import make_map
+
+HARP = [sys.executable, "-m", "backend.cli"]
+ROOT = Path(__file__).resolve().parents[1]
+ROUTE_FIELDS = {
+    "start",
+    "feasible",
+    "reason",
+    "team_energy_wh",
+    "payload_energy_wh",
+    "ground_length_m",
+    "air_length_m",
+    "segments",
+    "transitions",
+}
+
+
+def harp(*args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run([*HARP, *args], capture_output=True, text=True, env=env, timeout=120, cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def case1(tmp_path_factory):
+    scene = planner_case(1)
+    path = tmp_path_factory.mktemp("maps") / "case1.npz"
+    scene_map(scene).save(path)
+    args = ["--goal", "{},{}".format(*scene.goal)]
+    for start in scene.starts:
+        args += ["--start", "{},{}".format(*start)]
+    return path, args, scene
+
+
+@pytest.fixture(scope="module")
+def small_map(tmp_path_factory):
+    """3 x 12 m at 1 m: a wall at x = 5..6, an unobserved cell at (0.5, 0.5)."""
+    obstacle = np.zeros((3, 12), bool)
+    obstacle[:, 5] = True
+    unobserved = np.zeros((3, 12), bool)
+    unobserved[0, 0] = True
+    path = tmp_path_factory.mktemp("maps") / "small.npz"
+    make_map(np.zeros((3, 12)), obstacle=obstacle, unobserved=unobserved).save(path)
+    return path
+
+
+def test_plan_json_has_the_documented_fields(case1):
+    path, args, scene = case1
+    result = harp("plan", str(path), *args, "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["platform"] == "harp"
+    assert data["goal"] == list(scene.goal)
+    assert data["params"]["energy"]["rover_mass_kg"] == 3.7
+    assert data["params"]["lattice"]["vehicle_length_m"] == 1.41
+    assert len(data["routes"]) == 3
+    for route, start in zip(data["routes"], scene.starts, strict=True):
+        assert set(route) >= ROUTE_FIELDS
+        assert route["start"] == list(start) and route["feasible"] is True
+        for segment in route["segments"]:
+            assert segment["mode"] in ("ground", "air")
+            assert set(segment) >= {"mode", "length_m", "team_energy_wh", "payload_energy_wh", "points"}
+            assert all(len(p) == 3 for p in segment["points"])
+        for transition in route["transitions"]:
+            assert transition["kind"] in ("undock", "dock")
+            assert set(transition) >= {"kind", "x", "y", "heading_deg"}
+        total = sum(s["team_energy_wh"] for s in route["segments"]) + sum(
+            t["team_energy_wh"] for t in route["transitions"]
+        )
+        assert total == pytest.approx(route["team_energy_wh"], rel=1e-9)
+
+
+def test_plan_text_output(case1):
+    path, args, _ = case1
+    result = harp("plan", str(path), *args)
+    assert result.returncode == 0, result.stderr
+    assert "harp plan to goal (25, 15)" in result.stdout
+    assert result.stdout.count("undock at") == 3 and "ground -> air -> ground" in result.stdout
+
+
+def test_compare_json_and_table(case1):
+    path, args, _ = case1
+    result = harp("compare", str(path), *args, "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert list(data["platforms"]) == ["harp", "monolithic", "aerial", "ground"]
+    for name, p in data["platforms"].items():
+        assert p["platform"] == name and len(p["routes"]) == 3
+        assert {"mean_payload_energy_wh", "mean_team_energy_wh", "params", "routes"} <= set(p)
+    ground = data["platforms"]["ground"]
+    assert ground["mean_payload_energy_wh"] is None
+    assert all(not r["feasible"] and r["reason"] for r in ground["routes"])
+    harp_mean = data["platforms"]["harp"]["mean_payload_energy_wh"]
+    assert harp_mean == pytest.approx(np.mean([r["payload_energy_wh"] for r in data["platforms"]["harp"]["routes"]]))
+    table = harp("compare", str(path), *args)
+    assert table.returncode == 0, table.stderr
+    lines = table.stdout.splitlines()
+    assert lines[0].split()[0] == "platform" and "mean payload Wh" in lines[0]
+    assert any(line.startswith("ground") and "infeasible" in line for line in lines)
+
+
+def test_params_file_overrides_and_is_recorded(small_map, tmp_path):
+    params = tmp_path / "params.json"
+    params.write_text(json.dumps({"energy": {"air_speed_m_s": 2.0}, "lattice": {"min_flight_leg_m": 0.5}}))
+    result = harp("plan", str(small_map), "--goal", "11.5,1.5", "--start", "0.5,2.5", "--params", str(params), "--json")
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["params"]["energy"]["air_speed_m_s"] == 2.0
+    assert data["params"]["lattice"]["min_flight_leg_m"] == 0.5
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--goal", "30,1.5", "--start", "0.5,2.5"], "goal (30, 1.5) is outside the map"),
+        (["--goal", "5.5,1.5", "--start", "0.5,2.5"], "goal (5.5, 1.5) is on an obstacle cell (row 1, column 5)"),
+        (["--goal", "11.5,1.5", "--start", "0.5,0.5"], "start (0.5, 0.5) is on an unobserved cell (row 0, column 0)"),
+        (
+            ["--goal", "11.5,1.5", "--start", "0.5,2.5", "--start", "1.5,-4"],
+            "start 2 (1.5, -4) is outside the map",
+        ),
+        (["--goal", "11.5", "--start", "0.5,2.5"], "--goal must be X,Y"),
+        (["--goal", "11.5,1.5", "--start", "0.5,2.5", "--platform", "boat"], "unknown platform 'boat'"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(small_map, args, message):
+    for command in ("plan", "compare"):
+        if command == "compare" and "--platform" in args:
+            continue
+        result = harp(command, str(small_map), *args)
+        assert result.returncode == 2
+        assert result.stdout == ""
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0] and "Traceback" not in result.stderr
+
+
+def test_bad_params_file_is_one_line_and_exit_2(small_map, tmp_path):
+    unknown = tmp_path / "unknown.json"
+    unknown.write_text(json.dumps({"lattice": {"min_flight_leg": 1.0}}))
+    broken = tmp_path / "broken.json"
+    broken.write_text("{")
+    for path, message in [
+        (unknown, "unknown lattice parameter(s): min_flight_leg"),
+        (broken, "not valid JSON"),
+        (tmp_path / "missing.json", "cannot read parameter file"),
+    ]:
+        result = harp("plan", str(small_map), "--goal", "11.5,1.5", "--start", "0.5,2.5", "--params", str(path))
+        assert result.returncode == 2
+        assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+
+
+def test_missing_map_is_one_line_and_exit_2(tmp_path):
+    result = harp("plan", str(tmp_path / "nope.npz"), "--goal", "1,1", "--start", "0,0")
+    assert result.returncode == 2 and "does not exist" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_infeasible_route_is_reported_not_an_error(small_map):
+    result = harp("plan", str(small_map), "--goal", "11.5,1.5", "--start", "0.5,2.5", "--platform", "ground", "--json")
+    assert result.returncode == 0, result.stderr
+    (route,) = json.loads(result.stdout)["routes"]
+    assert route["feasible"] is False and "ground layer is cut" in route["reason"]
