@@ -62,7 +62,7 @@ import tempfile
 import zipfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal
@@ -101,6 +101,7 @@ TimeField = Literal["created_at", "started_at"]
 TABLES: tuple[str, ...] = (
     "maps",
     "plans",
+    "plan_routes",
     "missions",
     "segment_executions",
     "docking_attempts",
@@ -114,6 +115,7 @@ TABLES: tuple[str, ...] = (
 ORDER_BY: dict[str, tuple[str, ...]] = {
     "maps": ("id",),
     "plans": ("id",),
+    "plan_routes": ("plan_id", "index"),
     "missions": ("id",),
     "segment_executions": ("mission_id", "index", "attempt", "id"),
     "docking_attempts": ("mission_id", "t_s", "id"),
@@ -134,6 +136,8 @@ MEDIA_TYPES: dict[str, str] = {
 REDACTED = "[redacted]"
 SECRET_KEY = re.compile(r"pass(word|wd)?|secret|token|api[_-]?key|credential|private[_-]?key", re.IGNORECASE)
 REDACTED_TABLES = frozenset({"maps", "plans", "missions"})
+PLAN_TABLES = ("maps", "plans", "plan_routes")
+"""Tables that missions hang from: filtered by their own ``created_at``, not by mission state."""
 MAP_FRAME = "map"
 MISSIONS = Base.metadata.tables["missions"]
 PLANS = Base.metadata.tables["plans"]
@@ -244,7 +248,7 @@ def _check_format(fmt: str, allowed: Sequence[str]) -> None:
 
 
 def _check_applicable(table: Table, filters: ExportFilter) -> None:
-    if table.name in ("maps", "plans"):
+    if table.name in PLAN_TABLES:
         if filters.state is not None:
             raise ValueError(f"state filters missions and their rows, not {table.name}")
         if filters.time_field != "created_at":
@@ -319,6 +323,15 @@ def _plan_conditions(table: Table, filters: ExportFilter) -> list[ColumnElement[
     return conditions
 
 
+def _plan_route_conditions(table: Table, filters: ExportFilter) -> list[ColumnElement[bool]]:
+    """A plan's routes follow their plan: the same map and mission filters, their own ``created_at``."""
+    conditions = _time_conditions(table.c.created_at, filters)
+    plan_filters = replace(filters, since=None, until=None)
+    if filters.map_id is not None or filters.mission_id is not None:
+        conditions.append(table.c.plan_id.in_(select(PLANS.c.id).where(*_plan_conditions(PLANS, plan_filters))))
+    return conditions
+
+
 def _child_conditions(table: Table, filters: ExportFilter) -> list[ColumnElement[bool]]:
     conditions: list[ColumnElement[bool]] = []
     if filters.mission_id is not None:
@@ -333,6 +346,8 @@ def _table_select(table: Table, filters: ExportFilter) -> Select[Any]:
         conditions = _map_conditions(table, filters)
     elif table.name == "plans":
         conditions = _plan_conditions(table, filters)
+    elif table.name == "plan_routes":
+        conditions = _plan_route_conditions(table, filters)
     elif table.name == "missions":
         conditions = _mission_conditions(filters)
     else:
@@ -613,11 +628,10 @@ def _row_messages(rows: Iterable[Row[Any]], origin_ns: int, *, time: str, topic:
         yield _log_time(origin_ns, getattr(r, time)), topic, schema, _dumps(record)
 
 
-def _route_message(plan: Row[Any] | None, route_index: int, origin_ns: int) -> list[Message]:
-    routes = plan.routes if plan is not None else []
-    if not 0 <= route_index < len(routes) or not isinstance(routes[route_index], dict):
+def _route_message(route: dict[str, Any] | None, origin_ns: int) -> list[Message]:
+    if not isinstance(route, dict):
         return []
-    points = [p for segment in routes[route_index].get("segments", []) for p in segment.get("points", [])]
+    points = [p for segment in route.get("segments", []) for p in segment.get("points", [])]
     if not points:
         return []
     identity = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
@@ -648,7 +662,7 @@ def _mission_messages(
         return _row_messages(rows, origin_ns, time=time, topic=topic, schema=schema)
 
     return heapq.merge(
-        _route_message(plan, mission.route_index, origin_ns),
+        _route_message(_mission_route(connection, mission), origin_ns),
         _telemetry_messages(_ordered(stack, connection, "telemetry", mission.id), origin_ns),
         rows_of("events", "t_s", "/harp/events", "harp.Event"),
         rows_of("segment_executions", "started_t_s", "/harp/segments", "harp.SegmentExecution"),
@@ -681,6 +695,13 @@ def _mission_metadata(mission: Row[Any], plan: Row[Any] | None, geo_origin: Any)
         "time_origin_ns": text(_ns(origin)),
         "geo_origin": _json_text(geo_origin),
     }
+
+
+def _mission_route(connection: Connection, mission: Row[Any]) -> dict[str, Any] | None:
+    """The route the mission executes (its plan's route number ``route_index``), if stored."""
+    routes = Base.metadata.tables["plan_routes"]
+    query = select(routes.c.route).where(routes.c.plan_id == mission.plan_id, routes.c.index == mission.route_index)
+    return connection.execute(query).scalar_one_or_none()
 
 
 def _mission_header(connection: Connection, mission_id: int) -> tuple[Row[Any], Row[Any] | None, Any]:

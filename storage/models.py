@@ -74,14 +74,41 @@ class PlanRecord(Base):
     platform: Mapped[str] = mapped_column(String(32))
     goal: Mapped[list[Any]] = mapped_column(JSON)
     starts: Mapped[list[Any]] = mapped_column(JSON)
+    """The starts the plan was made with; starts added later are in :attr:`route_rows` only."""
     params: Mapped[dict[str, Any]] = mapped_column(JSON)
-    routes: Mapped[list[Any]] = mapped_column(JSON)
-    """Route dicts, one per start (:meth:`planner.route.Route.to_dict`)."""
     cost_to_go_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
     """Content hash of ``cost_to_go/<hash>.npz`` (ground and air layers of V), if kept."""
 
     map: Mapped[MapRecord] = relationship(back_populates="plans")
     missions: Mapped[list[MissionRecord]] = relationship(back_populates="plan", cascade="all, delete-orphan")
+    route_rows: Mapped[list[PlanRoute]] = relationship(
+        back_populates="plan", cascade="all, delete-orphan", order_by="PlanRoute.index", lazy="selectin"
+    )
+
+    @property
+    def routes(self) -> list[dict[str, Any]]:
+        """Route dicts, one per start, in the order the starts were given (:meth:`planner.route.Route.to_dict`)."""
+        return [row.route for row in self.route_rows]
+
+    @routes.setter
+    def routes(self, routes: list[dict[str, Any]]) -> None:
+        self.route_rows = [PlanRoute(index=k, start=list(r.get("start") or []), route=r) for k, r in enumerate(routes)]
+
+
+class PlanRoute(Base):
+    """One start's route of a plan; a start added later is one more row (the plan itself is not rewritten)."""
+
+    __tablename__ = "plan_routes"
+    __table_args__ = (Index("ix_plan_routes_plan_index", "plan_id", "index", unique=True),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id", ondelete="CASCADE"))
+    index: Mapped[int] = mapped_column(Integer)
+    start: Mapped[list[Any]] = mapped_column(JSON)
+    route: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+
+    plan: Mapped[PlanRecord] = relationship(back_populates="route_rows")
 
 
 class MissionRecord(Base):

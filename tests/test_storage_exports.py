@@ -220,7 +220,14 @@ def test_filters_by_state_map_and_time(db_session_factory, missions):
     maps = jsonl_rows(read(export_table(db_session_factory, "maps", "jsonl", ExportFilter(mission_id=b))))
     assert [m["id"] for m in maps] == [map_of[b]]
     plans = jsonl_rows(read(export_table(db_session_factory, "plans", "jsonl", ExportFilter(map_id=map_of[a]))))
-    assert len(plans) == 1 and plans[0]["routes"] == [ROUTE]
+    assert len(plans) == 1 and "routes" not in plans[0]
+    routes = jsonl_rows(read(export_table(db_session_factory, "plan_routes", "jsonl", ExportFilter(map_id=map_of[a]))))
+    assert [(r["plan_id"], r["index"], r["route"]) for r in routes] == [(plans[0]["id"], 0, ROUTE)]
+    by_mission = jsonl_rows(read(export_table(db_session_factory, "plan_routes", "jsonl", ExportFilter(mission_id=b))))
+    assert {r["plan_id"] for r in by_mission} <= {
+        p["id"]
+        for p in jsonl_rows(read(export_table(db_session_factory, "plans", "jsonl", ExportFilter(mission_id=b))))
+    }
 
 
 @pytest.mark.parametrize(
@@ -269,6 +276,7 @@ def test_secrets_never_leave_in_an_export(db_session_factory, missions):
 EXPECTED_COUNTS = {
     "maps": 1,
     "plans": 1,
+    "plan_routes": 1,
     "missions": 1,
     "segment_executions": 3,
     "docking_attempts": 2,

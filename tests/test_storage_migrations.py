@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from alembic import command
 from alembic.autogenerate import compare_metadata
@@ -11,7 +13,7 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import delete, func, inspect, select, text
 from sqlalchemy.exc import IntegrityError
 
-from storage.db import MIGRATIONS, make_engine, migrate, transaction
+from storage.db import MIGRATIONS, downgrade, make_engine, migrate, transaction
 from storage.models import (
     Base,
     DockingAttempt,
@@ -150,3 +152,45 @@ def test_deleting_a_map_removes_its_plans_missions_and_their_rows(db_session_fac
 def test_foreign_keys_are_enforced(db_session_factory):
     with pytest.raises(IntegrityError), transaction(db_session_factory) as session:
         session.add(EventRecord(mission_id=12345, t_s=0.0, kind="hold"))
+
+
+def test_0002_moves_each_plans_routes_into_rows_and_back(empty_database_url):
+    engine = make_engine(empty_database_url)
+    try:
+        migrate(engine, "0001")
+        routes = [{"start": [1.0, 2.0], "feasible": True}, {"start": [3.0, 4.0], "feasible": False}]
+        with engine.begin() as connection:
+            connection.execute(
+                text(
+                    "INSERT INTO maps (id, name, created_at, source_filename, content_hash, rows, cols, resolution_m, "
+                    "origin_x, origin_y, summary, meta) VALUES (1, 'm', CURRENT_TIMESTAMP, 'f', 'h', 1, 1, 1, 0, 0, "
+                    "'{}', '{}')"
+                )
+            )
+            connection.execute(
+                text(
+                    "INSERT INTO plans (id, map_id, created_at, platform, goal, starts, params, routes) VALUES "
+                    "(1, 1, CURRENT_TIMESTAMP, 'harp', '[0, 0]', '[]', '{}', :routes)"
+                ),
+                {"routes": json.dumps(routes)},
+            )
+            connection.execute(
+                text(
+                    "INSERT INTO missions (id, plan_id, route_index, fleet, fleet_options, state, created_at, "
+                    "mission_time_s, last_completed_segment) VALUES (1, 1, 0, 'sim', '{}', 'completed', "
+                    "CURRENT_TIMESTAMP, 5.0, 4)"
+                )
+            )
+        migrate(engine)
+        with engine.connect() as connection:
+            rows = connection.execute(text('SELECT plan_id, "index", route FROM plan_routes ORDER BY "index"')).all()
+        assert [(r[0], r[1]) for r in rows] == [(1, 0), (1, 1)]
+        assert [json.loads(r[2]) if isinstance(r[2], str) else r[2] for r in rows] == routes
+        with engine.connect() as connection:  # altering plans must not cascade into its missions
+            assert connection.execute(text("SELECT count(*) FROM missions")).scalar_one() == 1
+        downgrade(engine, "0001")
+        with engine.connect() as connection:
+            stored = connection.execute(text("SELECT routes FROM plans WHERE id = 1")).scalar_one()
+        assert (json.loads(stored) if isinstance(stored, str) else stored) == routes
+    finally:
+        engine.dispose()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from fastapi import APIRouter, status
 from fastapi.concurrency import run_in_threadpool
-from sqlalchemy.orm.attributes import flag_modified
 
 from backend.deps import ContextDep
 from backend.schemas import CompareRead, ErrorBody, PlanCompare, PlanCreate, PlanRead, RouteBody, StartAdd
@@ -65,14 +64,13 @@ def get_plan(plan_id: int, ctx: ContextDep) -> PlanRead:
     summary="Add a start: its route is read from the plan's existing cost-to-go (no new search)",
 )
 async def add_start(plan_id: int, body: StartAdd, ctx: ContextDep) -> RouteBody:
-    with ctx.sessions() as session:
-        record = service.get_plan_record(session, plan_id)
-        map_record = record.map
-    planner = await run_in_threadpool(service.planner_for, record, map_record, ctx.store, ctx.planners)
+    planner = ctx.planners.get(plan_id)
+    if planner is None:
+        with ctx.sessions() as session:
+            inputs = service.plan_inputs(session, plan_id)
+            map_record = service.get_map_record(session, inputs.map_id)
+        planner = await run_in_threadpool(service.rebuild_planner, inputs, map_record, ctx.store, ctx.planners)
     route = service.route_for_start(planner, body.start)
     with ctx.sessions() as session, session.begin():
-        stored = service.get_plan_record(session, plan_id)
-        stored.starts = [*stored.starts, list(body.start)]
-        stored.routes = [*stored.routes, route.to_dict()]
-        flag_modified(stored, "routes")
+        service.append_route(session, plan_id, route)
     return RouteBody.model_validate(route.to_dict())

@@ -7,15 +7,18 @@ from collections import OrderedDict
 from typing import Any
 
 import numpy as np
+from sqlalchemy import Row, func, select
 from sqlalchemy.orm import Session
 
 from backend.errors import InvalidInput, NotFound
 from backend.services.files import ContentStore
 from backend.services.maps import get_map_record, load_terrain
+
+__all__ = ["get_map_record"]
 from planner.errors import InputError
 from planner.plan import Plan, Planner, compare_platforms, plan
 from planner.route import Route
-from storage.models import MapRecord, PlanRecord
+from storage.models import MapRecord, PlanRecord, PlanRoute
 
 
 class PlannerCache:
@@ -98,7 +101,7 @@ def plan_read(record: PlanRecord) -> dict[str, Any]:
         "created_at": record.created_at,
         "platform": record.platform,
         "goal": record.goal,
-        "starts": record.starts,
+        "starts": [r["start"] for r in record.routes],  # those the plan was made with, then those added
         "params": record.params,
         "routes": record.routes,
         "mean_payload_energy_wh": mean("payload_energy_wh"),
@@ -106,15 +109,30 @@ def plan_read(record: PlanRecord) -> dict[str, Any]:
     }
 
 
-def planner_for(record: PlanRecord, map_record: MapRecord, store: ContentStore, cache: PlannerCache) -> Planner:
-    """The plan's planner from the cache, or rebuilt from the plan's stored inputs (blocking)."""
-    planner = cache.get(record.id)
-    if planner is None:
-        terrain = load_terrain(store, map_record)
-        used = {k: v for k, v in record.params.items() if k != "platform"}  # the full set the plan recorded
-        planner = Planner(terrain, (record.goal[0], record.goal[1]), platform=record.platform, overrides=used)
-        cache.put(record.id, planner)
+def plan_inputs(session: Session, plan_id: int) -> Row[Any]:
+    """What a plan was made from (map, goal, platform, parameters), without loading its routes."""
+    query = select(PlanRecord.id, PlanRecord.map_id, PlanRecord.goal, PlanRecord.platform, PlanRecord.params)
+    inputs = session.execute(query.where(PlanRecord.id == plan_id)).one_or_none()
+    if inputs is None:
+        raise NotFound(f"plan {plan_id} not found")
+    return inputs
+
+
+def rebuild_planner(inputs: Row[Any], map_record: MapRecord, store: ContentStore, cache: PlannerCache) -> Planner:
+    """Plan again from a plan's stored inputs (blocking), and cache it."""
+    terrain = load_terrain(store, map_record)
+    used = {k: v for k, v in inputs.params.items() if k != "platform"}  # the full set the plan recorded
+    planner = Planner(terrain, (inputs.goal[0], inputs.goal[1]), platform=inputs.platform, overrides=used)
+    cache.put(inputs.id, planner)
     return planner
+
+
+def append_route(session: Session, plan_id: int, route: Route) -> PlanRoute:
+    """One more start's route on a plan: a new row; the plan's other routes are neither read nor rewritten."""
+    count = session.scalar(select(func.count()).select_from(PlanRoute).where(PlanRoute.plan_id == plan_id)) or 0
+    row = PlanRoute(plan_id=plan_id, index=count, start=list(route.start), route=route.to_dict())
+    session.add(row)
+    return row
 
 
 def route_for_start(planner: Planner, start: list[float]) -> Route:
