@@ -22,7 +22,9 @@ Edges (costs in Wh of the whole team, from :class:`~planner.platforms.PlatformMo
 - turns in place between neighbouring heading classes (45 degrees), feasible when the footprint swept
   by the rotation stays free; their cost is the turn energy;
 - dock (air to ground) and undock (ground to takeoff): only where the assembled footprint, grown by the
-  landing tolerance, lies outside the unsafe-landing set ``L``;
+  landing tolerance, lies outside the unsafe-landing set ``L`` (and the ground state exists). For the
+  monolithic vehicle they are a plain landing and takeoff; the aerial platform's payload takes off where
+  it stands and lands only at the goal, on its own footprint (the search masks ``dock_ok`` to the goal);
 - minimum flight leg: after takeoff at ``x`` the team climbs out straight, ``K = ceil(min_flight_leg_m /
   res)`` air steps in one of the 8 directions, before it may land or turn; so every leg is at least
   ``min_flight_leg_m`` long. The climb-out states (bookkeeping states ``(cell, direction, steps flown)``
@@ -30,10 +32,13 @@ Edges (costs in Wh of the whole team, from :class:`~planner.platforms.PlatformMo
   air(x + K e_d)`` costing the undock energy plus ``K`` air steps. A straight climb-out costs nothing
   against free flight for landing sites at least ``2K`` cells (Chebyshev) away (an octile path to them
   starts with ``K`` equal steps); closer hops pay a little more than the octile distance.
+
+Modes a platform may not use (``LatticeParams.allowed_modes``) get no edges: their states stay unreachable.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -72,23 +77,37 @@ def rectangle_contains(dx: FloatArray, dy: FloatArray, length: float, width: flo
     return (np.abs(along) <= length / 2 + eps) & (np.abs(across) <= width / 2 + eps)
 
 
+def _reach(length: float, width: float, resolution: float) -> int:
+    """Cells from the centre that bound a ``length x width`` rectangle at any heading."""
+    return math.ceil(math.hypot(length, width) / 2 / resolution) + 1
+
+
 def _candidate_offsets(length: float, width: float, resolution: float) -> tuple[IntArray, IntArray]:
-    reach = math.ceil(math.hypot(length, width) / 2 / resolution) + 1
+    reach = _reach(length, width, resolution)
     di, dj = np.mgrid[-reach : reach + 1, -reach : reach + 1]
     return di.ravel().astype(np.int64), dj.ravel().astype(np.int64)
 
 
+@functools.lru_cache(maxsize=256)
 def footprint_offsets(length: float, width: float, heading_rad: float, resolution: float) -> IntArray:
-    """Cells ``(di, dj)`` (``(M, 2)``) whose centres lie in the rectangle at ``heading_rad``, centred on a cell."""
+    """Cells ``(di, dj)`` (``(M, 2)``, read-only) whose centres lie in the rectangle at ``heading_rad``,
+    centred on a cell. Cached: it depends on the vehicle and the resolution only."""
     di, dj = _candidate_offsets(length, width, resolution)
     inside = rectangle_contains(dj * resolution, di * resolution, length, width, heading_rad)
-    return np.stack([di[inside], dj[inside]], axis=1)
+    return _read_only(np.stack([di[inside], dj[inside]], axis=1))
 
 
+def _read_only(a: IntArray) -> IntArray:
+    a.flags.writeable = False
+    return a
+
+
+@functools.lru_cache(maxsize=256)
 def sweep_offsets(length: float, width: float, heading0_rad: float, heading1_rad: float, resolution: float) -> IntArray:
-    """Cells (``(M, 2)``) covered by the rectangle while it rotates in place from ``heading0`` to ``heading1``.
+    """Cells (``(M, 2)``, read-only) covered by the rectangle while it rotates in place from ``heading0`` to
+    ``heading1``.
 
-    The rotation is sampled every 0.25 degrees, both ends included.
+    The rotation is sampled every 0.25 degrees, both ends included. Cached like :func:`footprint_offsets`.
     """
     di, dj = _candidate_offsets(length, width, resolution)
     steps = max(2, math.ceil(abs(math.degrees(heading1_rad - heading0_rad)) / SWEEP_STEP_DEG) + 1)
@@ -98,7 +117,7 @@ def sweep_offsets(length: float, width: float, heading0_rad: float, heading1_rad
     across = -x * np.sin(angles) + y * np.cos(angles)
     eps = 1e-9
     inside = ((np.abs(along) <= length / 2 + eps) & (np.abs(across) <= width / 2 + eps)).any(axis=0)
-    return np.stack([di[inside], dj[inside]], axis=1)
+    return _read_only(np.stack([di[inside], dj[inside]], axis=1))
 
 
 def row_intervals(offsets: IntArray) -> IntArray:
@@ -114,24 +133,47 @@ def row_intervals(offsets: IntArray) -> IntArray:
     return np.stack([rows[first], cols[first], cols[last]], axis=1).astype(np.int64)
 
 
+@dataclass(frozen=True)
+class FreeRuns:
+    """How many consecutive ``free`` cells start at each cell and run towards +j (towards +x).
+
+    ``runs`` is the ``(rows + 2 margin, cols + 2 margin)`` count for the grid padded by ``margin`` blocked
+    cells; a footprint row run ``[lo, hi]`` at offset ``di`` is free iff the count where it starts is at
+    least ``hi - lo + 1``: one lookup per row run of a footprint.
+    """
+
+    runs: NDArray[np.int32]
+    margin: int
+    shape: tuple[int, int]
+
+    @classmethod
+    def of(cls, free: BoolArray, margin: int) -> FreeRuns:
+        padded = np.pad(free, margin, constant_values=False)
+        width = padded.shape[1]
+        index = np.broadcast_to(np.arange(width, dtype=np.int32), padded.shape)
+        blocked_at = np.where(padded, np.int32(width), index)
+        next_blocked = np.minimum.accumulate(blocked_at[:, ::-1], axis=1)[:, ::-1]
+        return cls((next_blocked - index).astype(np.int32), margin, free.shape)
+
+    def fits(self, offsets: IntArray) -> BoolArray:
+        """``(rows, cols)``: every cell of the footprint ``offsets``, centred on the cell, is free."""
+        rows, cols = self.shape
+        m = self.margin
+        if offsets.size and int(np.abs(offsets).max()) > m:
+            raise ValueError(f"footprint reaches {int(np.abs(offsets).max())} cells, beyond the margin {m}")
+        ok = np.ones((rows, cols), dtype=bool)
+        for di, lo, hi in row_intervals(offsets):
+            ok &= self.runs[m + di : m + di + rows, m + lo : m + lo + cols] >= hi - lo + 1
+        return ok
+
+
 def footprint_fits(free: BoolArray, offsets: IntArray) -> BoolArray:
     """``(rows, cols)``: whether every cell of the footprint ``offsets`` centred on a cell is ``free``.
 
-    Cells outside the grid are not free. Uses per-row prefix sums of blocked cells, one pair of lookups per
-    row run of the footprint.
+    Cells outside the grid are not free. See :class:`FreeRuns` to test several footprints on one mask.
     """
-    rows, cols = free.shape
-    runs = row_intervals(offsets)
-    m = int(np.abs(offsets).max()) if offsets.size else 0
-    blocked = np.pad(~free, m, constant_values=True)
-    prefix = np.zeros((rows + 2 * m, cols + 2 * m + 1), dtype=np.int32)
-    np.cumsum(blocked, axis=1, dtype=np.int32, out=prefix[:, 1:])
-    count = np.zeros((rows, cols), dtype=np.int32)
-    for di, lo, hi in runs:
-        band = prefix[m + di : m + di + rows]
-        count += band[:, m + hi + 1 : m + hi + 1 + cols]
-        count -= band[:, m + lo : m + lo + cols]
-    return count == 0
+    margin = int(np.abs(offsets).max()) if offsets.size else 0
+    return FreeRuns.of(free, margin).fits(offsets)
 
 
 # --- attitude -------------------------------------------------------------------------------------------
@@ -274,7 +316,8 @@ class Lattice:
     undock_ok: BoolArray
     """``(rows, cols, H)``: ground state ``(i, j, h)`` may undock (take off)."""
     dock_ok: BoolArray
-    """``(rows, cols, H)``: the team may land and dock into ground state ``(i, j, h)``."""
+    """``(rows, cols, H)``: the team may land and dock into ground state ``(i, j, h)`` (a safe transition
+    site; platforms that land only at the goal are further restricted by the search)."""
     flies: bool
     air_step_cost: tuple[float, float]
     """Team energy of one axial and one diagonal air step."""
@@ -387,16 +430,18 @@ def _ground_states(terrain: TerrainMap, model: PlatformModel, headings: int) -> 
     free = terrain.observed & ~terrain.obstacle
     safe = terrain.observed & ~terrain.unsafe_landing
     margin = 2 * lat.landing_tolerance_m
+    reach = _reach(length + margin, width + margin, res)
+    free_runs, safe_runs = FreeRuns.of(free, reach), FreeRuns.of(safe, reach)
     valid = np.zeros((*terrain.shape, headings), dtype=bool)
     transition = np.zeros_like(valid)
     for h in range(headings):
         theta = h * TURN_STEP_RAD
-        ok = footprint_fits(free, footprint_offsets(length, width, theta, res))
+        ok = free_runs.fits(footprint_offsets(length, width, theta, res))
         if model.drives:
             ok &= attitude_within(terrain.elevation, h, model, res)
         valid[:, :, h] = ok
         grown = footprint_offsets(length + margin, width + margin, theta, res)
-        transition[:, :, h] = ok & footprint_fits(safe, grown)
+        transition[:, :, h] = ok & safe_runs.fits(grown)
     return valid, transition
 
 
@@ -407,11 +452,11 @@ def _turns(terrain: TerrainMap, model: PlatformModel, ground_valid: BoolArray) -
     if not model.drives:
         return turn_ok
     length, width = model.footprint_m
-    free = terrain.observed & ~terrain.obstacle
+    free_runs = FreeRuns.of(terrain.observed & ~terrain.obstacle, _reach(length, width, terrain.resolution))
     for h in range(headings):
         sweep = sweep_offsets(length, width, h * TURN_STEP_RAD, (h + 1) * TURN_STEP_RAD, terrain.resolution)
         both = ground_valid[:, :, h] & ground_valid[:, :, (h + 1) % headings]
-        turn_ok[:, :, h] = both & footprint_fits(free, sweep)
+        turn_ok[:, :, h] = both & free_runs.fits(sweep)
     return turn_ok
 
 

@@ -83,7 +83,9 @@ class Planner:
         self._elevation = np.where(terrain.observed, terrain.elevation, np.nan)
         self._roughness = np.where(terrain.observed, np.nan_to_num(terrain.roughness), np.nan)
         self._observed_top = float(np.nanmax(self._elevation))
-        self._padded_elevation: FloatArray | None = None
+        length, width = self.model.footprint_m
+        self._reach = math.ceil(math.hypot(length, width) / 2 / terrain.resolution)
+        self._padded_elevation = np.pad(self._elevation, self._reach, constant_values=np.nan)
 
     @property
     def platform(self) -> str:
@@ -194,12 +196,8 @@ class Planner:
         """Cruise altitude (m) over cells ``(i, j)``: the highest observed terrain within the formation's
         reach (half the footprint's diagonal, a square window) plus ``flight_clearance_m``; where the window
         holds no observed cell, the highest observed terrain of the map."""
-        length, width = self.model.footprint_m
-        reach = math.ceil(math.hypot(length, width) / 2 / self.terrain.resolution)
-        if self._padded_elevation is None:  # once per planner, at its first flight
-            self._padded_elevation = np.pad(self._elevation, reach, constant_values=np.nan)
-        padded = self._padded_elevation
-        windows = np.lib.stride_tricks.sliding_window_view(padded, (2 * reach + 1, 2 * reach + 1))[i, j]
+        side = 2 * self._reach + 1
+        windows = np.lib.stride_tricks.sliding_window_view(self._padded_elevation, (side, side))[i, j]
         seen = np.isfinite(windows).any(axis=(1, 2))
         top = np.full(i.size, self._observed_top)
         top[seen] = np.nanmax(windows[seen], axis=(1, 2))

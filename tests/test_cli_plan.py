@@ -134,6 +134,8 @@ def test_params_file_overrides_and_is_recorded(small_map, tmp_path):
         ),
         (["--goal", "11.5", "--start", "0.5,2.5"], "--goal must be X,Y"),
         (["--goal", "11.5,1.5", "--start", "0.5,2.5", "--platform", "boat"], "unknown platform 'boat'"),
+        (["--goal", "11.5,1.5"], "give at least one --start X,Y"),
+        (["--start", "0.5,2.5"], "give the goal: --goal X,Y"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(small_map, args, message):

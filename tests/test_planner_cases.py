@@ -89,4 +89,3 @@ def test_field_course_flies_over_the_obstacle_band():
     undock, dock = route.transitions
     assert undock.x < 4.5 and dock.x > 11.5  # the band of boxes spans x = 4.5 .. 11.5 m
     assert not plans["ground"].routes[0].feasible
-    assert route.payload_energy_wh < plans["aerial"].routes[0].payload_energy_wh

@@ -32,10 +32,14 @@ def _point(text: str, option: str) -> XY:
     return (x, y)
 
 
-def _inputs(map_path: Path, goal: str, starts: list[str], params: Path | None) -> tuple[Any, XY, list[XY], Any]:
+def _inputs(
+    map_path: Path, goal: str | None, starts: list[str] | None, params: Path | None
+) -> tuple[Any, XY, list[XY], Any]:
     from planner.platforms import load_overrides
     from planner.terrain import TerrainMap
 
+    if goal is None:
+        fail("give the goal: --goal X,Y")
     goal_xy = _point(goal, "--goal")
     if not starts:
         fail("give at least one --start X,Y")
@@ -49,9 +53,10 @@ def _inputs(map_path: Path, goal: str, starts: list[str], params: Path | None) -
 
 
 MapArg = Annotated[Path, typer.Argument(metavar="MAP.npz", help="Terrain map written by `harp map`.")]
-GoalOpt = Annotated[str, typer.Option("--goal", metavar="X,Y", help="Goal position (m, map frame).")]
+GoalOpt = Annotated[str | None, typer.Option("--goal", metavar="X,Y", help="Goal position (m, map frame).")]
 StartOpt = Annotated[
-    list[str], typer.Option("--start", metavar="X,Y", help="Start position (m, map frame); repeat for more.")
+    list[str] | None,
+    typer.Option("--start", metavar="X,Y", help="Start position (m, map frame); repeat for more."),
 ]
 ParamsOpt = Annotated[
     Path | None,
@@ -67,8 +72,8 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print the plan as JSON on
 @app.command("plan")
 def plan_command(
     map_path: MapArg,
-    goal: GoalOpt,
-    start: StartOpt,
+    goal: GoalOpt = None,
+    start: StartOpt = None,
     platform: Annotated[
         str, typer.Option(metavar="harp|monolithic|aerial|ground", help="Platform to plan for.")
     ] = "harp",
@@ -111,7 +116,11 @@ def _route_text(route: Any) -> str:
 
 @app.command("compare")
 def compare_command(
-    map_path: MapArg, goal: GoalOpt, start: StartOpt, params: ParamsOpt = None, as_json: JsonOpt = False
+    map_path: MapArg,
+    goal: GoalOpt = None,
+    start: StartOpt = None,
+    params: ParamsOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """Plan the four platforms (harp, monolithic, aerial, ground) on the same map, goal and starts."""
     from planner.plan import compare_platforms

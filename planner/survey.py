@@ -1,0 +1,260 @@
+"""The scout's survey: a lawn-mower pattern over an area of interest, sized by the LiDAR's swath, and the scan it
+yields.
+
+Map frame (ENU, metres); polygons are ``(K, 2)`` arrays of ``(x, y)`` vertices. Altitudes are above the
+ground (AGL, m) of a level survey.
+
+Swath model (:class:`LidarFootprint`): the Livox Mid-360 (360 x 59 deg field of view, 40 m range at 10 %
+reflectivity) is taken as mounted rolled 90 deg, so its 360 deg scan plane stands across the track and sees
+straight down and to both sides. The usable part of a sweep on the ground ends where returns graze the
+ground (``max_off_nadir_deg``, default 60 deg: beyond it the returns thin out and obstacles shadow the
+ground behind them) or where the range runs out. At altitude ``h`` the swath is::
+
+    W(h) = 2 * min(h * tan(max_off_nadir), sqrt(max_range^2 - h^2))
+
+Adjacent lines ``s`` apart share ``overlap = 1 - s / W`` of their swaths: ``s = (1 - overlap) * W(h)``. Give
+the altitude (the spacing follows) or the spacing (the lowest altitude with that swath follows).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class LidarFootprint:
+    """Cross-track coverage of a scanning LiDAR in level flight over flat ground (see the module docstring)."""
+
+    name: str = "Livox Mid-360"
+    max_off_nadir_deg: float = 60.0
+    max_range_m: float = 40.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.max_off_nadir_deg < 90:
+            raise ValueError(f"max_off_nadir_deg must be in (0, 90), got {self.max_off_nadir_deg}")
+        if not (math.isfinite(self.max_range_m) and self.max_range_m > 0):
+            raise ValueError(f"max_range_m must be positive, got {self.max_range_m}")
+
+    def swath_width_m(self, altitude_m: float) -> float:
+        """Ground swath (m) at ``altitude_m`` above ground; 0 at or beyond the range."""
+        h = float(altitude_m)
+        if h <= 0 or h >= self.max_range_m:
+            return 0.0
+        return 2.0 * min(h * math.tan(math.radians(self.max_off_nadir_deg)), math.sqrt(self.max_range_m**2 - h**2))
+
+    @property
+    def widest_swath_m(self) -> float:
+        """The largest swath, flown at :attr:`best_altitude_m`."""
+        return self.swath_width_m(self.best_altitude_m)
+
+    @property
+    def best_altitude_m(self) -> float:
+        """Where the angle limit and the range limit meet: ``R cos(max_off_nadir)``."""
+        return self.max_range_m * math.cos(math.radians(self.max_off_nadir_deg))
+
+    def altitude_for_swath(self, width_m: float) -> float:
+        """The lowest altitude (m) whose swath is ``width_m``; ``ValueError`` beyond the widest swath."""
+        if not (math.isfinite(width_m) and 0 < width_m <= self.widest_swath_m + 1e-9):
+            raise ValueError(
+                f"a swath of {width_m:.1f} m is more than the {self.name} covers "
+                f"(at most {self.widest_swath_m:.1f} m at {self.best_altitude_m:.1f} m): reduce the line spacing"
+            )
+        return 0.5 * width_m / math.tan(math.radians(self.max_off_nadir_deg))
+
+
+@dataclass(frozen=True)
+class SurveyPattern:
+    """A lawn-mower pattern: ``waypoints`` ``(M, 2)`` (m, map frame) in flight order, two per line."""
+
+    waypoints: FloatArray
+    altitude_m: float
+    line_spacing_m: float
+    swath_m: float
+    overlap: float
+    angle_deg: float
+    """Direction of the lines, counter-clockwise from ``+x``."""
+
+    @property
+    def lines(self) -> int:
+        return int(self.waypoints.shape[0] // 2)
+
+    @property
+    def length_m(self) -> float:
+        return float(np.hypot(*np.diff(self.waypoints, axis=0).T).sum()) if len(self.waypoints) > 1 else 0.0
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "altitude_m": round(self.altitude_m, 3),
+            "line_spacing_m": round(self.line_spacing_m, 3),
+            "swath_m": round(self.swath_m, 3),
+            "overlap": self.overlap,
+            "angle_deg": round(self.angle_deg, 3),
+            "lines": self.lines,
+            "length_m": round(self.length_m, 3),
+            "waypoints": self.waypoints.round(3).tolist(),
+        }
+
+
+def _polygon(polygon: ArrayLike) -> FloatArray:
+    p = np.asarray(polygon, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 3 or not np.all(np.isfinite(p)):
+        raise ValueError(f"polygon must be a finite (K, 2) array of (x, y) vertices, K >= 3, got shape {p.shape}")
+    if np.allclose(p[0], p[-1]):
+        p = p[:-1]
+    if abs(polygon_area(p)) < 1e-6:
+        raise ValueError("polygon has no area")
+    return p
+
+
+def polygon_area(polygon: FloatArray) -> float:
+    """Signed area (m^2) by the shoelace formula (positive counter-clockwise)."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _longest_edge_angle(polygon: FloatArray) -> float:
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    k = int(np.argmax(np.hypot(*edges.T)))
+    return math.degrees(math.atan2(edges[k, 1], edges[k, 0]))
+
+
+def _crossings(polygon: FloatArray, y: float) -> FloatArray:
+    """``x`` where the horizontal line at ``y`` crosses the polygon's edges."""
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    straddles = (a[:, 1] <= y) != (b[:, 1] <= y)
+    a, b = a[straddles], b[straddles]
+    t = (y - a[:, 1]) / (b[:, 1] - a[:, 1])
+    return a[:, 0] + t * (b[:, 0] - a[:, 0])
+
+
+def survey_pattern(
+    polygon: ArrayLike,
+    *,
+    overlap: float = 0.3,
+    altitude_m: float | None = None,
+    line_spacing_m: float | None = None,
+    angle_deg: float | None = None,
+    lidar: LidarFootprint | None = None,
+    run_in_m: float = 0.0,
+) -> SurveyPattern:
+    """A lawn-mower pattern covering ``polygon`` with adjacent swaths sharing ``overlap`` (in ``[0, 1)``).
+
+    Give ``altitude_m`` (AGL) or ``line_spacing_m`` (not both; neither: 10 m). Lines run along ``angle_deg``
+    (default: the polygon's longest edge), centred across the polygon, alternating direction, each clipped to
+    the polygon's extent along it and lengthened by ``run_in_m`` at both ends.
+    """
+    lidar = lidar or LidarFootprint()
+    poly = _polygon(polygon)
+    if not 0 <= overlap < 1:
+        raise ValueError(f"overlap must be in [0, 1), got {overlap}")
+    if altitude_m is not None and line_spacing_m is not None:
+        raise ValueError("give altitude_m or line_spacing_m, not both: the overlap sets the other")
+    if line_spacing_m is not None:
+        if not (math.isfinite(line_spacing_m) and line_spacing_m > 0):
+            raise ValueError(f"line_spacing_m must be positive, got {line_spacing_m}")
+        swath = line_spacing_m / (1.0 - overlap)
+        altitude = lidar.altitude_for_swath(swath)
+        spacing = float(line_spacing_m)
+    else:
+        altitude = 10.0 if altitude_m is None else float(altitude_m)
+        swath = lidar.swath_width_m(altitude)
+        if swath <= 0:
+            raise ValueError(f"altitude_m must be in (0, {lidar.max_range_m}) m for the {lidar.name}, got {altitude}")
+        spacing = (1.0 - overlap) * swath
+    angle = _longest_edge_angle(poly) if angle_deg is None else float(angle_deg)
+    waypoints = _lines(poly, math.radians(angle), spacing, swath, run_in_m)
+    return SurveyPattern(waypoints, altitude, spacing, swath, float(overlap), angle)
+
+
+def _lines(poly: FloatArray, angle: float, spacing: float, swath: float, run_in_m: float) -> FloatArray:
+    c, s = math.cos(angle), math.sin(angle)
+    to_line = np.array([[c, s], [-s, c]])  # map -> frame with the lines along +x'
+    q = poly @ to_line.T
+    lo, hi = float(q[:, 1].min()), float(q[:, 1].max())
+    width = hi - lo
+    n = 1 if width <= swath else math.ceil((width - swath) / spacing - 1e-9) + 1
+    first = lo + 0.5 * (width - (n - 1) * spacing)
+    points = []
+    for k in range(n):
+        y = min(max(first + k * spacing, lo + 1e-9), hi - 1e-9)
+        xs = _crossings(q, y)
+        if xs.size < 2:
+            continue
+        a, b = float(xs.min()) - run_in_m, float(xs.max()) + run_in_m
+        ends = [(a, y), (b, y)] if len(points) % 4 == 0 else [(b, y), (a, y)]
+        points.extend(ends)
+    return np.asarray(points, dtype=np.float64) @ to_line
+
+
+def survey_coverage(pattern: SurveyPattern, polygon: ArrayLike, *, resolution_m: float = 0.25) -> float:
+    """Share of ``polygon`` (sampled every ``resolution_m``) within half a swath of a survey line."""
+    from matplotlib.path import Path
+
+    poly = _polygon(polygon)
+    xs = np.arange(poly[:, 0].min(), poly[:, 0].max() + resolution_m, resolution_m)
+    ys = np.arange(poly[:, 1].min(), poly[:, 1].max() + resolution_m, resolution_m)
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    pts = pts[Path(poly).contains_points(pts)]
+    if pts.size == 0:
+        return 0.0
+    covered = np.zeros(len(pts), dtype=bool)
+    w = pattern.waypoints
+    for a, b in zip(w[0::2], w[1::2], strict=False):
+        covered |= _distance_to_segment(pts, a, b) <= 0.5 * pattern.swath_m + 1e-9
+    return float(covered.mean())
+
+
+def _distance_to_segment(pts: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    d = b - a
+    t = np.clip(((pts - a) @ d) / max(float(d @ d), 1e-12), 0.0, 1.0)
+    return np.hypot(*(pts - (a + t[:, None] * d)).T)
+
+
+def scan_from_poses(
+    reference_m: ArrayLike,
+    true_poses_m: ArrayLike,
+    estimated_poses_m: ArrayLike,
+    *,
+    lidar: LidarFootprint | None = None,
+    noise_m: float = 0.01,
+    seed: int = 0,
+) -> FloatArray:
+    """The cloud a scout records flying through ``true_poses_m`` (``(P, 3)`` m) over the terrain sampled by
+    ``reference_m`` (``(N, 3)`` m, e.g. a dense synthetic scan).
+
+    A point is seen from a pose when it lies below it within the footprint (off-nadir angle and range of
+    ``lidar``); each seen point is kept once, displaced by that pose's georeferencing error
+    (``estimated - true``, the scout's RTK and SLAM error) plus ``noise_m`` of range noise. Returns ``(M, 3)``.
+    """
+    from scipy.spatial import cKDTree
+
+    lidar = lidar or LidarFootprint()
+    ref = np.asarray(reference_m, dtype=np.float64).reshape(-1, 3)
+    true = np.asarray(true_poses_m, dtype=np.float64).reshape(-1, 3)
+    est = np.asarray(estimated_poses_m, dtype=np.float64).reshape(-1, 3)
+    if true.shape != est.shape:
+        raise ValueError(f"true and estimated poses must have the same shape, got {true.shape} and {est.shape}")
+    rng = np.random.default_rng(seed)
+    tree = cKDTree(ref[:, :2])
+    seen_by = np.full(len(ref), -1, dtype=np.int64)
+    tan_max = math.tan(math.radians(lidar.max_off_nadir_deg))
+    for k, pose in enumerate(true):
+        radius = min(lidar.max_range_m, max(0.0, float(pose[2] - ref[:, 2].min())) * tan_max)
+        idx = np.asarray(tree.query_ball_point(pose[:2], radius), dtype=np.int64)
+        if idx.size == 0:
+            continue
+        idx = idx[seen_by[idx] < 0]
+        drop = pose[2] - ref[idx, 2]
+        dist = np.hypot(*(ref[idx, :2] - pose[:2]).T)
+        visible = (drop > 0) & (dist <= drop * tan_max) & (np.hypot(dist, drop) <= lidar.max_range_m)
+        seen_by[idx[visible]] = k
+    kept = np.flatnonzero(seen_by >= 0)
+    shift = (est - true)[seen_by[kept]]
+    return ref[kept] + shift + rng.normal(0.0, noise_m, (kept.size, 3))
