@@ -395,7 +395,12 @@ class MissionRun:
         t = self.t_s
         with self.manager.sessions() as session, session.begin():
             row = Intervention(
-                mission_id=self.mission_id, started_t_s=t, module=module, reason=reason, operator=operator
+                mission_id=self.mission_id,
+                started_t_s=t,
+                module=module,
+                reason=reason,
+                operator=operator,
+                requested_by_system=not self.awaiting_operator.is_set(),  # it answers the executor's call for help
             )
             session.add(row)
             session.flush()

@@ -140,6 +140,14 @@ class MissionList(Model):
 
 
 class InterventionAction(Model):
+    model_config = ConfigDict(
+        allow_inf_nan=False,
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"action": "begin", "reason": "final formation adjustment", "operator": "ana"}]
+        },
+    )
+
     action: Literal["begin", "end"]
     reason: str = Field("", max_length=2000, examples=["final formation adjustment before docking"])
     operator: str = Field("operator", min_length=1, max_length=100)
@@ -171,6 +179,13 @@ XYPair = Annotated[list[float], Field(min_length=2, max_length=2, examples=[[16.
 
 
 class PlanCreate(Model):
+    model_config = ConfigDict(
+        allow_inf_nan=False,
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"map_id": 1, "goal": [16.5, 6.0], "starts": [[1.0, 1.5]], "platform": "harp"}]
+        },
+    )
     map_id: int = Field(examples=[1])
     goal: XYPair
     starts: list[XYPair] = Field(min_length=1, max_length=32, examples=[[[1.0, 1.5]]])
@@ -183,6 +198,11 @@ class PlanCreate(Model):
 
 
 class PlanCompare(Model):
+    model_config = ConfigDict(
+        allow_inf_nan=False,
+        extra="forbid",
+        json_schema_extra={"examples": [{"map_id": 1, "goal": [16.5, 6.0], "starts": [[1.0, 1.5], [2.0, 6.0]]}]},
+    )
     map_id: int = Field(examples=[1])
     goal: XYPair
     starts: list[XYPair] = Field(min_length=1, max_length=32, examples=[[[1.0, 1.5]]])
@@ -236,6 +256,9 @@ class PlanRead(Model):
 
 
 class StartAdd(Model):
+    model_config = ConfigDict(
+        allow_inf_nan=False, extra="forbid", json_schema_extra={"examples": [{"start": [2.0, 6.0]}]}
+    )
     start: XYPair
 
 

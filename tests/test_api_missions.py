@@ -122,6 +122,8 @@ def test_docking_failure_is_retried_then_handed_to_an_operator(api):
     client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "end"})
     body = wait_for(client, mid, {"completed", "failed"})
     assert body["state"] == "completed" and body["autonomy_ratio"] < 1.0
+    metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
+    assert metrics["interventions"] == 1 and metrics["interventions_requested_by_system"] == 1
 
 
 def test_link_loss_holds_and_asks_for_help(api):
@@ -224,3 +226,26 @@ def test_metrics_and_exports_of_a_finished_mission(api):
     assert client.get(f"/api/v1/missions/{mid}/export", params={"format": "pdf"}).status_code == 422
     assert client.get("/api/v1/missions/999/export").status_code == 404
     assert client.get("/api/v1/exports/maps", params={"state": "completed"}).status_code == 422
+
+
+def test_openapi_describes_every_body(api):
+    client, _ = api
+    schema = client.get("/openapi.json").json()
+    paths = schema["paths"]
+    for path in (
+        "/api/v1/maps",
+        "/api/v1/plans",
+        "/api/v1/plans/compare",
+        "/api/v1/missions",
+        "/api/v1/missions/{mission_id}/interventions",
+        "/api/v1/missions/{mission_id}/export",
+    ):
+        assert path in paths
+    for name in ("PlanCreate", "MissionCreate", "InterventionAction", "PlanRead", "MissionRead", "RouteBody"):
+        assert name in schema["components"]["schemas"]
+    for path, methods in paths.items():
+        for method, operation in methods.items():
+            assert operation.get("summary"), f"{method} {path} has no summary"
+            if "requestBody" in operation:
+                content = operation["requestBody"]["content"]
+                assert any("schema" in c for c in content.values()), f"{method} {path} body has no model"
