@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -242,40 +243,76 @@ def grid_for_points(xy: FloatArray, resolution_m: float, max_cells: int) -> Grid
     return Grid(rows, cols, float(resolution_m), float(lo[0]), float(lo[1]))
 
 
+@numba.njit(cache=True, nogil=True)
+def _pack_keys(
+    x: FloatArray, y: FloatArray, z: FloatArray, grid_geometry: FloatArray, z_min: float, quantum: float, z_bits: int
+) -> NDArray[np.int64]:
+    """``(cell << z_bits) | quantized height`` of every point, in one pass (the cell as :meth:`Grid.cell_of`)."""
+    ox, oy, res, rows, cols = grid_geometry
+    z_max_q = (1 << z_bits) - 1
+    keys = np.empty(x.size, dtype=np.int64)
+    for k in range(x.size):
+        j = min(max(int(np.floor((x[k] - ox) / res)), 0), int(cols) - 1)  # far-edge points: last cell
+        i = min(max(int(np.floor((y[k] - oy) / res)), 0), int(rows) - 1)
+        zq = min(int(np.rint((z[k] - z_min) / quantum)), z_max_q)
+        keys[k] = ((i * int(cols) + j) << z_bits) | zq
+    return keys
+
+
+@numba.njit(cache=True, nogil=True)
+def _unpack_keys(
+    keys: NDArray[np.int64], z_bits: int, z_min: float, quantum: float, n_cells: int
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Heights of sorted keys and the number of returns per cell."""
+    mask = (1 << z_bits) - 1
+    z = np.empty(keys.size, dtype=np.float64)
+    count = np.zeros(n_cells, dtype=np.int64)
+    for k in range(keys.size):
+        z[k] = (keys[k] & mask) * quantum + z_min
+        count[keys[k] >> z_bits] += 1
+    return z, count
+
+
+@numba.njit(cache=True, nogil=True)
+def _count_between(
+    z: FloatArray, start: NDArray[np.int64], count: NDArray[np.int64], low: FloatArray, high: FloatArray
+) -> NDArray[np.int32]:
+    out = np.zeros(count.size, dtype=np.int32)
+    for c in range(count.size):
+        lo, hi = low[c], high[c]
+        if not (lo <= hi):  # NaN bounds, or an empty band
+            continue
+        n = 0
+        for k in range(start[c], start[c] + count[c]):
+            if lo < z[k] <= hi:
+                n += 1
+        out[c] = n
+    return out
+
+
 class SortedReturns:
-    """The returns grouped by cell: cell index and height of every point, sorted by (cell, height).
+    """The returns grouped by cell: the heights of every cell's returns, sorted, cell after cell.
 
     Sorting uses a single ``np.sort`` of int64 keys that pack the cell index with the height quantized to
-    ``z_range / 2**z_bits`` (sub-micrometre for any real cloud): several times faster than an argsort.
+    ``z_range / 2**z_bits`` (sub-micrometre for any real cloud): several times faster than an argsort. The
+    packing and unpacking are compiled loops (numba) so no full-size temporary array is made twice.
     """
 
     def __init__(self, points: FloatArray, grid: Grid) -> None:
         self.grid = grid
         n_cells = grid.rows * grid.cols
         z_bits = 63 - max(1, int(n_cells - 1).bit_length())
-        z = points[:, 2]
+        z = np.ascontiguousarray(points[:, 2])
         z_min = float(z.min())
         z_range = float(z.max()) - z_min
         quantum = max(z_range / float(2**z_bits - 1), 1e-300) if z_range > 0 else 1.0
-        i, j = grid.cell_of(points[:, 0], points[:, 1])
-        np.clip(i, 0, grid.rows - 1, out=i)  # points on the far edge fall in the last cell
-        np.clip(j, 0, grid.cols - 1, out=j)
-        key = i
-        key *= grid.cols
-        key += j
-        del j
-        key <<= z_bits
-        zq = np.rint((z - z_min) / quantum).astype(np.int64)
-        np.minimum(zq, 2**z_bits - 1, out=zq)
-        key |= zq
-        del zq
+        geometry = np.array([grid.origin_x, grid.origin_y, grid.resolution, grid.rows, grid.cols], dtype=np.float64)
+        x, y = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
+        key = _pack_keys(x, y, z, geometry, z_min, quantum, z_bits)
+        del x, y, z
         key.sort()
-        self.z = (key & (2**z_bits - 1)).astype(np.float64)
-        self.z *= quantum
-        self.z += z_min
-        key >>= z_bits
-        self.cell = key
-        self.count = np.bincount(key, minlength=n_cells)
+        self.z, self.count = _unpack_keys(key, z_bits, z_min, quantum, n_cells)
+        del key
         self.start = np.cumsum(self.count) - self.count
 
     def quantile(self, q: float, min_returns: int = 1) -> FloatArray:
@@ -292,10 +329,9 @@ class SortedReturns:
 
     def count_between(self, low_m: FloatArray, high_m: FloatArray) -> NDArray[np.int32]:
         """Per cell, the returns with height in ``(low, high]`` of that cell (NaN bounds count none)."""
-        z = self.z
-        inside = (z > low_m.ravel()[self.cell]) & (z <= high_m.ravel()[self.cell])
-        counts = np.bincount(self.cell[inside], minlength=self.count.size)
-        return counts.astype(np.int32).reshape(self.grid.shape)
+        low = np.ascontiguousarray(low_m, dtype=np.float64).ravel()
+        high = np.ascontiguousarray(high_m, dtype=np.float64).ravel()
+        return _count_between(self.z, self.start, self.count, low, high).reshape(self.grid.shape)
 
     def statistics(self, min_returns: int = 1) -> CellStats:
         return CellStats(
