@@ -1,7 +1,7 @@
-# HARP Mission Control image: the package, its Debian run-time libraries, and the `harp` command.
+# HARP Mission Control server image: the package, the Debian libraries open3d needs, `harp serve`.
 FROM python:3.11-slim
 RUN apt-get update \
- && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 \
+ && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 curl \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
 COPY pyproject.toml README.md ./
@@ -9,8 +9,12 @@ COPY planner ./planner
 COPY fleet ./fleet
 COPY storage ./storage
 COPY backend ./backend
+COPY frontend_static ./frontend_static
 RUN pip install --no-cache-dir .
+ENV HARP_DATA_DIR=/data \
+    HARP_HOST=0.0.0.0 \
+    HARP_PORT=8000
 VOLUME ["/data"]
-WORKDIR /data
-# The main job until the server lands: a terrain map of the demo field course.
-CMD ["sh", "-c", "harp demo-cloud /data/field_course.ply && harp map /data/field_course.ply -o /data/field_course.npz --json"]
+EXPOSE 8000
+HEALTHCHECK --interval=10s --timeout=3s --retries=5 CMD curl -fsS http://127.0.0.1:8000/api/v1/health || exit 1
+CMD ["harp", "serve"]
