@@ -16,7 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from backend.context import AppContext
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
-from backend.routers import health, logs, maps, missions, plans
+from backend.routers import field_exports, health, logs, maps, missions, plans
 from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
@@ -80,7 +80,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]
         )
     api = APIRouter(prefix=API_PREFIX)
-    for module in (health, maps, plans, missions, logs):
+    for module in (health, maps, plans, missions, logs, field_exports):
         api.include_router(module.router)
     api.include_router(viewer_routes.router)  # issue 6: /api/v1/viewer
     app.include_router(api)

@@ -258,6 +258,8 @@ class MissionRun:
     def _adapter_options(self) -> dict[str, Any]:
         """Constructor options of the chosen fleet backend, from the mission's fleet options."""
         options = dict(self.fleet_options)
+        if self.fleet == "mavlink":
+            return {"terrain": self.terrain, **options}  # the adapter takes its geo origin from the map
         if self.fleet != "sim":
             return options
         speed = options.pop("speed", 1.0)

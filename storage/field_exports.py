@@ -4,7 +4,8 @@
   ``SimpleItem``s (MAVLink MISSION_ITEM fields: ``command``, ``frame``, ``params`` [p1..p4, lat, lon, alt],
   ``autoContinue``, ``doJumpId``), ``plannedHomePosition``, a ``geoFence`` (inclusion polygons, circles) and
   ``rallyPoints``. :func:`plan_problems` checks a plan against those documented fields.
-- :func:`qgc_wpl`: the plain-text ``QGC WPL 110`` format (tab-separated; line 0 is home, as ArduPilot wants).
+- :func:`qgc_wpl`: the plain-text ``QGC WPL 110`` format (tab-separated; line 0 is home, as ArduPilot wants;
+  an unset parameter, NaN in MAVLink, is written as 0 as Mission Planner writes it).
 - :func:`routes_geojson`: RFC 7946 GeoJSON (WGS84 longitude, latitude, height) of routes: one LineString per
   segment (``mode``, ``length_m``, energies) and one Point per transition (``kind``, ``heading_deg``).
   :func:`geojson_problems` checks the structure RFC 7946 asks for.
@@ -415,7 +416,7 @@ def write_geotiff(
     """One float64 band per layer (band description = layer name), georeferenced on ``grid`` in the map's CRS
     (no CRS when the map has no geo origin). ``inf`` (unreachable cost-to-go) and NaN (unobserved) are kept."""
     import rasterio
-    from rasterio.transform import from_origin
+    from affine import Affine
 
     if not layers:
         raise ValueError("nothing to write: no layers")
@@ -425,9 +426,8 @@ def write_geotiff(
             raise ValueError(f"layer {name!r} has shape {a.shape}, the grid {grid.shape}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    transform = from_origin(
-        grid.origin_x, grid.origin_y + grid.rows * grid.resolution, grid.resolution, grid.resolution
-    )
+    top = grid.origin_y + grid.rows * grid.resolution  # the north edge: GeoTIFF rows run southward
+    transform = Affine(grid.resolution, 0.0, grid.origin_x, 0.0, -grid.resolution, top)
     profile = {
         "driver": "GTiff",
         "width": grid.cols,

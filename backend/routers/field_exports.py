@@ -1,0 +1,136 @@
+"""Exports for field tools: QGroundControl plans, QGC WPL waypoints, GeoJSON routes, GeoTIFF layers, the survey."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Literal
+
+import numpy as np
+from fastapi import APIRouter, Query, Response
+from fastapi.concurrency import run_in_threadpool
+from pydantic import BaseModel, Field, model_validator
+
+from backend.deps import ContextDep, SessionDep
+from backend.errors import InvalidInput
+from backend.schemas import ErrorBody
+from backend.services import field_exports as service
+from backend.services.maps import get_map_record, load_terrain
+from planner.geo import GeoOrigin, geodetic_to_local
+
+router = APIRouter(prefix="/exports", tags=["exports"])
+ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+LayersQuery = Annotated[
+    str | None, Query(description="Comma-separated layers (default: all), e.g. elevation,cost_to_go_ground")
+]
+
+
+class SurveyRequest(BaseModel):
+    """A lawn-mower survey for the scout: the area as map-frame metres of a stored map, or as WGS84 lon/lat."""
+
+    map_id: int | None = Field(None, description="Map whose geo origin and frame the polygon is in.")
+    polygon_m: list[tuple[float, float]] | None = Field(None, description="Vertices (x, y) in the map frame (m).")
+    polygon_lonlat: list[tuple[float, float]] | None = Field(None, description="Vertices (lon, lat) in WGS84 (deg).")
+    overlap: float = Field(0.3, ge=0, lt=1, description="Share of the swath adjacent lines share.")
+    altitude_m: float | None = Field(None, gt=0, description="Altitude above ground (m); or give line_spacing_m.")
+    line_spacing_m: float | None = Field(None, gt=0, description="Distance between lines (m); or give altitude_m.")
+    angle_deg: float | None = Field(
+        None, description="Line direction, counter-clockwise from east (default: longest edge)."
+    )
+    speed_mps: float = Field(2.0, gt=0, le=20, description="Survey speed (m/s).")
+    home_m: tuple[float, float, float] | None = Field(None, description="Takeoff and landing point (map frame, m).")
+
+    @model_validator(mode="after")
+    def _one_polygon(self) -> SurveyRequest:
+        if (self.polygon_m is None) == (self.polygon_lonlat is None):
+            raise ValueError("give polygon_m (with map_id) or polygon_lonlat, exactly one")
+        if self.polygon_m is not None and self.map_id is None:
+            raise ValueError("polygon_m is in a map's frame: give its map_id")
+        if self.altitude_m is not None and self.line_spacing_m is not None:
+            raise ValueError("give altitude_m or line_spacing_m, not both: the overlap sets the other")
+        return self
+
+
+def _file(export: service.ExportFile) -> Response:
+    headers = {"Content-Disposition": f'attachment; filename="{export.filename}"'}
+    return Response(export.content, media_type=export.media_type, headers=headers)
+
+
+def _layers(text: str | None) -> list[str] | None:
+    return [n.strip() for n in text.split(",") if n.strip()] if text else None
+
+
+@router.get(
+    "/plans/{plan_id}/{fmt}",
+    responses={**ERRORS, 200: {"content": {"application/json": {}, "text/plain": {}, "image/tiff": {}}}},
+    summary="A stored plan as a QGC .plan, QGC WPL .waypoints, GeoJSON or GeoTIFF",
+)
+async def export_plan(
+    ctx: ContextDep,
+    session: SessionDep,
+    plan_id: int,
+    fmt: Literal["qgc", "wpl", "geojson", "geotiff"],
+    route_index: Annotated[int, Query(ge=0, description="Which route of the plan (qgc, wpl).")] = 0,
+    module: Annotated[str, Query(description="Whose aerial leg (qgc, wpl): payload or rover1..4.")] = "payload",
+    leg: Annotated[int, Query(ge=1, description="Which aerial leg, 1 for the first (qgc, wpl).")] = 1,
+    layers: LayersQuery = None,
+) -> Response:
+    exports = await run_in_threadpool(
+        service.stored_plan_export,
+        session,
+        ctx.store,
+        plan_id,
+        fmt,
+        route_index=route_index,
+        modules=service.check_modules([module]) if fmt in ("qgc", "wpl") else None,
+        layers=_layers(layers),
+    )
+    if fmt in ("qgc", "wpl"):
+        if leg > len(exports):
+            raise InvalidInput(f"{module} flies {len(exports)} aerial leg(s) on route {route_index}, not {leg}")
+        return _file(exports[leg - 1])
+    return _file(exports[0])
+
+
+@router.get(
+    "/maps/{map_id}/geotiff",
+    responses={**ERRORS, 200: {"content": {"image/tiff": {}}}},
+    summary="A map's terrain layers as one GeoTIFF (one band per layer) in the map's CRS",
+)
+async def export_map_geotiff(ctx: ContextDep, session: SessionDep, map_id: int, layers: LayersQuery = None) -> Response:
+    export = await run_in_threadpool(service.stored_map_geotiff, session, ctx.store, map_id, _layers(layers))
+    return _file(export)
+
+
+@router.post(
+    "/survey",
+    responses={**ERRORS, 200: {"content": {"application/json": {}}}},
+    summary="The scout's lawn-mower survey over a polygon as a QGC .plan (figures in the X-HARP-Survey header)",
+)
+async def export_survey(ctx: ContextDep, session: SessionDep, body: SurveyRequest) -> Response:
+    if body.map_id is not None:
+        terrain = load_terrain(ctx.store, get_map_record(session, body.map_id))
+        if terrain.geo_origin is None:
+            raise InvalidInput(f"map {body.map_id} has no geo origin: a survey plan needs WGS84 positions")
+        origin = terrain.geo_origin
+    if body.polygon_lonlat is not None:
+        lonlat = np.asarray(body.polygon_lonlat, dtype=np.float64)
+        if body.map_id is None:
+            origin = GeoOrigin(float(lonlat[:, 1].mean()), float(lonlat[:, 0].mean()), 0.0)
+        x, y, _ = geodetic_to_local(lonlat[:, 1], lonlat[:, 0], np.full(len(lonlat), origin.alt_m), origin)
+        polygon = np.column_stack([x, y])
+    else:
+        polygon = np.asarray(body.polygon_m, dtype=np.float64)
+    export, figures = service.survey_file(
+        polygon,
+        origin,
+        overlap=body.overlap,
+        altitude_m=body.altitude_m,
+        line_spacing_m=body.line_spacing_m,
+        angle_deg=body.angle_deg,
+        home_m=body.home_m,
+        speed_mps=body.speed_mps,
+    )
+    response = _file(export)
+    summary = {k: v for k, v in figures.items() if k != "waypoints"}
+    response.headers["X-HARP-Survey"] = json.dumps(summary, separators=(",", ":"))
+    return response

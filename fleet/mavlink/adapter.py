@@ -1,0 +1,799 @@
+"""The fleet adapter contract over MAVLink: one PX4 vehicle per module (paper, "End-to-End Outdoor Field
+Demonstration": companion computers talk to PX4 through MAVLink).
+
+.. code-block:: python
+
+    fleet = create_adapter(
+        "mavlink",
+        connections={"payload": "udpin:0.0.0.0:14546", "rover1": "serial:/dev/ttyUSB0:921600", ...},
+        geo_origin="36.0014,-78.9382,120",      # the map's geo origin (or terrain=TerrainMap with one)
+    )
+
+How it works (see :mod:`fleet.mavlink.behaviours` for the team controllers):
+
+- One :class:`~fleet.mavlink.transport.MavlinkLink` per module, each with its own I/O thread; received
+  messages reach the loop through ``call_soon_threadsafe``. Nothing blocks the event loop.
+- A control task runs at ``setpoint_hz`` (wall clock, 20 Hz by default; PX4's offboard mode needs more than
+  2 Hz): it sends this adapter's HEARTBEAT (1 Hz), runs the watchdogs, streams every module's current target
+  (SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT), publishes telemetry at ``telemetry_hz`` and wakes the running
+  behaviour.
+- **Link health**: a module whose HEARTBEAT has not arrived for ``link_timeout_s`` (wall) is ``link: lost``;
+  a ``fault_raised`` event and a :class:`~fleet.errors.LinkLost` failure of the running command follow within
+  ``link_timeout_s + 1 / setpoint_hz``. The other modules then hold: flying ones hover where they are, the
+  assembled vehicle stops. Below ``battery_reserve_soc`` the failure is :class:`~fleet.errors.LowBattery`.
+- **Time**: the adapter's clock (``t_s``, events, command time bounds, ramps) is vehicle time, ``time_scale``
+  vehicle seconds per wall second: 1 for real vehicles, the simulation's speed factor for simulated ones.
+  Link and protocol timeouts are wall seconds.
+- Each module's EKF origin (GPS_GLOBAL_ORIGIN, asked for with MAV_CMD_REQUEST_MESSAGE) turns its
+  LOCAL_POSITION_NED into the map frame and the flight setpoints into SET_POSITION_TARGET_LOCAL_NED; a vehicle
+  that never tells it is flown by SET_POSITION_TARGET_GLOBAL_INT from GLOBAL_POSITION_INT (``start()`` waits
+  ``connect_timeout_s`` for it).
+- The team's state: assembled (locks engaged) is known from the lock acknowledgements; at start it is read
+  from the geometry (every module on the ground and the rovers in the docking geometry around the payload)
+  unless ``assembled`` says it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter
+from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
+from fleet.docking import DockingCriteria, docking_positions, formation_centre
+from fleet.errors import CommandAborted, CommandFailure, CommandRejected, CommandTimeout, LinkLost, LowBattery
+from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
+from fleet.mavlink import behaviours
+from fleet.mavlink.behaviours import TeamControlParams
+from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
+from fleet.mavlink.frames import MapFrame
+from fleet.mavlink.missions import FlyMission, mission_length_m
+from fleet.mavlink.protocol import MAV, LockWiring, MissionItem, adapter_connections, result_name, system_id
+from fleet.mavlink.transport import Endpoint, MavlinkLink
+from fleet.sim.params import TouchdownParams
+from fleet.telemetry import EventKind, FleetEvent, ModuleMode, ModuleTelemetry, TeamTelemetry
+from planner.energy import EnergyParams
+from planner.geo import GeoOrigin, local_to_geodetic
+from planner.terrain import TerrainMap
+
+log = logging.getLogger(__name__)
+FloatArray = NDArray[np.float64]
+Behaviour = Callable[[Any, Any], Awaitable[dict[str, Any]]]
+DEFAULT_SOURCE_SYSTEM = 245
+"""This adapter's MAVLink system id (a ground-control system; QGroundControl uses 255)."""
+_BEHAVIOURS: dict[type[Command], Behaviour] = {
+    DriveAssembled: behaviours.drive_assembled,
+    Undock: behaviours.undock,
+    FlyFormation: behaviours.fly_formation,
+    Dock: behaviours.dock,
+}
+
+
+@dataclass
+class _Run:
+    id: int
+    command: Command
+    handle: CommandHandle
+    started_s: float
+    bound_s: float
+    energy_at_start: dict[str, float]
+    modules: tuple[str, ...]
+    """The modules whose loss fails this command."""
+    task: asyncio.Task[None] | None = None
+    active_s: float = 0.0
+    phase: str = "starting"
+    fraction: float = 0.0
+    held: bool = False
+    failure: CommandFailure | None = None
+    last_progress: tuple[str, float, bool] = ("", -1.0, False)
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+def _geo_origin(value: GeoOrigin | dict[str, Any] | str | None, terrain: TerrainMap | None) -> GeoOrigin:
+    if isinstance(value, GeoOrigin):
+        return value
+    if isinstance(value, dict):
+        return GeoOrigin.from_dict(value)
+    if isinstance(value, str):
+        return GeoOrigin.parse(value)
+    if terrain is not None and terrain.geo_origin is not None:
+        return terrain.geo_origin
+    raise ValueError("the MAVLink adapter needs the map's geo origin: pass geo_origin=, or terrain= with one")
+
+
+class MavlinkFleetAdapter(FleetAdapter):
+    """Fleet adapter over MAVLink vehicles; see the module docstring.
+
+    ``connections`` maps module names to connection strings (default: ``udpin:127.0.0.1:(14540 + k)`` for
+    module ``k``, the simulated vehicles' ports). Every module of :data:`fleet.geometry.TEAM` is needed; the
+    scout is optional. ``systems`` overrides the MAVLink system ids (default: ``k + 1``).
+    """
+
+    name = "mavlink"
+
+    def __init__(
+        self,
+        *,
+        connections: Mapping[str, str] | None = None,
+        systems: Mapping[str, int] | None = None,
+        geo_origin: GeoOrigin | dict[str, Any] | str | None = None,
+        terrain: TerrainMap | None = None,
+        geoid_height_m: float = 0.0,
+        time_scale: float = 1.0,
+        setpoint_hz: float = 20.0,
+        telemetry_hz: float = 10.0,
+        link_timeout_s: float = 3.0,
+        ack_timeout_s: float = 1.0,
+        command_retries: int = 3,
+        mission_timeout_s: float = 1.5,
+        mission_retries: int = 5,
+        connect_timeout_s: float = 10.0,
+        locks: LockWiring | dict[str, Any] | None = None,
+        control: TeamControlParams | dict[str, Any] | None = None,
+        assembled: bool | None = None,
+        source_system: int = DEFAULT_SOURCE_SYSTEM,
+        source_component: int = MAV.MAV_COMP_ID_MISSIONPLANNER,
+        energy: EnergyParams | None = None,
+    ) -> None:
+        super().__init__()
+        for label, value in (("time_scale", time_scale), ("setpoint_hz", setpoint_hz), ("telemetry_hz", telemetry_hz)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{label} must be a positive number, got {value!r}")
+        if setpoint_hz <= 2.0:
+            raise ValueError(f"setpoint_hz must exceed the 2 Hz PX4's offboard mode needs, got {setpoint_hz}")
+        for label, value in (("link_timeout_s", link_timeout_s), ("ack_timeout_s", ack_timeout_s)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{label} must be a positive number of seconds, got {value!r}")
+        chosen = dict(connections) if connections is not None else adapter_connections()
+        unknown = sorted(set(chosen) - set(MODULES))
+        if unknown:
+            raise ValueError(
+                f"unknown module(s) in connections: {', '.join(unknown)}; modules are {', '.join(MODULES)}"
+            )
+        missing = [m for m in TEAM if m not in chosen]
+        if missing:
+            raise ValueError(f"connections must include every team module; missing {', '.join(missing)}")
+        for url in chosen.values():
+            Endpoint.parse(url)  # a bad connection string is a configuration error, found before anything opens
+        self.frame = MapFrame(_geo_origin(geo_origin, terrain), float(geoid_height_m))
+        self.terrain = terrain
+        self.time_scale = float(time_scale)
+        self.setpoint_hz = float(setpoint_hz)
+        self.telemetry_hz = float(telemetry_hz)
+        self.link_timeout_s = float(link_timeout_s)
+        self.connect_timeout_s = float(connect_timeout_s)
+        self.locks = LockWiring.from_value(locks)
+        self.control = TeamControlParams.from_value(control)
+        self.energy = energy or EnergyParams()
+        self.geometry = AssemblyGeometry.from_energy(self.energy)
+        self.docking = DockingCriteria()
+        self.touchdown = TouchdownParams()
+        self._assembled_option = assembled
+        self._source = (int(source_system), int(source_component))
+        self._systems = {m: int((systems or {}).get(m, system_id(m))) for m in chosen}
+        self._client_options = {
+            "ack_timeout_s": float(ack_timeout_s),
+            "retries": int(command_retries),
+            "mission_timeout_s": float(mission_timeout_s),
+            "mission_retries": int(mission_retries),
+        }
+        self._urls = chosen
+        self.clients: dict[str, ModuleClient] = {}
+        self.targets: dict[str, Target] = {}
+        self.assembled = False
+        self.lock_state = [False] * 4
+        self.ground_ref_m = 0.0
+        self._run: _Run | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._tick_future: asyncio.Future[None] | None = None
+        self._tick_dt = 0.0
+        self._t0 = time.monotonic()
+        self._closed = False
+        self._seq = 0
+        self._raised: set[tuple[str, str]] = set()
+        self._next_heartbeat = 0.0
+        self._next_frame = 0.0
+
+    # ======================================================================================================
+    # the contract
+    # ======================================================================================================
+    async def start(self) -> None:
+        if self._closed:
+            raise CommandRejected("this MAVLink fleet was closed; make a new one")
+        if self._task is not None:
+            return
+        self._loop = asyncio.get_running_loop()
+        for name, url in self._urls.items():
+            link = MavlinkLink(
+                url,
+                source_system=self._source[0],
+                source_component=self._source[1],
+                on_messages=lambda msgs, n=name: self._from_link(n, msgs),
+                expected_system=self._systems[name],
+                name=name,
+            )
+            self.clients[name] = ModuleClient(name, self._systems[name], link, self.frame, **self._client_options)
+        try:
+            await asyncio.to_thread(self._open_links)
+        except OSError as exc:
+            await asyncio.to_thread(self._close_links)
+            self._closed = True
+            raise ValueError(f"cannot open the MAVLink connections: {exc}") from exc
+        self._t0 = time.monotonic()
+        self._tick_future = self._loop.create_future()
+        self._task = self._loop.create_task(self._control_loop(), name="harp-mavlink-control")
+        await self._await_modules()
+        self._read_assembly()
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        run = self._run
+        if run is not None and run.task is not None:
+            run.failure = CommandAborted("the MAVLink fleet was closed", t_s=self.t_s)
+            run.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await run.task
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+            self._task = None
+        await asyncio.to_thread(self._close_links)
+        self._events.close()
+        self._telemetry.close()
+
+    async def submit(self, command: Command) -> CommandHandle:
+        if self._closed:
+            raise CommandRejected(f"{command.kind} rejected: the MAVLink fleet is closed")
+        if self._task is None:
+            await self.start()
+        handle = CommandHandle(self._next_id(), command, self.t_s)
+        if isinstance(command, Hold):
+            return self._hold(handle)
+        if isinstance(command, Resume):
+            return self._resume(handle)
+        if isinstance(command, Abort):
+            return self._abort(handle)
+        self._check_can_start(command)
+        if isinstance(command, FlyMission):
+            modules: tuple[str, ...] = (command.module,)
+            behaviour: Behaviour = self._fly_mission
+        else:
+            modules, behaviour = TEAM, _BEHAVIOURS[type(command)]
+        self._open_run(handle, command, behaviour, modules)
+        return handle
+
+    def telemetry(self) -> TeamTelemetry:
+        return self._frame()
+
+    @property
+    def active(self) -> CommandHandle | None:
+        return None if self._run is None else self._run.handle
+
+    @property
+    def t_s(self) -> float:
+        """The adapter's clock: vehicle seconds since start (``time_scale`` per wall second)."""
+        return (time.monotonic() - self._t0) * self.time_scale
+
+    def link_stats(self) -> dict[str, dict[str, Any]]:
+        """Per module: what its link received, sent and dropped (see :class:`LinkStats`)."""
+        return {name: c.stats.to_dict() for name, c in self.clients.items()}
+
+    # --- missions (the mission protocol, for a module of one's choice) -----------------------------------------
+    async def upload_mission(self, module: str, items: Sequence[MissionItem]) -> None:
+        """Upload ``items`` to ``module`` (MISSION_COUNT / MISSION_REQUEST_INT / MISSION_ITEM_INT / MISSION_ACK)."""
+        await self._connected(module).upload_mission(list(items))
+
+    async def download_mission(self, module: str) -> list[MissionItem]:
+        """The mission stored on ``module``."""
+        return await self._connected(module).download_mission()
+
+    # --- single modules, by hand (arming, modes, takeoff, landing, locks) -------------------------------------
+    async def arm(self, module: str, arm: bool = True) -> None:
+        """Arm (or disarm) ``module``: MAV_CMD_COMPONENT_ARM_DISARM, which must be accepted."""
+        await self._connected(module).command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
+
+    async def set_mode(self, module: str, mode: str) -> None:
+        """Switch ``module`` to a PX4 mode (``OFFBOARD``, ``AUTO.LOITER``, ``AUTO.MISSION``...)."""
+        result = await self._connected(module).set_mode(mode)
+        if result != MAV.MAV_RESULT_ACCEPTED:
+            raise CommandFailure(f"{module} refused mode {mode}: {result_name(result)}", module=module)
+
+    async def takeoff(self, module: str, altitude_m: float) -> None:
+        """MAV_CMD_NAV_TAKEOFF to map height ``altitude_m`` (sent as AMSL through the geo origin)."""
+        p = self.estimate(module)[0]
+        amsl = self.frame.to_global((float(p[0]), float(p[1]), float(altitude_m)))[2]
+        params = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, amsl)
+        await self._connected(module).command_ok(MAV.MAV_CMD_NAV_TAKEOFF, params)
+
+    async def land(self, module: str) -> None:
+        """MAV_CMD_NAV_LAND where ``module`` is."""
+        params = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan)
+        await self._connected(module).command_ok(MAV.MAV_CMD_NAV_LAND, params)
+
+    def _connected(self, module: str) -> ModuleClient:
+        if self._task is None:
+            raise CommandRejected("start the adapter first")
+        if module not in self.clients:
+            raise CommandRejected(f"{module} is not connected (connections: {', '.join(self.clients)})")
+        return self.clients[module]
+
+    # ======================================================================================================
+    # what behaviours use (see fleet.mavlink.behaviours)
+    # ======================================================================================================
+    def client(self, name: str) -> ModuleClient:
+        return self.clients[name]
+
+    def estimate(self, name: str) -> tuple[FloatArray, FloatArray, float]:
+        """A module's position (m, extrapolated to now), velocity (m/s) and yaw (rad) in the map frame."""
+        return self.clients[name].estimate(scale=self.time_scale)
+
+    def set_target(self, name: str, target: Target) -> None:
+        self.targets[name] = target
+
+    def clear_target(self, name: str) -> None:
+        self.targets.pop(name, None)
+
+    def hold_target(self, name: str, position: FloatArray, yaw_rad: float) -> None:
+        self.targets[name] = FlightTarget(np.asarray(position, dtype=np.float64).copy(), None, yaw_rad)
+
+    def set_phase(self, phase: str, fraction: float) -> None:
+        run = self._run
+        if run is not None:
+            run.phase = phase
+            run.fraction = max(run.fraction, min(1.0, fraction))
+
+    async def tick(self) -> float:
+        """Wait for the next control tick (while held, for the resume); returns the vehicle time elapsed (s)."""
+        run = self._run
+        while True:
+            assert self._tick_future is not None
+            await asyncio.shield(self._tick_future)  # a cancelled behaviour must not cancel the shared tick
+            if run is None or not run.held:
+                break
+        dt = self._tick_dt
+        if run is not None:
+            run.active_s += dt
+            if run.active_s > run.bound_s:
+                raise CommandTimeout(
+                    f"{run.command.kind} did not finish within {run.bound_s:.0f} s (phase {run.phase})",
+                    t_s=self.t_s,
+                    detail={"bound_s": run.bound_s, "phase": run.phase},
+                )
+        return dt
+
+    async def wait_s(self, seconds: float) -> None:
+        """Let ``seconds`` of vehicle time pass (streaming the current targets)."""
+        waited = 0.0
+        while waited < seconds:
+            waited += await self.tick()
+
+    async def engage_offboard(self, modules: Sequence[str]) -> None:
+        """Switch ``modules`` to OFFBOARD and arm them, once their setpoints have been streaming a moment."""
+        for _ in range(3):
+            await self.tick()
+        await asyncio.gather(*(self._offboard_and_arm(m) for m in modules))
+
+    async def _offboard_and_arm(self, module: str) -> None:
+        client = self.clients[module]
+        for _ in range(5):
+            result = await client.set_mode("OFFBOARD")
+            if result == MAV.MAV_RESULT_ACCEPTED:
+                break
+            if result != MAV.MAV_RESULT_TEMPORARILY_REJECTED:
+                raise CommandFailure(f"{module} refused OFFBOARD: {result_name(result)}", module=module)
+            await self.tick()
+        else:
+            raise CommandFailure(f"{module} kept refusing OFFBOARD (setpoints not arriving?)", module=module)
+        await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")
+
+    async def command_all(self, modules: Sequence[str], command: int, params: Sequence[float]) -> None:
+        await asyncio.gather(*(self.clients[m].command_ok(command, params) for m in modules))
+
+    async def set_all_locks(self, engage: bool) -> tuple[bool, ...]:
+        """Engage or release the four locks (one command at a time); which ones ended engaged."""
+        for k, rover in enumerate(ROVERS):
+            host = self.locks.host_of(rover)
+            command, params = self.locks.command_for(k, engage)
+            result = await self.clients[host].command(command, params)
+            if not engage and result != MAV.MAV_RESULT_ACCEPTED:
+                raise CommandFailure(f"{rover}'s lock did not release: {result_name(result)}", module=rover)
+            self.lock_state[k] = engage and result == MAV.MAV_RESULT_ACCEPTED
+        if not engage:
+            self.assembled = False
+        return tuple(self.lock_state)
+
+    def emit(self, kind: EventKind, module: str | None, data: dict[str, Any]) -> None:
+        self._seq += 1
+        run_id = None if self._run is None else self._run.id
+        self._events.publish(FleetEvent(self._seq, self.t_s, kind, run_id, module, data))
+
+    def rover_centre(self) -> FloatArray:
+        return formation_centre(np.array([self.estimate(r)[0][:2] for r in ROVERS]))
+
+    def max_speed(self, modules: Sequence[str]) -> float:
+        return max((float(np.linalg.norm(self.estimate(m)[1])) for m in modules), default=0.0)
+
+    def link_ok(self, name: str) -> bool:
+        client = self.clients.get(name)
+        hb = None if client is None else client.heartbeat_wall
+        return hb is not None and time.monotonic() - hb <= self.link_timeout_s
+
+    def ground_z(self, x: float, y: float) -> float:
+        """Ground height (m) at ``(x, y)``: the map's where observed, else where the team last stood."""
+        if self.terrain is not None:
+            i, j = (int(v) for v in self.terrain.grid.cell_of(x, y))
+            if 0 <= i < self.terrain.shape[0] and 0 <= j < self.terrain.shape[1]:
+                h = float(self.terrain.elevation[i, j])
+                if math.isfinite(h):
+                    return h
+        return self.ground_ref_m
+
+    def safe_to_land(self, x: float, y: float) -> bool:
+        if self.terrain is None:
+            return False
+        i, j = (int(v) for v in self.terrain.grid.cell_of(x, y))
+        inside = 0 <= i < self.terrain.shape[0] and 0 <= j < self.terrain.shape[1]
+        return bool(inside and not self.terrain.unsafe_landing[i, j])
+
+    # ======================================================================================================
+    # commands
+    # ======================================================================================================
+    def _check_can_start(self, command: Command) -> None:
+        run = self._run
+        if run is not None:
+            raise CommandRejected(
+                f"{command.kind} rejected: {run.command.kind} (command {run.id}) is still running; "
+                "wait for it, resume it or abort it"
+            )
+        if isinstance(command, FlyMission):
+            if command.module not in self.clients or not self.link_ok(command.module):
+                raise CommandRejected(f"fly_mission rejected: {command.module} is not connected")
+            return
+        if type(command) not in _BEHAVIOURS:
+            raise CommandRejected(f"unknown command {type(command).__name__}")
+        lost = [m for m in TEAM if not self.link_ok(m)]
+        if lost:
+            raise CommandRejected(f"{command.kind} rejected: no link to {', '.join(lost)}")
+        needs_assembled = isinstance(command, (DriveAssembled, Undock))
+        if needs_assembled and not self.assembled:
+            raise CommandRejected(f"{command.kind} rejected: the team is not assembled")
+        if not needs_assembled and self.assembled:
+            raise CommandRejected(f"{command.kind} rejected: the team is assembled; undock first")
+
+    def _open_run(
+        self, handle: CommandHandle, command: Command, behaviour: Behaviour, modules: tuple[str, ...]
+    ) -> None:
+        energy = {name: c.energy_wh for name, c in self.clients.items()}
+        run = _Run(handle.id, command, handle, self.t_s, self._time_bound(command), energy, modules)
+        self._run = run
+        self.emit("segment_started", None, command.describe())
+        assert self._loop is not None
+        run.task = self._loop.create_task(self._execute(run, behaviour), name=f"harp-mavlink-{command.kind}")
+
+    async def _execute(self, run: _Run, behaviour: Behaviour) -> None:
+        failure: CommandFailure | None = None
+        data: dict[str, Any] = {}
+        try:
+            data = await behaviour(self, run.command) or {}
+        except asyncio.CancelledError:
+            failure = run.failure or CommandAborted(f"{run.command.kind} aborted", t_s=self.t_s)
+        except CommandFailure as exc:
+            failure = exc
+        except Exception as exc:  # a bug must end the command, not leave its caller waiting
+            log.exception("MAVLink behaviour %s failed", run.command.kind)
+            failure = CommandFailure(f"the MAVLink adapter failed: {type(exc).__name__}: {exc}")
+        if failure is not None and failure.t_s == 0.0:
+            failure.t_s = self.t_s
+        self._finish(run, failure, data)
+
+    def _finish(self, run: _Run, failure: CommandFailure | None, data: dict[str, Any]) -> None:
+        if self._run is run:
+            self._run = None
+        self._hold_all()
+        energy = {name: c.energy_wh - run.energy_at_start.get(name, 0.0) for name, c in self.clients.items()}
+        result = CommandResult(run.id, run.command.kind, run.started_s, self.t_s, failure, energy, dict(data))
+        info = {**run.command.describe(), "duration_s": round(self.t_s - run.started_s, 3)}
+        saved, self._run = self._run, run  # events carry this command's id
+        if failure is None:
+            self.emit("segment_completed", None, {**info, "energy_wh": {k: round(v, 5) for k, v in energy.items()}})
+        else:
+            self.emit("segment_failed", failure.module, {**info, "failure": failure.to_dict()})
+            if not isinstance(failure, CommandAborted):
+                self.emit(
+                    "intervention_requested", failure.module, {"reason": failure.code, "message": failure.message}
+                )
+        self._run = saved
+        run.handle.finish(result)
+
+    def _fail(self, run: _Run, failure: CommandFailure) -> None:
+        if run.failure is None and run.task is not None and not run.task.done():
+            run.failure = failure
+            run.task.cancel()
+
+    def _instant(self, handle: CommandHandle, data: dict[str, Any]) -> CommandHandle:
+        t = self.t_s
+        handle.finish(CommandResult(handle.id, handle.command.kind, t, t, None, {}, data))
+        return handle
+
+    def _hold(self, handle: CommandHandle) -> CommandHandle:
+        run = self._run
+        if run is not None and not run.held and not isinstance(run.command, Abort):
+            run.held = True
+            self._hold_all()
+            self.emit("hold", None, {"command": run.command.kind, "phase": run.phase})
+        return self._instant(handle, {"held": None if run is None else run.id})
+
+    def _resume(self, handle: CommandHandle) -> CommandHandle:
+        run = self._run
+        if run is None or not run.held:
+            raise CommandRejected("resume rejected: no command is held")
+        run.held = False
+        self.emit("resumed", None, {"command": run.command.kind, "phase": run.phase})
+        return self._instant(handle, {"resumed": run.id})
+
+    def _abort(self, handle: CommandHandle) -> CommandHandle:
+        run = self._run
+        if run is not None and isinstance(run.command, Abort):
+            raise CommandRejected(f"abort rejected: abort {run.id} is already bringing the team to a safe stop")
+        if run is not None:
+            self._fail(run, CommandAborted(f"{run.command.kind} aborted", t_s=self.t_s))
+            self._run = None
+        self._open_run(handle, handle.command, _safe_stop, TEAM)
+        self.emit("aborted", None, {"stopped": None if run is None else run.id})
+        return handle
+
+    def _hold_all(self) -> None:
+        """Flying modules hover where they are; the assembled vehicle stands still."""
+        for name, client in self.clients.items():
+            if client.flying:
+                p, _, yaw = self.estimate(name)
+                self.hold_target(name, p, yaw)
+            elif self.assembled and name in ROVERS:
+                self.targets[name] = DriveTarget(0.0, 0.0)
+
+    def _time_bound(self, command: Command) -> float:
+        """The command's ``timeout_s``, else ``time_factor`` x its nominal duration + ``time_margin_s`` (s)."""
+        if command.timeout_s is not None:
+            return float(command.timeout_s)
+        e, cp = self.energy, self.control
+        if isinstance(command, Abort):
+            return cp.abort_bound_s
+        if isinstance(command, DriveAssembled):
+            nominal = command.length_m / (command.speed_mps or e.ground_speed_m_s)
+        elif isinstance(command, FlyFormation):
+            nominal = command.length_m / (command.speed_mps or e.air_speed_m_s) + 10.0
+        elif isinstance(command, Undock):
+            nominal = e.undock_release_s + 3.0 * e.flight_clearance_m / e.climb_rate_m_s + 10.0
+        elif isinstance(command, FlyMission):
+            nominal = mission_length_m(list(command.items), self.frame) / command.speed_mps + 60.0
+        else:
+            attempts = (command.max_attempts if isinstance(command, Dock) else None) or self.docking.max_attempts
+            nominal = 20.0 + attempts * (2.0 * e.flight_clearance_m / e.descent_rate_m_s + e.dock_lock_s + 10.0)
+        return cp.time_factor * nominal + cp.time_margin_s
+
+    async def _fly_mission(self, ctl: MavlinkFleetAdapter, cmd: FlyMission) -> dict[str, Any]:
+        """Upload, arm, MISSION_START, and follow MISSION_CURRENT / MISSION_ITEM_REACHED to the end."""
+        client = self.clients[cmd.module]
+        self.set_phase("uploading", 0.0)
+        await client.upload_mission(list(cmd.items))
+        client.reached.clear()
+        self.set_phase("arming", 0.0)
+        await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")
+        last = len(cmd.items) - 1
+        await client.command_ok(MAV.MAV_CMD_MISSION_START, (0.0, float(last)))
+        lands = cmd.items[-1].command in (MAV.MAV_CMD_NAV_LAND, MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        while True:
+            await self.tick()
+            self.set_phase(f"item {max(0, min(client.mission_current, last))}", len(client.reached) / len(cmd.items))
+            if last in client.reached and (not lands or client.on_ground):
+                return {"items_reached": sorted(client.reached), "items": len(cmd.items)}
+
+    # ======================================================================================================
+    # links, control loop, watchdogs, telemetry
+    # ======================================================================================================
+    def _open_links(self) -> None:
+        for client in self.clients.values():
+            client.link.open()
+
+    def _close_links(self) -> None:
+        for client in self.clients.values():
+            client.link.close()
+
+    def _from_link(self, name: str, messages: list[Any]) -> None:
+        """On a link's I/O thread: hand the batch to the loop."""
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+            loop.call_soon_threadsafe(self._receive, name, messages)
+
+    def _receive(self, name: str, messages: list[Any]) -> None:
+        client = self.clients.get(name)
+        if client is None or self._closed:
+            return
+        for msg in messages:
+            client.receive(msg)
+
+    async def _await_modules(self) -> None:
+        """Wait (at most ``connect_timeout_s``) for every module's heartbeat, position, state and EKF origin."""
+        deadline = time.monotonic() + self.connect_timeout_s
+        asked: set[str] = set()
+        while time.monotonic() < deadline:
+            for name, client in self.clients.items():
+                if client.heartbeat_wall is not None and client.local is None and name not in asked:
+                    asked.add(name)
+                    task = asyncio.get_running_loop().create_task(self._ask_origin(client))
+                    task.add_done_callback(lambda t: t.exception() if not t.cancelled() else None)
+            ready = all(
+                c.heartbeat_wall is not None
+                and c.position is not None
+                and c.landed_state != MAV.MAV_LANDED_STATE_UNDEFINED
+                and c.local is not None
+                for c in self.clients.values()
+            )
+            if ready:
+                return
+            await asyncio.sleep(0.05)
+        quiet = [n for n, c in self.clients.items() if c.heartbeat_wall is None]
+        if quiet:
+            log.warning("no heartbeat from %s within %.1f s", ", ".join(quiet), self.connect_timeout_s)
+
+    async def _ask_origin(self, client: ModuleClient) -> None:
+        with contextlib.suppress(CommandFailure):
+            await client.request_message(MAV.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+
+    def _read_assembly(self) -> None:
+        """Assembled at start when told so, or when every module is down and the rovers sit in the docking
+        geometry of the payload (within 0.15 m)."""
+        if self._assembled_option is not None:
+            self.assembled = bool(self._assembled_option)
+        elif all(self.clients[m].on_ground for m in TEAM):
+            p, _, yaw = self.estimate("payload")
+            places = docking_positions(p[:2], yaw, self.geometry)
+            rovers = np.array([self.estimate(r)[0][:2] for r in ROVERS])
+            self.assembled = float(np.hypot(*(rovers - places).T).max()) < 0.15
+        self.lock_state = [self.assembled] * 4
+        p, _, _ = self.estimate("payload")
+        self.ground_ref_m = float(p[2]) - (self.geometry.payload_support_height_m if self.assembled else 0.0)
+        self._hold_all()
+
+    async def _control_loop(self) -> None:
+        period = 1.0 / self.setpoint_hz
+        next_t = last = time.monotonic()
+        while True:
+            now = time.monotonic()
+            self._tick_dt = min(now - last, 3.0 * period) * self.time_scale
+            last = now
+            try:
+                self._send_heartbeat(now)
+                self._watchdogs(now)
+                self._stream_targets()
+                self._publish(now)
+            except Exception:  # one bad tick must not stop the stream the vehicles depend on
+                log.exception("MAVLink control tick failed")
+            assert self._loop is not None and self._tick_future is not None
+            done, self._tick_future = self._tick_future, self._loop.create_future()
+            if not done.done():
+                done.set_result(None)
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -1.0:
+                next_t, delay = time.monotonic(), 0.0
+            await asyncio.sleep(max(0.0, delay))
+
+    def _send_heartbeat(self, now: float) -> None:
+        if now < self._next_heartbeat:
+            return
+        self._next_heartbeat = now + 1.0
+        beat = MAV.MAVLink_heartbeat_message(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, MAV.MAV_STATE_ACTIVE, 3)
+        for client in self.clients.values():
+            client.send(beat)
+
+    def _stream_targets(self) -> None:
+        for name, target in self.targets.items():
+            client = self.clients.get(name)
+            if client is not None and client.heartbeat_wall is not None:
+                client.send_target(target)
+
+    def _watchdogs(self, now: float) -> None:
+        for name, client in self.clients.items():
+            failure = self._module_failure(name, client, now)
+            if failure is None:
+                self._raised = {key for key in self._raised if key[1] != name}
+                continue
+            key = (failure.code, name)
+            if key not in self._raised:
+                self._raised.add(key)
+                self.emit("fault_raised", name, failure.to_dict())
+            run = self._run
+            if run is not None and not isinstance(run.command, Abort) and name in run.modules:
+                self._fail(run, failure)
+
+    def _module_failure(self, name: str, client: ModuleClient, now: float) -> CommandFailure | None:
+        hb = client.heartbeat_wall
+        if hb is None or now - hb > self.link_timeout_s:
+            quiet = math.inf if hb is None else now - hb
+            return LinkLost(
+                f"no heartbeat from {name} for {quiet:.1f} s" if hb is not None else f"no heartbeat from {name} yet",
+                module=name,
+                t_s=self.t_s,
+                detail={"silent_s": None if hb is None else round(quiet, 3), "timeout_s": self.link_timeout_s},
+            )
+        if client.soc < self.control.battery_reserve_soc:
+            return LowBattery(
+                f"{name} battery at {100 * client.soc:.0f}% (reserve {100 * self.control.battery_reserve_soc:.0f}%)",
+                module=name,
+                t_s=self.t_s,
+                detail={"soc": round(client.soc, 4), "reserve_soc": self.control.battery_reserve_soc},
+            )
+        return None
+
+    def _publish(self, now: float) -> None:
+        run = self._run
+        if run is not None:
+            key = (run.phase, round(run.fraction, 3), run.held)
+            if key != run.last_progress:
+                run.last_progress = key
+                status = "held" if run.held else "running"
+                run.handle.update(CommandProgress(run.id, self.t_s, run.fraction, run.phase, status))
+        if now < self._next_frame:
+            return
+        self._next_frame = now + 1.0 / self.telemetry_hz
+        self._telemetry.publish(self._frame())
+
+    def _frame(self) -> TeamTelemetry:
+        t = self.t_s
+        frames = []
+        for name in MODULES:
+            client = self.clients.get(name)
+            if client is None:
+                continue
+            p = client.position if client.position is not None else np.zeros(3)
+            lat, lon, alt = local_to_geodetic(p[0], p[1], p[2], self.frame.origin)
+            frames.append(
+                ModuleTelemetry(
+                    module=name,
+                    t_s=t,
+                    position_m=(float(p[0]), float(p[1]), float(p[2])),
+                    yaw_deg=math.degrees(client.yaw_rad),
+                    velocity_mps=(float(client.velocity[0]), float(client.velocity[1]), float(client.velocity[2])),
+                    mode=self._mode_of(name, client),
+                    locks=self._locks_of(name),
+                    battery_soc=float(client.soc),
+                    energy_used_wh=float(client.energy_wh),
+                    link="ok" if self.link_ok(name) else "lost",
+                    geo=(float(lat), float(lon), float(alt)),
+                )
+            )
+        return TeamTelemetry(t, tuple(frames))
+
+    def _mode_of(self, name: str, client: ModuleClient) -> ModuleMode:
+        if client.flying:
+            return "flying"
+        if self.assembled and name in TEAM:
+            return "assembled"
+        return "landed"
+
+    def _locks_of(self, name: str) -> tuple[bool, ...]:
+        if name == "payload":
+            return tuple(self.lock_state)
+        if name in ROVERS:
+            return (self.lock_state[ROVERS.index(name)],)
+        return ()
+
+
+async def _safe_stop(ctl: MavlinkFleetAdapter, command: Command) -> dict[str, Any]:
+    return await behaviours.safe_stop(ctl)

@@ -1,0 +1,716 @@
+"""PX4-like autopilots on the simulated team: what the MAVLink face of :mod:`fleet.mavlink.sim_vehicles` drives.
+
+:class:`AutopilotTeam` is the simulated team of :class:`~fleet.sim.team.SimTeam` (same dynamics, estimates,
+wind, energy, touchdown dispersion, lock capture and faults), with the team behaviours replaced by one
+autopilot per module, as on the real Pixhawks: each module is armed, switched between flight modes and fed
+setpoints from outside, and flies itself. The scout, which SimTeam keeps parked, gets the same multirotor
+dynamics (the shared flight kernel) so it can fly missions and scan.
+
+Autopilot behaviour, per module (map frame, ENU; positions in metres):
+
+- ``OFFBOARD``: tracks the latest position/velocity/yaw setpoint with the simulation's position controller
+  (``a = a_ff + kp (p_sp - p) + kd (v_sp - v)``). A landed, armed module takes off when its setpoint lies
+  above it. Entering needs setpoints arriving at more than 2 Hz; when none arrived for ``offboard_loss_s``
+  the module falls back to ``AUTO.LOITER`` (PX4's offboard-loss failsafe). On the ground, assembled rovers
+  take body-frame velocity and yaw-rate setpoints: each rover's command becomes its two track speeds, and
+  the rigid body moves by the twist that best explains all four (:func:`fleet.ground.twist_from_track_speeds`).
+- ``AUTO.TAKEOFF`` climbs to its altitude and loiters; ``AUTO.LAND`` descends where it is and lands;
+  ``AUTO.LOITER`` / ``POSCTL`` hold position; ``AUTO.MISSION`` flies the uploaded mission (NAV_TAKEOFF,
+  NAV_WAYPOINT with hold time and acceptance radius, NAV_LAND, NAV_RETURN_TO_LAUNCH, DO_CHANGE_SPEED).
+- A module that touches its floor after being airborne lands and disarms; the payload's floor is the rovers'
+  supports when it is over a landed rover formation, and the ground elsewhere.
+- Electromagnetic locks engage only with the payload sitting on the supports and each arm within the capture
+  radius of its rover (and no injected lock fault); with all four engaged the team snaps into the assembled
+  geometry. Releasing any lock disassembles it.
+
+Faults (:class:`~fleet.sim.faults.Fault`) count from the simulation's start (``after_s``); a ``link_loss``
+silences the module's radio. :meth:`AutopilotTeam.cut_link` silences one at once.
+
+Times: physics runs on simulated time (``t``); setpoint freshness is judged on the wall clock
+(``wall_s``, set by the server before each step), because it is about the network.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleet.docking import formation_centre, lock_misalignment
+from fleet.geometry import MODULES, ROVERS, TEAM
+from fleet.ground import twist_from_track_speeds
+from fleet.mavlink.frames import LocalFrame, MapFrame
+from fleet.mavlink.protocol import MAV, RELATIVE_ALT_FRAMES, MissionItem
+from fleet.sim.faults import Fault
+from fleet.sim.kernels import flight_step
+from fleet.sim.params import SimParams
+from fleet.sim.team import SimTeam, StartPose
+from planner.energy import flight_power_w
+from planner.geo import GeoOrigin
+from planner.terrain import TerrainMap
+
+FloatArray = NDArray[np.float64]
+PAYLOAD = 0
+SCOUT = "scout"
+_TEAM_INDEX = {name: k for k, name in enumerate(TEAM)}
+TAKEOFF_MARGIN_M = 0.2
+"""A landed, armed module takes off for a setpoint at least this far above it (less only presses it down)."""
+LANDING_ARMED_AFTER_S = 0.5
+"""After a takeoff, touching the floor counts as a landing once the module climbed 0.15 m or after this long."""
+SUPPORT_CAPTURE_M = 0.35
+"""The payload lands on the supports when its centre is within this of the rover formation's centre."""
+ACCEPTED = MAV.MAV_RESULT_ACCEPTED
+DENIED = MAV.MAV_RESULT_DENIED
+FAILED = MAV.MAV_RESULT_FAILED
+TEMPORARILY_REJECTED = MAV.MAV_RESULT_TEMPORARILY_REJECTED
+UNSUPPORTED = MAV.MAV_RESULT_UNSUPPORTED
+
+
+@dataclass
+class Setpoint:
+    """A received setpoint, in the map frame. ``body``: ``velocity`` is body Forward-Left-Up (ground drive)."""
+
+    wall_s: float
+    position: FloatArray | None = None
+    velocity: FloatArray | None = None
+    accel: FloatArray | None = None
+    yaw_rad: float | None = None
+    yaw_rate_rps: float | None = None
+    body: bool = False
+
+
+@dataclass
+class Autopilot:
+    """One module's autopilot state."""
+
+    module: str
+    armed: bool = False
+    mode: str = "POSCTL"
+    setpoint: Setpoint | None = None
+    setpoint_gap_s: float = math.inf
+    """Wall time between the last two setpoints (the stream's rate check)."""
+    setpoints: int = 0
+    longest_offboard_gap_s: float = 0.0
+    """Longest wall time between two setpoints while in OFFBOARD (PX4 needs them at more than 2 Hz)."""
+    hold_m: FloatArray | None = None
+    hold_yaw_rad: float = 0.0
+    airborne: bool = False
+    took_off_s: float = -math.inf
+    target_z_m: float = 0.0
+    ref_m: FloatArray | None = None
+    mission: list[MissionItem] = field(default_factory=list)
+    mission_seq: int = 0
+    mission_speed_mps: float = 2.0
+    hold_until_s: float | None = None
+    landed_at_s: float | None = None
+    descending: bool = False
+    """A NAV_LAND item is over its spot and coming down."""
+    events: list[tuple[str, int]] = field(default_factory=list)
+    """``("reached", seq)`` and ``("current", seq)`` for the MAVLink face to report."""
+    home_m: FloatArray = field(default_factory=lambda: np.zeros(3))
+    origin: LocalFrame = field(default_factory=lambda: LocalFrame((0.0, 0.0, 0.0)))
+    lock_engaged: bool = False
+
+
+@dataclass
+class ScanPose:
+    """Where the scout was when its LiDAR took a sweep: truth and its own estimate (m), yaw (rad)."""
+
+    t_s: float
+    true_m: FloatArray
+    estimate_m: FloatArray
+    yaw_rad: float
+
+
+class AutopilotTeam(SimTeam):
+    """The simulated team flown by per-module autopilots; see the module docstring."""
+
+    def __init__(
+        self,
+        params: SimParams | None = None,
+        *,
+        seed: int = 0,
+        start: StartPose | None = None,
+        faults: Sequence[Fault] = (),
+        terrain: TerrainMap | None = None,
+        geo_origin: GeoOrigin | None = None,
+        geoid_height_m: float = 0.0,
+        offboard_loss_s: float = 1.0,
+        auto_disarm_s: float = 1.0,
+        scan_period_s: float = 0.2,
+    ) -> None:
+        if any(f.during is not None for f in faults):
+            raise ValueError("faults of MAVLink vehicles count from the simulation's start: leave 'during' unset")
+        super().__init__(params, seed=seed, start=start, faults=faults, terrain=terrain, geo_origin=geo_origin)
+        origin = self.geo_origin or GeoOrigin(0.0, 0.0, 0.0)
+        self.frame = MapFrame(origin, geoid_height_m)
+        self.offboard_loss_s = float(offboard_loss_s)
+        self.auto_disarm_s = float(auto_disarm_s)
+        self.scan_period_s = float(scan_period_s)
+        self.wall_s = 0.0
+        self.autopilots = {name: Autopilot(name) for name in MODULES}
+        self.scan: list[ScanPose] = []
+        self._link_back_at: dict[str, float | None] = {}
+        self._scan_next_t = 0.0
+        self._scout = _Body(self.scout_pos.copy(), self.scout_yaw)
+        self._scout_rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(3)[2])
+        self._payload_on_supports = self.mode[PAYLOAD] == "assembled"
+        for name in MODULES:
+            ap = self.autopilots[name]
+            here = self.module_estimate(name)[0]
+            ap.home_m = here.copy()
+            ap.origin = LocalFrame((float(here[0]), float(here[1]), float(here[2])))
+            ap.hold_m = here.copy()
+            ap.hold_yaw_rad = self.module_estimate(name)[2]
+            ap.lock_engaged = name in ROVERS and bool(self.locks[ROVERS.index(name)])
+        if self.mode[PAYLOAD] == "flying":
+            for name in TEAM:
+                self.autopilots[name].armed = True
+                self.autopilots[name].mode = "AUTO.LOITER"
+                self.autopilots[name].airborne = True
+
+    # ======================================================================================================
+    # what the vehicles report
+    # ======================================================================================================
+    def module_estimate(self, name: str) -> tuple[FloatArray, FloatArray, float]:
+        """The module's own estimate: position (m), velocity (m/s) in the map frame, yaw (rad)."""
+        if name == SCOUT:
+            return self._scout.est_pos, self._scout.est_vel, self._scout.est_yaw
+        k = _TEAM_INDEX[name]
+        return self.est_pos[k], self.est_vel[k], float(self.est_yaw[k])
+
+    def module_mode(self, name: str) -> str:
+        """``flying``, ``landed`` or ``assembled``."""
+        if name == SCOUT:
+            return "flying" if self._scout.flying else "landed"
+        return self.mode[_TEAM_INDEX[name]]
+
+    def landed_state(self, name: str) -> int:
+        """MAV_LANDED_STATE of the module (EXTENDED_SYS_STATE)."""
+        if self.module_mode(name) != "flying":
+            return MAV.MAV_LANDED_STATE_ON_GROUND
+        ap = self.autopilots[name]
+        if not ap.airborne:
+            return MAV.MAV_LANDED_STATE_TAKEOFF
+        if ap.mode == "AUTO.LAND":
+            return MAV.MAV_LANDED_STATE_LANDING
+        return MAV.MAV_LANDED_STATE_IN_AIR
+
+    def battery(self, name: str) -> tuple[float, float]:
+        """State of charge in ``[0, 1]`` and energy drawn (Wh) of the module's pack."""
+        mi = MODULES.index(name)
+        soc = max(0.0, float(self.remaining_wh[mi] / self.capacity_wh[mi]))
+        return soc, float(self.energy_used_wh[mi])
+
+    # ======================================================================================================
+    # what the vehicles are told (MAV_RESULT codes)
+    # ======================================================================================================
+    def arm(self, name: str, arm: bool, *, force: bool = False) -> int:
+        ap = self.autopilots[name]
+        flying = self.module_mode(name) == "flying"
+        if not arm:
+            if flying and not force:
+                return DENIED
+            ap.armed = False
+            return ACCEPTED
+        if name == "payload" and self.mode[PAYLOAD] == "assembled":
+            return DENIED  # locked onto the rovers: it cannot lift them
+        ap.armed = True
+        ap.landed_at_s = None
+        return ACCEPTED
+
+    def set_mode(self, name: str, mode: str) -> int:
+        ap = self.autopilots[name]
+        if mode == "OFFBOARD" and not self._offboard_stream_ok(ap):
+            return TEMPORARILY_REJECTED
+        if mode == "AUTO.MISSION" and not ap.mission:
+            return DENIED
+        if mode not in ("POSCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LAND", "AUTO.MISSION", "AUTO.RTL"):
+            return UNSUPPORTED
+        self._enter(ap, mode)
+        return ACCEPTED
+
+    def takeoff(self, name: str, altitude_m: float | None) -> int:
+        """NAV_TAKEOFF: climb to map height ``altitude_m`` (default 2.5 m above the module)."""
+        ap = self.autopilots[name]
+        if not ap.armed:
+            return DENIED
+        here = self.module_estimate(name)[0]
+        ap.target_z_m = float(altitude_m) if altitude_m is not None and math.isfinite(altitude_m) else here[2] + 2.5
+        self._enter(ap, "AUTO.TAKEOFF")
+        return ACCEPTED
+
+    def land(self, name: str) -> int:
+        if self.module_mode(name) != "flying":
+            return ACCEPTED
+        self._enter(self.autopilots[name], "AUTO.LAND")
+        return ACCEPTED
+
+    def start_mission(self, name: str, first: int = 0) -> int:
+        ap = self.autopilots[name]
+        if not ap.mission or not 0 <= first < len(ap.mission):
+            return DENIED
+        if not ap.armed:
+            return DENIED
+        ap.mission_seq = first
+        ap.events.append(("current", first))
+        self._enter(ap, "AUTO.MISSION")
+        return ACCEPTED
+
+    def set_setpoint(self, name: str, setpoint: Setpoint) -> None:
+        ap = self.autopilots[name]
+        if ap.setpoint is not None:
+            ap.setpoint_gap_s = setpoint.wall_s - ap.setpoint.wall_s
+            if ap.mode == "OFFBOARD":
+                ap.longest_offboard_gap_s = max(ap.longest_offboard_gap_s, ap.setpoint_gap_s)
+        ap.setpoint = setpoint
+        ap.setpoints += 1
+
+    def set_mission(self, name: str, items: list[MissionItem]) -> None:
+        ap = self.autopilots[name]
+        ap.mission = list(items)
+        ap.mission_seq = 0
+        ap.events.append(("current", 0))
+
+    def set_lock(self, rover: str, engage: bool) -> int:
+        """Power (``engage``) or release the lock between ``rover`` and its payload arm: ACCEPTED when the lock
+        ends in the asked state, FAILED when it was powered but did not capture."""
+        k = ROVERS.index(rover)
+        if not engage:
+            self.locks[k] = False
+            self.autopilots[rover].lock_engaged = False
+            if self.mode[PAYLOAD] == "assembled":
+                self._disassemble()
+            return ACCEPTED
+        if self.locks[k] and self.autopilots[rover].lock_engaged:
+            return ACCEPTED
+        engaged = self._capture(k)
+        self.locks[k] = engaged
+        self.autopilots[rover].lock_engaged = engaged
+        if engaged and all(self.autopilots[r].lock_engaged for r in ROVERS) and self.mode[PAYLOAD] == "landed":
+            self._ground_ref = float(np.mean(self.pos[1:, 2]))
+            self._assemble()
+            for name in TEAM:
+                self.autopilots[name].armed = False
+        return ACCEPTED if engaged else FAILED
+
+    def cut_link(self, name: str, duration_s: float | None = None) -> None:
+        """The module's radio goes silent (no heartbeats, no commands) and it holds where it is; it comes back
+        after ``duration_s`` of simulated time (never when None)."""
+        mi = MODULES.index(name)
+        self.link_up[mi] = False
+        if name in _TEAM_INDEX:
+            self._freeze_p[_TEAM_INDEX[name]] = self.est_pos[_TEAM_INDEX[name]].copy()
+        else:
+            self._scout.freeze = self._scout.est_pos.copy()
+        self._link_back_at[name] = None if duration_s is None else self.t + duration_s
+
+    # ======================================================================================================
+    # stepping
+    # ======================================================================================================
+    def step(self) -> None:
+        before = list(self.mode)
+        for name, back in list(self._link_back_at.items()):
+            if back is not None and self.t >= back:
+                self.link_up[MODULES.index(name)] = True
+                del self._link_back_at[name]
+        super().step()
+        for k, name in enumerate(TEAM):
+            if before[k] == "flying" and self.mode[k] == "landed":
+                self._touched_down(name, k)
+        self._step_scout()
+        self._auto_disarm()
+
+    def _control(self) -> None:
+        """Every team module's command from its autopilot (replaces SimTeam's team behaviours)."""
+        self._twist[:] = 0.0
+        for k, name in enumerate(TEAM):
+            ap = self.autopilots[name]
+            if self.mode[k] == "assembled":
+                self._u[k] = 0.0
+                continue
+            floor = self._floor_for(k)
+            self._floor[k] = floor
+            p, v, yaw = self.est_pos[k], self.est_vel[k], float(self.est_yaw[k])
+            if self.mode[k] == "landed":
+                self._u[k] = 0.0
+                if ap.armed and self._wants_takeoff(ap, p):
+                    self._take_off(k)
+                    ap.airborne, ap.took_off_s = False, self.t
+                continue
+            u, yaw_ref = self._command(ap, p, v, yaw, floor)
+            self._u[k] = u
+            self._yaw_ref[k] = yaw_ref
+            ap.airborne = bool(ap.airborne or p[2] - floor > 0.15)
+            self._landing[k] = ap.airborne or self.t - ap.took_off_s > LANDING_ARMED_AFTER_S
+        if self.mode[PAYLOAD] == "assembled":
+            self._drive_command()
+
+    # --- per-module autopilot --------------------------------------------------------------------------------
+    def _enter(self, ap: Autopilot, mode: str) -> None:
+        p, _, yaw = self.module_estimate(ap.module)
+        ap.mode = mode
+        ap.hold_m = p.copy()
+        ap.hold_yaw_rad = yaw
+        ap.ref_m = p.copy()
+        ap.hold_until_s = None
+        ap.descending = False
+        if mode == "AUTO.RTL":
+            ap.mode = "AUTO.MISSION"
+            ap.mission = [MissionItem(MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH)]
+            ap.mission_seq = 0
+
+    def _offboard_stream_ok(self, ap: Autopilot) -> bool:
+        sp = ap.setpoint
+        return sp is not None and self.wall_s - sp.wall_s < 0.5 and ap.setpoint_gap_s < 0.5
+
+    def _wants_takeoff(self, ap: Autopilot, p: FloatArray) -> bool:
+        if ap.mode == "OFFBOARD":
+            sp = ap.setpoint
+            if sp is None or sp.body or self.wall_s - sp.wall_s > self.offboard_loss_s:
+                return False
+            climbing = sp.velocity is not None and sp.velocity[2] > 0.1
+            above = sp.position is not None and sp.position[2] > p[2] + TAKEOFF_MARGIN_M
+            return climbing or above
+        if ap.mode == "AUTO.TAKEOFF":
+            return ap.target_z_m > p[2] + TAKEOFF_MARGIN_M
+        if ap.mode == "AUTO.MISSION" and ap.mission_seq < len(ap.mission):
+            return ap.mission[ap.mission_seq].command in (MAV.MAV_CMD_NAV_TAKEOFF, MAV.MAV_CMD_NAV_WAYPOINT)
+        return False
+
+    def _command(
+        self, ap: Autopilot, p: FloatArray, v: FloatArray, yaw: float, floor: float
+    ) -> tuple[FloatArray, float]:
+        """Acceleration command (m/s^2) and yaw reference (rad) of a flying module."""
+        if ap.mode == "OFFBOARD":
+            sp = ap.setpoint
+            if sp is None or sp.body or self.wall_s - sp.wall_s > self.offboard_loss_s:
+                self._enter(ap, "AUTO.LOITER")  # offboard-loss failsafe: hold position
+            else:
+                return self._track(sp, p, v, yaw)
+        if ap.mode == "AUTO.TAKEOFF":
+            return self._climb(ap, p, v)
+        if ap.mode == "AUTO.LAND":
+            return self._descend(ap, p, v, floor)
+        if ap.mode == "AUTO.MISSION":
+            return self._mission(ap, p, v, yaw, floor)
+        return self._hold(ap, p, v)
+
+    def _track(self, sp: Setpoint, p: FloatArray, v: FloatArray, yaw: float) -> tuple[FloatArray, float]:
+        fp = self.params.flight
+        u = np.zeros(3) if sp.accel is None else sp.accel.copy()
+        if sp.position is not None:
+            u += fp.kp * (sp.position - p)
+        u += fp.kd * ((np.zeros(3) if sp.velocity is None else sp.velocity) - v)
+        if sp.yaw_rad is not None:
+            return u, sp.yaw_rad
+        if sp.yaw_rate_rps is not None:
+            return u, yaw + sp.yaw_rate_rps * self._dt
+        return u, yaw
+
+    def _hold(self, ap: Autopilot, p: FloatArray, v: FloatArray) -> tuple[FloatArray, float]:
+        fp = self.params.flight
+        target = ap.hold_m if ap.hold_m is not None else p
+        return fp.kp * (target - p) - fp.kd * v, ap.hold_yaw_rad
+
+    def _ramp_to(self, ap: Autopilot, target: FloatArray, speed: float) -> FloatArray:
+        """Move ``ap.ref_m`` toward ``target`` at ``speed`` (m/s); returns the reference's velocity."""
+        ref = ap.ref_m if ap.ref_m is not None else target.copy()
+        delta = target - ref
+        dist = float(np.linalg.norm(delta))
+        step = speed * self._dt
+        if dist <= step or dist < 1e-9:
+            ap.ref_m = target.copy()
+            return np.zeros(3)
+        ap.ref_m = ref + delta / dist * step
+        return delta / dist * speed
+
+    def _follow_ref(self, ap: Autopilot, p: FloatArray, v: FloatArray, v_ref: FloatArray) -> FloatArray:
+        fp = self.params.flight
+        assert ap.ref_m is not None
+        return fp.kp * (ap.ref_m - p) + fp.kd * (v_ref - v)
+
+    def _climb(self, ap: Autopilot, p: FloatArray, v: FloatArray) -> tuple[FloatArray, float]:
+        assert ap.hold_m is not None
+        target = np.array([ap.hold_m[0], ap.hold_m[1], ap.target_z_m])
+        v_ref = self._ramp_to(ap, target, self.params.energy.climb_rate_m_s)
+        if abs(p[2] - ap.target_z_m) < 0.1:
+            self._enter(ap, "AUTO.LOITER")
+        return self._follow_ref(ap, p, v, v_ref), ap.hold_yaw_rad
+
+    def _descend(self, ap: Autopilot, p: FloatArray, v: FloatArray, floor: float) -> tuple[FloatArray, float]:
+        td, e = self.params.touchdown, self.params.energy
+        assert ap.hold_m is not None and ap.ref_m is not None
+        rate = td.final_descent_mps if ap.ref_m[2] - floor < td.final_height_m else e.descent_rate_m_s
+        v_ref = self._ramp_to(ap, np.array([ap.hold_m[0], ap.hold_m[1], floor - 0.3]), rate)
+        return self._follow_ref(ap, p, v, v_ref), ap.hold_yaw_rad
+
+    # --- missions --------------------------------------------------------------------------------------------
+    def _item_target(self, ap: Autopilot, item: MissionItem, p: FloatArray) -> FloatArray:
+        """Where a mission item points, in the map frame (its horizontal position falls back to ``p``)."""
+        if item.frame == MAV.MAV_FRAME_LOCAL_NED:
+            return np.array(ap.origin.to_map((item.x, item.y, item.z)))
+        has_xy = math.isfinite(item.x) and math.isfinite(item.y) and (item.x != 0.0 or item.y != 0.0)
+        lat, lon = (item.x, item.y) if has_xy else self.frame.to_global((float(p[0]), float(p[1]), 0.0))[:2]
+        if item.frame in RELATIVE_ALT_FRAMES:
+            x, y, _ = self.frame.from_global(lat, lon, 0.0)
+            return np.array([x, y, ap.home_m[2] + item.z])
+        return np.array(self.frame.from_global(lat, lon, item.z))
+
+    def _mission(
+        self, ap: Autopilot, p: FloatArray, v: FloatArray, yaw: float, floor: float
+    ) -> tuple[FloatArray, float]:
+        while ap.mission_seq < len(ap.mission):
+            item = ap.mission[ap.mission_seq]
+            cmd = item.command
+            if cmd == MAV.MAV_CMD_DO_CHANGE_SPEED:
+                if item.param2 > 0:
+                    ap.mission_speed_mps = float(item.param2)
+                self._item_done(ap)
+                continue
+            if cmd not in (
+                MAV.MAV_CMD_NAV_TAKEOFF,
+                MAV.MAV_CMD_NAV_WAYPOINT,
+                MAV.MAV_CMD_NAV_LAND,
+                MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            ):
+                self._item_done(ap)  # an item this autopilot does not fly: skipped, as PX4 skips unsupported ones
+                continue
+            return self._fly_item(ap, item, p, v, yaw, floor)
+        return self._hold(ap, p, v)
+
+    def _fly_item(
+        self, ap: Autopilot, item: MissionItem, p: FloatArray, v: FloatArray, yaw: float, floor: float
+    ) -> tuple[FloatArray, float]:
+        cmd = item.command
+        if cmd == MAV.MAV_CMD_NAV_TAKEOFF:
+            target = self._item_target(ap, item, p)
+            ap.hold_m = np.array([p[0], p[1], target[2]]) if ap.hold_m is None else ap.hold_m
+            goal = np.array([ap.hold_m[0], ap.hold_m[1], target[2]])
+            v_ref = self._ramp_to(ap, goal, self.params.energy.climb_rate_m_s)
+            if abs(p[2] - target[2]) < 0.2:
+                self._item_done(ap)
+            return self._follow_ref(ap, p, v, v_ref), yaw
+        if cmd == MAV.MAV_CMD_NAV_WAYPOINT:
+            target = self._item_target(ap, item, p)
+            v_ref = self._ramp_to(ap, target, ap.mission_speed_mps)
+            radius = item.param2 if item.param2 > 0 else 0.5
+            if float(np.linalg.norm(p - target)) < radius:
+                if ap.hold_until_s is None:
+                    ap.hold_until_s = self.t + max(0.0, item.param1)
+                if self.t >= ap.hold_until_s:
+                    self._item_done(ap)
+            heading = math.atan2(v_ref[1], v_ref[0]) if np.hypot(v_ref[0], v_ref[1]) > 0.1 else yaw
+            return self._follow_ref(ap, p, v, v_ref), heading
+        # landing (NAV_LAND at a position, or back home for RTL): fly over the spot, then descend
+        spot = ap.home_m if cmd == MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH else self._item_target(ap, item, p)
+        over = np.array([spot[0], spot[1], max(p[2], floor + 1.0)])
+        if not ap.descending and float(np.hypot(*(p[:2] - spot[:2]))) > 0.3:
+            v_ref = self._ramp_to(ap, over, ap.mission_speed_mps)
+            return self._follow_ref(ap, p, v, v_ref), yaw
+        ap.descending = True
+        ap.hold_m = np.array([spot[0], spot[1], p[2]])
+        return self._descend(ap, p, v, floor)[0], yaw
+
+    def _landing_item_done(self, ap: Autopilot) -> None:
+        """A touchdown completes the mission's current landing item."""
+        landing = (MAV.MAV_CMD_NAV_LAND, MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        current = ap.mission[ap.mission_seq] if ap.mission_seq < len(ap.mission) else None
+        if ap.mode == "AUTO.MISSION" and current is not None and current.command in landing:
+            self._item_done(ap)
+
+    def _item_done(self, ap: Autopilot) -> None:
+        ap.events.append(("reached", ap.mission_seq))
+        ap.mission_seq += 1
+        ap.hold_until_s = None
+        ap.descending = False
+        if ap.mission_seq < len(ap.mission):
+            ap.events.append(("current", ap.mission_seq))
+
+    # --- touchdown, locks, assembly --------------------------------------------------------------------------
+    def _floor_for(self, k: int) -> float:
+        x, y = float(self.pos[k, 0]), float(self.pos[k, 1])
+        if k == PAYLOAD:
+            on = self._over_supports()
+            if on:
+                return float(np.mean(self.pos[1:, 2])) + self._geom.payload_support_height_m
+        return self.ground_z(x, y)
+
+    def _over_supports(self) -> bool:
+        rovers_down = all(self.mode[j] == "landed" for j in range(1, len(TEAM)))
+        centre = formation_centre(self.pos[1:, :2])
+        return rovers_down and float(np.hypot(*(self.pos[PAYLOAD, :2] - centre))) < SUPPORT_CAPTURE_M
+
+    def _touched_down(self, name: str, k: int) -> None:
+        ap = self.autopilots[name]
+        ap.airborne = False
+        ap.landed_at_s = self.t
+        self._landing_item_done(ap)
+        if k == PAYLOAD:
+            self._payload_on_supports = self._over_supports()
+            if self._payload_on_supports:
+                self.pos[PAYLOAD, :2] += self._touchdown_slide()
+                miss = self._fault_spoils("docking_miss")
+                if miss is not None:
+                    angle = self.rng.uniform(0.0, 2.0 * math.pi)
+                    self.pos[PAYLOAD, :2] += miss.miss_m * np.array([math.cos(angle), math.sin(angle)])
+
+    def _capture(self, k: int) -> bool:
+        """Whether rover ``k``'s lock captures the payload arm now."""
+        if self.mode[PAYLOAD] != "landed" or not self._payload_on_supports:
+            return False
+        misalign = lock_misalignment(self.pos[PAYLOAD, :2], float(self.yaw[PAYLOAD]), self.pos[1:, :2], self._geom)
+        chance = self.rng.random() >= self.params.lock_fault_probability
+        spoiled = self._fault_spoils("lock_failure", ROVERS[k]) is not None
+        return bool(misalign[k] < self._geom.lock_capture_radius_m and chance and not spoiled)
+
+    def _disassemble(self) -> None:
+        self._ground_ref = self._drive_z
+        self._set_mode(None, "landed")
+        self.vel[:] = 0.0
+        self.acc[:] = 0.0
+        self._payload_on_supports = True
+        for name in TEAM:
+            ap = self.autopilots[name]
+            ap.airborne = False
+            ap.hold_m = self.module_estimate(name)[0].copy()
+
+    def _auto_disarm(self) -> None:
+        for name in MODULES:
+            ap = self.autopilots[name]
+            if ap.armed and ap.landed_at_s is not None and self.t - ap.landed_at_s >= self.auto_disarm_s:
+                if self.module_mode(name) != "flying":
+                    ap.armed = False
+                ap.landed_at_s = None
+
+    # --- assembled driving ------------------------------------------------------------------------------------
+    def _drive_command(self) -> None:
+        """The rigid body's twist from the rovers' own velocity setpoints (through their track speeds)."""
+        geom = self._geom
+        tracks = np.zeros((geom.rovers, 2))
+        for i, name in enumerate(ROVERS):
+            ap = self.autopilots[name]
+            sp = ap.setpoint
+            live = (
+                ap.armed
+                and ap.mode == "OFFBOARD"
+                and sp is not None
+                and sp.body
+                and self.wall_s - sp.wall_s <= self.offboard_loss_s
+            )
+            if not live or not self.link_up[MODULES.index(name)]:
+                continue
+            assert sp is not None
+            forward = 0.0 if sp.velocity is None else float(sp.velocity[0])
+            w = 0.0 if sp.yaw_rate_rps is None else float(sp.yaw_rate_rps)
+            tracks[i] = (forward - 0.5 * w * geom.track_spacing_m, forward + 0.5 * w * geom.track_spacing_m)
+        if not tracks.any():
+            return
+        twist = twist_from_track_speeds(tracks, geom)
+        self._twist = twist
+        z_new = self.ground_z(float(self.pose[0]), float(self.pose[1])) if self.terrain is not None else self._drive_z
+        dl = abs(float(twist[0])) * self._dt
+        self._drive_grade = math.atan2(z_new - self._drive_z, dl) if dl > 1e-9 else 0.0
+        self._drive_z = z_new
+
+    # --- the scout ----------------------------------------------------------------------------------------------
+    def _step_scout(self) -> None:
+        body, ap = self._scout, self.autopilots[SCOUT]
+        mi = MODULES.index(SCOUT)
+        floor = self.ground_z(float(body.pos[0]), float(body.pos[1]))
+        if self.link_up[mi] or body.flying:
+            if not body.flying:
+                if ap.armed and self._wants_takeoff(ap, body.est_pos):
+                    body.flying = True
+                    ap.airborne, ap.took_off_s = False, self.t
+                u, yaw_ref = np.zeros(3), body.yaw
+            else:
+                if not self.link_up[mi]:  # no link: the scout's own failsafe holds where the link went
+                    fp = self.params.flight
+                    u, yaw_ref = fp.kp * (body.freeze - body.est_pos) - fp.kd * body.est_vel, body.yaw
+                else:
+                    u, yaw_ref = self._command(ap, body.est_pos, body.est_vel, body.est_yaw, floor)
+                ap.airborne = bool(ap.airborne or body.pos[2] - floor > 0.15)
+            landing = ap.airborne or self.t - ap.took_off_s > LANDING_ARMED_AFTER_S
+            touched = body.step(self, u, yaw_ref, floor, landing)
+            if touched:
+                self._touched_down_scout(ap, floor)
+        body.sense(self._scout_rng, self.params)
+        self.scout_pos, self.scout_yaw = body.est_pos.copy(), body.est_yaw
+        self._scout_energy(body)
+        self._record_scan(body)
+
+    def _touched_down_scout(self, ap: Autopilot, floor: float) -> None:
+        body = self._scout
+        body.flying = False
+        body.pos[2] = floor
+        body.vel[:] = 0.0
+        body.acc[:] = 0.0
+        ap.airborne = False
+        ap.landed_at_s = self.t
+        self._landing_item_done(ap)
+
+    def _scout_energy(self, body: _Body) -> None:
+        e = self.params.energy
+        mi = MODULES.index(SCOUT)
+        if body.flying:
+            vz = float(body.vel[2])
+            phase = "cruise"
+            if vz > 0.25 * e.climb_rate_m_s:
+                phase = "takeoff"
+            elif vz < -0.25 * e.descent_rate_m_s:
+                phase = "landing"
+            power = float(flight_power_w(e, SCOUT, phase))
+        else:
+            power = e.module(SCOUT).electronics_w
+        used = power * self._dt / 3600.0
+        self.energy_used_wh[mi] += used
+        self.remaining_wh[mi] -= used
+
+    def _record_scan(self, body: _Body) -> None:
+        if body.flying and self.autopilots[SCOUT].mode == "AUTO.MISSION" and self.t >= self._scan_next_t:
+            self.scan.append(ScanPose(self.t, body.pos.copy(), body.est_pos.copy(), body.yaw))
+            self._scan_next_t = self.t + self.scan_period_s
+
+
+class _Body:
+    """A lone multirotor (the scout) on the team's flight kernel; estimates are truth plus RTK-grade noise."""
+
+    def __init__(self, position: FloatArray, yaw: float) -> None:
+        self.pos = np.asarray(position, dtype=np.float64).copy()
+        self.vel = np.zeros(3)
+        self.acc = np.zeros(3)
+        self.yaw = float(yaw)
+        self.dist_hat = np.zeros(3)
+        self.flying = False
+        self.est_pos = self.pos.copy()
+        self.est_vel = np.zeros(3)
+        self.est_yaw = self.yaw
+        self.freeze = self.pos.copy()
+
+    def step(self, team: AutopilotTeam, u: FloatArray, yaw_ref: float, floor: float, landing: bool) -> bool:
+        """One flight step; ``True`` when it touched its floor."""
+        if not self.flying:
+            return False
+        fp, w = team.params.flight, team.params.wind
+        pos, vel, acc = self.pos[None, :].copy(), self.vel[None, :].copy(), self.acc[None, :].copy()
+        yaw, dist = np.array([self.yaw]), self.dist_hat[None, :].copy()
+        touched = np.zeros(1, dtype=bool)
+        flight_step(
+            pos, vel, acc, yaw, dist, np.asarray(u, dtype=np.float64)[None, :], np.array([yaw_ref]),
+            team._wind_mean, team._gust, np.zeros((1, 3)), np.ones(1, dtype=bool), np.array([landing]),
+            np.array([floor]), team._dt, fp.actuator_tau_s, fp.disturbance_tau_s, w.drag_per_s,
+            fp.max_accel_xy_mps2, fp.max_accel_z_mps2, fp.yaw_gain, math.radians(fp.max_yaw_rate_dps), touched,
+        )  # fmt: skip
+        self.pos, self.vel, self.acc, self.yaw, self.dist_hat = pos[0], vel[0], acc[0], float(yaw[0]), dist[0]
+        return bool(touched[0])
+
+    def sense(self, rng: np.random.Generator, params: SimParams) -> None:
+        nz = params.noise
+        sigma = np.array([nz.white_xy_m, nz.white_xy_m, nz.white_z_m])
+        self.est_pos = self.pos + rng.standard_normal(3) * sigma
+        self.est_vel = self.vel + rng.standard_normal(3) * nz.velocity_mps
+        self.est_yaw = self.yaw + float(rng.standard_normal()) * math.radians(nz.yaw_deg)

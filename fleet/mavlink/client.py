@@ -1,0 +1,461 @@
+"""One module as the fleet adapter sees it over MAVLink: its latest telemetry, commands and mission transfers.
+
+A :class:`ModuleClient` lives on the event loop's thread: its link's I/O thread hands it messages through
+``loop.call_soon_threadsafe``. Everything here is non-blocking; the coroutines wait on asyncio futures with
+timeouts, never on sockets.
+
+- Telemetry into the map frame (:mod:`fleet.mavlink.frames`): LOCAL_POSITION_NED through the vehicle's EKF
+  origin (GPS_GLOBAL_ORIGIN) when it is known, else GLOBAL_POSITION_INT; ATTITUDE yaw; velocity NED to ENU;
+  EXTENDED_SYS_STATE landed state; BATTERY_STATUS (else SYS_STATUS) charge and energy. Position or attitude
+  messages whose ``time_boot_ms`` runs backwards (by less than a reboot would) are stale and ignored.
+- :meth:`ModuleClient.command` sends COMMAND_LONG and waits for the matching COMMAND_ACK, resending after
+  ``ack_timeout_s`` (``confirmation`` counts the resends) up to ``retries`` times; ``IN_PROGRESS`` extends
+  the wait. No answer at all is :class:`~fleet.errors.ModuleUnresponsive`.
+- :meth:`upload_mission` and :meth:`download_mission` follow the MAVLink mission protocol (MISSION_COUNT,
+  MISSION_REQUEST_INT, MISSION_ITEM_INT, MISSION_ACK) with its timeout (1.5 s) and retries (5): a lost message
+  is re-sent or re-requested; an item with the wrong sequence number or an out-of-range request is ignored.
+- Messages that fit nothing (an ack nobody waits for, mission messages outside a transfer...) are ignored and
+  counted in the link's :class:`~fleet.mavlink.transport.LinkStats`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fleet.errors import CommandFailure, ModuleUnresponsive
+from fleet.mavlink.frames import (
+    LocalFrame,
+    MapFrame,
+    enu_to_ned,
+    ned_to_enu,
+    px4_mode_name,
+    px4_mode_numbers,
+    yaw_enu_to_ned,
+    yaw_ned_to_enu,
+    yaw_rate_enu_to_ned,
+)
+from fleet.mavlink.protocol import MAV, POSITION_VELOCITY_YAW, VELOCITY_YAW_RATE, MissionItem, command_name, result_name
+from fleet.mavlink.transport import LinkStats, MavlinkLink
+
+FloatArray = NDArray[np.float64]
+FLYING_STATES = (MAV.MAV_LANDED_STATE_IN_AIR, MAV.MAV_LANDED_STATE_TAKEOFF, MAV.MAV_LANDED_STATE_LANDING)
+REBOOT_JUMP_MS = 10_000
+"""A ``time_boot_ms`` that falls back by more than this is a reboot, not a late packet."""
+
+
+class MissionTransferFailed(CommandFailure):
+    """A mission upload or download that the vehicle refused or that ran out of retries."""
+
+    code = "mission_transfer_failed"
+
+
+@dataclass(frozen=True)
+class FlightTarget:
+    """A flight setpoint in the map frame: position (m), velocity feed-forward (m/s), yaw (rad, map)."""
+
+    position: FloatArray
+    velocity: FloatArray | None = None
+    yaw_rad: float | None = None
+
+
+@dataclass(frozen=True)
+class DriveTarget:
+    """A ground-drive setpoint: forward speed along the rover's axis (m/s) and yaw rate (rad/s, counter-clockwise)."""
+
+    forward_mps: float
+    yaw_rate_rps: float
+
+
+Target = FlightTarget | DriveTarget
+
+
+class ModuleClient:
+    """The adapter's view of, and handle on, one module (see the module docstring)."""
+
+    def __init__(
+        self,
+        name: str,
+        system: int,
+        link: MavlinkLink,
+        frame: MapFrame,
+        *,
+        ack_timeout_s: float = 1.0,
+        retries: int = 3,
+        mission_timeout_s: float = 1.5,
+        mission_retries: int = 5,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.name = name
+        self.system = system
+        self.component = MAV.MAV_COMP_ID_AUTOPILOT1
+        self.link = link
+        self.frame = frame
+        self.ack_timeout_s = ack_timeout_s
+        self.retries = retries
+        self.mission_timeout_s = mission_timeout_s
+        self.mission_retries = mission_retries
+        self._clock = clock
+        # telemetry
+        self.heartbeat_wall: float | None = None
+        self.armed = False
+        self.mode = "UNKNOWN"
+        self.landed_state = MAV.MAV_LANDED_STATE_UNDEFINED
+        self.position: FloatArray | None = None
+        self.velocity = np.zeros(3)
+        self.yaw_rad = 0.0
+        self.position_wall = 0.0
+        self.local: LocalFrame | None = None
+        self.soc = 1.0
+        self.energy_wh = 0.0
+        self._energy_base_wh: float | None = None
+        self._battery_seen = False
+        self._boot_ms: dict[str, int] = {}
+        # commands and missions
+        self._pending: dict[int, asyncio.Future[int]] = {}
+        self._mission_inbox: asyncio.Queue[Any] | None = None
+        self._mission_lock = asyncio.Lock()
+        self.mission_current = -1
+        self.mission_total = 0
+        self.reached: set[int] = set()
+        self.progress_changed = asyncio.Event()
+
+    @property
+    def stats(self) -> LinkStats:
+        return self.link.stats
+
+    # ======================================================================================================
+    # what the module says
+    # ======================================================================================================
+    @property
+    def flying(self) -> bool:
+        return self.landed_state in FLYING_STATES
+
+    @property
+    def on_ground(self) -> bool:
+        return self.landed_state == MAV.MAV_LANDED_STATE_ON_GROUND
+
+    def estimate(self, *, scale: float = 1.0) -> tuple[FloatArray, FloatArray, float]:
+        """Position extrapolated to now with the velocity (m), velocity (m/s), yaw (rad); map frame.
+
+        ``scale`` is vehicle seconds per wall second (the adapter's time scale).
+        """
+        if self.position is None:
+            return np.zeros(3), np.zeros(3), self.yaw_rad
+        age = min(0.5, max(0.0, self._clock() - self.position_wall)) * scale
+        return self.position + self.velocity * age, self.velocity.copy(), self.yaw_rad
+
+    def receive(self, msg: Any) -> None:
+        """Take one message from the link (on the loop's thread)."""
+        handler = _HANDLERS.get(msg.get_type())
+        if handler is not None:
+            handler(self, msg)
+
+    def _fresh(self, kind: str, boot_ms: int) -> bool:
+        """Whether a timestamped message is newer than the last of its kind (late packets are stale)."""
+        last = self._boot_ms.get(kind)
+        if last is not None and boot_ms < last and last - boot_ms < REBOOT_JUMP_MS:
+            self.stats.ignore("stale")
+            return False
+        self._boot_ms[kind] = boot_ms
+        return True
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        if msg.autopilot == MAV.MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != self.component:
+            return  # another component of the vehicle (camera, companion), not its autopilot
+        self.heartbeat_wall = self._clock()
+        self.armed = bool(msg.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+        custom = bool(msg.base_mode & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        self.mode = px4_mode_name(msg.custom_mode) if custom else f"BASE({msg.base_mode})"
+
+    def _on_global_position(self, msg: Any) -> None:
+        if not self._fresh("position", int(msg.time_boot_ms)):
+            return
+        if self.local is None:
+            self.position = np.array(self.frame.from_global_int(msg.lat, msg.lon, msg.alt / 1000.0))
+            self.velocity = np.array(ned_to_enu((msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)))
+            self.position_wall = self._clock()
+        if "attitude" not in self._boot_ms and msg.hdg != 65535:
+            self.yaw_rad = yaw_ned_to_enu(math.radians(msg.hdg / 100.0))
+
+    def _on_local_position(self, msg: Any) -> None:
+        if self.local is None or not self._fresh("position", int(msg.time_boot_ms)):
+            return
+        values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
+        if not all(math.isfinite(v) for v in values):
+            self.stats.ignore("not_finite")
+            return
+        self.position = np.array(self.local.to_map((msg.x, msg.y, msg.z)))
+        self.velocity = np.array(ned_to_enu((msg.vx, msg.vy, msg.vz)))
+        self.position_wall = self._clock()
+
+    def _on_origin(self, msg: Any) -> None:
+        self.local = LocalFrame(self.frame.from_global_int(msg.latitude, msg.longitude, msg.altitude / 1000.0))
+
+    def _on_attitude(self, msg: Any) -> None:
+        if math.isfinite(msg.yaw) and self._fresh("attitude", int(msg.time_boot_ms)):
+            self.yaw_rad = yaw_ned_to_enu(float(msg.yaw))
+
+    def _on_extended_state(self, msg: Any) -> None:
+        self.landed_state = int(msg.landed_state)
+
+    def _on_battery(self, msg: Any) -> None:
+        self._battery_seen = True
+        if msg.battery_remaining >= 0:
+            self.soc = msg.battery_remaining / 100.0
+        if msg.energy_consumed >= 0:
+            wh = msg.energy_consumed * 100.0 / 3600.0
+            if self._energy_base_wh is None:
+                self._energy_base_wh = wh
+            self.energy_wh = wh - self._energy_base_wh
+
+    def _on_sys_status(self, msg: Any) -> None:
+        if not self._battery_seen and msg.battery_remaining >= 0:
+            self.soc = msg.battery_remaining / 100.0
+
+    def _on_ack(self, msg: Any) -> None:
+        future = self._pending.get(int(msg.command))
+        mine = msg.target_system in (0, self.link.encoder.srcSystem)
+        if future is None or future.done() or not mine:
+            self.stats.ignore("ack_unexpected")
+            return
+        if msg.result == MAV.MAV_RESULT_IN_PROGRESS:
+            return
+        future.set_result(int(msg.result))
+
+    def _on_mission(self, msg: Any) -> None:
+        if self._mission_inbox is None:
+            self.stats.ignore("mission_unexpected")
+            return
+        self._mission_inbox.put_nowait(msg)
+
+    def _on_mission_current(self, msg: Any) -> None:
+        self.mission_current = int(msg.seq)
+        self.mission_total = int(getattr(msg, "total", 0) or 0)
+        self.progress_changed.set()
+
+    def _on_item_reached(self, msg: Any) -> None:
+        self.reached.add(int(msg.seq))
+        self.progress_changed.set()
+
+    # ======================================================================================================
+    # telling the module
+    # ======================================================================================================
+    def send(self, message: Any) -> None:
+        self.link.send(message)
+
+    async def command(
+        self, command: int, params: Sequence[float] = (), *, timeout_s: float | None = None, retries: int | None = None
+    ) -> int:
+        """Send COMMAND_LONG ``command`` with ``params`` (up to 7) and return the acknowledged MAV_RESULT.
+
+        Raises :class:`ModuleUnresponsive` when no acknowledgement comes after the retries.
+        """
+        values = [float(p) for p in params] + [0.0] * (7 - len(params))
+        timeout = self.ack_timeout_s if timeout_s is None else timeout_s
+        tries = (self.retries if retries is None else retries) + 1
+        if command in self._pending and not self._pending[command].done():
+            self._pending[command].cancel()  # one outstanding command of each kind: the newer one wins
+        future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        self._pending[command] = future
+        try:
+            for attempt in range(tries):
+                self.send(
+                    MAV.MAVLink_command_long_message(
+                        self.system, self.component, command, min(attempt, 255), *values[:7]
+                    )
+                )
+                try:
+                    return await asyncio.wait_for(asyncio.shield(future), timeout)
+                except TimeoutError:
+                    continue
+        finally:
+            if self._pending.get(command) is future:
+                del self._pending[command]
+        raise ModuleUnresponsive(
+            f"{self.name} did not acknowledge {command_name(command)} ({tries} tries, {timeout:.1f} s each)",
+            module=self.name,
+            detail={"command": command_name(command), "tries": tries},
+        )
+
+    async def command_ok(self, command: int, params: Sequence[float] = (), *, what: str | None = None) -> None:
+        """:meth:`command` that must be ACCEPTED; any other result is a :class:`CommandFailure`."""
+        result = await self.command(command, params)
+        if result != MAV.MAV_RESULT_ACCEPTED:
+            raise CommandFailure(
+                f"{self.name} refused {what or command_name(command)}: {result_name(result)}",
+                module=self.name,
+                detail={"command": command_name(command), "result": result_name(result)},
+            )
+
+    async def set_mode(self, mode: str) -> int:
+        main, sub = px4_mode_numbers(mode)
+        return await self.command(MAV.MAV_CMD_DO_SET_MODE, (MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))
+
+    async def arm(self, arm: bool = True) -> int:
+        return await self.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
+
+    async def request_message(self, message_id: int) -> int:
+        return await self.command(MAV.MAV_CMD_REQUEST_MESSAGE, (float(message_id),))
+
+    def send_target(self, target: Target, *, time_boot_ms: int = 0) -> None:
+        """Stream one setpoint: flight targets in the vehicle's local NED frame when its origin is known (else
+        as global coordinates), drive targets in its body frame."""
+        if isinstance(target, DriveTarget):
+            self.send(
+                MAV.MAVLink_set_position_target_local_ned_message(
+                    time_boot_ms, self.system, self.component, MAV.MAV_FRAME_BODY_NED, VELOCITY_YAW_RATE,
+                    0.0, 0.0, 0.0, target.forward_mps, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                    yaw_rate_enu_to_ned(target.yaw_rate_rps),
+                )
+            )  # fmt: skip
+            return
+        p = target.position
+        v = target.velocity if target.velocity is not None else np.zeros(3)
+        vn, ve, vd = enu_to_ned((float(v[0]), float(v[1]), float(v[2])))
+        yaw = yaw_enu_to_ned(target.yaw_rad) if target.yaw_rad is not None else math.nan
+        mask = POSITION_VELOCITY_YAW | (MAV.POSITION_TARGET_TYPEMASK_YAW_IGNORE if target.yaw_rad is None else 0)
+        if self.local is not None:
+            n, e, d = self.local.from_map((float(p[0]), float(p[1]), float(p[2])))
+            message = MAV.MAVLink_set_position_target_local_ned_message(
+                time_boot_ms, self.system, self.component, MAV.MAV_FRAME_LOCAL_NED, mask,
+                n, e, d, vn, ve, vd, 0.0, 0.0, 0.0, yaw, 0.0,
+            )  # fmt: skip
+        else:
+            lat, lon, alt = self.frame.to_global_int((float(p[0]), float(p[1]), float(p[2])))
+            message = MAV.MAVLink_set_position_target_global_int_message(
+                time_boot_ms, self.system, self.component, MAV.MAV_FRAME_GLOBAL_INT, mask,
+                lat, lon, alt, vn, ve, vd, 0.0, 0.0, 0.0, yaw, 0.0,
+            )  # fmt: skip
+        self.send(message)
+
+    # ======================================================================================================
+    # the mission protocol (the ground side)
+    # ======================================================================================================
+    async def upload_mission(
+        self, items: Sequence[MissionItem], *, mission_type: int = MAV.MAV_MISSION_TYPE_MISSION
+    ) -> None:
+        """Upload ``items`` (replacing the vehicle's mission); raises :class:`MissionTransferFailed`."""
+        async with self._mission_lock:
+            inbox = self._open_transfer()
+            try:
+                await self._upload(inbox, list(items), mission_type)
+            finally:
+                self._mission_inbox = None
+
+    async def _upload(self, inbox: asyncio.Queue[Any], items: list[MissionItem], mission_type: int) -> None:
+        last: Any = MAV.MAVLink_mission_count_message(self.system, self.component, len(items), mission_type)
+        self.send(last)
+        sent: set[int] = set()
+        misses = 0
+        while True:
+            msg = await self._next_mission_message(inbox)
+            if msg is None:
+                misses += 1
+                if misses > self.mission_retries:
+                    raise self._transfer_failure("upload", f"no answer after {misses - 1} retries")
+                self.send(last)
+                continue
+            kind = msg.get_type()
+            if getattr(msg, "mission_type", mission_type) != mission_type:
+                self.stats.ignore("mission_type_mismatch")
+            elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+                seq = int(msg.seq)
+                if not 0 <= seq < len(items):
+                    self.stats.ignore("mission_request_out_of_range")
+                    continue
+                last = items[seq].to_message(self.system, self.component, seq, current=seq == 0)
+                self.send(last)
+                sent.add(seq)
+                misses = 0
+            elif kind == "MISSION_ACK":
+                if msg.type != MAV.MAV_MISSION_ACCEPTED:
+                    raise self._transfer_failure("upload", f"the vehicle answered {_mission_result(msg.type)}")
+                if len(sent) == len(items):
+                    return
+                self.stats.ignore("mission_ack_early")
+            else:
+                self.stats.ignore("mission_unexpected")
+
+    async def download_mission(self, *, mission_type: int = MAV.MAV_MISSION_TYPE_MISSION) -> list[MissionItem]:
+        """The vehicle's mission items, in order; raises :class:`MissionTransferFailed`."""
+        async with self._mission_lock:
+            inbox = self._open_transfer()
+            try:
+                count = await self._download_count(inbox, mission_type)
+                items = [await self._download_item(inbox, seq, mission_type) for seq in range(count)]
+                self.send(
+                    MAV.MAVLink_mission_ack_message(self.system, self.component, MAV.MAV_MISSION_ACCEPTED, mission_type)
+                )
+                return items
+            finally:
+                self._mission_inbox = None
+
+    async def _download_count(self, inbox: asyncio.Queue[Any], mission_type: int) -> int:
+        request = MAV.MAVLink_mission_request_list_message(self.system, self.component, mission_type)
+        for _ in range(self.mission_retries + 1):
+            self.send(request)
+            while (msg := await self._next_mission_message(inbox)) is not None:
+                if msg.get_type() == "MISSION_COUNT" and msg.mission_type == mission_type:
+                    return int(msg.count)
+                self.stats.ignore("mission_unexpected")
+        raise self._transfer_failure("download", "no MISSION_COUNT")
+
+    async def _download_item(self, inbox: asyncio.Queue[Any], seq: int, mission_type: int) -> MissionItem:
+        request = MAV.MAVLink_mission_request_int_message(self.system, self.component, seq, mission_type)
+        for _ in range(self.mission_retries + 1):
+            self.send(request)
+            while (msg := await self._next_mission_message(inbox)) is not None:
+                if msg.get_type() != "MISSION_ITEM_INT" or msg.mission_type != mission_type:
+                    self.stats.ignore("mission_unexpected")
+                elif int(msg.seq) != seq:
+                    self.stats.ignore("mission_item_wrong_seq")
+                else:
+                    return MissionItem.from_message(msg)
+        raise self._transfer_failure("download", f"no item {seq}")
+
+    def _open_transfer(self) -> asyncio.Queue[Any]:
+        self._mission_inbox = asyncio.Queue()
+        return self._mission_inbox
+
+    async def _next_mission_message(self, inbox: asyncio.Queue[Any]) -> Any:
+        """The next mission message, or ``None`` after the protocol's timeout."""
+        try:
+            return await asyncio.wait_for(inbox.get(), self.mission_timeout_s)
+        except TimeoutError:
+            return None
+
+    def _transfer_failure(self, what: str, why: str) -> MissionTransferFailed:
+        return MissionTransferFailed(f"mission {what} to {self.name} failed: {why}", module=self.name)
+
+
+def _mission_result(value: int) -> str:
+    entry = MAV.enums["MAV_MISSION_RESULT"].get(int(value))
+    return entry.name if entry is not None else str(value)
+
+
+_HANDLERS: dict[str, Callable[[ModuleClient, Any], None]] = {
+    "HEARTBEAT": ModuleClient._on_heartbeat,
+    "GLOBAL_POSITION_INT": ModuleClient._on_global_position,
+    "LOCAL_POSITION_NED": ModuleClient._on_local_position,
+    "GPS_GLOBAL_ORIGIN": ModuleClient._on_origin,
+    "ATTITUDE": ModuleClient._on_attitude,
+    "EXTENDED_SYS_STATE": ModuleClient._on_extended_state,
+    "BATTERY_STATUS": ModuleClient._on_battery,
+    "SYS_STATUS": ModuleClient._on_sys_status,
+    "COMMAND_ACK": ModuleClient._on_ack,
+    "MISSION_COUNT": ModuleClient._on_mission,
+    "MISSION_REQUEST_INT": ModuleClient._on_mission,
+    "MISSION_REQUEST": ModuleClient._on_mission,
+    "MISSION_ITEM_INT": ModuleClient._on_mission,
+    "MISSION_ACK": ModuleClient._on_mission,
+    "MISSION_CURRENT": ModuleClient._on_mission_current,
+    "MISSION_ITEM_REACHED": ModuleClient._on_item_reached,
+}

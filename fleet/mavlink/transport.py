@@ -1,0 +1,486 @@
+"""MAVLink over UDP, TCP or a serial port: one :class:`MavlinkLink` per peer, with its own I/O thread.
+
+Connection strings (as in MAVProxy and pymavlink):
+
+=================================  =========================================================================
+``udpin:HOST:PORT`` (``udp:``)      listen on HOST:PORT; the peer is the first sender of a valid MAVLink packet
+                                    from the expected system (PX4 SITL sends to 14540+k: listen there)
+``udpout:HOST:PORT``                send to HOST:PORT (and receive the replies on the same socket)
+``tcp:HOST:PORT``                   connect to a TCP server
+``tcpin:HOST:PORT``                 accept one TCP client
+``serial:DEVICE[:BAUD]``            a serial port (needs pyserial), 57600 baud by default
+=================================  =========================================================================
+
+The I/O thread waits on the socket with ``select`` (never busy), parses what arrives with pymavlink's
+robust parser and hands each batch of messages to ``on_messages`` (which, in the fleet adapter, passes them
+to the event loop with ``call_soon_threadsafe``). Sending from any thread only encodes the message and
+queues the bytes; the I/O thread writes them. Nothing here blocks the caller.
+
+What the link drops, and counts in :class:`LinkStats`, before anyone sees it: bytes that are not MAVLink or
+fail their checksum (``malformed``), messages of an unknown id (``unknown``), packets from another address
+than the peer's or another system than the expected one (``foreign``), and packets whose sequence number
+repeats (``duplicate``) or runs backwards (``out_of_order``, an old packet delivered late). Gaps in the
+sequence are counted as ``lost`` (the packets after a gap are kept).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import queue
+import select
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+from pymavlink.dialects.v20 import common as mavlink
+
+log = logging.getLogger(__name__)
+
+Scheme = Literal["udpin", "udpout", "tcp", "tcpin", "serial"]
+Message = Any
+"""A decoded pymavlink message (``MAVLink_message`` subclass)."""
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed connection string."""
+
+    scheme: Scheme
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 57600
+
+    @classmethod
+    def parse(cls, url: str) -> Endpoint:
+        """Parse ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``, ``tcpin:HOST:PORT`` or
+        ``serial:DEVICE[:BAUD]``; raises ``ValueError`` naming the bad part."""
+        if not isinstance(url, str) or ":" not in url:
+            raise ValueError(f"connection string must look like udpin:HOST:PORT or serial:DEVICE:BAUD, got {url!r}")
+        scheme, rest = url.split(":", 1)
+        scheme = {"udp": "udpin"}.get(scheme.lower(), scheme.lower())
+        if scheme == "serial":
+            device, _, baud = rest.rpartition(":") if rest.rpartition(":")[2].isdigit() else (rest, "", "")
+            if not device:
+                raise ValueError(f"serial connection needs a device, e.g. serial:/dev/ttyACM0:57600, got {url!r}")
+            return cls("serial", device=device, baud=int(baud) if baud else 57600)
+        if scheme not in ("udpin", "udpout", "tcp", "tcpin"):
+            raise ValueError(
+                f"unknown connection scheme {scheme!r} in {url!r}; use udpin, udpout, tcp, tcpin or serial"
+            )
+        host, _, port = rest.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ValueError(f"connection string {url!r} needs HOST:PORT with a port in 1..65535")
+        return cls(scheme, host=host, port=int(port))  # type: ignore[arg-type]
+
+    def __str__(self) -> str:
+        if self.scheme == "serial":
+            return f"serial:{self.device}:{self.baud}"
+        return f"{self.scheme}:{self.host}:{self.port}"
+
+
+@dataclass
+class LinkStats:
+    """What one link received, sent and dropped (counts since it opened)."""
+
+    received: int = 0
+    """Valid messages handed on."""
+    sent: int = 0
+    bytes_in: int = 0
+    bytes_out: int = 0
+    malformed: int = 0
+    unknown: int = 0
+    foreign: int = 0
+    duplicate: int = 0
+    out_of_order: int = 0
+    lost: int = 0
+    ignored: dict[str, int] = field(default_factory=dict)
+    """Counted by the link's user: valid messages it could not use (unexpected, stale, wrong mission seq...)."""
+
+    def ignore(self, reason: str) -> None:
+        self.ignored[reason] = self.ignored.get(reason, 0) + 1
+
+    @property
+    def dropped(self) -> int:
+        """Everything dropped, by the link and by its user."""
+        return (
+            self.malformed
+            + self.unknown
+            + self.foreign
+            + self.duplicate
+            + self.out_of_order
+            + sum(self.ignored.values())
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "dropped": self.dropped}
+
+
+class _Transport:
+    """A socket or port: ``fileno``, ``read`` (datagrams or stream chunks with their source), ``write``."""
+
+    datagrams = True
+
+    def fileno(self) -> int:
+        raise NotImplementedError
+
+    def read(self) -> list[tuple[bytes, Any]]:
+        raise NotImplementedError
+
+    def write(self, data: bytes) -> bool:
+        """Write ``data``; ``False`` when there is nobody to write to yet."""
+        raise NotImplementedError
+
+    def adopt_peer(self, address: Any) -> None:
+        """Remember ``address`` as the peer (UDP listening sockets only)."""
+
+    def peer(self) -> Any:
+        return None
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class _Udp(_Transport):
+    def __init__(self, endpoint: Endpoint) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.listening = endpoint.scheme == "udpin"
+        self._peer: tuple[str, int] | None = None
+        if self.listening:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.sock.bind((endpoint.host, endpoint.port))
+        else:
+            self._peer = (socket.gethostbyname(endpoint.host), endpoint.port)
+            self.sock.bind(("127.0.0.1" if endpoint.host.startswith("127.") else "0.0.0.0", 0))
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def read(self) -> list[tuple[bytes, Any]]:
+        out: list[tuple[bytes, Any]] = []
+        while True:
+            try:
+                data, address = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionRefusedError:  # ICMP port unreachable from an earlier send: nobody listens yet
+                continue
+            out.append((data, address))
+
+    def write(self, data: bytes) -> bool:
+        if self._peer is None:
+            return False
+        with contextlib.suppress(BlockingIOError, ConnectionRefusedError, InterruptedError):
+            self.sock.sendto(data, self._peer)
+        return True
+
+    def adopt_peer(self, address: Any) -> None:
+        if self.listening and self._peer is None:
+            self._peer = address
+
+    def peer(self) -> Any:
+        return self._peer
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _Tcp(_Transport):
+    datagrams = False
+
+    def __init__(self, endpoint: Endpoint, connect_timeout_s: float) -> None:
+        self._server: socket.socket | None = None
+        self.sock: socket.socket | None = None
+        if endpoint.scheme == "tcpin":
+            self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self._server.bind((endpoint.host, endpoint.port))
+            self._server.listen(1)
+            self._server.setblocking(False)
+        else:
+            self.sock = socket.create_connection((endpoint.host, endpoint.port), timeout=connect_timeout_s)
+            self.sock.setblocking(False)
+            self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def fileno(self) -> int:
+        sock = self.sock if self.sock is not None else self._server
+        assert sock is not None
+        return sock.fileno()
+
+    def read(self) -> list[tuple[bytes, Any]]:
+        if self.sock is None:
+            assert self._server is not None
+            with contextlib.suppress(BlockingIOError):
+                self.sock, _ = self._server.accept()
+                self.sock.setblocking(False)
+            return []
+        chunks: list[tuple[bytes, Any]] = []
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return chunks
+            if not data:  # the peer closed: wait for another client (tcpin) or stay silent (tcp)
+                self.sock.close()
+                self.sock = None
+                return chunks
+            chunks.append((data, None))
+
+    def write(self, data: bytes) -> bool:
+        if self.sock is None:
+            return False
+        with contextlib.suppress(BlockingIOError, BrokenPipeError, ConnectionResetError):
+            self.sock.sendall(data)
+        return True
+
+    def close(self) -> None:
+        for sock in (self.sock, self._server):
+            if sock is not None:
+                sock.close()
+
+
+class _Serial(_Transport):
+    datagrams = False
+
+    def __init__(self, endpoint: Endpoint) -> None:
+        try:
+            import serial  # pyserial
+        except ImportError:
+            raise ValueError("serial connections need the pyserial package (pip install pyserial)") from None
+        self.port = serial.Serial(endpoint.device, endpoint.baud, timeout=0, write_timeout=0.5)
+
+    def fileno(self) -> int:
+        return int(self.port.fileno())
+
+    def read(self) -> list[tuple[bytes, Any]]:
+        waiting = self.port.in_waiting
+        return [(bytes(self.port.read(waiting)), None)] if waiting else []
+
+    def write(self, data: bytes) -> bool:
+        self.port.write(data)
+        return True
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def open_transport(endpoint: Endpoint, *, connect_timeout_s: float = 5.0) -> _Transport:
+    """Open the socket or port of ``endpoint`` (may block up to ``connect_timeout_s`` for ``tcp``)."""
+    if endpoint.scheme in ("udpin", "udpout"):
+        return _Udp(endpoint)
+    if endpoint.scheme in ("tcp", "tcpin"):
+        return _Tcp(endpoint, connect_timeout_s)
+    return _Serial(endpoint)
+
+
+class _SequenceCheck:
+    """MAVLink packet sequence numbers per sending component: duplicates and late packets are dropped."""
+
+    RESYNC_AFTER = 3
+    """Consecutive 'late' packets after which the sender is taken to have restarted (its counter reset)."""
+
+    def __init__(self) -> None:
+        self._last: dict[tuple[int, int], int] = {}
+        self._late: dict[tuple[int, int], int] = {}
+
+    def verdict(self, key: tuple[int, int], seq: int) -> tuple[str, int]:
+        """``("ok", lost)``, ``("duplicate", 0)`` or ``("out_of_order", 0)`` for packet ``seq`` of ``key``."""
+        last = self._last.get(key)
+        if last is None:
+            self._last[key] = seq
+            return "ok", 0
+        step = (seq - last) & 0xFF
+        if step == 0:
+            return "duplicate", 0
+        if step >= 128:
+            late = self._late.get(key, 0) + 1
+            self._late[key] = late
+            if late < self.RESYNC_AFTER:
+                return "out_of_order", 0
+        self._late[key] = 0
+        self._last[key] = seq
+        return "ok", (step - 1) if step < 128 else 0
+
+
+class MavlinkLink:
+    """One MAVLink peer over one connection, with its own I/O thread (see the module docstring).
+
+    ``expected_system``: only packets from this system id are handed on (``None``: any). ``on_messages`` is
+    called on the I/O thread with each batch of accepted messages.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int,
+        source_component: int,
+        on_messages: Callable[[list[Message]], None],
+        expected_system: int | None = None,
+        name: str = "mavlink",
+        connect_timeout_s: float = 5.0,
+    ) -> None:
+        self.endpoint = Endpoint.parse(url)
+        self.name = name
+        self.expected_system = expected_system
+        self.stats = LinkStats()
+        self._on_messages = on_messages
+        self._connect_timeout_s = connect_timeout_s
+        self._encoder = mavlink.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+        self._encoders: dict[tuple[int, int], Any] = {}
+        self._encode_lock = threading.Lock()
+        self._outbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._transport: _Transport | None = None
+        self._sequence = _SequenceCheck()
+        self.last_received_wall: float | None = None
+
+    # --- life ----------------------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the connection and start the I/O thread (may block for a TCP connect: call off the loop)."""
+        if self._thread is not None:
+            return
+        self._transport = open_transport(self.endpoint, connect_timeout_s=self._connect_timeout_s)
+        self._thread = threading.Thread(target=self._run, name=f"harp-mavlink-{self.name}", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        """Stop the I/O thread and close the connection (waits at most a second for the thread)."""
+        self._stop.set()
+        self._wake()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+            self._thread = None
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+        for fd in (self._wake_r, self._wake_w):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._wake_r = self._wake_w = -1
+
+    @property
+    def is_open(self) -> bool:
+        return self._thread is not None
+
+    # --- sending (any thread) ------------------------------------------------------------------------------
+    def send(self, message: Message, *, source: tuple[int, int] | None = None) -> None:
+        """Encode ``message`` with this link's system/component ids (or ``source``, for a link that carries
+        several systems, like a ground-station link) and queue it for the I/O thread."""
+        with self._encode_lock:
+            encoder = self._encoder if source is None else self._encoder_for(source)
+            data = bytes(message.pack(encoder))
+            encoder.seq = (encoder.seq + 1) % 256
+        self.send_raw(data)
+
+    def _encoder_for(self, source: tuple[int, int]) -> Any:
+        encoder = self._encoders.get(source)
+        if encoder is None:
+            encoder = self._encoders[source] = mavlink.MAVLink(None, srcSystem=source[0], srcComponent=source[1])
+        return encoder
+
+    def send_raw(self, data: bytes) -> None:
+        """Queue raw bytes as they are (tests use it to put garbage on a link)."""
+        if self._stop.is_set():
+            return
+        self._outbox.put(data)
+        self._wake()
+
+    @property
+    def encoder(self) -> Any:
+        """A pymavlink ``MAVLink`` object for building messages (``link.encoder.heartbeat_encode(...)``)."""
+        return self._encoder
+
+    def _wake(self) -> None:
+        with contextlib.suppress(OSError, BlockingIOError):
+            os.write(self._wake_w, b"x")
+
+    # --- the I/O thread ------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        transport = self._transport
+        assert transport is not None
+        try:
+            while not self._stop.is_set():
+                readable, _, _ = select.select([transport.fileno(), self._wake_r], [], [], 0.2)
+                if self._wake_r in readable:
+                    with contextlib.suppress(BlockingIOError):
+                        os.read(self._wake_r, 4096)
+                if transport.fileno() in readable:
+                    self._receive(transport)
+                self._flush(transport)
+        except (OSError, ValueError) as exc:
+            if not self._stop.is_set():
+                log.warning("MAVLink link %s (%s) stopped: %s", self.name, self.endpoint, exc)
+
+    def _flush(self, transport: _Transport) -> None:
+        while True:
+            try:
+                data = self._outbox.get_nowait()
+            except queue.Empty:
+                return
+            if transport.write(data):
+                self.stats.sent += 1
+                self.stats.bytes_out += len(data)
+
+    def _receive(self, transport: _Transport) -> None:
+        accepted: list[Message] = []
+        for data, address in transport.read():
+            self.stats.bytes_in += len(data)
+            peer = transport.peer()
+            from_peer = peer is None or address is None or address == peer
+            for msg in self._parse(data, datagram=transport.datagrams):
+                if self._accept(msg, from_peer):
+                    if peer is None and address is not None:
+                        transport.adopt_peer(address)
+                        peer, from_peer = transport.peer(), True
+                    accepted.append(msg)
+        if accepted:
+            self.last_received_wall = time.monotonic()
+            self.stats.received += len(accepted)
+            self._on_messages(accepted)
+
+    def _parse(self, data: bytes, *, datagram: bool) -> list[Message]:
+        try:
+            messages = self._parser.parse_buffer(data) or []
+        except Exception:  # the robust parser should not raise; a bug there must not end the link
+            self.stats.malformed += 1
+            messages = []
+        if datagram and self._parser.buf_len() > 0:  # a datagram ends its packets: a partial one is garbage
+            self.stats.malformed += 1
+            self._parser.buf = bytearray()
+            self._parser.buf_index = 0
+            self._parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return messages
+
+    def _accept(self, msg: Message, from_peer: bool) -> bool:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            self.stats.malformed += 1
+            return False
+        if kind.startswith("UNKNOWN_"):
+            self.stats.unknown += 1
+            return False
+        if not from_peer or (self.expected_system is not None and msg.get_srcSystem() != self.expected_system):
+            self.stats.foreign += 1
+            return False
+        verdict, lost = self._sequence.verdict((msg.get_srcSystem(), msg.get_srcComponent()), msg.get_seq())
+        if verdict == "duplicate":
+            self.stats.duplicate += 1
+            return False
+        if verdict == "out_of_order":
+            self.stats.out_of_order += 1
+            return False
+        self.stats.lost += lost
+        return True

@@ -1,0 +1,128 @@
+"""``harp export`` / ``harp survey`` and the /exports endpoints, on a plan file and on a stored plan."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+from typer.testing import CliRunner
+
+from backend.cli import app as cli
+from backend.errors import install_error_handlers
+from backend.routers import field_exports
+from planner.synthetic import DEMO_GEO_ORIGIN, field_course, scene_map
+from storage.field_exports import geojson_problems, plan_problems, read_geotiff
+from storage.models import PlanRecord
+from tests.mission_fixtures import FIELD_ROUTE, seed_plan
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def plan_file(tmp_path):
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps({"routes": [FIELD_ROUTE.to_dict()], "geo_origin": DEMO_GEO_ORIGIN.to_dict()}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def map_file(tmp_path_factory):
+    return scene_map(field_course()).save(tmp_path_factory.mktemp("map") / "field.npz")
+
+
+def test_export_a_plan_file_in_every_format(tmp_path, plan_file, map_file):
+    out = runner.invoke(cli, ["export", str(plan_file), "--format", "qgc", "-o", str(tmp_path / "qgc"), "--json"])
+    assert out.exit_code == 0, out.output
+    written = json.loads(out.stdout)["files"]
+    assert len(written) == 5 and all(plan_problems(json.loads(Path(f).read_text())) == [] for f in written)
+    out = runner.invoke(cli, ["export", str(plan_file), "-f", "wpl", "-o", str(tmp_path / "wpl"), "--module", "rover4"])
+    assert out.exit_code == 0 and (tmp_path / "wpl" / "rover4_leg1.waypoints").read_text().startswith("QGC WPL 110\n")
+    out = runner.invoke(cli, ["export", str(plan_file), "-f", "geojson", "-o", str(tmp_path / "route.geojson")])
+    assert out.exit_code == 0 and geojson_problems(json.loads((tmp_path / "route.geojson").read_text())) == []
+    ctg = tmp_path / "ctg.npz"
+    shape = scene_map(field_course()).shape
+    np.savez(ctg, cost_to_go_ground=np.full(shape, 2.0), cost_to_go_air=np.full(shape, np.inf))
+    tif = tmp_path / "layers.tif"
+    args = ["export", str(plan_file), "-f", "geotiff", "--map", str(map_file), "--cost-to-go", str(ctg), "-o", str(tif)]
+    out = runner.invoke(cli, [*args, "--layers", "elevation,cost_to_go_air"])
+    assert out.exit_code == 0, out.output
+    layers, _, crs = read_geotiff(tif)
+    assert list(layers) == ["elevation", "cost_to_go_air"] and np.isinf(layers["cost_to_go_air"]).all() and crs
+
+
+def test_export_errors_are_one_line_and_exit_2(tmp_path, plan_file):
+    no_origin = tmp_path / "bare.json"
+    no_origin.write_text(json.dumps(FIELD_ROUTE.to_dict()))
+    out = runner.invoke(cli, ["export", str(no_origin), "-f", "qgc", "-o", str(tmp_path / "x")])
+    assert out.exit_code == 2 and "geo origin is unknown" in out.output
+    out = runner.invoke(cli, ["export", str(plan_file), "-f", "kml"])
+    assert out.exit_code == 2 and "unknown --format 'kml'" in out.output
+    out = runner.invoke(cli, ["export", str(plan_file), "-f", "qgc", "--module", "scout", "-o", str(tmp_path / "y")])
+    assert out.exit_code == 2 and "not by scout" in out.output
+
+
+def test_survey_command(tmp_path, map_file):
+    out = runner.invoke(
+        cli, ["survey", "0,0;18,0;18,8;0,8", "--map", str(map_file), "--overlap", "0.5", "--spacing", "3", "--json",
+              "-o", str(tmp_path / "survey.plan")],
+    )  # fmt: skip
+    assert out.exit_code == 0, out.output
+    figures = json.loads(out.stdout)
+    assert figures["line_spacing_m"] == 3.0 and figures["swath_m"] == 6.0 and figures["lines"] == 2
+    assert plan_problems(json.loads((tmp_path / "survey.plan").read_text())) == []
+
+
+def _api(ctx) -> TestClient:
+    app = FastAPI()
+    install_error_handlers(app)
+    app.state.ctx = ctx
+    app.include_router(field_exports.router, prefix="/api/v1")
+    return TestClient(app)
+
+
+def test_stored_plan_exports_over_rest_and_cli(api, tmp_path, monkeypatch):
+    _, ctx = api
+    plan_id = seed_plan(ctx)
+    with ctx.sessions() as session, session.begin():
+        plan = session.get(PlanRecord, plan_id)
+        shape = (plan.map.rows, plan.map.cols)
+        plan.cost_to_go_hash = ctx.store.put_arrays(
+            "cost_to_go", {"cost_to_go_ground": np.ones(shape), "cost_to_go_air": np.full(shape, 3.0)}
+        )
+    client = _api(ctx)
+    r = client.get(f"/api/v1/exports/plans/{plan_id}/qgc", params={"module": "rover3"})
+    assert r.status_code == 200 and 'filename="rover3_leg1.plan"' in r.headers["content-disposition"]
+    assert plan_problems(r.json()) == []
+    r = client.get(f"/api/v1/exports/plans/{plan_id}/wpl", params={"module": "payload"})
+    assert r.status_code == 200 and r.text.startswith("QGC WPL 110")
+    r = client.get(f"/api/v1/exports/plans/{plan_id}/geojson")
+    assert r.headers["content-type"] == "application/geo+json" and geojson_problems(r.json()) == []
+    r = client.get(f"/api/v1/exports/plans/{plan_id}/geotiff", params={"layers": "cost_to_go_air,unsafe_landing"})
+    assert r.status_code == 200
+    (tmp_path / "p.tif").write_bytes(r.content)
+    layers, _, _ = read_geotiff(tmp_path / "p.tif")
+    assert list(layers) == ["cost_to_go_air", "unsafe_landing"] and (layers["cost_to_go_air"] == 3.0).all()
+    with ctx.sessions() as session:
+        map_id = session.get(PlanRecord, plan_id).map_id
+    assert client.get(f"/api/v1/exports/maps/{map_id}/geotiff").status_code == 200
+    r = client.post(
+        "/api/v1/exports/survey", json={"map_id": map_id, "polygon_m": [[0, 0], [18, 0], [18, 8]], "altitude_m": 3}
+    )
+    assert (
+        r.status_code == 200 and plan_problems(r.json()) == [] and json.loads(r.headers["x-harp-survey"])["lines"] >= 1
+    )
+    assert client.get("/api/v1/exports/plans/999/qgc").status_code == 404
+    assert client.get(f"/api/v1/exports/plans/{plan_id}/qgc", params={"leg": 2}).status_code == 422
+    assert client.post("/api/v1/exports/survey", json={"polygon_m": [[0, 0], [1, 0], [1, 1]]}).status_code == 422
+    # the same stored plan through the CLI
+    monkeypatch.setenv("HARP_DATABASE_URL", ctx.settings.resolved_database_url)
+    out = runner.invoke(
+        cli, ["export", "--plan-id", str(plan_id), "--data-dir", str(ctx.settings.data_dir), "-f", "geojson",
+              "-o", str(tmp_path / "stored.geojson")],
+    )  # fmt: skip
+    assert out.exit_code == 0, out.output
+    assert geojson_problems(json.loads((tmp_path / "stored.geojson").read_text())) == []
