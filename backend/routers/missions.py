@@ -47,7 +47,7 @@ async def create_mission(body: MissionCreate, ctx: ContextDep) -> MissionRead:
             plan_id=body.plan_id,
             route_index=body.route_index,
             fleet=body.fleet,
-            fleet_options=body.fleet_options.model_dump(exclude_none=True),
+            fleet_options=body.fleet_options.model_dump(exclude_none=True, exclude_defaults=True),
         )
         mission_id = mission.id
     if body.start:

@@ -1,0 +1,37 @@
+"""A mission through the API on the MAVLink fleet: the executor drives the simulated vehicles over loopback UDP."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+
+from fleet.mavlink import adapter_connections
+from fleet.sim.team import start_pose_for_route
+from planner.synthetic import field_course, scene_map
+from storage.models import SegmentExecution, TelemetrySample
+from tests.mavlink_fixtures import SPEED, mavlink_threads, sim_vehicles
+from tests.mission_fixtures import FIELD_ROUTE, seed_plan
+from tests.test_api_missions import wait_for
+
+
+def test_field_mission_through_the_mavlink_adapter(api):
+    client, ctx = api
+    plan_id = seed_plan(ctx)
+    with sim_vehicles(start=start_pose_for_route(FIELD_ROUTE), terrain=scene_map(field_course())) as (_, base):
+        options = {
+            "connections": adapter_connections(base_port=base),
+            "time_scale": SPEED,
+            "link_timeout_s": 1.0,
+            "connect_timeout_s": 5.0,
+        }
+        created = client.post(
+            "/api/v1/missions", json={"plan_id": plan_id, "fleet": "mavlink", "fleet_options": options, "start": True}
+        )
+        assert created.status_code == 201, created.text
+        body = wait_for(client, created.json()["id"], {"completed", "failed", "paused", "aborted"}, timeout_s=120)
+        assert body["state"] == "completed", body
+    with ctx.sessions() as session:
+        kinds = session.scalars(select(SegmentExecution.kind).where(SegmentExecution.state == "succeeded")).all()
+        samples = session.scalars(select(TelemetrySample).where(TelemetrySample.module == "payload")).all()
+    assert len(samples) > 50 and all(s.lat_deg is not None for s in samples)  # from GLOBAL_POSITION_INT
+    assert kinds == ["drive_assembled", "undock", "fly_formation", "dock", "drive_assembled"]
+    assert mavlink_threads() == []
