@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Query, Request
 from sqlalchemy.orm import Session
 
 from backend.context import AppContext
@@ -24,3 +24,8 @@ def get_session(request: Request) -> Iterator[Session]:
 
 ContextDep = Annotated[AppContext, Depends(get_context)]
 SessionDep = Annotated[Session, Depends(get_session)]
+
+MAX_ID = 2**31 - 1
+"""Largest row id (PostgreSQL ``integer``): a larger id is a 422, not a database overflow."""
+PathId = Annotated[int, Path(ge=1, le=MAX_ID)]
+QueryId = Annotated[int | None, Query(ge=1, le=MAX_ID)]

@@ -22,6 +22,10 @@ LayerName = Literal[
 ]
 
 
+DbId = Annotated[int, Field(ge=1, le=2**31 - 1, examples=[1])]
+"""A row id as clients send it (PostgreSQL ``integer``)."""
+
+
 class Model(BaseModel):
     model_config = ConfigDict(allow_inf_nan=False, extra="forbid")
 
@@ -97,7 +101,7 @@ class FleetOptions(BaseModel):
 
 
 class MissionCreate(Model):
-    plan_id: int = Field(examples=[1])
+    plan_id: DbId
     route_index: int = Field(0, ge=0, description="which start's route of the plan to execute")
     fleet: Literal["sim", "mavlink"] = Field("sim", examples=["sim"])
     fleet_options: FleetOptions = Field(default_factory=FleetOptions)
@@ -186,7 +190,7 @@ class PlanCreate(Model):
             "examples": [{"map_id": 1, "goal": [16.5, 6.0], "starts": [[1.0, 1.5]], "platform": "harp"}]
         },
     )
-    map_id: int = Field(examples=[1])
+    map_id: DbId
     goal: XYPair
     starts: list[XYPair] = Field(min_length=1, max_length=32, examples=[[[1.0, 1.5]]])
     platform: Platform = "harp"
@@ -203,7 +207,7 @@ class PlanCompare(Model):
         extra="forbid",
         json_schema_extra={"examples": [{"map_id": 1, "goal": [16.5, 6.0], "starts": [[1.0, 1.5], [2.0, 6.0]]}]},
     )
-    map_id: int = Field(examples=[1])
+    map_id: DbId
     goal: XYPair
     starts: list[XYPair] = Field(min_length=1, max_length=32, examples=[[[1.0, 1.5]]])
     params: dict[str, Any] = Field(default_factory=dict)

@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field, model_validator
 
-from backend.deps import ContextDep, SessionDep
+from backend.deps import ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
 from backend.schemas import ErrorBody
 from backend.services import field_exports as service
@@ -67,7 +67,7 @@ def _layers(text: str | None) -> list[str] | None:
 async def export_plan(
     ctx: ContextDep,
     session: SessionDep,
-    plan_id: int,
+    plan_id: PathId,
     fmt: Literal["qgc", "wpl", "geojson", "geotiff"],
     route_index: Annotated[int, Query(ge=0, description="Which route of the plan (qgc, wpl).")] = 0,
     module: Annotated[str, Query(description="Whose aerial leg (qgc, wpl): payload or rover1..4.")] = "payload",
@@ -96,7 +96,9 @@ async def export_plan(
     responses={**ERRORS, 200: {"content": {"image/tiff": {}}}},
     summary="A map's terrain layers as one GeoTIFF (one band per layer) in the map's CRS",
 )
-async def export_map_geotiff(ctx: ContextDep, session: SessionDep, map_id: int, layers: LayersQuery = None) -> Response:
+async def export_map_geotiff(
+    ctx: ContextDep, session: SessionDep, map_id: PathId, layers: LayersQuery = None
+) -> Response:
     export = await run_in_threadpool(service.stored_map_geotiff, session, ctx.store, map_id, _layers(layers))
     return _file(export)
 

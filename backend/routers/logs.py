@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 
-from backend.deps import ContextDep, SessionDep
+from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import InvalidInput, NotFound
 from backend.schemas import ErrorBody, MissionMetricsRead, MissionState
 from backend.services.missions import get_mission, list_missions
@@ -45,7 +45,7 @@ STREAM_DOC = {
     summary="Everything recorded of one mission: csv (a ZIP of one CSV per table), jsonl or mcap",
 )
 def export_mission(
-    mission_id: int,
+    mission_id: PathId,
     ctx: ContextDep,
     format: Literal["csv", "jsonl", "mcap"] = "jsonl",
 ) -> StreamingResponse:
@@ -73,12 +73,12 @@ def export_table(
     format: Literal["csv", "jsonl"] = "csv",
     since: Annotated[datetime | None, Query(description="at or after (ISO 8601)")] = None,
     until: Annotated[datetime | None, Query(description="before (ISO 8601)")] = None,
-    map_id: int | None = None,
+    map_id: QueryId = None,
     state: MissionState | None = None,
-    mission_id: int | None = None,
+    mission_id: QueryId = None,
 ) -> StreamingResponse:
-    filters = exports.ExportFilter(since=since, until=until, map_id=map_id, state=state, mission_id=mission_id)
     try:
+        filters = exports.ExportFilter(since=since, until=until, map_id=map_id, state=state, mission_id=mission_id)
         chunks = exports.export_table(ctx.sessions, table, format, filters)
     except ValueError as exc:
         raise InvalidInput(str(exc)) from None
@@ -95,7 +95,7 @@ def export_table(
     responses=ERRORS,
     summary="Autonomy ratio (team and per module), interventions, docking, distance and energy by mode",
 )
-def mission_metrics(mission_id: int, session: SessionDep) -> MissionMetricsRead:
+def mission_metrics(mission_id: PathId, session: SessionDep) -> MissionMetricsRead:
     get_mission(session, mission_id)
     return MissionMetricsRead(mission_id=mission_id, metrics=compute_mission_metrics(session, mission_id))
 
@@ -108,7 +108,7 @@ def mission_metrics(mission_id: int, session: SessionDep) -> MissionMetricsRead:
 def metrics_across_missions(
     session: SessionDep,
     state: MissionState | None = None,
-    map_id: int | None = None,
+    map_id: QueryId = None,
     since: datetime | None = None,
     until: datetime | None = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,

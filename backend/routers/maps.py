@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, File, Form, Query, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 
-from backend.deps import ContextDep, SessionDep
+from backend.deps import MAX_ID, ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
 from backend.schemas import ErrorBody, LayerName, LayerRead, MapList, MapRead
 from backend.services import maps as service
@@ -83,7 +83,7 @@ def list_maps(session: SessionDep) -> MapList:
 
 
 @router.get("/{map_id}", response_model=MapRead, responses=ERRORS, summary="A map's metadata and summary")
-def get_map(map_id: int, session: SessionDep) -> MapRead:
+def get_map(map_id: PathId, session: SessionDep) -> MapRead:
     return MapRead.model_validate(service.map_read(service.get_map_record(session, map_id)))
 
 
@@ -94,11 +94,11 @@ def get_map(map_id: int, session: SessionDep) -> MapRead:
     summary="One layer of a map (or a plan's cost-to-go on it) as rows of values",
 )
 def get_layer(
-    map_id: int,
+    map_id: PathId,
     name: LayerName,
     session: SessionDep,
     ctx: ContextDep,
-    plan_id: Annotated[int | None, Query(description="for cost_to_go_ground / cost_to_go_air")] = None,
+    plan_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="for cost_to_go_ground / cost_to_go_air")] = None,
 ) -> LayerRead:
     record = service.get_map_record(session, map_id)
     plan = None
@@ -125,7 +125,7 @@ def get_layer(
     responses=ERRORS,
     summary="Delete a map, its plans and their missions",
 )
-def delete_map(map_id: int, ctx: ContextDep) -> None:
+def delete_map(map_id: PathId, ctx: ContextDep) -> None:
     with ctx.sessions() as session:
         with session.begin():
             service.delete_map(session, map_id)

@@ -8,7 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from sqlalchemy import select
 
-from backend.deps import ContextDep, SessionDep
+from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
 from backend.executor import STREAM_QUEUE
 from backend.schemas import (
@@ -27,7 +27,7 @@ router = APIRouter(prefix="/missions", tags=["missions"])
 ERRORS = {404: {"model": ErrorBody}, 409: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 
-def _read(ctx: ContextDep, mission_id: int) -> MissionRead:
+def _read(ctx: ContextDep, mission_id: PathId) -> MissionRead:
     with ctx.sessions() as session:
         mission = service.get_mission(session, mission_id)
         return MissionRead.model_validate(service.mission_read(session, mission, ctx.missions))
@@ -60,7 +60,7 @@ def list_missions(
     session: SessionDep,
     ctx: ContextDep,
     state: MissionState | None = None,
-    map_id: int | None = None,
+    map_id: QueryId = None,
     since: Annotated[datetime | None, Query(description="created at or after (ISO 8601)")] = None,
     until: Annotated[datetime | None, Query(description="created before (ISO 8601)")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
@@ -77,7 +77,7 @@ def list_missions(
     responses=ERRORS,
     summary="A mission's state: segment, phase, modules, autonomy ratio so far",
 )
-def get_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
+def get_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     return _read(ctx, mission_id)
 
 
@@ -87,20 +87,20 @@ def get_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
     responses=ERRORS,
     summary="Start a new mission, or resume an interrupted one from its last completed segment",
 )
-async def start_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
+async def start_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     await ctx.missions.start(mission_id)
     return _read(ctx, mission_id)
 
 
 @router.post("/{mission_id}/pause", response_model=MissionRead, responses=ERRORS, summary="Hold the team")
-async def pause_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
+async def pause_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     _read(ctx, mission_id)
     await ctx.missions.running(mission_id).pause()
     return _read(ctx, mission_id)
 
 
 @router.post("/{mission_id}/resume", response_model=MissionRead, responses=ERRORS, summary="Continue a paused mission")
-async def resume_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
+async def resume_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     _read(ctx, mission_id)
     await ctx.missions.running(mission_id).resume()
     return _read(ctx, mission_id)
@@ -112,7 +112,7 @@ async def resume_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
     responses=ERRORS,
     summary="Stop the running command and bring the team to a safe stop",
 )
-async def abort_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
+async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     _read(ctx, mission_id)
     await ctx.missions.running(mission_id).abort()
     return _read(ctx, mission_id)
@@ -124,7 +124,7 @@ async def abort_mission(mission_id: int, ctx: ContextDep) -> MissionRead:
     responses=ERRORS,
     summary="Take over (begin) or hand back (end): autonomy pauses while an intervention is open",
 )
-async def intervention(mission_id: int, body: InterventionAction, ctx: ContextDep) -> InterventionRead:
+async def intervention(mission_id: PathId, body: InterventionAction, ctx: ContextDep) -> InterventionRead:
     _read(ctx, mission_id)
     run = ctx.missions.running(mission_id)
     if body.action == "begin":
@@ -143,14 +143,14 @@ async def intervention(mission_id: int, body: InterventionAction, ctx: ContextDe
     responses=ERRORS,
     summary="A mission's interventions",
 )
-def list_interventions(mission_id: int, session: SessionDep) -> list[InterventionRead]:
+def list_interventions(mission_id: PathId, session: SessionDep) -> list[InterventionRead]:
     service.get_mission(session, mission_id)
     rows = session.scalars(select(Intervention).where(Intervention.mission_id == mission_id).order_by(Intervention.id))
     return [InterventionRead.model_validate(r, from_attributes=True) for r in rows]
 
 
 @router.websocket("/{mission_id}/stream")
-async def stream(websocket: WebSocket, mission_id: int) -> None:
+async def stream(websocket: WebSocket, mission_id: PathId) -> None:
     """First the current snapshot, then every telemetry frame, event and state change until the mission ends."""
     ctx = websocket.app.state.ctx
     await websocket.accept()

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter, status
 from fastapi.concurrency import run_in_threadpool
 
-from backend.deps import ContextDep
+from backend.deps import ContextDep, PathId
 from backend.schemas import CompareRead, ErrorBody, PlanCompare, PlanCreate, PlanRead, RouteBody, StartAdd
 from backend.services import plans as service
 
@@ -51,7 +51,7 @@ async def compare(body: PlanCompare, ctx: ContextDep) -> CompareRead:
 
 
 @router.get("/{plan_id}", response_model=PlanRead, responses=ERRORS, summary="A plan: inputs, parameters, routes")
-def get_plan(plan_id: int, ctx: ContextDep) -> PlanRead:
+def get_plan(plan_id: PathId, ctx: ContextDep) -> PlanRead:
     with ctx.sessions() as session:
         return PlanRead.model_validate(service.plan_read(service.get_plan_record(session, plan_id)))
 
@@ -63,7 +63,7 @@ def get_plan(plan_id: int, ctx: ContextDep) -> PlanRead:
     responses=ERRORS,
     summary="Add a start: its route is read from the plan's existing cost-to-go (no new search)",
 )
-async def add_start(plan_id: int, body: StartAdd, ctx: ContextDep) -> RouteBody:
+async def add_start(plan_id: PathId, body: StartAdd, ctx: ContextDep) -> RouteBody:
     planner = ctx.planners.get(plan_id)
     if planner is None:
         with ctx.sessions() as session:
