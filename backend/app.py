@@ -26,7 +26,10 @@ from storage.db import make_engine, migrate, session_factory
 
 log = logging.getLogger("harp")
 API_PREFIX = "/api/v1"
-FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend_static"
+# issue 6: the page's files sit beside the packages in a checkout, and in the working directory of the image
+# (where pip installed the packages into site-packages without them).
+_CHECKOUT_FRONTEND = Path(__file__).resolve().parents[1] / "frontend_static"
+FRONTEND_DIR = _CHECKOUT_FRONTEND if _CHECKOUT_FRONTEND.is_dir() else Path.cwd() / "frontend_static"
 
 
 @asynccontextmanager
@@ -85,5 +88,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(viewer_routes.router)  # issue 6: /api/v1/viewer
     app.include_router(api)
     app.include_router(viewer_routes.page_router)  # issue 6: /viser page and WebSocket bridge
-    app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")  # issue 6: keep last
+    app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True, check_dir=False), name="frontend")  # issue 6: last
     return app

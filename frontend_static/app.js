@@ -220,10 +220,10 @@ function uploadMap(event) {
       return;
     }
     bar.style.width = "100%";
-    text.textContent = `map #${body.id} ready`;
     $("#goal-x").value = "";
     document.querySelectorAll(".start-row").forEach((r) => r.remove());
     await loadMaps(body.id);
+    text.textContent = `map #${body.id} ready`;
   };
   xhr.open("POST", `${API}/maps`);
   for (const [k, v] of Object.entries(Auth.headers())) xhr.setRequestHeader(k, v);
@@ -438,7 +438,7 @@ async function onPick(pick) {
     Banners.flash(`Goal set to (${pick.x.toFixed(2)}, ${pick.y.toFixed(2)}) m. Plan to see the routes.`, "info");
     return;
   }
-  addStartRow(pick.x, pick.y);
+  const row = addStartRow(pick.x, pick.y);
   const plan = state.plan;
   if (!plan) { Banners.flash(`Start added at (${pick.x.toFixed(2)}, ${pick.y.toFixed(2)}) m. Plan to see its route.`, "info"); return; }
   try {
@@ -447,7 +447,10 @@ async function onPick(pick) {
     state.routeShown = fresh.routes.length - 1;
     await showPlan(fresh);
     Banners.flash(route.feasible ? `Start ${fresh.routes.length}: ${fmt(route.payload_energy_wh)} Wh payload, ${fmt(route.team_energy_wh)} Wh team.` : `Start ${fresh.routes.length} cannot reach the goal: ${route.reason}`, route.feasible ? "info" : "warn");
-  } catch (err) { Banners.flash(`The new start's route failed: ${err.message}`, "bad"); }
+  } catch (err) {
+    if (err.status === 422) { row.remove(); renumberStarts(); }
+    Banners.flash(`That start cannot be used: ${err.message}`, "bad");
+  }
 }
 
 const ViewerEvents = {
@@ -482,7 +485,7 @@ async function createMission(event) {
   finally { $("#mission-create").disabled = false; }
 }
 
-async function followMission(mission) {
+async function followMission(mission, { switchTab = true } = {}) {
   closeStream();
   state.mission = mission;
   state.modules.clear();
@@ -500,12 +503,14 @@ async function followMission(mission) {
   state.commands = Array.from({ length: mission.segments }, (_, k) => ({
     label: steps[k] ? steps[k].label : `command ${k + 1}`, mode: steps[k] ? steps[k].mode : "", status: k <= mission.last_completed_segment ? "done" : "pending",
   }));
+  state.awaitingReason = null;
   renderMission();
   renderTimeline();
   renderDocking();
+  refreshDocking();
   if (!FINAL.has(mission.state) || mission.state === "interrupted") openStream();
   api("/viewer", { method: "PUT", json: { mission_id: mission.id } }).catch(() => {});
-  showTab("mission");
+  if (switchTab) showTab("mission");
 }
 
 function openStream() {
@@ -555,6 +560,9 @@ function onStreamMessage(msg) {
       state.mission.state = msg.state;
       if (FINAL.has(msg.state)) {
         if (msg.state === "completed") state.commands.forEach((c) => { if (c.status !== "failed") c.status = "done"; });
+        state.linkLost.clear();
+        Banners.clear("link");
+        Banners.clear("awaiting");
         state.mission.phase = msg.state;
         state.streamWanted = false;
       }
@@ -593,8 +601,7 @@ function onEvent(ev) {
   const kind = ev.kind;
   const data = ev.data || {};
   if (kind === "docking_attempt") {
-    state.docking.push(data);
-    renderDocking();
+    refreshDocking();
     addEvent(ev.t_s, `docking attempt ${data.attempt}: touchdown error ${fmt(data.touchdown_error_m, 3)} m, ${data.outcome}`, data.success ? "" : "bad");
     return;
   }
@@ -608,11 +615,16 @@ function onEvent(ev) {
   }
   if (kind === "intervention_requested") {
     state.mission.awaiting_operator = true;
-    Banners.show("awaiting", "warn", `The team is holding and asks for an operator: ${data.reason || ev.reason || "a command failed"}. Take over, fix it, then hand back.`);
+    state.awaitingReason = data.reason || ev.reason;
+    showAwaiting(state.awaitingReason);
     renderMission();
   }
   const text = describeEvent(ev);
   addEvent(ev.t_s, text, kind.includes("fail") || kind === "fault_raised" ? "bad" : kind.startsWith("intervention") ? "op" : "");
+}
+
+function showAwaiting(reason) {
+  Banners.show("awaiting", "warn", `The team is holding and asks for an operator: ${reason || "a command failed"}. Take over, fix it, then hand back.`);
 }
 
 function describeEvent(ev) {
@@ -637,8 +649,11 @@ function addEvent(t, text, cls = "") {
 async function refreshMission() {
   if (!state.mission) return;
   const fresh = await api(`/missions/${state.mission.id}`);
+  const wasAwaiting = !!state.mission.awaiting_operator;
   Object.assign(state.mission, fresh);
-  if (!fresh.awaiting_operator) Banners.clear("awaiting");
+  if (fresh.awaiting_operator) showAwaiting(state.awaitingReason);
+  else Banners.clear("awaiting");
+  if (fresh.awaiting_operator !== wasAwaiting || fresh.phase === "dock" || FINAL.has(fresh.state)) refreshDocking();
   renderMission();
 }
 
@@ -666,10 +681,8 @@ function renderMission() {
     button.title = "Take the team over from autonomy (pauses it and starts timing the intervention)";
   }
   for (const li of document.querySelectorAll("#phase-strip li")) {
-    const order = ["ground", "undock", "formation_flight", "dock"];
     li.classList.toggle("now", li.dataset.phase === phase);
-    li.classList.toggle("done", FINAL.has(phase) && phase === "completed");
-    li.title = order.includes(li.dataset.phase) ? "" : "";
+    li.classList.toggle("done", phase === "completed");
   }
   renderClock();
 }
@@ -704,11 +717,25 @@ function renderTimeline() {
     el("span", { class: `mode-${c.mode}`, text: `${k + 1}. ${c.label}` }))));
 }
 
+/** Docking attempts as recorded by the server (a live view that missed an event still shows them all). */
+async function refreshDocking() {
+  const m = state.mission;
+  if (!m) return;
+  let response;
+  try {
+    response = await fetch(`${API}/exports/docking_attempts?format=jsonl&mission_id=${m.id}`, { headers: Auth.headers() });
+  } catch { return; }
+  if (!response.ok || !state.mission || state.mission.id !== m.id) return;
+  const rows = (await response.text()).split("\n").filter((l) => l.trim()).map((l) => JSON.parse(l)).map((r) => r.row || r);
+  state.docking = rows.map((r) => ({ ...r, outcome: r.success ? "docked" : r.touchdown_error_m >= 0.15 ? "miss" : "locks" }));
+  renderDocking();
+}
+
 function renderDocking() {
   const body = $("#docking tbody");
   if (!state.docking.length) { body.replaceChildren(el("tr", {}, el("td", { colspan: 4, class: "muted", text: "None yet." }))); return; }
-  body.replaceChildren(...state.docking.map((d) => el("tr", {},
-    el("td", { text: d.attempt }),
+  body.replaceChildren(...state.docking.map((d, k) => el("tr", { title: `attempt ${d.attempt} of its dock command, at ${fmt(d.t_s, 1)} s` },
+    el("td", { text: k + 1 }),
     el("td", { class: "num", text: `${fmt(d.touchdown_error_m, 3)} m` }),
     el("td", {}, (d.locks_engaged || []).map((on) => el("span", { class: `lock${on ? " on" : ""}` }))),
     el("td", { class: d.success ? "link-ok" : "link-lost", text: d.outcome || (d.success ? "docked" : "failed") }))));
@@ -739,12 +766,23 @@ async function toggleIntervention() {
   const button = $("#intervention-button");
   button.disabled = true;
   try {
-    await api(`/missions/${m.id}/interventions`, { method: "POST", json: { action: begin ? "begin" : "end", reason: begin ? reason : "" } });
+    const module = $("#intervention-module").value || null;
+    await api(`/missions/${m.id}/interventions`, { method: "POST", json: { action: begin ? "begin" : "end", reason: begin ? reason : "", module: begin ? module : null } });
     if (!begin) reasonInput.value = "";
     addEvent(state.mission.mission_time_s, begin ? `operator took over: ${reason}` : "operator handed back", "op");
     await refreshMission();
   } catch (err) { Banners.flash(`${begin ? "Take over" : "Hand back"} failed: ${err.message}`, "bad"); }
   finally { renderMission(); }
+}
+
+/** A mission started elsewhere (another operator, a REST client) is followed when none is being watched. */
+async function watchNewMissions() {
+  if (state.mission && ACTIVE.has(state.mission.state)) return;
+  const { missions } = await api("/missions?state=running&limit=1");
+  if (missions.length && (!state.mission || missions[0].id !== state.mission.id)) {
+    await followMission(missions[0], { switchTab: false });
+    Banners.flash(`Mission #${missions[0].id} is running: shown in the Mission tab.`, "info");
+  }
 }
 
 /* ==== Analysis ============================================================================================= */
@@ -831,6 +869,7 @@ async function main() {
   await Connection.poll();
   setInterval(() => Connection.poll(), 4000);
   setInterval(() => { if (state.mission && ACTIVE.has(state.mission.state)) refreshMission().catch(() => {}); }, 1000);
+  setInterval(() => watchNewMissions().catch(() => {}), 5000);
   ViewerEvents.open();
   try { await loadMaps(); } catch (err) { Banners.error(err); }
   try {

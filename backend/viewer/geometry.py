@@ -145,9 +145,15 @@ def ray_heightfield(
             continue
         ta, tb = sorted(((lo - o[axis]) / d[axis], (hi - o[axis]) / d[axis]))
         t_lo, t_hi = max(t_lo, ta), min(t_hi, tb)
-    if t_hi < t_lo:
-        return None
     ground = np.where(np.isfinite(elevation), elevation, fallback_z)
+    z_lo, z_hi = float(ground.min()), float(ground.max())
+    if d[2] < 0:  # only the stretch of the ray between the highest and the lowest ground can hit it
+        t_hi = min(t_hi, (o[2] - z_lo) / -d[2])
+        t_lo = max(t_lo, (o[2] - z_hi) / -d[2])
+    elif o[2] > z_hi:
+        return None
+    if not math.isfinite(t_hi) or t_hi < t_lo:
+        return None
 
     def above(t: float) -> float:
         p = o + t * d

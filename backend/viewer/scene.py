@@ -140,6 +140,7 @@ class MissionScene:
         self._highlighted: tuple[int, str, int] | None = None
         self._layer_groups: dict[str, list[str]] = {name: [] for name in LAYERS}
         server.scene.set_up_direction("+z")
+        server.scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows halve a laptop's frame rate
         server.gui.configure_theme(
             dark_mode=True, show_logo=False, show_share_button=False, control_layout="floating", control_width="small"
         )
@@ -250,7 +251,8 @@ class MissionScene:
                 obstacle_blocks = block_reduce(np.asarray(obstacle, dtype=np.float64), stride, how="mean") > 0.5
             rgb = colors.terrain_colors(z, obstacle_blocks).reshape(-1, 3)
             glb = mesh_glb(self.frame.to_scene(vertices), faces, rgb)
-            self._put("/map/terrain", self.server.scene.add_glb("/map/terrain", glb), "terrain")
+            terrain_node = self.server.scene.add_glb("/map/terrain", glb, cast_shadow=False)
+            self._put("/map/terrain", terrain_node, "terrain")
             self.status.content = f"**Map:** {name}  \n{grid.rows} x {grid.cols} cells of {grid.resolution:g} m"
             self._aim_camera(grid, fallback)
 
@@ -258,13 +260,13 @@ class MissionScene:
         x0, x1, y0, y1 = grid.extent
         span = max(x1 - x0, y1 - y0, 1.0)
         # Aim a little right of the centre: viser's panel floats over the right side of the view.
-        centre = self.frame.to_scene([(x0 + x1) / 2 + 0.12 * span, (y0 + y1) / 2, ground_z])
-        eye = centre + np.array([-0.05 * span, -0.7 * span, 0.5 * span], dtype=np.float32)
+        centre = self.frame.to_scene([(x0 + x1) / 2 + 0.2 * span, (y0 + y1) / 2, ground_z])
+        eye = centre + np.array([-0.05 * span, -0.8 * span, 0.58 * span], dtype=np.float32)
         self.server.initial_camera.look_at = tuple(float(v) for v in centre)
         self.server.initial_camera.position = tuple(float(v) for v in eye)
         for client in self.server.get_clients().values():
+            client.camera.position = eye  # moving the camera drags look_at along: set look_at after it
             client.camera.look_at = centre
-            client.camera.position = eye
 
     def _require_map(self) -> _Terrain:
         if self.terrain is None:
@@ -465,12 +467,15 @@ class MissionScene:
         self.modules[name] = module
         return module
 
-    def update_modules(self, frame: TeamTelemetry) -> None:
-        """Move every module to its telemetry pose; extend trails; refresh labels and locks."""
+    def update_modules(self, frame: TeamTelemetry, *, live: bool = True) -> None:
+        """Move every module to its telemetry pose; extend trails; refresh labels and locks.
+
+        ``live`` False replays an earlier frame (it is not counted in :meth:`live_rate_hz`)."""
         with self._lock:
-            now = time.monotonic()
-            self._update_times = [t for t in self._update_times if now - t < 2.0] + [now]
-            self.live_updates += 1
+            if live:
+                now = time.monotonic()
+                self._update_times = [t for t in self._update_times if now - t < 2.0] + [now]
+                self.live_updates += 1
             for m in frame.modules:
                 module = self._module(m.module)
                 p = np.asarray(m.position_m, dtype=np.float64)

@@ -33,8 +33,10 @@ from fleet.telemetry import TeamTelemetry
 from storage.models import MissionRecord, PlanRecord
 
 log = logging.getLogger("harp.viewer")
-LIVE_RATE_HZ = 20.0
+LIVE_RATE_HZ = 25.0
 """Most module-pose updates sent to the view per second (the executor delivers up to 50)."""
+BACKLOG_FRAMES = 2000
+"""Frames kept per mission while the view is still loading it (replayed into the trails)."""
 VIEWER_HOST = "127.0.0.1"
 """viser binds to loopback only, whatever address the API listens on."""
 
@@ -70,6 +72,8 @@ class ViewerService:
         self._draw_lock = asyncio.Lock()
         self._last_live = 0.0
         self._following: asyncio.Task[None] | None = None
+        self._requested_mission: int | None = None
+        self._backlog: dict[int, list[TeamTelemetry]] = {}
 
     # -- lifecycle ---------------------------------------------------------------------------------------------
 
@@ -134,7 +138,13 @@ class ViewerService:
     ) -> dict[str, Any]:
         """Show a mission (its plan and map), else a plan (and its map), else a map; reloads a changed plan."""
         async with self._draw_lock:
-            await run_in_threadpool(self._show_blocking, map_id, plan_id, mission_id)
+            self._requested_mission = mission_id
+            shown = await run_in_threadpool(self._show_blocking, map_id, plan_id, mission_id)
+            if shown is not None and shown[0] != self.view.mission_id:
+                # On the event loop, in one go: no live frame can slip in before the frames that came first.
+                self._scene().clear_modules()
+                self.view.mission_id, self.view.mission_route = shown
+                self._replay_backlog()
             if follow_missions is not None:
                 self.view.follow_missions = follow_missions
             elif mission_id is not None:
@@ -143,7 +153,8 @@ class ViewerService:
         self.events.publish({"type": "view", **state})
         return state
 
-    def _show_blocking(self, map_id: int | None, plan_id: int | None, mission_id: int | None) -> None:
+    def _show_blocking(self, map_id: int | None, plan_id: int | None, mission_id: int | None) -> tuple[int, int] | None:
+        """Read and draw (in a worker thread); returns the mission and its route index when one is shown."""
         with self.ctx.sessions() as session:
             mission = None
             if mission_id is not None:
@@ -179,10 +190,7 @@ class ViewerService:
             elif self.view.plan_id is not None:
                 scene.clear_plan()
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
-            if mission is not None and mission.id != self.view.mission_id:
-                scene.clear_modules()
-                self.view.mission_id = mission.id
-                self.view.mission_route = mission.route_index
+            return (mission.id, mission.route_index) if mission is not None else None
 
     def _show_plan(self, scene: MissionScene, plan: PlanRecord) -> None:
         """Draw a plan; a plan already shown that only gained starts gets just its new routes drawn."""
@@ -227,6 +235,11 @@ class ViewerService:
         if self.scene is None:
             return
         if mission_id != self.view.mission_id:
+            if not self.view.follow_missions and mission_id != self._requested_mission:
+                return
+            backlog = self._backlog.setdefault(mission_id, [])
+            if len(backlog) < BACKLOG_FRAMES:
+                backlog.append(frame)  # replayed into the trails once the mission is drawn
             if self.view.follow_missions and (self._following is None or self._following.done()):
                 self._following = asyncio.get_running_loop().create_task(self._follow(mission_id))
             return
@@ -242,6 +255,14 @@ class ViewerService:
             await self.show(mission_id=mission_id, follow_missions=True)
         except Exception:
             log.exception("the view could not follow mission %s", mission_id)
+
+    def _replay_backlog(self) -> None:
+        """Frames of the shown mission that arrived while it was being drawn: its first metres of trail."""
+        frames = self._backlog.pop(self.view.mission_id, []) if self.view.mission_id is not None else []
+        self._backlog.clear()
+        self._last_live = 0.0
+        for frame in frames:
+            self._scene().update_modules(frame, live=False)
 
     def _highlight_current(self, mission_id: int) -> None:
         run = self.ctx.missions.get(mission_id)

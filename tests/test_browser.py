@@ -1,0 +1,379 @@
+"""The operator's page in a real browser: Debian's Chromium, headless, driven by Playwright.
+
+One walk through the product as an operator does it, against a server running in this process: upload a
+scout cloud, plan and compare, check that the 3-D view received the layers, routes and goal, add a start by
+clicking the terrain, run a mission on the simulated team, watch the modules move, take over and hand back,
+see the autonomy ratio change, download a log, then a module's link loss and the server's loss.
+
+Each step writes a screenshot to ``$HARP_TEST_ARTIFACTS/browser`` (default: the temp folder's
+``harp-test-artifacts/browser``) for a person to look at. Skipped when Chromium or Playwright is missing
+(``scripts/chromium.sh`` installs Chromium; Playwright is a dev dependency). No browser is ever downloaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import tempfile
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = [
+    "--no-sandbox",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+if not CHROMIUM.exists():
+    pytest.skip(
+        f"{CHROMIUM} not found: run scripts/chromium.sh (as root) to install Debian's chromium", allow_module_level=True
+    )
+sync_api = pytest.importorskip("playwright.sync_api", reason="the playwright package is not installed (dev dependency)")
+
+ARTIFACTS = Path(os.environ.get("HARP_TEST_ARTIFACTS", Path(tempfile.gettempdir()) / "harp-test-artifacts")) / "browser"
+GOAL = (16.5, 6.0)
+START = (1.0, 1.5)
+SECOND_START = (1.0, 6.5)
+PICKED_START = (13.5, 3.0)
+"""Free ground past the obstacle band, clicked in the 3-D view."""
+COUNT_VISER_FRAMES = """
+(() => {
+  const Native = window.Worker;
+  window.__viserFrames = [];
+  window.Worker = class extends Native {
+    constructor(...args) {
+      super(...args);
+      this.addEventListener("message", () => window.__viserFrames.push(performance.now()));
+    }
+  };
+})();
+"""
+"""Counts what viser's WebSocket worker hands the 3-D view (time stamps), installed before the page's scripts."""
+TREE = "() => window.__viserSceneTree ? Object.keys(window.__viserSceneTree.getState()) : []"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class LiveServer:
+    """The whole app under uvicorn on a free loopback port, in a thread of this process."""
+
+    def __init__(self, data_dir: Path) -> None:
+        import uvicorn
+
+        from backend.app import create_app
+        from backend.settings import Settings
+
+        self.port = _free_port()
+        self.app = create_app(Settings(data_dir=data_dir, demo_map=False))
+        config = uvicorn.Config(
+            self.app,
+            host="127.0.0.1",
+            port=self.port,
+            log_level="warning",
+            ws="websockets-sansio",
+            timeout_graceful_shutdown=2,
+        )
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, name="live-server", daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self) -> LiveServer:
+        self.thread.start()
+        deadline = time.monotonic() + 30
+        while not self.server.started:
+            if time.monotonic() > deadline or not self.thread.is_alive():
+                raise RuntimeError("the live server did not start")
+            time.sleep(0.02)
+        return self
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=15)
+
+    def get(self, path: str):
+        with urllib.request.urlopen(self.url + path, timeout=10) as response:
+            return json.loads(response.read())
+
+
+def _scout_cloud(path: Path) -> Path:
+    """The synthetic field course as the scout would send it: a LAS file."""
+    import laspy
+
+    from planner.synthetic import field_course
+
+    xyz = field_course().points
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    header.scales = np.array([0.001, 0.001, 0.001])
+    header.offsets = np.zeros(3)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    las.write(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    server = LiveServer(tmp_path_factory.mktemp("live")).start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page():
+    shutil.rmtree(ARTIFACTS, ignore_errors=True)
+    ARTIFACTS.mkdir(parents=True)
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        context = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
+        context.add_init_script(COUNT_VISER_FRAMES)
+        tab = context.new_page()
+        tab.errors = []
+        tab.on("pageerror", lambda e: tab.errors.append(str(e)))
+        tab.on("dialog", lambda d: d.accept())
+        yield tab
+        browser.close()
+
+
+class Steps:
+    """Numbered screenshots of the walk."""
+
+    def __init__(self, page) -> None:
+        self.page = page
+        self.n = 0
+        self.paths: list[Path] = []
+
+    def shot(self, name: str, *, scroll_to: str | None = None) -> None:
+        if scroll_to:
+            self.page.locator(scroll_to).scroll_into_view_if_needed()
+        self.n += 1
+        path = ARTIFACTS / f"{self.n:02d}-{name}.png"
+        self.page.screenshot(path=str(path))
+        self.paths.append(path)
+
+
+def _on_screen(live, xy) -> tuple[float, float]:
+    """Pixel of map point ``(x, y)`` (on the ground) in the view, from the browser's camera as viser knows it."""
+    viewer = live.app.state.ctx.extras["viewer"]
+    camera = next(iter(viewer.server.get_clients().values())).camera
+    last = None
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:  # the browser eases its camera into place: wait until it has settled
+        pose = np.concatenate([camera.position, camera.wxyz, [camera.image_width, camera.image_height]])
+        if last is not None and np.allclose(pose, last, atol=1e-4):
+            break
+        last = pose
+        time.sleep(0.4)
+    terrain = viewer.scene.terrain
+    p = viewer.scene.frame.to_scene([xy[0], xy[1], terrain.ground_z(*xy)]).astype(np.float64)
+    w, x, y, z = camera.wxyz  # camera-to-world rotation, OpenCV axes: x right, y down, z forward
+    rotation = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    cam = rotation.T @ (p - camera.position)
+    focal = camera.image_height / 2 / np.tan(camera.fov / 2)
+    return camera.image_width / 2 + focal * cam[0] / cam[2], camera.image_height / 2 + focal * cam[1] / cam[2]
+
+
+def until(target, script: str, timeout: float = 15_000) -> None:
+    """Wait for a page or frame condition, polling on a timer (Playwright's default polls per animation frame,
+    which crawls while the software renderer draws the 3-D view)."""
+    target.wait_for_function(script, timeout=timeout, polling=50)
+
+
+def press(page, selector: str) -> None:
+    """Click a button once it is enabled, without Playwright's per-frame actionability checks."""
+    until(page, f"() => !document.querySelector({json.dumps(selector)}).disabled")
+    page.click(selector, force=True)
+
+
+def _viewer(page):
+    return page.frame_locator("#viewer"), next(f for f in page.frames if f.url.endswith("/viser"))
+
+
+def _text(page, selector: str) -> str:
+    return page.locator(selector).inner_text().strip()
+
+
+def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp_path):
+    steps = Steps(page)
+    page.goto(live.url + "/")
+    until(page, "() => document.querySelector('#server-status').textContent === 'server: connected'")
+    _, view = _viewer(page)
+    until(view, "() => window.__viserSceneTree !== undefined", timeout=30_000)
+    close = view.locator(".mantine-Notification-closeButton")  # "software WebGL" notice of the headless GPU
+    if close.count():
+        close.first.click()
+
+    # -- a scout cloud: upload with progress, summary ------------------------------------------------------
+    page.set_input_files("#upload-file", str(_scout_cloud(tmp_path / "field_course.las")))
+    page.fill("#upload-name", "field course (browser test)")
+    page.click("#upload-form button[type=submit]")
+    until(page, "() => /map #\\d+ ready/.test(document.querySelector('#upload-text').textContent)", timeout=60_000)
+    summary = _text(page, "#map-summary")
+    record = live.get("/api/v1/maps")["maps"][0]
+    rows, cols = record["shape"]
+    assert f"({rows} × {cols} cells of 0.1 m)" in summary and "217,597 used" in summary
+    assert f"Observed\n{100 * record['observed_fraction']:.1f} %" in summary
+    assert f"Obstacles\n{100 * record['obstacle_fraction']:.1f} %" in summary
+    until(view, f"() => ({TREE})().includes('/map/terrain')", timeout=20_000)
+    steps.shot("map-uploaded")
+
+    # -- plan and compare ---------------------------------------------------------------------------------------
+    page.click("#tabs button[data-tab=plan]")
+    page.fill("#goal-x", str(GOAL[0]))
+    page.fill("#goal-y", str(GOAL[1]))
+    page.locator(".start-row .sx").first.fill(str(START[0]))
+    page.locator(".start-row .sy").first.fill(str(START[1]))
+    page.click("#add-start")
+    page.locator(".start-row .sx").nth(1).fill(str(SECOND_START[0]))
+    page.locator(".start-row .sy").nth(1).fill(str(SECOND_START[1]))
+    press(page, "#plan-button")
+    page.wait_for_selector("#energy-chart svg", timeout=60_000)
+    bars = page.eval_on_selector_all("#energy-chart rect[data-platform]", "rs => rs.map(r => r.dataset.platform)")
+    assert {"harp", "monolithic", "aerial"} <= set(bars)
+    assert page.locator('#energy-chart rect[data-infeasible="ground"]').count() == 1  # ground-only cannot reach
+    assert "infeasible" in _text(page, "#energy-chart")
+    table = _text(page, "#route-table")
+    assert "undock" in table and "dock" in table and "formation flight" in table
+    until(view, f"() => ({TREE})().includes('/plan/routes/1/air')", timeout=20_000)
+    nodes = set(view.evaluate(TREE))
+    assert {"/cost_to_go/ground", "/cost_to_go/air", "/plan/goal", "/plan/starts/0", "/plan/starts/1"} <= nodes
+    assert {"/plan/routes/0/ground", "/plan/routes/0/air", "/plan/routes/0/transitions"} <= nodes
+    steps.shot("planned")
+    steps.shot("energy-chart", scroll_to="#energy-chart")
+    steps.shot("segments-table", scroll_to="#route-table")
+
+    # -- a new start picked on the terrain: its route at once from the existing cost-to-go -------------------
+    press(page, "#pick-start")
+    page.wait_for_selector("#banner-flash:has-text('Click the terrain')")
+    box = page.locator("#viewer").bounding_box()
+    u, v = _on_screen(live, PICKED_START)
+    started = time.monotonic()
+    for _ in range(20):  # the first click may reach the view before viser has enabled its click reports
+        page.mouse.click(box["x"] + u, box["y"] + v)
+        if live.get("/api/v1/viewer")["last_pick"] is not None:
+            break
+        time.sleep(0.25)
+
+    until(page, "() => document.querySelectorAll('.start-row').length === 3", timeout=15_000)
+    until(view, f"() => ({TREE})().includes('/plan/starts/2')", timeout=15_000)
+    picked_in_s = time.monotonic() - started
+    assert picked_in_s < 5.0
+    pick = live.get("/api/v1/viewer")["last_pick"]
+    assert (pick["x"], pick["y"]) == pytest.approx(PICKED_START, abs=0.15)  # where the click meant
+    assert page.locator("#route-tabs button").count() == 3
+    steps.shot("start-picked")
+
+    # -- a mission on the simulated team; its first three landings miss, so the team asks for an operator ------
+    press(page, "#tabs button[data-tab=mission]")
+    page.select_option("#mission-route", "0")
+    page.fill("#mission-speed", "15")
+    page.locator("#mission-form details summary").click()
+    page.fill("#mission-faults", json.dumps([{"kind": "docking_miss", "attempts": 3, "miss_m": 0.3}]))
+    press(page, "#mission-create")
+    until(page, "() => document.querySelectorAll('#modules tbody tr[data-module]').length === 6", timeout=20_000)
+    until(view, f"() => ({TREE})().includes('/modules/payload/model')", timeout=20_000)
+    position = "() => window.__viserSceneTree.getState()['/modules/payload'].position"
+    first = json.dumps(view.evaluate(position))
+    until(view, f"() => JSON.stringify(({position})()) !== {json.dumps(first)}", timeout=10_000)
+    # What the browser receives while the team works: viser frames per second (each carries the newest poses),
+    # and how often the headless software renderer draws.
+    rates = view.evaluate(
+        """() => new Promise(done => {
+            const t0 = performance.now(); const n0 = window.__viserFrames.length; let draws = 0;
+            const draw = () => { draws++; if (performance.now() - t0 < 1500) requestAnimationFrame(draw); };
+            requestAnimationFrame(draw);
+            setTimeout(() => done({frames: (window.__viserFrames.length - n0) / 1.5, draws: draws / 1.5}), 1500);
+        })"""
+    )
+    figures = {**rates, "server_hz": live.get("/api/v1/viewer")["live_rate_hz"], "pick_to_route_s": picked_in_s}
+    (ARTIFACTS / "figures.json").write_text(json.dumps(figures))
+    assert rates["frames"] >= 10, f"the view received {rates['frames']} frames per second"
+    steps.shot("mission-running")
+
+    # -- the team holds at the dock: take over, then hand back; the autonomy ratio drops ---------------------
+    page.wait_for_selector("#banner-awaiting", timeout=30_000)
+    assert "asks for an operator" in _text(page, "#banner-awaiting")
+    assert _text(page, "#top-state") == "paused" and _text(page, "#top-phase") == "dock"
+    page.select_option("#intervention-module", "payload")
+    page.fill("#intervention-reason", "final formation adjustment before docking")
+    press(page, "#intervention-button")
+    until(page, "() => document.querySelector('#intervention-button').textContent === 'HAND BACK'")
+    until(page, "() => parseFloat(document.querySelector('#top-ar').textContent) < 100", timeout=10_000)
+    steps.shot("taken-over")
+    press(page, "#intervention-button")
+    until(page, "() => document.querySelector('#intervention-button').textContent === 'TAKE OVER'")
+    until(page, "() => document.querySelector('#top-state').textContent === 'completed'", timeout=60_000)
+    mission_id = int(_text(page, "#top-mission").lstrip("#"))
+    ar = live.get(f"/api/v1/missions/{mission_id}")["autonomy_ratio"]
+    until(page, f"() => document.querySelector('#top-ar').textContent === '{100 * ar:.2f} %'")
+    assert 0.0 < ar < 1.0
+    metrics = live.get(f"/api/v1/missions/{mission_id}/metrics")["metrics"]
+    assert metrics["autonomy_ratio_by_module"]["payload"] == pytest.approx(ar)
+    docking = metrics["docking"]
+    assert docking["attempts"] >= 4 and docking["successes"] == 1
+    until(page, f"() => document.querySelectorAll('#docking tbody td.num').length === {docking['attempts']}")
+    errors = [float(t.split()[0]) for t in page.locator("#docking tbody td.num").all_inner_texts()]
+    assert max(errors) == pytest.approx(docking["touchdown_error_m"]["max"], abs=5e-4)
+    steps.shot("mission-completed")
+    steps.shot("timeline", scroll_to="#docking")
+
+    # -- analysts: the list, metrics, a download ------------------------------------------------------------
+    page.click("#tabs button[data-tab=analysis]")
+    page.select_option("#f-state", "completed")
+    page.click("#filter-form button[type=submit]")
+    row = page.locator(f"#missions tbody tr[data-mission='{mission_id}']")
+    row.click()
+    page.wait_for_selector("#metrics dl")
+    assert f"{100 * ar:.2f} %" in _text(page, "#metrics")
+    with page.expect_download() as download:
+        page.click("#downloads a[data-format=jsonl]")
+    lines = Path(download.value.path()).read_text().splitlines()
+    tables = {json.loads(line)["table"] for line in lines}
+    assert {"missions", "events", "telemetry", "interventions"} <= tables
+    assert download.value.suggested_filename.endswith(".jsonl")
+    steps.shot("analysis")
+
+    # -- a module's link is lost: the page says so -----------------------------------------------------------
+    page.click("#tabs button[data-tab=mission]")
+    page.fill("#mission-speed", "25")
+    fault = [{"kind": "link_loss", "module": "rover2", "during": "drive_assembled", "after_s": 0.5}]
+    page.fill("#mission-faults", json.dumps(fault))
+    press(page, "#mission-create")
+    page.wait_for_selector("#banner-link", timeout=30_000)
+    assert "rover2" in _text(page, "#banner-link")
+    page.wait_for_selector("#modules .link-lost")
+    steps.shot("link-lost")
+    press(page, "#btn-abort")
+    until(page, "() => document.querySelector('#top-state').textContent === 'aborted'", timeout=30_000)
+
+    # -- the server goes away: the page says so ---------------------------------------------------------------
+    live.stop()
+    page.wait_for_selector("#banner-server", timeout=15_000)
+    assert "Lost contact" in _text(page, "#banner-server")
+    steps.shot("server-lost")
+    assert page.errors == []
+    assert all(p.stat().st_size > 10_000 for p in steps.paths)

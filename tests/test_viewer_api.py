@@ -1,0 +1,160 @@
+"""The 3-D view through the API: what it shows, the /viser bridge, picks to the page, live modules."""
+
+from __future__ import annotations
+
+import time
+
+import msgspec
+import numpy as np
+import pytest
+import viser
+
+from backend.viewer.glb import read_glb
+from backend.viewer.service import LIVE_RATE_HZ
+from tests.mission_fixtures import seed_plan
+
+CAMERA = msgspec.msgpack.encode(
+    {
+        "type": "ViewerCameraMessage",
+        "wxyz": [1.0, 0.0, 0.0, 0.0],
+        "position": [0.0, -10.0, 5.0],
+        "fov": 1.3,
+        "near": 0.01,
+        "far": 1000.0,
+        "image_height": 600,
+        "image_width": 800,
+        "look_at": [0.0, 0.0, 0.0],
+        "up_direction": [0.0, 0.0, 1.0],
+    }
+)
+"""What viser's client sends first (a camera report), msgpack-encoded as on the wire."""
+GOAL = [16.5, 6.0]
+STARTS = [[1.0, 1.5], [1.0, 6.5]]
+
+
+def wait_until(predicate, timeout_s=20.0, what="condition"):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.fixture
+def demo(api_factory):
+    """An app with the synthetic field course as map 1."""
+    client, ctx = api_factory(demo_map=True)
+    return client, ctx, client.get("/api/v1/maps").json()["maps"][0]["id"]
+
+
+def test_the_view_shows_a_map_then_a_plan_and_a_new_start_from_the_same_cost_to_go(demo):
+    client, ctx, map_id = demo
+    scene = ctx.extras["viewer"].scene
+    body = client.put("/api/v1/viewer", json={"map_id": map_id}).json()
+    assert body["map_id"] == map_id and body["plan_id"] is None
+    assert {"/map/cloud", "/map/terrain"} <= set(scene.nodes)
+    plan = client.post("/api/v1/plans", json={"map_id": map_id, "goal": GOAL, "starts": STARTS}).json()
+    body = client.put("/api/v1/viewer", json={"plan_id": plan["id"]}).json()
+    assert body["plan_id"] == plan["id"] and body["routes"] == 2
+    assert body["layers"]["cloud"] is False  # the layers, as in Fig. 4's lower row
+    ground_layer = scene.nodes["/cost_to_go/ground"]
+    v = read_glb(ground_layer.glb_data)
+    assert v["colors"].shape[0] == 80 * 180  # every cell of the 80 x 180 map
+    assert {"/plan/goal", "/plan/routes/0/ground", "/plan/routes/0/air", "/plan/routes/1/transitions"} <= set(
+        scene.nodes
+    )
+    route = client.post(f"/api/v1/plans/{plan['id']}/starts", json={"start": [2.0, 3.0]}).json()
+    started = time.perf_counter()
+    body = client.put("/api/v1/viewer", json={"plan_id": plan["id"]}).json()
+    elapsed = time.perf_counter() - started
+    assert body["routes"] == 3 and route["feasible"]
+    assert scene.nodes["/cost_to_go/ground"] is ground_layer  # the layers were not rebuilt
+    assert "/plan/routes/2/ground" in scene.nodes and elapsed < 0.5
+    pts = scene.frame.to_map(scene.nodes["/plan/routes/2/ground"].points)
+    assert pts[0, 0, :2] == pytest.approx(route["segments"][0]["points"][0][:2], abs=1e-3)
+
+
+def test_viewer_requests_that_name_nothing_or_the_wrong_thing_are_refused(demo):
+    client, ctx, map_id = demo
+    assert client.put("/api/v1/viewer", json={}).status_code == 200  # nothing to change
+    assert client.put("/api/v1/viewer", json={"plan_id": 999}).json() == {"error": "plan 999 not found"}
+    assert client.put("/api/v1/viewer", json={"mission_id": 5}).status_code == 404
+    assert client.put("/api/v1/viewer", json={"map_id": 42}).status_code == 404
+    plan_id = seed_plan(ctx)  # on a second map
+    response = client.put("/api/v1/viewer", json={"map_id": map_id, "plan_id": plan_id})
+    assert response.status_code == 422 and "not map" in response.json()["error"]
+    assert client.put("/api/v1/viewer", json={"layers": {"sky": True}}).status_code == 422
+    assert client.post("/api/v1/viewer/pick", json={"target": "moon"}).status_code == 422
+    body = client.put("/api/v1/viewer", json={"layers": {"trails": False}}).json()
+    assert body["layers"]["trails"] is False
+
+
+def test_the_viser_page_and_bridge_go_through_the_api_port(api):
+    client, ctx = api
+    viewer = ctx.extras["viewer"]
+    assert viewer.server.get_host() == "127.0.0.1"  # viser itself listens on loopback only
+    page = client.get("/viser")
+    assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+    protocol = f"viser-v{viser.__version__}"
+    with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:
+        assert ws.accepted_subprotocol == protocol
+        first = ws.receive_bytes()
+        assert len(first) > 100  # viser's scene backlog, relayed as is
+        assert client.get("/api/v1/health").status_code == 200  # the relay does not hold the event loop
+        ws.send_bytes(CAMERA)  # browser -> viser: viser counts a client once it reports its camera
+        wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 1, what="viser to count the client")
+    wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 0, what="the bridge to close upstream")
+
+
+def test_a_pick_on_the_terrain_reaches_the_page(demo):
+    client, ctx, map_id = demo
+    client.put("/api/v1/viewer", json={"map_id": map_id})
+    scene = ctx.extras["viewer"].scene
+    with client.websocket_connect("/api/v1/viewer/events") as ws:
+        assert ws.receive_json()["type"] == "view"
+        assert client.post("/api/v1/viewer/pick", json={"target": "start"}).json()["pick_target"] == "start"
+        assert ws.receive_json()["pick_target"] == "start"
+        origin = scene.frame.to_scene([3.0, 2.0, 30.0])
+        pick = scene.pick_ray(origin, (0.0, 0.0, -1.0))  # what viser does with a click on the terrain
+        assert pick is not None
+        message = ws.receive_json()
+    assert message["type"] == "pick" and message["target"] == "start"
+    assert (message["x"], message["y"]) == pytest.approx((3.0, 2.0), abs=0.01)
+    state = client.get("/api/v1/viewer").json()
+    assert state["pick_target"] is None and state["last_pick"]["x"] == pytest.approx(3.0, abs=0.01)
+
+
+def test_a_running_mission_moves_the_modules_at_ten_hertz_or_more(api):
+    client, ctx = api
+    scene = ctx.extras["viewer"].scene
+    plan_id = seed_plan(ctx)
+    mission = client.post(
+        "/api/v1/missions", json={"plan_id": plan_id, "fleet_options": {"speed": 40, "seed": 2}, "start": True}
+    ).json()
+    wait_until(lambda: client.get("/api/v1/viewer").json()["mission_id"] == mission["id"], what="the view to follow")
+    wait_until(lambda: scene.live_updates >= 25, what="live module updates")
+    rate = client.get("/api/v1/viewer").json()["live_rate_hz"]
+    assert 10.0 <= rate <= LIVE_RATE_HZ * 1.25
+    assert "/plan/highlight" in scene.nodes  # the segment being executed
+    client.post(f"/api/v1/missions/{mission['id']}/abort")
+    wait_until(lambda: client.get(f"/api/v1/missions/{mission['id']}").json()["state"] == "aborted", what="abort")
+    payload = scene.frame.to_map(scene.nodes["/modules/payload"].position)
+    trail = np.concatenate(
+        [scene.frame.to_map(scene.nodes[n].points) for n in scene.nodes if n.startswith("/trails/payload/")]
+    )
+    assert np.linalg.norm(payload[:2] - np.array([1.0, 1.5])) > 0.2  # it moved away from the start
+    # The trail runs from near the start (the first 20 ms batch is 0.2 m of driving at 40x) to where it is.
+    assert trail[0, 0, :2] == pytest.approx([1.0, 1.5], abs=0.5)
+    assert np.linalg.norm(trail[-1, 1] - payload) < 0.06
+
+
+def test_the_page_is_served_at_the_root(api):
+    client, _ = api
+    page = client.get("/")
+    assert page.status_code == 200 and 'id="intervention-button"' in page.text and 'src="/viser"' in page.text
+    script = client.get("/app.js")
+    assert script.status_code == 200 and "javascript" in script.headers["content-type"]
+    assert 'const API = "/api/v1"' in script.text and "Auth.headers()" in script.text
+    assert client.get("/style.css").status_code == 200
