@@ -56,7 +56,14 @@ log = logging.getLogger("harp.executor")
 ACTIVE_STATES = ("running", "paused")
 FINAL_STATES = ("completed", "failed", "aborted")
 STREAM_QUEUE = 4096
-"""Messages buffered per WebSocket client; a client that falls further behind loses the oldest ones."""
+"""Messages buffered per WebSocket client; one that falls further behind loses its oldest telemetry frames
+(events and state changes are kept: they are few, and a client must not miss them)."""
+TELEMETRY_PREFIX = '{"type":"telemetry"'
+
+
+def is_telemetry_message(message: str) -> bool:
+    """A stream message that a slow client may lose (a newer frame supersedes it)."""
+    return message.startswith(TELEMETRY_PREFIX)
 
 
 class Recorder:

@@ -34,7 +34,7 @@ import importlib
 import itertools
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Generic, Literal, Self, TypeVar
@@ -121,9 +121,10 @@ class Subscription(Generic[T]):
     where the newest frame is what matters). Iteration ends when the subscription or its source closes.
     """
 
-    def __init__(self, source: Broadcast[T], maxsize: int) -> None:
+    def __init__(self, source: Broadcast[T], maxsize: int, droppable: Callable[[T], bool] | None = None) -> None:
         self._source = source
         self._maxsize = maxsize
+        self._droppable = droppable
         self._items: deque[Any] = deque()
         self._waiter: asyncio.Future[None] | None = None
         self.dropped = 0
@@ -133,11 +134,20 @@ class Subscription(Generic[T]):
         if self.closed:
             return
         if self._maxsize and item is not _CLOSED and len(self._items) >= self._maxsize:
-            self._items.popleft()
+            self._drop_one()
             self.dropped += 1
         self._items.append(item)
         if self._waiter is not None and not self._waiter.done():
             self._waiter.set_result(None)
+
+    def _drop_one(self) -> None:
+        """Make room: the oldest item that ``droppable`` allows to lose (else the oldest of all)."""
+        if self._droppable is not None:
+            for k, queued in enumerate(self._items):
+                if queued is not _CLOSED and self._droppable(queued):
+                    del self._items[k]
+                    return
+        self._items.popleft()
 
     def get_nowait(self) -> T | None:
         """The next queued item, or ``None`` when nothing is queued (or the stream ended)."""
@@ -195,8 +205,9 @@ class Broadcast(Generic[T]):
         self._subs: list[Subscription[T]] = []
         self.closed = False
 
-    def subscribe(self, *, maxsize: int = 0) -> Subscription[T]:
-        sub: Subscription[T] = Subscription(self, maxsize)
+    def subscribe(self, *, maxsize: int = 0, droppable: Callable[[T], bool] | None = None) -> Subscription[T]:
+        """A new subscription; with ``maxsize``, a full queue first loses its oldest ``droppable`` item."""
+        sub: Subscription[T] = Subscription(self, maxsize, droppable)
         if self.closed:
             sub.close()
         else:

@@ -191,3 +191,16 @@ def test_adapters_are_chosen_by_name():
     adapter = create_adapter("sim", params=SimParams(), seed=1)
     assert isinstance(adapter, FleetAdapter) and adapter.name == "sim"
     assert adapter.telemetry().module("scout").mode == "landed"
+
+
+def test_a_full_subscription_loses_droppable_items_first():
+    from fleet.adapter import Broadcast
+
+    source: Broadcast[str] = Broadcast()
+    sub = source.subscribe(maxsize=3, droppable=lambda item: item.startswith("t"))
+    for item in ["t1", "e1", "t2", "e2", "t3", "e3"]:
+        source.publish(item)
+    assert sub.pending() == ["e1", "e2", "e3"] and sub.dropped == 3  # every event kept, telemetry lost first
+    for item in ["e4", "e5", "e6", "e7"]:
+        source.publish(item)
+    assert sub.pending() == ["e5", "e6", "e7"]  # nothing droppable left: the oldest goes

@@ -10,7 +10,7 @@ from sqlalchemy import select
 
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
-from backend.executor import STREAM_QUEUE
+from backend.executor import STREAM_QUEUE, is_telemetry_message
 from backend.schemas import (
     ErrorBody,
     InterventionAction,
@@ -165,7 +165,7 @@ async def stream(websocket: WebSocket, mission_id: PathId) -> None:
         await websocket.send_json({"type": "snapshot", **mission.model_dump(mode="json")})
         await websocket.close()
         return
-    subscription = run.stream.subscribe(maxsize=STREAM_QUEUE)
+    subscription = run.stream.subscribe(maxsize=STREAM_QUEUE, droppable=is_telemetry_message)
     try:
         await websocket.send_json({**run.snapshot(), "mission": mission.model_dump(mode="json")})
         async for message in subscription:
