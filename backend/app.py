@@ -4,6 +4,7 @@ and stop the app many times."""
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -13,10 +14,11 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
 
+from backend.auth import ensure_admin
 from backend.context import AppContext
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
-from backend.routers import field_exports, health, logs, maps, missions, plans
+from backend.routers import auth, field_exports, health, logs, maps, missions, plans
 from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
@@ -48,6 +50,13 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
     )
     if settings.demo_map:
         await run_in_threadpool(load_demo_map, sessions, store)
+    first_admin = await run_in_threadpool(ensure_admin, sessions, settings)
+    if first_admin is not None:  # printed once, on the terminal only (never logged)
+        print(
+            f"HARP: first admin token (also in {settings.data_dir / 'admin-token'}, readable by you alone):\n"
+            f"    {first_admin}\nLog in on the page with it, or send 'Authorization: Bearer <token>'.",
+            file=sys.stderr,
+        )
     interrupted = manager.recover()
     if interrupted:
         log.warning("missions %s were left unfinished by a stopped server: marked interrupted", interrupted)
@@ -83,7 +92,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]
         )
     api = APIRouter(prefix=API_PREFIX)
-    for module in (health, maps, plans, missions, logs, field_exports):
+    for module in (health, auth, maps, plans, missions, logs, field_exports):
         api.include_router(module.router)
     api.include_router(viewer_routes.router)  # issue 6: /api/v1/viewer
     app.include_router(api)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import cached_property
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -26,6 +26,9 @@ class Settings(BaseSettings):
     default_fleet: str = Field("sim", description="Fleet backend used when a mission names none.")
     docking_retries: int = Field(2, ge=0, le=10, description="Docking re-tries before asking an operator.")
     cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; none by default.")
+    bootstrap_token: SecretStr | None = Field(
+        None, description="The first admin token (deployments, scripts); otherwise one is made and printed once."
+    )
 
     @cached_property
     def resolved_database_url(self) -> str:

@@ -18,6 +18,7 @@ import asyncio
 import contextlib
 import json
 import os
+import secrets
 import socket
 import subprocess
 import sys
@@ -32,6 +33,10 @@ import websockets
 from planner.plan import Planner
 from planner.synthetic import field_course, scene_map
 
+TOKEN = "harp_" + secrets.token_urlsafe(32)
+"""The benchmark server's admin token (HARP_BOOTSTRAP_TOKEN)."""
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -41,7 +46,7 @@ def free_port() -> int:
 
 def serve(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
     """`harp serve` in its own process, as operators run it (the clients here must not share its GIL)."""
-    env = {**os.environ, "HARP_TELEMETRY_RATE_HZ": "20"}
+    env = {**os.environ, "HARP_TELEMETRY_RATE_HZ": "20", "HARP_BOOTSTRAP_TOKEN": TOKEN}
     command = [sys.executable, "-m", "backend.cli", "serve", "--port", str(port), "--data-dir", str(data_dir)]
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
@@ -61,7 +66,7 @@ def percentiles(values: list[float]) -> tuple[float, float]:
 
 def bench_plans(base: str, n_starts: int) -> None:
     scene = field_course()
-    client = httpx.Client(base_url=base, timeout=60)
+    client = httpx.Client(base_url=base, timeout=60, headers=AUTH)
     map_id = client.get("/maps").json()["maps"][0]["id"]
     t0 = time.perf_counter()
     plan = client.post("/plans", json={"map_id": map_id, "goal": list(scene.goal), "starts": [list(scene.starts[0])]})
@@ -99,7 +104,7 @@ def bench_plans(base: str, n_starts: int) -> None:
 
 async def watch(url: str, seconds: float, results: list[dict]) -> None:
     delays, frames, seqs = [], 0, []
-    async with websockets.connect(url, max_size=None) as ws:
+    async with websockets.connect(url, max_size=None, additional_headers=AUTH) as ws:
         deadline = time.time() + seconds
         while time.time() < deadline:
             try:
@@ -115,7 +120,7 @@ async def watch(url: str, seconds: float, results: list[dict]) -> None:
 
 
 async def fan_out(base: str, ws_base: str, clients: int, seconds: float) -> dict:
-    async with httpx.AsyncClient(base_url=base, timeout=60) as client:
+    async with httpx.AsyncClient(base_url=base, timeout=60, headers=AUTH) as client:
         map_id = (await client.get("/maps")).json()["maps"][0]["id"]
         scene = field_course()
         plan = (

@@ -11,10 +11,37 @@ const PHASE_NAMES = {
 const ACTIVE = new Set(["running", "paused"]);
 const FINAL = new Set(["completed", "failed", "aborted", "interrupted"]);
 
-/* ---- authentication: the one place where a token is attached (the login issue fills it in) ---------------- */
+/* ---- authentication: the page logs in once; the server keeps the token in an HttpOnly cookie, which every
+ * request, WebSocket, download and the 3-D view's iframe then carry. Scripts use Authorization: Bearer. ---- */
 const Auth = {
   token: null,
+  who: null,
   headers() { return this.token ? { Authorization: `Bearer ${this.token}` } : {}; },
+  async check() {
+    const response = await fetch(`${API}/auth/me`, { headers: this.headers() });
+    if (response.status === 401) return false;
+    this.who = await response.json();
+    const badge = document.getElementById("who");
+    if (badge) badge.textContent = `${this.who.name} (${this.who.role})`;
+    return true;
+  },
+  ask(message) {
+    const dialog = document.getElementById("login");
+    document.getElementById("login-error").textContent = message || "";
+    if (!dialog.open) dialog.showModal();
+    return new Promise(() => {}); // the page reloads once logged in
+  },
+  async login(token) {
+    const response = await fetch(`${API}/auth/login`, {
+      method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ token }),
+    });
+    if (!response.ok) {
+      const data = await response.json().catch(() => ({}));
+      document.getElementById("login-error").textContent = data.error || `${response.status} ${response.statusText}`;
+      return;
+    }
+    location.reload();
+  },
 };
 
 /* ---- small helpers ------------------------------------------------------------------------------------------ */
@@ -50,6 +77,7 @@ async function api(path, { method = "GET", json } = {}) {
     throw new ApiError(0, "the server cannot be reached");
   }
   Connection.ok();
+  if (response.status === 401) return Auth.ask("Your token is not valid any more: log in again.");
   const text = await response.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch { data = null; }
@@ -865,6 +893,11 @@ function wire() {
 }
 
 async function main() {
+  document.getElementById("login-form").addEventListener("submit", (event) => {
+    event.preventDefault();
+    Auth.login(document.getElementById("login-token").value.trim());
+  });
+  if (!(await Auth.check())) return Auth.ask();
   wire();
   await Connection.poll();
   setInterval(() => Connection.poll(), 4000);

@@ -11,6 +11,9 @@ from fastapi.testclient import TestClient
 from backend.app import create_app
 from backend.settings import Settings
 
+ADMIN_TOKEN = "harp_test-admin-token-0123456789abcdef"
+"""The bootstrap admin token of every test app (HARP_BOOTSTRAP_TOKEN)."""
+
 
 @pytest.fixture
 def api_factory(tmp_path, database_url) -> Iterator[Any]:
@@ -18,9 +21,14 @@ def api_factory(tmp_path, database_url) -> Iterator[Any]:
     clients: list[TestClient] = []
 
     def make(**overrides: Any) -> tuple[TestClient, Any]:
-        options = {"data_dir": tmp_path / f"data{len(clients)}", "database_url": database_url, "demo_map": False}
+        options = {
+            "data_dir": tmp_path / f"data{len(clients)}",
+            "database_url": database_url,
+            "demo_map": False,
+            "bootstrap_token": ADMIN_TOKEN,
+        }
         settings = Settings(**{**options, **overrides})
-        client = TestClient(create_app(settings))
+        client = TestClient(create_app(settings), headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
         client.__enter__()
         clients.append(client)
         return client, client.app.state.ctx

@@ -11,6 +11,7 @@ from schemathesis import GenerationMode
 
 from backend.app import create_app
 from backend.settings import Settings
+from tests.api_fixtures import ADMIN_TOKEN
 
 # starlette's TestClient hands httpx an empty per-request cookie jar for some generated requests.
 pytestmark = [
@@ -26,7 +27,8 @@ def client(tmp_path_factory):
     from fastapi.testclient import TestClient
 
     data = tmp_path_factory.mktemp("fuzz")
-    with TestClient(create_app(Settings(data_dir=data, demo_map=True)), raise_server_exceptions=False) as c:
+    app = create_app(Settings(data_dir=data, demo_map=True, bootstrap_token=ADMIN_TOKEN))
+    with TestClient(app, raise_server_exceptions=False, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"}) as c:
         yield c
 
 

@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.api_fixtures import ADMIN_TOKEN
+
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = [
     "--no-sandbox",
@@ -80,7 +82,7 @@ class LiveServer:
         from backend.settings import Settings
 
         self.port = _free_port()
-        self.app = create_app(Settings(data_dir=data_dir, demo_map=False))
+        self.app = create_app(Settings(data_dir=data_dir, demo_map=False, bootstrap_token=ADMIN_TOKEN))
         config = uvicorn.Config(
             self.app,
             host="127.0.0.1",
@@ -110,7 +112,8 @@ class LiveServer:
         self.thread.join(timeout=15)
 
     def get(self, path: str):
-        with urllib.request.urlopen(self.url + path, timeout=10) as response:
+        request = urllib.request.Request(self.url + path, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
+        with urllib.request.urlopen(request, timeout=10) as response:
             return json.loads(response.read())
 
 
@@ -220,6 +223,14 @@ def _text(page, selector: str) -> str:
 def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp_path):
     steps = Steps(page)
     page.goto(live.url + "/")
+    # -- log in with the admin token (the page keeps it as an HttpOnly cookie) ------------------------------
+    until(page, "() => document.querySelector('#login').open")
+    page.fill("#login-token", "not-a-token")
+    page.click("#login-submit")
+    until(page, "() => document.querySelector('#login-error').textContent.includes('not valid')")
+    page.fill("#login-token", ADMIN_TOKEN)
+    page.click("#login-submit")
+    until(page, "() => document.querySelector('#who').textContent.includes('admin')", timeout=30_000)
     until(page, "() => document.querySelector('#server-status').textContent === 'server: connected'")
     _, view = _viewer(page)
     until(view, "() => window.__viserSceneTree !== undefined", timeout=30_000)

@@ -17,6 +17,7 @@ from backend.routers import field_exports
 from planner.synthetic import DEMO_GEO_ORIGIN, field_course, scene_map
 from storage.field_exports import geojson_problems, plan_problems, read_geotiff
 from storage.models import PlanRecord
+from tests.api_fixtures import ADMIN_TOKEN
 from tests.mission_fixtures import FIELD_ROUTE, seed_plan
 
 runner = CliRunner()
@@ -81,7 +82,7 @@ def _api(ctx) -> TestClient:
     install_error_handlers(app)
     app.state.ctx = ctx
     app.include_router(field_exports.router, prefix="/api/v1")
-    return TestClient(app)
+    return TestClient(app, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
 
 
 def test_stored_plan_exports_over_rest_and_cli(api, tmp_path, monkeypatch):

@@ -18,7 +18,10 @@ from backend.services.files import ContentStore
 from backend.settings import Settings
 from storage.db import make_engine, migrate, session_factory
 from storage.models import EventRecord, MissionRecord, SegmentExecution
+from tests.api_fixtures import ADMIN_TOKEN
 from tests.mission_fixtures import seed_plan
+
+AUTH = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,7 +33,7 @@ def free_port() -> int:
 
 
 def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "HARP_DEMO_MAP": "false"}
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "HARP_DEMO_MAP": "false", "HARP_BOOTSTRAP_TOKEN": ADMIN_TOKEN}
     with (data_dir.parent / f"server-{port}.log").open("ab") as log_file:
         process = subprocess.Popen(
             [sys.executable, "-m", "backend.cli", "serve", "--port", str(port), "--data-dir", str(data_dir)],
@@ -53,7 +56,7 @@ def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
 def poll(url: str, condition, timeout_s: float = 60.0) -> dict:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        body = httpx.get(url, timeout=5).json()
+        body = httpx.get(url, timeout=5, headers=AUTH).json()
         if condition(body):
             return body
         time.sleep(0.05)
@@ -73,7 +76,9 @@ def test_killed_server_loses_nothing_and_resumes(tmp_path):
     base = f"http://127.0.0.1:{port}/api/v1"
     try:
         created = httpx.post(
-            f"{base}/missions", json={"plan_id": plan_id, "fleet_options": {"speed": 8, "seed": 1}, "start": True}
+            f"{base}/missions",
+            json={"plan_id": plan_id, "fleet_options": {"speed": 8, "seed": 1}, "start": True},
+            headers=AUTH,
         ).json()
         mid = created["id"]
         poll(f"{base}/missions/{mid}", lambda b: b["last_completed_segment"] >= 1)
@@ -90,9 +95,9 @@ def test_killed_server_loses_nothing_and_resumes(tmp_path):
 
     server = start_server(data, port)
     try:
-        body = httpx.get(f"{base}/missions/{mid}").json()
+        body = httpx.get(f"{base}/missions/{mid}", headers=AUTH).json()
         assert body["state"] == "interrupted" and body["last_completed_segment"] == done
-        started = httpx.post(f"{base}/missions/{mid}/start")
+        started = httpx.post(f"{base}/missions/{mid}/start", headers=AUTH)
         assert started.status_code == 200, started.text
         final = poll(f"{base}/missions/{mid}", lambda b: b["state"] in ("completed", "failed"), 120)
         assert final["state"] == "completed" and final["last_completed_segment"] == 4

@@ -10,6 +10,7 @@ from fastapi import APIRouter, Query, Response
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, Field, model_validator
 
+from backend.auth import access
 from backend.deps import ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
 from backend.schemas import ErrorBody
@@ -17,7 +18,7 @@ from backend.services import field_exports as service
 from backend.services.maps import get_map_record, load_terrain
 from planner.geo import GeoOrigin, geodetic_to_local
 
-router = APIRouter(prefix="/exports", tags=["exports"])
+router = APIRouter(prefix="/exports", tags=["exports"], dependencies=[access("analyst", "analyst")])
 ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 LayersQuery = Annotated[
     str | None, Query(description="Comma-separated layers (default: all), e.g. elevation,cost_to_go_ground")

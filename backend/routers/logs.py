@@ -9,6 +9,7 @@ from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 
+from backend.auth import access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import InvalidInput, NotFound
 from backend.schemas import ErrorBody, MissionMetricsRead, MissionState
@@ -17,7 +18,7 @@ from storage import exports
 from storage.metrics import MissionNotFound, compute_mission_metrics
 from storage.models import MissionMetrics
 
-router = APIRouter(tags=["logs"])
+router = APIRouter(tags=["logs"], dependencies=[access("analyst", "analyst")])
 ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 TableName = Literal[
     "maps",

@@ -8,6 +8,7 @@ import numpy as np
 from fastapi import APIRouter, File, Form, Query, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 
+from backend.auth import access
 from backend.deps import MAX_ID, ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
 from backend.schemas import ErrorBody, LayerName, LayerRead, MapList, MapRead
@@ -18,7 +19,7 @@ from planner.ingest import CloudFilters
 from planner.terrain import TerrainParams
 from storage.models import PlanRecord
 
-router = APIRouter(prefix="/maps", tags=["maps"])
+router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 413: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 

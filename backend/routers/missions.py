@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from sqlalchemy import select
 
+from backend.auth import access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
 from backend.executor import STREAM_QUEUE, is_telemetry_message
@@ -23,7 +24,7 @@ from backend.schemas import (
 from backend.services import missions as service
 from storage.models import Intervention
 
-router = APIRouter(prefix="/missions", tags=["missions"])
+router = APIRouter(prefix="/missions", tags=["missions"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 409: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 

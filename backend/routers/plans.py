@@ -5,11 +5,12 @@ from __future__ import annotations
 from fastapi import APIRouter, status
 from fastapi.concurrency import run_in_threadpool
 
+from backend.auth import access
 from backend.deps import ContextDep, PathId
 from backend.schemas import CompareRead, ErrorBody, PlanCompare, PlanCreate, PlanRead, RouteBody, StartAdd
 from backend.services import plans as service
 
-router = APIRouter(prefix="/plans", tags=["plans"])
+router = APIRouter(prefix="/plans", tags=["plans"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 

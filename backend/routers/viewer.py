@@ -1,7 +1,7 @@
 """The 3-D view through the API's own port: the ``/viser`` page, its WebSocket bridge to the loopback-only
 viser server, and ``/api/v1/viewer`` to choose what it shows and to pick goal and starts on the terrain.
 
-Access to all of it goes through :func:`viewer_access` (one place for the authentication guard). Browsers
+Access to all of it goes through :func:`backend.auth.access` (one place for the authentication guard). Browsers
 cannot put headers on an iframe or a WebSocket, so that guard reads a token from the ``Authorization`` header
 *or* a cookie.
 """
@@ -22,6 +22,7 @@ from fastapi.requests import HTTPConnection
 from fastapi.responses import HTMLResponse
 from websockets.asyncio.client import ClientConnection, connect
 
+from backend.auth import access
 from backend.errors import Conflict
 from backend.schemas import ErrorBody
 from backend.viewer.schemas import ViewerPick, ViewerRead, ViewerShow
@@ -33,12 +34,6 @@ RELAY_ENDS = (asyncio.CancelledError, WebSocketDisconnect, websockets.exceptions
 ERRORS = {404: {"model": ErrorBody}, 409: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 
-async def viewer_access(connection: HTTPConnection) -> None:
-    """Who may see the 3-D view and its events: every caller for now. The authentication issue checks the
-    caller's token here (``Authorization: Bearer`` or the login cookie) for HTTP and WebSocket alike."""
-    del connection
-
-
 def get_viewer(connection: HTTPConnection) -> ViewerService:
     viewer = connection.app.state.ctx.extras.get("viewer")
     if viewer is None or viewer.server is None:
@@ -47,8 +42,9 @@ def get_viewer(connection: HTTPConnection) -> ViewerService:
 
 
 ViewerDep = Annotated[ViewerService, Depends(get_viewer)]
-page_router = APIRouter(dependencies=[Depends(viewer_access)], include_in_schema=False)
-router = APIRouter(prefix="/viewer", tags=["viewer"], dependencies=[Depends(viewer_access)])
+# Seeing the view takes a viewer token; changing what it shows or arming a pick, an operator's.
+page_router = APIRouter(dependencies=[access("viewer", "viewer")], include_in_schema=False)
+router = APIRouter(prefix="/viewer", tags=["viewer"], dependencies=[access("viewer", "operator")])
 
 
 @lru_cache(maxsize=1)

@@ -1,0 +1,163 @@
+"""API tokens and roles: viewer (see) < analyst (see, export) < operator (plan, command the fleet) < admin
+(manage tokens).
+
+Clients send ``Authorization: Bearer <token>``; the browser page logs in once and then carries the token in
+an HttpOnly, SameSite=Strict cookie, which also reaches the 3-D view's iframe, WebSockets and downloads.
+Tokens are random (256 bits), so a SHA-256 of each is all the database keeps.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+from fastapi import Depends, WebSocketException
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+from starlette.requests import HTTPConnection
+
+from backend.errors import DomainError
+from backend.settings import Settings
+from storage.models import ApiToken, utcnow
+
+log = logging.getLogger("harp.auth")
+
+Role = Literal["viewer", "analyst", "operator", "admin"]
+ROLES: tuple[str, ...] = ("viewer", "analyst", "operator", "admin")
+COOKIE = "harp_token"
+TOKEN_PREFIX = "harp_"
+
+
+class Unauthorized(DomainError):
+    status_code = 401
+
+
+class Forbidden(DomainError):
+    status_code = 403
+
+
+@dataclass(frozen=True)
+class Caller:
+    token_id: int
+    name: str
+    role: str
+
+    def allows(self, role: str) -> bool:
+        return ROLES.index(self.role) >= ROLES.index(role)
+
+
+def hash_token(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def new_token() -> str:
+    return TOKEN_PREFIX + secrets.token_urlsafe(32)
+
+
+def add_token(session: Session, name: str, role: str, token: str | None = None) -> tuple[ApiToken, str]:
+    """Store a token (a new random one unless given); returns the row and the token, shown this once."""
+    token = token or new_token()
+    row = ApiToken(name=name, role=role, token_hash=hash_token(token), prefix=token[:10])
+    session.add(row)
+    session.flush()
+    return row, token
+
+
+def ensure_admin(sessions: sessionmaker[Session], settings: Settings) -> str | None:
+    """On a first start (no active admin token), make one; returns it when it was generated here.
+
+    ``HARP_BOOTSTRAP_TOKEN``, when set, is that admin token (and is added if missing). A generated token is
+    written to ``<data_dir>/admin-token`` readable by the user alone, and printed once by the caller.
+    """
+    bootstrap = settings.bootstrap_token.get_secret_value() if settings.bootstrap_token else None
+    with sessions() as session, session.begin():
+        if bootstrap is not None:
+            if session.scalar(select(ApiToken.id).where(ApiToken.token_hash == hash_token(bootstrap))) is None:
+                add_token(session, "bootstrap admin", "admin", bootstrap)
+            return None
+        active = select(ApiToken.id).where(ApiToken.role == "admin", ApiToken.revoked_at.is_(None)).limit(1)
+        if session.scalar(active) is not None:
+            return None
+        _, token = add_token(session, "first admin", "admin")
+    write_private(settings.data_dir / "admin-token", token + "\n")
+    return token
+
+
+def write_private(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.chmod(path, 0o600)
+
+
+def presented_token(connection: HTTPConnection) -> str | None:
+    header = connection.headers.get("authorization", "")
+    scheme, _, value = header.partition(" ")
+    if scheme.lower() == "bearer" and value.strip():
+        return value.strip()
+    return connection.cookies.get(COOKIE)
+
+
+def authenticate(connection: HTTPConnection) -> Caller:
+    """The caller behind the request's token; 401 without a valid one."""
+    token = presented_token(connection)
+    if not token:
+        raise Unauthorized("authentication required: send Authorization: Bearer <token> (or log in on the page)")
+    sessions = connection.app.state.ctx.sessions
+    with sessions() as session:
+        row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
+    if row is None or row.revoked_at is not None:
+        raise Unauthorized("the token is not valid (unknown or revoked)")
+    return Caller(row.id, row.name, row.role)
+
+
+def require(role: Role) -> object:
+    """A dependency that lets through callers with ``role`` or a higher one (403 otherwise)."""
+
+    def check(caller: Annotated[Caller, Depends(authenticate)]) -> Caller:
+        if not caller.allows(role):
+            raise Forbidden(f"this needs the {role} role; the token {caller.name!r} is {caller.role}")
+        return caller
+
+    return Depends(check)
+
+
+def revoke(session: Session, token_id: int) -> ApiToken | None:
+    row = session.get(ApiToken, token_id)
+    if row is not None and row.revoked_at is None:
+        row.revoked_at = utcnow()
+    return row
+
+
+CallerDep = Annotated[Caller, Depends(authenticate)]
+
+
+READ_METHODS = ("GET", "HEAD")
+
+
+def access(read: Role, write: Role) -> object:
+    """Router-wide guard: reading (GET, WebSockets) needs ``read``, anything else ``write``.
+
+    A WebSocket without a valid token is closed with 1008 (policy violation) before it is accepted.
+    """
+
+    def check(connection: HTTPConnection) -> Caller:
+        websocket = connection.scope["type"] == "websocket"
+        need = read if websocket or connection.scope.get("method") in READ_METHODS else write
+        try:
+            caller = authenticate(connection)
+            if not caller.allows(need):
+                raise Forbidden(f"this needs the {need} role; the token {caller.name!r} is {caller.role}")
+        except DomainError as exc:
+            if websocket:
+                raise WebSocketException(code=1008, reason=exc.message[:120]) from None
+            raise
+        return caller
+
+    return Depends(check)

@@ -1,0 +1,105 @@
+"""Tokens and the page's login: who is calling, log in and out (a cookie), and token management (admin)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal
+
+from fastapi import APIRouter, Response, status
+from pydantic import Field
+from sqlalchemy import select
+
+from backend.auth import COOKIE, ROLES, CallerDep, Unauthorized, add_token, hash_token, require, revoke
+from backend.deps import ContextDep, PathId, SessionDep
+from backend.errors import NotFound
+from backend.schemas import ErrorBody, Model
+from storage.models import ApiToken
+
+router = APIRouter(tags=["auth"])
+ERRORS = {401: {"model": ErrorBody}, 403: {"model": ErrorBody}, 404: {"model": ErrorBody}}
+RoleName = Literal["viewer", "analyst", "operator", "admin"]
+
+
+class Login(Model):
+    token: str = Field(min_length=1, max_length=200, examples=["harp_..."])
+
+
+class Me(Model):
+    name: str = Field(examples=["first admin"])
+    role: RoleName
+    roles: list[str] = Field(description="what this token may do: its role and every lower one")
+
+
+class TokenCreate(Model):
+    name: str = Field(min_length=1, max_length=100, examples=["field laptop"])
+    role: RoleName = Field(examples=["operator"])
+
+
+class TokenRead(Model):
+    id: int
+    name: str
+    role: RoleName
+    prefix: str = Field(description="the token's first characters")
+    created_at: datetime
+    revoked_at: datetime | None
+
+
+class TokenCreated(TokenRead):
+    token: str = Field(description="the token itself: shown this once, stored only as a hash")
+
+
+@router.get("/auth/me", response_model=Me, responses=ERRORS, summary="Who the token belongs to, and its role")
+def me(caller: CallerDep) -> Me:
+    return Me(name=caller.name, role=caller.role, roles=[r for r in ROLES if caller.allows(r)])  # type: ignore[arg-type]
+
+
+@router.post("/auth/login", response_model=Me, responses=ERRORS, summary="Check a token and keep it in a cookie")
+def login(body: Login, response: Response, ctx: ContextDep) -> Me:
+    with ctx.sessions() as session:
+        row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(body.token)))
+    if row is None or row.revoked_at is not None:
+        raise Unauthorized("the token is not valid (unknown or revoked)")
+    response.set_cookie(COOKIE, body.token, httponly=True, samesite="strict", path="/")
+    return Me(name=row.name, role=row.role, roles=[r for r in ROLES if ROLES.index(r) <= ROLES.index(row.role)])  # type: ignore[arg-type]
+
+
+@router.post("/auth/logout", status_code=status.HTTP_204_NO_CONTENT, summary="Forget the page's login cookie")
+def logout(response: Response) -> None:
+    response.delete_cookie(COOKIE, path="/")
+
+
+@router.get(
+    "/tokens",
+    response_model=list[TokenRead],
+    responses=ERRORS,
+    dependencies=[require("admin")],
+    summary="Every token (without the secrets)",
+)
+def list_tokens(session: SessionDep) -> list[TokenRead]:
+    rows = session.scalars(select(ApiToken).order_by(ApiToken.id))
+    return [TokenRead.model_validate(r, from_attributes=True) for r in rows]
+
+
+@router.post(
+    "/tokens",
+    response_model=TokenCreated,
+    status_code=status.HTTP_201_CREATED,
+    responses=ERRORS,
+    dependencies=[require("admin")],
+    summary="Make a token with a role; the response shows it once",
+)
+def create_token(body: TokenCreate, session: SessionDep) -> TokenCreated:
+    row, token = add_token(session, body.name, body.role)
+    return TokenCreated(**TokenRead.model_validate(row, from_attributes=True).model_dump(), token=token)
+
+
+@router.delete(
+    "/tokens/{token_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=ERRORS,
+    dependencies=[require("admin")],
+    summary="Revoke a token (it stops working at once)",
+)
+def revoke_token(token_id: PathId, session: SessionDep) -> None:
+    if revoke(session, token_id) is None:
+        raise NotFound(f"token {token_id} not found")

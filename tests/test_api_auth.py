@@ -1,0 +1,102 @@
+"""Tokens and roles on every endpoint: 401 without a token, 403 below the role, the first admin token."""
+
+from __future__ import annotations
+
+import stat
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import select
+from starlette.websockets import WebSocketDisconnect
+
+from backend.app import create_app
+from backend.settings import Settings
+from storage.models import ApiToken
+from tests.api_fixtures import ADMIN_TOKEN
+
+
+def token_for(client, role):
+    response = client.post("/api/v1/tokens", json={"name": f"{role} laptop", "role": role})
+    assert response.status_code == 201, response.text
+    return response.json()["token"]
+
+
+def as_(client, token):
+    return {"Authorization": f"Bearer {token}"}
+
+
+def test_every_endpoint_but_health_needs_a_token(api):
+    client, _ = api
+    anonymous = TestClient(client.app)
+    assert anonymous.get("/api/v1/health").status_code == 200
+    for path, methods in client.get("/openapi.json").json()["paths"].items():
+        if path in ("/api/v1/health", "/api/v1/auth/login", "/api/v1/auth/logout"):
+            continue
+        concrete = path.replace("{map_id}", "1").replace("{plan_id}", "1").replace("{mission_id}", "1")
+        concrete = concrete.replace("{token_id}", "1").replace("{name}", "elevation").replace("{table}", "maps")
+        concrete = concrete.replace("{format}", "qgc")
+        for method in methods:
+            response = anonymous.request(method, concrete)
+            assert response.status_code == 401, (method, path, response.status_code)
+            assert "authentication required" in response.json()["error"]
+    assert anonymous.get("/viser").status_code == 401  # the 3-D view too (its page and its bridge)
+    assert anonymous.get("/").status_code == 200  # the page itself loads, to show its login form
+    for socket in ("/api/v1/missions/1/stream", "/viser", "/api/v1/viewer/events"):
+        with pytest.raises(WebSocketDisconnect) as closed, anonymous.websocket_connect(socket):
+            pass
+        assert closed.value.code == 1008, socket
+
+
+def test_roles_are_enforced(api):
+    client, _ = api
+    viewer, analyst, operator = (token_for(client, r) for r in ("viewer", "analyst", "operator"))
+    assert client.get("/api/v1/maps", headers=as_(client, viewer)).status_code == 200
+    refused = client.post(
+        "/api/v1/plans", json={"map_id": 1, "goal": [1, 1], "starts": [[0, 0]]}, headers=as_(client, viewer)
+    )
+    assert refused.status_code == 403 and "operator role" in refused.json()["error"]
+    assert client.get("/api/v1/exports/maps", headers=as_(client, viewer)).status_code == 403
+    assert client.get("/api/v1/exports/maps", headers=as_(client, analyst)).status_code == 200
+    assert client.post("/api/v1/missions", json={"plan_id": 9}, headers=as_(client, operator)).status_code == 404
+    assert client.get("/api/v1/tokens", headers=as_(client, operator)).status_code == 403
+    me = client.get("/api/v1/auth/me", headers=as_(client, analyst)).json()
+    assert me["role"] == "analyst" and me["roles"] == ["viewer", "analyst"]
+
+
+def test_tokens_are_stored_hashed_and_revocable(api):
+    client, ctx = api
+    created = client.post("/api/v1/tokens", json={"name": "field", "role": "operator"}).json()
+    token = created["token"]
+    with ctx.sessions() as session:
+        hashes = session.scalars(select(ApiToken.token_hash)).all()
+    assert token not in hashes and all(len(h) == 64 for h in hashes)
+    listed = client.get("/api/v1/tokens").json()
+    assert all("token" not in row for row in listed) and created["prefix"] == token[:10]
+    assert client.get("/api/v1/maps", headers=as_(client, token)).status_code == 200
+    assert client.delete(f"/api/v1/tokens/{created['id']}").status_code == 204
+    assert client.get("/api/v1/maps", headers=as_(client, token)).status_code == 401
+    assert client.post("/api/v1/tokens", json={"name": "x", "role": "god"}).status_code == 422
+
+
+def test_the_page_logs_in_with_a_cookie(api):
+    client, _ = api
+    page = TestClient(client.app)
+    assert page.post("/api/v1/auth/login", json={"token": "wrong"}).status_code == 401
+    response = page.post("/api/v1/auth/login", json={"token": ADMIN_TOKEN})
+    assert response.status_code == 200 and "httponly" in response.headers["set-cookie"].lower()
+    assert page.get("/api/v1/maps").status_code == 200  # the cookie now carries the token
+    page.post("/api/v1/auth/logout")
+    assert page.get("/api/v1/maps").status_code == 401
+
+
+def test_first_start_makes_an_admin_token_printed_once(tmp_path, capfd):
+    settings = Settings(data_dir=tmp_path / "data", demo_map=False)
+    with TestClient(create_app(settings)):
+        pass
+    first = capfd.readouterr().err
+    saved = (tmp_path / "data" / "admin-token").read_text().strip()
+    assert saved in first and saved.startswith("harp_")
+    assert stat.S_IMODE((tmp_path / "data" / "admin-token").stat().st_mode) == 0o600
+    with TestClient(create_app(settings)) as client:
+        assert client.get("/api/v1/auth/me", headers={"Authorization": f"Bearer {saved}"}).json()["role"] == "admin"
+    assert saved not in capfd.readouterr().err  # not printed again
