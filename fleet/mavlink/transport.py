@@ -33,6 +33,7 @@ import select
 import socket
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
@@ -121,29 +122,29 @@ class LinkStats:
         return {**asdict(self), "dropped": self.dropped}
 
 
-class _Transport:
+class _Transport(ABC):
     """A socket or port: ``fileno``, ``read`` (datagrams or stream chunks with their source), ``write``."""
 
     datagrams = True
 
-    def fileno(self) -> int:
-        raise NotImplementedError
+    @abstractmethod
+    def fileno(self) -> int: ...
 
-    def read(self) -> list[tuple[bytes, Any]]:
-        raise NotImplementedError
+    @abstractmethod
+    def read(self) -> list[tuple[bytes, Any]]: ...
 
+    @abstractmethod
     def write(self, data: bytes) -> bool:
         """Write ``data``; ``False`` when there is nobody to write to yet."""
-        raise NotImplementedError
 
-    def adopt_peer(self, address: Any) -> None:
+    def adopt_peer(self, address: Any) -> None:  # noqa: B027 (a no-op for every transport but listening UDP)
         """Remember ``address`` as the peer (UDP listening sockets only)."""
 
     def peer(self) -> Any:
         return None
 
-    def close(self) -> None:
-        raise NotImplementedError
+    @abstractmethod
+    def close(self) -> None: ...
 
 
 class _Udp(_Transport):
