@@ -1,0 +1,177 @@
+"""Sustained telemetry ingest and concurrent planning.
+
+1. Telemetry rows committed per second through the executor's recorder (batches of frames for the 6 modules,
+   one transaction per batch, as the executor writes them), on SQLite (WAL) and on PostgreSQL when
+   HARP_TEST_DATABASE_URL is set (`source scripts/postgres.sh`); baseline: the same rows with one bulk
+   Core INSERT in the same process (ratio = baseline time / recorder time).
+2. Concurrent plan requests against a `harp serve` subprocess: N clients posting plans on the demo map;
+   plans per second and p95 latency, against the same requests made one at a time.
+
+    .venv/bin/python benchmarks/bench_ingest.py [--seconds 5] [--clients 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import numpy as np
+from bench_server import AUTH, free_port, serve  # the script's own folder is on sys.path
+from sqlalchemy import insert
+
+from backend.executor import Recorder
+from fleet.geometry import MODULES
+from fleet.telemetry import ModuleTelemetry, TeamTelemetry
+from planner.synthetic import field_course
+from storage.db import make_engine, migrate, session_factory, sqlite_url
+from storage.models import MapRecord, MissionRecord, PlanRecord, TelemetrySample
+
+
+def frames(n: int, hz: float) -> list[TeamTelemetry]:
+    out = []
+    for k in range(n):
+        t = k / hz
+        modules = tuple(
+            ModuleTelemetry(
+                m, t, (t, 1.0, 0.5), 0.0, (1.0, 0.0, 0.0), "flying", (True,), 0.9, 0.1 * t, "ok", (36.0, -78.9, 120.0)
+            )
+            for m in MODULES
+        )
+        out.append(TeamTelemetry(t, modules))
+    return out
+
+
+def mission_row(sessions) -> int:
+    with sessions() as session, session.begin():
+        m = MapRecord(
+            name="b",
+            source_filename="b",
+            content_hash="0" * 64,
+            rows=1,
+            cols=1,
+            resolution_m=1.0,
+            origin_x=0.0,
+            origin_y=0.0,
+            summary={},
+            meta={},
+        )
+        session.add(m)
+        session.flush()
+        p = PlanRecord(map_id=m.id, platform="harp", goal=[0, 0], starts=[], params={})
+        session.add(p)
+        session.flush()
+        mission = MissionRecord(plan_id=p.id, fleet="sim", state="running")
+        session.add(mission)
+        session.flush()
+        return mission.id
+
+
+def bench_ingest(url: str, label: str, seconds: float) -> None:
+    engine = make_engine(url)
+    migrate(engine)
+    sessions = session_factory(engine)
+    hz = 20.0
+    batch = frames(10, hz)  # the executor persists about 10 frames per 20 ms pump at high speed factors
+    recorder = Recorder(sessions, mission_row(sessions), telemetry_rate_hz=hz)
+    rows, t0, k = 0, time.perf_counter(), 0
+    while time.perf_counter() - t0 < seconds:
+        shifted = [
+            TeamTelemetry(f.t_s + k, tuple(ModuleTelemetry(**{**m.__dict__, "t_s": m.t_s + k}) for m in f.modules))
+            for f in batch
+        ]
+        recorder.telemetry(shifted)
+        rows += len(batch) * len(MODULES)
+        k += len(batch) / hz
+    recorder_s = time.perf_counter() - t0
+    plain = [
+        {
+            "mission_id": recorder.mission_id,
+            "t_s": float(i),
+            "module": "rover1",
+            "x_m": 0.0,
+            "y_m": 0.0,
+            "z_m": 0.0,
+            "yaw_deg": 0.0,
+            "mode": "flying",
+            "battery_fraction": 0.9,
+            "energy_used_wh": 0.0,
+        }
+        for i in range(rows)
+    ]
+    t0 = time.perf_counter()
+    with engine.begin() as connection:
+        connection.execute(insert(TelemetrySample), plain)
+    bulk_s = time.perf_counter() - t0
+    print(
+        f"{label:<11} recorder {rows / recorder_s:>9,.0f} rows/s committed ({rows:,} rows in batches of "
+        f"{len(batch) * len(MODULES)})   one bulk insert {rows / bulk_s:>9,.0f} rows/s   "
+        f"ratio {bulk_s / recorder_s:.2f}"
+    )
+    engine.dispose()
+
+
+def bench_plans(clients: int, requests: int) -> None:
+    scene = field_course()
+    with tempfile.TemporaryDirectory() as folder:
+        port = free_port()
+        server = serve(Path(folder), port)
+        base = f"http://127.0.0.1:{port}/api/v1"
+        try:
+            client = httpx.Client(base_url=base, timeout=120, headers=AUTH)
+            map_id = client.get("/maps").json()["maps"][0]["id"]
+            rng = np.random.default_rng(0)
+            bodies = [
+                {
+                    "map_id": map_id,
+                    "goal": list(scene.goal),
+                    "starts": [[float(rng.uniform(0.5, 3.5)), float(rng.uniform(0.8, 7.2))]],
+                }
+                for _ in range(requests)
+            ]
+
+            def post(body: dict) -> float:
+                t0 = time.perf_counter()
+                response = client.post("/plans", json=body)
+                assert response.status_code in (201, 422), response.text
+                return time.perf_counter() - t0
+
+            post(bodies[0])  # warm the planner's compiled kernels in the server
+            t0 = time.perf_counter()
+            serial = [post(b) for b in bodies]
+            serial_s = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            with ThreadPoolExecutor(clients) as pool:
+                parallel = list(pool.map(post, bodies))
+            parallel_s = time.perf_counter() - t0
+        finally:
+            server.terminate()
+            server.wait(timeout=30)
+    print(f"plans, 1 client   {requests / serial_s:6.1f} plans/s   p95 {1000 * np.percentile(serial, 95):7.1f} ms")
+    print(
+        f"plans, {clients} clients  {requests / parallel_s:6.1f} plans/s   "
+        f"p95 {1000 * np.percentile(parallel, 95):7.1f} ms   throughput ratio {serial_s / parallel_s:.2f}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--clients", type=int, default=8)
+    parser.add_argument("--requests", type=int, default=40)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as folder:
+        bench_ingest(sqlite_url(Path(folder) / "ingest.db"), "SQLite", args.seconds)
+    if os.environ.get("HARP_TEST_DATABASE_URL"):
+        bench_ingest(os.environ["HARP_TEST_DATABASE_URL"], "PostgreSQL", args.seconds)
+    else:
+        print("PostgreSQL  skipped: set HARP_TEST_DATABASE_URL (source scripts/postgres.sh)")
+    bench_plans(args.clients, args.requests)
+
+
+if __name__ == "__main__":
+    main()
