@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import select
 
 from fleet.mavlink import adapter_connections
-from fleet.sim.team import start_pose_for_route
+from fleet.sim.team import SimTeam, start_pose_for_route
 from planner.synthetic import field_course, scene_map
 from storage.models import SegmentExecution, TelemetrySample
 from tests.mavlink_fixtures import SPEED, mavlink_threads, sim_vehicles
@@ -16,11 +16,14 @@ from tests.test_api_missions import wait_for
 def test_field_mission_through_the_mavlink_adapter(api):
     client, ctx = api
     plan_id = seed_plan(ctx)
+    # Compile the simulation's kernels now: on a fresh checkout that takes seconds, and a vehicle thread busy
+    # compiling would miss its heartbeats and be (rightly) reported as a lost link.
+    SimTeam(seed=0).advance(0.5)
     with sim_vehicles(start=start_pose_for_route(FIELD_ROUTE), terrain=scene_map(field_course())) as (_, base):
         options = {
             "connections": adapter_connections(base_port=base),
             "time_scale": SPEED,
-            "link_timeout_s": 1.0,
+            "link_timeout_s": 3.0,
             "connect_timeout_s": 5.0,
         }
         created = client.post(
