@@ -25,7 +25,8 @@ from storage.models import MapRecord, MissionRecord, PlanRecord, TelemetrySample
 MODULES = ("scout", "rover1", "rover2", "rover3", "rover4", "payload")
 
 
-def seed(factory, engine, rows: int) -> int:
+def empty_mission(factory, state: str = "completed") -> int:
+    """A mission row (on a one-cell map and an empty plan) for benchmarks to fill."""
     with transaction(factory) as session:
         terrain = MapRecord(
             name="bench",
@@ -44,10 +45,14 @@ def seed(factory, engine, rows: int) -> int:
         plan = PlanRecord(map_id=terrain.id, platform="harp", goal=[0, 0], starts=[], params={}, routes=[])
         session.add(plan)
         session.flush()
-        mission = MissionRecord(plan_id=plan.id, fleet="sim", state="completed", started_at=datetime.now(UTC))
+        mission = MissionRecord(plan_id=plan.id, fleet="sim", state=state, started_at=datetime.now(UTC))
         session.add(mission)
         session.flush()
-        mission_id = mission.id
+        return mission.id
+
+
+def seed(factory, engine, rows: int) -> int:
+    mission_id = empty_mission(factory)
     seq = select(literal(0).label("n")).cte("seq", recursive=True)
     seq = seq.union_all(select(seq.c.n + 1).where(seq.c.n < rows - 1))
     k = seq.c.n

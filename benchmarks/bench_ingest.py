@@ -21,7 +21,8 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-from bench_server import AUTH, free_port, serve  # the script's own folder is on sys.path
+from bench_exports import empty_mission  # the script's own folder is on sys.path
+from bench_server import AUTH, free_port, serve
 from sqlalchemy import insert
 
 from backend.executor import Recorder
@@ -29,7 +30,7 @@ from fleet.geometry import MODULES
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from planner.synthetic import field_course
 from storage.db import make_engine, migrate, session_factory, sqlite_url
-from storage.models import MapRecord, MissionRecord, PlanRecord, TelemetrySample
+from storage.models import TelemetrySample
 
 
 def frames(n: int, hz: float) -> list[TeamTelemetry]:
@@ -46,38 +47,13 @@ def frames(n: int, hz: float) -> list[TeamTelemetry]:
     return out
 
 
-def mission_row(sessions) -> int:
-    with sessions() as session, session.begin():
-        m = MapRecord(
-            name="b",
-            source_filename="b",
-            content_hash="0" * 64,
-            rows=1,
-            cols=1,
-            resolution_m=1.0,
-            origin_x=0.0,
-            origin_y=0.0,
-            summary={},
-            meta={},
-        )
-        session.add(m)
-        session.flush()
-        p = PlanRecord(map_id=m.id, platform="harp", goal=[0, 0], starts=[], params={})
-        session.add(p)
-        session.flush()
-        mission = MissionRecord(plan_id=p.id, fleet="sim", state="running")
-        session.add(mission)
-        session.flush()
-        return mission.id
-
-
 def bench_ingest(url: str, label: str, seconds: float) -> None:
     engine = make_engine(url)
     migrate(engine)
     sessions = session_factory(engine)
     hz = 20.0
     batch = frames(10, hz)  # the executor persists about 10 frames per 20 ms pump at high speed factors
-    recorder = Recorder(sessions, mission_row(sessions), telemetry_rate_hz=hz)
+    recorder = Recorder(sessions, empty_mission(sessions, "running"), telemetry_rate_hz=hz)
     rows, t0, k = 0, time.perf_counter(), 0
     while time.perf_counter() - t0 < seconds:
         shifted = [
