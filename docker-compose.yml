@@ -11,6 +11,7 @@ services:
       HARP_DATA_DIR: /data
       HARP_HOST: 0.0.0.0
       HARP_PORT: "8000"
+      HARP_WORKERS: "2"  # API worker processes sharing the database (backend/coordination.py)
     ports:
       - "8000:8000"
     volumes:

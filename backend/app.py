@@ -13,9 +13,12 @@ from fastapi import APIRouter, FastAPI
 from fastapi.concurrency import run_in_threadpool
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
 
 from backend.auth import ensure_admin
 from backend.context import AppContext
+from backend.coordination import Coordinator
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
 from backend.routers import auth, field_exports, health, logs, maps, missions, plans
@@ -24,7 +27,7 @@ from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
 from backend.settings import Settings
 from backend.viewer import ViewerService
-from storage.db import make_engine, migrate, session_factory
+from storage.db import make_engine, migrate, session_factory, startup_lock
 
 log = logging.getLogger("harp")
 API_PREFIX = "/api/v1"
@@ -39,7 +42,6 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
     """Database (migrated), data folder, mission manager; the demo map on a first start. Closed on exit."""
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine = make_engine(settings.resolved_database_url)
-    migrate(engine)
     sessions = session_factory(engine)
     store = ContentStore(settings.data_dir)
     manager = MissionManager(
@@ -48,23 +50,39 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
         docking_retries=settings.docking_retries,
         load_terrain=lambda record: load_terrain(store, record),
     )
-    if settings.demo_map:
-        await run_in_threadpool(load_demo_map, sessions, store)
-    first_admin = await run_in_threadpool(ensure_admin, sessions, settings)
+    await run_in_threadpool(prepare_database, settings, engine, sessions, store)
+    coordinator = await Coordinator(
+        manager, lease_s=settings.owner_lease_s, command_timeout_s=settings.command_timeout_s
+    ).start()
+    try:
+        yield AppContext(
+            settings=settings, engine=engine, sessions=sessions, store=store, missions=manager, coordinator=coordinator
+        )
+    finally:
+        await coordinator.close()
+        await manager.close()
+        engine.dispose()
+
+
+def prepare_database(settings: Settings, engine: Engine, sessions: sessionmaker[Session], store: ContentStore) -> None:
+    """Migrate; on a first start add the demo map and the first admin token. One process at a time (several
+    workers may start together on one PostgreSQL database), and idempotent, so each may run it."""
+    with startup_lock(engine):
+        migrate(engine)
+        if settings.demo_map:
+            load_demo_map(sessions, store)
+        first_admin = ensure_admin(sessions, settings)
     if first_admin is not None:  # printed once, on the terminal only (never logged)
         print(
             f"HARP: first admin token (also in {settings.data_dir / 'admin-token'}, readable by you alone):\n"
             f"    {first_admin}\nLog in on the page with it, or send 'Authorization: Bearer <token>'.",
             file=sys.stderr,
         )
-    interrupted = manager.recover()
-    if interrupted:
-        log.warning("missions %s were left unfinished by a stopped server: marked interrupted", interrupted)
-    try:
-        yield AppContext(settings=settings, engine=engine, sessions=sessions, store=store, missions=manager)
-    finally:
-        await manager.close()
-        engine.dispose()
+
+
+def create_app_from_environment() -> FastAPI:
+    """The app with settings from ``HARP_*`` variables: the factory each ``harp serve --workers`` process runs."""
+    return create_app(Settings())
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:

@@ -23,4 +23,6 @@ class AppContext:
     """Cost-to-go of recent plans, so that a new start is answered without a new search."""
     missions: Any = None
     """The :class:`backend.executor.MissionManager` (set in the lifespan)."""
+    coordinator: Any = None
+    """The :class:`backend.coordination.Coordinator`: leases and operator commands across processes."""
     extras: dict[str, Any] = field(default_factory=dict)

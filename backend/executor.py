@@ -9,8 +9,11 @@ Rules it keeps:
   descend); when those are used up, or a link is lost or a module fails, the team holds and the mission
   pauses with an intervention request. The operator takes over (an intervention, timed for the autonomy
   ratio) and hands back; the failed segment is then tried again.
-- A server that stops mid-mission loses nothing committed; at the next start its unfinished missions are
-  marked ``interrupted`` and can be resumed from the segment after the last completed one.
+- A server that stops mid-mission loses nothing committed; once its lease lapses (or at once, when the next
+  server on this host sees the process is gone) its unfinished missions are marked ``interrupted`` and can
+  be resumed from the segment after the last completed one, by any server process sharing the database.
+- Writes to the mission row are fenced by the owner: a process whose lease was taken over writes nothing
+  more there (:mod:`backend.coordination`).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import uuid
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select, update
+from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.errors import Conflict, InvalidInput, NotFound
@@ -69,9 +72,10 @@ def is_telemetry_message(message: str) -> bool:
 class Recorder:
     """Writes a mission's rows. Each call is one short transaction (SQLite WAL or PostgreSQL)."""
 
-    def __init__(self, sessions: sessionmaker[Session], mission_id: int, telemetry_rate_hz: float) -> None:
+    def __init__(self, sessions: sessionmaker[Session], mission_id: int, telemetry_rate_hz: float, owner: str) -> None:
         self.sessions = sessions
         self.mission_id = mission_id
+        self.owner = owner
         self.period_s = 1.0 / telemetry_rate_hz
         self._last_sample_t = -1e9
 
@@ -142,9 +146,15 @@ class Recorder:
             with self.sessions() as session, session.begin():
                 session.add_all(rows)
 
-    def mission(self, **values: Any) -> None:
+    def mission(self, **values: Any) -> bool:
+        """Update the mission row, if this process still owns it; returns whether it did."""
         with self.sessions() as session, session.begin():
-            session.execute(update(MissionRecord).where(MissionRecord.id == self.mission_id).values(**values))
+            result = session.execute(
+                update(MissionRecord)
+                .where(MissionRecord.id == self.mission_id, MissionRecord.owner == self.owner)
+                .values(**values)
+            )
+            return bool(result.rowcount)  # type: ignore[attr-defined]
 
     def segment_started(self, index: int, command: Command, t_s: float, planned_wh: float, length_m: float) -> int:
         with self.sessions() as session, session.begin():
@@ -206,7 +216,7 @@ class MissionRun:
         ]
         self.expected = [self._expected(c) for c in self.commands]
         self.next_index = start_at
-        self.recorder = Recorder(manager.sessions, record.id, manager.telemetry_rate_hz)
+        self.recorder = Recorder(manager.sessions, record.id, manager.telemetry_rate_hz, manager.owner)
         self.stream: Broadcast[str] = Broadcast()
         """Messages for WebSocket clients, serialized once as JSON text however many clients listen."""
         self.state = "running"
@@ -219,6 +229,8 @@ class MissionRun:
         self.abort_requested = False
         self.open_intervention: int | None = None
         self.task: asyncio.Task[None] | None = None
+        self.lease_lost = False
+        """Another process took the mission over (this one stalled past its lease): stop, write nothing more."""
 
     def _expected(self, command: Command) -> SegmentPlan:
         k = command.segment_index
@@ -290,7 +302,7 @@ class MissionRun:
             if self.abort_requested:
                 return "aborted", None
             self.phase = _phase(command)
-            self.recorder.mission(current_segment=index, mission_time_s=self.t_s)
+            self.recorder.mission(current_segment=index, mission_time_s=self.t_s, phase=self.phase)
             row = self.recorder.segment_started(
                 index, command, self.t_s, self.expected[index].team_energy_wh, self.expected[index].length_m
             )
@@ -352,7 +364,9 @@ class MissionRun:
 
     def _set_state(self, state: str) -> None:
         self.state = state
-        self.recorder.mission(state=state, mission_time_s=self.t_s)
+        self.recorder.mission(
+            state=state, mission_time_s=self.t_s, awaiting_operator=not self.awaiting_operator.is_set()
+        )
         self._publish({"type": "state", "state": state, "t_s": self.t_s})
 
     def _finish(self, outcome: str, failure: dict[str, Any] | None) -> None:
@@ -362,7 +376,14 @@ class MissionRun:
         self.state = outcome
         self.phase = outcome
         self.recorder.mission(
-            state=outcome, ended_at=utcnow(), mission_time_s=t, failure=failure, current_segment=None, owner=None
+            state=outcome,
+            ended_at=utcnow(),
+            mission_time_s=t,
+            failure=failure,
+            current_segment=None,
+            phase=None,
+            awaiting_operator=False,
+            owner=None,
         )
         self.recorder.note(t, f"mission_{outcome}", {"failure": failure} if failure else {})
         self._publish({"type": "state", "state": outcome, "t_s": t, "failure": failure})
@@ -519,39 +540,9 @@ class MissionManager:
         self.telemetry_rate_hz = telemetry_rate_hz
         self.docking_retries = docking_retries
         self.owner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        """This process's name as a mission owner (see :mod:`backend.coordination`)."""
         self.runs: dict[int, MissionRun] = {}
         self.telemetry_listeners: list[Any] = []
-
-    def recover(self) -> list[int]:
-        """Mark missions left running or paused by a server that stopped as ``interrupted``."""
-        with self.sessions() as session, session.begin():
-            ids = list(session.scalars(select(MissionRecord.id).where(MissionRecord.state.in_(ACTIVE_STATES))))
-            for mission_id in ids:
-                session.execute(
-                    update(MissionRecord)
-                    .where(MissionRecord.id == mission_id)
-                    .values(state="interrupted", owner=None, current_segment=None)
-                )
-                last_t = session.scalar(
-                    select(EventRecord.t_s)
-                    .where(EventRecord.mission_id == mission_id)
-                    .order_by(EventRecord.id.desc())
-                    .limit(1)
-                )
-                session.add(
-                    EventRecord(
-                        mission_id=mission_id,
-                        t_s=last_t or 0.0,
-                        kind="mission_interrupted",
-                        data={"message": "the server stopped during the mission"},
-                    )
-                )
-                session.execute(
-                    update(Intervention)
-                    .where(Intervention.mission_id == mission_id, Intervention.ended_t_s.is_(None))
-                    .values(ended_t_s=last_t or 0.0)
-                )
-        return ids
 
     async def start(self, mission_id: int) -> MissionRun:
         if mission_id in self.runs:
@@ -574,7 +565,14 @@ class MissionManager:
             claimed = session.execute(
                 update(MissionRecord)
                 .where(MissionRecord.id == mission_id, MissionRecord.state == record.state)
-                .values(state="running", owner=self.owner, started_at=record.started_at or utcnow())
+                .values(
+                    state="running",
+                    owner=self.owner,
+                    owner_seen_at=utcnow(),
+                    phase=None,
+                    awaiting_operator=False,
+                    started_at=record.started_at or utcnow(),
+                )
             )
             if claimed.rowcount != 1:  # type: ignore[attr-defined]
                 raise Conflict(f"mission {mission_id} was started by another process")
@@ -598,7 +596,9 @@ class MissionManager:
         return run
 
     def mission_finished(self, mission_id: int) -> None:
-        self.runs.pop(mission_id, None)
+        run = self.runs.pop(mission_id, None)
+        if run is not None and run.lease_lost:
+            return  # another process owns it now, and will measure it when it ends
         from storage.metrics import store_mission_metrics
 
         try:

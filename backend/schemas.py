@@ -81,6 +81,7 @@ class Health(Model):
     status: Literal["ok"] = "ok"
     database: str = Field(examples=["sqlite"])
     version: str = Field(examples=["0.1.0"])
+    worker_pid: int = Field(examples=[4242], description="the server process that answered (one of --workers)")
 
 
 class FaultSpec(BaseModel):

@@ -25,6 +25,15 @@ class Settings(BaseSettings):
     demo_map: bool = Field(True, description="Load the synthetic field-course map on first start.")
     default_fleet: str = Field("sim", description="Fleet backend used when a mission names none.")
     docking_retries: int = Field(2, ge=0, le=10, description="Docking re-tries before asking an operator.")
+    workers: int = Field(
+        1, ge=1, le=64, description="API worker processes of `harp serve`; more than one needs PostgreSQL."
+    )
+    owner_lease_s: float = Field(
+        15.0, ge=2, le=3600, description="Seconds without a heartbeat after which a mission's server is presumed gone."
+    )
+    command_timeout_s: float = Field(
+        10.0, gt=0, le=300, description="How long a worker waits for the worker owning a mission to take a command."
+    )
     cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; none by default.")
     bootstrap_token: SecretStr | None = Field(
         None, description="The first admin token (deployments, scripts); otherwise one is made and printed once."

@@ -6,6 +6,9 @@
    Core INSERT in the same process (ratio = baseline time / recorder time).
 2. Concurrent plan requests against a `harp serve` subprocess: N clients posting plans on the demo map;
    plans per second and p95 latency, against the same requests made one at a time.
+3. With PostgreSQL: the same N clients against `harp serve --workers 1` and `--workers 2` on a fresh schema
+   (ratio = 2-worker throughput / 1-worker throughput; the search holds the GIL, so one process plans on one
+   core).
 
     .venv/bin/python benchmarks/bench_ingest.py [--seconds 5] [--clients 8]
 """
@@ -16,6 +19,7 @@ import argparse
 import os
 import tempfile
 import time
+import uuid
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -23,7 +27,8 @@ import httpx
 import numpy as np
 from bench_exports import empty_mission  # the script's own folder is on sys.path
 from bench_server import AUTH, free_port, serve
-from sqlalchemy import insert
+from sqlalchemy import insert, text
+from sqlalchemy.engine import make_url
 
 from backend.executor import Recorder
 from fleet.geometry import MODULES
@@ -53,7 +58,7 @@ def bench_ingest(url: str, label: str, seconds: float) -> None:
     sessions = session_factory(engine)
     hz = 20.0
     batch = frames(10, hz)  # the executor persists about 10 frames per 20 ms pump at high speed factors
-    recorder = Recorder(sessions, empty_mission(sessions, "running"), telemetry_rate_hz=hz)
+    recorder = Recorder(sessions, empty_mission(sessions, "running"), telemetry_rate_hz=hz, owner="bench")
     rows, t0, k = 0, time.perf_counter(), 0
     while time.perf_counter() - t0 < seconds:
         shifted = [
@@ -91,47 +96,76 @@ def bench_ingest(url: str, label: str, seconds: float) -> None:
     engine.dispose()
 
 
-def bench_plans(clients: int, requests: int) -> None:
+def plan_bodies(client: httpx.Client, requests: int) -> list[dict]:
     scene = field_course()
+    map_id = client.get("/maps").json()["maps"][0]["id"]
+    rng = np.random.default_rng(0)
+    starts = [[float(rng.uniform(0.5, 3.5)), float(rng.uniform(0.8, 7.2))] for _ in range(requests)]
+    return [{"map_id": map_id, "goal": list(scene.goal), "starts": [start]} for start in starts]
+
+
+def timed_plans(base: str, requests: int, clients: int) -> tuple[float, list[float]]:
+    """(wall seconds, per-request seconds) of ``requests`` plans posted by ``clients`` threads."""
+    client = httpx.Client(base_url=base, timeout=120, headers=AUTH, limits=httpx.Limits(max_keepalive_connections=0))
+    bodies = plan_bodies(client, requests)
+
+    def post(body: dict) -> float:
+        t0 = time.perf_counter()
+        response = client.post("/plans", json=body)
+        assert response.status_code in (201, 422), response.text
+        return time.perf_counter() - t0
+
+    with ThreadPoolExecutor(clients) as pool:
+        list(pool.map(post, bodies[: 4 * clients]))  # every worker compiles its kernels before timing
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(clients) as pool:
+        latencies = list(pool.map(post, bodies))
+    return time.perf_counter() - t0, latencies
+
+
+def with_server(workers: int, database_url: str | None, run):
     with tempfile.TemporaryDirectory() as folder:
         port = free_port()
-        server = serve(Path(folder), port)
-        base = f"http://127.0.0.1:{port}/api/v1"
+        server = serve(Path(folder), port, workers=workers, database_url=database_url)
         try:
-            client = httpx.Client(base_url=base, timeout=120, headers=AUTH)
-            map_id = client.get("/maps").json()["maps"][0]["id"]
-            rng = np.random.default_rng(0)
-            bodies = [
-                {
-                    "map_id": map_id,
-                    "goal": list(scene.goal),
-                    "starts": [[float(rng.uniform(0.5, 3.5)), float(rng.uniform(0.8, 7.2))]],
-                }
-                for _ in range(requests)
-            ]
-
-            def post(body: dict) -> float:
-                t0 = time.perf_counter()
-                response = client.post("/plans", json=body)
-                assert response.status_code in (201, 422), response.text
-                return time.perf_counter() - t0
-
-            post(bodies[0])  # warm the planner's compiled kernels in the server
-            t0 = time.perf_counter()
-            serial = [post(b) for b in bodies]
-            serial_s = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            with ThreadPoolExecutor(clients) as pool:
-                parallel = list(pool.map(post, bodies))
-            parallel_s = time.perf_counter() - t0
+            return run(f"http://127.0.0.1:{port}/api/v1")
         finally:
             server.terminate()
-            server.wait(timeout=30)
+            server.wait(timeout=60)
+
+
+def bench_plans(clients: int, requests: int) -> None:
+    serial_s, serial = with_server(1, None, lambda base: timed_plans(base, requests, 1))
+    parallel_s, parallel = with_server(1, None, lambda base: timed_plans(base, requests, clients))
     print(f"plans, 1 client   {requests / serial_s:6.1f} plans/s   p95 {1000 * np.percentile(serial, 95):7.1f} ms")
     print(
         f"plans, {clients} clients  {requests / parallel_s:6.1f} plans/s   "
         f"p95 {1000 * np.percentile(parallel, 95):7.1f} ms   throughput ratio {serial_s / parallel_s:.2f}"
     )
+
+
+def bench_workers(base_url: str, clients: int, requests: int) -> None:
+    results = {}
+    for workers in (1, 2):
+        schema = f"bench_{uuid.uuid4().hex[:12]}"
+        admin = make_engine(base_url)
+        with admin.begin() as connection:
+            connection.execute(text(f'CREATE SCHEMA "{schema}"'))
+        url = make_url(base_url).update_query_dict({"options": f"-csearch_path={schema}"})
+        try:
+            results[workers] = with_server(
+                workers, url.render_as_string(hide_password=False), lambda b: timed_plans(b, requests, clients)
+            )
+        finally:
+            with admin.begin() as connection:
+                connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
+            admin.dispose()
+        wall_s, latencies = results[workers]
+        print(
+            f"plans, {clients} clients, PostgreSQL, {workers} worker{'s' if workers > 1 else ' '} "
+            f"{requests / wall_s:6.1f} plans/s   p95 {1000 * np.percentile(latencies, 95):7.1f} ms"
+        )
+    print(f"workers: 2-worker / 1-worker throughput {results[1][0] / results[2][0]:.2f}")
 
 
 def main() -> None:
@@ -147,6 +181,8 @@ def main() -> None:
     else:
         print("PostgreSQL  skipped: set HARP_TEST_DATABASE_URL (source scripts/postgres.sh)")
     bench_plans(args.clients, args.requests)
+    if os.environ.get("HARP_TEST_DATABASE_URL"):
+        bench_workers(os.environ["HARP_TEST_DATABASE_URL"], args.clients, args.requests)
 
 
 if __name__ == "__main__":

@@ -44,10 +44,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def serve(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
+def serve(data_dir: Path, port: int, *, workers: int = 1, database_url: str | None = None) -> subprocess.Popen[bytes]:
     """`harp serve` in its own process, as operators run it (the clients here must not share its GIL)."""
     env = {**os.environ, "HARP_TELEMETRY_RATE_HZ": "20", "HARP_BOOTSTRAP_TOKEN": TOKEN}
+    if database_url:
+        env["HARP_DATABASE_URL"] = database_url
     command = [sys.executable, "-m", "backend.cli", "serve", "--port", str(port), "--data-dir", str(data_dir)]
+    command += ["--workers", str(workers)]
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

@@ -73,6 +73,27 @@ def _run_alembic(engine: Engine, direction: str, revision: str) -> None:
                 connection.commit()
 
 
+STARTUP_LOCK_KEY = 0x4A52_5001
+"""PostgreSQL advisory-lock key held while a server process migrates and seeds the database."""
+
+
+@contextmanager
+def startup_lock(engine: Engine) -> Iterator[None]:
+    """Serialize start-up work (migrations, the first admin token, the demo map) between server processes
+    that share one PostgreSQL database. SQLite needs none: one server process owns the file."""
+    if engine.dialect.name != "postgresql":
+        yield
+        return
+    with engine.connect() as connection:
+        connection.exec_driver_sql(f"SELECT pg_advisory_lock({STARTUP_LOCK_KEY})")
+        connection.commit()
+        try:
+            yield
+        finally:
+            connection.exec_driver_sql(f"SELECT pg_advisory_unlock({STARTUP_LOCK_KEY})")
+            connection.commit()
+
+
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
 

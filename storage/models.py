@@ -131,7 +131,13 @@ class MissionRecord(Base):
     current_segment: Mapped[int | None] = mapped_column(Integer, nullable=True)
     last_completed_segment: Mapped[int] = mapped_column(Integer, default=-1)
     owner: Mapped[str | None] = mapped_column(String(100), nullable=True)
-    """The server process that executes the mission, if any."""
+    """The server process that executes the mission, if any (``host:pid:nonce``)."""
+    owner_seen_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    """The owner's last heartbeat: a lease that other processes may take over once it is stale."""
+    phase: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    """What the team is doing now (ground, undock, formation_flight, dock), for processes that do not own it."""
+    awaiting_operator: Mapped[bool] = mapped_column(Boolean, default=False)
+    """The executor has paused and asks an operator to intervene."""
     failure: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 
     plan: Mapped[PlanRecord] = relationship(back_populates="missions")
@@ -240,6 +246,45 @@ class MissionMetrics(Base):
     mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"), primary_key=True)
     computed_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     metrics: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class MissionCommand(Base):
+    """An operator command for a mission executed by another server process, which polls for it.
+
+    ``state``: pending (waiting for the owner), running (taken by it), done, failed (``result`` holds the
+    error's status and message) or expired (the requester stopped waiting before the owner took it)."""
+
+    __tablename__ = "mission_commands"
+    __table_args__ = (Index("ix_mission_commands_state_mission", "state", "mission_id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"))
+    action: Mapped[str] = mapped_column(String(24))
+    params: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    state: Mapped[str] = mapped_column(String(10), default="pending")
+    result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    requested_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    handled_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    handled_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
+
+
+class ViewerSelection(Base):
+    """What the 3-D view shows, one row shared by every server process (each runs its own viser view and
+    follows this row): the last process to change the view or receive a pick bumps ``version``."""
+
+    __tablename__ = "viewer_selection"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    version: Mapped[int] = mapped_column(Integer, default=0)
+    updated_by: Mapped[str] = mapped_column(String(100))
+    map_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    plan_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    mission_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    follow_missions: Mapped[bool] = mapped_column(Boolean, default=True)
+    layers: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
+    pick_target: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    last_pick: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    pick_seq: Mapped[int] = mapped_column(Integer, default=0)
 
 
 class ApiToken(Base):

@@ -41,6 +41,7 @@ def test_environment_is_what_the_settings_read():
     assert url.password == db["environment"]["POSTGRES_PASSWORD"]
     assert harp["depends_on"][url.host]["condition"] == "service_healthy"
     assert settings.host == "0.0.0.0"  # reachable from outside the container
+    assert settings.workers > 1 and url.get_backend_name() == "postgresql"  # several workers share PostgreSQL
 
 
 def test_ports_volumes_and_health_checks_agree():

@@ -4,11 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import httpx
 from sqlalchemy import func, select
@@ -18,49 +13,8 @@ from backend.services.files import ContentStore
 from backend.settings import Settings
 from storage.db import make_engine, migrate, session_factory
 from storage.models import EventRecord, MissionRecord, SegmentExecution
-from tests.api_fixtures import ADMIN_TOKEN
 from tests.mission_fixtures import seed_plan
-
-AUTH = {"Authorization": f"Bearer {ADMIN_TOKEN}"}
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(data_dir: Path, port: int) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "HARP_DEMO_MAP": "false", "HARP_BOOTSTRAP_TOKEN": ADMIN_TOKEN}
-    with (data_dir.parent / f"server-{port}.log").open("ab") as log_file:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", "serve", "--port", str(port), "--data-dir", str(data_dir)],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=log_file,
-        )
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and process.poll() is None:
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/v1/health", timeout=1).status_code == 200:
-                return process
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    process.kill()
-    log = (data_dir.parent / f"server-{port}.log").read_text()
-    raise AssertionError(f"server did not come up:\n{log[-3000:]}")
-
-
-def poll(url: str, condition, timeout_s: float = 60.0) -> dict:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        body = httpx.get(url, timeout=5, headers=AUTH).json()
-        if condition(body):
-            return body
-        time.sleep(0.05)
-    raise AssertionError(f"condition never met; last {body}")
+from tests.server_process import AUTH, free_port, poll, start_server
 
 
 def test_killed_server_loses_nothing_and_resumes(tmp_path):

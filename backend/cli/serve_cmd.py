@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from backend.cli.common import app, fail
+
+if TYPE_CHECKING:
+    from backend.settings import Settings
 
 
 @app.command("serve")
@@ -15,21 +18,69 @@ def serve_command(
     host: Annotated[str | None, typer.Option(help="Address to bind (default HARP_HOST or 127.0.0.1).")] = None,
     port: Annotated[int | None, typer.Option(help="Port (default HARP_PORT or 8000).")] = None,
     data_dir: Annotated[Path | None, typer.Option(help="Data folder (default HARP_DATA_DIR or ./data).")] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(help="Worker processes (default HARP_WORKERS or 1); more than one needs HARP_DATABASE_URL."),
+    ] = None,
 ) -> None:
     """Run the mission-control server: REST API under /api/v1, SQLite under the data folder by default, the
-    simulated fleet, and a demo map on first start."""
+    simulated fleet, and a demo map on first start.
+
+    With --workers N, N processes share the port and a PostgreSQL database: each mission is executed by the
+    worker that started it, and any worker serves reads, streams and operator commands for it."""
     import uvicorn
     from pydantic import ValidationError
 
     from backend.app import create_app
     from backend.settings import Settings
 
-    overrides = {k: v for k, v in {"host": host, "port": port, "data_dir": data_dir}.items() if v is not None}
+    given = {"host": host, "port": port, "data_dir": data_dir, "workers": workers}
+    overrides = {k: v for k, v in given.items() if v is not None}
     try:
         settings = Settings(**overrides)
     except ValidationError as exc:
         fail("; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()))
     typer.echo(
-        f"HARP mission control on http://{settings.host}:{settings.port}/ (data in {settings.data_dir})", err=True
+        f"HARP mission control on http://{settings.host}:{settings.port}/ (data in {settings.data_dir}, "
+        f"{settings.workers} worker{'s' if settings.workers > 1 else ''})",
+        err=True,
     )
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    if settings.workers == 1:
+        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+        return
+    _serve_workers(settings, overrides)
+
+
+def _serve_workers(settings: Settings, overrides: dict[str, object]) -> None:
+    """Prepare the database once (the first admin token is printed once), then start the workers, which read
+    the same settings from the environment."""
+    import os
+
+    import uvicorn
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from backend.app import prepare_database
+    from backend.services.files import ContentStore
+    from storage.db import make_engine, session_factory
+
+    if settings.resolved_database_url.startswith("sqlite"):
+        fail(
+            "several workers need a shared PostgreSQL database: set HARP_DATABASE_URL=postgresql+psycopg://... "
+            "(SQLite serves one worker)"
+        )
+    engine = make_engine(settings.resolved_database_url)
+    try:
+        prepare_database(settings, engine, session_factory(engine), ContentStore(settings.data_dir))
+    except SQLAlchemyError as exc:
+        fail(f"the database at HARP_DATABASE_URL cannot be used: {exc.__class__.__name__}: {exc.args[0]}")
+    finally:
+        engine.dispose()
+    os.environ.update({f"HARP_{k.upper()}": str(v) for k, v in overrides.items()})
+    uvicorn.run(
+        "backend.app:create_app_from_environment",
+        factory=True,
+        host=settings.host,
+        port=settings.port,
+        workers=settings.workers,
+        log_level="info",
+    )

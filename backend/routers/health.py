@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 from fastapi import APIRouter
 from sqlalchemy import text
 
@@ -15,7 +17,7 @@ router = APIRouter(tags=["health"])
 def health(ctx: ContextDep) -> Health:
     with ctx.engine.connect() as connection:
         connection.execute(text("SELECT 1"))
-    return Health(status="ok", database=ctx.engine.dialect.name, version=_version())
+    return Health(status="ok", database=ctx.engine.dialect.name, version=_version(), worker_pid=os.getpid())
 
 
 def _version() -> str:

@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from sqlalchemy import select
 
+from backend import mission_feed
 from backend.auth import access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
-from backend.executor import STREAM_QUEUE, is_telemetry_message
+from backend.executor import ACTIVE_STATES, STREAM_QUEUE, is_telemetry_message
 from backend.schemas import (
     ErrorBody,
     InterventionAction,
@@ -26,6 +28,10 @@ from storage.models import Intervention
 
 router = APIRouter(prefix="/missions", tags=["missions"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 409: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+COMMAND_ERRORS = {
+    **ERRORS,
+    503: {"model": ErrorBody, "description": "the worker process executing the mission did not take the command"},
+}
 
 
 def _read(ctx: ContextDep, mission_id: PathId) -> MissionRead:
@@ -93,47 +99,44 @@ async def start_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     return _read(ctx, mission_id)
 
 
-@router.post("/{mission_id}/pause", response_model=MissionRead, responses=ERRORS, summary="Hold the team")
+@router.post("/{mission_id}/pause", response_model=MissionRead, responses=COMMAND_ERRORS, summary="Hold the team")
 async def pause_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
-    _read(ctx, mission_id)
-    await ctx.missions.running(mission_id).pause()
+    await ctx.coordinator.command(mission_id, "pause", {})
     return _read(ctx, mission_id)
 
 
-@router.post("/{mission_id}/resume", response_model=MissionRead, responses=ERRORS, summary="Continue a paused mission")
+@router.post(
+    "/{mission_id}/resume", response_model=MissionRead, responses=COMMAND_ERRORS, summary="Continue a paused mission"
+)
 async def resume_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
-    _read(ctx, mission_id)
-    await ctx.missions.running(mission_id).resume()
+    await ctx.coordinator.command(mission_id, "resume", {})
     return _read(ctx, mission_id)
 
 
 @router.post(
     "/{mission_id}/abort",
     response_model=MissionRead,
-    responses=ERRORS,
+    responses=COMMAND_ERRORS,
     summary="Stop the running command and bring the team to a safe stop",
 )
 async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
-    _read(ctx, mission_id)
-    await ctx.missions.running(mission_id).abort()
+    await ctx.coordinator.command(mission_id, "abort", {})
     return _read(ctx, mission_id)
 
 
 @router.post(
     "/{mission_id}/interventions",
     response_model=InterventionRead,
-    responses=ERRORS,
+    responses=COMMAND_ERRORS,
     summary="Take over (begin) or hand back (end): autonomy pauses while an intervention is open",
 )
 async def intervention(mission_id: PathId, body: InterventionAction, ctx: ContextDep) -> InterventionRead:
-    _read(ctx, mission_id)
-    run = ctx.missions.running(mission_id)
+    params = {"operator": body.operator}
     if body.action == "begin":
-        row_id = await run.begin_intervention(body.reason, body.operator, body.module)
-    else:
-        row_id = await run.end_intervention(body.operator)
+        params |= {"reason": body.reason, "module": body.module}
+    result = await ctx.coordinator.command(mission_id, f"intervention_{body.action}", params)
     with ctx.sessions() as session:
-        row = session.get(Intervention, row_id)
+        row = session.get(Intervention, result["intervention_id"])
         assert row is not None
         return InterventionRead.model_validate(row, from_attributes=True)
 
@@ -162,17 +165,42 @@ async def stream(websocket: WebSocket, mission_id: PathId) -> None:
         await websocket.close(code=4404)
         return
     run = ctx.missions.get(mission_id)
-    if run is None:
+    if run is not None:
+        subscription = run.stream.subscribe(maxsize=STREAM_QUEUE, droppable=is_telemetry_message)
+        try:
+            await _relay(websocket, {**run.snapshot(), "mission": mission.model_dump(mode="json")}, subscription)
+        finally:
+            subscription.close()
+    elif mission.state in ACTIVE_STATES:  # executed by another worker process: follow what it commits
+        tail = mission_feed.tail(ctx.sessions, mission_id)
+        try:
+            await _relay(websocket, {**_snapshot_of(mission), "mission": mission.model_dump(mode="json")}, tail)
+        finally:
+            await tail.aclose()
+    else:
         await websocket.send_json({"type": "snapshot", **mission.model_dump(mode="json")})
         await websocket.close()
-        return
-    subscription = run.stream.subscribe(maxsize=STREAM_QUEUE, droppable=is_telemetry_message)
+
+
+async def _relay(websocket: WebSocket, snapshot: dict[str, Any], messages: AsyncIterator[str]) -> None:
     try:
-        await websocket.send_json({**run.snapshot(), "mission": mission.model_dump(mode="json")})
-        async for message in subscription:
+        await websocket.send_json(snapshot)
+        async for message in messages:
             await websocket.send_text(message)
         await websocket.close()
     except WebSocketDisconnect:
         pass
-    finally:
-        subscription.close()
+
+
+def _snapshot_of(mission: MissionRead) -> dict[str, Any]:
+    """The owner's snapshot fields, from a mission read back from the database."""
+    return {
+        "type": "snapshot",
+        "mission_id": mission.id,
+        "state": mission.state,
+        "phase": mission.phase,
+        "current_segment": mission.current_segment,
+        "segments": mission.segments,
+        "awaiting_operator": mission.awaiting_operator,
+        "telemetry": {"t_s": mission.mission_time_s, "modules": mission.modules} if mission.modules else None,
+    }

@@ -128,12 +128,17 @@ def viewer_state(viewer: ViewerDep) -> ViewerRead:
 async def show(body: ViewerShow, viewer: ViewerDep) -> ViewerRead:
     if body.map_id is not None or body.plan_id is not None or body.mission_id is not None:
         await viewer.show(
-            map_id=body.map_id, plan_id=body.plan_id, mission_id=body.mission_id, follow_missions=body.follow_missions
+            map_id=body.map_id,
+            plan_id=body.plan_id,
+            mission_id=body.mission_id,
+            follow_missions=body.follow_missions,
+            shared=False,
         )
     elif body.follow_missions is not None:
         viewer.view.follow_missions = body.follow_missions
     for layer, visible in body.layers.items():
         viewer.scene.set_visible(layer, visible)  # type: ignore[union-attr]
+    viewer.shared.publish()  # the other worker processes' views show the same
     return ViewerRead.model_validate(viewer.state())
 
 

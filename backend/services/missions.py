@@ -8,8 +8,9 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from backend import mission_feed as feed
 from backend.errors import InvalidInput, NotFound
-from backend.executor import MissionManager
+from backend.executor import ACTIVE_STATES, MissionManager
 from fleet.commands import commands_from_route
 from planner.route import Route
 from storage.metrics import autonomy_ratio
@@ -79,32 +80,44 @@ def intervals(session: Session, mission_id: int) -> list[Intervention]:
 
 
 def mission_read(session: Session, mission: MissionRecord, manager: MissionManager) -> dict[str, Any]:
+    """A mission's state: live from its run when this process executes it, else as its owner committed it."""
     run = manager.get(mission.id)
-    snapshot = run.snapshot() if run is not None else None
+    live = run.snapshot() if run is not None else None
     mission_time = run.t_s if run is not None else mission.mission_time_s
     spans = [(iv.started_t_s, iv.ended_t_s) for iv in intervals(session, mission.id)]
     plan = session.get(PlanRecord, mission.plan_id)
     segments = len(commands_from_route(Route.from_dict(plan.routes[mission.route_index]))) if plan else 0
+    if live is not None:
+        assert run is not None
+        now = {k: live[k] for k in ("state", "phase", "current_segment", "awaiting_operator")}
+        now |= {"modules": (live["telemetry"] or {}).get("modules", []), "open_intervention": run.open_intervention}
+    elif mission.state in ACTIVE_STATES:  # executed by another worker process: as it committed it
+        now = {
+            "state": mission.state,
+            "phase": mission.phase,
+            "current_segment": mission.current_segment,
+            "awaiting_operator": mission.awaiting_operator,
+            "modules": feed.latest_modules(session, mission.id),
+            "open_intervention": feed.open_intervention(session, mission.id),
+        }
+    else:
+        now = {"state": mission.state, "phase": None, "current_segment": mission.current_segment}
+        now |= {"awaiting_operator": False, "modules": [], "open_intervention": None}
     return {
         "id": mission.id,
         "plan_id": mission.plan_id,
         "route_index": mission.route_index,
         "fleet": mission.fleet,
         "fleet_options": mission.fleet_options,
-        "state": run.state if run is not None else mission.state,
-        "phase": snapshot["phase"] if snapshot else None,
         "created_at": mission.created_at,
         "started_at": mission.started_at,
         "ended_at": mission.ended_at,
         "mission_time_s": mission_time,
-        "current_segment": snapshot["current_segment"] if snapshot else mission.current_segment,
         "last_completed_segment": mission.last_completed_segment,
         "segments": segments,
-        "awaiting_operator": bool(snapshot and snapshot["awaiting_operator"]),
         "autonomy_ratio": autonomy_ratio(mission_time, spans) if mission_time > 0 else None,
         "failure": mission.failure,
-        "modules": (snapshot["telemetry"] or {}).get("modules", []) if snapshot else [],
-        "open_intervention": run.open_intervention if run is not None else None,
+        **now,
     }
 
 

@@ -5,7 +5,8 @@
 - runs viser on ``127.0.0.1`` on a free port; browsers reach it only through the API's own port
   (:mod:`backend.routers.viewer` bridges the WebSocket), so the API decides who may see it;
 - shows what the page asks for (a map, a plan's cost-to-go layers and routes, a mission): data is read and
-  meshes are built in a worker thread, never on the event loop;
+  meshes are built in a worker thread, never on the event loop; what it shows is shared with the other
+  worker processes of the server through the database (:mod:`backend.viewer.shared`);
 - moves the modules of the followed mission from the mission manager's telemetry listeners, at most
   :data:`LIVE_RATE_HZ` times a second, and highlights the segment being executed;
 - publishes picks on the terrain (goal or new start) to the page through :attr:`events`.
@@ -27,8 +28,9 @@ from backend.context import AppContext
 from backend.errors import InvalidInput, NotFound
 from backend.services.maps import get_map_record, load_terrain
 from backend.viewer.scene import LAYERS, MissionScene, Pick, PickTarget
+from backend.viewer.shared import SharedView
 from fleet.adapter import Broadcast
-from fleet.commands import Dock, Undock
+from fleet.commands import Command, Dock, Undock
 from fleet.telemetry import TeamTelemetry
 from storage.models import MissionRecord, PlanRecord
 
@@ -74,6 +76,9 @@ class ViewerService:
         self._following: asyncio.Task[None] | None = None
         self._requested_mission: int | None = None
         self._backlog: dict[int, list[TeamTelemetry]] = {}
+        self.shared = SharedView(self)
+        """The selection shared with the other worker processes (:mod:`backend.viewer.shared`)."""
+        self._sync: asyncio.Task[None] | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------------------------
 
@@ -85,14 +90,16 @@ class ViewerService:
         self.scene = MissionScene(self.server)
         self.scene.pick_listeners.append(self._pick_from_any_thread)
         self.ctx.missions.telemetry_listeners.append(self.on_telemetry)
+        self._sync = asyncio.create_task(self.shared.run(), name="viewer-sync")
         log.info("3-D view (viser) on %s:%s, bridged at /viser", VIEWER_HOST, self.port)
         return self
 
     async def close(self) -> None:
         if self.on_telemetry in self.ctx.missions.telemetry_listeners:
             self.ctx.missions.telemetry_listeners.remove(self.on_telemetry)
-        if self._following is not None:
-            self._following.cancel()
+        for task in (self._following, self._sync):
+            if task is not None:
+                task.cancel()
         self.events.close()
         if self.server is not None:
             server, self.server = self.server, None
@@ -135,8 +142,10 @@ class ViewerService:
         plan_id: int | None = None,
         mission_id: int | None = None,
         follow_missions: bool | None = None,
+        shared: bool = True,
     ) -> dict[str, Any]:
-        """Show a mission (its plan and map), else a plan (and its map), else a map; reloads a changed plan."""
+        """Show a mission (its plan and map), else a plan (and its map), else a map; reloads a changed plan.
+        ``shared``: the other worker processes show it too (False when following them)."""
         async with self._draw_lock:
             self._requested_mission = mission_id
             shown = await run_in_threadpool(self._show_blocking, map_id, plan_id, mission_id)
@@ -149,6 +158,8 @@ class ViewerService:
                 self.view.follow_missions = follow_missions
             elif mission_id is not None:
                 self.view.follow_missions = False
+        if shared:
+            self.shared.publish()
         state = self.state()
         self.events.publish({"type": "view", **state})
         return state
@@ -215,8 +226,10 @@ class ViewerService:
 
     # -- picking ---------------------------------------------------------------------------------------------
 
-    def set_pick_target(self, target: PickTarget | None) -> dict[str, Any]:
+    def set_pick_target(self, target: PickTarget | None, *, shared: bool = True) -> dict[str, Any]:
         self._scene().set_pick_target(target)
+        if shared:
+            self.shared.publish()
         state = self.state()
         self.events.publish({"type": "view", **state})
         return state
@@ -226,7 +239,11 @@ class ViewerService:
         loop = self._loop
         if loop is None or loop.is_closed():
             return
-        loop.call_soon_threadsafe(self.events.publish, pick.to_dict())
+        loop.call_soon_threadsafe(self._picked, pick.to_dict())
+
+    def _picked(self, pick: dict[str, Any]) -> None:
+        self.events.publish(pick)
+        self.shared.publish_pick(pick)  # the page's event stream may be served by another worker
 
     # -- live modules ----------------------------------------------------------------------------------------
 
@@ -266,13 +283,18 @@ class ViewerService:
 
     def _highlight_current(self, mission_id: int) -> None:
         run = self.ctx.missions.get(mission_id)
+        if run is None or run.next_index >= len(run.commands):
+            self.highlight_command(None)
+        else:
+            self.highlight_command(run.commands[run.next_index])
+
+    def highlight_command(self, command: Command | None) -> None:
+        """Highlight the route part of the shown mission's command being executed (None: clear)."""
         scene = self._scene()
         route_index = self.view.mission_route
-        if run is None or run.next_index >= len(run.commands):
+        if command is None:
             scene.highlight(None)
-            return
-        command = run.commands[run.next_index]
-        if isinstance(command, Undock | Dock):
+        elif isinstance(command, Undock | Dock):
             scene.highlight(route_index, "transition", command.transition_index)
         else:
             scene.highlight(route_index, "segment", command.segment_index)

@@ -1,0 +1,302 @@
+"""How server processes that share one database (API workers on PostgreSQL) share the missions.
+
+- **Ownership.** The process that starts a mission owns it and executes it: ``missions.owner`` names it
+  (``host:pid:nonce``) and ``owner_seen_at`` is its lease, renewed every :data:`HEARTBEAT_S`. The owner's
+  writes to the mission row are fenced by ``owner``, so a process that stalled past its lease and was
+  taken over writes nothing more there; it notices at its next heartbeat and stops its run.
+- **Dead owners.** Every process, at start and then every heartbeat, marks an active mission
+  ``interrupted`` when its lease is older than ``HARP_OWNER_LEASE_S``, or at once when its owner is a
+  process of this host that is gone (a restarted server need not wait out the lease). Any process may then
+  resume it from the segment after the last completed one.
+- **Operator commands** (pause, resume, abort, take over, hand back) are run by the process a request
+  reaches when it owns the mission; otherwise they are queued in ``mission_commands``. The owner polls
+  the queue every :data:`POLL_S`, runs each command once and writes its result (or its error's status and
+  message), which the requesting process returns to its client unchanged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import socket
+from datetime import timedelta
+from typing import Any
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from backend.errors import Conflict, DomainError, NotFound
+from backend.executor import ACTIVE_STATES, MissionManager, MissionRun
+from storage.models import EventRecord, Intervention, MissionCommand, MissionRecord, utcnow
+
+log = logging.getLogger("harp.coordination")
+
+HEARTBEAT_S = 1.0
+"""How often an owner renews its leases and every process looks for missions of dead owners."""
+POLL_S = 0.05
+"""How often an owner looks for queued commands of its missions (and a requester for their results)."""
+ACTIONS = ("pause", "resume", "abort", "intervention_begin", "intervention_end")
+
+_live_owners: set[str] = set()
+"""Owners alive in this process (several apps may run in one process, e.g. in tests)."""
+
+
+class OwnerUnavailable(DomainError):
+    status_code = 503
+
+
+async def run_command(run: MissionRun, action: str, params: dict[str, Any]) -> dict[str, Any]:
+    """Run an operator command on a mission this process executes; the result is JSON-ready."""
+    if action == "pause":
+        await run.pause()
+    elif action == "resume":
+        await run.resume()
+    elif action == "abort":
+        await run.abort()
+    elif action == "intervention_begin":
+        return {"intervention_id": await run.begin_intervention(params["reason"], params["operator"], params["module"])}
+    elif action == "intervention_end":
+        return {"intervention_id": await run.end_intervention(params["operator"])}
+    else:
+        raise ValueError(f"unknown mission command {action!r}")
+    return {}
+
+
+class Coordinator:
+    """One process's share of the work: leases, reaping dead owners' missions, serving queued commands."""
+
+    def __init__(self, manager: MissionManager, *, lease_s: float, command_timeout_s: float) -> None:
+        self.manager = manager
+        self.sessions: sessionmaker[Session] = manager.sessions
+        self.lease_s = lease_s
+        self.command_timeout_s = command_timeout_s
+        self._task: asyncio.Task[None] | None = None
+
+    @property
+    def owner(self) -> str:
+        return self.manager.owner
+
+    async def start(self) -> Coordinator:
+        _live_owners.add(self.owner)
+        interrupted = self.reap()
+        if interrupted:
+            log.warning("missions %s were left unfinished by a stopped server: marked interrupted", interrupted)
+        self._task = asyncio.create_task(self._loop(), name="coordination")
+        return self
+
+    async def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        _live_owners.discard(self.owner)
+
+    async def _loop(self) -> None:
+        ticks_per_heartbeat = max(1, round(HEARTBEAT_S / POLL_S))
+        tick = 0
+        while True:
+            try:
+                if self.manager.runs:
+                    await self.serve_commands()
+                if tick % ticks_per_heartbeat == 0:
+                    self.heartbeat()
+                    interrupted = self.reap()
+                    if interrupted:
+                        log.warning("missions %s lost their server: marked interrupted", interrupted)
+            except Exception:  # a database hiccup must not end coordination for the life of the process
+                log.exception("coordination step failed; retrying")
+            tick += 1
+            await asyncio.sleep(POLL_S)
+
+    # -- leases ----------------------------------------------------------------------------------------------
+
+    def heartbeat(self) -> None:
+        """Renew the lease (and the mission time others read) of every mission this process runs; stop a
+        run whose mission another process took over."""
+        now = utcnow()
+        for run in list(self.manager.runs.values()):
+            with self.sessions() as session, session.begin():
+                renewed = session.execute(
+                    update(MissionRecord)
+                    .where(MissionRecord.id == run.mission_id, MissionRecord.owner == self.owner)
+                    .values(owner_seen_at=now, mission_time_s=run.t_s)
+                ).rowcount  # type: ignore[attr-defined]
+            if not renewed and run.task is not None and not run.task.done():
+                log.error("mission %s was taken over by another process: stopping this run", run.mission_id)
+                run.lease_lost = True
+                run.task.cancel()
+
+    def reap(self) -> list[int]:
+        """Mark active missions whose owner is gone ``interrupted``; returns their ids."""
+        cutoff = utcnow() - timedelta(seconds=self.lease_s)
+        with self.sessions() as session:
+            candidates = session.execute(
+                select(MissionRecord.id, MissionRecord.owner, MissionRecord.owner_seen_at).where(
+                    MissionRecord.state.in_(ACTIVE_STATES)
+                )
+            ).all()
+        reaped = []
+        for mission_id, owner, seen_at in candidates:
+            if owner == self.owner:
+                continue
+            if owner is not None and seen_at is not None and seen_at >= cutoff and not owner_is_gone(owner):
+                continue
+            if self._interrupt(mission_id, owner):
+                reaped.append(mission_id)
+        return reaped
+
+    def _interrupt(self, mission_id: int, owner: str | None) -> bool:
+        with self.sessions() as session, session.begin():
+            taken = session.execute(
+                update(MissionRecord)
+                .where(
+                    MissionRecord.id == mission_id,
+                    MissionRecord.state.in_(ACTIVE_STATES),
+                    MissionRecord.owner.is_(None) if owner is None else MissionRecord.owner == owner,
+                )
+                .values(state="interrupted", owner=None, current_segment=None, phase=None, awaiting_operator=False)
+            ).rowcount  # type: ignore[attr-defined]
+            if not taken:
+                return False  # another process got there first, or the owner renewed in between
+            last_t = session.scalar(
+                select(EventRecord.t_s).where(EventRecord.mission_id == mission_id).order_by(EventRecord.id.desc())
+            )
+            t = last_t or 0.0
+            session.add(
+                EventRecord(
+                    mission_id=mission_id,
+                    t_s=t,
+                    kind="mission_interrupted",
+                    data={"message": "the server executing the mission stopped", "owner": owner},
+                )
+            )
+            session.execute(
+                update(Intervention)
+                .where(Intervention.mission_id == mission_id, Intervention.ended_t_s.is_(None))
+                .values(ended_t_s=t)
+            )
+            session.execute(
+                update(MissionCommand)
+                .where(MissionCommand.mission_id == mission_id, MissionCommand.state == "pending")
+                .values(state="failed", result=_error_result(Conflict(f"mission {mission_id} was interrupted")))
+            )
+            return True
+
+    # -- commands ----------------------------------------------------------------------------------------------
+
+    async def command(self, mission_id: int, action: str, params: dict[str, Any]) -> dict[str, Any]:
+        """Run an operator command here when this process owns the mission, else through its owner."""
+        run = self.manager.get(mission_id)
+        if run is not None:
+            return await run_command(run, action, params)
+        with self.sessions() as session, session.begin():
+            mission = session.get(MissionRecord, mission_id)
+            if mission is None:
+                raise NotFound(f"mission {mission_id} not found")
+            if mission.state not in ACTIVE_STATES or mission.owner is None:
+                raise Conflict(f"mission {mission_id} is {mission.state}; only a running or paused mission takes this")
+            if mission.owner_seen_at is None or utcnow() - mission.owner_seen_at > timedelta(seconds=self.lease_s):
+                raise Conflict(
+                    f"the server executing mission {mission_id} stopped answering; the mission will be marked "
+                    "interrupted, and can then be resumed"
+                )
+            row = MissionCommand(mission_id=mission_id, action=action, params=params, state="pending")
+            session.add(row)
+            session.flush()
+            command_id = row.id
+        return await self._await_result(command_id, mission_id)
+
+    async def _await_result(self, command_id: int, mission_id: int) -> dict[str, Any]:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.command_timeout_s
+        while True:
+            await asyncio.sleep(POLL_S)
+            with self.sessions() as session:
+                row = session.get(MissionCommand, command_id)
+                assert row is not None
+                state, result = row.state, row.result or {}
+            if state == "done":
+                return result
+            if state == "failed":
+                raise _error_from_result(result)
+            if loop.time() < deadline:
+                continue
+            with self.sessions() as session, session.begin():
+                expired = session.execute(
+                    update(MissionCommand)
+                    .where(MissionCommand.id == command_id, MissionCommand.state == "pending")
+                    .values(state="expired", handled_at=utcnow())
+                ).rowcount  # type: ignore[attr-defined]
+            if expired:
+                raise OwnerUnavailable(
+                    f"the server executing mission {mission_id} did not take the command within "
+                    f"{self.command_timeout_s:g} s; nothing was done, try again"
+                )
+            deadline = loop.time() + self.command_timeout_s  # the owner took it: wait for its answer
+
+    async def serve_commands(self) -> None:
+        """Run the queued commands of the missions this process owns, oldest first, each exactly once."""
+        with self.sessions() as session:
+            pending = session.execute(
+                select(MissionCommand.id, MissionCommand.mission_id, MissionCommand.action, MissionCommand.params)
+                .where(MissionCommand.state == "pending", MissionCommand.mission_id.in_(list(self.manager.runs)))
+                .order_by(MissionCommand.id)
+            ).all()
+        for command_id, mission_id, action, params in pending:
+            run = self.manager.get(mission_id)
+            if run is None or not self._claim(command_id):
+                continue
+            try:
+                result, state = await run_command(run, action, params), "done"
+            except DomainError as exc:
+                result, state = _error_result(exc), "failed"
+            except Exception as exc:
+                log.exception("queued command %s (%s) of mission %s failed", command_id, action, mission_id)
+                result, state = {"status": 500, "message": f"the command failed: {exc}"}, "failed"
+            with self.sessions() as session, session.begin():
+                session.execute(
+                    update(MissionCommand)
+                    .where(MissionCommand.id == command_id)
+                    .values(state=state, result=result, handled_at=utcnow())
+                )
+
+    def _claim(self, command_id: int) -> bool:
+        with self.sessions() as session, session.begin():
+            return bool(
+                session.execute(
+                    update(MissionCommand)
+                    .where(MissionCommand.id == command_id, MissionCommand.state == "pending")
+                    .values(state="running", handled_by=self.owner)
+                ).rowcount  # type: ignore[attr-defined]
+            )
+
+
+def owner_is_gone(owner: str) -> bool:
+    """Whether ``owner`` (``host:pid:nonce``) is a process of this host that no longer runs, or an earlier
+    app of this very process. Owners on other hosts are judged by their lease alone."""
+    host, _, rest = owner.partition(":")
+    pid_text, _, _nonce = rest.partition(":")
+    if host != socket.gethostname() or not pid_text.isdigit():
+        return False
+    pid = int(pid_text)
+    if pid == os.getpid():
+        return owner not in _live_owners
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def _error_result(exc: DomainError) -> dict[str, Any]:
+    return {"status": exc.status_code, "message": exc.message}
+
+
+def _error_from_result(result: dict[str, Any]) -> DomainError:
+    error = DomainError(str(result.get("message", "the command failed")))
+    error.status_code = int(result.get("status", 409))
+    return error
