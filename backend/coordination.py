@@ -21,7 +21,7 @@ import contextlib
 import logging
 import os
 import socket
-from datetime import timedelta
+from datetime import datetime, timedelta
 from typing import Any
 
 from sqlalchemy import select, update
@@ -143,19 +143,19 @@ class Coordinator:
                 continue
             if owner is not None and seen_at is not None and seen_at >= cutoff and not owner_is_gone(owner):
                 continue
-            if self._interrupt(mission_id, owner):
+            if self._interrupt(mission_id, owner, seen_at):
                 reaped.append(mission_id)
         return reaped
 
-    def _interrupt(self, mission_id: int, owner: str | None) -> bool:
+    def _interrupt(self, mission_id: int, owner: str | None, seen_at: datetime | None) -> bool:
+        """Compare-and-set on the owner and lease that were read: an owner that renewed meanwhile keeps it."""
+        same_owner = MissionRecord.owner.is_(None) if owner is None else MissionRecord.owner == owner
+        lease = MissionRecord.owner_seen_at
+        same_lease = lease.is_(None) if seen_at is None else lease == seen_at
         with self.sessions() as session, session.begin():
             taken = session.execute(
                 update(MissionRecord)
-                .where(
-                    MissionRecord.id == mission_id,
-                    MissionRecord.state.in_(ACTIVE_STATES),
-                    MissionRecord.owner.is_(None) if owner is None else MissionRecord.owner == owner,
-                )
+                .where(MissionRecord.id == mission_id, MissionRecord.state.in_(ACTIVE_STATES), same_owner, same_lease)
                 .values(state="interrupted", owner=None, current_segment=None, phase=None, awaiting_operator=False)
             ).rowcount  # type: ignore[attr-defined]
             if not taken:
