@@ -111,9 +111,7 @@ def main() -> None:
             connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
         admin.dispose()
     (l50, l95), (f50, f95) = percentiles(local), percentiles(forwarded)
-    print(
-        f"commands via the owner      p50 {1000 * l50:6.1f} ms   p95 {1000 * l95:6.1f} ms   ({len(local)} requests)"
-    )
+    print(f"commands via the owner      p50 {1000 * l50:6.1f} ms   p95 {1000 * l95:6.1f} ms   ({len(local)} requests)")
     print(
         f"commands via the other one  p50 {1000 * f50:6.1f} ms   p95 {1000 * f95:6.1f} ms   "
         f"ratio p50 {f50 / l50:.1f}   p95 {f95 / l95:.1f}"
