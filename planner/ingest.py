@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planner.errors import CloudReadError, CloudTooLargeError, InputError
 from planner.geo import GeoOrigin, projected_to_local
@@ -24,10 +25,21 @@ SUPPORTED = sorted([*OPEN3D_FORMATS, *LAS_FORMATS])
 
 @dataclass(frozen=True)
 class PointCloud:
-    """Points ``(N, 3)`` in metres as read, and the file's coordinate reference system (WKT) if any."""
+    """Points ``(N, 3)`` in metres as read, the file's coordinate reference system (WKT) if any, and each
+    point's ASPRS classification code ``(N,)`` where the file has one (LAS/LAZ)."""
 
     xyz: FloatArray
     crs_wkt: str | None = None
+    classes: NDArray[np.uint8] | None = None
+
+
+@dataclass(frozen=True)
+class PreparedCloud:
+    """A cloud ready to rasterize: map-frame points ``(N, 3)`` (m), their classes (or None), the map's metadata."""
+
+    xyz: FloatArray
+    classes: NDArray[np.uint8] | None
+    metadata: dict[str, Any]
 
 
 @dataclass(frozen=True)
@@ -109,19 +121,23 @@ def _read_las(path: Path) -> PointCloud:
             header = reader.header
             total = int(header.point_count)
             xyz = np.empty((total, 3), dtype=np.float64)
+            classes = np.empty(total, dtype=np.uint8)
             filled = 0
             for chunk in reader.chunk_iterator(2_000_000):
                 n = len(chunk)
                 xyz[filled : filled + n, 0] = chunk.x
                 xyz[filled : filled + n, 1] = chunk.y
                 xyz[filled : filled + n, 2] = chunk.z
+                classes[filled : filled + n] = chunk.classification
                 filled += n
             crs = header.parse_crs()
     except (LaspyException, OSError, ValueError, EOFError) as exc:
         raise CloudReadError(f"{path.name}: not a readable LAS/LAZ file ({exc})") from None
     if filled < total:
         raise CloudReadError(f"{path.name}: truncated: header promises {total:,} points, found {filled:,}")
-    return PointCloud(xyz, crs.to_wkt() if crs is not None else None)
+    # A file that classifies nothing (all 0 "created, never classified" or 1 "unclassified") carries no classes.
+    classified = bool(filled) and bool((classes[:filled] > 1).any())
+    return PointCloud(xyz, crs.to_wkt() if crs is not None else None, classes if classified else None)
 
 
 def write_point_cloud(xyz: FloatArray, path: str | os.PathLike[str]) -> Path:
@@ -141,25 +157,40 @@ def write_point_cloud(xyz: FloatArray, path: str | os.PathLike[str]) -> Path:
     return path
 
 
-def clean_points(xyz: FloatArray, filters: CloudFilters) -> FloatArray:
-    """Drop non-finite points, then crop, remove statistical outliers and voxel-down-sample as asked."""
-    xyz = xyz[np.isfinite(xyz).all(axis=1)]
+def clean_points(
+    xyz: FloatArray, filters: CloudFilters, classes: NDArray[np.uint8] | None = None
+) -> tuple[FloatArray, NDArray[np.uint8] | None]:
+    """Drop non-finite points, then crop, remove statistical outliers and voxel-down-sample as asked; the
+    points' classes (if given) follow their points (a voxel keeps the classes apart: ground stays ground)."""
+    finite = np.isfinite(xyz).all(axis=1)
+    xyz, classes = xyz[finite], (classes[finite] if classes is not None else None)
     if xyz.shape[0] == 0:
         raise InputError("every point of the cloud is NaN or infinite")
     if filters.crop_box is not None:
         lo, hi = np.asarray(filters.crop_box[:3]), np.asarray(filters.crop_box[3:])
-        xyz = xyz[((xyz >= lo) & (xyz <= hi)).all(axis=1)]
+        inside = ((xyz >= lo) & (xyz <= hi)).all(axis=1)
+        xyz, classes = xyz[inside], (classes[inside] if classes is not None else None)
         if xyz.shape[0] == 0:
             raise InputError(f"no point lies inside the crop box {list(filters.crop_box)}")
-    if filters.remove_outliers or filters.voxel_size_m:
+    if filters.remove_outliers:
         o3d = _open3d()
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
-        if filters.remove_outliers:
-            pcd, _ = pcd.remove_statistical_outlier(filters.outlier_neighbors, filters.outlier_std_ratio)
-        if filters.voxel_size_m:
-            pcd = pcd.voxel_down_sample(filters.voxel_size_m)
-        xyz = np.asarray(pcd.points, dtype=np.float64)
-    return xyz
+        _, kept = pcd.remove_statistical_outlier(filters.outlier_neighbors, filters.outlier_std_ratio)
+        kept = np.asarray(kept, dtype=np.int64)
+        xyz, classes = xyz[kept], (classes[kept] if classes is not None else None)
+    if filters.voxel_size_m:
+        if classes is None:
+            return _voxel_down(xyz, filters.voxel_size_m), None
+        parts = [(_voxel_down(xyz[classes == c], filters.voxel_size_m), c) for c in np.unique(classes)]
+        xyz = np.concatenate([p for p, _ in parts])
+        classes = np.concatenate([np.full(len(p), c, dtype=np.uint8) for p, c in parts])
+    return xyz, classes
+
+
+def _voxel_down(xyz: FloatArray, voxel_size_m: float) -> FloatArray:
+    o3d = _open3d()
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    return np.asarray(pcd.voxel_down_sample(voxel_size_m).points, dtype=np.float64).reshape(-1, 3)
 
 
 def prepare_points(
@@ -168,8 +199,8 @@ def prepare_points(
     *,
     geo_origin: GeoOrigin | None = None,
     max_points: int | None = None,
-) -> tuple[FloatArray, dict[str, Any]]:
-    """Read and clean a cloud file into map-frame points ``(N, 3)`` (m) and the map's metadata.
+) -> PreparedCloud:
+    """Read and clean a cloud file into map-frame points ``(N, 3)`` (m), their classes and the map's metadata.
 
     A LAS/LAZ file with a CRS is re-expressed in a local ENU frame whose geo origin is derived from the CRS;
     otherwise ``geo_origin`` (if given) ties the file's own frame to WGS84. More than ``max_points`` points
@@ -180,12 +211,15 @@ def prepare_points(
     points_in = int(cloud.xyz.shape[0])
     if max_points is not None and points_in > max_points:
         raise CloudTooLargeError(f"the cloud has {points_in:,} points; the limit is {max_points:,}")
-    xyz = cloud.xyz[np.isfinite(cloud.xyz).all(axis=1)]
+    finite = np.isfinite(cloud.xyz).all(axis=1)
+    xyz, classes = cloud.xyz[finite], (cloud.classes[finite] if cloud.classes is not None else None)
     crs_name = None
     if cloud.crs_wkt is not None and xyz.shape[0]:
         xyz, geo_origin = projected_to_local(xyz, cloud.crs_wkt)
         crs_name = _crs_name(cloud.crs_wkt)
-    xyz = clean_points(xyz if xyz.shape[0] else cloud.xyz, filters)
+    if not xyz.shape[0]:
+        xyz, classes = cloud.xyz, None  # clean_points names the problem
+    xyz, classes = clean_points(xyz, filters, classes)
     metadata = {
         "source": Path(path).name,
         "points_in": points_in,
@@ -193,7 +227,7 @@ def prepare_points(
         "geo_origin": geo_origin.to_dict() if geo_origin else None,
         "source_crs": crs_name,
     }
-    return xyz, metadata
+    return PreparedCloud(xyz, classes, metadata)
 
 
 def map_from_file(
@@ -205,10 +239,11 @@ def map_from_file(
     progress: Progress | None = None,
 ) -> TerrainMap:
     """Read, clean and rasterize a cloud file into a terrain map (see :func:`prepare_points`)."""
-    xyz, metadata = prepare_points(path, filters, geo_origin=geo_origin)
+    cloud = prepare_points(path, filters, geo_origin=geo_origin)
     if progress:
         progress("read")
-    return build_terrain_map(xyz, params or TerrainParams(), metadata=metadata, progress=progress)
+    params = params or TerrainParams()
+    return build_terrain_map(cloud.xyz, params, classes=cloud.classes, metadata=cloud.metadata, progress=progress)
 
 
 def _crs_name(wkt: str) -> str:

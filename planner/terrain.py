@@ -73,6 +73,10 @@ class TerrainParams:
     """Roughness (IQR) above which landing and docking are unsafe: half the guides' 10 cm tolerance."""
     max_cells: int = 50_000_000
     """Largest grid accepted (rows x cols); a bigger one asks for a coarser resolution."""
+    use_classes: bool = True
+    """Where the cloud classifies its points (ASPRS codes, LAS/LAZ) and has ground returns: ground (2) alone
+    gives ``h`` and roughness, so canopy and buildings do not lift the ground; water (9) cells are obstacles
+    and unsafe for landing; noise (7, 18) is dropped. Other classes count as objects in the body band."""
 
     def __post_init__(self) -> None:
         if self.resolution_m > MAX_RESOLUTION_M:
@@ -473,16 +477,63 @@ def body_band(
     return ground_m + params.obstacle_height_m + rise, ground_m + params.overhead_clearance_m
 
 
+ASPRS_GROUND = 2
+ASPRS_WATER = 9
+ASPRS_NOISE = (7, 18)
+"""Low and high noise."""
+
+
+@dataclass
+class ClassifiedPoints:
+    """The returns a map is built from: ``ground`` gives ``h`` (all points when unclassified), ``solid``
+    may be objects in the body band, ``water`` marks water cells (None when unclassified)."""
+
+    ground: FloatArray
+    solid: FloatArray
+    water: FloatArray | None
+    summary: dict[str, Any]
+
+
+def split_by_class(points: FloatArray, classes: NDArray[np.integer] | None, params: TerrainParams) -> ClassifiedPoints:
+    """Which returns play which part (see :attr:`TerrainParams.use_classes`)."""
+    if classes is not None and classes.shape != (points.shape[0],):
+        raise InputError(f"classes must give one code per point: {classes.shape} for {points.shape[0]} points")
+    if classes is None or not params.use_classes or not (classes == ASPRS_GROUND).any():
+        return ClassifiedPoints(points, points, None, {"used": False})
+    noise = np.isin(classes, ASPRS_NOISE)
+    is_water = classes == ASPRS_WATER
+    ground = points[classes == ASPRS_GROUND]
+    summary = {
+        "used": True,
+        "ground_points": int(ground.shape[0]),
+        "water_points": int(is_water.sum()),
+        "noise_points_dropped": int(noise.sum()),
+    }
+    return ClassifiedPoints(ground, points[~noise & ~is_water], points[is_water], summary)
+
+
+def water_cells(water: FloatArray | None, ground_count: NDArray[np.int32], grid: Grid, min_returns: int) -> BoolArray:
+    """Cells with at least ``min_returns`` water returns and no more ground returns than water returns."""
+    if water is None or water.shape[0] == 0:
+        return np.zeros(grid.shape, dtype=bool)
+    i, j = grid.cell_of(water[:, 0], water[:, 1])
+    inside = grid.contains(i, j)
+    count = np.bincount(i[inside] * grid.cols + j[inside], minlength=grid.rows * grid.cols).reshape(grid.shape)
+    return (count >= min_returns) & (count >= ground_count)
+
+
 def build_terrain_map(
     points: FloatArray,
     params: TerrainParams | None = None,
     *,
+    classes: NDArray[np.integer] | None = None,
     metadata: dict[str, Any] | None = None,
     progress: Progress | None = None,
 ) -> TerrainMap:
     """Rasterize ``points`` ``(N, 3)`` (m, map frame, finite) into a :class:`TerrainMap`.
 
-    The grid is the smallest one aligned to multiples of ``params.resolution_m`` that covers the points.
+    ``classes`` ``(N,)``: the points' ASPRS classification codes, if the cloud has them. The grid is the
+    smallest one aligned to multiples of ``params.resolution_m`` that covers the points (noise excepted).
     ``progress`` is called with a stage name as each stage finishes.
     """
     params = params or TerrainParams()
@@ -493,8 +544,11 @@ def build_terrain_map(
         raise InputError("the cloud has no points to rasterize")
     if not np.isfinite(points).all():
         raise InputError("points must be finite; drop NaN and infinite returns first")
-    grid = grid_for_points(points[:, :2], params.resolution_m, params.max_cells)
-    returns = SortedReturns(points, grid)
+    split = split_by_class(points, None if classes is None else np.asarray(classes), params)
+    extent = points if split.water is None else np.concatenate([split.solid, split.water])
+    grid = grid_for_points(extent[:, :2], params.resolution_m, params.max_cells)
+    del extent
+    returns = SortedReturns(split.ground, grid)
     stats = returns.statistics(params.min_returns)
     if progress:
         progress("rasterize")
@@ -505,15 +559,21 @@ def build_terrain_map(
             "resolution or a lower min_returns"
         )
     low, high = body_band(surface.ground, surface.slope, grid.resolution, params)
+    if split.solid is not split.ground:
+        returns = SortedReturns(split.solid, grid)  # vegetation and buildings: objects, not ground
     body = returns.count_between(low, high)
     del returns
     terrain = classify(stats, params, surface, body)
+    water = water_cells(split.water, stats.count, grid, params.min_returns)
+    terrain.obstacle |= water & terrain.observed  # unobserved cells stay apart from obstacles
+    terrain.unsafe_landing |= water
     if progress:
         progress("classify")
     terrain.metadata = {
         **(metadata or {}),
         "params": params.to_dict(),
         "points_used": int(points.shape[0]),
+        "classes": {**split.summary, "water_cells": int(water.sum())} if split.summary["used"] else split.summary,
     }
     terrain.metadata.setdefault("points_in", int(points.shape[0]))
     return terrain

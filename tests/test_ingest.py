@@ -35,7 +35,7 @@ def test_pts_format(tmp_path):
     np.testing.assert_allclose(read_point_cloud(path).xyz, pts, atol=1e-6)
 
 
-def write_las(path, pts, crs=None):
+def write_las(path, pts, crs=None, classes=None):
     header = laspy.LasHeader(point_format=1, version="1.2")
     header.scales = np.array([0.001, 0.001, 0.001])
     header.offsets = pts.min(axis=0)
@@ -43,7 +43,41 @@ def write_las(path, pts, crs=None):
         header.add_crs(crs)
     las = laspy.LasData(header)
     las.x, las.y, las.z = pts[:, 0], pts[:, 1], pts[:, 2]
+    if classes is not None:
+        las.classification = classes
     las.write(path)
+
+
+def canopy_plot(n: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """A 2 x 2 m plot at 0.5 m: flat ground at z = 0 (class 2) under a canopy at 8 m (class 5) with twelve
+    times as many returns (dense forest: ground is under 10 % of them), and one noise return (class 7)."""
+    rng = np.random.default_rng(4)
+    ground = np.column_stack([rng.uniform(0, 2, (n * 16, 2)), np.zeros(n * 16)])
+    canopy = np.column_stack([rng.uniform(0, 2, (n * 192, 2)), np.full(n * 192, 8.0)])
+    points = np.vstack([ground, canopy, [[1.0, 1.0, -40.0]]])
+    classes = np.concatenate([np.full(len(ground), 2), np.full(len(canopy), 5), [7]]).astype(np.uint8)
+    return points, classes
+
+
+def test_classified_las_takes_the_ground_from_ground_returns_through_every_filter(tmp_path):
+    points, classes = canopy_plot()
+    write_las(tmp_path / "plot.las", points, classes=classes)
+    cloud = read_point_cloud(tmp_path / "plot.las")
+    assert cloud.classes is not None and (cloud.classes == classes).all()
+    params = TerrainParams(resolution_m=0.5, smoothing_radius_cells=0)
+    for filters in (None, CloudFilters(crop_box=(0, 0, -50, 2, 2, 50)), CloudFilters(voxel_size_m=0.2)):
+        terrain = map_from_file(tmp_path / "plot.las", params, filters=filters)
+        assert terrain.observed.all() and np.abs(terrain.elevation).max() < 2e-3  # the ground, to the mm
+        assert terrain.metadata["classes"]["used"] and terrain.metadata["classes"]["noise_points_dropped"] <= 1
+    ignored = map_from_file(tmp_path / "plot.las", TerrainParams(resolution_m=0.5, use_classes=False))
+    assert ignored.metadata["classes"] == {"used": False}
+    assert np.nanmax(ignored.elevation) > 4.0  # all returns: the canopy lifts the 10th percentile
+
+
+def test_a_las_file_that_classifies_nothing_is_read_as_unclassified(tmp_path):
+    points, _ = canopy_plot(2)
+    write_las(tmp_path / "raw.las", points, classes=np.ones(len(points), dtype=np.uint8))
+    assert read_point_cloud(tmp_path / "raw.las").classes is None
 
 
 @pytest.mark.parametrize("suffix", [".las", ".laz"])
@@ -126,10 +160,18 @@ def test_lidr_topography_elevations_and_geo_origin(shared_lidar):
     path = shared_lidar / "lidR_Topography.laz"
     las = laspy.read(path)
     ground_z = np.asarray(las.z)[np.asarray(las.classification) == 2]
-    terrain = map_from_file(path, TerrainParams(resolution_m=5.0))
-    h = terrain.elevation[terrain.observed]
-    assert terrain.observed.mean() > 0.8
-    assert ground_z.min() - 0.5 <= h.min() and h.max() <= ground_z.max() + 0.5
+    for resolution in (2.0, 5.0):  # ground returns give h: the forest canopy does not lift it
+        terrain = map_from_file(path, TerrainParams(resolution_m=resolution))
+        h = terrain.elevation[terrain.observed]
+        assert ground_z.min() - 0.5 <= h.min() and h.max() <= ground_z.max() + 0.5
+        classes = terrain.metadata["classes"]
+        assert classes["ground_points"] == ground_z.size and classes["water_points"] == 3897
+        assert classes["water_cells"] > 0
+    assert terrain.observed.mean() > 0.3  # about 0.1 ground returns per square metre under the canopy
+    all_returns = map_from_file(path, TerrainParams(resolution_m=2.0, use_classes=False))
+    assert np.nanmax(all_returns.elevation) > ground_z.max() + 2.0  # what the canopy does to h otherwise
+    coarse = map_from_file(path, TerrainParams(resolution_m=5.0, use_classes=False))
+    assert coarse.observed.mean() > 0.8
     assert terrain.metadata["source_crs"] == "EPSG:2949"
     origin = terrain.geo_origin
     assert origin is not None

@@ -176,3 +176,44 @@ def test_cell_lookup_of_absurd_coordinates_stays_outside():
     grid = Grid(rows=3, cols=4, resolution=0.5, origin_x=0.0, origin_y=0.0)
     i, j = grid.cell_of([1e308, -1e308, np.nan, np.inf], [1e308, 0.1, 0.1, 0.1])
     assert not grid.contains(i, j).any()
+
+
+def test_classes_ground_alone_gives_h_water_is_an_obstacle_noise_is_dropped():
+    # One row of 1 m cells: (0,0) ground under canopy and a noise return; (0,1) water only; (0,2) ground and
+    # more water returns (a shore); (0,3) ground with a low bush in the body band.
+    cells = {
+        (0, 0): ([0.0] * 3, 2),
+        (0, 1): ([0.0] * 4, 9),
+        (0, 2): ([0.0] * 3, 2),
+        (0, 3): ([0.0] * 3, 2),
+    }
+    extra = {(0, 0): ([10.0] * 30, 5), (0, 2): ([0.0] * 5, 9), (0, 3): ([0.3] * 2, 3)}
+    parts = [(cell_cloud({c: zs}), code) for group in (cells, extra) for c, (zs, code) in group.items()]
+    parts.append((cell_cloud({(0, 0): [-50.0]}), 7))
+    points = np.vstack([p for p, _ in parts])
+    classes = np.concatenate([np.full(len(p), code) for p, code in parts]).astype(np.uint8)
+    params = TerrainParams(resolution_m=1.0, smoothing_radius_cells=0)
+
+    terrain = build_terrain_map(points, params, classes=classes)
+    assert terrain.shape == (1, 4)
+    assert terrain.observed.tolist() == [[True, False, True, True]]  # water alone is no ground
+    assert terrain.elevation[0, [0, 2, 3]].tolist() == [0.0, 0.0, 0.0]
+    assert terrain.obstacle.tolist() == [[False, False, True, True]]  # the shore, the bush
+    assert terrain.unsafe_landing.tolist() == [[False, True, True, True]]
+    assert terrain.metadata["classes"] == {
+        "used": True,
+        "ground_points": 9,
+        "water_points": 9,
+        "noise_points_dropped": 1,
+        "water_cells": 2,
+    }
+
+    plain = build_terrain_map(points, params)  # the same returns, unclassified
+    column = np.sort(points[(points[:, 0] < 1.0)][:, 2])
+    assert plain.elevation[0, 0] == pytest.approx(np.quantile(column, 0.1))
+    assert plain.metadata["classes"] == {"used": False}
+
+
+def test_classes_must_match_the_points():
+    with pytest.raises(InputError, match="one code per point"):
+        build_terrain_map(cell_cloud({(0, 0): [0.0] * 3}), classes=np.array([2, 2], dtype=np.uint8))

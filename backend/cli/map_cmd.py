@@ -46,6 +46,14 @@ def map_command(
         typer.Option(help="LAT,LON[,ALT] of the map frame's origin (WGS84); LAS/LAZ with a CRS set their own."),
     ] = None,
     max_cells: Annotated[int, typer.Option(help="Largest grid accepted (cells).")] = 50_000_000,
+    ignore_classes: Annotated[
+        bool,
+        typer.Option(
+            "--ignore-classes",
+            help="Treat a classified LAS/LAZ as unclassified (by default ground class 2 alone gives the "
+            "elevation and water class 9 is an obstacle).",
+        ),
+    ] = False,
     preview: Annotated[
         Path | None, typer.Option(help="Also write a PNG preview of the layers (elevation, classes...).")
     ] = None,
@@ -64,6 +72,7 @@ def map_command(
             max_slope_deg=max_slope,
             max_landing_roughness_m=max_roughness,
             max_cells=max_cells,
+            use_classes=not ignore_classes,
         )
         filters = CloudFilters(voxel_size_m=voxel, remove_outliers=remove_outliers, crop_box=_crop(crop))
         origin = GeoOrigin.parse(geo_origin) if geo_origin else None

@@ -41,6 +41,9 @@ async def upload_map(
     max_landing_roughness_m: Annotated[float, Form(ge=0)] = 0.05,
     voxel_size_m: Annotated[float | None, Form(gt=0)] = None,
     remove_outliers: Annotated[bool, Form()] = False,
+    use_classes: Annotated[
+        bool, Form(description="LAS/LAZ classes: ground (2) alone gives the elevation, water (9) is an obstacle")
+    ] = True,
     geo_origin: Annotated[str | None, Form(description="LAT,LON[,ALT] of the map frame's origin")] = None,
 ) -> MapRead:
     filename = file.filename or ""
@@ -52,6 +55,7 @@ async def upload_map(
             max_slope_deg=max_slope_deg,
             max_landing_roughness_m=max_landing_roughness_m,
             max_cells=ctx.settings.max_cells,
+            use_classes=use_classes,
         )
         filters = CloudFilters(voxel_size_m=voxel_size_m, remove_outliers=remove_outliers)
         origin = GeoOrigin.parse(geo_origin) if geo_origin else None

@@ -58,13 +58,15 @@ def build_map(
     """Read, clean and rasterize; also return the display cloud. Blocking (run it in a worker thread)."""
     shown = Path(source_filename).name or "upload"  # a user's file name is shown, never used as a path
     try:
-        xyz, metadata = prepare_points(cloud_path, filters, geo_origin=geo_origin, max_points=max_points)
+        cloud = prepare_points(cloud_path, filters, geo_origin=geo_origin, max_points=max_points)
     except CloudTooLargeError as exc:
         raise TooLarge(str(exc).replace(cloud_path.name, shown)) from None
     except InputError as exc:
         raise InvalidInput(str(exc).replace(cloud_path.name, shown)) from None
-    metadata["source"] = source_filename
-    terrain = build_terrain_map(xyz, params, metadata=metadata)
+    xyz = cloud.xyz
+    terrain = build_terrain_map(
+        xyz, params, classes=cloud.classes, metadata={**cloud.metadata, "source": source_filename}
+    )
     if xyz.shape[0] > DISPLAY_CLOUD_POINTS:
         xyz = xyz[np.random.default_rng(0).choice(xyz.shape[0], DISPLAY_CLOUD_POINTS, replace=False)]
     return terrain, xyz.astype(np.float32)
