@@ -233,11 +233,13 @@ class MissionRun:
         """Another process took the mission over (this one stalled past its lease): stop, write nothing more."""
 
     def _expected(self, command: Command) -> SegmentPlan:
-        k = command.segment_index
-        if k is None:
-            return SegmentPlan()
-        seg = self.route.segments[k]
-        return SegmentPlan(seg.length_m, seg.team_energy_wh)
+        """What the route priced the command at: a segment's length and energy, a transition's energy."""
+        if command.segment_index is not None:
+            seg = self.route.segments[command.segment_index]
+            return SegmentPlan(seg.length_m, seg.team_energy_wh)
+        if command.transition_index is not None:
+            return SegmentPlan(0.0, self.route.transitions[command.transition_index].team_energy_wh)
+        return SegmentPlan()
 
     @property
     def t_s(self) -> float:

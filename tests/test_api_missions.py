@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import pytest
 from sqlalchemy import func, select
 
 from storage.models import DockingAttempt, EventRecord, SegmentExecution, TelemetrySample
-from tests.mission_fixtures import seed_plan
+from tests.mission_fixtures import FIELD_ROUTE, seed_plan
 
 
 def wait_for(client, mission_id, states, timeout_s=60.0):
@@ -249,3 +250,32 @@ def test_openapi_describes_every_body(api):
             if "requestBody" in operation:
                 content = operation["requestBody"]["content"]
                 assert any("schema" in c for c in content.values()), f"{method} {path} body has no model"
+
+
+def test_every_command_is_recorded_with_the_energy_the_route_priced_it_at(api):
+    client, ctx = api
+    priced = dataclasses.replace(
+        FIELD_ROUTE,
+        transitions=[
+            dataclasses.replace(FIELD_ROUTE.transitions[0], team_energy_wh=1.25, payload_energy_wh=0.25),
+            dataclasses.replace(FIELD_ROUTE.transitions[1], team_energy_wh=4.0, payload_energy_wh=1.75),
+        ],
+    )
+    total = sum(s.team_energy_wh for s in priced.segments) + 1.25 + 4.0
+    priced = dataclasses.replace(priced, team_energy_wh=total)
+    mid = create(client, seed_plan(ctx, priced))["id"]
+    wait_for(client, mid, ("completed",))
+    with ctx.sessions() as session:
+        rows = session.scalars(select(SegmentExecution).where(SegmentExecution.mission_id == mid)).all()
+    planned = {(r.index, r.kind): r.planned_energy_wh for r in rows}
+    seg = [s.team_energy_wh for s in priced.segments]
+    assert planned == {
+        (0, "drive_assembled"): seg[0],
+        (1, "undock"): 1.25,
+        (2, "fly_formation"): seg[1],
+        (3, "dock"): 4.0,
+        (4, "drive_assembled"): seg[2],
+    }
+    energy = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]["energy"]
+    assert energy["segments_planned_team_wh"] == pytest.approx(total)  # like with like: transitions included
+    assert energy["executed_over_planned"] == pytest.approx(energy["executed_team_wh"] / total)
