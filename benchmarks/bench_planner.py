@@ -11,6 +11,9 @@ For each N x N map (0.1 m cells; default N = 250, 500, 1000, 2000), in a fresh p
   air edges everywhere, undock/dock edges at safe cells, priced by the same energy model), graph
   construction included.
 
+Then, on the 500 x 500 map, four searches on two threads against the same four one after the other: the
+search kernels release the GIL, so a server's concurrent plans (and its event loop) share the cores.
+
 Run: ``.venv/bin/python benchmarks/bench_planner.py [--sizes 250 500 1000 2000]``. Not part of the tests.
 """
 
@@ -214,7 +217,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.child:
         what, n = args.child[0], int(args.child[1])
-        runner = {"harp": run_harp, "scipy": run_scipy, "compile": lambda _: {"seconds": compile_seconds()}}[what]
+        runners = {"harp": run_harp, "scipy": run_scipy, "threads": run_threads}
+        runner = {**runners, "compile": lambda _: {"seconds": compile_seconds()}}[what]
         print(json.dumps(runner(n)))
         return
     print(f"numba kernels load/compile on a tiny map: {child('compile', 0)['seconds']:.2f} s")
@@ -240,6 +244,31 @@ def main() -> None:
         "latency of a new start's route from the cost-to-go; scipy s: two-mode graph construction + "
         "csgraph.dijkstra."
     )
+    print(child("threads", 500)["line"])
+
+
+def run_threads(n: int) -> dict[str, str]:
+    """Four searches of one lattice, one after the other and then on two threads (same process)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from planner.plan import Planner
+    from planner.search import cost_to_go
+
+    terrain, goal, _ = bench_map(n)
+    planner = Planner(terrain, goal)  # compiles the kernels and builds the lattice once
+    search = lambda _: cost_to_go(planner.lattice, planner.goal_cell)  # noqa: E731
+    t0 = time.perf_counter()
+    list(map(search, range(4)))
+    serial_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(2) as pool:
+        list(pool.map(search, range(4)))
+    threads_s = time.perf_counter() - t0
+    line = (
+        f"4 searches on {n} x {n}: one after another {serial_s:.2f} s, on 2 threads {threads_s:.2f} s "
+        f"(speed-up {serial_s / threads_s:.2f}; the kernels release the GIL)"
+    )
+    return {"line": line}
 
 
 if __name__ == "__main__":

@@ -140,7 +140,7 @@ def _max_edge_cost(lat: Lattice) -> float:
 BUCKETS = 4096
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _reverse_dijkstra(
     rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float,
@@ -176,14 +176,14 @@ def _reverse_dijkstra(
     return value
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _doubled(a: NDArray[np.generic]) -> NDArray[np.generic]:
     out = np.empty(2 * a.shape[0], dtype=a.dtype)
     out[: a.shape[0]] = a
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _expand(
     rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float,
@@ -348,7 +348,7 @@ def _expand(
     return grow
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _follow(
     state: np.int64, value: FloatArray, rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float, undock_ok: NDArray[np.bool_],
