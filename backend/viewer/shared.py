@@ -19,7 +19,8 @@ import asyncio
 import logging
 from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import select
+from sqlalchemy import select, update
+from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from backend.errors import DomainError
 from backend.executor import ACTIVE_STATES
@@ -66,19 +67,30 @@ class SharedView:
             "pick_target": scene.pick_target if scene is not None else None,
             **changes,
         }
+        picks = int("last_pick" in changes)
+        try:
+            try:
+                self.version, self.pick_seq = self._write(values, picks)
+            except IntegrityError:  # another worker made the row at the same moment: update it instead
+                self.version, self.pick_seq = self._write(values, picks)
+        except SQLAlchemyError as exc:  # this view is right; the other workers' views catch up at the next change
+            log.warning("the view's selection could not be shared with the other workers: %s", exc)
+
+    def _write(self, values: dict[str, Any], picks: int) -> tuple[int, int]:
+        """One UPDATE, no read first: on SQLite a read-then-write transaction fails outright when another
+        connection wrote in between. The first publish anywhere makes the row."""
+        bump = {"version": ViewerSelection.version + 1, "pick_seq": ViewerSelection.pick_seq + picks}
         with self.sessions() as session, session.begin():
-            row = session.get(ViewerSelection, ROW_ID, with_for_update=True)
-            if row is None:
-                row = ViewerSelection(id=ROW_ID, version=0, pick_seq=0, **values)
-                session.add(row)
-            else:
-                for key, value in values.items():
-                    setattr(row, key, value)
-                row.version += 1
-            if "last_pick" in changes:
-                row.pick_seq += 1
-            session.flush()
-            self.version, self.pick_seq = row.version, row.pick_seq
+            row = session.execute(
+                update(ViewerSelection)
+                .where(ViewerSelection.id == ROW_ID)
+                .values(**values, **bump)
+                .returning(ViewerSelection.version, ViewerSelection.pick_seq)
+            ).first()
+            if row is not None:
+                return int(row[0]), int(row[1])
+            session.add(ViewerSelection(id=ROW_ID, version=0, pick_seq=picks, **values))
+        return 0, picks
 
     def publish_pick(self, pick: dict[str, Any]) -> None:
         self.publish(last_pick=pick)
