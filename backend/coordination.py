@@ -209,6 +209,7 @@ class Coordinator:
         return await self._await_result(command_id, mission_id)
 
     async def _await_result(self, command_id: int, mission_id: int) -> dict[str, Any]:
+        """The owner's answer; a command it never took is expired (it can then never run) and refused."""
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.command_timeout_s
         while True:
@@ -217,24 +218,32 @@ class Coordinator:
                 row = session.get(MissionCommand, command_id)
                 assert row is not None
                 state, result = row.state, row.result or {}
+                mission_state = session.scalar(select(MissionRecord.state).where(MissionRecord.id == mission_id))
             if state == "done":
                 return result
             if state == "failed":
                 raise _error_from_result(result)
-            if loop.time() < deadline:
+            ended = mission_state not in ACTIVE_STATES
+            if not ended and loop.time() < deadline:
                 continue
-            with self.sessions() as session, session.begin():
-                expired = session.execute(
-                    update(MissionCommand)
-                    .where(MissionCommand.id == command_id, MissionCommand.state == "pending")
-                    .values(state="expired", handled_at=utcnow())
-                ).rowcount  # type: ignore[attr-defined]
-            if expired:
+            if self._expire(command_id):
+                if ended:
+                    raise Conflict(f"mission {mission_id} is {mission_state}; nothing was done")
                 raise OwnerUnavailable(
                     f"the server executing mission {mission_id} did not take the command within "
                     f"{self.command_timeout_s:g} s; nothing was done, try again"
                 )
             deadline = loop.time() + self.command_timeout_s  # the owner took it: wait for its answer
+
+    def _expire(self, command_id: int) -> bool:
+        with self.sessions() as session, session.begin():
+            return bool(
+                session.execute(
+                    update(MissionCommand)
+                    .where(MissionCommand.id == command_id, MissionCommand.state == "pending")
+                    .values(state="expired", handled_at=utcnow())
+                ).rowcount  # type: ignore[attr-defined]
+            )
 
     async def serve_commands(self) -> None:
         """Run the queued commands of the missions this process owns, oldest first, each exactly once."""

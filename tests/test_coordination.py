@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import os
 import socket
+import threading
 import time
 from datetime import timedelta
 
@@ -125,3 +126,22 @@ def test_a_run_whose_mission_was_taken_over_stops_and_writes_nothing_more(api):
         record = session.get(MissionRecord, mid)
         assert (record.state, record.owner) == ("running", ELSEWHERE)  # the new owner's row, untouched
         assert session.scalars(select(MissionMetrics).where(MissionMetrics.mission_id == mid)).all() == []
+
+
+def test_a_command_for_a_mission_that_ends_before_its_owner_takes_it_is_refused(api_factory):
+    client, ctx = api_factory(command_timeout_s=60)
+    mid = create(client, seed_plan(ctx), start=False)["id"]
+    owned_elsewhere(ctx, mid, seen_s_ago=0.0)
+
+    def owner_finishes() -> None:
+        with ctx.sessions() as session, session.begin():
+            session.execute(update(MissionRecord).where(MissionRecord.id == mid).values(state="completed", owner=None))
+
+    timer = threading.Timer(0.3, owner_finishes)
+    timer.start()
+    response = client.post(f"/api/v1/missions/{mid}/pause")  # answered when the mission ends, not after 60 s
+    timer.join()
+    assert response.status_code == 409 and response.json()["error"] == f"mission {mid} is completed; nothing was done"
+    with ctx.sessions() as session:
+        (command,) = session.scalars(select(MissionCommand).where(MissionCommand.mission_id == mid))
+        assert command.state == "expired"
