@@ -196,3 +196,22 @@ def test_several_workers_refuse_sqlite(tmp_path):
     )
     assert result.returncode == 2  # bad usage, like every refused option of the harp command
     assert "several workers need a shared PostgreSQL database" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_serve_names_a_database_it_cannot_use_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.server_process import ROOT, free_port
+
+    unreachable = f"postgresql+psycopg://harp:hunter2@127.0.0.1:{free_port()}/harp"
+    result = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "serve", "--data-dir", str(tmp_path / "d"), "--port", str(free_port())],
+        env={**os.environ, "PYTHONPATH": str(ROOT), "HARP_DATABASE_URL": unreachable},
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "cannot be used" in result.stderr and "Connection refused" in result.stderr
+    assert "hunter2" not in result.stderr  # the password stays out of the message

@@ -28,6 +28,8 @@ def serve_command(
 
     With --workers N, N processes share the port and a PostgreSQL database: each mission is executed by the
     worker that started it, and any worker serves reads, streams and operator commands for it."""
+    import os
+
     import uvicorn
     from pydantic import ValidationError
 
@@ -45,36 +47,16 @@ def serve_command(
         f"{settings.workers} worker{'s' if settings.workers > 1 else ''})",
         err=True,
     )
-    if settings.workers == 1:
-        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
-        return
-    _serve_workers(settings, overrides)
-
-
-def _serve_workers(settings: Settings, overrides: dict[str, object]) -> None:
-    """Prepare the database once (the first admin token is printed once), then start the workers, which read
-    the same settings from the environment."""
-    import os
-
-    import uvicorn
-    from sqlalchemy.exc import SQLAlchemyError
-
-    from backend.app import prepare_database
-    from backend.services.files import ContentStore
-    from storage.db import make_engine, session_factory
-
-    if settings.resolved_database_url.startswith("sqlite"):
+    if settings.workers > 1 and settings.resolved_database_url.startswith("sqlite"):
         fail(
             "several workers need a shared PostgreSQL database: set HARP_DATABASE_URL=postgresql+psycopg://... "
             "(SQLite serves one worker)"
         )
-    engine = make_engine(settings.resolved_database_url)
-    try:
-        prepare_database(settings, engine, session_factory(engine), ContentStore(settings.data_dir))
-    except SQLAlchemyError as exc:
-        fail(f"the database at HARP_DATABASE_URL cannot be used: {exc.__class__.__name__}: {exc.args[0]}")
-    finally:
-        engine.dispose()
+    _prepare_database(settings)
+    if settings.workers == 1:
+        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+        return
+    # The workers read the same settings from the environment.
     os.environ.update({f"HARP_{k.upper()}": str(v) for k, v in overrides.items()})
     uvicorn.run(
         "backend.app:create_app_from_environment",
@@ -84,3 +66,27 @@ def _serve_workers(settings: Settings, overrides: dict[str, object]) -> None:
         workers=settings.workers,
         log_level="info",
     )
+
+
+def _prepare_database(settings: Settings) -> None:
+    """Migrate and seed once, before any worker starts (so the first admin token is printed once); a
+    database that cannot be used is one clear line, not a traceback from inside the server."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from backend.app import prepare_database
+    from backend.services.files import ContentStore
+    from storage.db import make_engine, session_factory
+
+    engine = make_engine(settings.resolved_database_url)
+    try:
+        prepare_database(settings, engine, session_factory(engine), ContentStore(settings.data_dir))
+    except SQLAlchemyError as exc:
+        fail(f"the database at {_safe_url(settings)} cannot be used: {exc.__class__.__name__}: {exc.args[0]}")
+    finally:
+        engine.dispose()
+
+
+def _safe_url(settings: Settings) -> str:
+    from sqlalchemy.engine import make_url
+
+    return make_url(settings.resolved_database_url).render_as_string(hide_password=True)
