@@ -290,7 +290,16 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
         time.sleep(0.25)
 
     until(page, "() => document.querySelectorAll('.start-row').length === 3", timeout=15_000)
-    until(view, f"() => ({TREE})().includes('/plan/starts/2')", timeout=15_000)
+    try:
+        until(view, f"() => ({TREE})().includes('/plan/starts/2')", timeout=15_000)
+    except sync_api.TimeoutError:  # say where the new start got lost: the page, the server or the 3-D view
+        scene = live.app.state.ctx.extras["viewer"].scene
+        server_nodes = sorted(n for n in scene.nodes if n.startswith("/plan/starts"))
+        raise AssertionError(
+            f"the new start never reached the 3-D view; page flash: {_text(page, '#banner-flash')!r}, "
+            f"start rows: {page.locator('.start-row').count()}, server view: {live.get('/api/v1/viewer')}, "
+            f"server scene: {server_nodes}, browser scene: {[n for n in view.evaluate(TREE) if 'starts' in n]}"
+        ) from None
     picked_in_s = time.monotonic() - started
     assert picked_in_s < 5.0
     pick = live.get("/api/v1/viewer")["last_pick"]
