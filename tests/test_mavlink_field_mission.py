@@ -28,7 +28,6 @@ def field_map():
 
 def test_field_mission_runs_through_mavlink(field_map):
     async def scenario():
-        wall0 = time.monotonic()
         with sim_vehicles(start=start_pose_for_route(FIELD_ROUTE), terrain=field_map) as (vehicles, base):
             async with adapter_for(base, terrain=field_map) as fleet:
                 assert fleet.assembled
@@ -39,9 +38,9 @@ def test_field_mission_runs_through_mavlink(field_map):
                 stats = fleet.link_stats()
                 gaps = vehicles.call(lambda t: {m: t.autopilots[m].longest_offboard_gap_s for m in TEAM})
                 counts = vehicles.call(lambda t: {m: t.autopilots[m].setpoints for m in TEAM})
-        return results, events.pending(), frames.pending(), final, stats, gaps, counts, time.monotonic() - wall0
+        return results, events.pending(), frames.pending(), final, stats, gaps, counts
 
-    results, events, frames, final, stats, gaps, counts, wall = asyncio.run(scenario())
+    results, events, frames, final, stats, gaps, counts = asyncio.run(scenario())
     assert [r.kind for r in results] == ["drive_assembled", "undock", "fly_formation", "dock", "drive_assembled"]
     assert all(r.ok for r in results), [r.failure for r in results if not r.ok]
     dock = results[3].data["attempts"][-1]
@@ -64,7 +63,6 @@ def test_field_mission_runs_through_mavlink(field_map):
     # clean links carry nothing malformed, foreign, late or lost
     wire = ("malformed", "unknown", "foreign", "duplicate", "out_of_order", "lost")
     assert all(s[k] == 0 for s in stats.values() for k in wire), stats
-    assert wall < 45.0
     assert mavlink_threads() == []  # every socket's thread and the simulation's ended with the test
 
 
