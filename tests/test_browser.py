@@ -63,6 +63,7 @@ COUNT_VISER_FRAMES = """
 })();
 """
 """Counts what viser's WebSocket worker hands the 3-D view (time stamps), installed before the page's scripts."""
+BANNERS = "() => [...document.querySelectorAll('[id^=banner-]')].map((b) => b.id + ': ' + b.textContent.trim())"
 TREE = "() => window.__viserSceneTree ? Object.keys(window.__viserSceneTree.getState()) : []"
 
 
@@ -214,17 +215,20 @@ def _pick_a_start(page, view, live) -> str | None:
         if live.get("/api/v1/viewer")["last_pick"] != picks:
             break
         time.sleep(0.25)
-    try:
-        until(view, f"() => ({shown})() > {before}", timeout=15_000)
-        return None
-    except sync_api.TimeoutError:  # where the new start got lost: the page, the server or the 3-D view
-        scene = live.app.state.ctx.extras["viewer"].scene
-        return (
-            f"the new start never reached the 3-D view; page flash: {_text(page, '#banner-flash')!r}, "
-            f"start rows: {page.locator('.start-row').count()}, server view: {live.get('/api/v1/viewer')}, "
-            f"server scene: {sorted(n for n in scene.nodes if n.startswith('/plan/starts'))}, "
-            f"browser scene: {[n for n in view.evaluate(TREE) if 'starts' in n]}"
-        )
+    banners: list[str] = []  # every banner the page showed meanwhile (a flash lasts 6 s)
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline:
+        if view.evaluate(shown) > before:
+            return None
+        banners += [b for b in page.evaluate(BANNERS) if b not in banners]
+        time.sleep(0.1)
+    scene = live.app.state.ctx.extras["viewer"].scene  # where the new start got lost: page, server or view
+    return (
+        f"the new start never reached the 3-D view; banners: {banners!r}, "
+        f"start rows: {page.locator('.start-row').count()}, server view: {live.get('/api/v1/viewer')}, "
+        f"server scene: {sorted(n for n in scene.nodes if n.startswith('/plan/starts'))}, "
+        f"browser scene: {[n for n in view.evaluate(TREE) if 'starts' in n]}"
+    )
 
 
 def until(target, script: str, timeout: float = 15_000) -> None:
