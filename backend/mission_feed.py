@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Sequence
 from itertools import groupby
 from typing import Any
 
@@ -20,6 +20,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.executor import ACTIVE_STATES
+from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from storage.models import EventRecord, Intervention, MissionRecord, TelemetrySample
 
 TAIL_POLL_S = 0.1
@@ -30,22 +31,43 @@ TAIL_EVENTS = 1000
 """Most events read per poll (the rest follow at the next)."""
 
 
+def sample_to_module(row: TelemetrySample) -> ModuleTelemetry:
+    """A stored sample as the fleet reported it."""
+    return ModuleTelemetry(
+        module=row.module,
+        t_s=row.t_s,
+        position_m=(row.x_m, row.y_m, row.z_m),
+        yaw_deg=row.yaw_deg,
+        velocity_mps=(row.vx_mps, row.vy_mps, row.vz_mps),
+        mode=row.mode,  # type: ignore[arg-type]
+        locks=tuple(bool(v) for v in row.locks or ()),
+        battery_soc=row.battery_fraction,
+        energy_used_wh=row.energy_used_wh,
+        link="ok" if row.link_ok else "lost",
+        geo=None if row.lat_deg is None else (row.lat_deg, row.lon_deg or 0.0, row.alt_m or 0.0),
+    )
+
+
 def module_dict(row: TelemetrySample) -> dict[str, Any]:
     """A stored sample in the shape of :meth:`fleet.telemetry.ModuleTelemetry.to_dict`."""
-    geo = None if row.lat_deg is None else [row.lat_deg, row.lon_deg, row.alt_m]
-    return {
-        "module": row.module,
-        "t_s": round(row.t_s, 3),
-        "position_m": [row.x_m, row.y_m, row.z_m],
-        "geo": geo,
-        "yaw_deg": row.yaw_deg,
-        "velocity_mps": [row.vx_mps, row.vy_mps, row.vz_mps],
-        "mode": row.mode,
-        "locks": list(row.locks or []),
-        "battery_soc": row.battery_fraction,
-        "energy_used_wh": row.energy_used_wh,
-        "link": "ok" if row.link_ok else "lost",
-    }
+    return sample_to_module(row).to_dict()
+
+
+def frames_of(rows: Sequence[TelemetrySample]) -> list[TeamTelemetry]:
+    """Stored samples (in id order) as team frames: the modules recorded at one instant form one frame."""
+    instants = groupby(rows, key=lambda r: r.t_s)
+    return [TeamTelemetry(t_s, tuple(sample_to_module(r) for r in group)) for t_s, group in instants]
+
+
+def samples_after(session: Session, mission_id: int, after_id: int, limit: int) -> list[TelemetrySample]:
+    """The newest ``limit`` samples of a mission with ids above ``after_id``, in id order (older are skipped)."""
+    query = (
+        select(TelemetrySample)
+        .where(TelemetrySample.mission_id == mission_id, TelemetrySample.id > after_id)
+        .order_by(TelemetrySample.id.desc())
+        .limit(limit)
+    )
+    return list(session.scalars(query))[::-1]
 
 
 def latest_modules(session: Session, mission_id: int) -> list[dict[str, Any]]:
@@ -97,19 +119,10 @@ async def tail(sessions: sessionmaker[Session], mission_id: int) -> AsyncIterato
                     .limit(TAIL_EVENTS)
                 )
             )
-            samples = list(
-                session.scalars(
-                    select(TelemetrySample)
-                    .where(TelemetrySample.mission_id == mission_id, TelemetrySample.id > last_sample)
-                    .order_by(TelemetrySample.id.desc())
-                    .limit(TAIL_TELEMETRY_ROWS)
-                )
-            )[::-1]
+            samples = samples_after(session, mission_id, last_sample, TAIL_TELEMETRY_ROWS)
             mission = session.get(MissionRecord, mission_id)
         messages: list[dict[str, Any]] = [event_message(e) for e in events]
-        for t_s, rows in groupby(samples, key=lambda r: r.t_s):
-            frame = {"t_s": round(t_s, 3), "modules": [module_dict(r) for r in rows]}
-            messages.append({"type": "telemetry", "data": frame})
+        messages += [{"type": "telemetry", "data": frame.to_dict()} for frame in frames_of(samples)]
         now = (mission.state, mission.current_segment) if mission is not None else ("deleted", None)
         if mission is not None and now[1] != seen[1] and now[1] is not None:
             messages.append({"type": "segment", "index": now[1], "phase": mission.phase})

@@ -19,16 +19,14 @@ import argparse
 import os
 import tempfile
 import time
-import uuid
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
 import numpy as np
 from bench_exports import empty_mission  # the script's own folder is on sys.path
-from bench_server import AUTH, free_port, serve
-from sqlalchemy import insert, text
-from sqlalchemy.engine import make_url
+from bench_server import AUTH, free_port, postgres_schema, serve
+from sqlalchemy import insert
 
 from backend.executor import Recorder
 from fleet.geometry import MODULES
@@ -147,19 +145,8 @@ def bench_plans(clients: int, requests: int) -> None:
 def bench_workers(base_url: str, clients: int, requests: int) -> None:
     results = {}
     for workers in (1, 2):
-        schema = f"bench_{uuid.uuid4().hex[:12]}"
-        admin = make_engine(base_url)
-        with admin.begin() as connection:
-            connection.execute(text(f'CREATE SCHEMA "{schema}"'))
-        url = make_url(base_url).update_query_dict({"options": f"-csearch_path={schema}"})
-        try:
-            results[workers] = with_server(
-                workers, url.render_as_string(hide_password=False), lambda b: timed_plans(b, requests, clients)
-            )
-        finally:
-            with admin.begin() as connection:
-                connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-            admin.dispose()
+        with postgres_schema(base_url) as url:
+            results[workers] = with_server(workers, url, lambda b: timed_plans(b, requests, clients))
         wall_s, latencies = results[workers]
         print(
             f"plans, {clients} clients, PostgreSQL, {workers} worker{'s' if workers > 1 else ' '} "

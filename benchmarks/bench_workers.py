@@ -20,17 +20,13 @@ import json
 import os
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 import httpx
 import websockets
-from bench_server import AUTH, free_port, percentiles, serve  # the script's own folder is on sys.path
-from sqlalchemy import text
-from sqlalchemy.engine import make_url
+from bench_server import AUTH, free_port, percentiles, postgres_schema, serve  # the script's own folder is on sys.path
 
 from planner.synthetic import field_course
-from storage.db import make_engine
 
 
 def start_mission(base: str) -> int:
@@ -85,14 +81,9 @@ def main() -> None:
     if not base_url:
         print("skipped: set HARP_TEST_DATABASE_URL (source scripts/postgres.sh)")
         return
-    schema = f"bench_{uuid.uuid4().hex[:12]}"
-    admin = make_engine(base_url)
-    with admin.begin() as connection:
-        connection.execute(text(f'CREATE SCHEMA "{schema}"'))
-    url = make_url(base_url).update_query_dict({"options": f"-csearch_path={schema}"}).render_as_string(False)
     servers = []
-    try:
-        with tempfile.TemporaryDirectory() as folder:
+    with postgres_schema(base_url) as url, tempfile.TemporaryDirectory() as folder:
+        try:
             ports = [free_port(), free_port()]
             servers = [serve(Path(folder), port, database_url=url) for port in ports]
             http_a, http_b = (f"http://127.0.0.1:{p}/api/v1" for p in ports)
@@ -103,13 +94,10 @@ def main() -> None:
             ws_a, ws_b = (f"ws://127.0.0.1:{p}/api/v1" for p in ports)
             a, b = asyncio.run(both_streams(ws_a, ws_b, mission_id, args.seconds))
             httpx.post(f"{http_a}/missions/{mission_id}/abort", headers=AUTH, timeout=60)
-    finally:
-        for server in servers:
-            server.terminate()
-            server.wait(timeout=60)
-        with admin.begin() as connection:
-            connection.execute(text(f'DROP SCHEMA "{schema}" CASCADE'))
-        admin.dispose()
+        finally:
+            for server in servers:
+                server.terminate()
+                server.wait(timeout=60)
     (l50, l95), (f50, f95) = percentiles(local), percentiles(forwarded)
     print(f"commands via the owner      p50 {1000 * l50:6.1f} ms   p95 {1000 * l95:6.1f} ms   ({len(local)} requests)")
     print(

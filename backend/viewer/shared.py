@@ -24,10 +24,10 @@ from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from backend.errors import DomainError
 from backend.executor import ACTIVE_STATES
+from backend.mission_feed import frames_of, samples_after
 from fleet.commands import commands_from_route
-from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from planner.route import Route
-from storage.models import MissionRecord, PlanRecord, TelemetrySample, ViewerSelection
+from storage.models import MissionRecord, PlanRecord, ViewerSelection
 
 if TYPE_CHECKING:
     from backend.viewer.service import ViewerService
@@ -162,12 +162,7 @@ class SharedView:
             if mission is None or mission.state not in ACTIVE_STATES:
                 return
             after = self._last_sample.get(mission_id, 0)
-            rows = session.scalars(
-                select(TelemetrySample)
-                .where(TelemetrySample.mission_id == mission_id, TelemetrySample.id > after)
-                .order_by(TelemetrySample.id.desc())
-                .limit(LIVE_ROWS)
-            ).all()[::-1]
+            rows = samples_after(session, mission_id, after, LIVE_ROWS)
             current = mission.current_segment
             commands = self._commands_of(session, mission)
         if not rows:
@@ -183,34 +178,6 @@ class SharedView:
             route = Route.from_dict(plan.routes[mission.route_index]) if plan is not None else None
             self._commands[mission.id] = commands_from_route(route) if route is not None else []
         return self._commands[mission.id]
-
-
-def frames_of(rows: list[TelemetrySample]) -> list[TeamTelemetry]:
-    """Stored samples (in id order) as team frames: the modules recorded at one instant form one frame."""
-    frames: list[TeamTelemetry] = []
-    batch: list[ModuleTelemetry] = []
-    for row in rows:
-        if batch and row.t_s != batch[-1].t_s:
-            frames.append(TeamTelemetry(batch[-1].t_s, tuple(batch)))
-            batch = []
-        batch.append(
-            ModuleTelemetry(
-                module=row.module,
-                t_s=row.t_s,
-                position_m=(row.x_m, row.y_m, row.z_m),
-                yaw_deg=row.yaw_deg,
-                velocity_mps=(row.vx_mps, row.vy_mps, row.vz_mps),
-                mode=row.mode,  # type: ignore[arg-type]
-                locks=tuple(bool(v) for v in row.locks or ()),
-                battery_soc=row.battery_fraction,
-                energy_used_wh=row.energy_used_wh,
-                link="ok" if row.link_ok else "lost",
-                geo=None if row.lat_deg is None else (row.lat_deg, row.lon_deg or 0.0, row.alt_m or 0.0),
-            )
-        )
-    if batch:
-        frames.append(TeamTelemetry(batch[-1].t_s, tuple(batch)))
-    return frames
 
 
 def _as_dict(row: ViewerSelection) -> dict[str, Any]:
