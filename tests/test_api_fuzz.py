@@ -18,7 +18,8 @@ pytestmark = [
     pytest.mark.filterwarnings("ignore:Setting per-request cookies"),
     pytest.mark.filterwarnings("ignore:Use 'content=<...>' to upload raw bytes/text content"),
 ]
-SCHEMA = schemathesis.openapi.from_asgi("/openapi.json", create_app(Settings(demo_map=False)))
+# The schema alone, without starting an app at collection (its lifespan would run beside pytest's imports).
+SCHEMA = schemathesis.openapi.from_dict(create_app(Settings(demo_map=False)).openapi())
 OPERATIONS = [result.ok() for result in SCHEMA.get_all_operations()]
 
 
