@@ -13,8 +13,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from planner.errors import GridTooLargeError, InputError
+
+FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -80,3 +85,41 @@ class Grid:
         xs, _ = self.cell_centers(0, np.arange(self.cols))
         _, ys = self.cell_centers(np.arange(self.rows), 0)
         return xs, ys
+
+
+@numba.njit(cache=True, nogil=True)
+def point_bounds(points: FloatArray) -> FloatArray:
+    """``[x_min, y_min, z_min, x_max, y_max, z_max]`` of ``points`` ``(N, 3)``, in one pass and no copy."""
+    out = np.empty(6)
+    for a in range(3):
+        out[a], out[a + 3] = points[0, a], points[0, a]
+    for k in range(points.shape[0]):
+        for a in range(3):
+            v = points[k, a]
+            if v < out[a]:
+                out[a] = v
+            elif v > out[a + 3]:
+                out[a + 3] = v
+    return out
+
+
+def grid_for_points(points: FloatArray, resolution_m: float, max_cells: int) -> Grid:
+    """Smallest grid aligned to multiples of the resolution that holds every point of ``points`` ``(N, 2+)``."""
+    if not (np.isfinite(resolution_m) and resolution_m > 0):
+        raise InputError(f"resolution must be a positive number of metres, got {resolution_m}")
+    if points.shape[1] == 3:
+        bounds = point_bounds(points)
+        xy_min, xy_max = bounds[:2], bounds[3:5]
+    else:
+        xy_min, xy_max = points.min(axis=0), points.max(axis=0)
+    lo = np.floor(xy_min / resolution_m) * resolution_m
+    span = xy_max - lo
+    cols, rows = (np.floor(span / resolution_m).astype(np.int64) + 1).tolist()
+    cells = rows * cols
+    if cells > max_cells:
+        suggested = resolution_m * float(np.sqrt(cells / max_cells)) * 1.01
+        raise GridTooLargeError(
+            f"a {rows} x {cols} grid ({cells:,} cells) at {resolution_m} m exceeds the limit of "
+            f"{max_cells:,} cells; use a coarser resolution (at least {suggested:.3g} m) or a crop box"
+        )
+    return Grid(rows, cols, float(resolution_m), float(lo[0]), float(lo[1]))

@@ -162,8 +162,7 @@ def clean_points(
 ) -> tuple[FloatArray, NDArray[np.uint8] | None]:
     """Drop non-finite points, then crop, remove statistical outliers and voxel-down-sample as asked; the
     points' classes (if given) follow their points (a voxel keeps the classes apart: ground stays ground)."""
-    finite = np.isfinite(xyz).all(axis=1)
-    xyz, classes = xyz[finite], (classes[finite] if classes is not None else None)
+    xyz, classes = _finite(xyz, classes)
     if xyz.shape[0] == 0:
         raise InputError("every point of the cloud is NaN or infinite")
     if filters.crop_box is not None:
@@ -185,6 +184,14 @@ def clean_points(
         xyz = np.concatenate([p for p, _ in parts])
         classes = np.concatenate([np.full(len(p), c, dtype=np.uint8) for p, c in parts])
     return xyz, classes
+
+
+def _finite(xyz: FloatArray, classes: NDArray[np.uint8] | None) -> tuple[FloatArray, NDArray[np.uint8] | None]:
+    """The finite points and their classes; no copy when all are (one pass, the usual case)."""
+    if np.isfinite(xyz).all():
+        return xyz, classes
+    finite = np.isfinite(xyz).all(axis=1)
+    return xyz[finite], (classes[finite] if classes is not None else None)
 
 
 def _voxel_down(xyz: FloatArray, voxel_size_m: float) -> FloatArray:
@@ -211,8 +218,7 @@ def prepare_points(
     points_in = int(cloud.xyz.shape[0])
     if max_points is not None and points_in > max_points:
         raise CloudTooLargeError(f"the cloud has {points_in:,} points; the limit is {max_points:,}")
-    finite = np.isfinite(cloud.xyz).all(axis=1)
-    xyz, classes = cloud.xyz[finite], (cloud.classes[finite] if cloud.classes is not None else None)
+    xyz, classes = _finite(cloud.xyz, cloud.classes)
     crs_name = None
     if cloud.crs_wkt is not None and xyz.shape[0]:
         xyz, geo_origin = projected_to_local(xyz, cloud.crs_wkt)

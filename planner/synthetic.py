@@ -215,6 +215,52 @@ def planner_case(case: int, seed: int = 0) -> SyntheticScene:
     )
 
 
+def flat_field(density_per_m2: float, side_m: float = 20.0, *, noise_z_m: float = 0.015, seed: int = 0) -> FloatArray:
+    """An open, flat field as a sparse scan gives it: ``density_per_m2`` returns per square metre, uniform
+    at random (Poisson per cell), RTK-grade noise; ``(N, 3)`` (m) over ``[0, side_m]^2``, ground at 0."""
+    rng = np.random.default_rng(seed)
+    n = rng.poisson(density_per_m2 * side_m**2)
+    return np.column_stack([rng.uniform(0.0, side_m, (n, 2)), rng.normal(0.0, noise_z_m, n)])
+
+
+def forest_ground(x: FloatArray, y: FloatArray) -> FloatArray:
+    """The ground of :func:`forest_plot` (m): hills up to about 25 deg, with 12 m of relief over 100 m."""
+    return 6.0 * np.sin(2 * np.pi * x / 90.0) * np.cos(2 * np.pi * y / 70.0) + 0.15 * x + 0.4 * np.sin(x / 6.0)
+
+
+def forest_plot(
+    side_m: float = 100.0, *, returns_per_m2: float = 40.0, trees_per_ha: float = 500.0, seed: int = 0
+) -> FloatArray:
+    """An unclassified scan of a forest on hills, as a drone's LiDAR (Livox Mid-360) gives it: ``(N, 3)`` (m).
+
+    Trees have crowns of 2-4 m radius between 4 and 22 m above :func:`forest_ground`; under a crown four in
+    five returns stop in the canopy, the rest reach the ground, trunks or 0.3-1.5 m of understorey shrubs.
+    A tenth of the open ground carries shrubs too. Noise 3 cm.
+    """
+    rng = np.random.default_rng(seed)
+    n = rng.poisson(returns_per_m2 * side_m**2)
+    x, y = rng.uniform(0.0, side_m, n), rng.uniform(0.0, side_m, n)
+    ground = forest_ground(x, y)
+    trees = rng.uniform(0.0, side_m, (rng.poisson(trees_per_ha * side_m**2 / 1e4), 2))
+    radius = rng.uniform(2.0, 4.0, len(trees))
+    base, top = rng.uniform(4.0, 10.0, len(trees)), rng.uniform(12.0, 22.0, len(trees))
+    z = ground.copy()
+    if len(trees):
+        from scipy.spatial import cKDTree
+
+        dist, which = cKDTree(trees).query(np.column_stack([x, y]))
+        under = dist < radius[which]
+        canopy = under & (rng.random(n) < 0.95)
+        w = which[canopy]
+        depth = np.sqrt(np.clip(1 - (dist[canopy] / radius[w]) ** 2, 0, 1))  # dome-shaped crowns
+        z[canopy] += base[w] + (top[w] - base[w]) * depth * rng.uniform(0.3, 1.0, canopy.sum())
+        shrub = under & ~canopy & (rng.random(n) < 0.3)
+        z[shrub] += rng.uniform(0.3, 1.5, shrub.sum())
+    open_shrub = (z == ground) & (rng.random(n) < 0.1)
+    z[open_shrub] += rng.uniform(0.2, 1.0, open_shrub.sum())
+    return np.column_stack([x, y, z + rng.normal(0.0, 0.03, n)])
+
+
 SCENES: dict[str, Callable[[int], SyntheticScene]] = {
     "field-course": field_course,
     "case1": lambda seed: planner_case(1, seed),

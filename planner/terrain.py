@@ -2,16 +2,27 @@
 
 Per grid cell (see :mod:`planner.grid` for the convention):
 
-- ``count``: number of returns in the cell; cells with fewer than ``min_returns`` are *unobserved*.
-- ``elevation`` ``h`` (m): the 10th-percentile return height, smoothed as a mean over the observed cells of
-  the ``(2k+1) x (2k+1)`` neighbourhood; NaN where unobserved.
-- ``roughness`` ``r`` (m): the interquartile range ``Q75 - Q25`` of the returns' heights; NaN where unobserved.
+- ``count``: number of ground returns in the cell; cells with fewer than ``min_returns`` (default one) have no
+  measured ground. A cell's confidence comes from its count: one return gives an elevation, three or more
+  also a roughness.
+- ``inferred``: cells without returns inside a small hole of locally planar observed ground, filled from the
+  plane through the hole's rim: drivable, never a landing or docking site. Larger holes stay unobserved.
+- ``observed``: cells whose ground is known, measured or inferred.
+- ``elevation`` ``h`` (m): the 10th-percentile ground-return height, smoothed as a mean over the observed cells
+  within ``smoothing_radius_m``; NaN where unobserved.
+- ``roughness`` ``r`` (m): the interquartile range ``Q75 - Q25`` of the returns' heights where a cell has three
+  or more; where it has fewer, the largest roughness among its 8 neighbours (terrain is locally alike); NaN
+  (unknown) where neither.
 - ``slope`` (deg): magnitude of the gradient of the smoothed elevation; NaN where unobserved.
 - ``obstacle`` ``O``: observed cells the assembled vehicle cannot drive on: a rise to an observed neighbour
   above ``max_step_m`` plus the drivable grade over the cells' distance, a slope above ``max_slope_deg``, or
   objects standing in the vehicle's body band (returns between ``obstacle_height_m`` plus the slope's own rise
   across the cell and ``overhead_clearance_m`` above the cell's ground).
-- ``unsafe_landing`` ``L``: ``O``, plus roughness above ``max_landing_roughness_m``, plus unobserved cells.
+- ``unsafe_landing`` ``L``: ``O``, plus roughness above ``max_landing_roughness_m`` or unknown, plus inferred
+  and unobserved cells.
+
+Ground returns are the cloud's ground class (ASPRS 2) where it has one, else those a ground filter
+(:mod:`planner.ground`, SMRF) picks; every return still counts in the body band.
 
 Percentiles use linear interpolation between order statistics (numpy's default ``"linear"`` method).
 """
@@ -22,7 +33,7 @@ import json
 import os
 import tempfile
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,18 +42,23 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from planner.errors import GridTooLargeError, InputError, MapFormatError
+from planner.errors import InputError, MapFormatError
 from planner.geo import GeoOrigin
-from planner.grid import Grid
+from planner.grid import Grid, grid_for_points, point_bounds
+from planner.ground import GroundFilterParams, ground_mask
+from planner.map_quality import auto_resolution, quality_report
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 Progress = Callable[[str], None]
 
-MAP_FORMAT_VERSION = 1
+MAP_FORMAT_VERSION = 2
+"""2 adds the ``inferred`` layer and stores the layers uncompressed; version 1 maps still load."""
 MAX_RESOLUTION_M = 100.0
 """Coarsest cell accepted: beyond it a cell is larger than any site the team works on."""
-ARRAY_NAMES = ("elevation", "roughness", "count", "observed", "obstacle", "unsafe_landing", "slope")
+ARRAY_NAMES = ("elevation", "roughness", "count", "observed", "inferred", "obstacle", "unsafe_landing", "slope")
+ROUGHNESS_MIN_RETURNS = 3
+"""Returns a cell needs for its own interquartile range."""
 
 
 @dataclass(frozen=True)
@@ -53,12 +69,15 @@ class TerrainParams:
     ground assembly").
     """
 
-    resolution_m: float = 0.1
-    """Cell side (m): fine enough for the landing guides' 10 cm tolerance."""
-    min_returns: int = 3
-    """Cells with fewer returns are unobserved: three is the fewest that give a 10th percentile and an IQR."""
-    smoothing_radius_cells: int = 1
-    """Half-width k of the (2k+1)^2 observed-neighbour mean that smooths the 10th-percentile elevation."""
+    resolution_m: float | None = 0.1
+    """Cell side (m): fine enough for the landing guides' 10 cm tolerance. None picks the finest cell that
+    holds ``target_returns_per_cell`` ground returns (see :func:`planner.map_quality.auto_resolution`)."""
+    min_returns: int = 1
+    """Ground returns that make a cell observed: one gives an elevation; its roughness then comes from its
+    neighbours. Sparse scans (a few returns per cell) are the rule, not the exception."""
+    smoothing_radius_m: float = 0.1
+    """Radius (m) of the observed-neighbour mean that smooths the 10th-percentile elevation: the nearest
+    neighbours at 0.1 m cells, none at 0.25 m and coarser (a cell is then wide enough to average itself)."""
     max_step_m: float = 0.07
     """Abrupt step the tracks climb; with the slope allowance a 0.1 m grid allows 10.6 cm < 11.4 cm clearance."""
     max_slope_deg: float = 20.0
@@ -71,17 +90,40 @@ class TerrainParams:
     """Returns in the body band needed to call a cell an obstacle: one stray return is noise."""
     max_landing_roughness_m: float = 0.05
     """Roughness (IQR) above which landing and docking are unsafe: half the guides' 10 cm tolerance."""
+    max_hole_cells: int = 8
+    """Largest hole (cells without ground returns, 8-connected, away from the map's edge) filled and marked
+    inferred: a few cells, the gaps a sparse scan leaves on open ground, not the shadow of an object. The rim
+    must be planar within the rise the tracks take between neighbours (``max_step_m`` plus the drivable grade
+    over one cell), so no step or ditch the vehicle could not cross hides in a filled hole."""
     max_cells: int = 50_000_000
     """Largest grid accepted (rows x cols); a bigger one asks for a coarser resolution."""
     use_classes: bool = True
     """Where the cloud classifies its points (ASPRS codes, LAS/LAZ) and has ground returns: ground (2) alone
     gives ``h`` and roughness, so canopy and buildings do not lift the ground; water (9) cells are obstacles
     and unsafe for landing; noise (7, 18) is dropped. Other classes count as objects in the body band."""
+    ground_filter: bool = True
+    """Where no ground class is used (none in the file, or ``use_classes`` off), pick the ground returns with
+    SMRF (:mod:`planner.ground`) first. Off, every return is ground and canopy lifts ``h``."""
+    ground_cell_m: float = 1.0
+    """SMRF minimum-surface cell (m); see :class:`planner.ground.GroundFilterParams` for these five."""
+    ground_slope: float = 0.15
+    """SMRF slope (rise over run)."""
+    ground_window_m: float = 18.0
+    """SMRF widest object (m)."""
+    ground_threshold_m: float = 0.5
+    """SMRF height band (m) above the provisional ground on flat terrain."""
+    ground_scalar: float = 1.25
+    """SMRF widening of the band per unit grade."""
+    target_returns_per_cell: float = 4.0
+    """Ground returns per cell that an automatic resolution aims for (median over the scanned area)."""
 
     def __post_init__(self) -> None:
-        if self.resolution_m > MAX_RESOLUTION_M:
-            raise InputError(f"resolution_m must be at most {MAX_RESOLUTION_M} m, got {self.resolution_m}")
-        for name in ("resolution_m", "max_step_m", "max_slope_deg", "obstacle_height_m"):
+        if self.resolution_m is not None:
+            if self.resolution_m > MAX_RESOLUTION_M:
+                raise InputError(f"resolution_m must be at most {MAX_RESOLUTION_M} m, got {self.resolution_m}")
+            if not (np.isfinite(self.resolution_m) and self.resolution_m > 0):
+                raise InputError(f"resolution_m must be a positive number, got {self.resolution_m}")
+        for name in ("max_step_m", "max_slope_deg", "obstacle_height_m", "target_returns_per_cell"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise InputError(f"{name} must be a positive number, got {value}")
@@ -90,19 +132,39 @@ class TerrainParams:
                 f"overhead_clearance_m must exceed obstacle_height_m ({self.obstacle_height_m}), "
                 f"got {self.overhead_clearance_m}"
             )
-        if not (np.isfinite(self.max_landing_roughness_m) and self.max_landing_roughness_m >= 0):
-            raise InputError(f"max_landing_roughness_m must be >= 0, got {self.max_landing_roughness_m}")
+        for name in ("max_landing_roughness_m", "smoothing_radius_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise InputError(f"{name} must be >= 0, got {value}")
         for name in ("min_returns", "min_obstacle_returns", "max_cells"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if int(self.smoothing_radius_cells) < 0:
-            raise InputError(f"smoothing_radius_cells must be >= 0, got {self.smoothing_radius_cells}")
+        if int(self.max_hole_cells) < 0:
+            raise InputError(f"max_hole_cells must be >= 0, got {self.max_hole_cells}")
+        self.ground_filter_params()  # validates the SMRF parameters
+
+    def ground_filter_params(self) -> GroundFilterParams:
+        return GroundFilterParams(
+            cell_m=self.ground_cell_m,
+            slope=self.ground_slope,
+            window_m=self.ground_window_m,
+            threshold_m=self.ground_threshold_m,
+            scalar=self.ground_scalar,
+        )
+
+    def smoothing_radius_cells(self, resolution_m: float) -> int:
+        """Half-width k of the ``(2k+1)^2`` smoothing window at ``resolution_m`` (rounded half up)."""
+        return int(np.floor(self.smoothing_radius_m / resolution_m + 0.5 + 1e-9))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TerrainParams:
+        data = dict(data)
+        if "smoothing_radius_cells" in data:  # maps and plans recorded before the radius was in metres
+            cells = data.pop("smoothing_radius_cells")
+            data.setdefault("smoothing_radius_m", float(cells) * float(data.get("resolution_m") or 0.1))
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
@@ -124,6 +186,12 @@ class TerrainMap:
     resolution: float
     origin: tuple[float, float]
     metadata: dict[str, Any] = field(default_factory=dict)
+    inferred: BoolArray | None = None
+    """Observed cells whose ground is filled from a small hole's rim, not measured (none if not given)."""
+
+    def __post_init__(self) -> None:
+        if self.inferred is None:
+            self.inferred = np.zeros(self.observed.shape, dtype=bool)
 
     @property
     def grid(self) -> Grid:
@@ -140,7 +208,7 @@ class TerrainMap:
         return GeoOrigin.from_dict(data) if data else None
 
     def summary(self) -> dict[str, Any]:
-        """Figures a person checks first: size, coverage, obstacle share, elevation range."""
+        """Figures a person checks first: size, coverage, obstacle share, elevation range, map quality."""
         cells = self.observed.size
         observed_h = self.elevation[self.observed]
         return {
@@ -150,6 +218,7 @@ class TerrainMap:
             "points_in": self.metadata.get("points_in"),
             "points_used": self.metadata.get("points_used"),
             "observed_fraction": float(self.observed.sum() / cells),
+            "inferred_fraction": float(self.inferred.sum() / cells),
             "obstacle_fraction": float(self.obstacle.sum() / cells),
             "unsafe_landing_fraction": float(self.unsafe_landing.sum() / cells),
             "elevation": {
@@ -157,10 +226,14 @@ class TerrainMap:
                 "max": float(observed_h.max()) if observed_h.size else None,
             },
             "geo_origin": self.metadata.get("geo_origin"),
+            "quality": self.metadata.get("quality"),
         }
 
     def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write one ``.npz`` atomically (a temporary file renamed into place): never a half-written map."""
+        """Write one ``.npz`` atomically (a temporary file renamed into place): never a half-written map.
+
+        Uncompressed: zlib took a third of ``harp map`` on large maps for a file read back at once.
+        """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = dict(self.metadata, format_version=MAP_FORMAT_VERSION)
@@ -168,7 +241,7 @@ class TerrainMap:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(
+                np.savez(
                     fh,
                     **arrays,
                     resolution=np.float64(self.resolution),
@@ -188,10 +261,11 @@ class TerrainMap:
             raise MapFormatError(f"terrain map {path} does not exist")
         try:
             with np.load(path, allow_pickle=False) as npz:
-                missing = [n for n in (*ARRAY_NAMES, "resolution", "origin", "metadata") if n not in npz.files]
+                required = [n for n in ARRAY_NAMES if n != "inferred"]  # version 1 maps have no inferred layer
+                missing = [n for n in (*required, "resolution", "origin", "metadata") if n not in npz.files]
                 if missing:
                     raise MapFormatError(f"{path} is not a HARP terrain map: missing {', '.join(missing)}")
-                arrays = {name: npz[name] for name in ARRAY_NAMES}
+                arrays = {name: npz[name] for name in ARRAY_NAMES if name in npz.files}
                 resolution = float(npz["resolution"])
                 origin = tuple(float(v) for v in npz["origin"])
                 metadata = json.loads(str(npz["metadata"]))
@@ -213,6 +287,7 @@ class TerrainMap:
             resolution=resolution,
             origin=(origin[0], origin[1]),
             metadata=metadata,
+            inferred=arrays["inferred"].astype(bool) if "inferred" in arrays else None,
         )
 
 
@@ -230,35 +305,19 @@ class CellStats:
     q75: FloatArray
 
 
-def grid_for_points(xy: FloatArray, resolution_m: float, max_cells: int) -> Grid:
-    """Smallest grid aligned to multiples of the resolution that holds every point of ``xy`` ``(N, 2)``."""
-    if not (np.isfinite(resolution_m) and resolution_m > 0):
-        raise InputError(f"resolution must be a positive number of metres, got {resolution_m}")
-    lo = np.floor(xy.min(axis=0) / resolution_m) * resolution_m
-    span = xy.max(axis=0) - lo
-    cols, rows = (np.floor(span / resolution_m).astype(np.int64) + 1).tolist()
-    cells = rows * cols
-    if cells > max_cells:
-        suggested = resolution_m * float(np.sqrt(cells / max_cells)) * 1.01
-        raise GridTooLargeError(
-            f"a {rows} x {cols} grid ({cells:,} cells) at {resolution_m} m exceeds the limit of "
-            f"{max_cells:,} cells; use a coarser resolution (at least {suggested:.3g} m) or a crop box"
-        )
-    return Grid(rows, cols, float(resolution_m), float(lo[0]), float(lo[1]))
-
-
 @numba.njit(cache=True, nogil=True)
 def _pack_keys(
-    x: FloatArray, y: FloatArray, z: FloatArray, grid_geometry: FloatArray, z_min: float, quantum: float, z_bits: int
+    points: FloatArray, grid_geometry: FloatArray, z_min: float, quantum: float, z_bits: int
 ) -> NDArray[np.int64]:
-    """``(cell << z_bits) | quantized height`` of every point, in one pass (the cell as :meth:`Grid.cell_of`)."""
+    """``(cell << z_bits) | quantized height`` of every point ``(N, 3)``, in one pass (cells as
+    :meth:`Grid.cell_of`)."""
     ox, oy, res, rows, cols = grid_geometry
     z_max_q = (1 << z_bits) - 1
-    keys = np.empty(x.size, dtype=np.int64)
-    for k in range(x.size):
-        j = min(max(int(np.floor((x[k] - ox) / res)), 0), int(cols) - 1)  # far-edge points: last cell
-        i = min(max(int(np.floor((y[k] - oy) / res)), 0), int(rows) - 1)
-        zq = min(int(np.rint((z[k] - z_min) / quantum)), z_max_q)
+    keys = np.empty(points.shape[0], dtype=np.int64)
+    for k in range(points.shape[0]):
+        j = min(max(int(np.floor((points[k, 0] - ox) / res)), 0), int(cols) - 1)  # far-edge points: last cell
+        i = min(max(int(np.floor((points[k, 1] - oy) / res)), 0), int(rows) - 1)
+        zq = min(int(np.rint((points[k, 2] - z_min) / quantum)), z_max_q)
         keys[k] = ((i * int(cols) + j) << z_bits) | zq
     return keys
 
@@ -306,14 +365,15 @@ class SortedReturns:
         self.grid = grid
         n_cells = grid.rows * grid.cols
         z_bits = 63 - max(1, int(n_cells - 1).bit_length())
-        z = np.ascontiguousarray(points[:, 2])
-        z_min = float(z.min())
-        z_range = float(z.max()) - z_min
+        if points.shape[0] == 0:
+            points = np.zeros((0, 3))
+            z_min = z_range = 0.0
+        else:
+            bounds = point_bounds(points)
+            z_min, z_range = float(bounds[2]), float(bounds[5] - bounds[2])
         quantum = max(z_range / float(2**z_bits - 1), 1e-300) if z_range > 0 else 1.0
         geometry = np.array([grid.origin_x, grid.origin_y, grid.resolution, grid.rows, grid.cols], dtype=np.float64)
-        x, y = np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1])
-        key = _pack_keys(x, y, z, geometry, z_min, quantum, z_bits)
-        del x, y, z
+        key = _pack_keys(points, geometry, z_min, quantum, z_bits)
         key.sort()
         self.z, self.count = _unpack_keys(key, z_bits, z_min, quantum, n_cells)
         del key
@@ -338,12 +398,14 @@ class SortedReturns:
         return _count_between(self.z, self.start, self.count, low, high).reshape(self.grid.shape)
 
     def statistics(self, min_returns: int = 1) -> CellStats:
+        """The 10th percentile where a cell has ``min_returns``; the quartiles where it has enough for an IQR."""
+        quartile_returns = max(min_returns, ROUGHNESS_MIN_RETURNS)
         return CellStats(
             grid=self.grid,
             count=self.count.astype(np.int32).reshape(self.grid.shape),
             q10=self.quantile(0.10, min_returns),
-            q25=self.quantile(0.25, min_returns),
-            q75=self.quantile(0.75, min_returns),
+            q25=self.quantile(0.25, quartile_returns),
+            q75=self.quantile(0.75, quartile_returns),
         )
 
 
@@ -417,19 +479,93 @@ def step_obstacle(ground_m: FloatArray, resolution_m: float, max_step_m: float, 
 
 @dataclass
 class GroundSurface:
-    """Observed mask, raw (10th-percentile) and smoothed ground (m), and slope (deg) of a grid."""
+    """Observed and inferred masks, raw (10th-percentile, holes filled) and smoothed ground (m), slope (deg)."""
 
     observed: BoolArray
+    inferred: BoolArray
     ground: FloatArray
     elevation: FloatArray
     slope: FloatArray
 
 
+def fill_small_holes(
+    ground_m: FloatArray, measured: BoolArray, *, max_cells: int, planarity_m: float
+) -> tuple[FloatArray, BoolArray]:
+    """Fill the small holes of ``ground_m`` from the plane through their rims; return it and the filled mask.
+
+    A hole is an 8-connected group of cells outside ``measured``, of at most ``max_cells`` cells, that does
+    not touch the grid's edge (so observed ground encloses it). It is filled where its rim (the measured
+    cells 8-adjacent to it) lies within ``planarity_m`` of the least-squares plane through the rim.
+    """
+    filled = ground_m.copy()
+    inferred = np.zeros(measured.shape, dtype=bool)
+    if max_cells < 1 or measured.all() or not measured.any():
+        return filled, inferred
+    labels, n = ndimage.label(~measured, structure=np.ones((3, 3)))
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)
+    small = sizes <= max_cells
+    small[0] = False
+    small[np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))] = False
+    if not small.any():
+        return filled, inferred
+    hole_label = np.where(small[labels], labels, 0)
+    rim_label = np.where(measured, ndimage.maximum_filter(hole_label, size=3, mode="constant"), 0)
+    rim = np.flatnonzero(rim_label)
+    lab = rim_label.ravel()[rim]
+    i, j = np.divmod(rim, measured.shape[1])
+    z = ground_m.ravel()[rim]
+    plane = _rim_planes(lab, i.astype(np.float64), j.astype(np.float64), z, n + 1)
+    residual = np.nan_to_num(np.abs(z - (plane[lab, 0] + plane[lab, 1] * i + plane[lab, 2] * j)), nan=np.inf)
+    worst = np.zeros(n + 1)
+    np.maximum.at(worst, lab, residual)
+    rim_cells = np.bincount(lab, minlength=n + 1)
+    accept = small & (rim_cells >= 3) & (worst <= planarity_m) & np.isfinite(plane).all(axis=1)
+    hole = accept[labels] & (labels > 0)
+    hi, hj = np.nonzero(hole)
+    hl = labels[hi, hj]
+    filled[hi, hj] = plane[hl, 0] + plane[hl, 1] * hi + plane[hl, 2] * hj
+    inferred[hi, hj] = True
+    return filled, inferred
+
+
+def _rim_planes(label: NDArray[np.int64], i: FloatArray, j: FloatArray, z: FloatArray, n: int) -> FloatArray:
+    """Per label, ``(a, b, c)`` of the least-squares plane ``z = a + b i + c j`` through its cells ``(n, 3)``.
+
+    Coordinates are taken relative to each label's centroid so the normal equations stay well conditioned;
+    a rim on one line (degenerate) gets NaN.
+    """
+    w = np.bincount(label, minlength=n).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ci, cj, cz = (np.bincount(label, v, minlength=n) / w for v in (i, j, z))
+    di, dj, dz = i - ci[label], j - cj[label], z - cz[label]
+    sii, sjj, sij = (np.bincount(label, v, minlength=n) for v in (di * di, dj * dj, di * dj))
+    siz, sjz = (np.bincount(label, v, minlength=n) for v in (di * dz, dj * dz))
+    det = sii * sjj - sij * sij
+    with np.errstate(invalid="ignore", divide="ignore"):
+        b = np.where(det > 1e-9, (siz * sjj - sjz * sij) / det, np.nan)
+        c = np.where(det > 1e-9, (sjz * sii - siz * sij) / det, np.nan)
+    return np.column_stack([cz - b * ci - c * cj, b, c])
+
+
 def ground_surface(stats: CellStats, params: TerrainParams) -> GroundSurface:
-    observed = stats.count >= params.min_returns
-    ground = np.where(observed, stats.q10, np.nan)
-    elevation = smooth_observed(ground, observed, int(params.smoothing_radius_cells))
-    return GroundSurface(observed, ground, elevation, slope_degrees(elevation, stats.grid.resolution))
+    measured = stats.count >= params.min_returns
+    ground = np.where(measured, stats.q10, np.nan)
+    res = stats.grid.resolution
+    planarity = params.max_step_m + res * np.tan(np.radians(params.max_slope_deg))
+    ground, inferred = fill_small_holes(ground, measured, max_cells=int(params.max_hole_cells), planarity_m=planarity)
+    observed = measured | inferred
+    radius = params.smoothing_radius_cells(stats.grid.resolution)
+    elevation = smooth_observed(ground, observed, radius)
+    return GroundSurface(observed, inferred, ground, elevation, slope_degrees(elevation, stats.grid.resolution))
+
+
+def cell_roughness(stats: CellStats, observed: BoolArray) -> FloatArray:
+    """IQR (m) where a cell has its own quartiles, else the largest of its 8 neighbours'; NaN if neither."""
+    own = stats.q75 - stats.q25
+    known = np.isfinite(own)
+    neighbours = ndimage.maximum_filter(np.where(known, own, -np.inf), size=3, mode="constant", cval=-np.inf)
+    borrowed = np.where(np.isfinite(neighbours), neighbours, np.nan)
+    return np.where(observed, np.where(known, own, borrowed), np.nan)
 
 
 def classify(
@@ -444,13 +580,15 @@ def classify(
     """
     s = surface or ground_surface(stats, params)
     observed = s.observed
-    roughness = np.where(observed, stats.q75 - stats.q25, np.nan)
+    roughness = np.where(s.inferred, np.nan, cell_roughness(stats, observed))
     # Steps use the unsmoothed ground: smoothing would spread a wall over several small steps.
     steps = step_obstacle(s.ground, stats.grid.resolution, params.max_step_m, params.max_slope_deg)
     obstacle = observed & (steps | (s.slope > params.max_slope_deg))
     if body_returns is not None:
         obstacle |= observed & (body_returns >= params.min_obstacle_returns)
-    unsafe = obstacle | ~observed | (observed & (roughness > params.max_landing_roughness_m))
+    with np.errstate(invalid="ignore"):
+        rough = ~(roughness <= params.max_landing_roughness_m)  # unknown roughness is no landing site
+    unsafe = obstacle | ~observed | s.inferred | rough
     grid = stats.grid
     return TerrainMap(
         elevation=s.elevation,
@@ -462,6 +600,7 @@ def classify(
         slope=s.slope,
         resolution=grid.resolution,
         origin=grid.origin,
+        inferred=s.inferred,
     )
 
 
@@ -485,8 +624,9 @@ ASPRS_NOISE = (7, 18)
 
 @dataclass
 class ClassifiedPoints:
-    """The returns a map is built from: ``ground`` gives ``h`` (all points when unclassified), ``solid``
-    may be objects in the body band, ``water`` marks water cells (None when unclassified)."""
+    """The returns a map is built from: ``ground`` gives ``h``, ``solid`` may be objects in the body band,
+    ``water`` marks water cells (None when unclassified). ``summary["source"]`` says how ground was found:
+    ``classes`` (the file's class 2), ``filter`` (SMRF) or ``none`` (every return taken for ground)."""
 
     ground: FloatArray
     solid: FloatArray
@@ -495,16 +635,19 @@ class ClassifiedPoints:
 
 
 def split_by_class(points: FloatArray, classes: NDArray[np.integer] | None, params: TerrainParams) -> ClassifiedPoints:
-    """Which returns play which part (see :attr:`TerrainParams.use_classes`)."""
+    """Which returns play which part (see :attr:`TerrainParams.use_classes` and ``ground_filter``)."""
     if classes is not None and classes.shape != (points.shape[0],):
         raise InputError(f"classes must give one code per point: {classes.shape} for {points.shape[0]} points")
     if classes is None or not params.use_classes or not (classes == ASPRS_GROUND).any():
-        return ClassifiedPoints(points, points, None, {"used": False})
+        if not params.ground_filter:
+            return ClassifiedPoints(points, points, None, {"source": "none", "ground_points": int(points.shape[0])})
+        ground = points[ground_mask(points, params.ground_filter_params(), max_cells=params.max_cells)]
+        return ClassifiedPoints(ground, points, None, {"source": "filter", "ground_points": int(ground.shape[0])})
     noise = np.isin(classes, ASPRS_NOISE)
     is_water = classes == ASPRS_WATER
     ground = points[classes == ASPRS_GROUND]
     summary = {
-        "used": True,
+        "source": "classes",
         "ground_points": int(ground.shape[0]),
         "water_points": int(is_water.sum()),
         "noise_points_dropped": int(noise.sum()),
@@ -533,7 +676,10 @@ def build_terrain_map(
     """Rasterize ``points`` ``(N, 3)`` (m, map frame, finite) into a :class:`TerrainMap`.
 
     ``classes`` ``(N,)``: the points' ASPRS classification codes, if the cloud has them. The grid is the
-    smallest one aligned to multiples of ``params.resolution_m`` that covers the points (noise excepted).
+    smallest one aligned to multiples of the resolution that covers the points (noise excepted); with
+    ``params.resolution_m`` None, the resolution is chosen from the ground returns' density. The map's
+    ``metadata["quality"]`` is its quality report (:func:`planner.map_quality.quality_report`): a map too
+    sparse, all canopy or without ground still comes out, with warnings that say so.
     ``progress`` is called with a stage name as each stage finishes.
     """
     params = params or TerrainParams()
@@ -545,35 +691,51 @@ def build_terrain_map(
     if not np.isfinite(points).all():
         raise InputError("points must be finite; drop NaN and infinite returns first")
     split = split_by_class(points, None if classes is None else np.asarray(classes), params)
+    requested = params.resolution_m
+    suggested = auto_resolution(split.ground, params.target_returns_per_cell, params.max_cells)
+    if requested is None:
+        params = replace(params, resolution_m=suggested)
     extent = points if split.water is None else np.concatenate([split.solid, split.water])
-    grid = grid_for_points(extent[:, :2], params.resolution_m, params.max_cells)
+    grid = grid_for_points(extent, float(params.resolution_m), params.max_cells)
     del extent
     returns = SortedReturns(split.ground, grid)
     stats = returns.statistics(params.min_returns)
     if progress:
         progress("rasterize")
     surface = ground_surface(stats, params)
-    if not surface.observed.any():
-        raise InputError(
-            f"no cell has {params.min_returns} or more returns at {params.resolution_m} m: use a coarser "
-            "resolution or a lower min_returns"
-        )
     low, high = body_band(surface.ground, surface.slope, grid.resolution, params)
     if split.solid is not split.ground:
         returns = SortedReturns(split.solid, grid)  # vegetation and buildings: objects, not ground
     body = returns.count_between(low, high)
+    overhead = returns.count_between(high, np.full(high.shape, np.inf)) >= params.min_obstacle_returns
+    scanned = returns.count > 0
     del returns
     terrain = classify(stats, params, surface, body)
+    terrain.unsafe_landing |= overhead  # canopy or wires above: the payload cannot come down through them
     water = water_cells(split.water, stats.count, grid, params.min_returns)
     terrain.obstacle |= water & terrain.observed  # unobserved cells stay apart from obstacles
     terrain.unsafe_landing |= water
     if progress:
         progress("classify")
+    ground_summary = {**split.summary, "water_cells": int(water.sum())} if split.water is not None else split.summary
     terrain.metadata = {
         **(metadata or {}),
         "params": params.to_dict(),
         "points_used": int(points.shape[0]),
-        "classes": {**split.summary, "water_cells": int(water.sum())} if split.summary["used"] else split.summary,
+        "ground": ground_summary,
     }
     terrain.metadata.setdefault("points_in", int(points.shape[0]))
+    terrain.metadata["quality"] = quality_report(
+        terrain.count,
+        terrain.observed,
+        terrain.inferred,
+        terrain.obstacle,
+        terrain.unsafe_landing,
+        scanned.reshape(grid.shape),
+        resolution_m=grid.resolution,
+        ground=ground_summary,
+        points_used=int(points.shape[0]),
+        suggested_resolution_m=suggested,
+        auto=requested is None,
+    )
     return terrain

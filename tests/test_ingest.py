@@ -64,14 +64,19 @@ def test_classified_las_takes_the_ground_from_ground_returns_through_every_filte
     write_las(tmp_path / "plot.las", points, classes=classes)
     cloud = read_point_cloud(tmp_path / "plot.las")
     assert cloud.classes is not None and (cloud.classes == classes).all()
-    params = TerrainParams(resolution_m=0.5, smoothing_radius_cells=0)
+    params = TerrainParams(resolution_m=0.5, smoothing_radius_m=0.0)
     for filters in (None, CloudFilters(crop_box=(0, 0, -50, 2, 2, 50)), CloudFilters(voxel_size_m=0.2)):
         terrain = map_from_file(tmp_path / "plot.las", params, filters=filters)
         assert terrain.observed.all() and np.abs(terrain.elevation).max() < 2e-3  # the ground, to the mm
-        assert terrain.metadata["classes"]["used"] and terrain.metadata["classes"]["noise_points_dropped"] <= 1
-    ignored = map_from_file(tmp_path / "plot.las", TerrainParams(resolution_m=0.5, use_classes=False))
-    assert ignored.metadata["classes"] == {"used": False}
+        ground = terrain.metadata["ground"]
+        assert ground["source"] == "classes" and ground["noise_points_dropped"] <= 1
+    unfiltered = TerrainParams(resolution_m=0.5, use_classes=False, ground_filter=False)
+    ignored = map_from_file(tmp_path / "plot.las", unfiltered)
+    assert ignored.metadata["ground"]["source"] == "none"
     assert np.nanmax(ignored.elevation) > 4.0  # all returns: the canopy lifts the 10th percentile
+    filtered = map_from_file(tmp_path / "plot.las", TerrainParams(resolution_m=0.5, use_classes=False))
+    assert filtered.metadata["ground"]["source"] == "filter"
+    assert filtered.observed.all() and np.abs(filtered.elevation).max() < 2e-3  # SMRF finds the same ground
 
 
 def test_a_las_file_that_classifies_nothing_is_read_as_unclassified(tmp_path):
@@ -164,13 +169,13 @@ def test_lidr_topography_elevations_and_geo_origin(shared_lidar):
         terrain = map_from_file(path, TerrainParams(resolution_m=resolution))
         h = terrain.elevation[terrain.observed]
         assert ground_z.min() - 0.5 <= h.min() and h.max() <= ground_z.max() + 0.5
-        classes = terrain.metadata["classes"]
+        classes = terrain.metadata["ground"]
         assert classes["ground_points"] == ground_z.size and classes["water_points"] == 3897
         assert classes["water_cells"] > 0
     assert terrain.observed.mean() > 0.3  # about 0.1 ground returns per square metre under the canopy
-    all_returns = map_from_file(path, TerrainParams(resolution_m=2.0, use_classes=False))
+    all_returns = map_from_file(path, TerrainParams(resolution_m=2.0, use_classes=False, ground_filter=False))
     assert np.nanmax(all_returns.elevation) > ground_z.max() + 2.0  # what the canopy does to h otherwise
-    coarse = map_from_file(path, TerrainParams(resolution_m=5.0, use_classes=False))
+    coarse = map_from_file(path, TerrainParams(resolution_m=5.0, use_classes=False, ground_filter=False))
     assert coarse.observed.mean() > 0.8
     assert terrain.metadata["source_crs"] == "EPSG:2949"
     origin = terrain.geo_origin

@@ -44,8 +44,12 @@ def test_quantiles_match_numpy_percentiles_exactly():
     stats = cell_statistics(points, grid=Grid(2, 2, 1.0, 0.0, 0.0))
     assert stats.count.tolist() == [[5, 4], [1, 3]]
     for (i, j), values in zs.items():
-        for q, layer in ((10, stats.q10), (25, stats.q25), (75, stats.q75)):
-            assert layer[i, j] == pytest.approx(np.percentile(values, q), abs=1e-9)
+        assert stats.q10[i, j] == pytest.approx(np.percentile(values, 10), abs=1e-9)
+        for q, layer in ((25, stats.q25), (75, stats.q75)):
+            if len(values) >= 3:
+                assert layer[i, j] == pytest.approx(np.percentile(values, q), abs=1e-9)
+            else:  # one return gives an elevation, not an interquartile range
+                assert np.isnan(layer[i, j])
     # Hand-computed: 10th percentile of 1..5 is 1.4, IQR of 1..5 is 4 - 2 = 2.
     assert stats.q10[0, 0] == pytest.approx(1.4, abs=1e-12)
     assert stats.q75[0, 0] - stats.q25[0, 0] == pytest.approx(2.0, abs=1e-12)
@@ -106,10 +110,11 @@ def test_classification_obstacles_roughness_and_unobserved():
     zs[(1, 5)] = [0.0, 0.0, 0.0, 1.5, 1.6]  # returns 1.5 m up: overhead, drivable under
     zs[(5, 1)] = [-0.06, -0.03, 0.0, 0.03, 0.06]  # IQR 6 cm: rough, unsafe to land, still drivable
     zs[(6, 6)] = [0.0, 0.0]  # two returns: unobserved with min_returns=3
-    terrain = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res))
+    terrain = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, min_returns=3))
     assert terrain.shape == (7, 7)
     assert terrain.obstacle[3, 3] and terrain.unsafe_landing[3, 3]
     assert not terrain.obstacle[1, 5]
+    assert terrain.unsafe_landing[1, 5]  # no landing through the overhead returns
     assert not terrain.obstacle[5, 1] and terrain.unsafe_landing[5, 1]
     assert terrain.roughness[5, 1] == pytest.approx(0.06)
     assert not terrain.observed[6, 6] and np.isnan(terrain.elevation[6, 6])
@@ -117,6 +122,22 @@ def test_classification_obstacles_roughness_and_unobserved():
     assert terrain.count[6, 6] == 2
     free = terrain.observed & ~terrain.obstacle
     assert free.sum() == 49 - 1 - 1
+    assert terrain.metadata["quality"]["ground_source"] == "filter"
+
+
+def test_one_return_observes_a_cell_and_its_roughness_comes_from_its_neighbours():
+    res = 0.1
+    zs = flat_patch(5, res, per_cell=4, spread=0.01)  # IQR 0.01 m everywhere
+    zs[(2, 2)] = [0.02]  # one return: elevation known, roughness borrowed
+    zs[(0, 0)] = [0.0]  # a corner: its neighbours lend theirs too
+    params = TerrainParams(resolution_m=res, smoothing_radius_m=0.0, ground_filter=False)
+    terrain = build_terrain_map(cell_cloud(zs, res), params)
+    assert terrain.observed.all() and not terrain.inferred.any()
+    assert terrain.elevation[2, 2] == pytest.approx(0.02)
+    assert terrain.roughness[2, 2] == pytest.approx(0.01) and not terrain.unsafe_landing[2, 2]
+    lonely = build_terrain_map(cell_cloud({(0, 0): [0.0], (0, 3): [0.0]}, res), params)
+    assert lonely.observed.tolist() == [[True, False, False, True]]
+    assert np.isnan(lonely.roughness[0, 0]) and lonely.unsafe_landing.all()  # unknown: no landing site
 
 
 def test_wall_blocks_both_sides_of_the_step():
@@ -192,16 +213,16 @@ def test_classes_ground_alone_gives_h_water_is_an_obstacle_noise_is_dropped():
     parts.append((cell_cloud({(0, 0): [-50.0]}), 7))
     points = np.vstack([p for p, _ in parts])
     classes = np.concatenate([np.full(len(p), code) for p, code in parts]).astype(np.uint8)
-    params = TerrainParams(resolution_m=1.0, smoothing_radius_cells=0)
+    params = TerrainParams(resolution_m=1.0, smoothing_radius_m=0.0, ground_filter=False)
 
     terrain = build_terrain_map(points, params, classes=classes)
     assert terrain.shape == (1, 4)
     assert terrain.observed.tolist() == [[True, False, True, True]]  # water alone is no ground
     assert terrain.elevation[0, [0, 2, 3]].tolist() == [0.0, 0.0, 0.0]
     assert terrain.obstacle.tolist() == [[False, False, True, True]]  # the shore, the bush
-    assert terrain.unsafe_landing.tolist() == [[False, True, True, True]]
-    assert terrain.metadata["classes"] == {
-        "used": True,
+    assert terrain.unsafe_landing.tolist() == [[True, True, True, True]]  # (0, 0): no landing through canopy
+    assert terrain.metadata["ground"] == {
+        "source": "classes",
         "ground_points": 9,
         "water_points": 9,
         "noise_points_dropped": 1,
@@ -211,7 +232,8 @@ def test_classes_ground_alone_gives_h_water_is_an_obstacle_noise_is_dropped():
     plain = build_terrain_map(points, params)  # the same returns, unclassified
     column = np.sort(points[(points[:, 0] < 1.0)][:, 2])
     assert plain.elevation[0, 0] == pytest.approx(np.quantile(column, 0.1))
-    assert plain.metadata["classes"] == {"used": False}
+    assert plain.metadata["ground"] == {"source": "none", "ground_points": len(points)}
+    assert "no ground class and no ground filter" in " ".join(plain.metadata["quality"]["warnings"])
 
 
 def test_classes_must_match_the_points():

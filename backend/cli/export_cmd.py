@@ -9,7 +9,6 @@ from typing import Annotated, Any
 import typer
 
 from backend.cli.common import app, fail, print_json
-from backend.errors import DomainError
 from planner.errors import InputError
 
 
@@ -100,6 +99,7 @@ def export_command(
 ) -> None:
     """Write a plan for field tools: QGroundControl .plan and QGC WPL .waypoints of every module's aerial legs,
     GeoJSON of the routes, GeoTIFF of the terrain and cost-to-go layers in the map's CRS."""
+    from backend.errors import DomainError
     from backend.services.field_exports import FORMATS, check_modules
 
     if fmt not in FORMATS:
@@ -154,6 +154,7 @@ def survey_command(
     (Livox Mid-360), as a QGroundControl .plan."""
     import numpy as np
 
+    from backend.errors import DomainError
     from backend.services.field_exports import survey_file
     from planner.geo import GeoOrigin
     from planner.terrain import TerrainMap

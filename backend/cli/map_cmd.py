@@ -24,12 +24,36 @@ def _crop(text: str | None) -> tuple[float, ...] | None:
     return values
 
 
+def _resolution(text: str) -> float | None:
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        fail(f"--resolution must be a number of metres or 'auto', got {text!r}")
+
+
 @app.command("map")
 def map_command(
     input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Point cloud: .pcd .ply .xyz .pts .las .laz")],
     output: Annotated[Path, typer.Option("-o", "--output", help="Terrain map to write (.npz).")],
-    resolution: Annotated[float, typer.Option(help="Cell side in metres.")] = 0.1,
-    min_returns: Annotated[int, typer.Option(help="Fewest returns for a cell to count as observed.")] = 3,
+    resolution: Annotated[
+        str,
+        typer.Option(
+            help="Cell side in metres, or 'auto': the finest cell that holds --target-returns ground returns "
+            "(median over the scanned area)."
+        ),
+    ] = "0.1",
+    target_returns: Annotated[
+        float, typer.Option(help="Ground returns per cell that --resolution auto aims for.")
+    ] = 4.0,
+    min_returns: Annotated[int, typer.Option(help="Fewest ground returns for a cell to count as observed.")] = 1,
+    smoothing_radius: Annotated[
+        float, typer.Option(help="Radius (m) of the neighbour mean that smooths the elevation; 0 for none.")
+    ] = 0.1,
+    max_hole_cells: Annotated[
+        int, typer.Option(help="Largest hole in planar ground filled and marked inferred (cells); 0 for none.")
+    ] = 8,
     max_step: Annotated[float, typer.Option(help="Abrupt height step (m) the tracks climb.")] = 0.07,
     max_slope: Annotated[float, typer.Option(help="Steepest drivable slope (deg).")] = 20.0,
     max_roughness: Annotated[float, typer.Option(help="Roughest safe landing cell: IQR of z (m).")] = 0.05,
@@ -54,6 +78,18 @@ def map_command(
             "elevation and water class 9 is an obstacle).",
         ),
     ] = False,
+    ground_filter: Annotated[
+        bool,
+        typer.Option(
+            "--ground-filter/--no-ground-filter",
+            help="Without ground classes, pick the ground returns with SMRF first (else canopy lifts the ground).",
+        ),
+    ] = True,
+    smrf_cell: Annotated[float, typer.Option(help="SMRF minimum-surface cell (m).")] = 1.0,
+    smrf_slope: Annotated[float, typer.Option(help="SMRF slope: rise over run an object may not exceed.")] = 0.15,
+    smrf_window: Annotated[float, typer.Option(help="SMRF widest object to remove (m).")] = 18.0,
+    smrf_threshold: Annotated[float, typer.Option(help="SMRF height band above the ground on flat terrain (m).")] = 0.5,
+    smrf_scalar: Annotated[float, typer.Option(help="SMRF widening of that band per unit grade (m per m/m).")] = 1.25,
     preview: Annotated[
         Path | None, typer.Option(help="Also write a PNG preview of the layers (elevation, classes...).")
     ] = None,
@@ -66,8 +102,17 @@ def map_command(
 
     try:
         params = TerrainParams(
-            resolution_m=resolution,
+            resolution_m=_resolution(resolution),
+            target_returns_per_cell=target_returns,
             min_returns=min_returns,
+            smoothing_radius_m=smoothing_radius,
+            max_hole_cells=max_hole_cells,
+            ground_filter=ground_filter,
+            ground_cell_m=smrf_cell,
+            ground_slope=smrf_slope,
+            ground_window_m=smrf_window,
+            ground_threshold_m=smrf_threshold,
+            ground_scalar=smrf_scalar,
             max_step_m=max_step,
             max_slope_deg=max_slope,
             max_landing_roughness_m=max_roughness,
@@ -93,17 +138,21 @@ def map_command(
     except OSError as exc:
         fail(f"cannot write {output}: {exc.strerror or exc}")
     summary = {**terrain.summary(), "output": str(written), "preview": str(preview) if preview else None}
+    for warning in summary["quality"]["warnings"]:
+        typer.echo(f"harp: warning: {warning}", err=True)
     if as_json:
         print_json(summary)
         return
     rows, cols = summary["shape"]
-    elev = summary["elevation"]
+    elev, quality = summary["elevation"], summary["quality"]
     typer.echo(
         f"{written}: {rows} x {cols} cells at {summary['resolution']} m, "
         f"{summary['points_used']:,} of {summary['points_in']:,} points used\n"
         f"  observed {summary['observed_fraction']:.1%}, obstacle {summary['obstacle_fraction']:.1%}, "
         f"unsafe landing {summary['unsafe_landing_fraction']:.1%}\n"
-        f"  elevation {elev['min']:.2f} .. {elev['max']:.2f} m"
+        f"  elevation {elev['min']:.2f} .. {elev['max']:.2f} m\n"
+        f"  ground from {quality['ground_source']}: {quality['returns_per_cell']['median']:g} returns per cell "
+        f"(median), coverage {quality['coverage']:.1%}, inferred {quality['inferred_fraction']:.1%}"
         if elev["min"] is not None
         else f"{written}: {rows} x {cols} cells, nothing observed"
     )
