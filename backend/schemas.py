@@ -15,6 +15,7 @@ LayerName = Literal[
     "slope",
     "count",
     "observed",
+    "inferred",
     "obstacle",
     "unsafe_landing",
     "cost_to_go_ground",
@@ -46,6 +47,30 @@ class GeoOriginBody(Model):
     alt_m: float = Field(0.0, examples=[120.0])
 
 
+class ReturnsPerCell(Model):
+    median: float = Field(examples=[4.0])
+    p5: float = Field(examples=[1.0], description="5th percentile")
+
+
+class MapQuality(Model):
+    """How far a map can be trusted; shares are of the scanned area (cells that hold any return)."""
+
+    returns_per_cell: ReturnsPerCell = Field(description="ground returns per cell over the scanned area")
+    coverage: float = Field(examples=[0.97], description="share with known ground, measured or inferred")
+    measured_fraction: float = Field(examples=[0.95])
+    inferred_fraction: float = Field(examples=[0.02], description="filled from planar rims: drivable, no landing")
+    drivable_fraction: float = Field(examples=[0.9])
+    landing_fraction: float = Field(examples=[0.6])
+    scanned_cells: int = Field(examples=[14400])
+    ground_source: Literal["classes", "filter", "none"] = Field(
+        description="how ground was found: the file's class 2, the SMRF filter, or every return"
+    )
+    ground_points: int = Field(examples=[180000])
+    resolution_auto: bool = Field(description="the resolution was chosen from the ground returns' density")
+    suggested_resolution_m: float = Field(examples=[0.1], description="the resolution 'auto' would pick")
+    warnings: list[str] = Field(examples=[["0.6 ground returns per cell at 0.1 m: use --resolution 0.25 or coarser"]])
+
+
 class MapRead(Model):
     id: int = Field(examples=[1])
     name: str = Field(examples=["field course"])
@@ -56,12 +81,14 @@ class MapRead(Model):
     origin: list[float] = Field(examples=[[0.0, 0.0]], description="x, y of cell [0, 0]'s lower-left corner (m)")
     points_in: int | None = Field(examples=[217597])
     points_used: int | None = Field(examples=[217597])
-    observed_fraction: float = Field(examples=[0.996])
+    observed_fraction: float = Field(examples=[0.996], description="share of the grid with known ground")
+    inferred_fraction: float = Field(0.0, examples=[0.01], description="share of the grid inferred, not measured")
     obstacle_fraction: float = Field(examples=[0.178])
     unsafe_landing_fraction: float = Field(examples=[0.182])
     elevation: ElevationRange
     geo_origin: GeoOriginBody | None = None
     params: dict[str, Any] = Field(description="terrain parameters the map was built with")
+    quality: MapQuality | None = Field(None, description="map-quality report (none for maps built before it)")
 
 
 class MapList(Model):

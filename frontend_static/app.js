@@ -201,9 +201,20 @@ function renderMapSummary(m) {
     el("dt", { text: "Elevation" }), el("dd", { text: `${fmt(m.elevation.min)} to ${fmt(m.elevation.max)} m` }),
     el("dt", { text: "Origin" }), el("dd", { text: `x ${fmt(m.origin[0])} m, y ${fmt(m.origin[1])} m` + (m.geo_origin ? ` · ${m.geo_origin.lat_deg.toFixed(6)}°, ${m.geo_origin.lon_deg.toFixed(6)}°` : "") }),
   );
+  const q = m.quality;
+  if (q) {
+    const source = { classes: "ground class of the file", filter: "SMRF ground filter", none: "every return (no filter)" }[q.ground_source];
+    dl.append(
+      el("dt", { text: "Ground" }), el("dd", { text: `${source}: ${q.ground_points.toLocaleString()} returns` }),
+      el("dt", { text: "Returns per cell" }), el("dd", { text: `median ${fmt(q.returns_per_cell.median, 1)}, 5th percentile ${fmt(q.returns_per_cell.p5, 1)}` }),
+      el("dt", { text: "Coverage" }), el("dd", { text: `${pct(q.coverage)} of the scanned area (${pct(q.inferred_fraction)} inferred)` }),
+    );
+  }
   const box = $("#map-summary");
   box.classList.remove("muted");
-  box.replaceChildren(dl);
+  const warnings = (q && q.warnings) || [];
+  const list = el("ul", { class: "map-warnings", "aria-label": "map warnings" }, ...warnings.map((w) => el("li", { text: w })));
+  box.replaceChildren(dl, ...(warnings.length ? [list] : []));
 }
 
 function suggestGoalAndStart(m) {
@@ -220,7 +231,13 @@ function uploadMap(event) {
   if (!file) { Banners.flash("Choose a point-cloud file first.", "warn"); return; }
   const form = new FormData();
   form.append("file", file);
-  form.append("resolution", $("#upload-resolution").value || "0.1");
+  form.append("resolution", $("#upload-resolution").value.trim() || "0.1");
+  form.append("ground_filter", $("#upload-ground-filter").checked ? "true" : "false");
+  for (const [field, id] of [["ground_cell_m", "cell"], ["ground_slope", "slope"], ["ground_window_m", "window"],
+    ["ground_threshold_m", "threshold"], ["ground_scalar", "scalar"]]) {
+    const value = $(`#upload-smrf-${id}`).value;
+    if (value !== "") form.append(field, value);
+  }
   if ($("#upload-name").value.trim()) form.append("name", $("#upload-name").value.trim());
   const xhr = new XMLHttpRequest();
   const bar = $("#upload-bar");
@@ -251,7 +268,9 @@ function uploadMap(event) {
     $("#goal-x").value = "";
     document.querySelectorAll(".start-row").forEach((r) => r.remove());
     await loadMaps(body.id);
-    text.textContent = `map #${body.id} ready`;
+    const warnings = (body.quality && body.quality.warnings) || [];
+    text.textContent = warnings.length ? `map #${body.id} ready, with ${warnings.length} warning(s)` : `map #${body.id} ready`;
+    if (warnings.length) Banners.flash(`Map #${body.id}: ${warnings[0]}`, "warn");
   };
   xhr.open("POST", `${API}/maps`);
   for (const [k, v] of Object.entries(Auth.headers())) xhr.setRequestHeader(k, v);

@@ -19,7 +19,7 @@ Arrays are ``(rows, cols)``, row ``i`` along y, column ``j`` along x, as in :mod
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from planner.errors import InputError
-from planner.grid import grid_for_points
+from planner.grid import grid_for_points, point_bounds
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -167,18 +167,29 @@ def _grade(surface: FloatArray, cell_m: float) -> FloatArray:
     return np.hypot(*parts) if len(parts) == 2 else (np.abs(parts[0]) if parts else np.zeros_like(surface))
 
 
-def ground_mask(
-    points: FloatArray, params: GroundFilterParams | None = None, *, max_cells: int = 50_000_000
-) -> BoolArray:
-    """Which of ``points`` ``(N, 3)`` (m) are ground returns, ``(N,)``, by SMRF (see the module docstring).
+MAX_SURFACE_CELLS = 4_000_000
+"""Largest minimum surface: a wider cloud gets coarser SMRF cells (2 km square at 1 m), so the filter's
+cost stays bounded; the points are still classified one by one against it."""
 
-    :class:`~planner.errors.GridTooLargeError` if the minimum surface would exceed ``max_cells``.
-    """
+
+def surface_cell_m(points: FloatArray, params: GroundFilterParams) -> float:
+    """SMRF cell side (m) for ``points`` ``(N, 3)``: ``params.cell_m``, coarser where the cloud is so wide
+    that the minimum surface would exceed :data:`MAX_SURFACE_CELLS`."""
+    bounds = point_bounds(points)
+    area = float((bounds[3] - bounds[0] + params.cell_m) * (bounds[4] - bounds[1] + params.cell_m))
+    return max(params.cell_m, float(np.sqrt(area / MAX_SURFACE_CELLS)) * 1.01)
+
+
+def ground_mask(points: FloatArray, params: GroundFilterParams | None = None) -> BoolArray:
+    """Which of ``points`` ``(N, 3)`` (m) are ground returns, ``(N,)``, by SMRF (see the module docstring)."""
     params = params or GroundFilterParams()
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
         raise InputError(f"points must be a non-empty (N, 3) array, got shape {points.shape}")
-    grid = grid_for_points(points, params.cell_m, max_cells)
+    cell = surface_cell_m(points, params)
+    if cell > params.cell_m:
+        params = replace(params, cell_m=cell, window_m=max(params.window_m, cell))
+    grid = grid_for_points(points, params.cell_m, 2 * MAX_SURFACE_CELLS)
     geometry = np.array([grid.origin_x, grid.origin_y, grid.resolution, grid.rows, grid.cols], dtype=np.float64)
     zmin = _minimum_surface(points, geometry, grid.shape, params.low_noise_m)
     occupied = np.isfinite(zmin)

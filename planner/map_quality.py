@@ -10,11 +10,15 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import ndimage
 
 RESOLUTION_LADDER_M = (0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 2.5, 5.0, 10.0, 20.0, 25.0, 50.0, 100.0)
 """Cell sides an automatic resolution picks from: round numbers that tile a metre or a kilometre."""
 SPARSE_RETURNS_PER_CELL = 1.0
 """Median ground returns per cell below which most cells have none and the map asks for coarser cells."""
+SCAN_GAP_M = 1.0
+"""Gaps between returns up to twice this (m, at least two cells) are inside the scanned area: the spacing of
+a sparse scan, not an area the sensor never saw (a lake, the grid's corners)."""
 LOW_COVERAGE = 0.8
 """Share of the scanned area with known ground below which the map warns."""
 
@@ -46,6 +50,13 @@ def auto_resolution(ground: NDArray[np.float64], target_returns_per_cell: float,
     return next((r for r in RESOLUTION_LADDER_M if r >= wanted * (1 - 1e-9)), RESOLUTION_LADDER_M[-1])
 
 
+def scanned_area(scanned: NDArray[np.bool_], resolution_m: float) -> NDArray[np.bool_]:
+    """``scanned`` closed (dilated, then eroded) by a square of half-width :data:`SCAN_GAP_M` (m)."""
+    size = 2 * max(1, int(np.ceil(SCAN_GAP_M / resolution_m - 1e-9))) + 1
+    grown = ndimage.maximum_filter(scanned, size=size, mode="constant", cval=False)
+    return ndimage.minimum_filter(grown, size=size, mode="constant", cval=True)
+
+
 def quality_report(
     count: NDArray[np.int32],
     observed: NDArray[np.bool_],
@@ -62,12 +73,12 @@ def quality_report(
 ) -> dict[str, Any]:
     """Figures and warnings for a terrain map's layers, all ``(rows, cols)`` (see ``harp map --json``).
 
-    ``scanned``: cells that hold any return, the area that shares are taken over: the grid's empty corners
-    and a lake that returned nothing are not the map's fault. ``ground``: how ground was found (``source``,
-    ``ground_points``). ``suggested_resolution_m``: :func:`auto_resolution` of the ground returns; ``auto``:
-    the map was built at it.
+    ``scanned``: cells that hold any return; closed over :data:`SCAN_GAP_M`, the area that shares are taken
+    over: the grid's empty corners and a lake that returned nothing are not the map's fault. ``ground``: how
+    ground was found (``source``, ``ground_points``). ``suggested_resolution_m``: :func:`auto_resolution` of
+    the ground returns; ``auto``: the map was built at it.
     """
-    area = scanned | observed
+    area = scanned_area(scanned | observed, resolution_m)
     cells = max(int(area.sum()), 1)
     in_area = count[area]
     median, p5 = (float(np.percentile(in_area, q)) for q in (50, 5)) if in_area.size else (0.0, 0.0)

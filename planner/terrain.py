@@ -45,7 +45,7 @@ from scipy import ndimage
 from planner.errors import InputError, MapFormatError
 from planner.geo import GeoOrigin
 from planner.grid import Grid, grid_for_points, point_bounds
-from planner.ground import GroundFilterParams, ground_mask
+from planner.ground import GroundFilterParams, ground_mask, surface_cell_m
 from planner.map_quality import auto_resolution, quality_report
 
 FloatArray = NDArray[np.float64]
@@ -641,8 +641,10 @@ def split_by_class(points: FloatArray, classes: NDArray[np.integer] | None, para
     if classes is None or not params.use_classes or not (classes == ASPRS_GROUND).any():
         if not params.ground_filter:
             return ClassifiedPoints(points, points, None, {"source": "none", "ground_points": int(points.shape[0])})
-        ground = points[ground_mask(points, params.ground_filter_params(), max_cells=params.max_cells)]
-        return ClassifiedPoints(ground, points, None, {"source": "filter", "ground_points": int(ground.shape[0])})
+        smrf = params.ground_filter_params()
+        ground = points[ground_mask(points, smrf)]
+        summary = {"source": "filter", "ground_points": int(ground.shape[0]), "cell_m": surface_cell_m(points, smrf)}
+        return ClassifiedPoints(ground, points, None, summary)
     noise = np.isin(classes, ASPRS_NOISE)
     is_water = classes == ASPRS_WATER
     ground = points[classes == ASPRS_GROUND]
@@ -690,6 +692,8 @@ def build_terrain_map(
         raise InputError("the cloud has no points to rasterize")
     if not np.isfinite(points).all():
         raise InputError("points must be finite; drop NaN and infinite returns first")
+    if classes is None and params.resolution_m is not None:  # too large a grid: say so before any filtering
+        grid_for_points(points, params.resolution_m, params.max_cells)
     split = split_by_class(points, None if classes is None else np.asarray(classes), params)
     requested = params.resolution_m
     suggested = auto_resolution(split.ground, params.target_returns_per_cell, params.max_cells)

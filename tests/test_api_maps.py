@@ -66,7 +66,8 @@ def test_upload_list_get_layers_delete(api, case_cloud):
         ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "nan"}, 422, "resolution"),
         ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "abc"}, 422, "resolution"),
         ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "1e308"}, 422, "at most 100"),
-        ("two.xyz", b"0 0 0\n1 1 0\n", {}, 422, "no cell has 3 or more returns"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"resolution": "fine"}, 422, "number of metres or 'auto'"),
+        ("ok.xyz", b"0 0 0\n1 1 0\n", {"ground_slope": "-1"}, 422, "ground_slope"),
         ("far.xyz", b"0 0 0\n90000 90000 0\n", {"resolution": "0.1"}, 422, "coarser resolution"),
         ("ok.xyz", b"0 0 0\n1 1 0\n", {"geo_origin": "95,0"}, 422, "latitude"),
         ("../../etc/passwd.xyz", b"0 0 0\n0.1 0 0\n0 0.1 0\n", {}, 201, ""),
@@ -85,6 +86,20 @@ def test_bad_uploads_are_clear_4xx_and_leave_nothing(api, filename, content, for
     else:
         assert response.json()["source_filename"] == filename  # kept as text, never used as a path
     assert not list((ctx.store.root / "uploads").glob("*"))
+
+
+def test_a_cloud_too_sparse_still_gives_a_map_with_warnings(api):
+    client, _ = api
+    two = b"0 0 0\n1 1 0\n"
+    response = client.post("/api/v1/maps", files={"file": ("two.xyz", two)}, data={"resolution": "0.1"})
+    assert response.status_code == 201, response.text
+    quality = response.json()["quality"]
+    assert quality["ground_source"] == "filter" and quality["coverage"] < 0.05  # two cells of the 1.4 m between
+    assert any("ground returns per cell at 0.1 m: use --resolution" in w for w in quality["warnings"])
+    assert any("ground is known on 1.7% of the scanned area" in w for w in quality["warnings"])
+    stated = client.post("/api/v1/maps", files={"file": ("two.xyz", two)}, data={"resolution": "auto"}).json()
+    assert stated["quality"]["resolution_auto"] and stated["resolution"] == quality["suggested_resolution_m"]
+    assert client.get(f"/api/v1/maps/{stated['id']}").json()["quality"] == stated["quality"]
 
 
 def test_upload_limits(api_factory, tmp_path):

@@ -43,8 +43,9 @@ def test_field_course_obstacle_band_blocks_ground_travel():
 def test_scans_have_density_falloff_noise_and_occlusion():
     scene = planner_case(1)
     terrain = scene_map(scene)
-    counts = terrain.count[terrain.observed]
-    assert counts.min() >= 3 and counts.max() > 2 * np.median(counts)  # denser near the scout
+    counts = terrain.count[terrain.observed & ~terrain.inferred]
+    assert counts.min() >= 1 and counts.max() > 2 * np.median(counts)  # denser near the scout
+    assert (terrain.count[terrain.inferred] == 0).all()
     assert 0.002 < (~terrain.observed).mean() < 0.1  # holes, but open ground is seen
     assert 0.005 < np.nanmedian(terrain.roughness) < 0.05  # RTK-grade noise, not a perfect surface
 

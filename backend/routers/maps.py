@@ -23,6 +23,15 @@ router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer",
 ERRORS = {404: {"model": ErrorBody}, 413: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 
 
+def _resolution(text: str) -> float | None:
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise InvalidInput(f"resolution must be a number of metres or 'auto', got {text!r}") from None
+
+
 @router.post(
     "",
     response_model=MapRead,
@@ -33,9 +42,27 @@ ERRORS = {404: {"model": ErrorBody}, 413: {"model": ErrorBody}, 422: {"model": E
 async def upload_map(
     ctx: ContextDep,
     file: Annotated[UploadFile, File(description="Point cloud: .pcd .ply .xyz .pts .las .laz")],
-    resolution: Annotated[float, Form(description="Cell side (m)", examples=[0.1])] = 0.1,
+    resolution: Annotated[
+        str,
+        Form(
+            max_length=32,
+            description="Cell side (m), or 'auto': the finest cell holding target_returns_per_cell ground returns",
+            examples=["0.1", "auto"],
+        ),
+    ] = "0.1",
     name: Annotated[str | None, Form(max_length=200, description="Display name; default: the file name")] = None,
-    min_returns: Annotated[int, Form(ge=1)] = 3,
+    min_returns: Annotated[int, Form(ge=1, le=1000, description="ground returns that make a cell observed")] = 1,
+    target_returns_per_cell: Annotated[float, Form(gt=0, le=1000)] = 4.0,
+    smoothing_radius_m: Annotated[float, Form(ge=0, le=1000, description="elevation smoothing radius")] = 0.1,
+    max_hole_cells: Annotated[int, Form(ge=0, le=10_000, description="largest hole filled as inferred")] = 8,
+    ground_filter: Annotated[
+        bool, Form(description="without ground classes, pick ground returns with SMRF (else canopy lifts h)")
+    ] = True,
+    ground_cell_m: Annotated[float, Form(gt=0, le=100, description="SMRF minimum-surface cell (m)")] = 1.0,
+    ground_slope: Annotated[float, Form(gt=0, le=10, description="SMRF slope (rise over run)")] = 0.15,
+    ground_window_m: Annotated[float, Form(gt=0, le=1000, description="SMRF widest object (m)")] = 18.0,
+    ground_threshold_m: Annotated[float, Form(gt=0, le=100, description="SMRF height band (m)")] = 0.5,
+    ground_scalar: Annotated[float, Form(ge=0, le=100, description="SMRF band widening per unit grade")] = 1.25,
     max_step_m: Annotated[float, Form(gt=0)] = 0.07,
     max_slope_deg: Annotated[float, Form(gt=0, lt=90)] = 20.0,
     max_landing_roughness_m: Annotated[float, Form(ge=0)] = 0.05,
@@ -49,8 +76,17 @@ async def upload_map(
     filename = file.filename or ""
     try:
         params = TerrainParams(
-            resolution_m=resolution,
+            resolution_m=_resolution(resolution),
             min_returns=min_returns,
+            target_returns_per_cell=target_returns_per_cell,
+            smoothing_radius_m=smoothing_radius_m,
+            max_hole_cells=max_hole_cells,
+            ground_filter=ground_filter,
+            ground_cell_m=ground_cell_m,
+            ground_slope=ground_slope,
+            ground_window_m=ground_window_m,
+            ground_threshold_m=ground_threshold_m,
+            ground_scalar=ground_scalar,
             max_step_m=max_step_m,
             max_slope_deg=max_slope_deg,
             max_landing_roughness_m=max_landing_roughness_m,

@@ -114,11 +114,13 @@ def map_read(record: MapRecord) -> dict[str, Any]:
         "points_in": s.get("points_in"),
         "points_used": s.get("points_used"),
         "observed_fraction": s["observed_fraction"],
+        "inferred_fraction": s.get("inferred_fraction", 0.0),
         "obstacle_fraction": s["obstacle_fraction"],
         "unsafe_landing_fraction": s["unsafe_landing_fraction"],
         "elevation": s["elevation"],
         "geo_origin": record.geo_origin,
         "params": record.meta.get("params") or {},
+        "quality": s.get("quality"),
     }
 
 
