@@ -26,8 +26,9 @@ import numpy as np
 
 from planner.ingest import map_from_file
 from planner.plan import plan
+from planner.rasterize import build_terrain_map
 from planner.synthetic import flat_field, forest_ground, forest_plot
-from planner.terrain import TerrainMap, TerrainParams, build_terrain_map
+from planner.terrain import TerrainMap, TerrainParams
 
 BEFORE = {"min_returns": 3, "max_hole_cells": 0, "ground_filter": False}
 

@@ -16,7 +16,9 @@ import time
 
 import numpy as np
 
-from planner.terrain import TerrainParams, build_terrain_map, grid_for_points
+from planner.grid import grid_for_points
+from planner.rasterize import build_terrain_map
+from planner.terrain import TerrainParams
 
 
 def synthetic_cloud(n: int, side_m: float, seed: int = 0) -> np.ndarray:

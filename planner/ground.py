@@ -13,13 +13,16 @@ PDAL's ``filters.smrf`` implements it:
    grade being ``ZIpro``'s own gradient: on steep ground the band widens, so hillsides are not eaten.
 
 Square windows (separable minimum and maximum filters, cost independent of the window) stand in for
-PDAL's disks: an opening leaves a plane unchanged for either, and a square is many times faster.
+PDAL's disks: an opening leaves a plane unchanged for either, and a square is many times faster. As in
+PDAL, ground that rises to the cloud's edge looks like a plateau's rim within one window of that edge, and a
+hilltop narrower than the window and higher than ``slope`` allows looks like an object: on steep hills,
+raise ``slope`` (0.3-0.5) or scan past the area of interest.
 Arrays are ``(rows, cols)``, row ``i`` along y, column ``j`` along x, as in :mod:`planner.grid`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numba
 import numpy as np
@@ -28,38 +31,10 @@ from scipy import ndimage
 
 from planner.errors import InputError
 from planner.grid import grid_for_points, point_bounds
+from planner.terrain import GroundFilterParams
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-
-@dataclass(frozen=True)
-class GroundFilterParams:
-    """SMRF's parameters; the defaults are PDAL's, which Pingel et al. found robust across their test sites."""
-
-    cell_m: float = 1.0
-    """Side of the minimum-surface cells (m): about the spacing of ground returns under canopy."""
-    slope: float = 0.15
-    """Rise over run an opening may remove and still call ground: 0.15 keeps rolling hills and 8.5 deg grades."""
-    window_m: float = 18.0
-    """Widest object to remove (m): wider than tree crowns and most buildings; larger costs more and eats hills."""
-    threshold_m: float = 0.5
-    """Height above the provisional ground (m) within which a return on flat ground is ground."""
-    scalar: float = 1.25
-    """Widening of that band per unit of the ground's grade (m per m/m): steep ground keeps its returns."""
-    low_noise_m: float = 2.0
-    """A cell's lowest return this far below the median of its neighbours' is noise (multipath, a bird
-    under the sensor), not a pit: SMRF keeps pits, so one such return would drag the ground down around it."""
-
-    def __post_init__(self) -> None:
-        for name in ("cell_m", "slope", "window_m", "threshold_m", "low_noise_m"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0):
-                raise InputError(f"ground filter {name} must be a positive number, got {value}")
-        if not (np.isfinite(self.scalar) and self.scalar >= 0):
-            raise InputError(f"ground filter scalar must be >= 0, got {self.scalar}")
-        if self.window_m < self.cell_m:
-            raise InputError(f"ground filter window_m ({self.window_m}) must be at least cell_m ({self.cell_m})")
 
 
 @numba.njit(cache=True, nogil=True)

@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 
 from planner.errors import CloudReadError, CloudTooLargeError, InputError
 from planner.geo import GeoOrigin, projected_to_local
-from planner.terrain import FloatArray, Progress, TerrainMap, TerrainParams, build_terrain_map
+from planner.rasterize import build_terrain_map
+from planner.terrain import FloatArray, Progress, TerrainMap, TerrainParams
 
 OPEN3D_FORMATS = {".pcd": "pcd", ".ply": "ply", ".xyz": "xyz", ".pts": "pts"}
 LAS_FORMATS = {".las", ".laz"}

@@ -24,7 +24,8 @@ from functools import lru_cache
 import numpy as np
 
 from planner.geo import GeoOrigin
-from planner.terrain import FloatArray, TerrainMap, TerrainParams, build_terrain_map
+from planner.rasterize import build_terrain_map
+from planner.terrain import FloatArray, TerrainMap, TerrainParams
 
 Surface = Callable[[FloatArray, FloatArray], FloatArray]
 XY = tuple[float, float]

@@ -53,6 +53,37 @@ def test_map_json_summary(demo_cloud, tmp_path):
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_map_reports_quality_and_warns_on_stderr(tmp_path):
+    from planner.ingest import write_point_cloud
+    from planner.synthetic import flat_field
+
+    cloud = tmp_path / "sparse.ply"
+    write_point_cloud(flat_field(50.0, 10.0, seed=3), cloud)  # 0.5 returns per 0.1 m cell
+    result = harp("map", str(cloud), "-o", str(tmp_path / "m.npz"), "--json")
+    assert result.returncode == 0, result.stderr
+    quality = json.loads(result.stdout)["quality"]
+    assert quality["ground_source"] == "filter" and quality["returns_per_cell"]["median"] == 0.0
+    assert quality["suggested_resolution_m"] == 0.5
+    assert "harp: warning: 0.0 ground returns per cell at 0.1 m: use --resolution 0.5 or coarser" in result.stderr
+    auto = harp("map", str(cloud), "-o", str(tmp_path / "a.npz"), "--resolution", "auto", "--json")
+    summary = json.loads(auto.stdout)
+    assert summary["resolution"] == 0.5 and summary["quality"]["resolution_auto"]
+    assert summary["quality"]["coverage"] > 0.95 and "warning" not in auto.stderr
+    raw = harp("map", str(cloud), "-o", str(tmp_path / "r.npz"), "--resolution", "1", "--no-ground-filter", "--json")
+    assert json.loads(raw.stdout)["quality"]["ground_source"] == "none"
+    assert "no ground class and no ground filter" in raw.stderr
+
+
+def test_plan_and_map_commands_do_not_import_the_server():
+    code = (
+        "import sys, backend.cli; from backend.cli import plan_cmd, map_cmd; import planner.plan; "
+        "print(sorted(m for m in ('fastapi', 'sqlalchemy', 'viser', 'open3d', 'scipy.ndimage') if m in sys.modules))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+
+
 def test_help_explains_itself():
     result = harp("--help")
     assert result.returncode == 0

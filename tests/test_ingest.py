@@ -158,6 +158,28 @@ def test_mid360_fastlio_map_has_unobserved_holes(shared_lidar):
     rows = terrain.observed
     inside = np.maximum.accumulate(rows, axis=1) & np.maximum.accumulate(rows[:, ::-1], axis=1)[:, ::-1]
     assert (inside & ~rows).sum() > 1000
+    quality = terrain.metadata["quality"]  # the operator is told why the map is almost empty
+    assert quality["ground_source"] == "filter"
+    assert any("use --resolution" in w for w in quality["warnings"])
+    assert any("ground is known on" in w for w in quality["warnings"])
+
+
+@pytest.mark.shared_data
+def test_lidr_topography_unclassified_the_filter_finds_the_files_own_ground(shared_lidar):
+    path = shared_lidar / "lidR_Topography.laz"
+    exact = TerrainParams(resolution_m=2.0, smoothing_radius_m=0.0, max_hole_cells=0)
+    reference = map_from_file(path, exact)  # the file's class-2 returns, 10th percentile per cell
+    truth = np.where(reference.count > 0, reference.elevation, np.nan)
+    for ground_filter, most_off in ((True, 0.05), (False, 1.0)):
+        terrain = map_from_file(path, TerrainParams(resolution_m=2.0, use_classes=False, ground_filter=ground_filter))
+        both = terrain.observed & np.isfinite(truth)
+        off = (np.abs(terrain.elevation - truth)[both] > 0.5).mean()
+        if ground_filter:
+            assert off <= most_off  # PDAL's SMRF: 1.6 %
+            assert both.sum() >= 0.9 * np.isfinite(truth).sum()  # ground known where the file has ground
+            assert terrain.metadata["ground"]["source"] == "filter"
+        else:
+            assert off > 0.2  # what the canopy does to the 10th percentile without the filter
 
 
 @pytest.mark.shared_data

@@ -7,15 +7,8 @@ import pytest
 
 from planner.errors import GridTooLargeError, InputError, MapFormatError
 from planner.grid import Grid
-from planner.terrain import (
-    TerrainMap,
-    TerrainParams,
-    build_terrain_map,
-    cell_statistics,
-    slope_degrees,
-    smooth_observed,
-    step_obstacle,
-)
+from planner.rasterize import build_terrain_map, cell_statistics, slope_degrees, smooth_observed, step_obstacle
+from planner.terrain import TerrainMap, TerrainParams
 
 
 def cell_cloud(zs_per_cell: dict[tuple[int, int], list[float]], res: float = 1.0) -> np.ndarray:
@@ -239,3 +232,107 @@ def test_classes_ground_alone_gives_h_water_is_an_obstacle_noise_is_dropped():
 def test_classes_must_match_the_points():
     with pytest.raises(InputError, match="one code per point"):
         build_terrain_map(cell_cloud({(0, 0): [0.0] * 3}), classes=np.array([2, 2], dtype=np.uint8))
+
+
+def tilted_cells(n: int, res: float, per_cell: int = 3) -> dict:
+    """Cells of a plane z = 0.02 i + 0.01 j (m), ``per_cell`` equal returns each."""
+    return {(i, j): [0.02 * i + 0.01 * j] * per_cell for i in range(n) for j in range(n)}
+
+
+def test_a_small_hole_in_planar_ground_is_filled_from_its_rim_and_marked_inferred():
+    from planner.rasterize import fill_small_holes
+
+    n = 9
+    ground = np.array([[0.02 * i + 0.01 * j for j in range(n)] for i in range(n)])
+    measured = np.ones((n, n), dtype=bool)
+    measured[4, 4] = measured[4, 5] = False  # a two-cell hole inside
+    measured[0, 3] = False  # a hole on the edge: not enclosed
+    filled, inferred = fill_small_holes(np.where(measured, ground, np.nan), measured, max_cells=8, planarity_m=0.01)
+    assert np.argwhere(inferred).tolist() == [[4, 4], [4, 5]]
+    assert filled[4, 4] == pytest.approx(ground[4, 4], abs=1e-12) and filled[4, 5] == pytest.approx(ground[4, 5])
+    assert np.isnan(filled[0, 3])
+    bumpy = np.where(measured, ground, np.nan)
+    bumpy[3, 4] += 0.05  # a rim cell 5 cm off the plane: a step could hide in the hole
+    assert not fill_small_holes(bumpy, measured, max_cells=8, planarity_m=0.01)[1].any()
+    assert not fill_small_holes(bumpy, measured, max_cells=1, planarity_m=1.0)[1].any()  # too big a hole
+
+
+def test_inferred_cells_are_drivable_but_never_a_landing_site():
+    res = 0.1
+    zs = tilted_cells(9, res)
+    del zs[(4, 4)]
+    terrain = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False))
+    assert terrain.inferred[4, 4] and terrain.inferred.sum() == 1
+    assert terrain.observed[4, 4] and not terrain.obstacle[4, 4] and terrain.unsafe_landing[4, 4]
+    assert terrain.count[4, 4] == 0 and np.isnan(terrain.roughness[4, 4])
+    assert terrain.summary()["inferred_fraction"] == pytest.approx(1 / 81)
+    kept = build_terrain_map(
+        cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False, max_hole_cells=0)
+    )
+    assert not kept.observed[4, 4]
+
+
+def test_smoothing_radius_is_in_metres():
+    params = TerrainParams(smoothing_radius_m=0.1)
+    assert [params.smoothing_radius_cells(r) for r in (0.05, 0.1, 0.2, 0.25, 5.0)] == [2, 1, 1, 0, 0]
+    old = TerrainParams.from_dict({"resolution_m": 0.2, "smoothing_radius_cells": 2})  # a map recorded before
+    assert old.smoothing_radius_m == pytest.approx(0.4)
+
+
+def test_auto_resolution_picks_the_finest_cell_with_the_wanted_returns():
+    from planner.map_quality import auto_resolution
+
+    xs = np.arange(0.0, 20.0, 0.1) + 0.05  # 100 returns per square metre, evenly
+    x, y = (a.ravel() for a in np.meshgrid(xs, xs))
+    points = np.column_stack([x, y, np.zeros_like(x)])
+    assert auto_resolution(points, 4.0) == 0.2  # 4 returns in 0.04 m²
+    assert auto_resolution(points, 1.0) == 0.1
+    assert auto_resolution(points, 30.0) == 1.0  # 0.55 m wanted: the next rung of the ladder
+    assert auto_resolution(points, 4.0, max_cells=100) == 2.5  # 20 x 20 m in at most 100 cells
+    terrain = build_terrain_map(points, TerrainParams(resolution_m=None, ground_filter=False))
+    assert terrain.resolution == 0.2 and terrain.metadata["quality"]["resolution_auto"]
+    assert terrain.metadata["params"]["resolution_m"] == 0.2
+    assert terrain.metadata["quality"]["returns_per_cell"] == {"median": 4.0, "p5": 4.0}
+
+
+def test_a_version_1_map_still_loads(tmp_path):
+    zs = flat_patch(4, 0.2, per_cell=4, spread=0.01)
+    terrain = build_terrain_map(cell_cloud(zs, 0.2), TerrainParams(resolution_m=0.2))
+    layers = {n: getattr(terrain, n) for n in ("elevation", "roughness", "count", "observed", "obstacle")}
+    path = tmp_path / "v1.npz"
+    np.savez_compressed(
+        path,
+        **layers,
+        unsafe_landing=terrain.unsafe_landing,
+        slope=terrain.slope,
+        resolution=np.float64(0.2),
+        origin=np.zeros(2),
+        metadata=np.asarray('{"format_version": 1}'),
+    )
+    loaded = TerrainMap.load(path)
+    assert not loaded.inferred.any() and loaded.inferred.shape == loaded.shape
+    np.testing.assert_array_equal(loaded.observed, terrain.observed)
+
+
+def test_a_cloud_without_ground_still_gives_a_map_with_warnings():
+    # Only a canopy at 10 m and one return far below it: the filter takes the lowest returns for ground
+    rng = np.random.default_rng(1)
+    canopy = np.column_stack([rng.uniform(0, 30, (3000, 2)), rng.uniform(9.0, 11.0, 3000)])
+    terrain = build_terrain_map(canopy, TerrainParams(resolution_m=0.5, min_returns=50))
+    quality = terrain.metadata["quality"]
+    assert not terrain.observed.any() and quality["coverage"] == 0.0
+    assert any("ground is known on 0.0%" in w for w in quality["warnings"])
+    assert terrain.summary()["elevation"] == {"min": None, "max": None}
+
+
+@pytest.mark.parametrize(("density_per_m2", "res"), [(400.0, 0.1), (100.0, 0.2)])
+def test_a_sparse_scan_of_a_flat_field_is_drivable_and_routed_on_the_ground(density_per_m2, res):
+    from planner.plan import plan
+    from planner.synthetic import flat_field
+
+    terrain = build_terrain_map(flat_field(density_per_m2, 12.0, seed=4), TerrainParams(resolution_m=res))
+    edge = round(1.0 / res)
+    interior = (terrain.observed & ~terrain.obstacle)[edge:-edge, edge:-edge]
+    assert interior.mean() >= 0.95  # about 4 returns a cell: a quarter of the cells hold fewer than 3
+    route = plan(terrain, (9.0, 9.0), [(3.0, 3.0)]).routes[0]
+    assert route.feasible and route.air_length_m == 0.0 and route.ground_length_m > 8.0

@@ -18,7 +18,8 @@ from backend.services.files import ContentStore
 from planner.errors import CloudTooLargeError, InputError
 from planner.geo import GeoOrigin
 from planner.ingest import SUPPORTED, CloudFilters, prepare_points
-from planner.terrain import TerrainMap, TerrainParams, build_terrain_map
+from planner.rasterize import build_terrain_map
+from planner.terrain import TerrainMap, TerrainParams
 from storage.models import MapRecord, PlanRecord
 
 DISPLAY_CLOUD_POINTS = 300_000
