@@ -103,12 +103,17 @@ def point_bounds(points: FloatArray) -> FloatArray:
     return out
 
 
-def grid_for_points(points: FloatArray, resolution_m: float, max_cells: int) -> Grid:
-    """Smallest grid aligned to multiples of the resolution that holds every point of ``points`` ``(N, 2+)``."""
+def grid_for_points(
+    points: FloatArray, resolution_m: float, max_cells: int, *, bounds: FloatArray | None = None
+) -> Grid:
+    """Smallest grid aligned to multiples of the resolution that holds every point of ``points`` ``(N, 2+)``.
+
+    ``bounds``: the points' :func:`point_bounds`, when the caller has them already.
+    """
     if not (np.isfinite(resolution_m) and resolution_m > 0):
         raise InputError(f"resolution must be a positive number of metres, got {resolution_m}")
-    if points.shape[1] == 3:
-        bounds = point_bounds(points)
+    if bounds is not None or points.shape[1] == 3:
+        bounds = point_bounds(points) if bounds is None else bounds
         xy_min, xy_max = bounds[:2], bounds[3:5]
     else:
         xy_min, xy_max = points.min(axis=0), points.max(axis=0)

@@ -147,24 +147,29 @@ MAX_SURFACE_CELLS = 4_000_000
 cost stays bounded; the points are still classified one by one against it."""
 
 
-def surface_cell_m(points: FloatArray, params: GroundFilterParams) -> float:
-    """SMRF cell side (m) for ``points`` ``(N, 3)``: ``params.cell_m``, coarser where the cloud is so wide
-    that the minimum surface would exceed :data:`MAX_SURFACE_CELLS`."""
-    bounds = point_bounds(points)
+def surface_cell_m(bounds: FloatArray, params: GroundFilterParams) -> float:
+    """SMRF cell side (m) for points within ``bounds`` (:func:`~planner.grid.point_bounds`): ``params.cell_m``,
+    coarser where the cloud is so wide that the minimum surface would exceed :data:`MAX_SURFACE_CELLS`."""
     area = float((bounds[3] - bounds[0] + params.cell_m) * (bounds[4] - bounds[1] + params.cell_m))
     return max(params.cell_m, float(np.sqrt(area / MAX_SURFACE_CELLS)) * 1.01)
 
 
-def ground_mask(points: FloatArray, params: GroundFilterParams | None = None) -> BoolArray:
-    """Which of ``points`` ``(N, 3)`` (m) are ground returns, ``(N,)``, by SMRF (see the module docstring)."""
+def ground_mask(
+    points: FloatArray, params: GroundFilterParams | None = None, *, bounds: FloatArray | None = None
+) -> BoolArray:
+    """Which of ``points`` ``(N, 3)`` (m) are ground returns, ``(N,)``, by SMRF (see the module docstring).
+
+    ``bounds``: the points' :func:`~planner.grid.point_bounds`, when the caller has them already.
+    """
     params = params or GroundFilterParams()
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
         raise InputError(f"points must be a non-empty (N, 3) array, got shape {points.shape}")
-    cell = surface_cell_m(points, params)
+    bounds = point_bounds(points) if bounds is None else bounds
+    cell = surface_cell_m(bounds, params)
     if cell > params.cell_m:
         params = replace(params, cell_m=cell, window_m=max(params.window_m, cell))
-    grid = grid_for_points(points, params.cell_m, 2 * MAX_SURFACE_CELLS)
+    grid = grid_for_points(points, params.cell_m, 2 * MAX_SURFACE_CELLS, bounds=bounds)
     geometry = np.array([grid.origin_x, grid.origin_y, grid.resolution, grid.rows, grid.cols], dtype=np.float64)
     zmin = _minimum_surface(points, geometry, grid.shape, params.low_noise_m)
     occupied = np.isfinite(zmin)

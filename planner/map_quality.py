@@ -8,9 +8,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
+
+from planner.grid import point_bounds
 
 RESOLUTION_LADDER_M = (0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 2.5, 5.0, 10.0, 20.0, 25.0, 50.0, 100.0)
 """Cell sides an automatic resolution picks from: round numbers that tile a metre or a kilometre."""
@@ -23,30 +26,43 @@ LOW_COVERAGE = 0.8
 """Share of the scanned area with known ground below which the map warns."""
 
 
-def ground_density_per_m2(ground_xy: NDArray[np.float64]) -> float:
+def ground_density_per_m2(ground: NDArray[np.float64], bounds: NDArray[np.float64] | None = None) -> float:
     """Median ground returns per square metre over the blocks of the scanned area that hold any.
 
-    Blocks are a tenth of the cloud's extent, between 0.5 and 5 m: wide enough that a sparse scan's blocks
-    are not mostly empty, narrow enough that the scout's dense near field does not stand for the whole.
+    ``ground`` ``(N, 3)`` (m). Blocks are a tenth of the cloud's extent, between 0.5 and 5 m: wide enough that
+    a sparse scan's blocks are not mostly empty, narrow enough that the scout's dense near field does not
+    stand for the whole.
     """
-    if ground_xy.shape[0] == 0:
+    if ground.shape[0] == 0:
         return 0.0
-    lo, hi = ground_xy.min(axis=0), ground_xy.max(axis=0)
-    block = float(np.clip(np.sqrt(max(float(np.prod(hi - lo)), 1e-6)) / 10.0, 0.5, 5.0))
-    ij = np.floor((ground_xy - lo) / block).astype(np.int64)
-    cols = int(ij[:, 0].max()) + 1
-    counts = np.bincount(ij[:, 1] * cols + ij[:, 0])
+    bounds = point_bounds(ground) if bounds is None else bounds
+    span = bounds[3:5] - bounds[:2]
+    block = float(np.clip(np.sqrt(max(float(np.prod(span)), 1e-6)) / 10.0, 0.5, 5.0))
+    cols, rows = (np.floor(span / block).astype(np.int64) + 1).tolist()
+    counts = _block_counts(ground, bounds[0], bounds[1], block, int(rows), int(cols))
     return float(np.median(counts[counts > 0])) / block**2
+
+
+@numba.njit(cache=True, nogil=True)
+def _block_counts(points: NDArray[np.float64], x0: float, y0: float, block: float, rows: int, cols: int) -> NDArray:
+    counts = np.zeros(rows * cols, dtype=np.int64)
+    for k in range(points.shape[0]):
+        j = min(int((points[k, 0] - x0) / block), cols - 1)
+        i = min(int((points[k, 1] - y0) / block), rows - 1)
+        counts[i * cols + j] += 1
+    return counts
 
 
 def auto_resolution(ground: NDArray[np.float64], target_returns_per_cell: float, max_cells: int | None = None) -> float:
     """Finest cell side of :data:`RESOLUTION_LADDER_M` (m) that holds ``target_returns_per_cell`` ground
     returns at the median density of ``ground`` ``(N, 3)``, and keeps the grid within ``max_cells``."""
-    density = ground_density_per_m2(ground[:, :2])
+    if ground.shape[0] == 0:
+        return RESOLUTION_LADDER_M[-1]
+    bounds = point_bounds(ground)
+    density = ground_density_per_m2(ground, bounds)
     wanted = np.sqrt(target_returns_per_cell / density) if density > 0 else RESOLUTION_LADDER_M[-1]
-    if max_cells is not None and ground.shape[0]:
-        span = ground[:, :2].max(axis=0) - ground[:, :2].min(axis=0)
-        wanted = max(wanted, float(np.sqrt(np.prod(span + 1e-9) / max_cells)) * 1.01)
+    if max_cells is not None:
+        wanted = max(wanted, float(np.sqrt(np.prod(bounds[3:5] - bounds[:2] + 1e-9) / max_cells)) * 1.01)
     return next((r for r in RESOLUTION_LADDER_M if r >= wanted * (1 - 1e-9)), RESOLUTION_LADDER_M[-1])
 
 

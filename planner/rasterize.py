@@ -99,7 +99,8 @@ class SortedReturns:
     packing and unpacking are compiled loops (numba) so no full-size temporary array is made twice.
     """
 
-    def __init__(self, points: FloatArray, grid: Grid) -> None:
+    def __init__(self, points: FloatArray, grid: Grid, *, bounds: FloatArray | None = None) -> None:
+        """``bounds``: the points' :func:`~planner.grid.point_bounds`, when the caller has them already."""
         self.grid = grid
         n_cells = grid.rows * grid.cols
         z_bits = 63 - max(1, int(n_cells - 1).bit_length())
@@ -107,7 +108,7 @@ class SortedReturns:
             points = np.zeros((0, 3))
             z_min = z_range = 0.0
         else:
-            bounds = point_bounds(points)
+            bounds = point_bounds(points) if bounds is None else bounds
             z_min, z_range = float(bounds[2]), float(bounds[5] - bounds[2])
         quantum = max(z_range / float(2**z_bits - 1), 1e-300) if z_range > 0 else 1.0
         geometry = np.array([grid.origin_x, grid.origin_y, grid.resolution, grid.rows, grid.cols], dtype=np.float64)
@@ -372,8 +373,16 @@ class ClassifiedPoints:
     summary: dict[str, Any]
 
 
-def split_by_class(points: FloatArray, classes: NDArray[np.integer] | None, params: TerrainParams) -> ClassifiedPoints:
-    """Which returns play which part (see :attr:`TerrainParams.use_classes` and ``ground_filter``)."""
+def split_by_class(
+    points: FloatArray,
+    classes: NDArray[np.integer] | None,
+    params: TerrainParams,
+    *,
+    bounds: FloatArray | None = None,
+) -> ClassifiedPoints:
+    """Which returns play which part (see :attr:`TerrainParams.use_classes` and ``ground_filter``).
+
+    ``bounds``: the points' :func:`~planner.grid.point_bounds`, when the caller has them already."""
     if classes is not None and classes.shape != (points.shape[0],):
         raise InputError(f"classes must give one code per point: {classes.shape} for {points.shape[0]} points")
     if classes is None or not params.use_classes or not (classes == ASPRS_GROUND).any():
@@ -381,7 +390,11 @@ def split_by_class(points: FloatArray, classes: NDArray[np.integer] | None, para
             return ClassifiedPoints(points, points, None, {"source": "none", "ground_points": int(points.shape[0])})
         smrf = params.ground_filter_params()
         ground = points[ground_mask(points, smrf)]
-        summary = {"source": "filter", "ground_points": int(ground.shape[0]), "cell_m": surface_cell_m(points, smrf)}
+        summary = {
+            "source": "filter",
+            "ground_points": int(ground.shape[0]),
+            "cell_m": surface_cell_m(point_bounds(points), smrf),
+        }
         return ClassifiedPoints(ground, points, None, summary)
     noise = np.isin(classes, ASPRS_NOISE)
     is_water = classes == ASPRS_WATER
@@ -430,15 +443,18 @@ def build_terrain_map(
         raise InputError("the cloud has no points to rasterize")
     if not np.isfinite(points).all():
         raise InputError("points must be finite; drop NaN and infinite returns first")
+    bounds = point_bounds(points)
     if classes is None and params.resolution_m is not None:  # too large a grid: say so before any filtering
-        grid_for_points(points, params.resolution_m, params.max_cells)
-    split = split_by_class(points, None if classes is None else np.asarray(classes), params)
+        grid_for_points(points, params.resolution_m, params.max_cells, bounds=bounds)
+    split = split_by_class(points, None if classes is None else np.asarray(classes), params, bounds=bounds)
     requested = params.resolution_m
     suggested = auto_resolution(split.ground, params.target_returns_per_cell, params.max_cells)
     if requested is None:
         params = replace(params, resolution_m=suggested)
     extent = points if split.water is None else np.concatenate([split.solid, split.water])
-    grid = grid_for_points(extent, float(params.resolution_m), params.max_cells)
+    grid = grid_for_points(
+        extent, float(params.resolution_m), params.max_cells, bounds=bounds if extent is points else None
+    )
     del extent
     returns = SortedReturns(split.ground, grid)
     stats = returns.statistics(params.min_returns)
@@ -447,7 +463,8 @@ def build_terrain_map(
     surface = ground_surface(stats, params)
     low, high = body_band(surface.ground, surface.slope, grid.resolution, params)
     if split.solid is not split.ground:
-        returns = SortedReturns(split.solid, grid)  # vegetation and buildings: objects, not ground
+        solid_bounds = bounds if split.solid is points else None
+        returns = SortedReturns(split.solid, grid, bounds=solid_bounds)  # vegetation, buildings: objects
     body = returns.count_between(low, high)
     overhead = returns.count_between(high, np.full(high.shape, np.inf)) >= params.min_obstacle_returns
     scanned = returns.count > 0
