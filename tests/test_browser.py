@@ -280,6 +280,10 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert f"({rows} × {cols} cells of 0.1 m)" in summary and "217,597 used" in summary
     assert f"Observed\n{100 * record['observed_fraction']:.1f} %" in summary
     assert f"Obstacles\n{100 * record['obstacle_fraction']:.1f} %" in summary
+    quality = record["quality"]  # how the ground was found, and how far the map can be trusted
+    assert "Ground\nSMRF ground filter" in summary
+    assert f"Coverage\n{100 * quality['coverage']:.1f} % of the scanned area" in summary
+    assert page.locator("#map-summary .map-warnings li").count() == len(quality["warnings"])
     until(view, f"() => ({TREE})().includes('/map/terrain')", timeout=20_000)
     steps.shot("map-uploaded")
 
