@@ -55,6 +55,18 @@ MAX_RESOLUTION_M = 100.0
 ARRAY_NAMES = ("elevation", "roughness", "count", "observed", "inferred", "obstacle", "unsafe_landing", "slope")
 ROUGHNESS_MIN_RETURNS = 3
 """Returns a cell needs for its own interquartile range."""
+MAX_WINDOW_CELLS = 200
+"""Most SMRF openings (window over cell): 18 with PDAL's defaults; beyond a few hundred it is only cost."""
+
+
+def parse_resolution(text: str) -> float | None:
+    """A resolution as an operator types it: metres, or ``auto`` (None: chosen from the scan's density)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"resolution must be a number of metres or 'auto', got {text!r}") from None
 
 
 @dataclass(frozen=True)
@@ -84,6 +96,11 @@ class GroundFilterParams:
             raise InputError(f"ground filter scalar must be >= 0, got {self.scalar}")
         if self.window_m < self.cell_m:
             raise InputError(f"ground filter window_m ({self.window_m}) must be at least cell_m ({self.cell_m})")
+        if self.window_m > MAX_WINDOW_CELLS * self.cell_m:
+            raise InputError(
+                f"ground filter window_m ({self.window_m}) must be at most {MAX_WINDOW_CELLS} cells of cell_m "
+                f"({self.cell_m}): one opening a cell"
+            )
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,8 @@ def test_parameters_are_checked():
         GroundFilterParams(cell_m=0.0)
     with pytest.raises(InputError, match="window_m"):
         GroundFilterParams(cell_m=2.0, window_m=1.0)
+    with pytest.raises(InputError, match="at most 200 cells"):  # one opening a cell: bounded cost
+        GroundFilterParams(cell_m=0.01, window_m=18.0)
     with pytest.raises(InputError, match="scalar"):
         GroundFilterParams(scalar=-1.0)
     with pytest.raises(InputError, match="non-empty"):

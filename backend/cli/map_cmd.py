@@ -24,15 +24,6 @@ def _crop(text: str | None) -> tuple[float, ...] | None:
     return values
 
 
-def _resolution(text: str) -> float | None:
-    if text.strip().lower() == "auto":
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        fail(f"--resolution must be a number of metres or 'auto', got {text!r}")
-
-
 @app.command("map")
 def map_command(
     input_path: Annotated[Path, typer.Argument(metavar="INPUT", help="Point cloud: .pcd .ply .xyz .pts .las .laz")],
@@ -98,11 +89,11 @@ def map_command(
     """Rasterize a scout point cloud into a terrain map: elevation, roughness, slope, obstacles, unsafe landing."""
     from planner.geo import GeoOrigin
     from planner.ingest import CloudFilters, map_from_file
-    from planner.terrain import TerrainParams
+    from planner.terrain import TerrainParams, parse_resolution
 
     try:
         params = TerrainParams(
-            resolution_m=_resolution(resolution),
+            resolution_m=parse_resolution(resolution),
             target_returns_per_cell=target_returns,
             min_returns=min_returns,
             smoothing_radius_m=smoothing_radius,

@@ -16,20 +16,11 @@ from backend.services import maps as service
 from planner.errors import InputError
 from planner.geo import GeoOrigin
 from planner.ingest import CloudFilters
-from planner.terrain import TerrainParams
+from planner.terrain import TerrainParams, parse_resolution
 from storage.models import PlanRecord
 
 router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 413: {"model": ErrorBody}, 422: {"model": ErrorBody}}
-
-
-def _resolution(text: str) -> float | None:
-    if text.strip().lower() == "auto":
-        return None
-    try:
-        return float(text)
-    except ValueError:
-        raise InvalidInput(f"resolution must be a number of metres or 'auto', got {text!r}") from None
 
 
 @router.post(
@@ -76,7 +67,7 @@ async def upload_map(
     filename = file.filename or ""
     try:
         params = TerrainParams(
-            resolution_m=_resolution(resolution),
+            resolution_m=parse_resolution(resolution),
             min_returns=min_returns,
             target_returns_per_cell=target_returns_per_cell,
             smoothing_radius_m=smoothing_radius_m,
