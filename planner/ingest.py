@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.cloud_headers import check_cloud_file, check_las_claim, check_point_limit
 from planner.errors import CloudReadError, CloudTooLargeError, InputError
 from planner.geo import GeoOrigin, projected_to_local
 from planner.rasterize import build_terrain_map
@@ -22,6 +23,8 @@ from planner.terrain import FloatArray, Progress, TerrainMap, TerrainParams
 OPEN3D_FORMATS = {".pcd": "pcd", ".ply": "ply", ".xyz": "xyz", ".pts": "pts"}
 LAS_FORMATS = {".las", ".laz"}
 SUPPORTED = sorted([*OPEN3D_FORMATS, *LAS_FORMATS])
+MAX_VOXELS_PER_AXIS = 2**20
+"""Voxels along the cloud's longest side: open3d's voxel keys overflow far beyond it (a 1 km cloud at 1 mm)."""
 
 
 @dataclass(frozen=True)
@@ -85,8 +88,12 @@ def _open3d() -> Any:
     return open3d
 
 
-def read_point_cloud(path: str | os.PathLike[str]) -> PointCloud:
-    """Read the points of a cloud file; raise :class:`CloudReadError` with a clear message if it cannot."""
+def read_point_cloud(path: str | os.PathLike[str], max_points: int | None = None) -> PointCloud:
+    """Read the points of a cloud file; raise :class:`CloudReadError` with a clear message if it cannot.
+
+    The header's point count is checked against the file's size and ``max_points`` before anything is
+    allocated (:class:`CloudTooLargeError` above the limit).
+    """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in OPEN3D_FORMATS and suffix not in LAS_FORMATS:
@@ -97,7 +104,11 @@ def read_point_cloud(path: str | os.PathLike[str]) -> PointCloud:
         raise CloudReadError(f"{path}: no such file")
     if path.stat().st_size == 0:
         raise CloudReadError(f"{path.name}: the file is empty")
-    cloud = _read_las(path) if suffix in LAS_FORMATS else _read_open3d(path, OPEN3D_FORMATS[suffix])
+    if suffix in LAS_FORMATS:
+        cloud = _read_las(path, max_points)
+    else:
+        check_cloud_file(path, suffix, max_points)
+        cloud = _read_open3d(path, OPEN3D_FORMATS[suffix])
     if cloud.xyz.shape[0] == 0:
         raise CloudReadError(f"{path.name}: the file holds no points")
     return cloud
@@ -113,7 +124,7 @@ def _read_open3d(path: Path, fmt: str) -> PointCloud:
     return PointCloud(xyz.reshape(-1, 3))
 
 
-def _read_las(path: Path) -> PointCloud:
+def _read_las(path: Path, max_points: int | None) -> PointCloud:
     import laspy
     from laspy.errors import LaspyException
 
@@ -121,6 +132,15 @@ def _read_las(path: Path) -> PointCloud:
         with laspy.open(path) as reader:
             header = reader.header
             total = int(header.point_count)
+            check_point_limit(path.name, total, max_points)
+            check_las_claim(
+                path.name,
+                total,
+                int(header.offset_to_point_data),
+                int(header.point_format.size),
+                path.stat().st_size,
+                compressed=header.are_points_compressed,
+            )
             xyz = np.empty((total, 3), dtype=np.float64)
             classes = np.empty(total, dtype=np.uint8)
             filled = 0
@@ -132,6 +152,8 @@ def _read_las(path: Path) -> PointCloud:
                 classes[filled : filled + n] = chunk.classification
                 filled += n
             crs = header.parse_crs()
+    except InputError:
+        raise
     except (LaspyException, OSError, ValueError, EOFError) as exc:
         raise CloudReadError(f"{path.name}: not a readable LAS/LAZ file ({exc})") from None
     if filled < total:
@@ -196,6 +218,12 @@ def _finite(xyz: FloatArray, classes: NDArray[np.uint8] | None) -> tuple[FloatAr
 
 
 def _voxel_down(xyz: FloatArray, voxel_size_m: float) -> FloatArray:
+    span = float((xyz.max(axis=0) - xyz.min(axis=0)).max()) if xyz.shape[0] else 0.0
+    if span / voxel_size_m > MAX_VOXELS_PER_AXIS:
+        raise InputError(
+            f"voxel size {voxel_size_m:g} m is too small for the cloud's {span:.1f} m extent: at least "
+            f"{span / MAX_VOXELS_PER_AXIS:.3g} m"
+        )
     o3d = _open3d()
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
     return np.asarray(pcd.voxel_down_sample(voxel_size_m).points, dtype=np.float64).reshape(-1, 3)
@@ -215,7 +243,7 @@ def prepare_points(
     raise :class:`CloudTooLargeError`.
     """
     filters = filters or CloudFilters()
-    cloud = read_point_cloud(path)
+    cloud = read_point_cloud(path, max_points)
     points_in = int(cloud.xyz.shape[0])
     if max_points is not None and points_in > max_points:
         raise CloudTooLargeError(f"the cloud has {points_in:,} points; the limit is {max_points:,}")
