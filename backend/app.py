@@ -21,6 +21,7 @@ from backend.context import AppContext
 from backend.coordination import Coordinator
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
+from backend.guard import RequestGuard
 from backend.routers import auth, field_exports, health, logs, maps, missions, plans
 from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
 from backend.services.files import ContentStore
@@ -105,6 +106,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     install_error_handlers(app)
+    app.add_middleware(  # token and size checked before a body is read
+        RequestGuard,
+        max_upload_bytes=int(settings.max_upload_mb * 2**20),
+        max_json_bytes=int(settings.max_json_kb * 1024),
+    )
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]

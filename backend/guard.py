@@ -1,0 +1,97 @@
+"""Who is calling and how much they send, checked before a request's body is read.
+
+FastAPI parses a body before any dependency runs: without this guard an anonymous 60 MB upload is spooled in
+full before its 401, and a 300 MB JSON body is held in memory. This ASGI middleware answers 401 for a missing
+or invalid token as soon as the headers arrive, 413 when ``Content-Length`` is over the limit, and 413 as soon
+as a streamed body passes it. Roles are still checked by each router (the caller is known by then).
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+from starlette.requests import HTTPConnection
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from backend.auth import authenticate
+from backend.errors import DomainError
+
+API_PREFIX = "/api/v1"
+PUBLIC = {f"{API_PREFIX}/auth/login", f"{API_PREFIX}/auth/logout"}
+"""Requests with a body that need no token: logging in (the body is the token) and out."""
+UPLOADS = {f"{API_PREFIX}/maps"}
+"""Paths whose bodies are point clouds (``HARP_MAX_UPLOAD_MB``); every other body is JSON."""
+BODY_METHODS = {"POST", "PUT", "PATCH", "DELETE"}
+
+
+class BodyTooLarge(HTTPException):
+    """Raised from ``receive`` when a streamed body passes its limit; an HTTP error, so FastAPI's body
+    parsing passes it on as it is (it would turn any other exception into a 400)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, f"the request body is larger than the limit of {_size(limit)}")
+
+
+class RequestGuard:
+    def __init__(self, app: ASGIApp, *, max_upload_bytes: int, max_json_bytes: int) -> None:
+        self.app = app
+        self.max_upload_bytes = max_upload_bytes
+        self.max_json_bytes = max_json_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] not in BODY_METHODS or not scope["path"].startswith(API_PREFIX):
+            await self.app(scope, receive, send)
+            return
+        if scope["path"] not in PUBLIC:
+            try:
+                await run_in_threadpool(authenticate, HTTPConnection(scope))
+            except DomainError as exc:
+                await _reply(send, exc.status_code, exc.message)
+                return
+        limit = self.max_upload_bytes if scope["path"].rstrip("/") in UPLOADS else self.max_json_bytes
+        declared = _content_length(scope)
+        if declared is not None and declared > limit:
+            await _reply(send, 413, f"the request body ({_size(declared)}) is larger than the limit of {_size(limit)}")
+            return
+        await self.app(scope, _counting(receive, limit), send)
+
+
+def _counting(receive: Receive, limit: int) -> Receive:
+    received = 0
+
+    async def guarded() -> Message:
+        nonlocal received
+        message = await receive()
+        if message["type"] == "http.request":
+            received += len(message.get("body", b""))
+            if received > limit:
+                raise BodyTooLarge(limit)
+        return message
+
+    return guarded
+
+
+def _content_length(scope: Scope) -> int | None:
+    for name, value in scope.get("headers", []):
+        if name == b"content-length":
+            try:
+                return int(value)
+            except ValueError:
+                return None
+    return None
+
+
+async def _reply(send: Send, status: int, message: str) -> None:
+    body = json.dumps({"error": message}).encode()
+    headers: list[Any] = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    if status == 401:
+        headers.append((b"www-authenticate", b"Bearer"))
+    await send({"type": "http.response.start", "status": status, "headers": headers})
+    await send({"type": "http.response.body", "body": body})
+
+
+def _size(n: int) -> str:
+    return f"{n / 2**20:.3g} MiB"

@@ -1,0 +1,85 @@
+"""Hostile bodies against a real `harp serve` over real sockets: refused before they are read.
+
+An anonymous client announces a 60 MiB upload and sends a kilobyte: the 401 comes back at once. An oversized
+body (declared, or streamed without a length) gets a 413; a cloud whose header lies gets a 422; the server
+stays up and small throughout.
+"""
+
+from __future__ import annotations
+
+import socket
+
+import httpx
+import pytest
+
+from tests.server_process import AUTH, free_port, start_server
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    data = tmp_path_factory.mktemp("hostile") / "data"
+    port = free_port()
+    process = start_server(
+        data, port, env={"HARP_MAX_UPLOAD_MB": "8", "HARP_MAX_JSON_KB": "64", "HARP_MAX_POINTS": "1000"}
+    )
+    yield f"http://127.0.0.1:{port}", port, process
+    process.terminate()
+    process.wait(timeout=30)
+
+
+def raw_request(port: int, head: str, body: bytes, *, timeout_s: float = 20.0) -> str:
+    """Send ``head`` and the first part of a body, then read the reply without sending the rest."""
+    with socket.create_connection(("127.0.0.1", port), timeout=timeout_s) as s:
+        s.sendall(head.encode() + body)
+        reply = b""
+        while b"\r\n\r\n" not in reply:
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            reply += chunk
+        return reply.decode(errors="replace")
+
+
+def rss_mib(pid: int) -> float:
+    with open(f"/proc/{pid}/status") as status:
+        return next(int(line.split()[1]) for line in status if line.startswith("VmRSS:")) / 1024
+
+
+def test_an_anonymous_upload_is_refused_before_its_body(server):
+    _, port, _ = server
+    head = (
+        "POST /api/v1/maps HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=b\r\n"
+        f"Content-Length: {60 * 2**20}\r\n\r\n"
+    )
+    reply = raw_request(port, head, b"--b\r\n" + b"x" * 1024)  # 1 kB of the 60 MiB it announced
+    assert reply.startswith("HTTP/1.1 401") and "authentication required" in reply
+
+
+def test_a_body_over_the_limit_is_413_declared_or_streamed(server):
+    url, port, process = server
+    before = rss_mib(process.pid)
+    head = (
+        "POST /api/v1/maps HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=b\r\n"
+        f"Authorization: {AUTH['Authorization']}\r\nContent-Length: {9 * 2**20}\r\n\r\n"
+    )
+    assert raw_request(port, head, b"--b\r\n").startswith("HTTP/1.1 413")
+
+    def chunks():
+        for _ in range(200):  # 200 x 64 KiB = 12.5 MiB of JSON, no Content-Length
+            yield b" " * 65536
+
+    response = httpx.post(f"{url}/api/v1/plans", content=chunks(), headers={**AUTH, "Content-Type": "application/json"})
+    assert response.status_code == 413 and "limit of 0.0625 MiB" in response.json()["error"]
+    assert rss_mib(process.pid) - before < 50  # nothing of it was held
+    assert httpx.get(f"{url}/api/v1/health").status_code == 200
+
+
+def test_a_lying_cloud_header_is_a_clear_422_and_the_server_stays_up(server):
+    url, _, _ = server
+    liar = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 1000000000\nDATA ascii\n0 0 0\n"
+    response = httpx.post(f"{url}/api/v1/maps", files={"file": ("liar.pcd", liar)}, headers=AUTH, timeout=30)
+    assert response.status_code == 422 and "claims 1,000,000,000 points" in response.json()["error"]
+    honest = b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nPOINTS 2000\nDATA binary\n"
+    response = httpx.post(f"{url}/api/v1/maps", files={"file": ("big.pcd", honest + b"\0" * 24000)}, headers=AUTH)
+    assert response.status_code == 413 and "2,000 points; the limit is 1,000" in response.json()["error"]
+    assert httpx.get(f"{url}/api/v1/health").status_code == 200
