@@ -133,6 +133,10 @@ def _crossings(polygon: FloatArray, y: float) -> FloatArray:
     return a[:, 0] + t * (b[:, 0] - a[:, 0])
 
 
+MAX_SURVEY_LINES = 2000
+"""Most lines of one survey: a day of the scout's flying at the narrowest useful spacing; more is an input error."""
+
+
 def survey_pattern(
     polygon: ArrayLike,
     *,
@@ -179,6 +183,11 @@ def _lines(poly: FloatArray, angle: float, spacing: float, swath: float, run_in_
     lo, hi = float(q[:, 1].min()), float(q[:, 1].max())
     width = hi - lo
     n = 1 if width <= swath else math.ceil((width - swath) / spacing - 1e-9) + 1
+    if n > MAX_SURVEY_LINES:
+        raise ValueError(
+            f"a line spacing of {spacing:.3g} m gives {n:,} lines across the polygon's {width:.0f} m; at most "
+            f"{MAX_SURVEY_LINES:,}: use a spacing of at least {width / MAX_SURVEY_LINES:.3g} m or a higher altitude"
+        )
     first = lo + 0.5 * (width - (n - 1) * spacing)
     points = []
     for k in range(n):

@@ -119,6 +119,13 @@ def test_stored_plan_exports_over_rest_and_cli(api, tmp_path, monkeypatch):
     assert client.get("/api/v1/exports/plans/999/qgc").status_code == 404
     assert client.get(f"/api/v1/exports/plans/{plan_id}/qgc", params={"leg": 2}).status_code == 422
     assert client.post("/api/v1/exports/survey", json={"polygon_m": [[0, 0], [1, 0], [1, 1]]}).status_code == 422
+    for hostile, message in (
+        ({"polygon_lonlat": []}, "at least 3"),
+        ({"polygon_lonlat": [[0, 0], [0, 95], [1, 1]]}, "lat in [-90, 90]"),
+        ({"polygon_m": [[0, 0], [18, 0], [18, 8]], "map_id": map_id, "line_spacing_m": 1e-6}, "at most 2,000"),
+    ):
+        r = client.post("/api/v1/exports/survey", json=hostile)
+        assert r.status_code == 422 and message in r.text, r.text
     # the same stored plan through the CLI
     monkeypatch.setenv("HARP_DATABASE_URL", ctx.settings.resolved_database_url)
     out = runner.invoke(

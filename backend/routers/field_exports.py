@@ -25,12 +25,20 @@ LayersQuery = Annotated[
 ]
 
 
+MAX_VERTICES = 1000
+"""Most vertices of a survey polygon: a field outline, not a coastline."""
+
+
 class SurveyRequest(BaseModel):
     """A lawn-mower survey for the scout: the area as map-frame metres of a stored map, or as WGS84 lon/lat."""
 
     map_id: int | None = Field(None, description="Map whose geo origin and frame the polygon is in.")
-    polygon_m: list[tuple[float, float]] | None = Field(None, description="Vertices (x, y) in the map frame (m).")
-    polygon_lonlat: list[tuple[float, float]] | None = Field(None, description="Vertices (lon, lat) in WGS84 (deg).")
+    polygon_m: list[tuple[float, float]] | None = Field(
+        None, min_length=3, max_length=MAX_VERTICES, description="Vertices (x, y) in the map frame (m)."
+    )
+    polygon_lonlat: list[tuple[float, float]] | None = Field(
+        None, min_length=3, max_length=MAX_VERTICES, description="Vertices (lon, lat) in WGS84 (deg)."
+    )
     overlap: float = Field(0.3, ge=0, lt=1, description="Share of the swath adjacent lines share.")
     altitude_m: float | None = Field(None, gt=0, description="Altitude above ground (m); or give line_spacing_m.")
     line_spacing_m: float | None = Field(None, gt=0, description="Distance between lines (m); or give altitude_m.")
@@ -48,6 +56,10 @@ class SurveyRequest(BaseModel):
             raise ValueError("polygon_m is in a map's frame: give its map_id")
         if self.altitude_m is not None and self.line_spacing_m is not None:
             raise ValueError("give altitude_m or line_spacing_m, not both: the overlap sets the other")
+        if self.polygon_lonlat is not None and not all(
+            -180 <= lon <= 180 and -90 <= lat <= 90 for lon, lat in self.polygon_lonlat
+        ):
+            raise ValueError("polygon_lonlat vertices must be (lon, lat) with lon in [-180, 180], lat in [-90, 90]")
         return self
 
 
@@ -111,7 +123,7 @@ async def export_map_geotiff(
 )
 async def export_survey(ctx: ContextDep, session: SessionDep, body: SurveyRequest) -> Response:
     if body.map_id is not None:
-        terrain = load_terrain(ctx.store, get_map_record(session, body.map_id))
+        terrain = await run_in_threadpool(load_terrain, ctx.store, get_map_record(session, body.map_id))
         if terrain.geo_origin is None:
             raise InvalidInput(f"map {body.map_id} has no geo origin: a survey plan needs WGS84 positions")
         origin = terrain.geo_origin
@@ -123,7 +135,8 @@ async def export_survey(ctx: ContextDep, session: SessionDep, body: SurveyReques
         polygon = np.column_stack([x, y])
     else:
         polygon = np.asarray(body.polygon_m, dtype=np.float64)
-    export, figures = service.survey_file(
+    export, figures = await run_in_threadpool(  # off the event loop: other requests go on meanwhile
+        service.survey_file,
         polygon,
         origin,
         overlap=body.overlap,
