@@ -21,7 +21,7 @@ from backend.context import AppContext
 from backend.coordination import Coordinator
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
-from backend.guard import RequestGuard
+from backend.guard import RequestGuard, SecurityHeaders
 from backend.routers import auth, field_exports, health, logs, maps, missions, plans
 from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
 from backend.services.files import ContentStore
@@ -70,6 +70,7 @@ def prepare_database(settings: Settings, engine: Engine, sessions: sessionmaker[
     workers may start together on one PostgreSQL database), and idempotent, so each may run it."""
     with startup_lock(engine):
         migrate(engine)
+        private_sqlite_files(engine)
         if settings.demo_map:
             load_demo_map(sessions, store)
         first_admin = ensure_admin(sessions, settings)
@@ -79,6 +80,16 @@ def prepare_database(settings: Settings, engine: Engine, sessions: sessionmaker[
             f"    {first_admin}\nLog in on the page with it, or send 'Authorization: Bearer <token>'.",
             file=sys.stderr,
         )
+
+
+def private_sqlite_files(engine: Engine) -> None:
+    """The SQLite database holds token hashes and mission logs: readable by the server's user alone."""
+    if engine.url.get_backend_name() != "sqlite" or not engine.url.database:
+        return
+    for suffix in ("", "-wal", "-shm", "-journal"):
+        path = Path(engine.url.database + suffix)
+        if path.exists():
+            path.chmod(0o600)
 
 
 def create_app_from_environment() -> FastAPI:
@@ -111,6 +122,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         max_upload_bytes=int(settings.max_upload_mb * 2**20),
         max_json_bytes=int(settings.max_json_kb * 1024),
     )
+    app.add_middleware(SecurityHeaders)
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]

@@ -77,6 +77,7 @@ from sqlalchemy import (
     DateTime,
     Row,
     Select,
+    String,
     Table,
     TypeDecorator,
     select,
@@ -405,7 +406,19 @@ def _converter(table: str, column: Column[Any], fmt: TableFormat) -> Converter:
         return redact_secrets if redact else None
     if isinstance(kind, Boolean) and fmt == "csv":
         return _bool_text
+    if isinstance(kind, String) and fmt == "csv":
+        return spreadsheet_safe
     return None
+
+
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+"""What a spreadsheet reads as the start of a formula (CSV injection): a name like ``=HYPERLINK(...)``."""
+
+
+def spreadsheet_safe(text: str) -> str:
+    """Text for a CSV cell that a spreadsheet shows as text: a leading ``'`` before a formula's first
+    character (OWASP's advice); numbers are other columns and are left alone."""
+    return "'" + text if text.startswith(FORMULA_STARTS) else text
 
 
 def _encode(row: Sequence[Any], converters: Sequence[Converter]) -> list[Any]:

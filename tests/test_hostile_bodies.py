@@ -83,3 +83,13 @@ def test_a_lying_cloud_header_is_a_clear_422_and_the_server_stays_up(server):
     response = httpx.post(f"{url}/api/v1/maps", files={"file": ("big.pcd", honest + b"\0" * 24000)}, headers=AUTH)
     assert response.status_code == 413 and "2,000 points; the limit is 1,000" in response.json()["error"]
     assert httpx.get(f"{url}/api/v1/health").status_code == 200
+
+
+def test_responses_carry_security_headers_and_the_database_is_private(server, tmp_path_factory):
+    url, _, _ = server
+    for path in ("/", "/api/v1/health", "/api/v1/maps"):
+        headers = httpx.get(f"{url}{path}").headers
+        assert headers["x-content-type-options"] == "nosniff", path
+        assert headers["content-security-policy"] == "frame-ancestors 'self'" and headers["referrer-policy"]
+    database = next(tmp_path_factory.getbasetemp().glob("hostile*/data/harp.db"))
+    assert database.stat().st_mode & 0o077 == 0  # neither group nor others may read it

@@ -26,6 +26,7 @@ from storage.models import (
     DockingAttempt,
     EventRecord,
     Intervention,
+    MapRecord,
     MissionRecord,
     SegmentExecution,
     TelemetrySample,
@@ -539,3 +540,14 @@ def test_a_200k_row_mission_streams_through_the_database_cursor(db_engine, db_se
     assert len(sizes) > 50 and max(sizes) < exports.CHUNK_BYTES + 1024
     if db_engine.dialect.name == "postgresql":
         assert cursors == ["ServerCursor"]  # rows come BATCH_ROWS at a time, not all at once
+
+
+def test_csv_cells_a_spreadsheet_would_run_as_formulas_are_kept_as_text(db_session_factory, missions):
+    formula = '=HYPERLINK("http://evil","open")'
+    with transaction(db_session_factory) as session:
+        for record in session.scalars(select(MapRecord)):
+            record.name = formula
+    rows = csv_rows(read(export_table(db_session_factory, "maps", "csv")))
+    assert rows and {r["name"] for r in rows} == {"'" + formula}
+    assert exports.spreadsheet_safe("-3.5 m off") == "'-3.5 m off" and exports.spreadsheet_safe("ok") == "ok"
+    assert {r["name"] for r in jsonl_rows(read(export_table(db_session_factory, "maps", "jsonl")))} == {formula}
