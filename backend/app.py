@@ -121,6 +121,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         RequestGuard,
         max_upload_bytes=int(settings.max_upload_mb * 2**20),
         max_json_bytes=int(settings.max_json_kb * 1024),
+        cors_origins=tuple(settings.cors_origins),
     )
     app.add_middleware(SecurityHeaders)
     if settings.cors_origins:

@@ -16,7 +16,7 @@ from starlette.exceptions import HTTPException
 from starlette.requests import HTTPConnection
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from backend.auth import authenticate
+from backend.auth import COOKIE, authenticate
 from backend.errors import DomainError
 
 API_PREFIX = "/api/v1"
@@ -36,14 +36,21 @@ class BodyTooLarge(HTTPException):
 
 
 class RequestGuard:
-    def __init__(self, app: ASGIApp, *, max_upload_bytes: int, max_json_bytes: int) -> None:
+    def __init__(
+        self, app: ASGIApp, *, max_upload_bytes: int, max_json_bytes: int, cors_origins: tuple[str, ...] = ()
+    ) -> None:
         self.app = app
         self.max_upload_bytes = max_upload_bytes
         self.max_json_bytes = max_json_bytes
+        self.cors_hosts = {_host_of(o) for o in cors_origins}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or scope["method"] not in BODY_METHODS or not scope["path"].startswith(API_PREFIX):
             await self.app(scope, receive, send)
+            return
+        refusal = self._cross_site(scope)
+        if refusal:
+            await _reply(send, 403, refusal)
             return
         if scope["path"] not in PUBLIC:
             try:
@@ -57,6 +64,30 @@ class RequestGuard:
             await _reply(send, 413, f"the request body ({_size(declared)}) is larger than the limit of {_size(limit)}")
             return
         await self.app(scope, _counting(receive, limit), send)
+
+    def _cross_site(self, scope: Scope) -> str | None:
+        """Why a state-changing request may be forged by another site, or None.
+
+        A browser sends the login cookie with any request to this host, including a form another site posts;
+        it always sends ``Origin`` on such requests. So a request from another origin is refused, and so is a
+        cookie-authenticated one without ``Origin`` (bearer clients are unaffected: no page can forge a header).
+        """
+        connection = HTTPConnection(scope)
+        origin = connection.headers.get("origin")
+        own = connection.headers.get("host", "")
+        if origin is not None and origin != "null" and _host_of(origin) in {own, *self.cors_hosts}:
+            return None
+        if origin is not None:
+            return f"cross-site request refused: Origin {origin[:100]} is not this server"
+        bearer = connection.headers.get("authorization", "").lower().startswith("bearer ")
+        if COOKIE in connection.cookies and not bearer and scope["path"] not in PUBLIC:
+            return "a request signed by the login cookie must carry an Origin header (or use Authorization: Bearer)"
+        return None
+
+
+def _host_of(origin: str) -> str:
+    """``host[:port]`` of an origin such as ``https://station.local:8000``."""
+    return origin.split("://", 1)[-1].rstrip("/")
 
 
 def _counting(receive: Receive, limit: int) -> Receive:

@@ -5,8 +5,11 @@ from __future__ import annotations
 from functools import cached_property
 from pathlib import Path
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+MIN_BOOTSTRAP_CHARS = 32
+"""Shortest bootstrap admin token accepted: the generated ones are 48 characters of 256 random bits."""
 
 
 class Settings(BaseSettings):
@@ -37,8 +40,18 @@ class Settings(BaseSettings):
     )
     cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; none by default.")
     bootstrap_token: SecretStr | None = Field(
-        None, description="The first admin token (deployments, scripts); otherwise one is made and printed once."
+        None,
+        description="The first admin token (deployments, scripts), 32 characters or more (a guessable token is "
+        "an open door); otherwise one is made and printed once.",
     )
+
+    @field_validator("bootstrap_token")
+    @classmethod
+    def _long_enough(cls, token: SecretStr | None) -> SecretStr | None:
+        if token is not None and len(token.get_secret_value()) < MIN_BOOTSTRAP_CHARS:
+            length = len(token.get_secret_value())
+            raise ValueError(f"HARP_BOOTSTRAP_TOKEN must be {MIN_BOOTSTRAP_CHARS} characters or more, not {length}")
+        return token
 
     @cached_property
     def resolved_database_url(self) -> str:

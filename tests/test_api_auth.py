@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import stat
 
 import pytest
@@ -78,6 +79,31 @@ def test_tokens_are_stored_hashed_and_revocable(api):
     assert client.post("/api/v1/tokens", json={"name": "x", "role": "god"}).status_code == 422
 
 
+def test_the_last_admin_token_cannot_be_revoked(api):
+    client, _ = api
+    admins = [t for t in client.get("/api/v1/tokens").json() if t["role"] == "admin" and t["revoked_at"] is None]
+    ours = next(t for t in admins if t["prefix"] == ADMIN_TOKEN[:10])
+    for other in admins:  # a database shared with other tests may hold more
+        if other is not ours:
+            assert client.delete(f"/api/v1/tokens/{other['id']}").status_code == 204
+    refused = client.delete(f"/api/v1/tokens/{ours['id']}")
+    assert refused.status_code == 409 and "last admin token" in refused.json()["error"]
+    second = client.post("/api/v1/tokens", json={"name": "second admin", "role": "admin"}).json()
+    assert client.delete(f"/api/v1/tokens/{second['id']}").status_code == 204  # another one is left
+
+
+def test_a_short_bootstrap_token_is_refused_at_start(tmp_path):
+    import subprocess
+    import sys
+
+    env = {**os.environ, "HARP_BOOTSTRAP_TOKEN": "abc", "HARP_DATA_DIR": str(tmp_path)}
+    result = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "serve", "--port", "1"], capture_output=True, text=True, env=env
+    )
+    assert result.returncode == 2 and "32 characters or more, not 3" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
 def test_the_page_logs_in_with_a_cookie(api):
     client, _ = api
     page = TestClient(client.app)
@@ -87,6 +113,21 @@ def test_the_page_logs_in_with_a_cookie(api):
     assert page.get("/api/v1/maps").status_code == 200  # the cookie now carries the token
     page.post("/api/v1/auth/logout")
     assert page.get("/api/v1/maps").status_code == 401
+
+
+def test_a_cookie_signed_change_needs_this_servers_origin(api):
+    client, _ = api
+    page = TestClient(client.app)
+    assert page.post("/api/v1/auth/login", json={"token": ADMIN_TOKEN}).status_code == 200
+    body = {"name": "x", "role": "viewer"}
+    forged = page.post("/api/v1/tokens", json=body, headers={"Origin": "http://evil.example"})
+    assert forged.status_code == 403 and "cross-site request refused" in forged.json()["error"]
+    bare = page.post("/api/v1/tokens", json=body)  # a cookie and no Origin: what a forged form may look like
+    assert bare.status_code == 403 and "Origin" in bare.json()["error"]
+    assert page.post("/api/v1/tokens", json=body, headers={"Origin": "http://testserver"}).status_code == 201
+    assert client.post("/api/v1/tokens", json=body).status_code == 201  # a bearer client needs no Origin
+    forged_login = page.post("/api/v1/auth/login", json={"token": ADMIN_TOKEN}, headers={"Origin": "null"})
+    assert forged_login.status_code == 403
 
 
 def test_first_start_makes_an_admin_token_printed_once(tmp_path, capfd):

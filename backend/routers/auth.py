@@ -11,12 +11,12 @@ from sqlalchemy import select
 
 from backend.auth import COOKIE, ROLES, CallerDep, Unauthorized, add_token, hash_token, require, revoke
 from backend.deps import ContextDep, PathId, SessionDep
-from backend.errors import NotFound
+from backend.errors import Conflict, NotFound
 from backend.schemas import ErrorBody, Model
 from storage.models import ApiToken
 
 router = APIRouter(tags=["auth"])
-ERRORS = {401: {"model": ErrorBody}, 403: {"model": ErrorBody}, 404: {"model": ErrorBody}}
+ERRORS = {401: {"model": ErrorBody}, 403: {"model": ErrorBody}, 404: {"model": ErrorBody}, 409: {"model": ErrorBody}}
 RoleName = Literal["viewer", "analyst", "operator", "admin"]
 
 
@@ -101,5 +101,13 @@ def create_token(body: TokenCreate, session: SessionDep) -> TokenCreated:
     summary="Revoke a token (it stops working at once)",
 )
 def revoke_token(token_id: PathId, session: SessionDep) -> None:
-    if revoke(session, token_id) is None:
+    row = session.get(ApiToken, token_id)
+    if row is None:
         raise NotFound(f"token {token_id} not found")
+    if row.role == "admin" and row.revoked_at is None:
+        others = select(ApiToken.id).where(
+            ApiToken.role == "admin", ApiToken.revoked_at.is_(None), ApiToken.id != token_id
+        )
+        if session.scalar(others.limit(1)) is None:
+            raise Conflict("this is the last admin token: make another admin token before revoking it")
+    revoke(session, token_id)
