@@ -71,6 +71,9 @@ def prepare_database(settings: Settings, engine: Engine, sessions: sessionmaker[
     with startup_lock(engine):
         migrate(engine)
         private_sqlite_files(engine)
+        removed = store.remove_stale_temporaries()
+        if removed:
+            log.info("removed %d temporary files left by an earlier run", removed)
         if settings.demo_map:
             load_demo_map(sessions, store)
         first_admin = ensure_admin(sessions, settings)

@@ -138,3 +138,26 @@ def test_first_start_loads_the_demo_map_once(api_factory):
     from backend.services.maps import load_demo_map
 
     assert load_demo_map(ctx.sessions, ctx.store) is None  # not twice
+
+
+def test_temporary_files_a_crash_left_are_removed_at_start(tmp_path):
+    import os
+
+    from backend.services.files import ContentStore
+
+    store = ContentStore(tmp_path)
+    (tmp_path / "uploads").mkdir()
+    (tmp_path / "maps").mkdir()
+    stale = [
+        tmp_path / "uploads" / ".upload-abc.las",
+        tmp_path / "maps" / ".incoming-x",
+        tmp_path / "maps" / ".m.npz.q.tmp",
+    ]
+    fresh = tmp_path / "uploads" / ".upload-now.ply"
+    kept = tmp_path / "maps" / ("a" * 64 + ".npz")
+    for path in [*stale, fresh, kept]:
+        path.write_bytes(b"x")
+    for path in [*stale, kept]:
+        os.utime(path, (0, 0))  # 1970: long before any request in progress
+    assert store.remove_stale_temporaries() == 3
+    assert not any(p.exists() for p in stale) and fresh.exists() and kept.exists()

@@ -313,3 +313,11 @@ def test_clicking_the_terrain_picks_the_goal_then_a_start(mapped):
     assert mapped.pick_target == "start"
     with pytest.raises(ValueError, match="pick target"):
         mapped.set_pick_target("somewhere")
+
+
+def test_map_names_reach_the_view_as_text_not_markdown():
+    from backend.viewer.scene import markdown_text
+
+    assert markdown_text("![x](http://evil/t.png)") == r"\!\[x\]\(http://evil/t\.png\)"
+    assert markdown_text("<img src=x>\nfield_1") == r"\<img src=x\> field\_1"
+    assert markdown_text("Field course 2") == "Field course 2"

@@ -5,11 +5,15 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
 from planner.terrain import TerrainMap
+
+STALE_TEMPORARY_S = 3600.0
+"""A temporary file untouched for an hour belongs to no request in progress (uploads stream continuously)."""
 
 
 class ContentStore:
@@ -29,6 +33,23 @@ class ContentStore:
         final.parent.mkdir(parents=True, exist_ok=True)
         os.replace(tmp, final)
         return digest
+
+    def remove_stale_temporaries(self, older_than_s: float = STALE_TEMPORARY_S) -> int:
+        """Remove what a crashed process left: half-written files (``.incoming-*``, ``.upload-*``, ``.*.tmp``)
+        not touched for ``older_than_s``; younger ones may belong to another worker's request in progress."""
+        if not self.root.is_dir():
+            return 0
+        cutoff = time.time() - older_than_s
+        removed = 0
+        for pattern in (".incoming-*", ".upload-*", ".*.tmp"):
+            for path in self.root.glob(f"*/{pattern}"):
+                try:
+                    if path.is_file() and path.stat().st_mtime < cutoff:
+                        path.unlink()
+                        removed += 1
+                except FileNotFoundError:  # another worker removed it first
+                    continue
+        return removed
 
     def _tmp(self, kind: str) -> Path:
         folder = self.root / kind

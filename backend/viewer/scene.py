@@ -22,6 +22,7 @@ one drawing operation whole.
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -253,7 +254,9 @@ class MissionScene:
             glb = mesh_glb(self.frame.to_scene(vertices), faces, rgb)
             terrain_node = self.server.scene.add_glb("/map/terrain", glb, cast_shadow=False)
             self._put("/map/terrain", terrain_node, "terrain")
-            self.status.content = f"**Map:** {name}  \n{grid.rows} x {grid.cols} cells of {grid.resolution:g} m"
+            self.status.content = (
+                f"**Map:** {markdown_text(name)}  \n{grid.rows} x {grid.cols} cells of {grid.resolution:g} m"
+            )
             self._aim_camera(grid, fallback)
 
     def _aim_camera(self, grid: Grid, ground_z: float) -> None:
@@ -592,3 +595,12 @@ def _module_label(name: str, battery: float, link: str, locks: tuple[bool, ...],
 
 def _trail_color(name: str) -> tuple[int, int, int]:
     return {"scout": (245, 130, 20), "payload": (60, 220, 120)}.get(name, (90, 150, 240))
+
+
+MARKDOWN_SPECIALS = re.compile(r"([\\`*_{}\[\]()#+\-.!|<>~&])")
+
+
+def markdown_text(text: str) -> str:
+    """``text`` shown as written in the view's Markdown: an operator's map name cannot add links, images
+    (a request to another host) or markup."""
+    return MARKDOWN_SPECIALS.sub(r"\\\1", text.replace("\n", " "))
