@@ -12,6 +12,9 @@ import hashlib
 import logging
 import os
 import secrets
+import threading
+import time
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
@@ -94,6 +97,38 @@ def write_private(path: Path, text: str) -> None:
     with os.fdopen(fd, "w") as fh:
         fh.write(text)
     os.chmod(path, 0o600)
+
+
+class FailedLogins:
+    """Failed logins per client address in a sliding window: past ``limit`` the client waits (429).
+
+    Tokens are 256 random bits, but a person may have set a weaker bootstrap token; and an unthrottled login
+    answered about 400 guesses a second. Kept per process: each worker counts its own.
+    """
+
+    def __init__(self, limit: int = 10, window_s: float = 60.0) -> None:
+        self.limit, self.window_s = limit, window_s
+        self._failures: dict[str, deque[float]] = {}
+        self._lock = threading.Lock()  # logins are answered on the thread pool
+
+    def wait_s(self, client: str) -> float:
+        """Seconds ``client`` must wait before its next attempt (0: go ahead)."""
+        with self._lock:
+            recent = self._recent(client)
+            return 0.0 if len(recent) < self.limit else max(0.0, recent[0] + self.window_s - time.monotonic())
+
+    def record(self, client: str) -> None:
+        with self._lock:
+            self._recent(client).append(time.monotonic())
+            if len(self._failures) > 10_000:  # forget the quiet clients rather than grow without bound
+                for key in [k for k, v in self._failures.items() if not v]:
+                    del self._failures[key]
+
+    def _recent(self, client: str) -> deque[float]:
+        recent = self._failures.setdefault(client, deque())
+        while recent and recent[0] < time.monotonic() - self.window_s:
+            recent.popleft()
+        return recent
 
 
 def presented_token(connection: HTTPConnection) -> str | None:

@@ -22,9 +22,14 @@ log = logging.getLogger("harp.api")
 class DomainError(Exception):
     status_code = 400
 
-    def __init__(self, message: str) -> None:
+    def __init__(self, message: str, headers: dict[str, str] | None = None) -> None:
         super().__init__(message)
         self.message = message
+        self.headers = headers
+
+
+class TooManyRequests(DomainError):
+    status_code = 429
 
 
 class NotFound(DomainError):
@@ -43,11 +48,11 @@ class TooLarge(DomainError):
     status_code = 413
 
 
-def _body(status: int, message: str, detail: Any = None) -> JSONResponse:
+def _body(status: int, message: str, detail: Any = None, headers: dict[str, str] | None = None) -> JSONResponse:
     content: dict[str, Any] = {"error": message}
     if detail is not None:
         content["detail"] = detail
-    return JSONResponse(status_code=status, content=content)
+    return JSONResponse(status_code=status, content=content, headers=headers)
 
 
 def _validation_message(errors: list[dict[str, Any]]) -> str:
@@ -61,7 +66,7 @@ def _validation_message(errors: list[dict[str, Any]]) -> str:
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(DomainError)
     async def domain_error(_: Request, exc: DomainError) -> JSONResponse:
-        return _body(exc.status_code, exc.message)
+        return _body(exc.status_code, exc.message, headers=exc.headers)
 
     @app.exception_handler(InputError)
     async def input_error(_: Request, exc: InputError) -> JSONResponse:
@@ -76,7 +81,7 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
-        return _body(exc.status_code, str(exc.detail))
+        return _body(exc.status_code, str(exc.detail), headers=exc.headers)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -92,6 +92,17 @@ def test_the_last_admin_token_cannot_be_revoked(api):
     assert client.delete(f"/api/v1/tokens/{second['id']}").status_code == 204  # another one is left
 
 
+def test_failed_logins_are_throttled_per_client(api):
+    client, _ = api
+    page = TestClient(client.app)
+    codes = [page.post("/api/v1/auth/login", json={"token": f"guess-{k}"}).status_code for k in range(12)]
+    assert codes[:10] == [401] * 10 and codes[10:] == [429, 429]
+    throttled = page.post("/api/v1/auth/login", json={"token": ADMIN_TOKEN})  # even the right one, for now
+    assert throttled.status_code == 429 and 0 < int(throttled.headers["retry-after"]) <= 60
+    assert "too many failed logins" in throttled.json()["error"]
+    assert client.get("/api/v1/maps").status_code == 200  # bearer clients are not affected
+
+
 def test_a_short_bootstrap_token_is_refused_at_start(tmp_path):
     import subprocess
     import sys

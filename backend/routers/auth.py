@@ -2,21 +2,32 @@
 
 from __future__ import annotations
 
+import math
 from datetime import datetime
 from typing import Literal
 
-from fastapi import APIRouter, Response, status
+from fastapi import APIRouter, Request, Response, status
 from pydantic import Field
 from sqlalchemy import select
 
-from backend.auth import COOKIE, ROLES, CallerDep, Unauthorized, add_token, hash_token, require, revoke
+from backend.auth import (
+    COOKIE,
+    ROLES,
+    CallerDep,
+    FailedLogins,
+    Unauthorized,
+    add_token,
+    hash_token,
+    require,
+    revoke,
+)
 from backend.deps import ContextDep, PathId, SessionDep
-from backend.errors import Conflict, NotFound
+from backend.errors import Conflict, NotFound, TooManyRequests
 from backend.schemas import ErrorBody, Model
 from storage.models import ApiToken
 
 router = APIRouter(tags=["auth"])
-ERRORS = {401: {"model": ErrorBody}, 403: {"model": ErrorBody}, 404: {"model": ErrorBody}, 409: {"model": ErrorBody}}
+ERRORS = {code: {"model": ErrorBody} for code in (401, 403, 404, 409, 429)}
 RoleName = Literal["viewer", "analyst", "operator", "admin"]
 
 
@@ -54,10 +65,19 @@ def me(caller: CallerDep) -> Me:
 
 
 @router.post("/auth/login", response_model=Me, responses=ERRORS, summary="Check a token and keep it in a cookie")
-def login(body: Login, response: Response, ctx: ContextDep) -> Me:
+def login(body: Login, request: Request, response: Response, ctx: ContextDep) -> Me:
+    failures: FailedLogins = ctx.extras.setdefault("failed_logins", FailedLogins())
+    client = request.client.host if request.client else "unknown"
+    wait = failures.wait_s(client)
+    if wait > 0:
+        raise TooManyRequests(
+            f"too many failed logins from {client}: try again in {math.ceil(wait)} s",
+            headers={"Retry-After": str(math.ceil(wait))},
+        )
     with ctx.sessions() as session:
         row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(body.token)))
     if row is None or row.revoked_at is not None:
+        failures.record(client)
         raise Unauthorized("the token is not valid (unknown or revoked)")
     response.set_cookie(COOKIE, body.token, httponly=True, samesite="strict", path="/")
     return Me(name=row.name, role=row.role, roles=[r for r in ROLES if ROLES.index(r) <= ROLES.index(row.role)])  # type: ignore[arg-type]
