@@ -39,6 +39,12 @@ class Settings(BaseSettings):
         10.0, gt=0, le=300, description="How long a worker waits for the worker owning a mission to take a command."
     )
     cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; none by default.")
+    mavlink_allow: list[str] = Field(
+        default_factory=lambda: ["udpin:127.0.0.1:*", "udpout:127.0.0.1:*", "udpin:localhost:*", "udpout:localhost:*"],
+        description="Connection strings a mavlink mission may open (fnmatch patterns, e.g. 'udpin:0.0.0.0:*' or "
+        "'serial:/dev/ttyACM*:*'); by default UDP on this machine only, so the API cannot make the server "
+        "connect anywhere or open a device.",
+    )
     bootstrap_token: SecretStr | None = Field(
         None,
         description="The first admin token (deployments, scripts), 32 characters or more (a guessable token is "

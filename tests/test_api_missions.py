@@ -279,3 +279,21 @@ def test_every_command_is_recorded_with_the_energy_the_route_priced_it_at(api):
     energy = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]["energy"]
     assert energy["segments_planned_team_wh"] == pytest.approx(total)  # like with like: transitions included
     assert energy["executed_over_planned"] == pytest.approx(energy["executed_team_wh"] / total)
+
+
+def test_mavlink_connections_are_limited_to_the_allowlist(api):
+    from fleet.mavlink import adapter_connections
+
+    client, ctx = api
+    plan_id = seed_plan(ctx)
+
+    def create_with(connections):
+        body = {"plan_id": plan_id, "fleet": "mavlink", "fleet_options": {"connections": connections}}
+        return client.post("/api/v1/missions", json=body)
+
+    assert create_with(adapter_connections()).status_code == 201  # loopback UDP, the default allowlist
+    for target in ("tcp:10.0.0.7:5760", "udpout:192.168.1.9:14550", "serial:/dev/ttyUSB0:921600", "udpin:0.0.0.0:1"):
+        refused = create_with({**adapter_connections(), "rover2": target})
+        assert refused.status_code == 403 and "HARP_MAVLINK_ALLOW" in refused.json()["error"], target
+    garbled = create_with({**adapter_connections(), "payload": "carrier-pigeon"})
+    assert garbled.status_code == 422 and "fleet_options.connections.payload" in garbled.json()["error"]

@@ -55,6 +55,7 @@ async def create_mission(body: MissionCreate, ctx: ContextDep) -> MissionRead:
             route_index=body.route_index,
             fleet=body.fleet,
             fleet_options=body.fleet_options.model_dump(exclude_none=True, exclude_defaults=True),
+            mavlink_allow=tuple(ctx.settings.mavlink_allow),
         )
         mission_id = mission.id
     if body.start:

@@ -9,6 +9,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from backend import mission_feed as feed
+from backend.auth import Forbidden
 from backend.errors import InvalidInput, NotFound
 from backend.executor import ACTIVE_STATES, MissionManager
 from fleet.commands import commands_from_route
@@ -20,8 +21,16 @@ EXECUTABLE_PLATFORMS = ("harp", "ground")
 
 
 def create_mission(
-    session: Session, *, plan_id: int, route_index: int, fleet: str, fleet_options: dict[str, Any]
+    session: Session,
+    *,
+    plan_id: int,
+    route_index: int,
+    fleet: str,
+    fleet_options: dict[str, Any],
+    mavlink_allow: tuple[str, ...] = (),
 ) -> MissionRecord:
+    """A new mission on ``plan_id``'s route; ``mavlink_allow``: the connection patterns a ``mavlink`` fleet's
+    ``connections`` may use (``HARP_MAVLINK_ALLOW``), so that an operator cannot make the server a proxy."""
     plan = session.get(PlanRecord, plan_id)
     if plan is None:
         raise NotFound(f"plan {plan_id} not found")
@@ -37,12 +46,32 @@ def create_mission(
         raise InvalidInput(f"route {route_index} of plan {plan_id} is infeasible ({route.reason})")
     if fleet == "sim":
         _check_sim_options(fleet_options)
+    if fleet == "mavlink":
+        _check_connections(fleet_options.get("connections"), mavlink_allow)
     mission = MissionRecord(
         plan_id=plan_id, route_index=route_index, fleet=fleet, fleet_options=fleet_options, state="created"
     )
     session.add(mission)
     session.flush()
     return mission
+
+
+def _check_connections(connections: Any, allow: tuple[str, ...]) -> None:
+    from fleet.mavlink.transport import connection_allowed
+
+    if connections is None:
+        return  # the adapter's defaults: loopback UDP
+    if not isinstance(connections, dict) or not all(isinstance(v, str) for v in connections.values()):
+        raise InvalidInput("fleet_options.connections must map module names to connection strings")
+    for module, url in connections.items():
+        try:
+            allowed = connection_allowed(url, allow)
+        except ValueError as exc:
+            raise InvalidInput(f"fleet_options.connections.{module}: {exc}") from None
+        if not allowed:
+            raise Forbidden(
+                f"fleet_options.connections.{module}: {url!r} is not in HARP_MAVLINK_ALLOW ({', '.join(allow)})"
+            )
 
 
 def get_mission(session: Session, mission_id: int) -> MissionRecord:

@@ -26,6 +26,7 @@ sequence are counted as ``lost`` (the packets after a gap are kept).
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import logging
 import os
 import queue
@@ -83,6 +84,13 @@ class Endpoint:
         if self.scheme == "serial":
             return f"serial:{self.device}:{self.baud}"
         return f"{self.scheme}:{self.host}:{self.port}"
+
+
+def connection_allowed(url: str, patterns: tuple[str, ...] | list[str]) -> bool:
+    """Whether the connection string ``url`` matches one of ``patterns`` (``fnmatch``, e.g. ``udpin:10.0.0.*:*``
+    or ``serial:/dev/ttyACM*:*``), compared in its normal form (``udp:`` is ``udpin:``, a serial baud written)."""
+    normal = str(Endpoint.parse(url))
+    return any(fnmatch.fnmatchcase(normal, pattern) for pattern in patterns)
 
 
 @dataclass
