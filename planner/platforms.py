@@ -37,6 +37,19 @@ PLATFORMS: tuple[str, ...] = ("harp", "monolithic", "aerial", "ground")
 MODES: tuple[str, ...] = ("ground", "air")
 
 
+MAX_LEGS = 16
+"""Largest cap on flight legs: each allowed leg adds a copy of the whole lattice to the search."""
+LATTICE_BOUNDS = {
+    "vehicle_length_m": 20.0,
+    "vehicle_width_m": 20.0,
+    "rover_size_m": 10.0,
+    "payload_size_m": 10.0,
+    "landing_tolerance_m": 5.0,
+    "min_flight_leg_m": 1000.0,
+}
+"""Largest geometry accepted (m): a footprint's cells grow with its area, and these are far beyond any team."""
+
+
 @dataclass(frozen=True)
 class LatticeParams:
     """Geometry and rules of the hybrid lattice. Paper values are marked "paper"; others give a reason."""
@@ -74,9 +87,14 @@ class LatticeParams:
         for name in ("max_pitch_deg", "max_roll_deg"):
             if getattr(self, name) >= 90:
                 raise InputError(f"lattice parameter {name} must be below 90 degrees, got {getattr(self, name)}")
+        for name, most in LATTICE_BOUNDS.items():
+            if getattr(self, name) > most:
+                raise InputError(f"lattice parameter {name} must be at most {most}, got {getattr(self, name)!r}")
         legs = self.max_flight_legs
-        if legs is not None and (isinstance(legs, bool) or not isinstance(legs, int) or legs < 0):
-            raise InputError(f"lattice parameter max_flight_legs must be null or an integer >= 0, got {legs!r}")
+        if legs is not None and (isinstance(legs, bool) or not isinstance(legs, int) or not 0 <= legs <= MAX_LEGS):
+            raise InputError(
+                f"lattice parameter max_flight_legs must be null or an integer in 0..{MAX_LEGS}, got {legs!r}"
+            )
         modes = self.allowed_modes
         if isinstance(modes, str) or not modes or any(m not in MODES for m in modes) or len(set(modes)) != len(modes):
             raise InputError(f"lattice parameter allowed_modes must list distinct modes of {MODES}, got {modes!r}")

@@ -77,6 +77,12 @@ def test_compare_platforms(demo):
         ({"params": {"energy": {"rover_mass_kg": -3}}}, 422, "rover_mass_kg"),
         ({"params": {"warp": 1}}, 422, "warp"),
         ({"goal": [1e308, 1e308]}, 422, "outside the map"),
+        (
+            {"params": {"lattice": {"max_flight_legs": 10**6}}},
+            422,
+            "max_flight_legs must be null or an integer in 0..16",
+        ),
+        ({"params": {"lattice": {"vehicle_length_m": 1e6}}}, 422, "vehicle_length_m must be at most 20"),
     ],
 )
 def test_bad_plan_requests(demo, body, status, message):
