@@ -105,10 +105,14 @@ class LayerRead(Model):
 
 
 class Health(Model):
-    status: Literal["ok"] = "ok"
-    database: str = Field(examples=["sqlite"])
-    version: str = Field(examples=["0.1.0"])
-    worker_pid: int = Field(examples=[4242], description="the server process that answered (one of --workers)")
+    """Up or down for anyone; the details only for a caller with a token."""
+
+    status: Literal["ok", "down"] = "ok"
+    database: str | None = Field(None, examples=["sqlite"])
+    version: str | None = Field(None, examples=["0.1.0"])
+    worker_pid: int | None = Field(
+        None, examples=[4242], description="the server process that answered (one of --workers)"
+    )
 
 
 class FaultSpec(BaseModel):

@@ -152,3 +152,11 @@ def test_first_start_makes_an_admin_token_printed_once(tmp_path, capfd):
     with TestClient(create_app(settings)) as client:
         assert client.get("/api/v1/auth/me", headers={"Authorization": f"Bearer {saved}"}).json()["role"] == "admin"
     assert saved not in capfd.readouterr().err  # not printed again
+
+
+def test_health_tells_anonymous_callers_up_or_down_only(api):
+    client, _ = api
+    anonymous = TestClient(client.app).get("/api/v1/health").json()
+    assert anonymous == {"status": "ok", "database": None, "version": None, "worker_pid": None}
+    detailed = client.get("/api/v1/health").json()
+    assert detailed["status"] == "ok" and detailed["worker_pid"] == os.getpid() and detailed["database"]

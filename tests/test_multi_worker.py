@@ -157,7 +157,7 @@ def test_harp_serve_with_two_workers_on_one_port(shared, database_url):
         auth = {"Authorization": f"Bearer {token}"}
 
         with ThreadPoolExecutor(8) as pool:  # a new connection per request: the kernel spreads them
-            pids = set(pool.map(lambda _: httpx.get(f"{base}/health").json()["worker_pid"], range(200)))
+            pids = set(pool.map(lambda _: httpx.get(f"{base}/health", headers=auth).json()["worker_pid"], range(200)))
         assert len(pids) == 2 and server.pid not in pids
 
         body = {"plan_id": plan_id, "fleet_options": {"speed": 3, "seed": 3}, "start": True}
