@@ -22,6 +22,7 @@ from backend.coordination import Coordinator
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
 from backend.guard import RequestGuard, SecurityHeaders
+from backend.heavy import HeavyWork
 from backend.routers import auth, field_exports, health, logs, maps, missions, plans
 from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
 from backend.services.files import ContentStore
@@ -57,7 +58,13 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
     ).start()
     try:
         yield AppContext(
-            settings=settings, engine=engine, sessions=sessions, store=store, missions=manager, coordinator=coordinator
+            settings=settings,
+            engine=engine,
+            sessions=sessions,
+            store=store,
+            missions=manager,
+            coordinator=coordinator,
+            heavy=HeavyWork(settings.heavy_workers, settings.heavy_queue),
         )
     finally:
         await coordinator.close()

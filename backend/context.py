@@ -8,6 +8,7 @@ from typing import Any
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.heavy import HeavyWork
 from backend.services.files import ContentStore
 from backend.services.plans import PlannerCache
 from backend.settings import Settings
@@ -25,4 +26,6 @@ class AppContext:
     """The :class:`backend.executor.MissionManager` (set in the lifespan)."""
     coordinator: Any = None
     """The :class:`backend.coordination.Coordinator`: leases and operator commands across processes."""
+    heavy: HeavyWork = field(default_factory=HeavyWork)
+    """The bounded pool that maps, plans, comparisons, surveys and exports run on."""
     extras: dict[str, Any] = field(default_factory=dict)

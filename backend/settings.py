@@ -24,6 +24,8 @@ class Settings(BaseSettings):
     telemetry_rate_hz: float = Field(5.0, gt=0, le=100, description="Telemetry samples per module kept per second.")
     max_upload_mb: float = Field(512.0, gt=0, description="Largest point-cloud upload accepted (MiB).")
     max_json_kb: float = Field(1024.0, gt=0, description="Largest JSON request body accepted (KiB).")
+    heavy_workers: int = Field(2, ge=1, le=64, description="Maps, plans and exports computed at once (per worker).")
+    heavy_queue: int = Field(8, ge=0, le=1000, description="More of them waiting; beyond, 503 with Retry-After.")
     max_points: int = Field(50_000_000, gt=0, description="Most points accepted in one uploaded cloud.")
     max_cells: int = Field(50_000_000, gt=0, description="Largest terrain grid accepted (cells).")
     demo_map: bool = Field(True, description="Load the synthetic field-course map on first start.")

@@ -19,7 +19,7 @@ from backend.services.maps import get_map_record, load_terrain
 from planner.geo import GeoOrigin, geodetic_to_local
 
 router = APIRouter(prefix="/exports", tags=["exports"], dependencies=[access("analyst", "analyst")])
-ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}, 503: {"model": ErrorBody}}
 LayersQuery = Annotated[
     str | None, Query(description="Comma-separated layers (default: all), e.g. elevation,cost_to_go_ground")
 ]
@@ -87,7 +87,7 @@ async def export_plan(
     leg: Annotated[int, Query(ge=1, description="Which aerial leg, 1 for the first (qgc, wpl).")] = 1,
     layers: LayersQuery = None,
 ) -> Response:
-    exports = await run_in_threadpool(
+    exports = await ctx.heavy.run(
         service.stored_plan_export,
         session,
         ctx.store,
@@ -112,7 +112,7 @@ async def export_plan(
 async def export_map_geotiff(
     ctx: ContextDep, session: SessionDep, map_id: PathId, layers: LayersQuery = None
 ) -> Response:
-    export = await run_in_threadpool(service.stored_map_geotiff, session, ctx.store, map_id, _layers(layers))
+    export = await ctx.heavy.run(service.stored_map_geotiff, session, ctx.store, map_id, _layers(layers))
     return _file(export)
 
 
@@ -135,7 +135,7 @@ async def export_survey(ctx: ContextDep, session: SessionDep, body: SurveyReques
         polygon = np.column_stack([x, y])
     else:
         polygon = np.asarray(body.polygon_m, dtype=np.float64)
-    export, figures = await run_in_threadpool(  # off the event loop: other requests go on meanwhile
+    export, figures = await ctx.heavy.run(  # off the event loop: other requests go on meanwhile
         service.survey_file,
         polygon,
         origin,

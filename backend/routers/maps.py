@@ -20,7 +20,7 @@ from planner.terrain import TerrainParams, parse_resolution
 from storage.models import PlanRecord
 
 router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer", "operator")])
-ERRORS = {404: {"model": ErrorBody}, 413: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+ERRORS = {code: {"model": ErrorBody} for code in (404, 413, 422, 503)}
 
 
 @router.post(
@@ -91,7 +91,7 @@ async def upload_map(
     max_bytes = int(ctx.settings.max_upload_mb * 2**20)
     spooled = await run_in_threadpool(service.spool_upload, file.file, filename, ctx.store.root / "uploads", max_bytes)
     try:
-        terrain, display = await run_in_threadpool(
+        terrain, display = await ctx.heavy.run(
             service.build_map,
             spooled,
             source_filename=filename,

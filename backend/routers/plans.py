@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, status
-from fastapi.concurrency import run_in_threadpool
 
 from backend.auth import access
+from backend.context import AppContext
 from backend.deps import ContextDep, PathId
 from backend.schemas import CompareRead, ErrorBody, PlanCompare, PlanCreate, PlanRead, RouteBody, StartAdd
 from backend.services import plans as service
 
 router = APIRouter(prefix="/plans", tags=["plans"], dependencies=[access("viewer", "operator")])
-ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}, 503: {"model": ErrorBody}}
 
 
 @router.post(
@@ -22,9 +22,14 @@ ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
     summary="Plan minimum-energy routes (and mobility modes) from each start to the goal",
 )
 async def create_plan(body: PlanCreate, ctx: ContextDep) -> PlanRead:
+    return await ctx.heavy.run(_create_plan, body, ctx)
+
+
+def _create_plan(body: PlanCreate, ctx: AppContext) -> PlanRead:
+    """Load the map, search, store the plan and its cost-to-go: all of it off the event loop."""
     with ctx.sessions() as session:
         _, terrain = service.load_map_terrain(session, ctx.store, body.map_id)
-    result = await run_in_threadpool(service.compute_plan, terrain, body.goal, body.starts, body.platform, body.params)
+    result = service.compute_plan(terrain, body.goal, body.starts, body.platform, body.params)
     with ctx.sessions() as session, session.begin():
         record = service.record_plan(session, ctx.store, body.map_id, result)
         ctx.planners.put(record.id, result.planner)
@@ -39,9 +44,13 @@ async def create_plan(body: PlanCreate, ctx: ContextDep) -> PlanRead:
     summary="HARP against the monolithic, aerial-only and ground-only baselines on the same inputs",
 )
 async def compare(body: PlanCompare, ctx: ContextDep) -> CompareRead:
+    return await ctx.heavy.run(_compare, body, ctx)
+
+
+def _compare(body: PlanCompare, ctx: AppContext) -> CompareRead:
     with ctx.sessions() as session:
         _, terrain = service.load_map_terrain(session, ctx.store, body.map_id)
-    results = await run_in_threadpool(service.compute_comparison, terrain, body.goal, body.starts, body.params)
+    results = service.compute_comparison(terrain, body.goal, body.starts, body.params)
     plans = []
     with ctx.sessions() as session, session.begin():
         for result in results.values():
@@ -70,7 +79,7 @@ async def add_start(plan_id: PathId, body: StartAdd, ctx: ContextDep) -> RouteBo
         with ctx.sessions() as session:
             inputs = service.plan_inputs(session, plan_id)
             map_record = service.get_map_record(session, inputs.map_id)
-        planner = await run_in_threadpool(service.rebuild_planner, inputs, map_record, ctx.store, ctx.planners)
+        planner = await ctx.heavy.run(service.rebuild_planner, inputs, map_record, ctx.store, ctx.planners)
     route = service.route_for_start(planner, body.start)
     with ctx.sessions() as session, session.begin():
         service.append_route(session, plan_id, route)
