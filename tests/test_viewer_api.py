@@ -156,3 +156,29 @@ def test_the_page_is_served_at_the_root(api):
     assert script.status_code == 200 and "javascript" in script.headers["content-type"]
     assert 'const API = "/api/v1"' in script.text and "Auth.headers()" in script.text
     assert client.get("/style.css").status_code == 200
+
+
+def test_a_viewer_token_watches_the_view_but_cannot_change_it(api):
+    from backend.routers.viewer import watcher_may_send
+
+    client, ctx = api
+    scene = ctx.extras["viewer"].scene
+    viewer_token = client.post("/api/v1/tokens", json={"name": "watcher", "role": "viewer"}).json()["token"]
+    box = scene.toggles["trails"]
+    untick = msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": box._impl.uuid, "updates": {"value": False}})
+    assert watcher_may_send(CAMERA) and not watcher_may_send(untick) and not watcher_may_send(b"\xc1junk")
+    protocol = f"viser-v{viser.__version__}"
+    headers = {"Authorization": f"Bearer {viewer_token}"}
+    with client.websocket_connect("/viser", subprotocols=[protocol], headers=headers) as ws:
+        ws.receive_bytes()
+        ws.send_bytes(CAMERA)  # the camera passes: viser counts the watcher
+        wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 1, what="viser to count the watcher")
+        ws.send_bytes(untick)  # a GUI change does not
+        time.sleep(0.3)
+        assert scene.visible["trails"] is True
+    wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 0, what="the bridge to close")
+    with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:  # the operator's (admin) token
+        ws.receive_bytes()
+        ws.send_bytes(CAMERA)
+        ws.send_bytes(untick)
+        wait_until(lambda: scene.visible["trails"] is False, what="the operator's change to reach the view")

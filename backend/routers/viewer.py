@@ -14,6 +14,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any
 
+import msgspec
 import viser
 import websockets
 from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect
@@ -22,7 +23,7 @@ from fastapi.requests import HTTPConnection
 from fastapi.responses import HTMLResponse
 from websockets.asyncio.client import ClientConnection, connect
 
-from backend.auth import access
+from backend.auth import CallerDep, access
 from backend.errors import Conflict
 from backend.schemas import ErrorBody
 from backend.viewer.schemas import ViewerPick, ViewerRead, ViewerShow
@@ -58,11 +59,13 @@ async def viser_page() -> HTMLResponse:
 
 
 @page_router.websocket("/viser")
-async def viser_bridge(websocket: WebSocket, viewer: ViewerDep) -> None:
+async def viser_bridge(websocket: WebSocket, viewer: ViewerDep, caller: CallerDep) -> None:
     """Relay one browser's viser WebSocket to the loopback viser server, frame by frame, both ways.
 
     viser's client asks for the subprotocol ``viser-v<version>``; it is forwarded and the one viser chose is
-    accepted, so the client and server check their versions as if connected directly.
+    accepted, so the client and server check their versions as if connected directly. A caller below the
+    operator role watches: of what its browser sends, only the camera and replies to the server's own
+    requests reach viser (no GUI changes, no clicks or picks on the terrain).
     """
     offered = list(websocket.scope.get("subprotocols") or [])
     try:
@@ -78,19 +81,36 @@ async def viser_bridge(websocket: WebSocket, viewer: ViewerDep) -> None:
         return
     await websocket.accept(subprotocol=upstream.subprotocol)
     try:
-        await _relay(websocket, upstream)
+        await _relay(websocket, upstream, read_only=not caller.allows("operator"))
     finally:
         await upstream.close()
         await _close_quietly(websocket)
 
 
-async def _relay(websocket: WebSocket, upstream: ClientConnection) -> None:
+WATCHER_MESSAGES = frozenset({"ViewerCameraMessage", "GetRenderResponseMessage", "LocalStorageGetItemResponseMessage"})
+"""What a watching (viewer-role) browser may send viser: where its camera is, and answers viser asked for."""
+
+
+def watcher_may_send(frame: bytes | None) -> bool:
+    """Whether a frame from a viewer-role browser may reach viser (a msgpack map with the message's ``type``)."""
+    if frame is None:
+        return False
+    try:
+        kind = msgspec.msgpack.decode(frame).get("type")
+    except (msgspec.DecodeError, AttributeError):
+        return False
+    return kind in WATCHER_MESSAGES
+
+
+async def _relay(websocket: WebSocket, upstream: ClientConnection, *, read_only: bool) -> None:
     async def browser_to_viser() -> None:
         while True:
             message = await websocket.receive()
             if message["type"] == "websocket.disconnect":
                 return
             data = message.get("bytes")
+            if read_only and not watcher_may_send(data):
+                continue  # a viewer's GUI change or click: dropped
             await upstream.send(data if data is not None else message.get("text") or "")
 
     async def viser_to_browser() -> None:
