@@ -21,7 +21,7 @@ from backend.context import AppContext
 from backend.coordination import Coordinator
 from backend.errors import install_error_handlers
 from backend.executor import MissionManager
-from backend.guard import RequestGuard, SecurityHeaders
+from backend.guard import RequestGuard, SecurityHeaders, SocketTokenWatch
 from backend.heavy import HeavyWork
 from backend.routers import auth, field_exports, health, logs, maps, missions, plans
 from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
@@ -133,6 +133,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         max_json_bytes=int(settings.max_json_kb * 1024),
         cors_origins=tuple(settings.cors_origins),
     )
+    app.add_middleware(SocketTokenWatch)  # open WebSockets end when their token is revoked
     app.add_middleware(SecurityHeaders)
     if settings.cors_origins:
         app.add_middleware(

@@ -16,6 +16,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -83,8 +84,10 @@ def ensure_admin(sessions: sessionmaker[Session], settings: Settings) -> str | N
             if session.scalar(select(ApiToken.id).where(ApiToken.token_hash == hash_token(bootstrap))) is None:
                 add_token(session, "bootstrap admin", "admin", bootstrap)
             return None
-        active = select(ApiToken.id).where(ApiToken.role == "admin", ApiToken.revoked_at.is_(None)).limit(1)
-        if session.scalar(active) is not None:
+        active = select(ApiToken.id).where(
+            ApiToken.role == "admin", ApiToken.revoked_at.is_(None), ApiToken.expires_at.is_(None)
+        )
+        if session.scalar(active.limit(1)) is not None:
             return None
         _, token = add_token(session, "first admin", "admin")
     write_private(settings.data_dir / "admin-token", token + "\n")
@@ -147,9 +150,27 @@ def authenticate(connection: HTTPConnection) -> Caller:
     sessions = connection.app.state.ctx.sessions
     with sessions() as session:
         row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
-    if row is None or row.revoked_at is not None:
-        raise Unauthorized("the token is not valid (unknown or revoked)")
+    if not usable(row):
+        raise Unauthorized("the token is not valid (unknown, revoked or expired)")
+    assert row is not None
     return Caller(row.id, row.name, row.role)
+
+
+def usable(row: ApiToken | None) -> bool:
+    """A token row that exists, is not revoked and (a page session) has not expired."""
+    if row is None or row.revoked_at is not None:
+        return False
+    return row.expires_at is None or row.expires_at > utcnow()
+
+
+def open_session(session: Session, token_row: ApiToken, hours: float) -> str:
+    """A page session for ``token_row``: a new token with its role that expires, for the login cookie (so
+    that logging out, or revoking the API token, ends it, and the API token itself never sits in a cookie)."""
+    name = f"page session of {token_row.name}"[:100]
+    row, token = add_token(session, name, token_row.role)
+    row.expires_at = utcnow() + timedelta(hours=hours)
+    row.session_of = token_row.session_of or token_row.id
+    return token
 
 
 def require(role: Role) -> object:
@@ -164,9 +185,15 @@ def require(role: Role) -> object:
 
 
 def revoke(session: Session, token_id: int) -> ApiToken | None:
+    """Revoke a token and the page sessions opened with it."""
     row = session.get(ApiToken, token_id)
     if row is not None and row.revoked_at is None:
-        row.revoked_at = utcnow()
+        now = utcnow()
+        row.revoked_at = now
+        for page in session.scalars(
+            select(ApiToken).where(ApiToken.session_of == token_id, ApiToken.revoked_at.is_(None))
+        ):
+            page.revoked_at = now
     return row
 
 

@@ -8,6 +8,8 @@ as a streamed body passes it. Roles are still checked by each router (the caller
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import json
 from typing import Any
 
@@ -16,7 +18,7 @@ from starlette.exceptions import HTTPException
 from starlette.requests import HTTPConnection
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from backend.auth import COOKIE, authenticate
+from backend.auth import COOKIE, authenticate, presented_token
 from backend.errors import DomainError
 
 API_PREFIX = "/api/v1"
@@ -155,3 +157,40 @@ class SecurityHeaders:
             await send(message)
 
         await self.app(scope, receive, with_headers)
+
+
+class SocketTokenWatch:
+    """Closes a WebSocket (1008) within ``interval_s`` of its token being revoked or expiring.
+
+    A WebSocket is authenticated once, when it opens; a mission stream or the 3-D view may then stay open for
+    hours. This re-checks the token it opened with while it is open.
+    """
+
+    def __init__(self, app: ASGIApp, *, interval_s: float = 1.0) -> None:
+        self.app = app
+        self.interval_s = interval_s
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "websocket" or presented_token(HTTPConnection(scope)) is None:
+            await self.app(scope, receive, send)
+            return
+        served = asyncio.ensure_future(self.app(scope, receive, send))
+        watch = asyncio.ensure_future(self._until_invalid(scope))
+        await asyncio.wait({served, watch}, return_when=asyncio.FIRST_COMPLETED)
+        if not watch.done():
+            watch.cancel()
+            await served  # the socket ended on its own: pass on how
+            return
+        with contextlib.suppress(Exception):  # first, so the client learns why (the socket may be gone already)
+            await send({"type": "websocket.close", "code": 1008, "reason": "the token was revoked or expired"})
+        served.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await served
+
+    async def _until_invalid(self, scope: Scope) -> None:
+        while True:
+            await asyncio.sleep(self.interval_s)
+            try:
+                await run_in_threadpool(authenticate, HTTPConnection(scope))
+            except DomainError:
+                return

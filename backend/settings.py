@@ -24,6 +24,7 @@ class Settings(BaseSettings):
     telemetry_rate_hz: float = Field(5.0, gt=0, le=100, description="Telemetry samples per module kept per second.")
     max_upload_mb: float = Field(512.0, gt=0, description="Largest point-cloud upload accepted (MiB).")
     max_json_kb: float = Field(1024.0, gt=0, description="Largest JSON request body accepted (KiB).")
+    session_hours: float = Field(12.0, gt=0, le=24 * 30, description="How long a page login lasts (hours).")
     heavy_workers: int = Field(2, ge=1, le=64, description="Maps, plans and exports computed at once (per worker).")
     heavy_queue: int = Field(8, ge=0, le=1000, description="More of them waiting; beyond, 503 with Retry-After.")
     max_points: int = Field(50_000_000, gt=0, description="Most points accepted in one uploaded cloud.")

@@ -301,3 +301,7 @@ class ApiToken(Base):
     """The token's first characters, to tell tokens apart in lists (never enough to use one)."""
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     revoked_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    expires_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+    """Page sessions (made at login) expire; API tokens do not (None)."""
+    session_of: Mapped[int | None] = mapped_column(nullable=True)
+    """For a page session, the API token it was opened with: revoking that token ends its sessions."""

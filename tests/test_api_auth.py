@@ -160,3 +160,50 @@ def test_health_tells_anonymous_callers_up_or_down_only(api):
     assert anonymous == {"status": "ok", "database": None, "version": None, "worker_pid": None}
     detailed = client.get("/api/v1/health").json()
     assert detailed["status"] == "ok" and detailed["worker_pid"] == os.getpid() and detailed["database"]
+
+
+def test_the_page_login_is_a_session_that_logout_and_revocation_end(api):
+    client, _ = api
+    operator = client.post("/api/v1/tokens", json={"name": "field laptop", "role": "operator"}).json()
+    page = TestClient(client.app)
+    assert page.post("/api/v1/auth/login", json={"token": operator["token"]}).status_code == 200
+    session_token = page.cookies["harp_token"]
+    assert session_token != operator["token"]  # the API token never sits in the cookie
+    sessions = [t for t in client.get("/api/v1/tokens").json() if t["name"] == "page session of field laptop"]
+    assert len(sessions) == 1 and sessions[0]["role"] == "operator" and sessions[0]["expires_at"]
+    assert page.post("/api/v1/auth/logout", headers={"Origin": "http://testserver"}).status_code == 204
+    assert client.get("/api/v1/maps", headers=as_(client, session_token)).status_code == 401  # ended
+    assert client.get("/api/v1/maps", headers=as_(client, operator["token"])).status_code == 200  # the token lives
+
+    assert page.post("/api/v1/auth/login", json={"token": operator["token"]}).status_code == 200
+    assert page.get("/api/v1/maps").status_code == 200
+    assert client.delete(f"/api/v1/tokens/{operator['id']}").status_code == 204
+    assert page.get("/api/v1/maps").status_code == 401  # revoking the token ended its page session
+
+
+def test_an_open_websocket_closes_when_its_token_is_revoked(api):
+    import threading
+
+    from starlette.websockets import WebSocketDisconnect
+
+    client, _ = api
+    operator = client.post("/api/v1/tokens", json={"name": "watcher", "role": "operator"}).json()
+    closed: list[int] = []
+    opened = threading.Event()
+
+    def listen() -> None:
+        with client.websocket_connect("/api/v1/viewer/events", headers=as_(client, operator["token"])) as ws:
+            assert ws.receive_json()["type"] == "view"
+            opened.set()
+            try:
+                while True:
+                    ws.receive_json()
+            except WebSocketDisconnect as exc:
+                closed.append(exc.code)
+
+    listener = threading.Thread(target=listen, daemon=True)
+    listener.start()
+    assert opened.wait(timeout=30)
+    assert client.delete(f"/api/v1/tokens/{operator['id']}").status_code == 204
+    listener.join(timeout=30)
+    assert closed == [1008]

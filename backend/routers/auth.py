@@ -18,8 +18,10 @@ from backend.auth import (
     Unauthorized,
     add_token,
     hash_token,
+    open_session,
     require,
     revoke,
+    usable,
 )
 from backend.deps import ContextDep, PathId, SessionDep
 from backend.errors import Conflict, NotFound, TooManyRequests
@@ -53,6 +55,7 @@ class TokenRead(Model):
     prefix: str = Field(description="the token's first characters")
     created_at: datetime
     revoked_at: datetime | None
+    expires_at: datetime | None = Field(None, description="page sessions (made at login) expire; API tokens do not")
 
 
 class TokenCreated(TokenRead):
@@ -64,8 +67,10 @@ def me(caller: CallerDep) -> Me:
     return Me(name=caller.name, role=caller.role, roles=[r for r in ROLES if caller.allows(r)])  # type: ignore[arg-type]
 
 
-@router.post("/auth/login", response_model=Me, responses=ERRORS, summary="Check a token and keep it in a cookie")
+@router.post("/auth/login", response_model=Me, responses=ERRORS, summary="Check a token and open a page session")
 def login(body: Login, request: Request, response: Response, ctx: ContextDep) -> Me:
+    """The page's login: a valid token opens a page session, kept in an HttpOnly cookie, that expires after
+    ``HARP_SESSION_HOURS`` and ends at logout or when the token is revoked."""
     failures: FailedLogins = ctx.extras.setdefault("failed_logins", FailedLogins())
     client = request.client.host if request.client else "unknown"
     wait = failures.wait_s(client)
@@ -74,17 +79,27 @@ def login(body: Login, request: Request, response: Response, ctx: ContextDep) ->
             f"too many failed logins from {client}: try again in {math.ceil(wait)} s",
             headers={"Retry-After": str(math.ceil(wait))},
         )
-    with ctx.sessions() as session:
+    with ctx.sessions() as session, session.begin():
         row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(body.token)))
-    if row is None or row.revoked_at is not None:
-        failures.record(client)
-        raise Unauthorized("the token is not valid (unknown or revoked)")
-    response.set_cookie(COOKIE, body.token, httponly=True, samesite="strict", path="/")
-    return Me(name=row.name, role=row.role, roles=[r for r in ROLES if ROLES.index(r) <= ROLES.index(row.role)])  # type: ignore[arg-type]
+        if not usable(row):
+            failures.record(client)
+            raise Unauthorized("the token is not valid (unknown, revoked or expired)")
+        assert row is not None
+        page_token = open_session(session, row, ctx.settings.session_hours)
+        me = Me(name=row.name, role=row.role, roles=[r for r in ROLES if ROLES.index(r) <= ROLES.index(row.role)])  # type: ignore[arg-type]
+    max_age = int(ctx.settings.session_hours * 3600)
+    response.set_cookie(COOKIE, page_token, httponly=True, samesite="strict", path="/", max_age=max_age)
+    return me
 
 
-@router.post("/auth/logout", status_code=status.HTTP_204_NO_CONTENT, summary="Forget the page's login cookie")
-def logout(response: Response) -> None:
+@router.post("/auth/logout", status_code=status.HTTP_204_NO_CONTENT, summary="End the page's session")
+def logout(request: Request, response: Response, ctx: ContextDep) -> None:
+    token = request.cookies.get(COOKIE)
+    if token:
+        with ctx.sessions() as session, session.begin():
+            row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
+            if row is not None and row.expires_at is not None:  # a page session, never an API token
+                revoke(session, row.id)
     response.delete_cookie(COOKIE, path="/")
 
 
@@ -124,9 +139,12 @@ def revoke_token(token_id: PathId, session: SessionDep) -> None:
     row = session.get(ApiToken, token_id)
     if row is None:
         raise NotFound(f"token {token_id} not found")
-    if row.role == "admin" and row.revoked_at is None:
+    if row.role == "admin" and row.revoked_at is None and row.expires_at is None:
         others = select(ApiToken.id).where(
-            ApiToken.role == "admin", ApiToken.revoked_at.is_(None), ApiToken.id != token_id
+            ApiToken.role == "admin",
+            ApiToken.revoked_at.is_(None),
+            ApiToken.expires_at.is_(None),  # page sessions end: they do not keep the door open
+            ApiToken.id != token_id,
         )
         if session.scalar(others.limit(1)) is None:
             raise Conflict("this is the last admin token: make another admin token before revoking it")
