@@ -28,15 +28,26 @@ def server(tmp_path_factory):
 
 
 def raw_request(port: int, head: str, body: bytes, *, timeout_s: float = 20.0) -> str:
-    """Send ``head`` and the first part of a body, then read the reply without sending the rest."""
+    """Send ``head`` and the first part of a body, then read the whole reply without sending the rest."""
     with socket.create_connection(("127.0.0.1", port), timeout=timeout_s) as s:
         s.sendall(head.encode() + body)
         reply = b""
-        while b"\r\n\r\n" not in reply:
+        while True:
             chunk = s.recv(65536)
             if not chunk:
                 break
             reply += chunk
+            headers, _, content = reply.partition(b"\r\n\r\n")
+            length = next(
+                (
+                    int(line.split(b":")[1])
+                    for line in headers.split(b"\r\n")
+                    if line.lower().startswith(b"content-length")
+                ),
+                None,
+            )
+            if length is not None and len(content) >= length:
+                break
         return reply.decode(errors="replace")
 
 
