@@ -1,9 +1,9 @@
 """``/health`` latency while 8 clients plan on a 1000 x 1000 map, against the same server idle.
 
-A real ``harp serve`` process on SQLite; the map is uploaded through the API (a flat 100 x 100 m field at
-400 returns/m², 0.1 m cells). Each of 8 clients posts plans in a loop for ``--seconds``; a ninth asks for
-``/health`` every 50 ms. Printed: ``/health`` p50, p99 and max idle and under load, plans answered, and 503s
-(the bounded pool refusing work beyond its queue).
+A real ``harp serve`` process on SQLite, started as ``bench_server.py`` starts it; the map is uploaded through
+the API (a flat 100 x 100 m field at 400 returns/m², 0.1 m cells). Each of 8 clients posts plans in a loop for
+``--seconds``; a ninth asks for ``/health`` every 50 ms. Printed: ``/health`` p50, p99 and max idle and under
+load, plans answered, and 503s (the bounded pool refusing work beyond its queue).
 
     .venv/bin/python benchmarks/bench_health_under_load.py [--seconds 20] [--clients 8]
 """
@@ -11,10 +11,7 @@ A real ``harp serve`` process on SQLite; the map is uploaded through the API (a 
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -22,25 +19,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-TOKEN = "harp_bench-admin-token-0123456789abcdef"
-AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
-
-def start_server(folder: Path, port: int) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "HARP_BOOTSTRAP_TOKEN": TOKEN, "HARP_DEMO_MAP": "false", "PYTHONPATH": str(ROOT)}
-    log = (folder / "server.log").open("wb")
-    cmd = [sys.executable, "-m", "backend.cli", "serve", "--port", str(port), "--data-dir", str(folder / "data")]
-    process = subprocess.Popen(cmd, env=env, stdout=log, stderr=log)
-    for _ in range(600):
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/v1/health", timeout=1).status_code == 200:
-                return process
-        except httpx.HTTPError:
-            time.sleep(0.1)
-    process.kill()
-    raise SystemExit("the server did not start; see " + str(folder / "server.log"))
+from bench_server import AUTH, free_port, serve  # the script's own folder is on sys.path
 
 
 def health_latencies(base: str, seconds: float, stop: threading.Event | None = None) -> list[float]:
@@ -73,8 +52,8 @@ def main() -> None:
         folder = Path(scratch)
         cloud = folder / "field.ply"
         write_point_cloud(flat_field(400.0, 100.0, seed=5), cloud)
-        port = 18000 + os.getpid() % 1000
-        server = start_server(folder, port)
+        port = free_port()
+        server = serve(folder / "data", port)
         base = f"http://127.0.0.1:{port}/api/v1"
         try:
             with cloud.open("rb") as fh:
