@@ -140,12 +140,12 @@ def revoke_token(token_id: PathId, session: SessionDep) -> None:
     if row is None:
         raise NotFound(f"token {token_id} not found")
     if row.role == "admin" and row.revoked_at is None and row.expires_at is None:
-        others = select(ApiToken.id).where(
+        admins = select(ApiToken.id).where(
             ApiToken.role == "admin",
             ApiToken.revoked_at.is_(None),
             ApiToken.expires_at.is_(None),  # page sessions end: they do not keep the door open
-            ApiToken.id != token_id,
         )
-        if session.scalar(others.limit(1)) is None:
+        # Locked (PostgreSQL): two admins revoking each other at once are served one after the other.
+        if set(session.scalars(admins.with_for_update())) <= {token_id}:
             raise Conflict("this is the last admin token: make another admin token before revoking it")
     revoke(session, token_id)
