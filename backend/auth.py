@@ -34,6 +34,8 @@ log = logging.getLogger("harp.auth")
 Role = Literal["viewer", "analyst", "operator", "admin"]
 ROLES: tuple[str, ...] = ("viewer", "analyst", "operator", "admin")
 COOKIE = "harp_token"
+CALLER_SCOPE_KEY = "harp.caller"
+"""Where a request's authenticated caller is kept in its ASGI scope (a dict of that one request)."""
 TOKEN_PREFIX = "harp_"
 
 
@@ -143,7 +145,16 @@ def presented_token(connection: HTTPConnection) -> str | None:
 
 
 def authenticate(connection: HTTPConnection) -> Caller:
-    """The caller behind the request's token; 401 without a valid one."""
+    """The caller behind the request's token; 401 without a valid one. Looked up once per request: the
+    request guard's lookup is kept in the request's scope."""
+    known = connection.scope.get(CALLER_SCOPE_KEY)
+    if known is None:
+        known = connection.scope[CALLER_SCOPE_KEY] = lookup_caller(connection)
+    return known  # type: ignore[no-any-return]
+
+
+def lookup_caller(connection: HTTPConnection) -> Caller:
+    """:func:`authenticate` from the database, every time (an open WebSocket's token is checked again)."""
     token = presented_token(connection)
     if not token:
         raise Unauthorized("authentication required: send Authorization: Bearer <token> (or log in on the page)")

@@ -18,7 +18,7 @@ from starlette.exceptions import HTTPException
 from starlette.requests import HTTPConnection
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from backend.auth import COOKIE, authenticate, presented_token
+from backend.auth import COOKIE, authenticate, lookup_caller, presented_token
 from backend.errors import DomainError
 
 API_PREFIX = "/api/v1"
@@ -191,6 +191,6 @@ class SocketTokenWatch:
         while True:
             await asyncio.sleep(self.interval_s)
             try:
-                await run_in_threadpool(authenticate, HTTPConnection(scope))
+                await run_in_threadpool(lookup_caller, HTTPConnection(scope))
             except DomainError:
                 return

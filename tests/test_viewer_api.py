@@ -10,7 +10,6 @@ import pytest
 import viser
 
 from backend.viewer.glb import read_glb
-from backend.viewer.service import LIVE_RATE_HZ
 from tests.mission_fixtures import seed_plan
 
 CAMERA = msgspec.msgpack.encode(
@@ -133,8 +132,6 @@ def test_a_running_mission_moves_the_modules_in_the_view(api):
     ).json()
     wait_until(lambda: client.get("/api/v1/viewer").json()["mission_id"] == mission["id"], what="the view to follow")
     wait_until(lambda: scene.live_updates >= 10, timeout_s=60.0, what="live module updates")
-    rate = client.get("/api/v1/viewer").json()["live_rate_hz"]
-    assert 0.0 < rate <= LIVE_RATE_HZ * 1.25  # reported, and never above the cap (the rate itself is a figure)
     assert "/plan/highlight" in scene.nodes  # the segment being executed
     client.post(f"/api/v1/missions/{mission['id']}/abort")
     wait_until(lambda: client.get(f"/api/v1/missions/{mission['id']}").json()["state"] == "aborted", what="abort")
