@@ -389,12 +389,9 @@ def split_by_class(
         if not params.ground_filter:
             return ClassifiedPoints(points, points, None, {"source": "none", "ground_points": int(points.shape[0])})
         smrf = params.ground_filter_params()
-        ground = points[ground_mask(points, smrf)]
-        summary = {
-            "source": "filter",
-            "ground_points": int(ground.shape[0]),
-            "cell_m": surface_cell_m(point_bounds(points), smrf),
-        }
+        bounds = point_bounds(points) if bounds is None else bounds
+        ground = points[ground_mask(points, smrf, bounds=bounds)]
+        summary = {"source": "filter", "ground_points": int(ground.shape[0]), "cell_m": surface_cell_m(bounds, smrf)}
         return ClassifiedPoints(ground, points, None, summary)
     noise = np.isin(classes, ASPRS_NOISE)
     is_water = classes == ASPRS_WATER
