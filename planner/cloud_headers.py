@@ -33,6 +33,9 @@ def check_cloud_file(path: Path, suffix: str, max_points: int | None) -> None:
         claimed = _ply_claim(path.name, head, size)
     elif suffix == ".pts":
         claimed = _pts_claim(path.name, head, size)
+    elif suffix in (".las", ".laz"):
+        _check_las_layout(path.name, head, size)  # the point count is checked on laspy's parsed header
+        return
     else:
         return
     check_point_limit(path.name, claimed, max_points)
@@ -41,6 +44,31 @@ def check_cloud_file(path: Path, suffix: str, max_points: int | None) -> None:
 def check_point_limit(name: str, claimed: int, max_points: int | None) -> None:
     if max_points is not None and claimed > max_points:
         raise CloudTooLargeError(f"{name}: the cloud has {claimed:,} points; the limit is {max_points:,}")
+
+
+LAS_VLR_HEADER_BYTES = 54
+LAS_EVLR_HEADER_BYTES = 60
+
+
+def _check_las_layout(name: str, head: bytes, size: int) -> None:
+    """The records a LAS header announces must fit where it puts them: laspy reads as many variable-length
+    records as the header counts, and a damaged count (671 million in a 378-byte file) kept it reading and
+    allocating until the machine ran out of memory."""
+    if len(head) < 107 or head[:4] != b"LASF":
+        raise CloudReadError(f"{name}: not a readable LAS/LAZ file (no LASF signature)")
+    minor = head[25]
+    header_bytes, points_offset, vlrs = struct.unpack_from("<HII", head, 94)
+    if not header_bytes <= points_offset <= size:
+        raise CloudReadError(f"{name}: corrupt LAS header: point data at byte {points_offset:,} of {size:,}")
+    if vlrs * LAS_VLR_HEADER_BYTES > points_offset - header_bytes:
+        raise CloudReadError(
+            f"{name}: corrupt LAS header: {vlrs:,} variable-length records cannot fit in its "
+            f"{points_offset - header_bytes:,} bytes before the points"
+        )
+    if minor >= 4 and len(head) >= 247:
+        evlr_start, evlrs = struct.unpack_from("<QI", head, 235)
+        if evlrs and (evlr_start > size or evlrs * LAS_EVLR_HEADER_BYTES > size - evlr_start):
+            raise CloudReadError(f"{name}: corrupt LAS header: {evlrs:,} extended records cannot fit in the file")
 
 
 def check_las_claim(name: str, claimed: int, offset: int, record_bytes: int, size: int, compressed: bool) -> None:
@@ -53,6 +81,34 @@ def check_las_claim(name: str, claimed: int, offset: int, record_bytes: int, siz
         raise CloudReadError(
             f"{name}: the {kind} header claims {claimed:,} points, more than its {room:,} bytes of point data hold"
         )
+
+
+def check_laz_chunk_table(path: Path, points_offset: int, claimed: int) -> None:
+    """The chunk table a LAZ file points to must lie inside the file and count no more chunks than there
+    are points (or bytes): the decompressor sizes its table from that count, and a damaged one made it ask
+    for 31 GB and abort the process."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        f.seek(points_offset)
+        (table_offset,) = _unpack(path.name, "<q", f.read(8))
+        if table_offset == -1:  # written by a streaming writer: the offset is in the file's last 8 bytes
+            f.seek(max(size - 8, 0))
+            (table_offset,) = _unpack(path.name, "<q", f.read(8))
+        if not points_offset + 8 <= table_offset <= size - 8:
+            raise CloudReadError(f"{path.name}: corrupt LAZ file: its chunk table offset {table_offset:,} is outside")
+        f.seek(table_offset)
+        _version, chunks = _unpack(path.name, "<II", f.read(8))
+    if chunks > min(claimed + 1, size):
+        raise CloudReadError(
+            f"{path.name}: corrupt LAZ file: its chunk table counts {chunks:,} chunks for {claimed:,} points"
+        )
+
+
+def _unpack(name: str, layout: str, data: bytes) -> tuple[int, ...]:
+    try:
+        return struct.unpack(layout, data)
+    except struct.error:
+        raise CloudReadError(f"{name}: truncated LAZ file (its chunk table is missing)") from None
 
 
 def _lines(name: str, head: bytes, end_keyword: bytes, kind: str) -> tuple[list[list[str]], int]:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.cloud_headers import check_cloud_file, check_las_claim, check_point_limit
+from planner.cloud_headers import check_cloud_file, check_las_claim, check_laz_chunk_table, check_point_limit
 from planner.errors import CloudReadError, CloudTooLargeError, InputError
 from planner.geo import GeoOrigin, projected_to_local
 from planner.rasterize import build_terrain_map
@@ -104,11 +104,8 @@ def read_point_cloud(path: str | os.PathLike[str], max_points: int | None = None
         raise CloudReadError(f"{path}: no such file")
     if path.stat().st_size == 0:
         raise CloudReadError(f"{path.name}: the file is empty")
-    if suffix in LAS_FORMATS:
-        cloud = _read_las(path, max_points)
-    else:
-        check_cloud_file(path, suffix, max_points)
-        cloud = _read_open3d(path, OPEN3D_FORMATS[suffix])
+    check_cloud_file(path, suffix, max_points)
+    cloud = _read_las(path, max_points) if suffix in LAS_FORMATS else _read_open3d(path, OPEN3D_FORMATS[suffix])
     if cloud.xyz.shape[0] == 0:
         raise CloudReadError(f"{path.name}: the file holds no points")
     return cloud
@@ -127,6 +124,7 @@ def _read_open3d(path: Path, fmt: str) -> PointCloud:
 def _read_las(path: Path, max_points: int | None) -> PointCloud:
     import laspy
     from laspy.errors import LaspyException
+    from lazrs import LazrsError
 
     try:
         with laspy.open(path) as reader:
@@ -141,6 +139,8 @@ def _read_las(path: Path, max_points: int | None) -> PointCloud:
                 path.stat().st_size,
                 compressed=header.are_points_compressed,
             )
+            if header.are_points_compressed:
+                check_laz_chunk_table(path, int(header.offset_to_point_data), total)
             xyz = np.empty((total, 3), dtype=np.float64)
             classes = np.empty(total, dtype=np.uint8)
             filled = 0
@@ -154,7 +154,7 @@ def _read_las(path: Path, max_points: int | None) -> PointCloud:
             crs = header.parse_crs()
     except InputError:
         raise
-    except (LaspyException, OSError, ValueError, EOFError) as exc:
+    except (LaspyException, LazrsError, OSError, ValueError, EOFError) as exc:
         raise CloudReadError(f"{path.name}: not a readable LAS/LAZ file ({exc})") from None
     if filled < total:
         raise CloudReadError(f"{path.name}: truncated: header promises {total:,} points, found {filled:,}")
