@@ -29,6 +29,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.errors import Conflict, DomainError, NotFound
 from backend.executor import ACTIVE_STATES, MissionManager, MissionRun
+from backend.heavy import blocking
 from storage.models import EventRecord, Intervention, MissionCommand, MissionRecord, utcnow
 
 log = logging.getLogger("harp.coordination")
@@ -80,7 +81,7 @@ class Coordinator:
 
     async def start(self) -> Coordinator:
         _live_owners.add(self.owner)
-        interrupted = self.reap()
+        interrupted = await blocking(self.reap)
         if interrupted:
             log.warning("missions %s were left unfinished by a stopped server: marked interrupted", interrupted)
         self._task = asyncio.create_task(self._loop(), name="coordination")
@@ -101,8 +102,8 @@ class Coordinator:
                 if self.manager.runs:
                     await self.serve_commands()
                 if tick % ticks_per_heartbeat == 0:
-                    self.heartbeat()
-                    interrupted = self.reap()
+                    await self.heartbeat()
+                    interrupted = await blocking(self.reap)
                     if interrupted:
                         log.warning("missions %s lost their server: marked interrupted", interrupted)
             except Exception:  # a database hiccup must not end coordination for the life of the process
@@ -112,21 +113,29 @@ class Coordinator:
 
     # -- leases ----------------------------------------------------------------------------------------------
 
-    def heartbeat(self) -> None:
+    async def heartbeat(self) -> None:
         """Renew the lease (and the mission time others read) of every mission this process runs; stop a
         run whose mission another process took over."""
-        now = utcnow()
-        for run in list(self.manager.runs.values()):
-            with self.sessions() as session, session.begin():
-                renewed = session.execute(
-                    update(MissionRecord)
-                    .where(MissionRecord.id == run.mission_id, MissionRecord.owner == self.owner)
-                    .values(owner_seen_at=now, mission_time_s=run.t_s)
-                ).rowcount  # type: ignore[attr-defined]
-            if not renewed and run.task is not None and not run.task.done():
+        runs = list(self.manager.runs.values())
+        renewed = await blocking(self._renew, [(run.mission_id, run.t_s) for run in runs])
+        for run, kept in zip(runs, renewed, strict=True):
+            if not kept and run.task is not None and not run.task.done():
                 log.error("mission %s was taken over by another process: stopping this run", run.mission_id)
                 run.lease_lost = True
                 run.task.cancel()
+
+    def _renew(self, missions: list[tuple[int, float]]) -> list[bool]:
+        now = utcnow()
+        renewed = []
+        for mission_id, t_s in missions:
+            with self.sessions() as session, session.begin():
+                result = session.execute(
+                    update(MissionRecord)
+                    .where(MissionRecord.id == mission_id, MissionRecord.owner == self.owner)
+                    .values(owner_seen_at=now, mission_time_s=t_s)
+                )
+                renewed.append(bool(result.rowcount))  # type: ignore[attr-defined]
+        return renewed
 
     def reap(self) -> list[int]:
         """Mark active missions whose owner is gone ``interrupted``; returns their ids."""
@@ -191,6 +200,11 @@ class Coordinator:
         run = self.manager.get(mission_id)
         if run is not None:
             return await run_command(run, action, params)
+        command_id = await blocking(self._enqueue, mission_id, action, params)
+        return await self._await_result(command_id, mission_id)
+
+    def _enqueue(self, mission_id: int, action: str, params: dict[str, Any]) -> int:
+        """Queue a command for the mission's owner, if it has a live one; returns the command's id."""
         with self.sessions() as session, session.begin():
             mission = session.get(MissionRecord, mission_id)
             if mission is None:
@@ -205,8 +219,7 @@ class Coordinator:
             row = MissionCommand(mission_id=mission_id, action=action, params=params, state="pending")
             session.add(row)
             session.flush()
-            command_id = row.id
-        return await self._await_result(command_id, mission_id)
+            return row.id
 
     async def _await_result(self, command_id: int, mission_id: int) -> dict[str, Any]:
         """The owner's answer; a command it never took is expired (it can then never run) and refused."""
@@ -214,11 +227,7 @@ class Coordinator:
         deadline = loop.time() + self.command_timeout_s
         while True:
             await asyncio.sleep(POLL_S)
-            with self.sessions() as session:
-                row = session.get(MissionCommand, command_id)
-                assert row is not None
-                state, result = row.state, row.result or {}
-                mission_state = session.scalar(select(MissionRecord.state).where(MissionRecord.id == mission_id))
+            state, result, mission_state = await blocking(self._command_state, command_id, mission_id)
             if state == "done":
                 return result
             if state == "failed":
@@ -226,7 +235,7 @@ class Coordinator:
             ended = mission_state not in ACTIVE_STATES
             if not ended and loop.time() < deadline:
                 continue
-            if self._expire(command_id):
+            if await blocking(self._expire, command_id):
                 if ended:
                     raise Conflict(f"mission {mission_id} is {mission_state}; nothing was done")
                 raise OwnerUnavailable(
@@ -234,6 +243,13 @@ class Coordinator:
                     f"{self.command_timeout_s:g} s; nothing was done, try again"
                 )
             deadline = loop.time() + self.command_timeout_s  # the owner took it: wait for its answer
+
+    def _command_state(self, command_id: int, mission_id: int) -> tuple[str, dict[str, Any], str | None]:
+        with self.sessions() as session:
+            row = session.get(MissionCommand, command_id)
+            assert row is not None
+            mission_state = session.scalar(select(MissionRecord.state).where(MissionRecord.id == mission_id))
+            return row.state, row.result or {}, mission_state
 
     def _expire(self, command_id: int) -> bool:
         with self.sessions() as session, session.begin():
@@ -247,15 +263,9 @@ class Coordinator:
 
     async def serve_commands(self) -> None:
         """Run the queued commands of the missions this process owns, oldest first, each exactly once."""
-        with self.sessions() as session:
-            pending = session.execute(
-                select(MissionCommand.id, MissionCommand.mission_id, MissionCommand.action, MissionCommand.params)
-                .where(MissionCommand.state == "pending", MissionCommand.mission_id.in_(list(self.manager.runs)))
-                .order_by(MissionCommand.id)
-            ).all()
-        for command_id, mission_id, action, params in pending:
+        for command_id, mission_id, action, params in await blocking(self._pending, list(self.manager.runs)):
             run = self.manager.get(mission_id)
-            if run is None or not self._claim(command_id):
+            if run is None or not await blocking(self._claim, command_id):
                 continue
             try:
                 result, state = await run_command(run, action, params), "done"
@@ -264,12 +274,25 @@ class Coordinator:
             except Exception as exc:
                 log.exception("queued command %s (%s) of mission %s failed", command_id, action, mission_id)
                 result, state = {"status": 500, "message": f"the command failed: {exc}"}, "failed"
-            with self.sessions() as session, session.begin():
+            await blocking(self._answer, command_id, state, result)
+
+    def _pending(self, mission_ids: list[int]) -> list[Any]:
+        with self.sessions() as session:
+            return list(
                 session.execute(
-                    update(MissionCommand)
-                    .where(MissionCommand.id == command_id)
-                    .values(state=state, result=result, handled_at=utcnow())
-                )
+                    select(MissionCommand.id, MissionCommand.mission_id, MissionCommand.action, MissionCommand.params)
+                    .where(MissionCommand.state == "pending", MissionCommand.mission_id.in_(mission_ids))
+                    .order_by(MissionCommand.id)
+                ).all()
+            )
+
+    def _answer(self, command_id: int, state: str, result: dict[str, Any]) -> None:
+        with self.sessions() as session, session.begin():
+            session.execute(
+                update(MissionCommand)
+                .where(MissionCommand.id == command_id)
+                .values(state=state, result=result, handled_at=utcnow())
+            )
 
     def _claim(self, command_id: int) -> bool:
         with self.sessions() as session, session.begin():

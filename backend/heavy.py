@@ -4,12 +4,17 @@ They run on worker threads, never on the event loop (the planner's kernels and n
 most ``workers`` at a time, with at most ``queue`` more waiting. A request beyond that gets 503 with
 ``Retry-After`` at once, instead of piling up memory and time: the server keeps answering ``/health``, mission
 commands and streams while the pool is busy.
+
+:func:`blocking` is for the short database work of background tasks (a mission's recorder, coordination, the
+3-D view): off the event loop, and never left running when its task is cancelled at shutdown.
 """
 
 from __future__ import annotations
 
+import asyncio
 import functools
 from collections.abc import Callable
+from concurrent.futures import Executor
 from typing import Any, TypeVar
 
 import anyio
@@ -18,6 +23,17 @@ import anyio.to_thread
 from backend.errors import DomainError
 
 T = TypeVar("T")
+
+
+async def blocking(fn: Callable[..., T], *args: Any, executor: Executor | None = None) -> T:
+    """``fn(*args)`` in a thread (``executor``'s, else the loop's default pool). A caller cancelled meanwhile
+    still waits for it to finish, then is cancelled: a write is not left running while the database closes."""
+    future = asyncio.get_running_loop().run_in_executor(executor, functools.partial(fn, *args))
+    try:
+        return await asyncio.shield(future)
+    except asyncio.CancelledError:
+        await asyncio.wait([future])
+        raise
 
 
 class Busy(DomainError):

@@ -41,6 +41,29 @@ def wait_until(predicate, timeout_s=20.0, what="condition"):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def click_terrain(client, scene, xy, headers=None):
+    """Click the terrain above map point ``xy`` as a browser does: through the /viser bridge, as the client's
+    token (or ``headers``). Waits until viser has handled the click."""
+    protocol = f"viser-v{viser.__version__}"
+    origin = [float(v) for v in scene.frame.to_scene([xy[0], xy[1], 30.0])]
+    click = msgspec.msgpack.encode(
+        {
+            "type": "ScenePointerMessage",
+            "event_type": "click",
+            "ray_origin": origin,
+            "ray_direction": [0.0, 0.0, -1.0],
+            "screen_pos": [[0.5, 0.5]],
+            "modifier": None,
+        }
+    )
+    before = scene.last_pick
+    with client.websocket_connect("/viser", subprotocols=[protocol], headers=headers or {}) as ws:
+        ws.receive_bytes()
+        ws.send_bytes(CAMERA)
+        ws.send_bytes(click)
+        wait_until(lambda: scene.last_pick is not before, what="viser to handle the click")
+
+
 @pytest.fixture
 def demo(api_factory):
     """An app with the synthetic field course as map 1."""
@@ -113,14 +136,39 @@ def test_a_pick_on_the_terrain_reaches_the_page(demo):
         assert ws.receive_json()["type"] == "view"
         assert client.post("/api/v1/viewer/pick", json={"target": "start"}).json()["pick_target"] == "start"
         assert ws.receive_json()["pick_target"] == "start"
-        origin = scene.frame.to_scene([3.0, 2.0, 30.0])
-        pick = scene.pick_ray(origin, (0.0, 0.0, -1.0))  # what viser does with a click on the terrain
-        assert pick is not None
+        click_terrain(client, scene, (3.0, 2.0))
         message = ws.receive_json()
-    assert message["type"] == "pick" and message["target"] == "start"
+        while message["type"] != "pick":
+            message = ws.receive_json()
+    assert message["target"] == "start" and message["by_token_id"] == admin_token_id(client)
     assert (message["x"], message["y"]) == pytest.approx((3.0, 2.0), abs=0.01)
     state = client.get("/api/v1/viewer").json()
     assert state["pick_target"] is None and state["last_pick"]["x"] == pytest.approx(3.0, abs=0.01)
+
+
+def test_a_pick_goes_to_the_page_of_the_operator_who_clicked_alone(demo):
+    """Two operators share the view: one's click on the terrain is not added to the other's plan."""
+    client, ctx, map_id = demo
+    client.put("/api/v1/viewer", json={"map_id": map_id})
+    scene = ctx.extras["viewer"].scene
+    other = client.post("/api/v1/tokens", json={"name": "second operator", "role": "operator"}).json()["token"]
+    theirs = {"Authorization": f"Bearer {other}"}
+    with client.websocket_connect("/api/v1/viewer/events") as mine:
+        assert mine.receive_json()["type"] == "view"
+        client.post("/api/v1/viewer/pick", json={"target": "start"})
+        click_terrain(client, scene, (3.0, 2.0), headers=theirs)  # the other operator clicks
+        client.post("/api/v1/viewer/pick", json={"target": "goal"})
+        click_terrain(client, scene, (4.0, 3.0))  # then I do
+        picks = []
+        while len(picks) < 1:
+            message = mine.receive_json()
+            if message["type"] == "pick":
+                picks.append(message)
+    assert picks[0]["target"] == "goal" and picks[0]["x"] == pytest.approx(4.0, abs=0.01)
+
+
+def admin_token_id(client):
+    return next(t["id"] for t in client.get("/api/v1/tokens").json() if t["role"] == "admin")
 
 
 def test_a_running_mission_moves_the_modules_in_the_view(api):
@@ -179,3 +227,32 @@ def test_a_viewer_token_watches_the_view_but_cannot_change_it(api):
         ws.send_bytes(CAMERA)
         ws.send_bytes(untick)
         wait_until(lambda: scene.visible["trails"] is False, what="the operator's change to reach the view")
+
+
+def test_a_local_process_that_skips_the_bridge_is_shut_out_of_viser(api):
+    """viser's loopback port is reachable by every local process: without the bridge's secret it sees and
+    changes nothing (closed 1008 before the scene is sent; a GUI change sent at once is dropped)."""
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    client, ctx = api
+    viewer = ctx.extras["viewer"]
+    box = viewer.scene.toggles["trails"]
+    untick = msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": box._impl.uuid, "updates": {"value": False}})
+    protocol = f"viser-v{viser.__version__}"
+    for headers in ({}, {"X-Harp-Viewer-Secret": "guessed"}):
+        ws = connect(f"ws://127.0.0.1:{viewer.port}/", subprotocols=[protocol], additional_headers=headers)
+        received = []
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.send(CAMERA)
+            ws.send(untick)
+            while True:
+                received.append(ws.recv(timeout=10))
+        ws.close()
+        assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
+        assert received == []  # not even the scene's backlog
+    time.sleep(0.3)
+    assert viewer.scene.visible["trails"] is True
+    wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 0, what="viser to forget the refused")
+    with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:  # the bridge still gets in
+        assert len(ws.receive_bytes()) > 100

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from tests.mission_fixtures import seed_plan
-from tests.test_viewer_api import GOAL, STARTS, wait_until
+from tests.test_viewer_api import GOAL, STARTS, click_terrain, wait_until
 
 
 @pytest.fixture
@@ -48,7 +48,7 @@ def test_a_click_in_one_workers_view_reaches_the_page_through_another(two_worker
         assert ws.receive_json()["type"] == "view"
         a.post("/api/v1/viewer/pick", json={"target": "start"})
         scene = ctx_a.extras["viewer"].scene  # the browser's 3-D view: bridged to the first worker
-        scene.pick_ray(scene.frame.to_scene([3.0, 2.0, 30.0]), (0.0, 0.0, -1.0))
+        click_terrain(a, scene, (3.0, 2.0))
         message = ws.receive_json()
         while message["type"] != "pick":
             message = ws.receive_json()

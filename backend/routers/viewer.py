@@ -26,6 +26,7 @@ from websockets.asyncio.client import ClientConnection, connect
 from backend.auth import CallerDep, access
 from backend.errors import Conflict
 from backend.schemas import ErrorBody
+from backend.viewer.gate import BRIDGE_HEADER, CALLER_HEADER
 from backend.viewer.schemas import ViewerPick, ViewerRead, ViewerShow
 from backend.viewer.service import ViewerService
 
@@ -75,6 +76,7 @@ async def viser_bridge(websocket: WebSocket, viewer: ViewerDep, caller: CallerDe
             max_size=None,
             compression=None,
             open_timeout=10,
+            additional_headers={BRIDGE_HEADER: viewer.bridge_secret, CALLER_HEADER: str(caller.token_id)},
         )
     except (OSError, TimeoutError, websockets.exceptions.WebSocketException):
         await websocket.close(code=1011, reason="the 3-D view is unavailable")
@@ -173,8 +175,9 @@ def pick(body: ViewerPick, viewer: ViewerDep) -> ViewerRead:
 
 
 @router.websocket("/events")
-async def events(websocket: WebSocket, viewer: ViewerDep) -> None:
-    """First the view's state, then every pick (``{"type": "pick", "target", "x", "y", "z"}``) and view change."""
+async def events(websocket: WebSocket, viewer: ViewerDep, caller: CallerDep) -> None:
+    """First the view's state, then every view change, and the caller's own picks (``{"type": "pick", "target",
+    "x", "y", "z", "by_token_id"}``): a click in another operator's view is not added to this one's plan."""
     await websocket.accept()
     subscription = viewer.events.subscribe(maxsize=256)
     receiver = asyncio.create_task(_until_disconnect(websocket))
@@ -190,6 +193,8 @@ async def events(websocket: WebSocket, viewer: ViewerDep) -> None:
                 message: dict[str, Any] = getter.result()
             except StopAsyncIteration:
                 break
+            if message.get("type") == "pick" and message.get("by_token_id") != caller.token_id:
+                continue
             await websocket.send_json(message)
     except WebSocketDisconnect:
         pass

@@ -82,6 +82,8 @@ class Pick:
     x: float
     y: float
     z: float
+    client_id: int | None = None
+    """The viser client that clicked (None: not a click in a browser)."""
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -546,9 +548,11 @@ class MissionScene:
             self.set_pick_target(choice)
 
     def _on_click(self, event: Any) -> None:
-        self.pick_ray(event.ray_origin, event.ray_direction)
+        self.pick_ray(event.ray_origin, event.ray_direction, client_id=event.client.client_id)
 
-    def pick_ray(self, origin: Sequence[float], direction: Sequence[float]) -> Pick | None:
+    def pick_ray(
+        self, origin: Sequence[float], direction: Sequence[float], *, client_id: int | None = None
+    ) -> Pick | None:
         """Pick where a ray in the scene frame (as the browser sends it) meets the terrain, for the current
         target; notifies the pick listeners. Returns ``None`` when nothing is to be picked or the ray misses."""
         with self._lock:
@@ -562,7 +566,7 @@ class MissionScene:
             if hit is None:
                 self.pick_info.content = "That click missed the map: click the terrain."
                 return None
-            pick = Pick(target, float(hit[0]), float(hit[1]), float(hit[2]))
+            pick = Pick(target, float(hit[0]), float(hit[1]), float(hit[2]), client_id)
             self.last_pick = pick
             above = self.frame.to_scene(hit + np.array([0.0, 0.0, 0.2]))
             marker = self.server.scene.add_icosphere(

@@ -3,18 +3,21 @@
 :class:`ViewerService` is opened and closed in the app's lifespan. It
 
 - runs viser on ``127.0.0.1`` on a free port; browsers reach it only through the API's own port
-  (:mod:`backend.routers.viewer` bridges the WebSocket), so the API decides who may see it;
+  (:mod:`backend.routers.viewer` bridges the WebSocket), so the API decides who may see it; viser admits the
+  bridge alone (:mod:`backend.viewer.gate`);
 - shows what the page asks for (a map, a plan's cost-to-go layers and routes, a mission): data is read and
   meshes are built in a worker thread, never on the event loop; what it shows is shared with the other
   worker processes of the server through the database (:mod:`backend.viewer.shared`);
 - moves the modules of the followed mission from the mission manager's telemetry listeners, at most
   :data:`LIVE_RATE_HZ` times a second, and highlights the segment being executed;
-- publishes picks on the terrain (goal or new start) to the page through :attr:`events`.
+- publishes picks on the terrain (goal or new start) through :attr:`events`, each with the API token of the
+  operator who clicked: it goes to that operator's page alone.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from dataclasses import dataclass, field
@@ -26,7 +29,9 @@ from fastapi.concurrency import run_in_threadpool
 
 from backend.context import AppContext
 from backend.errors import InvalidInput, NotFound
+from backend.heavy import blocking
 from backend.services.maps import get_map_record, load_terrain
+from backend.viewer.gate import BridgeGate, new_secret
 from backend.viewer.scene import LAYERS, MissionScene, Pick, PickTarget
 from backend.viewer.shared import SharedView
 from fleet.adapter import Broadcast
@@ -67,6 +72,9 @@ class ViewerService:
         self.ctx = ctx
         self.requested_port = port
         self.server: viser.ViserServer | None = None
+        self.gate: BridgeGate | None = None
+        self.bridge_secret = new_secret()
+        """What the bridge presents to viser (:mod:`backend.viewer.gate`); made fresh for each process."""
         self.scene: MissionScene | None = None
         self.view = ViewState()
         self.events: Broadcast[dict[str, Any]] = Broadcast()
@@ -87,6 +95,7 @@ class ViewerService:
         self.server = await run_in_threadpool(
             viser.ViserServer, host=VIEWER_HOST, port=self.requested_port, verbose=False
         )
+        self.gate = BridgeGate(self.server, self.bridge_secret)
         self.scene = MissionScene(self.server)
         self.scene.pick_listeners.append(self._pick_from_any_thread)
         self.ctx.missions.telemetry_listeners.append(self.on_telemetry)
@@ -97,9 +106,12 @@ class ViewerService:
     async def close(self) -> None:
         if self.on_telemetry in self.ctx.missions.telemetry_listeners:
             self.ctx.missions.telemetry_listeners.remove(self.on_telemetry)
-        for task in (self._following, self._sync):
-            if task is not None:
-                task.cancel()
+        tasks = [task for task in (self._following, self._sync) if task is not None]
+        for task in tasks:
+            task.cancel()
+        for task in tasks:  # a drawing in a worker thread ends before the database closes under it
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
         self.events.close()
         if self.server is not None:
             server, self.server = self.server, None
@@ -148,7 +160,7 @@ class ViewerService:
         ``shared``: the other worker processes show it too (False when following them)."""
         async with self._draw_lock:
             self._requested_mission = mission_id
-            shown = await run_in_threadpool(self._show_blocking, map_id, plan_id, mission_id)
+            shown = await blocking(self._show_blocking, map_id, plan_id, mission_id)
             if shown is not None and shown[0] != self.view.mission_id:
                 # On the event loop, in one go: no live frame can slip in before the frames that came first.
                 self._scene().clear_modules()
@@ -159,7 +171,7 @@ class ViewerService:
             elif mission_id is not None:
                 self.view.follow_missions = False
         if shared:
-            self.shared.publish()
+            await blocking(self.shared.publish)
         state = self.state()
         self.events.publish({"type": "view", **state})
         return state
@@ -239,11 +251,13 @@ class ViewerService:
         loop = self._loop
         if loop is None or loop.is_closed():
             return
-        loop.call_soon_threadsafe(self._picked, pick.to_dict())
+        by = self.gate.caller_of(pick.client_id) if self.gate is not None else None
+        loop.call_soon_threadsafe(self._picked, {**pick.to_dict(), "by_token_id": by})
 
     def _picked(self, pick: dict[str, Any]) -> None:
         self.events.publish(pick)
-        self.shared.publish_pick(pick)  # the page's event stream may be served by another worker
+        # The page's event stream may be served by another worker: share it, off the event loop.
+        asyncio.get_running_loop().run_in_executor(None, self.shared.publish_pick, pick)
 
     # -- live modules ----------------------------------------------------------------------------------------
 

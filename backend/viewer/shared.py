@@ -24,6 +24,7 @@ from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from backend.errors import DomainError
 from backend.executor import ACTIVE_STATES
+from backend.heavy import blocking
 from backend.mission_feed import frames_of, samples_after
 from fleet.commands import commands_from_route
 from planner.route import Route
@@ -106,13 +107,16 @@ class SharedView:
                 log.exception("the view could not follow the shared selection; retrying")
 
     async def step(self) -> None:
-        with self.sessions() as session:
-            row = session.get(ViewerSelection, ROW_ID)
-            selection = _as_dict(row) if row is not None else None
+        selection = await blocking(self._read_selection)
         if selection is not None and selection["version"] != self.version:
             await self._apply(selection)
         await self._follow_missions_elsewhere()
-        self._draw_missions_elsewhere()
+        await self._draw_missions_elsewhere()
+
+    def _read_selection(self) -> dict[str, Any] | None:
+        with self.sessions() as session:
+            row = session.get(ViewerSelection, ROW_ID)
+            return _as_dict(row) if row is not None else None
 
     async def _apply(self, selection: dict[str, Any]) -> None:
         self.version = selection["version"]
@@ -141,36 +145,42 @@ class SharedView:
         viewer = self.viewer
         if not viewer.view.follow_missions:
             return
+        newest = await blocking(self._newest_active_mission)
+        if newest is None or newest == viewer.view.mission_id or viewer.ctx.missions.get(newest) is not None:
+            return  # nothing new; a mission of this worker is followed through its own telemetry
+        await viewer.show(mission_id=newest, follow_missions=True)
+
+    def _newest_active_mission(self) -> int | None:
         with self.sessions() as session:
-            newest = session.scalar(
+            return session.scalar(
                 select(MissionRecord.id)
                 .where(MissionRecord.state.in_(ACTIVE_STATES))
                 .order_by(MissionRecord.started_at.desc(), MissionRecord.id.desc())
                 .limit(1)
             )
-        if newest is None or newest == viewer.view.mission_id or viewer.ctx.missions.get(newest) is not None:
-            return  # nothing new; a mission of this worker is followed through its own telemetry
-        await viewer.show(mission_id=newest, follow_missions=True)
 
-    def _draw_missions_elsewhere(self) -> None:
+    async def _draw_missions_elsewhere(self) -> None:
         viewer = self.viewer
         mission_id = viewer.view.mission_id
         if mission_id is None or viewer.ctx.missions.get(mission_id) is not None or viewer.scene is None:
             return
-        with self.sessions() as session:
-            mission = session.get(MissionRecord, mission_id)
-            if mission is None or mission.state not in ACTIVE_STATES:
-                return
-            after = self._last_sample.get(mission_id, 0)
-            rows = samples_after(session, mission_id, after, LIVE_ROWS)
-            current = mission.current_segment
-            commands = self._commands_of(session, mission)
-        if not rows:
+        rows, current, commands = await blocking(self._new_samples, mission_id)
+        if not rows or viewer.scene is None:
             return
         self._last_sample[mission_id] = rows[-1].id
         for frame in frames_of(rows):
             viewer.scene.update_modules(frame)
         viewer.highlight_command(commands[current] if current is not None and current < len(commands) else None)
+
+    def _new_samples(self, mission_id: int) -> tuple[list[Any], int | None, list[Any]]:
+        """The telemetry rows of an active mission run elsewhere since the last drawn, its current command
+        index and its commands."""
+        with self.sessions() as session:
+            mission = session.get(MissionRecord, mission_id)
+            if mission is None or mission.state not in ACTIVE_STATES:
+                return [], None, []
+            rows = samples_after(session, mission_id, self._last_sample.get(mission_id, 0), LIVE_ROWS)
+            return rows, mission.current_segment, self._commands_of(session, mission)
 
     def _commands_of(self, session: Any, mission: MissionRecord) -> list[Any]:
         if mission.id not in self._commands:
