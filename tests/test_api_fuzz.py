@@ -3,11 +3,14 @@ every error a JSON body with a message."""
 
 from __future__ import annotations
 
+import msgspec
 import pytest
 import schemathesis
+import viser
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from schemathesis import GenerationMode
+from starlette.websockets import WebSocketDisconnect
 
 from backend.app import create_app
 from backend.settings import Settings
@@ -60,5 +63,35 @@ def test_no_input_makes_a_server_error(client, operation):
         assert response.status_code < 500, (case.as_curl_command(), response.text[:500])
         if response.status_code >= 400:
             assert response.json()["error"], response.text
+
+    check()
+
+
+FRAMES = st.one_of(
+    st.binary(max_size=512).map(lambda b: ("bytes", b)),
+    st.text(max_size=256).map(lambda t: ("text", t)),
+    st.dictionaries(
+        st.sampled_from(["type", "uuid", "updates", "event_type", "ray_origin"]), st.none() | st.text()
+    ).map(lambda d: ("bytes", msgspec.msgpack.encode(d))),
+)
+"""What a hostile client sends on a WebSocket: junk bytes, text, msgpack maps shaped like viser's messages."""
+
+
+@pytest.mark.parametrize("path", ["/api/v1/viewer/events", "/api/v1/missions/1/stream", "/viser"])
+def test_no_websocket_frame_makes_a_server_error(client, path):
+    """The WebSocket paths are not in the OpenAPI schema: fed random frames, each connection either carries
+    on or closes cleanly, and the server keeps answering."""
+    protocol = [f"viser-v{viser.__version__}"] if path == "/viser" else []
+
+    @settings(max_examples=25, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck))
+    @given(frames=st.lists(FRAMES, min_size=1, max_size=8))
+    def check(frames):
+        try:
+            with client.websocket_connect(path, subprotocols=protocol) as ws:
+                for kind, data in frames:
+                    ws.send_bytes(data) if kind == "bytes" else ws.send_text(data)
+        except WebSocketDisconnect as closed:
+            assert closed.code in (1000, 1008, 4404), closed  # a clean close, or "no such mission"
+        assert client.get("/api/v1/health").status_code == 200
 
     check()
