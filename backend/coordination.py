@@ -21,6 +21,7 @@ import contextlib
 import logging
 import os
 import socket
+from collections.abc import Sequence
 from datetime import datetime, timedelta
 from typing import Any
 
@@ -276,15 +277,13 @@ class Coordinator:
                 result, state = {"status": 500, "message": f"the command failed: {exc}"}, "failed"
             await blocking(self._answer, command_id, state, result)
 
-    def _pending(self, mission_ids: list[int]) -> list[Any]:
+    def _pending(self, mission_ids: list[int]) -> Sequence[Any]:
         with self.sessions() as session:
-            return list(
-                session.execute(
-                    select(MissionCommand.id, MissionCommand.mission_id, MissionCommand.action, MissionCommand.params)
-                    .where(MissionCommand.state == "pending", MissionCommand.mission_id.in_(mission_ids))
-                    .order_by(MissionCommand.id)
-                ).all()
-            )
+            return session.execute(
+                select(MissionCommand.id, MissionCommand.mission_id, MissionCommand.action, MissionCommand.params)
+                .where(MissionCommand.state == "pending", MissionCommand.mission_id.in_(mission_ids))
+                .order_by(MissionCommand.id)
+            ).all()
 
     def _answer(self, command_id: int, state: str, result: dict[str, Any]) -> None:
         with self.sessions() as session, session.begin():

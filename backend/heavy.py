@@ -5,8 +5,8 @@ most ``workers`` at a time, with at most ``queue`` more waiting. A request beyon
 ``Retry-After`` at once, instead of piling up memory and time: the server keeps answering ``/health``, mission
 commands and streams while the pool is busy.
 
-:func:`blocking` is for the short database work of background tasks (a mission's recorder, coordination, the
-3-D view): off the event loop, and never left running when its task is cancelled at shutdown.
+:func:`blocking` is for the short database work of background tasks (coordination, the shared 3-D view): off
+the event loop, and never left running when its task is cancelled at shutdown.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ from __future__ import annotations
 import asyncio
 import functools
 from collections.abc import Callable
-from concurrent.futures import Executor
 from typing import Any, TypeVar
 
 import anyio
@@ -25,10 +24,10 @@ from backend.errors import DomainError
 T = TypeVar("T")
 
 
-async def blocking(fn: Callable[..., T], *args: Any, executor: Executor | None = None) -> T:
-    """``fn(*args)`` in a thread (``executor``'s, else the loop's default pool). A caller cancelled meanwhile
-    still waits for it to finish, then is cancelled: a write is not left running while the database closes."""
-    future = asyncio.get_running_loop().run_in_executor(executor, functools.partial(fn, *args))
+async def blocking(fn: Callable[..., T], *args: Any) -> T:
+    """``fn(*args)`` in the loop's default thread pool. A caller cancelled meanwhile still waits for it to
+    finish, then is cancelled: a write is not left running while the database closes."""
+    future = asyncio.get_running_loop().run_in_executor(None, functools.partial(fn, *args))
     try:
         return await asyncio.shield(future)
     except asyncio.CancelledError:

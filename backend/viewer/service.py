@@ -247,17 +247,15 @@ class ViewerService:
         return state
 
     def _pick_from_any_thread(self, pick: Pick) -> None:
-        """Called by the scene (in viser's threads) with a picked point: hand it to the event loop."""
+        """Called by the scene (in viser's threads) with a picked point: shared with the other workers from this
+        thread (off the event loop), then handed to the event loop."""
         loop = self._loop
         if loop is None or loop.is_closed():
             return
         by = self.gate.caller_of(pick.client_id) if self.gate is not None else None
-        loop.call_soon_threadsafe(self._picked, {**pick.to_dict(), "by_token_id": by})
-
-    def _picked(self, pick: dict[str, Any]) -> None:
-        self.events.publish(pick)
-        # The page's event stream may be served by another worker: share it, off the event loop.
-        asyncio.get_running_loop().run_in_executor(None, self.shared.publish_pick, pick)
+        shared = {**pick.to_dict(), "by_token_id": by}
+        self.shared.publish_pick(shared)  # the page's event stream may be served by another worker
+        loop.call_soon_threadsafe(self.events.publish, shared)
 
     # -- live modules ----------------------------------------------------------------------------------------
 
