@@ -64,5 +64,7 @@ def test_a_mission_run_by_one_worker_moves_in_the_other_workers_view(two_workers
     wait_until(lambda: viewer_state(b)["mission_id"] == mission["id"], what="the second view to follow")
     scene = ctx_b.extras["viewer"].scene
     wait_until(lambda: scene.live_updates >= 10, what="modules moved from the committed telemetry")
-    assert {"/modules/payload", "/modules/rover1", "/plan/highlight"} <= set(scene.nodes)
+    # The highlight follows each batch of frames, drawn on the event loop while this thread looks: wait for it.
+    drawn = {"/modules/payload", "/modules/rover1", "/plan/highlight"}
+    wait_until(lambda: drawn <= set(scene.nodes), what="the modules and the segment highlight")
     a.post(f"/api/v1/missions/{mission['id']}/abort")
