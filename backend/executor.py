@@ -216,6 +216,9 @@ class MissionRun:
         ]
         self.expected = [self._expected(c) for c in self.commands]
         self.next_index = start_at
+        self.streamed_done = start_at
+        """Segments whose completion the stream has carried: the pump can relay a ``segment_completed`` before
+        the command's handle resolves, and a client joining in between must not wait for it again."""
         self.recorder = Recorder(manager.sessions, record.id, manager.telemetry_rate_hz, manager.owner)
         self.stream: Broadcast[str] = Broadcast()
         """Messages for WebSocket clients, serialized once as JSON text however many clients listen."""
@@ -351,6 +354,8 @@ class MissionRun:
                 events, self.commands[self.next_index].segment_index if self.next_index < len(self.commands) else None
             )
             for event in events:
+                if event.kind == "segment_completed":
+                    self.streamed_done = self.next_index + 1
                 self._publish({"type": "event", "data": event.to_dict()})
         if frames:
             self.latest = frames[-1]
@@ -477,7 +482,7 @@ class MissionRun:
             "mission_id": self.mission_id,
             "state": self.state,
             "phase": self.phase,
-            "current_segment": self.next_index if self.state in ACTIVE_STATES else None,
+            "current_segment": max(self.next_index, self.streamed_done) if self.state in ACTIVE_STATES else None,
             "segments": len(self.commands),
             "awaiting_operator": not self.awaiting_operator.is_set(),
             "telemetry": frame.to_dict() if frame is not None else None,
