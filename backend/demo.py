@@ -61,6 +61,7 @@ def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -
         exports.write_chunks(exports.export_mission(ctx.sessions, mission_id, fmt), path)  # type: ignore[arg-type]
         logs[fmt] = str(path)
     executed = metrics["energy"]
+    by_segment = {row["index"]: row for row in metrics["energy_by_phase"]["by_segment"]}
     return {
         "mission_id": mission_id,
         "state": mission.state,
@@ -72,6 +73,7 @@ def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -
                 "mode": s.mode,
                 "state": s.state,
                 "duration_s": round((s.ended_t_s or s.started_t_s) - s.started_t_s, 2),
+                **{k: v for k, v in by_segment.get(s.index, {}).items() if k.endswith("_wh") or k == "phase"},
             }
             for s in segments
         ],
@@ -84,6 +86,7 @@ def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -
         "payload_energy_wh": executed.get("executed_payload_wh"),
         "planned_team_energy_wh": route["team_energy_wh"],
         "planned_payload_energy_wh": route["payload_energy_wh"],
+        "energy_by_phase": metrics["energy_by_phase"]["by_phase"],
         "ground_length_m": route["ground_length_m"],
         "air_length_m": route["air_length_m"],
         "logs": logs,

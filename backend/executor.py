@@ -38,9 +38,11 @@ from backend.errors import Conflict, InvalidInput, NotFound
 from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, Subscription, create_adapter
 from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, Undock, commands_from_route
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.geometry import AssemblyGeometry
 from fleet.sim.params import SimParams
 from fleet.sim.team import StartPose, start_pose_for_route
 from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.platforms import PlatformParams, default_platform_params, recorded_params
 from planner.route import Route
 from planner.terrain import TerrainMap
 from storage.models import (
@@ -202,8 +204,11 @@ class MissionRun:
         *,
         start_at: int,
         terrain: TerrainMap | None = None,
+        params: PlatformParams | None = None,
     ) -> None:
         self.terrain = terrain
+        self.params = params or default_platform_params("harp")
+        """What the plan was made with: the simulated team flies by the same energy, flight and drive figures."""
         self.manager = manager
         self.mission_id = record.id
         self.fleet = record.fleet
@@ -288,8 +293,11 @@ class MissionRun:
             return options
         speed = options.pop("speed", 1.0)
         telemetry_hz = options.pop("telemetry_hz", None)
-        if telemetry_hz is not None:
-            options["params"] = SimParams(telemetry_hz=float(telemetry_hz))
+        p = self.params
+        sim = SimParams(
+            energy=p.energy, flight=p.flight, drive=p.drive, geometry=AssemblyGeometry.from_energy(p.energy)
+        )
+        options["params"] = sim if telemetry_hz is None else dataclasses.replace(sim, telemetry_hz=float(telemetry_hz))
         return {
             **options,
             "speed_factor": float(speed),
@@ -583,7 +591,8 @@ class MissionManager:
             )
             if claimed.rowcount != 1:  # type: ignore[attr-defined]
                 raise Conflict(f"mission {mission_id} was started by another process")
-        run = MissionRun(self, record, route, start_at=start_at, terrain=terrain)
+        params = recorded_params(plan.params)
+        run = MissionRun(self, record, route, start_at=start_at, terrain=terrain, params=params)
         self.runs[mission_id] = run
         run.recorder.note(
             0.0 if start_at == 0 else -1.0,

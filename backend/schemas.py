@@ -206,7 +206,8 @@ class MissionMetricsRead(Model):
     mission_id: int
     metrics: dict[str, Any] = Field(
         description="autonomy_ratio, autonomy_ratio_by_module, interventions, mean_time_between_interventions_s, "
-        "docking, by_mode, energy (planned vs executed)"
+        "docking, by_mode, energy (planned vs executed), energy_by_phase (planned vs executed per command and "
+        "per phase: ground, undock, flight, dock; team and payload)"
     )
 
 
@@ -228,8 +229,9 @@ class PlanCreate(Model):
     platform: Platform = "harp"
     params: dict[str, Any] = Field(
         default_factory=dict,
-        description="overrides of the platform's parameters, as in `harp plan --params FILE` (energy, lattice)",
-        examples=[{"energy": {"flight_clearance_m": 1.5}}],
+        description="overrides of the platform's parameters, as in `harp plan --params FILE`: preset (default or "
+        "paper), energy, lattice, flight, drive, terms",
+        examples=[{"energy": {"flight_clearance_m": 1.5}}, {"preset": "paper"}],
     )
 
 
@@ -242,7 +244,9 @@ class PlanCompare(Model):
     map_id: DbId
     goal: XYPair
     starts: list[XYPair] = Field(min_length=1, max_length=32, examples=[[[1.0, 1.5]]])
-    params: dict[str, Any] = Field(default_factory=dict)
+    params: dict[str, Any] = Field(
+        default_factory=dict, description="overrides for every platform, as in PlanCreate (preset, energy...)"
+    )
 
 
 class SegmentBody(Model):
@@ -298,8 +302,32 @@ class StartAdd(Model):
     start: XYPair
 
 
+class PlatformSummary(Model):
+    payload_wh: list[float | None] = Field(
+        description="payload energy before the task per start (Wh); null: infeasible"
+    )
+    mean_payload_wh: float | None = Field(description="mean over the feasible starts (Wh)")
+    feasible: str = Field(examples=["3 of 3"])
+
+
+class PaperFigures(Model):
+    case: str = Field(examples=["case 1 (paper, Fig. 5)"])
+    payload_wh: dict[str, float | None] = Field(description="the paper's mean payload energy per platform (Wh)")
+    reductions_pct: dict[str, float]
+
+
+class ComparisonReport(Model):
+    """The paper's comparison table for these inputs, as `harp compare --report` prints it."""
+
+    platforms: dict[str, PlatformSummary]
+    reductions_pct: dict[str, float] = Field(description="HARP's reduction against each feasible baseline (%)")
+    preset: str = Field(examples=["default"])
+    paper: PaperFigures | None = Field(description="the paper's figures where the goal and starts are its case")
+
+
 class CompareRead(Model):
     map_id: int
     goal: list[float]
     starts: list[list[float]]
     platforms: list[PlanRead] = Field(description="harp, monolithic, aerial, ground: each stored as a plan")
+    report: ComparisonReport

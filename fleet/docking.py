@@ -26,6 +26,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from fleet.formation import FormationController, ring_graph
 from fleet.geometry import AssemblyGeometry, rotation
+from planner.energy import EnergyParams
+
+_ENERGY = EnergyParams()
 
 FloatArray = NDArray[np.float64]
 
@@ -96,8 +99,9 @@ def lock_misalignment(
 class DockingCriteria:
     """When a docking attempt counts as a success (paper, "Autonomous Docking Performance")."""
 
-    max_touchdown_error_m: float = 0.15
-    """Horizontal touchdown error must be strictly below this."""
+    max_touchdown_error_m: float = _ENERGY.docking_tolerance_m
+    """Horizontal touchdown error must be strictly below this (default from the energy model: the paper's
+    0.15 m)."""
     max_attempts: int = 2
     """Attempts before the command fails and asks for a person (the first try and one retry)."""
 

@@ -47,9 +47,9 @@ class AssemblyGeometry:
     """Rated speed of the 90:1 geared track motors (paper: 85 rpm; default from the energy model)."""
     sprocket_radius_m: float = _ENERGY.sprocket_radius_m
     """Drive-sprocket pitch radius (not in the paper; default from the energy model, 0.25 m/s at 85 rpm)."""
-    payload_support_height_m: float = 0.15
-    """Height of the payload's reference point above the ground when assembled (assembled height 0.49 m
-    minus the payload's 0.34 m)."""
+    payload_support_height_m: float = _ENERGY.payload_support_height_m
+    """Height of the payload's reference point above the ground when assembled (default from the energy
+    model: 0.15 m, the assembled height 0.49 m minus the payload's 0.34 m)."""
     lock_capture_radius_m: float = 0.16
     """Largest horizontal misalignment between a payload arm and its rover at which that lock still engages:
     the landing guides' 10 cm (paper) plus 6 cm of passive compliance and axial clearance at the connector."""
@@ -75,6 +75,7 @@ class AssemblyGeometry:
             track_spacing_m=params.track_spacing_m,
             track_motor_rpm=params.track_rpm,
             sprocket_radius_m=params.sprocket_radius_m,
+            payload_support_height_m=params.payload_support_height_m,
         )
 
     @property

@@ -21,7 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fleet.commands import DriveAssembled
 from fleet.geometry import AssemblyGeometry
+from planner.energy import EnergyParams
+from planner.manoeuvres import DriveParams
 
 FloatArray = NDArray[np.float64]
 
@@ -216,3 +219,14 @@ class PathFollower:
         curvature = 2.0 * fy / (dist * dist) if dist > 1e-9 else 0.0
         w = max(-self.max_yaw_rate_rps, min(self.max_yaw_rate_rps, v * curvature))
         return np.array([v, 0.0, w])
+
+
+def path_follower(command: DriveAssembled, drive: DriveParams, energy: EnergyParams) -> PathFollower:
+    """The follower of a drive command, with the plan's figures (the command's own speed, if it sets one)."""
+    return PathFollower(
+        command.path[:, :2],
+        speed_mps=command.speed_mps or drive.speed_m_s(energy),
+        lookahead_m=drive.lookahead_m,
+        goal_tolerance_m=drive.goal_tolerance_m,
+        slow_radius_m=drive.slow_radius_m,
+    )

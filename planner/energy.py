@@ -12,14 +12,15 @@ The appendix formulas, exactly:
 - flight power ``P_k(m) = P_k,ref [f_0 + (1 - f_0)(m / m_ref)^(3/2)]`` for ``k`` in takeoff, cruise, landing
   (:func:`flight_power_w`);
 - aerial edge ``[4 P_cr(m_r) + P_cr(m_p)] d / (3600 v_a)`` (:func:`aerial_edge_energy_wh`);
-- transition energies for takeoff, landing, docking and undocking (:func:`undock_energy`,
-  :func:`dock_energy`).
+- transition energies for takeoff, landing, docking and undocking: phase power times phase duration, the
+  durations as the team flies them (:mod:`planner.manoeuvres`).
 
-The appendix leaves open how takeoff, landing, docking and turning are priced; this module prices them
-with the same ingredients (phase power times phase duration, electronics power times time, the ground
-formula with a skid-steer resistance) and says so at each function. The carried payload's electronics
-(its only draw when it rides on the rovers) are priced by :func:`carried_payload_energy_wh`; the planner
-adds them to the appendix's ``4 dE_g`` so that team energy is the sum over all modules.
+The appendix leaves open how takeoff, landing, docking and turning are priced; this module and
+:mod:`planner.manoeuvres` price them with the same ingredients (phase power times phase duration,
+electronics power times time, the ground formula with a skid-steer resistance) and say so at each function.
+The carried payload's electronics (its only draw when it rides on the rovers) are priced by
+:func:`carried_payload_energy_wh`; the planner adds them to the appendix's ``4 dE_g`` so that team energy
+is the sum over all modules.
 
 Parameters live in one frozen dataclass, :class:`EnergyParams`: paper values where the paper gives them,
 otherwise documented plausible values (each field's docstring gives the one-line reason). Override any
@@ -39,7 +40,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.errors import InputError
+from planner.errors import InputError, check_numbers
 
 FloatArray = NDArray[np.float64]
 ModuleName = Literal["rover", "payload", "scout", "monolithic"]
@@ -65,8 +66,8 @@ class EnergyParams:
     """Paper: the payload module (with its drill) weighs 5.1 kg."""
     scout_mass_kg: float = 1.85
     """Paper: the scout's takeoff mass is 1.85 kg."""
-    monolithic_mass_kg: float = 19.9
-    """Paper: the assembled system weighs 19.9 kg; the monolithic baseline is one vehicle of that mass."""
+    monolithic_mass_kg: float = 10.5
+    """Ours (paper gives none): payload module plus one rover's tracks and propulsion, +20 % for one frame."""
     n_rovers: int = 4
     """Paper: four rovers carry one payload module."""
     gravity_m_s2: float = 9.81
@@ -107,14 +108,18 @@ class EnergyParams:
     """Landing descent rate: below PX4's 0.7 m/s landing default, for the 10 cm landing guides."""
     flight_clearance_m: float = 1.5
     """Cruise height above terrain: the 0.49 m tall vehicle's obstacles plus 1 m of margin."""
-    docking_align_s: float = 10.0
-    """Hover time of the payload over the rover formation to align within the guides' 10 cm tolerance."""
     free_landing_align_s: float = 2.0
     """Hover time before an ordinary landing (rovers at a transition site, the monolithic, aerial-only)."""
     dock_lock_s: float = 5.0
     """Time on the ground to energize the four electromagnetic locks and confirm capture."""
     undock_release_s: float = 5.0
     """Time on the ground to release the locks and check every module before the payload lifts off."""
+    docking_success_probability: float = 0.8
+    """Paper: 9 of 11 attempts captured; the sim is calibrated to it (79.9 % of 1000); plans price retries."""
+    docking_tolerance_m: float = 0.15
+    """Paper: an attempt succeeds within 0.15 m of the formation's centre; a failed one lands this far off."""
+    payload_support_height_m: float = 0.15
+    """Payload reference point above ground when assembled: the assembled 0.49 m less the payload's 0.34 m."""
     mass_independent_power_fraction: float = 0.15
     """f_0: avionics, computer and ESC losses (~60-80 W of 400-700 W) that do not scale with mass."""
     rover_reference_mass_kg: float = 3.7
@@ -141,14 +146,14 @@ class EnergyParams:
     """~125 W/kg for a 1.85 kg quad on 9-in tri-blades (less efficient than two-blade), LiDAR aboard."""
     scout_landing_power_w: float = 210.0
     """Descending takes ~10 % less than cruise power."""
-    monolithic_reference_mass_kg: float = 19.9
-    """m_ref of the monolithic vehicle's flight powers: its own 19.9 kg."""
-    monolithic_takeoff_power_w: float = 2760.0
-    """Same propulsion technology as the team, sized for the same mass: 4 rovers' plus the payload's."""
-    monolithic_cruise_power_w: float = 2240.0
-    """Same propulsion technology as the team, sized for the same mass: 4 rovers' plus the payload's."""
-    monolithic_landing_power_w: float = 2020.0
-    """Same propulsion technology as the team, sized for the same mass: 4 rovers' plus the payload's."""
+    monolithic_reference_mass_kg: float = 5.1
+    """m_ref of the monolithic's flight powers: the payload module's, scaled by the paper's mass law."""
+    monolithic_takeoff_power_w: float = 680.0
+    """The payload module's takeoff power at its 5.1 kg: one reference for the law P_k(m)."""
+    monolithic_cruise_power_w: float = 560.0
+    """The payload module's cruise power at its 5.1 kg: one reference for the law P_k(m)."""
+    monolithic_landing_power_w: float = 500.0
+    """The payload module's landing power at its 5.1 kg: one reference for the law P_k(m)."""
 
     # --- batteries -------------------------------------------------------------------------------------
     battery_voltage_v: float = 22.2
@@ -159,25 +164,17 @@ class EnergyParams:
     """Paper: the payload module's 6S 5200 mAh pack."""
     scout_battery_mah: float = 5200.0
     """Paper: the scout's 6S 5200 mAh pack."""
-    monolithic_battery_mah: float = 18400.0
-    """The team's packs carried as one: 4 x 3300 + 5200 mAh."""
+    monolithic_battery_mah: float = 8500.0
+    """The packs of the modules it is made of: the payload's 5200 plus a rover's 3300 mAh."""
     battery_usable_fraction: float = 0.75
     """Share of a pack a route may spend; the last quarter is the reserve for a go-around and a safe landing."""
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "n_rovers":
-                if isinstance(value, bool) or int(value) != value or value < 1:
-                    raise InputError(f"energy parameter n_rovers must be a positive integer, got {value!r}")
-                continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise InputError(f"energy parameter {f.name} must be a finite number, got {value!r}")
-            may_be_zero = f.name in _MAY_BE_ZERO
-            if value < 0 or (value == 0 and not may_be_zero):
-                bound = ">= 0" if may_be_zero else "> 0"
-                raise InputError(f"energy parameter {f.name} must be {bound}, got {value!r}")
-        for name in ("drivetrain_efficiency", "battery_usable_fraction"):
+        n = self.n_rovers
+        if isinstance(n, bool) or not isinstance(n, (int, float)) or int(n) != n or n < 1:
+            raise InputError(f"energy parameter n_rovers must be a positive integer, got {n!r}")
+        check_numbers(self, "energy", may_be_zero=_MAY_BE_ZERO, skip=("n_rovers",))
+        for name in ("drivetrain_efficiency", "battery_usable_fraction", "docking_success_probability"):
             if getattr(self, name) > 1:
                 raise InputError(f"energy parameter {name} must be at most 1, got {getattr(self, name)!r}")
         if self.mass_independent_power_fraction >= 1:
@@ -189,7 +186,8 @@ class EnergyParams:
     # --- derived quantities ----------------------------------------------------------------------------
     @property
     def ground_speed_m_s(self) -> float:
-        """v (m/s): track speed from the rated motor speed and the sprocket radius."""
+        """Rated track speed (m/s) from the rated motor speed and the sprocket radius (the plan drives at
+        :meth:`planner.manoeuvres.DriveParams.speed_m_s`, a share of it)."""
         return self.track_rpm * 2.0 * math.pi * self.sprocket_radius_m / 60.0
 
     @property
@@ -252,7 +250,6 @@ _MAY_BE_ZERO = frozenset(
         "monolithic_electronics_w",
         "turn_resistance_coefficient",
         "mass_independent_power_fraction",
-        "docking_align_s",
         "free_landing_align_s",
         "dock_lock_s",
         "undock_release_s",
@@ -332,15 +329,16 @@ def ground_energy_wh(
     *,
     load_mass_kg: float | None = None,
     electronics_w: float | None = None,
+    speed_m_s: float | None = None,
 ) -> FloatArray:
     """dE_g = (P_e + F_tr v / eta) dl / v / 3600 (Wh) of one drivetrain over path length ``dl`` (m).
 
-    Defaults are one rover of the assembled vehicle: ``m_l = m_r + m_p / 4`` and the rover's ``P_e``.
-    Arrays broadcast; ``length_m`` is measured along the surface.
+    Defaults are one rover of the assembled vehicle: ``m_l = m_r + m_p / 4``, the rover's ``P_e``, and
+    ``v`` the rated track speed. Arrays broadcast; ``length_m`` is measured along the surface.
     """
     mass = params.rover_load_kg if load_mass_kg is None else load_mass_kg
     p_e = params.rover_electronics_w if electronics_w is None else electronics_w
-    v = params.ground_speed_m_s
+    v = params.ground_speed_m_s if speed_m_s is None else speed_m_s
     force = traction_force_n(mass, roughness_m, grade_rad, params)
     power = p_e + force * v / params.drivetrain_efficiency
     return power * np.asarray(length_m, np.float64) / v / SECONDS_PER_HOUR
@@ -353,13 +351,20 @@ def assembled_ground_energy_wh(
     return params.n_rovers * ground_energy_wh(length_m, roughness_m, grade_rad, params)
 
 
-def carried_payload_energy_wh(length_m: ArrayLike, params: EnergyParams) -> FloatArray:
-    """Payload module's energy (Wh) while carried over ``length_m`` (m): only its electronics draw power."""
-    return params.payload_electronics_w * np.asarray(length_m, np.float64) / params.ground_speed_m_s / 3600.0
+def carried_payload_energy_wh(length_m: ArrayLike, params: EnergyParams, speed_m_s: float | None = None) -> FloatArray:
+    """Payload module's energy (Wh) while carried over ``length_m`` (m) at ``speed_m_s`` (default the rated
+    track speed): only its electronics draw power."""
+    v = params.ground_speed_m_s if speed_m_s is None else speed_m_s
+    return params.payload_electronics_w * np.asarray(length_m, np.float64) / v / SECONDS_PER_HOUR
 
 
 def turn_energy_wh(
-    angle_rad: ArrayLike, params: EnergyParams, *, load_mass_kg: float | None = None, electronics_w: float | None = None
+    angle_rad: ArrayLike,
+    params: EnergyParams,
+    *,
+    load_mass_kg: float | None = None,
+    electronics_w: float | None = None,
+    speed_m_s: float | None = None,
 ) -> FloatArray:
     """Energy (Wh) of one drivetrain turning the vehicle in place by ``angle_rad``.
 
@@ -369,7 +374,7 @@ def turn_energy_wh(
     """
     mass = params.rover_load_kg if load_mass_kg is None else load_mass_kg
     p_e = params.rover_electronics_w if electronics_w is None else electronics_w
-    v = params.ground_speed_m_s
+    v = params.ground_speed_m_s if speed_m_s is None else speed_m_s
     arc = params.turn_radius_m * np.abs(np.asarray(angle_rad, np.float64))
     force = params.turn_resistance_coefficient * mass * params.gravity_m_s2
     return (p_e + force * v / params.drivetrain_efficiency) * arc / v / SECONDS_PER_HOUR
@@ -416,33 +421,6 @@ def landing_energy_wh(params: EnergyParams, module: str, align_s: float) -> floa
 def landing_duration_s(params: EnergyParams, align_s: float) -> float:
     """Duration (s) of a landing: alignment hover plus the descent from ``flight_clearance_m``."""
     return align_s + params.flight_clearance_m / params.descent_rate_m_s
-
-
-def undock_energy(params: EnergyParams) -> TransitionEnergy:
-    """Undocking plus takeoff of the HARP team (Wh).
-
-    Every module's electronics run while the locks release (``undock_release_s``), then the payload and
-    each rover climb to the cruise height.
-    """
-    release_h = params.undock_release_s / SECONDS_PER_HOUR
-    rover = params.rover_electronics_w * release_h + takeoff_energy_wh(params, "rover")
-    payload = params.payload_electronics_w * release_h + takeoff_energy_wh(params, "payload")
-    return TransitionEnergy(rover, payload, params.n_rovers * rover + payload)
-
-
-def dock_energy(params: EnergyParams) -> TransitionEnergy:
-    """Landing plus docking of the HARP team (Wh).
-
-    The rovers land at the transition site (``free_landing_align_s``) and wait on the ground, electronics on,
-    while the payload aligns over them (``docking_align_s``), lands, and the locks engage (``dock_lock_s``).
-    """
-    payload_landing_s = landing_duration_s(params, params.docking_align_s)
-    rover_wait_h = (payload_landing_s + params.dock_lock_s) / SECONDS_PER_HOUR
-    rover = landing_energy_wh(params, "rover", params.free_landing_align_s) + params.rover_electronics_w * rover_wait_h
-    payload = landing_energy_wh(params, "payload", params.docking_align_s) + (
-        params.payload_electronics_w * params.dock_lock_s / SECONDS_PER_HOUR
-    )
-    return TransitionEnergy(rover, payload, params.n_rovers * rover + payload)
 
 
 def battery_budget_wh(params: EnergyParams, module: str) -> float:

@@ -6,6 +6,9 @@ passes it on as a 4xx body. They subclass ``ValueError`` so generic callers can 
 
 from __future__ import annotations
 
+import math
+from dataclasses import fields
+
 
 class InputError(ValueError):
     """Bad input from a user: a file, a parameter, a coordinate."""
@@ -25,3 +28,19 @@ class GridTooLargeError(InputError):
 
 class MapFormatError(InputError):
     """A terrain-map ``.npz`` that is not one this project wrote."""
+
+
+def check_numbers(
+    params: object, what: str, *, may_be_zero: frozenset[str] = frozenset(), skip: tuple[str, ...] = ()
+) -> None:
+    """Every field of the dataclass ``params`` (but ``skip``) is a finite number, > 0, or >= 0 where it
+    ``may_be_zero``; else :class:`InputError` naming it (``what`` says whose parameter, e.g. "flight")."""
+    for f in fields(params):  # type: ignore[arg-type]
+        if f.name in skip:
+            continue
+        value = getattr(params, f.name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"{what} parameter {f.name} must be a finite number, got {value!r}")
+        zero_ok = f.name in may_be_zero
+        if value < 0 or (value == 0 and not zero_ok):
+            raise InputError(f"{what} parameter {f.name} must be {'>= 0' if zero_ok else '> 0'}, got {value!r}")

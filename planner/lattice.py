@@ -322,13 +322,15 @@ class Lattice:
     air_step_cost: tuple[float, float]
     """Team energy of one axial and one diagonal air step."""
     undock_cost: float
+    """Team energy of an undock and takeoff, with the stop of the drive before it (:meth:`PlatformModel.stop`)."""
     dock_cost: float
     departure_steps: int
     """K: straight air steps of every climb-out before the team may land or turn."""
     departure: IntArray
     """``(M, 2)`` offsets where a climb-out ends (``K`` times each direction; the cell itself if K = 0)."""
     departure_cost: FloatArray
-    """``(M,)`` team energy of the air steps of each climb-out (the undock energy is ``undock_cost``)."""
+    """``(M,)`` team energy of the air steps of each climb-out, with the leg's acceleration and braking
+    (:meth:`PlatformModel.departure`; the undock energy is ``undock_cost``)."""
     layers: int
     """Flight-leg layers: 1, or ``max_flight_legs + 1`` (layer = legs still allowed)."""
 
@@ -383,6 +385,10 @@ class Lattice:
         return layer, kind, cell // self.grid.cols, cell % self.grid.cols
 
 
+MIN_TURN_WH = 1e-9
+"""Least price of a turn in the search: a tie-breaker, a million times below any priced turn."""
+
+
 def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
     """Build the lattice of ``model``'s platform on ``terrain`` (see the module docstring for the rules)."""
     grid = terrain.grid
@@ -405,16 +411,17 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         ground_valid=ground_valid,
         move_cost=_move_costs(terrain, model, ground_valid),
         turn_ok=turn_ok,
-        turn_cost=float(model.turn(TURN_STEP_RAD).team_wh),
+        # a free turn (the paper preset prices none) would tie with the moves: the route could not follow V
+        turn_cost=max(float(model.turn(TURN_STEP_RAD).team_wh), MIN_TURN_WH),
         undock_ok=undock_ok,
         dock_ok=transition_safe & flies,
         flies=flies,
         air_step_cost=(air_axial, air_diag),
-        undock_cost=float(model.undock().team_wh),
+        undock_cost=float(model.undock().team_wh + model.stop().team_wh),
         dock_cost=float(model.dock().team_wh),
         departure_steps=k,
         departure=departure,
-        departure_cost=k * np.where(diagonal == 1, air_diag, air_axial),
+        departure_cost=np.asarray(model.departure(k * res * np.where(diagonal == 1, math.sqrt(2.0), 1.0)).team_wh),
         layers=(lat.max_flight_legs + 1) if lat.max_flight_legs is not None else 1,
     )
 

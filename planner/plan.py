@@ -12,6 +12,7 @@ one and where; a start the goal cannot be reached from gets a route with ``feasi
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -183,8 +184,13 @@ class Planner:
         climbs = edges.kind == CLIMB
         if climbs.any():
             m = edges.direction[climbs]
-            out.put(climbs, lat.departure_cost[m], model.air(lat.departure_steps * _step_lengths(lat, m)))
-            out.put(climbs, lat.undock_cost, model.undock(), transition=True)
+            out.put(climbs, lat.departure_cost[m], model.departure(lat.departure_steps * _step_lengths(lat, m)))
+            undock = model.undock()
+            out.put(climbs, undock.team_wh, undock, transition=True)
+        undocks = edges.kind == UNDOCK
+        if undocks.any():
+            stop = model.stop()
+            out.put(undocks, stop.team_wh, stop)  # the drive before the undock slows to a stop
         flights = edges.kind == FLY
         if flights.any():
             d = edges.direction[flights]
@@ -290,24 +296,35 @@ def _route_from_edges(
     transitions: list[Transition] = []
     cuts = np.flatnonzero((edges.kind == UNDOCK) | (edges.kind == DOCK))
     bounds = [0, *(cuts + 1).tolist(), kind.size]
+    unspent = (0.0, 0.0)  # the stop before an undock where the route starts: no drive, the transition has it
     for a, b in itertools.pairwise(bounds):
-        # states a .. b-1 are in one mode; edges a .. b-2 lie inside it
+        # states a .. b-1 are in one mode; edges a .. b-2 lie inside it, and the undock edge b-1 holds the
+        # stop of the drive before it
         inner = slice(a, b - 1)
+        priced = slice(a, b) if b < kind.size and edges.kind[b - 1] == UNDOCK else inner
         cells = _segment_cells(kind, ci, cj, edges, a, b)
         if kind[a] < lat.headings:
             mode, z = "ground", planner.terrain.elevation[cells[:, 0], cells[:, 1]]
         else:
             mode, z = "air", planner.flight_altitude(cells[:, 0], cells[:, 1])
         x, y = lat.grid.cell_centers(cells[:, 0], cells[:, 1])
-        team = float(energy.team[inner].sum())
-        # a segment of one point and no energy (undocking where the route starts...) says nothing,
-        # unless it is all there is (the start is the goal)
-        if cells.shape[0] > 1 or team > 0 or (b == kind.size and not segments):
+        team = float(energy.team[priced].sum())
+        payload = float(energy.modules[key][priced].sum())
+        # a segment of one point and no energy of its own (undocking where the route starts...) says
+        # nothing, unless it is all there is (the start is the goal)
+        if cells.shape[0] > 1 or float(energy.team[inner].sum()) > 0 or (b == kind.size and not segments):
             points = np.stack([x, y, z], axis=1)
-            payload = float(energy.modules[key][inner].sum())
             segments.append(Segment(mode, points, float(lengths[inner].sum()), team, payload))  # type: ignore[arg-type]
+        else:
+            unspent = (team, payload)
         if b < kind.size:
-            transitions.append(_transition(planner, kind, ci, cj, edges, energy, b - 1))
+            t = _transition(planner, kind, ci, cj, edges, energy, b - 1)
+            transitions.append(
+                dataclasses.replace(
+                    t, team_energy_wh=t.team_energy_wh + unspent[0], payload_energy_wh=t.payload_energy_wh + unspent[1]
+                )
+            )
+            unspent = (0.0, 0.0)
     modules = {
         name: float(energy.modules[name].sum() + energy.transition_modules[name].sum()) for name in model.modules
     }

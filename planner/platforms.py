@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,12 +29,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planner import energy as en
+from planner import manoeuvres
 from planner.energy import EnergyParams
 from planner.errors import InputError
+from planner.manoeuvres import DriveParams, FlightParams
 
 FloatArray = NDArray[np.float64]
 PLATFORMS: tuple[str, ...] = ("harp", "monolithic", "aerial", "ground")
 MODES: tuple[str, ...] = ("ground", "air")
+SECTIONS: tuple[str, ...] = ("energy", "lattice", "flight", "drive", "terms")
+"""Sections of a parameter-override object."""
 
 
 MAX_LEGS = 16
@@ -119,15 +123,68 @@ class LatticeParams:
 
 
 @dataclass(frozen=True)
+class CostTerms:
+    """Terms the planner prices beyond the paper's appendix: ours, all on by default; the ``paper`` preset
+    turns every one off, leaving the appendix's ground, aerial and transition energies."""
+
+    carried_payload_electronics: bool = True
+    """The payload's electronics while the rovers carry it (the appendix prices the rovers' 4 dE_g only)."""
+    turns: bool = True
+    """Skid-steer turning in place by the ground formula (the appendix prices path length only)."""
+    leg_acceleration: bool = True
+    """Each flight leg's acceleration and braking at cruise power (the appendix prices cruise only)."""
+    drive_stops: bool = True
+    """The path follower's slow-down at the end of a drive before an undock."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if not isinstance(getattr(self, f.name), bool):
+                raise InputError(f"cost term {f.name} must be true or false, got {getattr(self, f.name)!r}")
+
+    def with_overrides(self, data: dict[str, Any]) -> CostTerms:
+        """A copy with the values in ``data`` replaced; unknown keys raise :class:`InputError` naming them."""
+        if not isinstance(data, dict):
+            raise InputError(f"cost terms must be a JSON object, got {type(data).__name__}")
+        unknown = sorted(set(data) - {f.name for f in fields(self)})
+        if unknown:
+            raise InputError(f"unknown cost term(s): {', '.join(unknown)}")
+        return replace(self, **data)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "paper": {"terms": {f.name: False for f in fields(CostTerms)}},
+}
+"""Named starting points of the parameters, chosen with ``{"preset": name}`` in the overrides: ``default``
+(the paper's terms and ours, as the simulated team flies) and ``paper`` (the appendix's terms only)."""
+
+
+@dataclass(frozen=True)
 class PlatformParams:
-    """Everything a platform plans with; ``to_dict`` is what a plan records."""
+    """Everything a platform plans with; ``to_dict`` is what a plan records.
+
+    ``flight`` and ``drive`` are how the team flies and drives (:mod:`planner.manoeuvres`): the plan times
+    undock, dock, flight legs and drives with them, and the simulated team of a mission uses the same values.
+    """
 
     platform: str
     energy: EnergyParams
     lattice: LatticeParams
+    flight: FlightParams = field(default_factory=FlightParams)
+    drive: DriveParams = field(default_factory=DriveParams)
+    terms: CostTerms = field(default_factory=CostTerms)
+    preset: str = "default"
 
     def to_dict(self) -> dict[str, Any]:
-        return {"platform": self.platform, "energy": self.energy.to_dict(), "lattice": self.lattice.to_dict()}
+        return {
+            "platform": self.platform,
+            "preset": self.preset,
+            "energy": self.energy.to_dict(),
+            "lattice": self.lattice.to_dict(),
+            "flight": asdict(self.flight),
+            "drive": asdict(self.drive),
+            "terms": asdict(self.terms),
+        }
 
 
 _DEFAULT_MODES = {"harp": MODES, "monolithic": MODES, "aerial": ("air",), "ground": ("ground",)}
@@ -147,19 +204,26 @@ def check_platform(platform: str) -> None:
 def platform_params(platform: str, overrides: dict[str, Any] | None = None) -> PlatformParams:
     """``platform``'s defaults with ``overrides`` applied.
 
-    ``overrides`` is ``{"energy": {...}, "lattice": {...}}`` (applies to every platform), optionally with
-    per-platform sections ``{"aerial": {"energy": {...}, "lattice": {...}}}`` applied after it.
+    ``overrides`` is ``{"energy": {...}, "lattice": {...}, "flight": {...}, "drive": {...}}`` (every platform),
+    optionally with per-platform sections ``{"aerial": {"energy": {...}, "lattice": {...}}}`` applied after it.
     """
     params = default_platform_params(platform)
     if not overrides:
         return params
     if not isinstance(overrides, dict):
         raise InputError(f"parameter overrides must be a JSON object, got {type(overrides).__name__}")
-    unknown = sorted(set(overrides) - {"energy", "lattice", *PLATFORMS})
+    unknown = sorted(set(overrides) - {*SECTIONS, *PLATFORMS, "preset"})
     if unknown:
-        raise InputError(f"unknown parameter section(s): {', '.join(unknown)}; use energy, lattice or a platform name")
-    for section in (overrides, overrides.get(platform) or {}):
-        params = _apply_section(params, section, where=platform if section is not overrides else None)
+        raise InputError(
+            f"unknown parameter section(s): {', '.join(unknown)}; use preset, energy, lattice, flight, drive, terms "
+            "or a platform name"
+        )
+    preset = overrides.get("preset", "default")
+    if preset not in PRESETS:
+        raise InputError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    params = replace(params, preset=preset)
+    for section in (PRESETS[preset], overrides, overrides.get(platform) or {}):
+        params = _apply_section(params, section, where=platform if section is overrides.get(platform) else None)
     return params
 
 
@@ -167,18 +231,44 @@ def _apply_section(params: PlatformParams, section: dict[str, Any], where: str |
     if not isinstance(section, dict):
         raise InputError(f"parameter section {where} must be a JSON object")
     if where is not None:
-        unknown = sorted(set(section) - {"energy", "lattice"})
+        unknown = sorted(set(section) - set(SECTIONS))
         if unknown:
             raise InputError(f"unknown parameter section(s) in {where}: {', '.join(unknown)}")
-    energy, lattice = params.energy, params.lattice
+    energy, lattice, flight, drive, terms = params.energy, params.lattice, params.flight, params.drive, params.terms
     try:
         if "energy" in section:
             energy = energy.with_overrides(section["energy"])
         if "lattice" in section:
             lattice = lattice.with_overrides(section["lattice"])
+        if "flight" in section:
+            flight = flight.with_overrides(section["flight"])
+        if "drive" in section:
+            drive = drive.with_overrides(section["drive"])
+        if "terms" in section:
+            terms = terms.with_overrides(section["terms"])
     except TypeError as exc:
         raise InputError(f"bad parameter value: {exc}") from None
-    return PlatformParams(params.platform, energy, lattice)
+    return replace(params, energy=energy, lattice=lattice, flight=flight, drive=drive, terms=terms)
+
+
+def recorded_params(data: dict[str, Any]) -> PlatformParams:
+    """The parameters a plan recorded (:meth:`PlatformParams.to_dict`). A plan of an older version may lack
+    a section or hold a key this version dropped: the defaults fill in, the dropped keys are ignored."""
+
+    def known(cls: type, section: Any) -> dict[str, Any]:
+        names = {f.name for f in fields(cls)}
+        return {k: v for k, v in (section or {}).items() if k in names}
+
+    lattice = known(LatticeParams, data.get("lattice"))
+    if isinstance(lattice.get("allowed_modes"), list):
+        lattice["allowed_modes"] = tuple(lattice["allowed_modes"])
+    return PlatformParams(
+        str(data.get("platform", "harp")),
+        EnergyParams(**known(EnergyParams, data.get("energy"))),
+        LatticeParams(**lattice),
+        FlightParams(**known(FlightParams, data.get("flight"))),
+        DriveParams(**known(DriveParams, data.get("drive"))),
+    )
 
 
 def load_overrides(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -241,6 +331,11 @@ class PlatformModel:
         return "monolithic" if self.name == "monolithic" else "payload"
 
     @property
+    def drive_speed_m_s(self) -> float:
+        """v (m/s) of the ground formulas: the follower's speed (:meth:`DriveParams.speed_m_s`)."""
+        return self.params.drive.speed_m_s(self.energy)
+
+    @property
     def footprint_m(self) -> tuple[float, float]:
         """(length, width) (m) of what stands on the ground: the assembled vehicle, or the payload alone."""
         if self.name == "aerial":
@@ -273,30 +368,42 @@ class PlatformModel:
         Team: the appendix's ``4 dE_g`` plus the carried payload's electronics; monolithic: one drivetrain
         of its own mass and electronics.
         """
-        p = self.energy
+        p, v = self.energy, self.drive_speed_m_s
         if self.name == "monolithic":
             e = en.ground_energy_wh(
                 length_m, roughness_m, grade_rad, p, load_mass_kg=p.monolithic_mass_kg,
-                electronics_w=p.monolithic_electronics_w,
+                electronics_w=p.monolithic_electronics_w, speed_m_s=v,
             )  # fmt: skip
             return self._edge(e, {"monolithic": e})
-        rover = en.ground_energy_wh(length_m, roughness_m, grade_rad, p)
-        payload = en.carried_payload_energy_wh(length_m, p)
+        rover = en.ground_energy_wh(length_m, roughness_m, grade_rad, p, speed_m_s=v)
+        payload = en.carried_payload_energy_wh(length_m, p, v) * self.params.terms.carried_payload_electronics
         # n_rovers * dE_g is en.assembled_ground_energy_wh, bit for bit, without computing dE_g twice.
         return self._edge(p.n_rovers * rover + payload, {"rover": rover, "payload": payload})
 
     def turn(self, angle_rad: ArrayLike) -> EdgeEnergy:
         """Turning in place by ``angle_rad`` (the payload, carried, spends its electronics meanwhile)."""
-        p = self.energy
+        p, v = self.energy, self.drive_speed_m_s
+        if not self.params.terms.turns:
+            zero = np.zeros_like(np.asarray(angle_rad, np.float64))
+            return self._edge(zero, dict.fromkeys(self.modules, zero))
         if self.name == "monolithic":
             e = en.turn_energy_wh(
-                angle_rad, p, load_mass_kg=p.monolithic_mass_kg, electronics_w=p.monolithic_electronics_w
+                angle_rad, p, load_mass_kg=p.monolithic_mass_kg, electronics_w=p.monolithic_electronics_w, speed_m_s=v
             )
             return self._edge(e, {"monolithic": e})
-        rover = en.turn_energy_wh(angle_rad, p)
+        rover = en.turn_energy_wh(angle_rad, p, speed_m_s=v)
         arc = p.turn_radius_m * np.abs(np.asarray(angle_rad, np.float64))
-        payload = en.carried_payload_energy_wh(arc, p)
+        payload = en.carried_payload_energy_wh(arc, p, v) * self.params.terms.carried_payload_electronics
         return self._edge(p.n_rovers * rover + payload, {"rover": rover, "payload": payload})
+
+    def stop(self) -> EdgeEnergy:
+        """The end of a drive before an undock: the follower's slow-down (:meth:`DriveParams.stop_s`) at
+        electronics power (nothing for a platform that does not drive). A route's last drive stops at the
+        goal too; that stop is the same for every route and left out, so that V is 0 at the goal."""
+        stops = self.drives and self.params.terms.drive_stops
+        h = self.params.drive.stop_s(self.energy) / en.SECONDS_PER_HOUR if stops else 0.0
+        modules = {name: self.energy.module(name).electronics_w * h for name in self.modules}
+        return self._edge(sum(n * modules[name] for name, n in self.modules.items()), modules)
 
     def air(self, length_m: ArrayLike) -> EdgeEnergy:
         """Flying ``length_m``: the appendix's ``[4 P_cr(m_r) + P_cr(m_p)] d / (3600 v_a)`` for the team."""
@@ -310,6 +417,14 @@ class PlatformModel:
         rover = en.flight_energy_wh(length_m, p, "rover")
         return self._edge(en.aerial_edge_energy_wh(length_m, p), {"rover": rover, "payload": payload})
 
+    def departure(self, length_m: ArrayLike) -> EdgeEnergy:
+        """The first ``length_m`` of a flight leg: :meth:`air` plus the leg's acceleration and braking
+        (:func:`~planner.manoeuvres.leg_overhead_s` at cruise power), which every leg flies once."""
+        p = self.energy
+        extra_s = manoeuvres.leg_overhead_s(p, self.params.flight) if self.params.terms.leg_acceleration else 0.0
+        extra_m = extra_s * p.air_speed_m_s
+        return self.air(np.asarray(length_m, np.float64) + extra_m)
+
     def undock(self) -> EdgeEnergy:
         """Ground to air: undock + takeoff (harp), takeoff (monolithic, aerial)."""
         p = self.energy
@@ -319,7 +434,7 @@ class PlatformModel:
         if self.name == "aerial":
             e = en.takeoff_energy_wh(p, "payload")
             return self._edge(e, {"payload": e})
-        t = en.undock_energy(p)
+        t = manoeuvres.undock_energy(p, self.params.flight)
         return self._edge(t.team_wh, {"rover": t.rover_wh, "payload": t.payload_wh})
 
     def dock(self) -> EdgeEnergy:
@@ -331,7 +446,7 @@ class PlatformModel:
         if self.name == "aerial":
             e = en.landing_energy_wh(p, "payload", p.free_landing_align_s)
             return self._edge(e, {"payload": e})
-        t = en.dock_energy(p)
+        t = manoeuvres.dock_energy(p, self.params.flight)
         return self._edge(t.team_wh, {"rover": t.rover_wh, "payload": t.payload_wh})
 
 

@@ -23,6 +23,8 @@ from typing import Any, Protocol
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from fleet.commands import commands_from_route
+from planner.route import Route
 from storage.models import (
     DockingAttempt,
     Intervention,
@@ -227,6 +229,68 @@ def energy_totals(segments: Iterable[SegmentLike], *, planned_route: Mapping[str
     }
 
 
+PHASES: dict[str, str] = {"drive_assembled": "ground", "undock": "undock", "fly_formation": "flight", "dock": "dock"}
+"""Phase of each route command: where an analyst looks when a mission spent more than its plan."""
+
+
+def energy_by_phase(segments: Iterable[SegmentLike], planned_route: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Executed against planned energy (Wh) per route command and per phase, team and payload.
+
+    ``by_segment``: one entry per executed command index (retries summed), with ``phase``, ``planned_*`` and
+    ``executed_*`` for ``team`` and ``payload``. ``by_phase``: those summed per phase (``ground``, ``undock``,
+    ``flight``, ``dock``), with ``team_ratio`` and ``payload_ratio`` (executed over planned; None when
+    nothing was planned). Commands are matched to the route's segments and transitions as the executor made
+    them (:func:`fleet.commands.commands_from_route`); without a route the planned figures are None.
+    """
+    planned = _planned_by_command(planned_route)
+    rows: dict[int, dict[str, Any]] = {}
+    for seg in sorted(segments, key=lambda s: (s.index, s.attempt)):
+        kind = str(getattr(seg, "kind", ""))
+        team, payload = planned.get(seg.index, (None, None))
+        row = rows.setdefault(
+            seg.index,
+            {"index": seg.index, "kind": kind, "phase": PHASES.get(kind, "other"), "planned_team_wh": team,
+             "planned_payload_wh": payload, "executed_team_wh": 0.0, "executed_payload_wh": 0.0},
+        )  # fmt: skip
+        row["executed_team_wh"] += sum(float(wh) for wh in (seg.energy_wh or {}).values())
+        row["executed_payload_wh"] += float((seg.energy_wh or {}).get(PAYLOAD, 0.0))
+    by_phase: dict[str, dict[str, Any]] = {}
+    for row in rows.values():
+        total = by_phase.setdefault(row["phase"], dict.fromkeys(_PHASE_FIGURES, 0.0) | {"commands": 0})
+        total["commands"] += 1
+        for key in _PHASE_FIGURES:
+            total[key] += row[key] or 0.0
+    for total in by_phase.values():
+        for who in ("team", "payload"):
+            plan = total[f"planned_{who}_wh"]
+            total[f"{who}_ratio"] = total[f"executed_{who}_wh"] / plan if plan > 0 else None
+    return {"by_segment": list(rows.values()), "by_phase": by_phase}
+
+
+_PHASE_FIGURES = ("planned_team_wh", "executed_team_wh", "planned_payload_wh", "executed_payload_wh")
+
+
+def _planned_by_command(planned_route: Mapping[str, Any] | None) -> dict[int, tuple[float, float]]:
+    """``{command index: (planned team Wh, planned payload Wh)}`` of a stored route (empty if it has none)."""
+    if not planned_route:
+        return {}
+    try:
+        route = Route.from_dict(dict(planned_route))
+        commands = commands_from_route(route)
+    except (KeyError, TypeError, ValueError):
+        return {}
+    out = {}
+    for k, command in enumerate(commands):
+        if command.segment_index is not None:
+            part: Any = route.segments[command.segment_index]
+        elif command.transition_index is not None:
+            part = route.transitions[command.transition_index]
+        else:
+            continue
+        out[k] = (float(part.team_energy_wh), float(part.payload_energy_wh))
+    return out
+
+
 def _float_or_none(value: Any) -> float | None:
     return None if value is None else float(value)
 
@@ -250,7 +314,8 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
     segment energies or interventions), ``intervention_time_s``, ``interventions``,
     ``interventions_by_module``, ``interventions_requested_by_system``,
     ``mean_time_between_interventions_s``, ``docking`` (:func:`docking_statistics`), ``by_mode``
-    (:func:`mode_totals`), ``energy`` (:func:`energy_totals`) and ``segments`` (executions per state).
+    (:func:`mode_totals`), ``energy`` (:func:`energy_totals`), ``energy_by_phase`` (:func:`energy_by_phase`)
+    and ``segments`` (executions per state).
     Raises :class:`MissionNotFound`.
     """
     mission = session.get(MissionRecord, mission_id)
@@ -291,6 +356,7 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
         "docking": docking_statistics((row.touchdown_error_m, row.success) for row in attempts),
         "by_mode": mode_totals(segments),
         "energy": energy_totals(segments, planned_route=_planned_route(mission)),
+        "energy_by_phase": energy_by_phase(segments, _planned_route(mission)),
         "segments": {"executions": len(segments), "by_state": segment_states},
     }
 

@@ -166,7 +166,9 @@ class Reference:
 
     def _build(self):
         m, H = self.m, self.H
-        undock, dock = float(m.undock().team_wh), float(m.dock().team_wh)
+        # an undock is priced with the stop of the drive before it and its leg's acceleration and braking
+        leg = float(m.departure(0.0).team_wh - m.air(0.0).team_wh)
+        undock, dock = float(m.undock().team_wh + m.stop().team_wh) + leg, float(m.dock().team_wh)
         turn = float(m.turn(math.pi / 4).team_wh)
         for layer in range(self.layers):
             for i in range(self.rows):

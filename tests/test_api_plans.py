@@ -55,9 +55,10 @@ def test_compare_platforms(demo):
     by_platform = {p["platform"]: p for p in response.json()["platforms"]}
     assert set(by_platform) == {"harp", "monolithic", "aerial", "ground"}
     assert not by_platform["ground"]["routes"][0]["feasible"] and by_platform["ground"]["routes"][0]["reason"]
-    harp = by_platform["harp"]["mean_payload_energy_wh"]
-    assert harp < by_platform["monolithic"]["mean_payload_energy_wh"]
-    assert harp < by_platform["aerial"]["mean_payload_energy_wh"]
+    for name in ("harp", "monolithic", "aerial"):
+        (route,) = by_platform[name]["routes"]
+        assert route["feasible"] and by_platform[name]["mean_payload_energy_wh"] == route["payload_energy_wh"]
+    # which platform wins depends on the map (the paper's case 1 is tested in test_planner_cases)
     # Baselines are for comparison: the team does not fly them.
     aerial_id = by_platform["aerial"]["id"]
     refused = client.post("/api/v1/missions", json={"plan_id": aerial_id})

@@ -14,13 +14,14 @@ import pytest
 from planner import energy as en
 from planner.energy import EnergyParams
 from planner.errors import InputError
-from planner.platforms import LatticeParams, platform_model, platform_params
+from planner.manoeuvres import DriveParams, FlightParams, undock_energy
+from planner.platforms import LatticeParams, platform_model, platform_params, recorded_params
 
 P = EnergyParams()
 
 
 def test_paper_values_are_the_defaults():
-    assert (P.rover_mass_kg, P.payload_mass_kg, P.monolithic_mass_kg, P.n_rovers) == (3.7, 5.1, 19.9, 4)
+    assert (P.rover_mass_kg, P.payload_mass_kg, P.n_rovers, P.docking_tolerance_m) == (3.7, 5.1, 4, 0.15)
     assert (P.track_rpm, P.track_spacing_m, P.ground_clearance_m) == (85.0, 0.558, 0.114)
     assert (P.rover_battery_mah, P.payload_battery_mah, P.scout_battery_mah, P.battery_voltage_v) == (
         3300.0,
@@ -91,22 +92,14 @@ def test_aerial_edge_by_hand():
     assert split == pytest.approx(en.aerial_edge_energy_wh(10.0, P), rel=1e-12)
 
 
-def test_transition_energies_by_hand():
-    takeoff_s = 1.5 / 1.0
-    rover_up = 520 * takeoff_s / 3600
-    payload_up = 680 * takeoff_s / 3600
-    undock = en.undock_energy(P)
-    assert undock.rover_wh == pytest.approx(rover_up + 10.5 * 5 / 3600)
-    assert undock.payload_wh == pytest.approx(payload_up + 8.0 * 5 / 3600)
-    assert undock.team_wh == pytest.approx(4 * undock.rover_wh + undock.payload_wh)
-    descent_s = 1.5 / 0.5
-    dock = en.dock_energy(P)
-    payload_landing_s = 10 + descent_s
-    assert dock.payload_wh == pytest.approx(500 * payload_landing_s / 3600 + 8.0 * 5 / 3600)
-    assert dock.rover_wh == pytest.approx(380 * (2 + descent_s) / 3600 + 10.5 * (payload_landing_s + 5) / 3600)
-    assert dock.team_wh == pytest.approx(4 * dock.rover_wh + dock.payload_wh)
-    assert en.takeoff_energy_wh(P, "monolithic") == pytest.approx(2760 * takeoff_s / 3600)
-    assert en.landing_energy_wh(P, "monolithic", 2.0) == pytest.approx(2020 * (2 + descent_s) / 3600)
+def test_the_monolithic_vehicle_flies_by_the_papers_mass_law_from_the_payloads_reference():
+    """P_k(m) = P_k,ref [f_0 + (1 - f_0)(m / m_ref)^(3/2)] with the payload module's 5.1 kg powers, m = 10.5 kg."""
+    law = 0.15 + 0.85 * (10.5 / 5.1) ** 1.5
+    assert en.flight_power_w(P, "monolithic", "cruise") == pytest.approx(560 * law)
+    assert en.flight_power_w(P, "monolithic", "cruise", 5.1) == pytest.approx(560.0)  # the reference itself
+    takeoff_s, descent_s = 1.5 / 1.0, 1.5 / 0.5
+    assert en.takeoff_energy_wh(P, "monolithic") == pytest.approx(680 * law * takeoff_s / 3600)
+    assert en.landing_energy_wh(P, "monolithic", 2.0) == pytest.approx(500 * law * (2 + descent_s) / 3600)
 
 
 def test_turn_energy_by_hand():
@@ -187,17 +180,18 @@ def test_platform_models_price_edges_per_module():
     harp, mono, aerial = (platform_model(n) for n in ("harp", "monolithic", "aerial"))
     e = harp.ground_move(1.0, 0.0, 0.0)
     assert e.team_wh == pytest.approx(4 * e.modules["rover"] + e.modules["payload"])
-    assert e.payload_wh == pytest.approx(en.carried_payload_energy_wh(1.0, P))
+    assert harp.drive_speed_m_s == pytest.approx(0.95 * P.ground_speed_m_s)
+    assert e.payload_wh == pytest.approx(8.0 * 1.0 / harp.drive_speed_m_s / 3600)
     assert harp.air(3.0).team_wh == pytest.approx(en.aerial_edge_energy_wh(3.0, P))
     assert harp.air(3.0).payload_wh == pytest.approx(560 * 3 / 3600)
-    assert mono.air(3.0).team_wh == pytest.approx(2240 * 3 / 3600)
+    assert mono.air(3.0).team_wh == pytest.approx(560 * (0.15 + 0.85 * (10.5 / 5.1) ** 1.5) * 3 / 3600)
     assert mono.ground_move(1.0, 0.0, 0.0).payload_wh == mono.ground_move(1.0, 0.0, 0.0).team_wh
     assert aerial.air(3.0).team_wh == pytest.approx(560 * 3 / 3600)
-    assert harp.undock().team_wh == pytest.approx(en.undock_energy(P).team_wh)
+    assert harp.undock().team_wh == pytest.approx(undock_energy(P, FlightParams()).team_wh)
     assert mono.dock().team_wh == pytest.approx(en.landing_energy_wh(P, "monolithic", P.free_landing_align_s))
 
 
-@pytest.mark.parametrize("cls", [EnergyParams, LatticeParams])
+@pytest.mark.parametrize("cls", [EnergyParams, LatticeParams, FlightParams, DriveParams])
 def test_every_parameter_gives_its_source_or_reason(cls):
     """Each field is followed by a docstring: "Paper: ..." or a one-line reason."""
     tree = ast.parse(inspect.getsource(cls))
@@ -220,7 +214,26 @@ def test_arrays_broadcast():
 
 @pytest.mark.parametrize("platform", ["harp", "monolithic", "aerial", "ground"])
 def test_recorded_parameters_replay_to_the_same_set(platform):
-    changed = platform_params(platform, {"energy": {"air_speed_m_s": 1.5}, "lattice": {"max_flight_legs": 2}})
+    changed = platform_params(
+        platform,
+        {
+            "energy": {"air_speed_m_s": 1.5},
+            "lattice": {"max_flight_legs": 2},
+            "flight": {"settle_s": 1.0},
+            "drive": {"speed_fraction": 0.8},
+        },
+    )
     recorded = json.loads(json.dumps(changed.to_dict()))
     replayed = platform_params(platform, {k: v for k, v in recorded.items() if k != "platform"})
     assert replayed == changed
+    assert recorded_params(recorded) == changed
+
+
+def test_a_plan_recorded_by_an_older_version_replays_with_defaults():
+    """Plans of earlier versions lack the flight and drive sections and hold a dropped energy key."""
+    recorded = platform_params("harp").to_dict()
+    del recorded["flight"], recorded["drive"]
+    recorded["energy"] = {**recorded["energy"], "docking_align_s": 10.0, "air_speed_m_s": 1.5}
+    params = recorded_params(recorded)
+    assert params.energy.air_speed_m_s == 1.5
+    assert params.flight == FlightParams() and params.drive == DriveParams()

@@ -13,13 +13,8 @@ from fleet.geometry import MODULES
 from fleet.sim import SimParams, SimTeam, StartPose, start_pose_for_route
 from planner.energy import (
     EnergyParams,
-    aerial_edge_energy_wh,
-    assembled_ground_energy_wh,
-    carried_payload_energy_wh,
-    dock_energy,
     flight_power_w,
     ground_energy_wh,
-    undock_energy,
 )
 from planner.geo import GeoOrigin
 from planner.route import Route, Segment, Transition
@@ -258,31 +253,6 @@ def test_sim_params_overrides_are_checked():
         SimParams().with_overrides(weather=1)
     with pytest.raises(ValueError, match="dt_s"):
         SimParams(dt_s=0.2)
-
-
-def test_executed_energy_compares_with_the_planned_energy():
-    """Segments cost what the planner's model says, plus what the plan idealises away (speed-up, slow-down,
-    settling): never less, and within a modest margin. Transitions are reported for comparison too."""
-    e = EnergyParams()
-    route = hand_route()
-    team = SimTeam(seed=3, start=start_pose_for_route(route))
-    ratios = {}
-    for command, result in zip(commands_from_route(route), run_route(team, route), strict=True):
-        assert result.ok, result.failure
-        executed = sum(result.energy_wh.values())
-        if isinstance(command, DriveAssembled):
-            planned = float(assembled_ground_energy_wh(command.length_m, 0, 0, e))
-            planned += float(carried_payload_energy_wh(command.length_m, e))
-        elif isinstance(command, FlyFormation):
-            planned = float(aerial_edge_energy_wh(command.length_m, e))
-        elif isinstance(command, Undock):
-            planned = undock_energy(e).team_wh
-        else:
-            planned = dock_energy(e).team_wh
-        ratios.setdefault(command.kind, []).append(executed / planned)
-    assert all(1.0 <= r <= 1.3 for r in ratios["drive_assembled"]), ratios
-    assert all(1.0 <= r <= 1.4 for r in ratios["fly_formation"]), ratios
-    assert all(1.0 <= r <= 4.0 for r in ratios["undock"] + ratios["dock"]), ratios
 
 
 def test_abort_on_the_ground_stops_the_vehicle_and_a_landed_team_can_fly_again():

@@ -148,7 +148,8 @@ def test_departures_are_straight_and_at_least_the_minimum_leg():
     lattice = build_lattice(make_map(np.zeros((5, 5)), res=0.25), platform_model("harp"))
     assert lattice.departure_steps == math.ceil(1.5 / 0.25)
     air = float(platform_model("harp").air(0.25).team_wh)
-    assert lattice.departure_cost[0] == pytest.approx(6 * air)
+    accelerate_and_brake = (4 * 420 + 560) * (1.0 / 0.5) / 3600  # v / a at cruise power, once per leg
+    assert lattice.departure_cost[0] == pytest.approx(6 * air + accelerate_and_brake)
 
 
 def test_aerial_platform_parks_and_lands_the_payload_only():

@@ -3,6 +3,7 @@
 - Case 2 (continuous ground access): every route stays in assembled ground mode.
 - Cases 1 and 3 (the ground layer is cut): routes fly over the cut and return to ground before the goal;
   HARP's payload spends less than the monolithic and aerial-only baselines; ground-only is infeasible.
+- Case 1 reproduces the paper's comparison (Fig. 5); on the short demo course HARP loses to aerial-only.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 from planner.plan import compare_platforms
+from planner.report import comparison_report
 from planner.synthetic import field_course, planner_case, scene_map
 
 
@@ -89,3 +91,39 @@ def test_field_course_flies_over_the_obstacle_band():
     undock, dock = route.transitions
     assert undock.x < 4.5 and dock.x > 11.5  # the band of boxes spans x = 4.5 .. 11.5 m
     assert not plans["ground"].routes[0].feasible
+
+
+def test_case_1_reproduces_the_papers_comparison():
+    """Paper: 4.18 < 5.73 < 6.10 Wh, reductions of 27.1 % and 31.5 %, ground-only infeasible."""
+    _, scene, _, plans = planned(1)
+    report = comparison_report(plans, scene.goal, list(scene.starts))
+    means = {name: row["mean_payload_wh"] for name, row in report["platforms"].items()}
+    assert means["harp"] < means["monolithic"] < means["aerial"] and means["ground"] is None
+    assert report["platforms"]["ground"]["feasible"] == "0 of 3"
+    assert report["reductions_pct"]["monolithic"] == pytest.approx(27.1, abs=3.0)
+    assert report["reductions_pct"]["aerial"] == pytest.approx(31.5, abs=3.0)
+    assert report["paper"]["payload_wh"]["harp"] == 4.18 and report["preset"] == "default"
+
+
+def test_the_paper_preset_keeps_harp_ahead_on_case_1():
+    _, scene, terrain, _ = planned(1)
+    plans = compare_platforms(terrain, scene.goal, scene.starts, overrides={"preset": "paper"})
+    report = comparison_report(plans, scene.goal, list(scene.starts))
+    means = {name: row["mean_payload_wh"] for name, row in report["platforms"].items()}
+    assert means["harp"] < means["monolithic"] < means["aerial"] and means["ground"] is None
+    assert report["preset"] == "paper"
+    for route in plans["harp"].routes:  # the appendix's carried payload draws nothing: all of it is flight
+        ground = [s for s in route.segments if s.mode == "ground"]
+        assert ground and all(s.payload_energy_wh == 0.0 for s in ground)
+
+
+def test_on_the_demo_course_the_docking_overhead_does_not_pay_back():
+    """8.5 m of flight: the payload alone flies it for less than HARP's undock and dock cost it."""
+    scene = field_course()
+    plans = compare_platforms(scene_map(scene), scene.goal, scene.starts)
+    (harp,), (aerial,) = plans["harp"].routes, plans["aerial"].routes
+    assert harp.payload_energy_wh > aerial.payload_energy_wh
+    transitions = sum(t.payload_energy_wh for t in harp.transitions)
+    assert harp.payload_energy_wh - transitions < aerial.payload_energy_wh  # without them HARP would win
+    report = comparison_report(plans, scene.goal, list(scene.starts))
+    assert report["reductions_pct"]["aerial"] < 0 and report["paper"] is None

@@ -29,6 +29,12 @@ def step(model, length=1.0):
     return float(model.ground_move(length, 0.01, 0.0).team_wh), float(model.air(length).team_wh)
 
 
+def legs(model):
+    """Team energy (Wh) that a flight leg adds beyond its steps and transitions: its acceleration and
+    braking, and the stop of the drive before its undock."""
+    return float(model.departure(0.0).team_wh - model.air(0.0).team_wh + model.stop().team_wh)
+
+
 def corridor(rows=3, cols=12, walls=()):
     obstacle = np.zeros((rows, cols), bool)
     for c in walls:
@@ -80,7 +86,7 @@ def test_flight_over_a_wall_takes_the_shortest_allowed_leg(min_leg, air_steps):
     route = p.route((0.5, 1.5))
     e, a = step(p.model)
     undock, dock = float(p.model.undock().team_wh), float(p.model.dock().team_wh)
-    expected = (11 - air_steps) * e + air_steps * a + undock + dock
+    expected = (11 - air_steps) * e + air_steps * a + undock + dock + legs(p.model)
     assert route.team_energy_wh == pytest.approx(expected, rel=1e-12)
     assert [s.mode for s in route.segments] == ["ground", "air", "ground"]
     assert [t.kind for t in route.transitions] == ["undock", "dock"]
@@ -97,8 +103,8 @@ def test_flight_over_a_wall_takes_the_shortest_allowed_leg(min_leg, air_steps):
 
 def test_flight_leg_cap():
     # two walls far apart: two short flights beat one long one, unless legs are capped at one
-    terrain = corridor(cols=24, walls=(3, 20))
-    starts, goal = [(0.5, 1.5)], (23.5, 1.5)
+    terrain = corridor(cols=40, walls=(3, 36))
+    starts, goal = [(0.5, 1.5)], (39.5, 1.5)
 
     def route(**lattice):
         return plan(terrain, goal, starts, overrides=tiny(min_flight_leg_m=0.0, **lattice)).routes[0]
@@ -106,14 +112,14 @@ def test_flight_leg_cap():
     free, zero, one, two = route(), route(max_flight_legs=0), route(max_flight_legs=1), route(max_flight_legs=2)
     assert len(free.transitions) == 4
     assert not zero.feasible and "at most 0 flight leg" in zero.reason
-    assert len(one.transitions) == 2 and one.air_length_m == pytest.approx(19.0)
+    assert len(one.transitions) == 2 and one.air_length_m == pytest.approx(35.0)
     assert one.team_energy_wh > free.team_energy_wh
     assert two.team_energy_wh == pytest.approx(free.team_energy_wh, rel=1e-12)
     e, a = step(platform_model("harp"))
     model = platform_model("harp")
-    transitions = float(model.undock().team_wh + model.dock().team_wh)
-    assert free.team_energy_wh == pytest.approx(19 * e + 4 * a + 2 * transitions, rel=1e-12)
-    assert one.team_energy_wh == pytest.approx(4 * e + 19 * a + transitions, rel=1e-12)
+    transitions = float(model.undock().team_wh + model.dock().team_wh) + legs(model)
+    assert free.team_energy_wh == pytest.approx(35 * e + 4 * a + 2 * transitions, rel=1e-12)
+    assert one.team_energy_wh == pytest.approx(4 * e + 35 * a + transitions, rel=1e-12)
 
 
 def test_aerial_platform_flies_start_to_goal():
@@ -122,7 +128,7 @@ def test_aerial_platform_flies_start_to_goal():
     route = p.route((0.5, 1.5))
     _, a = step(p.model)
     takeoff, landing = float(p.model.undock().team_wh), float(p.model.dock().team_wh)
-    assert route.team_energy_wh == pytest.approx(takeoff + 11 * a + landing, rel=1e-12)
+    assert route.team_energy_wh == pytest.approx(takeoff + 11 * a + landing + legs(p.model), rel=1e-12)
     assert route.payload_energy_wh == pytest.approx(route.team_energy_wh)
     assert [s.mode for s in route.segments] == ["air"]
     assert (route.transitions[0].x, route.transitions[1].x) == (0.5, 11.5)
@@ -258,12 +264,15 @@ def _xy(terrain, cell):
 
 
 @PROPERTY
-@given(maps_and_goals(), st.sampled_from(["harp", "monolithic", "aerial", "ground"]))
-def test_v_is_zero_on_goal_states_and_routes_sum_to_v(case, platform):
+@given(
+    maps_and_goals(), st.sampled_from(["harp", "monolithic", "aerial", "ground"]), st.sampled_from(["default", "paper"])
+)
+def test_v_is_zero_on_goal_states_and_routes_sum_to_v(case, platform, preset):
+    """With either preset: the paper's prices no turn, and a route must still follow V to the goal."""
     terrain, goal, start = case
     if goal is None:
         return
-    p = Planner(terrain, _xy(terrain, goal), platform=platform)
+    p = Planner(terrain, _xy(terrain, goal), platform=platform, overrides={"preset": preset})
     lat, value = p.lattice, p.cost_to_go.value
     for h in range(lat.headings):
         if lat.ground_valid[goal[0], goal[1], h]:

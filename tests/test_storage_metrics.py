@@ -18,6 +18,7 @@ from storage.metrics import (
     autonomy_ratio_by_module,
     compute_mission_metrics,
     docking_statistics,
+    energy_by_phase,
     energy_totals,
     intervention_counts,
     intervention_time_s,
@@ -214,6 +215,45 @@ def test_energy_totals_without_a_route_use_the_segment_plans():
     assert energy["planned_team_wh"] == pytest.approx(1.2)
     assert energy["planned_payload_wh"] is None
     assert energy_totals([])["executed_over_planned"] is None
+
+
+def test_energy_by_phase_sets_each_command_against_its_part_of_the_route():
+    def part(mode, x0, x1, team, payload):
+        return {"mode": mode, "length_m": x1 - x0, "team_energy_wh": team, "payload_energy_wh": payload,
+                "points": [[x0, 0.0, 0.0], [x1, 0.0, 0.0]]}  # fmt: skip
+
+    route = {
+        "start": [0.0, 0.0],
+        "feasible": True,
+        "segments": [part("ground", 0, 2, 1.0, 0.1), part("air", 2, 8, 6.0, 1.5), part("ground", 8, 10, 1.0, 0.1)],
+        "transitions": [
+            {"kind": "undock", "x": 2.0, "y": 0.0, "heading_deg": 0.0, "team_energy_wh": 3.0, "payload_energy_wh": 0.8},
+            {"kind": "dock", "x": 8.0, "y": 0.0, "heading_deg": 0.0, "team_energy_wh": 4.0, "payload_energy_wh": 2.0},
+        ],
+    }
+    rows = [
+        SegmentExecution(index=k, kind=kind, mode=None, state="succeeded", attempt=a, started_t_s=0.0, ended_t_s=1.0,
+                         length_m=0.0, planned_energy_wh=0.0, energy_wh=energy)
+        for k, kind, a, energy in [
+            (0, "drive_assembled", 1, {"rover1": 1.0, "payload": 0.1}),
+            (1, "undock", 1, {"rover1": 2.0, "payload": 1.0}),
+            (2, "fly_formation", 1, {"rover1": 4.5, "payload": 1.5}),
+            (3, "dock", 1, {"rover1": 2.0, "payload": 1.5}),
+            (3, "dock", 2, {"rover1": 1.0, "payload": 1.5}),
+        ]
+    ]  # fmt: skip
+    breakdown = energy_by_phase(rows, route)
+    assert [(r["phase"], r["planned_team_wh"]) for r in breakdown["by_segment"]] == [
+        ("ground", 1.0), ("undock", 3.0), ("flight", 6.0), ("dock", 4.0)
+    ]  # fmt: skip
+    dock = breakdown["by_phase"]["dock"]
+    assert (dock["executed_team_wh"], dock["executed_payload_wh"], dock["commands"]) == (6.0, 3.0, 1)
+    assert (dock["team_ratio"], dock["payload_ratio"]) == (1.5, 1.5)
+    assert breakdown["by_phase"]["flight"]["team_ratio"] == 1.0
+    assert breakdown["by_phase"]["undock"]["payload_ratio"] == pytest.approx(1.25)
+    assert "ground" in breakdown["by_phase"] and breakdown["by_phase"]["ground"]["commands"] == 1
+    unplanned = energy_by_phase(rows, None)["by_phase"]["dock"]
+    assert unplanned["planned_team_wh"] == 0.0 and unplanned["team_ratio"] is None
 
 
 # --- over stored rows ----------------------------------------------------------------------------------------

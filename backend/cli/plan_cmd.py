@@ -4,8 +4,8 @@ JSON (``--json``) of ``harp plan``: ``platform``, ``goal``, ``params`` (everythi
 ``routes`` (one per start: ``start``, ``feasible``, ``reason``, ``team_energy_wh``, ``payload_energy_wh``,
 ``ground_length_m``, ``air_length_m``, ``segments``, ``transitions``, ``module_energy_wh``,
 ``battery_warnings``), ``mean_payload_energy_wh``, ``mean_team_energy_wh`` and ``lattice`` (its size).
-``harp compare --json``: ``goal``, ``starts`` and ``platforms``, an object keyed by platform name whose
-values are ``harp plan``'s JSON for that platform.
+``harp compare --json``: ``goal``, ``starts``, ``platforms`` (an object keyed by platform name whose
+values are ``harp plan``'s JSON for that platform) and ``report`` (:func:`planner.report.comparison_report`).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def _point(text: str, option: str) -> XY:
 
 
 def _inputs(
-    map_path: Path, goal: str | None, starts: list[str] | None, params: Path | None
+    map_path: Path, goal: str | None, starts: list[str] | None, params: Path | None, preset: str | None = None
 ) -> tuple[Any, XY, list[XY], Any]:
     from planner.platforms import load_overrides
     from planner.terrain import TerrainMap
@@ -49,6 +49,8 @@ def _inputs(
         overrides = load_overrides(params) if params is not None else None
     except InputError as exc:
         fail(str(exc))
+    if preset is not None:
+        overrides = {**(overrides or {}), "preset": preset}
     return terrain, goal_xy, start_xy, overrides
 
 
@@ -63,7 +65,17 @@ ParamsOpt = Annotated[
     typer.Option(
         "--params",
         metavar="FILE",
-        help='JSON overrides: {"energy": {...}, "lattice": {...}} and/or per-platform sections {"harp": {...}}.',
+        help='JSON overrides: {"energy": {...}, "lattice": {...}, "flight": {...}, "drive": {...}, '
+        '"terms": {...}} and/or per-platform sections {"harp": {...}}.',
+    ),
+]
+PresetOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--preset",
+        metavar="default|paper",
+        help="Parameter preset: default (the paper's terms and ours, as the team flies), paper (the appendix's "
+        "terms only: no carried-payload electronics, turns, leg acceleration or drive stops).",
     ),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the plan as JSON on stdout.")]
@@ -78,12 +90,13 @@ def plan_command(
         str, typer.Option(metavar="harp|monolithic|aerial|ground", help="Platform to plan for.")
     ] = "harp",
     params: ParamsOpt = None,
+    preset: PresetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Plan minimum-energy routes and mobility modes from each start to the goal on one cost-to-go."""
     from planner.plan import plan
 
-    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params)
+    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params, preset)
     try:
         result = plan(terrain, goal_xy, starts, platform=platform, overrides=overrides)
     except InputError as exc:
@@ -120,26 +133,38 @@ def compare_command(
     goal: GoalOpt = None,
     start: StartOpt = None,
     params: ParamsOpt = None,
+    preset: PresetOpt = None,
+    report: Annotated[
+        bool,
+        typer.Option(
+            "--report",
+            help="Print the paper's comparison: payload energy per start, mean, feasibility and HARP's reductions, "
+            "with the paper's figures where the goal and starts are the paper's case 1.",
+        ),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Plan the four platforms (harp, monolithic, aerial, ground) on the same map, goal and starts."""
     from planner.plan import compare_platforms
+    from planner.report import comparison_report, report_text
 
-    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params)
+    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params, preset)
     try:
         plans = compare_platforms(terrain, goal_xy, starts, overrides=overrides)
     except InputError as exc:
         fail(str(exc))
+    summary = comparison_report(plans, goal_xy, starts)
     if as_json:
         print_json(
             {
                 "goal": list(goal_xy),
                 "starts": [list(s) for s in starts],
                 "platforms": {name: p.to_dict() for name, p in plans.items()},
+                "report": summary,
             }
         )
         return
-    typer.echo(_compare_table(plans, starts))
+    typer.echo(report_text(summary, starts) if report else _compare_table(plans, starts))
 
 
 def _compare_table(plans: dict[str, Any], starts: list[XY]) -> str:

@@ -7,8 +7,18 @@ from fastapi import APIRouter, status
 from backend.auth import access
 from backend.context import AppContext
 from backend.deps import ContextDep, PathId
-from backend.schemas import CompareRead, ErrorBody, PlanCompare, PlanCreate, PlanRead, RouteBody, StartAdd
+from backend.schemas import (
+    CompareRead,
+    ComparisonReport,
+    ErrorBody,
+    PlanCompare,
+    PlanCreate,
+    PlanRead,
+    RouteBody,
+    StartAdd,
+)
 from backend.services import plans as service
+from planner.report import comparison_report
 
 router = APIRouter(prefix="/plans", tags=["plans"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}, 503: {"model": ErrorBody}}
@@ -57,7 +67,9 @@ def _compare(body: PlanCompare, ctx: AppContext) -> CompareRead:
             record = service.record_plan(session, ctx.store, body.map_id, result)
             ctx.planners.put(record.id, result.planner)
             plans.append(PlanRead.model_validate(service.plan_read(record)))
-    return CompareRead(map_id=body.map_id, goal=body.goal, starts=body.starts, platforms=plans)
+    goal, starts = (body.goal[0], body.goal[1]), [(s[0], s[1]) for s in body.starts]
+    report = ComparisonReport.model_validate(comparison_report(results, goal, starts))
+    return CompareRead(map_id=body.map_id, goal=body.goal, starts=body.starts, platforms=plans, report=report)
 
 
 @router.get("/{plan_id}", response_model=PlanRead, responses=ERRORS, summary="A plan: inputs, parameters, routes")

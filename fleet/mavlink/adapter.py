@@ -59,7 +59,6 @@ from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.missions import FlyMission, mission_length_m
 from fleet.mavlink.protocol import MAV, LockWiring, MissionItem, adapter_connections, result_name, system_id
 from fleet.mavlink.transport import Endpoint, MavlinkLink
-from fleet.sim.params import TouchdownParams
 from fleet.telemetry import EventKind, FleetEvent, ModuleMode, ModuleTelemetry, TeamTelemetry
 from planner.energy import EnergyParams
 from planner.geo import GeoOrigin, local_to_geodetic
@@ -176,7 +175,6 @@ class MavlinkFleetAdapter(FleetAdapter):
         self.energy = energy or EnergyParams()
         self.geometry = AssemblyGeometry.from_energy(self.energy)
         self.docking = DockingCriteria()
-        self.touchdown = TouchdownParams()
         self._assembled_option = assembled
         self._source = (int(source_system), int(source_component))
         self._systems = {m: int((systems or {}).get(m, system_id(m))) for m in chosen}

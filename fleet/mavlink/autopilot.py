@@ -442,9 +442,9 @@ class AutopilotTeam(SimTeam):
         return self._follow_ref(ap, p, v, v_ref), ap.hold_yaw_rad
 
     def _descend(self, ap: Autopilot, p: FloatArray, v: FloatArray, floor: float) -> tuple[FloatArray, float]:
-        td, e = self.params.touchdown, self.params.energy
+        fp, e = self.params.flight, self.params.energy
         assert ap.hold_m is not None and ap.ref_m is not None
-        rate = td.final_descent_mps if ap.ref_m[2] - floor < td.final_height_m else e.descent_rate_m_s
+        rate = fp.final_descent_mps if ap.ref_m[2] - floor < fp.final_height_m else e.descent_rate_m_s
         v_ref = self._ramp_to(ap, np.array([ap.hold_m[0], ap.hold_m[1], floor - 0.3]), rate)
         return self._follow_ref(ap, p, v, v_ref), ap.hold_yaw_rad
 
@@ -695,14 +695,14 @@ class _Body:
         """One flight step; ``True`` when it touched its floor."""
         if not self.flying:
             return False
-        fp, w = team.params.flight, team.params.wind
+        fp = team.params.flight
         pos, vel, acc = self.pos[None, :].copy(), self.vel[None, :].copy(), self.acc[None, :].copy()
         yaw, dist = np.array([self.yaw]), self.dist_hat[None, :].copy()
         touched = np.zeros(1, dtype=bool)
         flight_step(
             pos, vel, acc, yaw, dist, np.asarray(u, dtype=np.float64)[None, :], np.array([yaw_ref]),
             team._wind_mean, team._gust, np.zeros((1, 3)), np.ones(1, dtype=bool), np.array([landing]),
-            np.array([floor]), team._dt, fp.actuator_tau_s, fp.disturbance_tau_s, w.drag_per_s,
+            np.array([floor]), team._dt, fp.actuator_tau_s, fp.disturbance_tau_s, fp.drag_per_s,
             fp.max_accel_xy_mps2, fp.max_accel_z_mps2, fp.yaw_gain, math.radians(fp.max_yaw_rate_dps), touched,
         )  # fmt: skip
         self.pos, self.vel, self.acc, self.yaw, self.dist_hat = pos[0], vel[0], acc[0], float(yaw[0]), dist[0]

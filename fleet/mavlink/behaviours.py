@@ -38,16 +38,18 @@ from fleet.docking import (
 from fleet.errors import DockingMiss, LockFailure
 from fleet.formation import FormationController, ring_graph
 from fleet.geometry import ROVERS, TEAM, rotation, wrap_angle
-from fleet.ground import PathFollower, allocate_tracks
+from fleet.ground import allocate_tracks, path_follower
 from fleet.mavlink.client import DriveTarget, FlightTarget
 from fleet.mavlink.protocol import MAV
-from fleet.sim.params import FailsafeParams, FlightParams
+from fleet.sim.params import FailsafeParams
+from planner.manoeuvres import DriveParams, FlightParams
 
 if TYPE_CHECKING:
     from fleet.mavlink.adapter import MavlinkFleetAdapter
 
 FloatArray = NDArray[np.float64]
 _FLIGHT = FlightParams()
+_DRIVE = DriveParams()
 _FAILSAFE = FailsafeParams()
 
 
@@ -55,7 +57,7 @@ _FAILSAFE = FailsafeParams()
 class TeamControlParams:
     """Gains-free figures of the team controllers (the modules' autopilots close the loops).
 
-    Defaults are the simulated team's (:class:`fleet.sim.params.FlightParams` and ``FailsafeParams``), so a
+    Defaults are the simulated team's (:class:`planner.manoeuvres.FlightParams` and ``FailsafeParams``), so a
     plan flies the same on both backends.
     """
 
@@ -69,6 +71,8 @@ class TeamControlParams:
     settle_s: float = _FLIGHT.settle_s
     arrive_position_m: float = _FLIGHT.arrive_position_m
     path_accel_mps2: float = _FLIGHT.path_accel_mps2
+    final_height_m: float = _FLIGHT.final_height_m
+    final_descent_mps: float = _FLIGHT.final_descent_mps
     battery_reserve_soc: float = _FAILSAFE.battery_reserve_soc
     time_factor: float = _FAILSAFE.time_factor
     time_margin_s: float = _FAILSAFE.time_margin_s
@@ -148,8 +152,7 @@ class Settle:
 async def drive_assembled(ctl: MavlinkFleetAdapter, cmd: DriveAssembled) -> dict[str, Any]:
     """Follow ``cmd.path`` with the assembled vehicle: pure pursuit, rigid-body allocation, one setpoint per rover."""
     geom = ctl.geometry
-    speed = cmd.speed_mps or ctl.energy.ground_speed_m_s
-    follower = PathFollower(cmd.path[:, :2], speed_mps=speed, lookahead_m=0.4, goal_tolerance_m=0.05)
+    follower = path_follower(cmd, _DRIVE, ctl.energy)
     for rover in ROVERS:
         ctl.set_target(rover, DriveTarget(0.0, 0.0))
     ctl.set_phase("arming", 0.0)
@@ -361,7 +364,7 @@ async def land_rovers(ctl: MavlinkFleetAdapter, site: FloatArray, psi: float, pa
 
 async def land_payload(ctl: MavlinkFleetAdapter, attempt: int, psi: float, z_touch: float) -> DockingAttempt:
     """One landing of the payload on the rover formation's centre, the locks, and the verdict."""
-    cp, e, td = ctl.control, ctl.energy, ctl.touchdown
+    cp, e = ctl.control, ctl.energy
     align_z = z_touch + cp.payload_clearance_m
     ctl.set_phase("payload_alignment", 0.55)
     centre = ctl.rover_centre()
@@ -385,7 +388,7 @@ async def land_payload(ctl: MavlinkFleetAdapter, attempt: int, psi: float, z_tou
     while not ctl.client("payload").on_ground:
         dt = await ctl.tick()
         centre += (ctl.rover_centre() - centre) * min(1.0, dt / 1.0)
-        rate = td.final_descent_mps if z_ref - z_touch < td.final_height_m else e.descent_rate_m_s
+        rate = cp.final_descent_mps if z_ref - z_touch < cp.final_height_m else e.descent_rate_m_s
         z_ref, vz = ramp(z_ref, z_touch - 0.3, rate, dt)
         ctl.set_target("payload", FlightTarget(np.array([centre[0], centre[1], z_ref]), np.array([0, 0, vz]), psi))
     ctl.clear_target("payload")

@@ -25,7 +25,7 @@ from fleet.docking import docking_positions
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry, rotation
 from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.protocol import MAV, MissionItem
-from fleet.sim.params import FlightParams
+from planner.manoeuvres import FlightParams
 from planner.route import Route
 
 FloatArray = NDArray[np.float64]

@@ -4,7 +4,6 @@ from fleet.sim.adapter import SimFleetAdapter
 from fleet.sim.faults import FAULT_KINDS, Fault
 from fleet.sim.params import (
     FailsafeParams,
-    FlightParams,
     GroundParams,
     NoiseParams,
     SimParams,
@@ -12,6 +11,7 @@ from fleet.sim.params import (
     WindParams,
 )
 from fleet.sim.team import SimTeam, StartPose, start_pose_for_route
+from planner.manoeuvres import FlightParams
 
 __all__ = [
     "FAULT_KINDS",

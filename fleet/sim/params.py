@@ -1,7 +1,8 @@
 """Parameters of the simulated HARP team: time step, controllers, noise, wind, touchdown dispersion, failsafes.
 
-Speeds, powers, masses and batteries come from :class:`planner.energy.EnergyParams` (one source for plan
-and execution); everything here is the simulation's own. Units are in the names (``_m``, ``_s``,
+Speeds, powers, masses and batteries come from :class:`planner.energy.EnergyParams`, the flight dynamics,
+controllers and path follower from :mod:`planner.manoeuvres` (one source for plan and execution: the plan
+times its transitions with them); everything here is the simulation's own. Units are in the names (``_m``, ``_s``,
 ``_mps``, ``_mps2``). The touchdown-dispersion defaults are calibrated so that seeded docking trials give
 the paper's touchdown error of about 0.11 +- 0.04 m and about 4 successes in 5 (9 of 11 measured): over
 1000 seeded single-attempt trials 0.109 +- 0.041 m (maximum 0.25 m) and 79.9 % docked (16.7 % missed the
@@ -17,6 +18,7 @@ from typing import Any
 from fleet.docking import DockingCriteria
 from fleet.geometry import AssemblyGeometry
 from planner.energy import EnergyParams
+from planner.manoeuvres import DriveParams, FlightParams
 
 
 def _check_positive(obj: object, names: tuple[str, ...]) -> None:
@@ -68,13 +70,11 @@ class WindParams:
     local_tau_s: float = 0.8
     vertical_ratio: float = 0.3
     """Vertical gust components are this share of the horizontal ones."""
-    drag_per_s: float = 0.35
-    """Linear drag: relative air velocity ``w - v`` accelerates a module by ``drag_per_s * (w - v)``."""
 
     def __post_init__(self) -> None:
         if len(self.mean_mps) != 2 or not all(math.isfinite(v) for v in self.mean_mps):
             raise ValueError(f"WindParams.mean_mps must be two finite numbers, got {self.mean_mps!r}")
-        _check_non_negative(self, ("gust_sigma_mps", "local_sigma_mps", "vertical_ratio", "drag_per_s"))
+        _check_non_negative(self, ("gust_sigma_mps", "local_sigma_mps", "vertical_ratio"))
         _check_positive(self, ("gust_tau_s", "local_tau_s"))
 
 
@@ -91,101 +91,20 @@ class TouchdownParams:
 
     slide_mean_m: float = 0.105
     slide_sigma_m: float = 0.035
-    final_height_m: float = 0.4
-    """Below this height above touchdown the payload descends at ``final_descent_mps``."""
-    final_descent_mps: float = 0.25
-    """Descent speed of the last part (slower than the free descent, for the guides)."""
 
     def __post_init__(self) -> None:
-        _check_non_negative(self, ("slide_mean_m", "slide_sigma_m", "final_height_m"))
-        _check_positive(self, ("final_descent_mps",))
-
-
-@dataclass(frozen=True)
-class FlightParams:
-    """Multirotor dynamics and position controllers of every flying module."""
-
-    max_accel_xy_mps2: float = 3.0
-    max_accel_z_mps2: float = 2.0
-    actuator_tau_s: float = 0.12
-    """First-order lag from commanded to achieved acceleration (attitude loop and motors)."""
-    disturbance_tau_s: float = 0.4
-    """Time constant of the autopilot's wind-disturbance estimate (the velocity loop's integrator)."""
-    kp: float = 2.0
-    """Position gain (1/s^2) of the modules' own tracking (the payload on its path, rover 1 on its target)."""
-    kd: float = 2.8
-    """Velocity gain (1/s): with ``kp`` about critically damped."""
-    formation_kp: float = 2.0
-    """Consensus gain ``Kp`` of the formation PD law (1/s^2)."""
-    formation_kd: float = 2.8
-    """Consensus gain ``Kd`` of the formation PD law (1/s)."""
-    max_yaw_rate_dps: float = 45.0
-    yaw_gain: float = 1.5
-    """Yaw-rate command per radian of yaw error (1/s)."""
-    path_accel_mps2: float = 0.5
-    """Acceleration of the path reference of a flight leg."""
-    formation_spread: float = 2.0
-    """Flight offsets are the docking geometry scaled by this: rovers 1.26 m from the payload, clear of it."""
-    rover_hover_agl_m: float = 0.8
-    """Height above ground at which rovers align in the docking geometry before landing."""
-    payload_clearance_m: float = 1.0
-    """Height of the payload above its touchdown point while rovers align and while it aligns."""
-    converge_position_m: float = 0.05
-    """The payload counts as aligned over the rover formation's centre within this (estimated, horizontal)."""
-    rover_converge_m: float = 0.08
-    """The rover formation counts as converged when every rover is this close to its docking place."""
-    converge_speed_mps: float = 0.15
-    """... and every module involved moves slower than this (estimated: 2 cm/s of noise per axis)."""
-    converge_yaw_deg: float = 3.0
-    settle_s: float = 0.5
-    """Convergence must hold this long."""
-    arrive_position_m: float = 0.3
-    """A flight leg ends once the payload is this close to the path's end (the dock then converges)."""
-
-    def __post_init__(self) -> None:
-        _check_positive(
-            self,
-            (
-                "max_accel_xy_mps2",
-                "max_accel_z_mps2",
-                "actuator_tau_s",
-                "disturbance_tau_s",
-                "kp",
-                "kd",
-                "formation_kp",
-                "formation_kd",
-                "max_yaw_rate_dps",
-                "yaw_gain",
-                "path_accel_mps2",
-                "formation_spread",
-                "rover_hover_agl_m",
-                "payload_clearance_m",
-                "converge_position_m",
-                "rover_converge_m",
-                "converge_speed_mps",
-                "converge_yaw_deg",
-                "arrive_position_m",
-            ),
-        )
-        _check_non_negative(self, ("settle_s",))
+        _check_non_negative(self, ("slide_mean_m", "slide_sigma_m"))
 
 
 @dataclass(frozen=True)
 class GroundParams:
-    """Assembled driving: path follower and track slip."""
+    """Assembled driving: track slip (the path follower's figures are :class:`~planner.manoeuvres.DriveParams`)."""
 
-    lookahead_m: float = 0.4
-    goal_tolerance_m: float = 0.05
     slip_sigma: float = 0.03
     """Relative 1-sigma slip of the realised twist (track-terrain slip is not modelled by the allocation)."""
-    speed_fraction: float = 1.0
-    """Requested speed as a share of the rated track speed (the allocation scales it down when turning)."""
 
     def __post_init__(self) -> None:
-        _check_positive(self, ("lookahead_m", "goal_tolerance_m", "speed_fraction"))
         _check_non_negative(self, ("slip_sigma",))
-        if self.speed_fraction > 1:
-            raise ValueError(f"GroundParams.speed_fraction must be at most 1, got {self.speed_fraction}")
 
 
 @dataclass(frozen=True)
@@ -226,6 +145,7 @@ class SimParams:
     wind: WindParams = field(default_factory=WindParams)
     touchdown: TouchdownParams = field(default_factory=TouchdownParams)
     flight: FlightParams = field(default_factory=FlightParams)
+    drive: DriveParams = field(default_factory=DriveParams)
     ground: GroundParams = field(default_factory=GroundParams)
     failsafe: FailsafeParams = field(default_factory=FailsafeParams)
     lock_fault_probability: float = 0.005
@@ -242,13 +162,15 @@ class SimParams:
         if not 0 < self.initial_soc <= 1:
             raise ValueError(f"initial_soc must be in (0, 1], got {self.initial_soc}")
         g, e = self.geometry, self.energy
-        if (g.track_spacing_m, g.track_motor_rpm, g.sprocket_radius_m) != (
+        if (g.track_spacing_m, g.track_motor_rpm, g.sprocket_radius_m, g.payload_support_height_m) != (
             e.track_spacing_m,
             e.track_rpm,
             e.sprocket_radius_m,
+            e.payload_support_height_m,
         ):
             raise ValueError(
-                "geometry and energy disagree on the tracks (spacing, rpm, sprocket radius); build the geometry "
+                "geometry and energy disagree on the tracks (spacing, rpm, sprocket radius) or the payload's "
+                "support height; build the geometry "
                 "with AssemblyGeometry.from_energy(energy) so plan and execution use the same figures"
             )
 

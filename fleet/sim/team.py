@@ -59,7 +59,7 @@ from fleet.errors import (
 )
 from fleet.formation import FormationController, ring_graph
 from fleet.geometry import MODULES, TEAM, rotation, wrap_angle
-from fleet.ground import PathFollower, allocate_tracks
+from fleet.ground import allocate_tracks, path_follower
 from fleet.sim.faults import Fault
 from fleet.sim.kernels import (
     NORMALS_PER_STEP_PER_MODULE,
@@ -619,7 +619,7 @@ class SimTeam:
             self._dt,
             fp.actuator_tau_s,
             fp.disturbance_tau_s,
-            self.params.wind.drag_per_s,
+            self.params.flight.drag_per_s,
             fp.max_accel_xy_mps2,
             fp.max_accel_z_mps2,
             fp.yaw_gain,
@@ -914,11 +914,7 @@ class SimTeam:
     # behaviours (generators: one ``yield`` per step; ``return`` data on success, raise a failure)
     # ======================================================================================================
     def _drive(self, cmd: DriveAssembled) -> Behaviour:
-        g = self.params.ground
-        speed = cmd.speed_mps or g.speed_fraction * self.params.energy.ground_speed_m_s
-        follower = PathFollower(
-            cmd.path[:, :2], speed_mps=speed, lookahead_m=g.lookahead_m, goal_tolerance_m=g.goal_tolerance_m
-        )
+        follower = path_follower(cmd, self.params.drive, self.params.energy)
         s_path = follower._s
         z_path = _path_heights(cmd.path, follower.path_xy)
         self._run_phase("driving", 0.0)
@@ -964,7 +960,7 @@ class SimTeam:
         self._take_off(PAYLOAD)
         hold = self.est_pos.copy()
         payload_z = zg + geom.payload_support_height_m + fp.payload_clearance_m
-        clear_z = zg + geom.payload_support_height_m + 0.3
+        clear_z = zg + geom.payload_support_height_m + fp.payload_lift_m
         z_ref = float(self.est_pos[PAYLOAD, 2])
         while self.est_pos[PAYLOAD, 2] < clear_z:
             z_ref, vz = self._ramp(z_ref, payload_z, e.climb_rate_m_s)
@@ -1072,7 +1068,7 @@ class SimTeam:
         return {"length_m": round(length, 3)}
 
     def _dock(self, cmd: Dock) -> Behaviour:
-        e, fp, geom, td = self.params.energy, self.params.flight, self._geom, self.params.touchdown
+        e, fp, geom = self.params.energy, self.params.flight, self._geom
         psi = math.radians(cmd.heading_deg)
         site = np.array([cmd.x, cmd.y])
         zg = cmd.ground_z_m if cmd.ground_z_m is not None else self.ground_z(cmd.x, cmd.y)
@@ -1125,7 +1121,7 @@ class SimTeam:
             z_ref = float(self.est_pos[PAYLOAD, 2])
             while self.mode[PAYLOAD] == "flying":
                 centre += (formation_centre(self.est_pos[1:, :2]) - centre) * (self._dt / 1.0)
-                rate = td.final_descent_mps if z_ref - z_touch < td.final_height_m else e.descent_rate_m_s
+                rate = fp.final_descent_mps if z_ref - z_touch < fp.final_height_m else e.descent_rate_m_s
                 z_ref, vz = self._ramp(z_ref, z_touch - 0.3, rate)
                 ref = np.array([centre[0], centre[1], z_ref])
                 self._u[1:] = 0.0

@@ -1,0 +1,129 @@
+"""Benchmark: does the simulated team spend what the plan says? Executed over planned energy, by phase.
+
+Plans the synthetic field course (ground, undock, formation flight, dock, ground) once, then flies it on the
+simulated team for every seed (RTK noise, gusts, touchdown dispersion, docking retries as they come) and
+prints executed over planned energy for the team and the payload: per seed, and per phase (ground, undock,
+flight, dock) as mean, min and max over the seeds. The baseline, flown in the same process, is the same
+mission on a windless, noise-free team whose docks capture at once: what is left there is the model's own
+error, not the weather's or the dice's.
+
+Targets (issue "plan and flight agree"): mean within 2 % for team and payload, each phase within 10 %.
+
+    .venv/bin/python benchmarks/bench_plan_vs_flight.py [--seeds 20] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from collections import defaultdict
+
+import numpy as np
+
+from fleet.commands import Dock, commands_from_route
+from fleet.sim import SimParams, SimTeam, start_pose_for_route
+from planner.plan import plan
+from planner.synthetic import field_course, scene_map
+from storage.metrics import PHASES
+
+QUIET = {
+    "noise": {k: 0.0 for k in ("bias_xy_m", "bias_z_m", "white_xy_m", "white_z_m", "velocity_mps", "yaw_deg")},
+    "wind": {"gust_sigma_mps": 0.0, "local_sigma_mps": 0.0},
+    "ground": {"slip_sigma": 0.0},
+    "touchdown": {"slide_mean_m": 0.0, "slide_sigma_m": 0.0},
+}
+"""The baseline team: no noise, wind, slip or touchdown slide (every dock captures at once)."""
+
+
+def fly(route, commands, terrain, seed: int, params: SimParams) -> list[dict]:
+    """One mission: per command, its phase, attempts, and executed and planned energy (Wh)."""
+    team = SimTeam(seed=seed, start=start_pose_for_route(route), terrain=terrain, params=params)
+    rows = []
+    for command in commands:
+        result = team.execute(command)
+        if not result.ok:
+            raise SystemExit(f"seed {seed}: {command.kind} failed: {result.failure}")
+        part = (
+            route.segments[command.segment_index]
+            if command.segment_index is not None
+            else route.transitions[command.transition_index]
+        )
+        rows.append(
+            {
+                "phase": PHASES[command.kind],
+                "attempts": len(result.data.get("attempts", [])) if command.kind == "dock" else 1,
+                "team": (sum(result.energy_wh.values()), part.team_energy_wh),
+                "payload": (result.energy_wh["payload"], part.payload_energy_wh),
+            }
+        )
+    return rows
+
+
+def ratios(rows: list[dict]) -> dict[str, float]:
+    out = {}
+    for who in ("team", "payload"):
+        out[who] = sum(r[who][0] for r in rows) / sum(r[who][1] for r in rows)
+    return out
+
+
+def summary(values: list[float]) -> dict[str, float]:
+    return {"mean": float(np.mean(values)), "min": float(np.min(values)), "max": float(np.max(values))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    scene = field_course()
+    terrain = scene_map(scene)
+    route = plan(terrain, scene.goal, [scene.starts[0]]).routes[0]
+    # three attempts per dock, as the executor's default retry budget gives
+    commands = [
+        dataclasses.replace(c, max_attempts=3) if isinstance(c, Dock) else c for c in commands_from_route(route)
+    ]
+    baseline = fly(route, commands, terrain, 1, SimParams().with_overrides(**QUIET, lock_fault_probability=0.0))
+    runs = {seed: fly(route, commands, terrain, seed, SimParams()) for seed in range(1, args.seeds + 1)}
+
+    per_seed = {seed: ratios(rows) for seed, rows in runs.items()}
+    phases: dict[str, dict[str, list[float]]] = defaultdict(lambda: {"team": [], "payload": []})
+    for rows in runs.values():
+        for phase in PHASES.values():
+            chosen = [r for r in rows if r["phase"] == phase]
+            for who in ("team", "payload"):
+                phases[phase][who].append(sum(r[who][0] for r in chosen) / sum(r[who][1] for r in chosen))
+    retries = sum(r["attempts"] - 1 for rows in runs.values() for r in rows if r["phase"] == "dock")
+    team = np.array([v["team"] for v in per_seed.values()])
+    payload = np.array([v["payload"] for v in per_seed.values()])
+    report = {
+        "seeds": args.seeds,
+        "planned_team_wh": route.team_energy_wh,
+        "planned_payload_wh": route.payload_energy_wh,
+        "mean_team_ratio": float(team.mean()),
+        "mean_payload_ratio": float(payload.mean()),
+        "seed_team_ratio_range": [float(team.min()), float(team.max())],
+        "seed_payload_ratio_range": [float(payload.min()), float(payload.max())],
+        "docking_retries": retries,
+        "by_phase": {phase: {who: summary(v) for who, v in values.items()} for phase, values in phases.items()},
+        "baseline_windless": ratios(baseline),
+        "per_seed": per_seed,
+    }
+    if args.json:
+        print(json.dumps(report, indent=1))
+        return
+    print(f"field course, planned {route.team_energy_wh:.2f} Wh team, {route.payload_energy_wh:.2f} Wh payload")
+    print(f"{args.seeds} seeds, {retries} docking retries ({retries / args.seeds:.2f} per dock; plan prices 0.25)")
+    print(f"executed / planned, mean: team {team.mean():.3f}, payload {payload.mean():.3f}")
+    print(f"  per seed: team {team.min():.3f}..{team.max():.3f}, payload {payload.min():.3f}..{payload.max():.3f}")
+    base = report["baseline_windless"]
+    print(f"  baseline, windless and noise-free, docks at once (the plan prices 0.25 retries): "
+          f"team {base['team']:.3f}, payload {base['payload']:.3f}")  # fmt: skip
+    print("by phase (mean, min..max over seeds):")
+    for phase, values in phases.items():
+        cells = [f"{who} {np.mean(v):.3f} ({np.min(v):.3f}..{np.max(v):.3f})" for who, v in values.items()]
+        print(f"  {phase:7s} " + "   ".join(cells))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,178 @@
+"""The plan times transitions, flight legs and drives as the team flies them: hand-made cases, then the sim."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from fleet.commands import DriveAssembled, FlyFormation, Undock
+from fleet.sim import SimParams, SimTeam, StartPose
+from planner import manoeuvres as mv
+from planner.energy import EnergyParams
+from planner.errors import InputError
+from planner.manoeuvres import DriveParams, FlightParams, PhaseTime
+from planner.platforms import platform_model, platform_params
+
+E, F = EnergyParams(), FlightParams()
+QUIET = {
+    "noise": {k: 0.0 for k in ("bias_xy_m", "bias_z_m", "white_xy_m", "white_z_m", "velocity_mps", "yaw_deg")},
+    "wind": {"gust_sigma_mps": 0.0, "local_sigma_mps": 0.0},
+    "ground": {"slip_sigma": 0.0},
+}
+
+
+def test_a_phase_is_priced_at_each_modules_power_for_its_state():
+    phase = PhaseTime("x", 10.0, {"ground": 10.0}, {"climb": 3.0, "hover": 5.0, "descend": 2.0})
+    rover, payload = mv.phase_energy_wh(E, phase)
+    assert rover == pytest.approx(10.5 * 10 / 3600)
+    assert payload == pytest.approx((680 * 3 + 560 * 5 + 500 * 2) / 3600)
+    total = mv.timeline_energy(E, (phase, phase))
+    assert total.team_wh == pytest.approx(2 * (4 * rover + payload))
+
+
+def test_locks_take_their_stated_time_with_every_module_on_the_ground():
+    unlocking = mv.undock_timeline(E, F)[0]
+    assert (unlocking.name, unlocking.duration_s) == ("unlocking", 5.0)
+    assert unlocking.rover == unlocking.payload == {"ground": 5.0}
+    locking = next(p for p in mv.dock_timeline(E, F) if p.name == "locking")
+    assert locking.duration_s == 5.0 and locking.rover == {"ground": 5.0}
+
+
+def test_every_phase_accounts_for_its_whole_duration():
+    for phase in mv.undock_timeline(E, F) + mv.dock_timeline(E, F):
+        assert sum(phase.rover.values()) == pytest.approx(phase.duration_s), phase.name
+        assert sum(phase.payload.values()) == pytest.approx(phase.duration_s), phase.name
+
+
+def test_a_docking_retry_is_priced_at_its_expected_number():
+    """Retries ``(1 - p) / p``: none when docking always captures, one at p = 1/2, three at p = 1/4."""
+
+    def dock_wh(p: float) -> float:
+        return mv.dock_energy(EnergyParams(docking_success_probability=p), F).team_wh
+
+    always = dock_wh(1.0)
+    one_retry = dock_wh(0.5) - always
+    assert one_retry > 0
+    assert dock_wh(0.25) - always == pytest.approx(3 * one_retry)
+    assert dock_wh(0.8) - always == pytest.approx(0.25 * one_retry)
+
+
+def test_a_flight_leg_adds_its_acceleration_and_braking():
+    assert mv.leg_overhead_s(E, F) == pytest.approx(1.0 / 0.5)
+    harp = platform_model("harp")
+    extra = harp.departure(3.0).team_wh - harp.air(3.0).team_wh
+    assert extra == pytest.approx((4 * 420 + 560) * 2.0 / 3600)
+
+
+def test_a_drive_adds_the_followers_slow_down_at_its_end():
+    drive = DriveParams()
+    v = 0.95 * E.ground_speed_m_s
+    assert drive.speed_m_s(E) == pytest.approx(v)
+    assert drive.stop_s(E) == pytest.approx(0.3 / v * (math.log(0.3 / 0.05) - 1))
+    stop = platform_model("harp").stop()
+    assert stop.team_wh == pytest.approx((4 * 10.5 + 8.0) * drive.stop_s(E) / 3600)
+
+
+def test_a_vertical_move_ends_when_its_test_holds_and_lags_its_reference():
+    now = mv.vertical_move(0.0, 1.0, 1.0, lambda x, v: True, F)
+    assert now.duration_s == pytest.approx(mv.CONTROL_STEP_S)
+    climb = mv.vertical_move(0.0, 1.0, 1.0, lambda x, v: abs(x - 1.0) < 0.1, F, power_threshold_mps=(0.25, 0.25))
+    assert 1.0 < climb.duration_s < 2.0  # the ramp takes 1 s; the loop follows it with a lag
+    assert 0.5 < climb.climb_s <= climb.duration_s and climb.descend_s == 0.0
+    with pytest.raises(InputError, match="does not end"):
+        mv.vertical_move(0.0, 1.0, 1.0, lambda x, v: x > 2.0, F)
+
+
+def _phase_times(team: SimTeam, command) -> dict[str, float]:
+    """Durations (s) of the phases a command went through in the sim."""
+    marks: list[tuple[str, float]] = []
+    report = team._run_phase
+
+    def spy(phase: str, fraction: float) -> None:
+        if not marks or marks[-1][0] != phase:
+            marks.append((phase, team.t))
+        report(phase, fraction)
+
+    team._run_phase = spy  # type: ignore[method-assign]
+    assert team.execute(command).ok
+    marks.append(("end", team.t))
+    return {a[0]: b[1] - a[1] for a, b in itertools.pairwise(marks)}
+
+
+def test_the_plans_undock_phases_are_the_ones_the_windless_sim_flies():
+    team = SimTeam(seed=1, start=StartPose(0, 0, 0, 0), params=SimParams().with_overrides(**QUIET))
+    flown = _phase_times(team, Undock(x=0.0, y=0.0, heading_deg=0.0))
+    ramps, formation = mv.undock_timeline(E, F)[:3], mv.undock_timeline(E, F)[3]
+    for phase in ramps:  # the same loop in one dimension: within two control steps
+        assert flown[phase.name] == pytest.approx(phase.duration_s, abs=0.05), phase.name
+    # the consensus law, timed as one module's step of the longest distance
+    assert flown["formation"] == pytest.approx(formation.duration_s, rel=0.1)
+
+
+def test_a_changed_flight_parameter_changes_the_price_and_the_flight_alike():
+    """Slower legs (half the path acceleration): the plan's price and the sim's energy grow together."""
+    slow = FlightParams(path_accel_mps2=0.25)
+    path = np.column_stack([np.linspace(0, 6, 13), np.zeros(13), np.full(13, 1.5)])
+
+    def flown_wh(flight: FlightParams) -> float:
+        params = SimParams(flight=flight).with_overrides(**QUIET)
+        team = SimTeam(seed=2, start=StartPose(0, 0, 0, 0, flying_altitude_m=1.5), params=params)
+        result = team.execute(FlyFormation(path=path, heading_deg=0.0))
+        assert result.ok
+        return sum(result.energy_wh.values())
+
+    def planned_wh(flight: FlightParams) -> float:
+        model = platform_model("harp", {"flight": {"path_accel_mps2": flight.path_accel_mps2}})
+        return float(model.departure(6.0).team_wh)
+
+    planned_extra = planned_wh(slow) - planned_wh(F)
+    flown_extra = flown_wh(slow) - flown_wh(F)
+    assert planned_extra > 0.1
+    assert flown_extra == pytest.approx(planned_extra, rel=0.1)
+    assert flown_wh(F) == pytest.approx(planned_wh(F), rel=0.03)
+
+
+def test_a_straight_drive_takes_what_the_plan_prices():
+    team = SimTeam(seed=3, start=StartPose(0, 0, 0, 0), params=SimParams().with_overrides(**QUIET))
+    path = np.column_stack([np.linspace(0, 4, 9), np.zeros(9), np.zeros(9)])
+    result = team.execute(DriveAssembled(path=path))
+    drive = DriveParams()
+    planned_s = (4.0 - drive.goal_tolerance_m) / drive.speed_m_s(E) + drive.stop_s(E)
+    assert result.duration_s == pytest.approx(planned_s, rel=0.02)
+
+
+@pytest.mark.parametrize(
+    ("section", "values", "named"),
+    [
+        ("flight", {"settle_s": -1.0}, "settle_s"),
+        ("flight", {"path_accel_mps2": 0.0}, "path_accel_mps2"),
+        ("flight", {"kp": "fast"}, "kp"),
+        ("flight", {"payload_lift_m": 2.0}, "payload_lift_m"),
+        ("drive", {"speed_fraction": 1.5}, "speed_fraction"),
+        ("drive", {"wheels": 4}, "wheels"),
+        ("energy", {"docking_success_probability": 0.0}, "docking_success_probability"),
+        ("energy", {"docking_success_probability": 1.2}, "docking_success_probability"),
+        ("energy", {"undock_release_s": -5.0}, "undock_release_s"),
+    ],
+)
+def test_impossible_values_are_refused_naming_the_parameter(section, values, named):
+    with pytest.raises(InputError, match=named):
+        platform_params("harp", {section: values})
+
+
+def test_the_paper_preset_prices_the_appendix_terms_only():
+    paper, ours = platform_model("harp", {"preset": "paper"}), platform_model("harp")
+    assert paper.params.preset == "paper" and paper.params.to_dict()["terms"]["turns"] is False
+    assert float(paper.ground_move(1.0, 0.0, 0.0).payload_wh) == 0.0  # the appendix's 4 dE_g: rovers only
+    assert float(paper.turn(math.pi / 4).team_wh) == 0.0
+    assert float(paper.departure(3.0).team_wh) == pytest.approx(float(paper.air(3.0).team_wh))
+    assert float(paper.stop().team_wh) == 0.0
+    assert float(ours.ground_move(1.0, 0.0, 0.0).payload_wh) > 0 and float(ours.turn(math.pi / 4).team_wh) > 0
+    assert paper.undock().team_wh == ours.undock().team_wh  # transitions are the appendix's too
+    with pytest.raises(InputError, match="unknown preset 'fast'"):
+        platform_params("harp", {"preset": "fast"})
+    with pytest.raises(InputError, match="cost term turns must be true or false"):
+        platform_params("harp", {"terms": {"turns": "no"}})
