@@ -415,17 +415,13 @@ function renderRouteTable(route, k) {
   box.replaceChildren(table);
 }
 
-/** Grouped bars of the mean payload and team energy per platform; an infeasible platform says so. */
-function renderEnergyChart(compare) {
-  const platforms = compare.platforms;
-  const W = 420, H = 210, left = 40, bottom = 34, top = 22;
-  const feasible = (p) => p.mean_payload_energy_wh !== null && p.mean_payload_energy_wh !== undefined;
-  const maxValue = Math.max(1e-9, ...platforms.filter(feasible).flatMap((p) => [p.mean_payload_energy_wh, p.mean_team_energy_wh]));
+/** An SVG of W x H user units and a helper that appends an element to it. */
+function svgCanvas(W, H, label) {
   const ns = "http://www.w3.org/2000/svg";
   const svg = document.createElementNS(ns, "svg");
   svg.setAttribute("viewBox", `0 0 ${W} ${H}`);
   svg.setAttribute("role", "img");
-  svg.setAttribute("aria-label", "Payload and team energy per platform");
+  svg.setAttribute("aria-label", label);
   const add = (tag, attrs, text) => {
     const n = document.createElementNS(ns, tag);
     for (const [k, v] of Object.entries(attrs)) n.setAttribute(k, v);
@@ -433,6 +429,46 @@ function renderEnergyChart(compare) {
     svg.append(n);
     return n;
   };
+  return { svg, add, ns };
+}
+
+/** Planned against executed team energy per phase of a mission; each executed bar says its ratio. */
+function phaseChart(byPhase) {
+  const phases = ["ground", "undock", "flight", "dock"].filter((k) => byPhase[k]);
+  const W = 420, H = 190, left = 40, bottom = 30, top = 22;
+  const values = phases.flatMap((k) => [byPhase[k].planned_team_wh, byPhase[k].executed_team_wh]);
+  const maxValue = Math.max(1e-9, ...values);
+  const { svg, add } = svgCanvas(W, H, "Planned and executed team energy per phase");
+  const plotH = H - bottom - top;
+  const y = (v) => top + plotH * (1 - v / maxValue);
+  add("line", { x1: left, y1: top + plotH, x2: W - 6, y2: top + plotH, class: "axis" });
+  add("text", { x: left - 4, y: 11, "text-anchor": "end" }, "Wh");
+  for (const f of [0, 0.5, 1]) add("text", { x: left - 4, y: y(f * maxValue) + 4, "text-anchor": "end" }, (f * maxValue).toFixed(1));
+  const group = (W - left - 10) / Math.max(1, phases.length);
+  phases.forEach((k, i) => {
+    const p = byPhase[k];
+    const gx = left + 8 + i * group, bw = (group - 22) / 2;
+    add("text", { x: gx + bw, y: H - bottom + 15, "text-anchor": "middle" }, k);
+    [[p.planned_team_wh, "#7b8799", "planned"], [p.executed_team_wh, "#3b8eea", "executed"]].forEach(([v, color, what], b) => {
+      const bx = gx + b * (bw + 4);
+      add("rect", { x: bx, y: y(v), width: bw, height: top + plotH - y(v), fill: color, "data-phase": k, "data-series": what, "data-value": v });
+      const label = what === "executed" && p.team_ratio !== null ? `${fmt(v)} (${pct(p.team_ratio, 0)})` : fmt(v);
+      add("text", { x: bx + bw / 2, y: y(v) - 3, "text-anchor": "middle" }, label);
+    });
+  });
+  const legend = el("div", { class: "legend" },
+    el("span", {}, el("span", { class: "chip", style: "background:#7b8799" }), "planned"),
+    el("span", {}, el("span", { class: "chip", style: "background:#3b8eea" }), "executed (of plan)"));
+  return el("div", { class: "chart", id: "phase-chart" }, svg, legend);
+}
+
+/** Grouped bars of the mean payload and team energy per platform; an infeasible platform says so. */
+function renderEnergyChart(compare) {
+  const platforms = compare.platforms;
+  const W = 420, H = 210, left = 40, bottom = 34, top = 22;
+  const feasible = (p) => p.mean_payload_energy_wh !== null && p.mean_payload_energy_wh !== undefined;
+  const maxValue = Math.max(1e-9, ...platforms.filter(feasible).flatMap((p) => [p.mean_payload_energy_wh, p.mean_team_energy_wh]));
+  const { svg, add, ns } = svgCanvas(W, H, "Payload and team energy per platform");
   const defs = document.createElementNS(ns, "defs");
   defs.innerHTML = '<pattern id="hatch" width="6" height="6" patternUnits="userSpaceOnUse" patternTransform="rotate(45)"><rect width="6" height="6" fill="#2a2f38"/><line x1="0" y1="0" x2="0" y2="6" stroke="#6b7280" stroke-width="2"/></pattern>';
   svg.append(defs);
@@ -890,7 +926,8 @@ function metricsList(x) {
   if (x.by_mode) add("By mode", Object.entries(x.by_mode).map(([k, v]) => `${k}: ${fmt(v.distance_m, 1)} m, ${fmt(v.duration_s, 0)} s, ${fmt(v.energy_wh)} Wh`).join(" · "));
   if (x.energy) add("Team energy planned / executed", `${fmt(x.energy.planned_team_wh)} / ${fmt(x.energy.executed_team_wh)} Wh (payload ${fmt(x.energy.planned_payload_wh)} / ${fmt(x.energy.executed_payload_wh)} Wh)`);
   const raw = el("details", {}, el("summary", { text: "all figures (JSON)" }), el("pre", { text: JSON.stringify(x, null, 1) }));
-  return el("div", {}, dl, raw);
+  const phases = x.energy_by_phase && x.energy_by_phase.by_phase;
+  return el("div", {}, dl, ...(phases && Object.keys(phases).length ? [phaseChart(phases)] : []), raw);
 }
 
 /* ==== start-up ============================================================================================== */

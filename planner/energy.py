@@ -49,6 +49,8 @@ FlightPhase = Literal["takeoff", "cruise", "landing"]
 MODULES: tuple[str, ...] = ("rover", "payload", "scout", "monolithic")
 FLIGHT_PHASES: tuple[str, ...] = ("takeoff", "cruise", "landing")
 SECONDS_PER_HOUR = 3600.0
+MIN_HOVER_S = 60.0
+"""A module whose usable pack cannot hover it this long at its mass cannot fly (the parameters are refused)."""
 
 
 @dataclass(frozen=True)
@@ -181,6 +183,18 @@ class EnergyParams:
             raise InputError(
                 "energy parameter mass_independent_power_fraction must be below 1, "
                 f"got {self.mass_independent_power_fraction!r}"
+            )
+        for name in ("rover", "payload", "scout", "monolithic"):
+            self._check_flies(name)
+
+    def _check_flies(self, name: str) -> None:
+        """A module too heavy for its pack cannot fly: its usable energy would not hover it for a minute."""
+        mass = getattr(self, f"{name}_mass_kg")
+        hover_s = battery_budget_wh(self, name) * SECONDS_PER_HOUR / float(flight_power_w(self, name, "cruise"))
+        if hover_s < MIN_HOVER_S:
+            raise InputError(
+                f"energy parameter {name}_mass_kg: a {mass:g} kg {name} cannot fly; by the mass law its usable pack "
+                f"would hover it for {hover_s:.0f} s (at least {MIN_HOVER_S:.0f} s)"
             )
 
     # --- derived quantities ----------------------------------------------------------------------------

@@ -2,14 +2,18 @@
 
 - ``harp``: the reconfigurable team. Assembled ground travel (four rovers carrying the payload) and
   disassembled formation flight, with undock + takeoff and landing + dock transitions.
-- ``monolithic``: one 19.9 kg air-ground vehicle with the assembled footprint: one drivetrain, flight
-  power at its own mass, takeoff and landing but no docking.
-- ``aerial``: the payload module flies the whole way: it takes off at the start and lands at the goal.
+- ``monolithic``: one fly-drive vehicle carrying the task hardware, with the assembled footprint: one
+  drivetrain, takeoff and landing but no docking. The paper gives no mass for it; ours is 10.5 kg (the
+  payload module plus one rover's tracks and propulsion, +20 % for one frame), which on case 1 gives the
+  paper's 27.1 %; its flight powers are the payload module's scaled by the paper's law ``P_k(m)``.
+- ``aerial``: the payload module (5.1 kg, its own powers) flies the whole way: it takes off at the start
+  and lands at the goal.
 - ``ground``: the assembled vehicle on the ground only.
 
-A platform's parameters are a :class:`PlatformParams`: its :class:`~planner.energy.EnergyParams` and its
-:class:`LatticeParams` (geometry, attitude limits, flight-leg rules, allowed modes). Every plan records
-them. :func:`platform_params` applies user overrides (a dict, or a JSON file via
+A platform's parameters are a :class:`PlatformParams`: its :class:`~planner.energy.EnergyParams`, its
+:class:`LatticeParams` (geometry, attitude limits, flight-leg rules, allowed modes), how the team flies and
+drives (:mod:`planner.manoeuvres`) and the :class:`CostTerms` beyond the appendix (a preset chooses them).
+Every plan records them. :func:`platform_params` applies user overrides (a dict, or a JSON file via
 :func:`load_overrides`) to a platform's defaults; unknown keys are rejected naming them.
 
 :class:`PlatformModel` prices each kind of lattice edge for a platform, per module (one rover, the

@@ -59,6 +59,18 @@ def test_compare_platforms(demo):
         (route,) = by_platform[name]["routes"]
         assert route["feasible"] and by_platform[name]["mean_payload_energy_wh"] == route["payload_energy_wh"]
     # which platform wins depends on the map (the paper's case 1 is tested in test_planner_cases)
+    report = response.json()["report"]
+    assert report["platforms"]["ground"]["feasible"] == "0 of 1" and report["paper"] is None
+    assert set(report["reductions_pct"]) == {"monolithic", "aerial"} and report["preset"] == "default"
+    paper = client.post(
+        "/api/v1/plans/compare", json={"map_id": map_id, "goal": GOAL, "starts": [START], "params": {"preset": "paper"}}
+    )
+    assert paper.status_code == 201 and paper.json()["report"]["preset"] == "paper"
+    for params, named in (({"preset": "fast"}, "unknown preset"), ({"flight": {"settle_s": -1}}, "settle_s")):
+        bad = client.post(
+            "/api/v1/plans/compare", json={"map_id": map_id, "goal": GOAL, "starts": [START], "params": params}
+        )
+        assert bad.status_code == 422 and named in bad.json()["error"]
     # Baselines are for comparison: the team does not fly them.
     aerial_id = by_platform["aerial"]["id"]
     refused = client.post("/api/v1/missions", json={"plan_id": aerial_id})

@@ -392,6 +392,11 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     row.click()
     page.wait_for_selector("#metrics dl")
     assert f"{100 * ar:.2f} %" in _text(page, "#metrics")
+    # where the mission spent more than its plan: planned and executed bars per phase, as the metrics say
+    by_phase = metrics["energy_by_phase"]["by_phase"]
+    for phase in ("ground", "undock", "flight", "dock"):
+        bar = page.locator(f"#phase-chart rect[data-phase={phase}][data-series=executed]")
+        assert float(bar.get_attribute("data-value")) == pytest.approx(by_phase[phase]["executed_team_wh"])
     with page.expect_download() as download:
         page.click("#downloads a[data-format=jsonl]")
     lines = Path(download.value.path()).read_text().splitlines()

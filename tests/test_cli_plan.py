@@ -112,6 +112,34 @@ def test_compare_json_and_table(case1):
     assert any(line.startswith("ground") and "infeasible" in line for line in lines)
 
 
+def test_compare_report_sets_the_papers_table_beside_ours(case1):
+    path, args, _ = case1
+    result = harp("compare", str(path), *args, "--report")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert "paper Wh" in lines[0] and "feasible" in lines[0]
+    harp_row = next(line for line in lines if line.startswith("harp "))
+    assert harp_row.split()[-1] == "4.18" and "3 of 3" in harp_row
+    assert any(line.startswith("HARP against monolithic:") and "(paper 27.1 %)" in line for line in lines)
+    assert "preset default" in result.stdout
+    paper = harp("compare", str(path), *args, "--report", "--preset", "paper", "--json")
+    assert paper.returncode == 0, paper.stderr
+    report = json.loads(paper.stdout)["report"]
+    assert report["preset"] == "paper" and report["paper"]["reductions_pct"] == {"monolithic": 27.1, "aerial": 31.5}
+    assert set(report["reductions_pct"]) == {"monolithic", "aerial"}
+
+
+def test_an_unknown_preset_or_impossible_parameter_exits_2_naming_it(small_map, tmp_path):
+    args = ["--goal", "11.5,1.5", "--start", "0.5,2.5"]
+    result = harp("plan", str(small_map), *args, "--preset", "fast")
+    assert result.returncode == 2 and "unknown preset 'fast'; choose one of default, paper" in result.stderr
+    params = tmp_path / "heavy.json"
+    params.write_text(json.dumps({"energy": {"docking_success_probability": 1.5}}))
+    result = harp("compare", str(small_map), *args, "--params", str(params))
+    assert result.returncode == 2 and "docking_success_probability must be at most 1" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
+
+
 def test_params_file_overrides_and_is_recorded(small_map, tmp_path):
     params = tmp_path / "params.json"
     params.write_text(json.dumps({"energy": {"air_speed_m_s": 2.0}, "lattice": {"min_flight_leg_m": 0.5}}))
