@@ -394,11 +394,13 @@ def timeline_energy(energy: EnergyParams, timeline: tuple[PhaseTime, ...]) -> en
     return en.TransitionEnergy(rover, payload, energy.n_rovers * rover + payload)
 
 
+@lru_cache(maxsize=64)
 def undock_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEnergy:
     """Undocking plus takeoff of the HARP team (Wh), as :func:`undock_timeline` flies it."""
     return timeline_energy(energy, undock_timeline(energy, flight))
 
 
+@lru_cache(maxsize=64)
 def dock_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEnergy:
     """Landing plus docking of the HARP team (Wh) at the expected number of attempts (:func:`dock_timeline`)."""
     return timeline_energy(energy, dock_timeline(energy, flight))
