@@ -35,6 +35,8 @@ from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.errors import Conflict, InvalidInput, NotFound
+from backend.heavy import blocking
+from backend.recorder import Recorder
 from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, Subscription, create_adapter
 from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, Undock, commands_from_route
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected
@@ -46,13 +48,9 @@ from planner.platforms import PlatformParams, default_platform_params, recorded_
 from planner.route import Route
 from planner.terrain import TerrainMap
 from storage.models import (
-    DockingAttempt,
-    EventRecord,
     Intervention,
     MissionRecord,
     PlanRecord,
-    SegmentExecution,
-    TelemetrySample,
     utcnow,
 )
 
@@ -69,120 +67,6 @@ TELEMETRY_PREFIX = '{"type":"telemetry"'
 def is_telemetry_message(message: str) -> bool:
     """A stream message that a slow client may lose (a newer frame supersedes it)."""
     return message.startswith(TELEMETRY_PREFIX)
-
-
-class Recorder:
-    """Writes a mission's rows. Each call is one short transaction (SQLite WAL or PostgreSQL)."""
-
-    def __init__(self, sessions: sessionmaker[Session], mission_id: int, telemetry_rate_hz: float, owner: str) -> None:
-        self.sessions = sessions
-        self.mission_id = mission_id
-        self.owner = owner
-        self.period_s = 1.0 / telemetry_rate_hz
-        self._last_sample_t = -1e9
-
-    def events(self, events: list[FleetEvent], segment_index: int | None) -> None:
-        if not events:
-            return
-        with self.sessions() as session, session.begin():
-            for event in events:
-                session.add(
-                    EventRecord(
-                        mission_id=self.mission_id,
-                        t_s=event.t_s,
-                        kind=event.kind,
-                        module=event.module,
-                        data={**event.data, "seq": event.seq, "command_id": event.command_id},
-                    )
-                )
-                if event.kind == "docking_attempt":
-                    a = event.data
-                    session.add(
-                        DockingAttempt(
-                            mission_id=self.mission_id,
-                            segment_index=segment_index if segment_index is not None else -1,
-                            attempt=int(a.get("attempt", 1)),
-                            t_s=float(a.get("t_s", event.t_s)),
-                            touchdown_error_m=float(a["touchdown_error_m"]),
-                            locks_engaged=list(a.get("locks_engaged", [])),
-                            success=bool(a.get("success", False)),
-                        )
-                    )
-
-    def note(self, t_s: float, kind: str, data: dict[str, Any] | None = None, module: str | None = None) -> None:
-        """An executor's own event (state changes, operator actions)."""
-        with self.sessions() as session, session.begin():
-            session.add(EventRecord(mission_id=self.mission_id, t_s=t_s, kind=kind, module=module, data=data or {}))
-
-    def telemetry(self, frames: list[TeamTelemetry]) -> None:
-        rows = []
-        for frame in frames:
-            if frame.t_s - self._last_sample_t < self.period_s - 1e-9:
-                continue
-            self._last_sample_t = frame.t_s
-            for m in frame.modules:
-                geo = m.geo or (None, None, None)
-                rows.append(
-                    TelemetrySample(
-                        mission_id=self.mission_id,
-                        t_s=m.t_s,
-                        module=m.module,
-                        x_m=m.position_m[0],
-                        y_m=m.position_m[1],
-                        z_m=m.position_m[2],
-                        yaw_deg=m.yaw_deg,
-                        vx_mps=m.velocity_mps[0],
-                        vy_mps=m.velocity_mps[1],
-                        vz_mps=m.velocity_mps[2],
-                        mode=m.mode,
-                        battery_fraction=m.battery_soc,
-                        energy_used_wh=m.energy_used_wh,
-                        link_ok=m.link == "ok",
-                        locks=list(m.locks),
-                        lat_deg=geo[0],
-                        lon_deg=geo[1],
-                        alt_m=geo[2],
-                    )
-                )
-        if rows:
-            with self.sessions() as session, session.begin():
-                session.add_all(rows)
-
-    def mission(self, **values: Any) -> bool:
-        """Update the mission row, if this process still owns it; returns whether it did."""
-        with self.sessions() as session, session.begin():
-            result = session.execute(
-                update(MissionRecord)
-                .where(MissionRecord.id == self.mission_id, MissionRecord.owner == self.owner)
-                .values(**values)
-            )
-            return bool(result.rowcount)  # type: ignore[attr-defined]
-
-    def segment_started(self, index: int, command: Command, t_s: float, planned_wh: float, length_m: float) -> int:
-        with self.sessions() as session, session.begin():
-            row = SegmentExecution(
-                mission_id=self.mission_id,
-                index=index,
-                kind=command.kind,
-                mode=_command_mode(command),
-                state="running",
-                started_t_s=t_s,
-                length_m=length_m,
-                planned_energy_wh=planned_wh,
-            )
-            session.add(row)
-            session.flush()
-            return row.id
-
-    def segment_finished(self, row_id: int, state: str, t_s: float, energy: dict[str, float], failure: Any) -> None:
-        with self.sessions() as session, session.begin():
-            row = session.get(SegmentExecution, row_id)
-            if row is not None:
-                row.state, row.ended_t_s, row.energy_wh, row.failure = state, t_s, energy, failure
-
-
-def _command_mode(command: Command) -> str | None:
-    return {"drive_assembled": "ground", "fly_formation": "air"}.get(command.kind)
 
 
 @dataclasses.dataclass
@@ -275,6 +159,7 @@ class MissionRun:
                         await pump
                     self._persist(events.pending(), telemetry.pending())
         except asyncio.CancelledError:
+            await blocking(self.recorder.close)
             self._finish("interrupted", {"code": "interrupted", "message": "the server stopped during the mission"})
             raise
         except (ValueError, TypeError) as exc:
@@ -282,6 +167,7 @@ class MissionRun:
         except Exception as exc:
             log.exception("mission %s failed unexpectedly", self.mission_id)
             failure = {"code": "internal", "message": f"the executor failed: {exc}"}
+        await blocking(self.recorder.close)  # every telemetry row is stored before the final state
         self._finish(outcome, failure)
 
     def _adapter_options(self) -> dict[str, Any]:

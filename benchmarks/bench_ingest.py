@@ -28,7 +28,7 @@ from bench_exports import empty_mission  # the script's own folder is on sys.pat
 from bench_server import AUTH, free_port, postgres_schema, serve
 from sqlalchemy import insert
 
-from backend.executor import Recorder
+from backend.recorder import Recorder
 from fleet.geometry import MODULES
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from planner.synthetic import field_course
@@ -66,6 +66,8 @@ def bench_ingest(url: str, label: str, seconds: float) -> None:
         recorder.telemetry(shifted)
         rows += len(batch) * len(MODULES)
         k += len(batch) / hz
+    queued_s = time.perf_counter() - t0
+    recorder.close()  # the writer thread has stored every row
     recorder_s = time.perf_counter() - t0
     plain = [
         {
@@ -88,7 +90,8 @@ def bench_ingest(url: str, label: str, seconds: float) -> None:
     bulk_s = time.perf_counter() - t0
     print(
         f"{label:<11} recorder {rows / recorder_s:>9,.0f} rows/s committed ({rows:,} rows in batches of "
-        f"{len(batch) * len(MODULES)})   one bulk insert {rows / bulk_s:>9,.0f} rows/s   "
+        f"{len(batch) * len(MODULES)}; the event loop's share {queued_s / recorder_s:.0%})   "
+        f"one bulk insert {rows / bulk_s:>9,.0f} rows/s   "
         f"ratio {bulk_s / recorder_s:.2f}"
     )
     engine.dispose()
