@@ -49,8 +49,6 @@ FlightPhase = Literal["takeoff", "cruise", "landing"]
 MODULES: tuple[str, ...] = ("rover", "payload", "scout", "monolithic")
 FLIGHT_PHASES: tuple[str, ...] = ("takeoff", "cruise", "landing")
 SECONDS_PER_HOUR = 3600.0
-MIN_HOVER_S = 60.0
-"""A module whose usable pack cannot hover it this long at its mass cannot fly (the parameters are refused)."""
 
 
 @dataclass(frozen=True)
@@ -122,6 +120,8 @@ class EnergyParams:
     """Paper: an attempt succeeds within 0.15 m of the formation's centre; a failed one lands this far off."""
     payload_support_height_m: float = 0.15
     """Payload reference point above ground when assembled: the assembled 0.49 m less the payload's 0.34 m."""
+    max_lift_ratio: float = 2.0
+    """A module lifts at most this times its reference mass: multirotors are built for about 2:1 thrust."""
     mass_independent_power_fraction: float = 0.15
     """f_0: avionics, computer and ESC losses (~60-80 W of 400-700 W) that do not scale with mass."""
     rover_reference_mass_kg: float = 3.7
@@ -184,18 +184,13 @@ class EnergyParams:
                 "energy parameter mass_independent_power_fraction must be below 1, "
                 f"got {self.mass_independent_power_fraction!r}"
             )
-        for name in ("rover", "payload", "scout", "monolithic"):
-            self._check_flies(name)
-
-    def _check_flies(self, name: str) -> None:
-        """A module too heavy for its pack cannot fly: its usable energy would not hover it for a minute."""
-        mass = getattr(self, f"{name}_mass_kg")
-        hover_s = battery_budget_wh(self, name) * SECONDS_PER_HOUR / float(flight_power_w(self, name, "cruise"))
-        if hover_s < MIN_HOVER_S:
-            raise InputError(
-                f"energy parameter {name}_mass_kg: a {mass:g} kg {name} cannot fly; by the mass law its usable pack "
-                f"would hover it for {hover_s:.0f} s (at least {MIN_HOVER_S:.0f} s)"
-            )
+        for name in ("rover", "payload", "scout"):  # the monolithic's propulsion is sized for its mass by the law
+            mass, reference = getattr(self, f"{name}_mass_kg"), getattr(self, f"{name}_reference_mass_kg")
+            if mass > self.max_lift_ratio * reference:
+                raise InputError(
+                    f"energy parameter {name}_mass_kg: a {mass:g} kg {name} cannot fly; its propulsion lifts at most "
+                    f"{self.max_lift_ratio:g} x its {reference:g} kg reference mass (max_lift_ratio)"
+                )
 
     # --- derived quantities ----------------------------------------------------------------------------
     @property

@@ -156,8 +156,8 @@ def test_a_straight_drive_takes_what_the_plan_prices():
         ("energy", {"docking_success_probability": 0.0}, "docking_success_probability"),
         ("energy", {"docking_success_probability": 1.2}, "docking_success_probability"),
         ("energy", {"undock_release_s": -5.0}, "undock_release_s"),
-        ("energy", {"rover_mass_kg": 60.0}, "a 60 kg rover cannot fly"),
-        ("energy", {"monolithic_mass_kg": 80.0}, "monolithic_mass_kg"),
+        ("energy", {"rover_mass_kg": 8.0}, "a 8 kg rover cannot fly"),
+        ("energy", {"payload_mass_kg": 50.0}, "payload_mass_kg"),
     ],
 )
 def test_impossible_values_are_refused_naming_the_parameter(section, values, named):
