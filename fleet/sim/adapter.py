@@ -1,7 +1,8 @@
 """The simulated team behind the :class:`~fleet.adapter.FleetAdapter` contract (asyncio).
 
 A clock task on the event loop steps the :class:`~fleet.sim.team.SimTeam` in chunks of ``chunk_s``
-simulated seconds and yields to the loop between chunks, so the server stays responsive:
+simulated seconds (one 20 ms step by default) and yields to the loop between chunks, so the server stays
+responsive: a request waits for one step of each running team, not five:
 
 - ``speed_factor`` finite (1.0 for demos in real time, 20.0 for twenty times faster): simulated time
   is paced against the loop's clock; the team keeps flying (hovering, draining batteries) between commands.
@@ -51,7 +52,7 @@ class SimFleetAdapter(FleetAdapter):
         terrain: TerrainMap | None = None,
         geo_origin: GeoOrigin | None = None,
         speed_factor: float = math.inf,
-        chunk_s: float = 0.1,
+        chunk_s: float = 0.02,
     ) -> None:
         super().__init__()
         if not (speed_factor > 0):
