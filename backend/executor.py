@@ -274,8 +274,6 @@ class MissionRun:
         t = self.t_s
         if self.open_intervention is not None:
             self._close_intervention(t)
-        self.state = outcome
-        self.phase = outcome
         self.recorder.mission(
             state=outcome,
             ended_at=utcnow(),
@@ -286,6 +284,9 @@ class MissionRun:
             awaiting_operator=False,
             owner=None,
         )
+        # only now: a reader on another thread that sees the final state finds its row committed too
+        self.state = outcome
+        self.phase = outcome
         self.recorder.note(t, f"mission_{outcome}", {"failure": failure} if failure else {})
         self._publish({"type": "state", "state": outcome, "t_s": t, "failure": failure})
         self.manager.mission_finished(self.mission_id)

@@ -116,7 +116,7 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
     spans = [(iv.started_t_s, iv.ended_t_s) for iv in intervals(session, mission.id)]
     plan = session.get(PlanRecord, mission.plan_id)
     segments = len(commands_from_route(Route.from_dict(plan.routes[mission.route_index]))) if plan else 0
-    if live is not None:
+    if live is not None and mission.ended_at is None:  # a run's last moments: its final row is the truth
         assert run is not None
         now = {k: live[k] for k in ("state", "phase", "current_segment", "awaiting_operator")}
         now |= {"modules": (live["telemetry"] or {}).get("modules", []), "open_intervention": run.open_intervention}
