@@ -4,8 +4,9 @@ Plans the synthetic field course (ground, undock, formation flight, dock, ground
 simulated team for every seed (RTK noise, gusts, touchdown dispersion, docking retries as they come) and
 prints executed over planned energy for the team and the payload: per seed, and per phase (ground, undock,
 flight, dock) as mean, min and max over the seeds. The baseline, flown in the same process, is the same
-mission on a windless, noise-free team whose docks capture at once: what is left there is the model's own
-error, not the weather's or the dice's.
+mission on the ideal team (``SimParams.ideal``: no noise, wind, slip or touchdown slide; docks capture at
+once): what is left there is the model's own error, not the weather's or the dice's. Then the duration of
+each undock and dock phase on that team against the plan's timing of it.
 
 Targets (issue "plan and flight agree"): mean within 2 % for team and payload, each phase within 10 %.
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 from collections import defaultdict
 
@@ -23,17 +25,14 @@ import numpy as np
 
 from fleet.commands import Dock, commands_from_route
 from fleet.sim import SimParams, SimTeam, start_pose_for_route
+from planner import manoeuvres
+from planner.energy import EnergyParams
+from planner.manoeuvres import FlightParams
 from planner.plan import plan
 from planner.synthetic import field_course, scene_map
 from storage.metrics import PHASES
 
-QUIET = {
-    "noise": {k: 0.0 for k in ("bias_xy_m", "bias_z_m", "white_xy_m", "white_z_m", "velocity_mps", "yaw_deg")},
-    "wind": {"gust_sigma_mps": 0.0, "local_sigma_mps": 0.0},
-    "ground": {"slip_sigma": 0.0},
-    "touchdown": {"slide_mean_m": 0.0, "slide_sigma_m": 0.0},
-}
-"""The baseline team: no noise, wind, slip or touchdown slide (every dock captures at once)."""
+E, F = EnergyParams(), FlightParams()
 
 
 def fly(route, commands, terrain, seed: int, params: SimParams) -> list[dict]:
@@ -60,6 +59,33 @@ def fly(route, commands, terrain, seed: int, params: SimParams) -> list[dict]:
     return rows
 
 
+def phase_times(route, commands, terrain) -> list[tuple[str, str, float, float]]:
+    """``(command, phase, flown s, planned s)`` of the undock and dock on the ideal team (the plan's dock
+    phases without its expected retries, which the ideal team never flies)."""
+    team = SimTeam(seed=1, start=start_pose_for_route(route), terrain=terrain, params=SimParams.ideal())
+    planned = {"undock": manoeuvres.undock_timeline(E, F), "dock": manoeuvres.dock_timeline(E, F)}
+    marks: list[tuple[str, float]] = []
+    report = team._run_phase
+
+    def spy(phase: str, fraction: float) -> None:
+        if not marks or marks[-1][0] != phase:
+            marks.append((phase, team.t))
+        report(phase, fraction)
+
+    team._run_phase = spy  # type: ignore[method-assign]
+    out = []
+    for command in commands:
+        marks.clear()
+        team.execute(command)
+        marks.append(("end", team.t))
+        if command.kind in planned:
+            flown = {a[0]: b[1] - a[1] for a, b in itertools.pairwise(marks)}
+            out += [
+                (command.kind, p.name, flown[p.name], p.duration_s) for p in planned[command.kind] if p.name in flown
+            ]
+    return out
+
+
 def ratios(rows: list[dict]) -> dict[str, float]:
     out = {}
     for who in ("team", "payload"):
@@ -83,9 +109,10 @@ def main() -> None:
     commands = [
         dataclasses.replace(c, max_attempts=3) if isinstance(c, Dock) else c for c in commands_from_route(route)
     ]
-    baseline = fly(route, commands, terrain, 1, SimParams().with_overrides(**QUIET, lock_fault_probability=0.0))
+    baseline = fly(route, commands, terrain, 1, SimParams.ideal())
     runs = {seed: fly(route, commands, terrain, seed, SimParams()) for seed in range(1, args.seeds + 1)}
 
+    timing = phase_times(route, commands, terrain)
     per_seed = {seed: ratios(rows) for seed, rows in runs.items()}
     phases: dict[str, dict[str, list[float]]] = defaultdict(lambda: {"team": [], "payload": []})
     for rows in runs.values():
@@ -107,6 +134,7 @@ def main() -> None:
         "docking_retries": retries,
         "by_phase": {phase: {who: summary(v) for who, v in values.items()} for phase, values in phases.items()},
         "baseline_windless": ratios(baseline),
+        "ideal_phase_seconds": [{"command": c, "phase": p, "flown_s": f, "planned_s": t} for c, p, f, t in timing],
         "per_seed": per_seed,
     }
     if args.json:
@@ -119,6 +147,9 @@ def main() -> None:
     base = report["baseline_windless"]
     print(f"  baseline, windless and noise-free, docks at once (the plan prices 0.25 retries): "
           f"team {base['team']:.3f}, payload {base['payload']:.3f}")  # fmt: skip
+    print("phase durations on the ideal team, flown / planned (s):")
+    for command, phase, flown, planned in timing:
+        print(f"  {command:6s} {phase:18s} {flown:6.2f} / {planned:6.2f}")
     print("by phase (mean, min..max over seeds):")
     for phase, values in phases.items():
         cells = [f"{who} {np.mean(v):.3f} ({np.min(v):.3f}..{np.max(v):.3f})" for who, v in values.items()]

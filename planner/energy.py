@@ -33,14 +33,14 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from planner.errors import InputError, check_numbers
+from planner.errors import InputError, check_numbers, overridden
 
 FloatArray = NDArray[np.float64]
 ModuleName = Literal["rover", "payload", "scout", "monolithic"]
@@ -241,13 +241,7 @@ class EnergyParams:
 
     def with_overrides(self, data: dict[str, Any]) -> EnergyParams:
         """A copy with the values in ``data`` replaced; unknown keys raise :class:`InputError` naming them."""
-        if not isinstance(data, dict):
-            raise InputError(f"energy parameters must be a JSON object, got {type(data).__name__}")
-        known = {f.name for f in fields(self)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise InputError(f"unknown energy parameter(s): {', '.join(unknown)}")
-        return replace(self, **data)
+        return overridden(self, data, "energy")
 
 
 _MAY_BE_ZERO = frozenset(

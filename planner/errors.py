@@ -7,7 +7,10 @@ passes it on as a 4xx body. They subclass ``ValueError`` so generic callers can 
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import fields, replace
+from typing import Any, TypeVar
+
+P = TypeVar("P")
 
 
 class InputError(ValueError):
@@ -44,3 +47,14 @@ def check_numbers(
         zero_ok = f.name in may_be_zero
         if value < 0 or (value == 0 and not zero_ok):
             raise InputError(f"{what} parameter {f.name} must be {'>= 0' if zero_ok else '> 0'}, got {value!r}")
+
+
+def overridden(params: P, data: Any, what: str) -> P:
+    """A copy of the dataclass ``params`` with the values in ``data`` replaced (its checks run again);
+    :class:`InputError` for a non-object or unknown keys, naming them (``what``: "flight", "energy"...)."""
+    if not isinstance(data, dict):
+        raise InputError(f"{what} parameters must be a JSON object, got {type(data).__name__}")
+    unknown = sorted(set(data) - {f.name for f in fields(params)})  # type: ignore[arg-type]
+    if unknown:
+        raise InputError(f"unknown {what} parameter(s): {', '.join(unknown)}")
+    return replace(params, **data)  # type: ignore[type-var]

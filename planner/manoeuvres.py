@@ -21,18 +21,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Literal, TypeVar
+from typing import Literal
 
 from planner import energy as en
 from planner.energy import EnergyParams
-from planner.errors import InputError, check_numbers
+from planner.errors import InputError, check_numbers, overridden
 
 ModuleState = Literal["ground", "climb", "hover", "descend"]
 """What a module does in a phase: on the ground (electronics only), or flying in one of its power phases."""
 _FLIGHT_PHASE = {"climb": "takeoff", "hover": "cruise", "descend": "landing"}
-_P = TypeVar("_P", bound=Any)
 
 CONTROL_STEP_S = 0.02
 """Step of :func:`vertical_move`: the simulated team's 50 Hz control step."""
@@ -101,7 +100,7 @@ class FlightParams:
 
     def with_overrides(self, data: dict[str, object]) -> FlightParams:
         """A copy with the values in ``data`` replaced; unknown keys raise :class:`InputError` naming them."""
-        return _overridden(self, data, "flight")
+        return overridden(self, data, "flight")
 
 
 @dataclass(frozen=True)
@@ -124,7 +123,7 @@ class DriveParams:
 
     def with_overrides(self, data: dict[str, object]) -> DriveParams:
         """A copy with the values in ``data`` replaced; unknown keys raise :class:`InputError` naming them."""
-        return _overridden(self, data, "drive")
+        return overridden(self, data, "drive")
 
     def speed_m_s(self, energy: EnergyParams) -> float:
         """v (m/s): the speed the follower drives at, ``speed_fraction`` of the rated track speed."""
@@ -136,16 +135,6 @@ class DriveParams:
         ``(R - tol) / v`` plus the ``tol / v`` not driven: ``(R / v)(ln(R / tol) - 1)``."""
         r, tol = self.slow_radius_m, self.goal_tolerance_m
         return (r / self.speed_m_s(energy)) * (math.log(r / tol) - 1.0) if r > tol * math.e else 0.0
-
-
-def _overridden(params: _P, data: dict[str, object], what: str) -> _P:
-    if not isinstance(data, dict):
-        raise InputError(f"{what} parameters must be a JSON object, got {type(data).__name__}")
-    known = {f.name for f in fields(params)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise InputError(f"unknown {what} parameter(s): {', '.join(unknown)}")
-    return replace(params, **data)  # type: ignore[type-var]
 
 
 @dataclass(frozen=True)
@@ -286,7 +275,7 @@ def dock_timeline(energy: EnergyParams, flight: FlightParams) -> tuple[PhaseTime
     again: the ``retry`` phases are those of one retry, weighted by the expected number of retries
     ``(1 - p) / p`` (an unbounded retry budget; the executor's budget only cuts off a rare tail).
     """
-    up, down = _thresholds(energy), _thresholds(energy)
+    up = down = _thresholds(energy)
     hover, clearance = flight.rover_hover_agl_m, flight.payload_clearance_m
     d = _convergence_distance_m(energy, flight, across=True)
     align = vertical_move(

@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from planner import energy as en
 from planner import manoeuvres
 from planner.energy import EnergyParams
-from planner.errors import InputError
+from planner.errors import InputError, overridden
 from planner.manoeuvres import DriveParams, FlightParams
 
 FloatArray = NDArray[np.float64]
@@ -147,12 +147,7 @@ class CostTerms:
 
     def with_overrides(self, data: dict[str, Any]) -> CostTerms:
         """A copy with the values in ``data`` replaced; unknown keys raise :class:`InputError` naming them."""
-        if not isinstance(data, dict):
-            raise InputError(f"cost terms must be a JSON object, got {type(data).__name__}")
-        unknown = sorted(set(data) - {f.name for f in fields(self)})
-        if unknown:
-            raise InputError(f"unknown cost term(s): {', '.join(unknown)}")
-        return replace(self, **data)
+        return overridden(self, data, "cost term")
 
 
 PRESETS: dict[str, dict[str, Any]] = {

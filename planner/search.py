@@ -367,8 +367,6 @@ def _follow(
     out = np.empty(64, dtype=np.int64)
     n = 0
     s = state
-    prev = -1
-    turns = 0  # consecutive turns so far: two reach any of the four heading axes
     while True:
         if n == out.shape[0]:
             grown = np.empty(2 * n, dtype=np.int64)
@@ -398,11 +396,10 @@ def _follow(
                     if move_cost[i, j, d] + value[t] < best:
                         best = move_cost[i, j, d] + value[t]
                         nxt = t
-            if headings == 4 and turns < 2:
-                # free turns (the paper's model prices none) tie with the moves: never turn back or round
+            if headings == 4:
                 for h2, ok in (((h + 1) % 4, turn_ok[i, j, h]), ((h + 3) % 4, turn_ok[i, j, (h + 3) % 4])):
                     t = s - h + h2
-                    if ok and t != prev and turn_cost + value[t] < best:
+                    if ok and turn_cost + value[t] < best:
                         best = turn_cost + value[t]
                         nxt = t
             if flies and undock_ok[i, j, h] and value[s - h + takeoff] < best:
@@ -435,8 +432,5 @@ def _follow(
                         nxt = t
         if nxt < 0:
             break
-        same_cell = (nxt >> shift) == (s >> shift) and kind < headings and (nxt & (slots - 1)) < headings
-        turns = turns + 1 if same_cell else 0
-        prev = s
         s = nxt
     return out[:n].copy()

@@ -54,6 +54,7 @@ class SegmentLike(Protocol):
 
     index: int
     attempt: int
+    kind: str
     mode: str | None
     state: str
     started_t_s: float
@@ -245,7 +246,7 @@ def energy_by_phase(segments: Iterable[SegmentLike], planned_route: Mapping[str,
     planned = _planned_by_command(planned_route)
     rows: dict[int, dict[str, Any]] = {}
     for seg in sorted(segments, key=lambda s: (s.index, s.attempt)):
-        kind = str(getattr(seg, "kind", ""))
+        kind = seg.kind
         team, payload = planned.get(seg.index, (None, None))
         row = rows.setdefault(
             seg.index,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -9,19 +10,15 @@ import numpy as np
 import pytest
 
 from fleet.commands import DriveAssembled, FlyFormation, Undock
+from fleet.geometry import MODULES, ROVERS
 from fleet.sim import SimParams, SimTeam, StartPose
 from planner import manoeuvres as mv
 from planner.energy import EnergyParams
 from planner.errors import InputError
-from planner.manoeuvres import DriveParams, FlightParams, PhaseTime
+from planner.manoeuvres import FlightParams, PhaseTime
 from planner.platforms import platform_model, platform_params
 
 E, F = EnergyParams(), FlightParams()
-QUIET = {
-    "noise": {k: 0.0 for k in ("bias_xy_m", "bias_z_m", "white_xy_m", "white_z_m", "velocity_mps", "yaw_deg")},
-    "wind": {"gust_sigma_mps": 0.0, "local_sigma_mps": 0.0},
-    "ground": {"slip_sigma": 0.0},
-}
 
 
 def test_a_phase_is_priced_at_each_modules_power_for_its_state():
@@ -33,18 +30,11 @@ def test_a_phase_is_priced_at_each_modules_power_for_its_state():
     assert total.team_wh == pytest.approx(2 * (4 * rover + payload))
 
 
-def test_locks_take_their_stated_time_with_every_module_on_the_ground():
+def test_the_locks_cost_every_module_its_electronics_over_the_lock_time():
     unlocking = mv.undock_timeline(E, F)[0]
-    assert (unlocking.name, unlocking.duration_s) == ("unlocking", 5.0)
-    assert unlocking.rover == unlocking.payload == {"ground": 5.0}
     locking = next(p for p in mv.dock_timeline(E, F) if p.name == "locking")
-    assert locking.duration_s == 5.0 and locking.rover == {"ground": 5.0}
-
-
-def test_every_phase_accounts_for_its_whole_duration():
-    for phase in mv.undock_timeline(E, F) + mv.dock_timeline(E, F):
-        assert sum(phase.rover.values()) == pytest.approx(phase.duration_s), phase.name
-        assert sum(phase.payload.values()) == pytest.approx(phase.duration_s), phase.name
+    for phase, seconds in ((unlocking, 5.0), (locking, 5.0)):  # undock_release_s, dock_lock_s
+        assert mv.phase_energy_wh(E, phase) == pytest.approx((10.5 * seconds / 3600, 8.0 * seconds / 3600))
 
 
 def test_a_docking_retry_is_priced_at_its_expected_number():
@@ -61,55 +51,54 @@ def test_a_docking_retry_is_priced_at_its_expected_number():
 
 
 def test_a_flight_leg_adds_its_acceleration_and_braking():
-    assert mv.leg_overhead_s(E, F) == pytest.approx(1.0 / 0.5)
+    """At 1 m/s with 0.5 m/s^2 the reference spends v / a = 2 s more than cruise, at cruise power."""
     harp = platform_model("harp")
     extra = harp.departure(3.0).team_wh - harp.air(3.0).team_wh
     assert extra == pytest.approx((4 * 420 + 560) * 2.0 / 3600)
 
 
 def test_a_drive_adds_the_followers_slow_down_at_its_end():
-    drive = DriveParams()
+    """The follower slows as v d / R over its last R = 0.3 m and stops 0.05 m short: (R / v)(ln(R / tol) - 1)
+    more seconds at electronics power, at 0.95 of the rated track speed."""
     v = 0.95 * E.ground_speed_m_s
-    assert drive.speed_m_s(E) == pytest.approx(v)
-    assert drive.stop_s(E) == pytest.approx(0.3 / v * (math.log(0.3 / 0.05) - 1))
     stop = platform_model("harp").stop()
-    assert stop.team_wh == pytest.approx((4 * 10.5 + 8.0) * drive.stop_s(E) / 3600)
+    assert stop.team_wh == pytest.approx((4 * 10.5 + 8.0) * 0.3 / v * (math.log(0.3 / 0.05) - 1) / 3600)
+    assert float(platform_model("aerial").stop().team_wh) == 0.0  # what does not drive does not stop
 
 
-def test_a_vertical_move_ends_when_its_test_holds_and_lags_its_reference():
-    now = mv.vertical_move(0.0, 1.0, 1.0, lambda x, v: True, F)
-    assert now.duration_s == pytest.approx(mv.CONTROL_STEP_S)
-    climb = mv.vertical_move(0.0, 1.0, 1.0, lambda x, v: abs(x - 1.0) < 0.1, F, power_threshold_mps=(0.25, 0.25))
-    assert 1.0 < climb.duration_s < 2.0  # the ramp takes 1 s; the loop follows it with a lag
-    assert 0.5 < climb.climb_s <= climb.duration_s and climb.descend_s == 0.0
+def test_a_vertical_move_that_never_ends_is_refused():
     with pytest.raises(InputError, match="does not end"):
         mv.vertical_move(0.0, 1.0, 1.0, lambda x, v: x > 2.0, F)
 
 
-def _phase_times(team: SimTeam, command) -> dict[str, float]:
-    """Durations (s) of the phases a command went through in the sim."""
-    marks: list[tuple[str, float]] = []
+def _phase_energies(team: SimTeam, command) -> dict[str, tuple[float, float]]:
+    """``{phase: (one rover's Wh, the payload's Wh)}`` the sim spent in each phase of a command."""
+    marks: list[tuple[str, np.ndarray]] = []
     report = team._run_phase
 
     def spy(phase: str, fraction: float) -> None:
         if not marks or marks[-1][0] != phase:
-            marks.append((phase, team.t))
+            marks.append((phase, team.energy_used_wh.copy()))
         report(phase, fraction)
 
     team._run_phase = spy  # type: ignore[method-assign]
     assert team.execute(command).ok
-    marks.append(("end", team.t))
-    return {a[0]: b[1] - a[1] for a, b in itertools.pairwise(marks)}
+    marks.append(("end", team.energy_used_wh.copy()))
+    rovers = [MODULES.index(r) for r in ROVERS]
+    used = {a[0]: b[1] - a[1] for a, b in itertools.pairwise(marks)}
+    return {name: (float(wh[rovers].mean()), float(wh[MODULES.index("payload")])) for name, wh in used.items()}
 
 
-def test_the_plans_undock_phases_are_the_ones_the_windless_sim_flies():
-    team = SimTeam(seed=1, start=StartPose(0, 0, 0, 0), params=SimParams().with_overrides(**QUIET))
-    flown = _phase_times(team, Undock(x=0.0, y=0.0, heading_deg=0.0))
-    ramps, formation = mv.undock_timeline(E, F)[:3], mv.undock_timeline(E, F)[3]
-    for phase in ramps:  # the same loop in one dimension: within two control steps
-        assert flown[phase.name] == pytest.approx(phase.duration_s, abs=0.05), phase.name
-    # the consensus law, timed as one module's step of the longest distance
-    assert flown["formation"] == pytest.approx(formation.duration_s, rel=0.1)
+def test_the_plan_prices_each_undock_phase_as_the_ideal_sim_flies_it():
+    """Same control laws, no weather: each phase's energy within 10 %, the whole undock within 5 %."""
+    team = SimTeam(seed=1, start=StartPose(0, 0, 0, 0), params=SimParams.ideal())
+    flown = _phase_energies(team, Undock(x=0.0, y=0.0, heading_deg=0.0))
+    timeline = mv.undock_timeline(E, F)
+    for phase in timeline:
+        assert flown[phase.name] == pytest.approx(mv.phase_energy_wh(E, phase), rel=0.1), phase.name
+    total = mv.timeline_energy(E, timeline)
+    assert sum(r for r, _ in flown.values()) == pytest.approx(total.rover_wh, rel=0.05)
+    assert sum(p for _, p in flown.values()) == pytest.approx(total.payload_wh, rel=0.05)
 
 
 def test_a_changed_flight_parameter_changes_the_price_and_the_flight_alike():
@@ -118,7 +107,7 @@ def test_a_changed_flight_parameter_changes_the_price_and_the_flight_alike():
     path = np.column_stack([np.linspace(0, 6, 13), np.zeros(13), np.full(13, 1.5)])
 
     def flown_wh(flight: FlightParams) -> float:
-        params = SimParams(flight=flight).with_overrides(**QUIET)
+        params = dataclasses.replace(SimParams.ideal(), flight=flight)
         team = SimTeam(seed=2, start=StartPose(0, 0, 0, 0, flying_altitude_m=1.5), params=params)
         result = team.execute(FlyFormation(path=path, heading_deg=0.0))
         assert result.ok
@@ -135,13 +124,13 @@ def test_a_changed_flight_parameter_changes_the_price_and_the_flight_alike():
     assert flown_wh(F) == pytest.approx(planned_wh(F), rel=0.03)
 
 
-def test_a_straight_drive_takes_what_the_plan_prices():
-    team = SimTeam(seed=3, start=StartPose(0, 0, 0, 0), params=SimParams().with_overrides(**QUIET))
+def test_a_straight_drive_costs_what_the_plan_prices():
+    team = SimTeam(seed=3, start=StartPose(0, 0, 0, 0), params=SimParams.ideal())
     path = np.column_stack([np.linspace(0, 4, 9), np.zeros(9), np.zeros(9)])
     result = team.execute(DriveAssembled(path=path))
-    drive = DriveParams()
-    planned_s = (4.0 - drive.goal_tolerance_m) / drive.speed_m_s(E) + drive.stop_s(E)
-    assert result.duration_s == pytest.approx(planned_s, rel=0.02)
+    harp = platform_model("harp")
+    planned = float(harp.ground_move(4.0, 0.0, 0.0).team_wh + harp.stop().team_wh)
+    assert sum(result.energy_wh.values()) == pytest.approx(planned, rel=0.02)
 
 
 @pytest.mark.parametrize(

@@ -50,6 +50,7 @@ from fleet.sim.params import SimParams
 from fleet.sim.team import SimTeam, StartPose
 from planner.energy import flight_power_w
 from planner.geo import GeoOrigin
+from planner.manoeuvres import BELOW_FLOOR_M
 from planner.terrain import TerrainMap
 
 FloatArray = NDArray[np.float64]
@@ -445,7 +446,7 @@ class AutopilotTeam(SimTeam):
         fp, e = self.params.flight, self.params.energy
         assert ap.hold_m is not None and ap.ref_m is not None
         rate = fp.final_descent_mps if ap.ref_m[2] - floor < fp.final_height_m else e.descent_rate_m_s
-        v_ref = self._ramp_to(ap, np.array([ap.hold_m[0], ap.hold_m[1], floor - 0.3]), rate)
+        v_ref = self._ramp_to(ap, np.array([ap.hold_m[0], ap.hold_m[1], floor - BELOW_FLOOR_M]), rate)
         return self._follow_ref(ap, p, v, v_ref), ap.hold_yaw_rad
 
     # --- missions --------------------------------------------------------------------------------------------

@@ -42,7 +42,7 @@ from fleet.ground import allocate_tracks, path_follower
 from fleet.mavlink.client import DriveTarget, FlightTarget
 from fleet.mavlink.protocol import MAV
 from fleet.sim.params import FailsafeParams
-from planner.manoeuvres import DriveParams, FlightParams
+from planner.manoeuvres import BELOW_FLOOR_M, DriveParams, FlightParams
 
 if TYPE_CHECKING:
     from fleet.mavlink.adapter import MavlinkFleetAdapter
@@ -389,7 +389,7 @@ async def land_payload(ctl: MavlinkFleetAdapter, attempt: int, psi: float, z_tou
         dt = await ctl.tick()
         centre += (ctl.rover_centre() - centre) * min(1.0, dt / 1.0)
         rate = cp.final_descent_mps if z_ref - z_touch < cp.final_height_m else e.descent_rate_m_s
-        z_ref, vz = ramp(z_ref, z_touch - 0.3, rate, dt)
+        z_ref, vz = ramp(z_ref, z_touch - BELOW_FLOOR_M, rate, dt)
         ctl.set_target("payload", FlightTarget(np.array([centre[0], centre[1], z_ref]), np.array([0, 0, vz]), psi))
     ctl.clear_target("payload")
     await ctl.wait_s(0.5)  # the estimate settles on where the pads came to rest

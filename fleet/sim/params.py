@@ -174,6 +174,18 @@ class SimParams:
                 "with AssemblyGeometry.from_energy(energy) so plan and execution use the same figures"
             )
 
+    @classmethod
+    def ideal(cls) -> SimParams:
+        """The team without RTK noise, wind, track slip, touchdown slide or lock faults: what is left of a
+        mission is its control laws, so a plan's timing and prices can be checked against it exactly."""
+        quiet_noise = {f.name: 0.0 for f in fields(NoiseParams) if f.name != "bias_tau_s"}
+        return cls(lock_fault_probability=0.0).with_overrides(
+            noise=quiet_noise,
+            wind={"gust_sigma_mps": 0.0, "local_sigma_mps": 0.0},
+            ground={"slip_sigma": 0.0},
+            touchdown={"slide_mean_m": 0.0, "slide_sigma_m": 0.0},
+        )
+
     def with_overrides(self, **groups: Any) -> SimParams:
         """A copy with fields replaced; nested groups may be dicts: ``with_overrides(wind={"gust_sigma_mps": 0})``."""
         known = {f.name for f in fields(self)}

@@ -72,6 +72,7 @@ from fleet.sim.params import SimParams
 from fleet.telemetry import EventKind, FleetEvent, ModuleMode, ModuleTelemetry, TeamTelemetry
 from planner.energy import flight_power_w, ground_energy_wh, turn_energy_wh
 from planner.geo import GeoOrigin, local_to_geodetic
+from planner.manoeuvres import BELOW_FLOOR_M
 from planner.route import Route
 from planner.terrain import TerrainMap
 
@@ -1122,7 +1123,7 @@ class SimTeam:
             while self.mode[PAYLOAD] == "flying":
                 centre += (formation_centre(self.est_pos[1:, :2]) - centre) * (self._dt / 1.0)
                 rate = fp.final_descent_mps if z_ref - z_touch < fp.final_height_m else e.descent_rate_m_s
-                z_ref, vz = self._ramp(z_ref, z_touch - 0.3, rate)
+                z_ref, vz = self._ramp(z_ref, z_touch - BELOW_FLOOR_M, rate)
                 ref = np.array([centre[0], centre[1], z_ref])
                 self._u[1:] = 0.0
                 self._u[PAYLOAD] = self._pd_one(PAYLOAD, ref, np.array([0.0, 0.0, vz]))
@@ -1223,7 +1224,7 @@ class SimTeam:
         self._landing[1:] = True
         payload_target = np.array([site[0], site[1], payload_wait_z])
         while any(self.mode[k] == "flying" for k in ROVER_IDX):
-            z_ref, vz = self._ramp(z_ref, zg - 0.3, e.descent_rate_m_s)
+            z_ref, vz = self._ramp(z_ref, zg - BELOW_FLOOR_M, e.descent_rate_m_s)
             self._rover_docking_control(ctrl, np.array([targets[0, 0], targets[0, 1], z_ref]), z_ref, psi)
             self._u[1:, 2] += fp.kd * vz
             self._u[PAYLOAD] = self._pd_one(PAYLOAD, payload_target)
@@ -1296,7 +1297,9 @@ class SimTeam:
             self._twist[:] = 0.0
             for k in landing:
                 if self.mode[k] == "flying":
-                    z_ref[k], vz = self._ramp(z_ref[k], self._floor[k] - 0.3, self.params.energy.descent_rate_m_s)
+                    z_ref[k], vz = self._ramp(
+                        z_ref[k], self._floor[k] - BELOW_FLOOR_M, self.params.energy.descent_rate_m_s
+                    )
                     ref = np.array([hold[k, 0], hold[k, 1], z_ref[k]])
                     self._u[k] = self._pd_one(k, ref, np.array([0.0, 0.0, vz]))
             still = all(self.mode[k] != "flying" for k in landing) and all(
