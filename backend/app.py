@@ -20,9 +20,9 @@ from backend.auth import ensure_admin
 from backend.context import AppContext
 from backend.coordination import Coordinator
 from backend.errors import install_error_handlers
-from backend.executor import MissionManager
 from backend.guard import RequestGuard, SecurityHeaders, SocketTokenWatch
 from backend.heavy import HeavyWork
+from backend.missions.manager import MissionManager
 from backend.routers import auth, field_exports, health, logs, maps, missions, plans
 from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
 from backend.services.files import ContentStore

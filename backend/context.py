@@ -23,7 +23,7 @@ class AppContext:
     planners: PlannerCache = field(default_factory=PlannerCache)
     """Cost-to-go of recent plans, so that a new start is answered without a new search."""
     missions: Any = None
-    """The :class:`backend.executor.MissionManager` (set in the lifespan)."""
+    """The :class:`backend.missions.manager.MissionManager` (set in the lifespan)."""
     coordinator: Any = None
     """The :class:`backend.coordination.Coordinator`: leases and operator commands across processes."""
     heavy: HeavyWork = field(default_factory=HeavyWork)

@@ -29,8 +29,10 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.errors import Conflict, DomainError, NotFound
-from backend.executor import ACTIVE_STATES, MissionManager, MissionRun
 from backend.heavy import blocking
+from backend.missions.manager import MissionManager
+from backend.missions.run import MissionRun
+from backend.missions.state import ACTIVE, MissionState
 from storage.models import EventRecord, Intervention, MissionCommand, MissionRecord, utcnow
 
 log = logging.getLogger("harp.coordination")
@@ -144,7 +146,7 @@ class Coordinator:
         with self.sessions() as session:
             candidates = session.execute(
                 select(MissionRecord.id, MissionRecord.owner, MissionRecord.owner_seen_at).where(
-                    MissionRecord.state.in_(ACTIVE_STATES)
+                    MissionRecord.state.in_(ACTIVE)
                 )
             ).all()
         reaped = []
@@ -165,8 +167,14 @@ class Coordinator:
         with self.sessions() as session, session.begin():
             taken = session.execute(
                 update(MissionRecord)
-                .where(MissionRecord.id == mission_id, MissionRecord.state.in_(ACTIVE_STATES), same_owner, same_lease)
-                .values(state="interrupted", owner=None, current_segment=None, phase=None, awaiting_operator=False)
+                .where(MissionRecord.id == mission_id, MissionRecord.state.in_(ACTIVE), same_owner, same_lease)
+                .values(
+                    state=MissionState.INTERRUPTED,
+                    owner=None,
+                    current_segment=None,
+                    phase=None,
+                    awaiting_operator=False,
+                )
             ).rowcount  # type: ignore[attr-defined]
             if not taken:
                 return False  # another process got there first, or the owner renewed in between
@@ -210,7 +218,7 @@ class Coordinator:
             mission = session.get(MissionRecord, mission_id)
             if mission is None:
                 raise NotFound(f"mission {mission_id} not found")
-            if mission.state not in ACTIVE_STATES or mission.owner is None:
+            if mission.state not in ACTIVE or mission.owner is None:
                 raise Conflict(f"mission {mission_id} is {mission.state}; only a running or paused mission takes this")
             if mission.owner_seen_at is None or utcnow() - mission.owner_seen_at > timedelta(seconds=self.lease_s):
                 raise Conflict(
@@ -233,7 +241,7 @@ class Coordinator:
                 return result
             if state == "failed":
                 raise _error_from_result(result)
-            ended = mission_state not in ACTIVE_STATES
+            ended = mission_state not in ACTIVE
             if not ended and loop.time() < deadline:
                 continue
             if await blocking(self._expire, command_id):

@@ -19,7 +19,7 @@ from typing import Any
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.executor import ACTIVE_STATES
+from backend.missions.state import ACTIVE
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from storage.models import EventRecord, Intervention, MissionRecord, TelemetrySample
 
@@ -108,7 +108,7 @@ async def tail(sessions: sessionmaker[Session], mission_id: int) -> AsyncIterato
         seen = (mission.state, mission.current_segment) if mission is not None else (None, None)
     final_polls = 0  # after the mission ends, one more poll collects what its owner committed last
     while final_polls < 2:
-        final_polls += seen[0] not in ACTIVE_STATES
+        final_polls += seen[0] not in ACTIVE
         await asyncio.sleep(TAIL_POLL_S)
         with sessions() as session:
             events = list(

@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-FiniteFloat = float  # finiteness is checked with allow_inf_nan=False on each model
+from backend.missions.state import MissionState
 
 LayerName = Literal[
     "elevation",
@@ -146,7 +146,14 @@ class MissionCreate(Model):
     )
 
 
-MissionState = Literal["created", "running", "paused", "completed", "failed", "aborted", "interrupted"]
+class MissionStates(Model):
+    """The mission state machine (:mod:`backend.missions.state`), for clients that colour or enable by state."""
+
+    states: list[MissionState]
+    active: list[MissionState] = Field(description="executed by a server process now")
+    final: list[MissionState] = Field(description="ended for good")
+    startable: list[MissionState] = Field(description="a start (or resume) request is accepted")
+    transitions: dict[MissionState, list[MissionState]] = Field(description="the states each state may become")
 
 
 class MissionRead(Model):

@@ -28,7 +28,7 @@ from bench_exports import empty_mission  # the script's own folder is on sys.pat
 from bench_server import AUTH, free_port, postgres_schema, serve
 from sqlalchemy import insert
 
-from backend.recorder import Recorder
+from backend.missions.recorder import Recorder
 from fleet.geometry import MODULES
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from planner.synthetic import field_course

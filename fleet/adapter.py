@@ -42,6 +42,9 @@ from typing import Any, Generic, Literal, Self, TypeVar
 from fleet.commands import Abort, Command, Hold, Resume
 from fleet.errors import CommandFailure, CommandRejected
 from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.platforms import PlatformParams
+from planner.route import Route
+from planner.terrain import TerrainMap
 
 T = TypeVar("T")
 CommandStatus = Literal["running", "held", "succeeded", "failed"]
@@ -285,10 +288,29 @@ class CommandHandle:
             self._future.set_result(result)
 
 
+@dataclass(frozen=True)
+class MissionSetup:
+    """What a mission tells the adapter that flies it: the route and its commands, the command it starts
+    (or resumes) at, the map it was planned on and the parameters its plan priced it with."""
+
+    route: Route
+    commands: tuple[Command, ...]
+    next_index: int
+    terrain: TerrainMap | None
+    params: PlatformParams
+
+
 class FleetAdapter(ABC):
     """Abstract fleet backend. Use as ``async with adapter:`` (or ``await start()`` / ``await close()``)."""
 
     name: str = "fleet"
+
+    @classmethod
+    def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
+        """The adapter for one mission: the mission's ``fleet_options`` (what an operator may set) completed
+        from ``setup`` (what the backend needs from the plan). Raises ``ValueError``/``TypeError`` for bad
+        options."""
+        return cls(**options)
 
     def __init__(self) -> None:
         self._events: Broadcast[FleetEvent] = Broadcast()
@@ -359,28 +381,21 @@ ADAPTERS: dict[str, str] = {
 """Fleet backends by configuration name, as ``module:class`` (imported only when chosen)."""
 
 
-def create_adapter(kind: str, **options: Any) -> FleetAdapter:
-    """The fleet adapter named ``kind`` (``sim`` or ``mavlink``), built with ``options``.
-
-    Raises ``ValueError`` for an unknown name or a backend that is not installed in this build.
-    """
+def adapter_class(kind: str) -> type[FleetAdapter]:
+    """The fleet backend named ``kind`` (``sim`` or ``mavlink``); ``ValueError`` for an unknown name."""
     target = ADAPTERS.get(kind)
     if target is None:
         raise ValueError(f"unknown fleet adapter {kind!r}; choose one of {', '.join(sorted(ADAPTERS))}")
     module_name, class_name = target.split(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        if exc.name is not None and module_name.startswith(exc.name):
-            raise ValueError(f"fleet adapter {kind!r} is not available in this build ({module_name})") from None
-        raise
-    cls = getattr(module, class_name, None)
-    if cls is None:
-        raise ValueError(f"fleet adapter {kind!r} is not available in this build ({module_name} has no {class_name})")
-    adapter = cls(**options)
-    if not isinstance(adapter, FleetAdapter):
+    cls = getattr(importlib.import_module(module_name), class_name)
+    if not (isinstance(cls, type) and issubclass(cls, FleetAdapter)):
         raise TypeError(f"{target} is not a FleetAdapter")
-    return adapter
+    return cls
+
+
+def create_adapter(kind: str, **options: Any) -> FleetAdapter:
+    """The fleet adapter named ``kind``, built with ``options`` (its constructor's keywords)."""
+    return adapter_class(kind)(**options)
 
 
 __all__ = [
@@ -392,6 +407,8 @@ __all__ = [
     "CommandResult",
     "CommandStatus",
     "FleetAdapter",
+    "MissionSetup",
     "Subscription",
+    "adapter_class",
     "create_adapter",
 ]

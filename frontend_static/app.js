@@ -8,8 +8,16 @@ const PLATFORM_NAMES = { harp: "HARP", monolithic: "Monolithic", aerial: "Aerial
 const PHASE_NAMES = {
   ground: "ground", undock: "undock", formation_flight: "formation flight", dock: "dock", starting: "starting",
 };
-const ACTIVE = new Set(["running", "paused"]);
-const FINAL = new Set(["completed", "failed", "aborted", "interrupted"]);
+/* The mission state machine, as the server defines it (GET /missions/states, loaded at start): ACTIVE states
+ * are executed now; ENDED ones have no live run here (final, or interrupted until someone resumes it). */
+const ACTIVE = new Set();
+const ENDED = new Set();
+
+async function loadStates() {
+  const machine = await api("/missions/states");
+  machine.active.forEach((s) => ACTIVE.add(s));
+  machine.states.filter((s) => !ACTIVE.has(s) && s !== "created").forEach((s) => ENDED.add(s));
+}
 
 /* ---- authentication: the page logs in once; the server keeps the token in an HttpOnly cookie, which every
  * request, WebSocket, download and the 3-D view's iframe then carry. Scripts use Authorization: Bearer. ---- */
@@ -591,7 +599,7 @@ async function followMission(mission, { switchTab = true } = {}) {
   renderTimeline();
   renderDocking();
   refreshDocking();
-  if (!FINAL.has(mission.state) || mission.state === "interrupted") openStream();
+  if (!ENDED.has(mission.state) || mission.state === "interrupted") openStream();
   api("/viewer", { method: "PUT", json: { mission_id: mission.id } }).catch(() => {});
   if (switchTab) showTab("mission");
 }
@@ -607,7 +615,7 @@ function openStream() {
   socket.onclose = () => {
     if (state.stream !== socket) return;
     state.stream = null;
-    if (state.streamWanted && state.mission && !FINAL.has(state.mission.state)) {
+    if (state.streamWanted && state.mission && !ENDED.has(state.mission.state)) {
       Banners.show("stream", "warn", "The live mission stream dropped; reconnecting…");
       setTimeout(() => { if (state.streamWanted && !state.stream) openStream(); }, 1500);
     }
@@ -641,7 +649,7 @@ function onStreamMessage(msg) {
     case "event": onEvent(msg.data); break;
     case "state":
       state.mission.state = msg.state;
-      if (FINAL.has(msg.state)) {
+      if (ENDED.has(msg.state)) {
         if (msg.state === "completed") state.commands.forEach((c) => { if (c.status !== "failed") c.status = "done"; });
         state.linkLost.clear();
         Banners.clear("link");
@@ -736,7 +744,7 @@ async function refreshMission() {
   Object.assign(state.mission, fresh);
   if (fresh.awaiting_operator) showAwaiting(state.awaitingReason);
   else Banners.clear("awaiting");
-  if (fresh.awaiting_operator !== wasAwaiting || fresh.phase === "dock" || FINAL.has(fresh.state)) refreshDocking();
+  if (fresh.awaiting_operator !== wasAwaiting || fresh.phase === "dock" || ENDED.has(fresh.state)) refreshDocking();
   renderMission();
 }
 
@@ -745,7 +753,7 @@ function renderMission() {
   $("#top-mission").textContent = m ? `#${m.id}` : "none";
   $("#top-state").textContent = m ? m.state : "–";
   $("#top-state").className = `state state-${m ? m.state : ""}`;
-  const phase = m ? m.phase || (FINAL.has(m.state) ? m.state : "–") : "–";
+  const phase = m ? m.phase || (ENDED.has(m.state) ? m.state : "–") : "–";
   $("#top-phase").textContent = PHASE_NAMES[phase] || phase;
   $("#top-ar").textContent = m && m.autonomy_ratio !== null && m.autonomy_ratio !== undefined ? pct(m.autonomy_ratio, 2) : "–";
   const active = !!m && ACTIVE.has(m.state);
@@ -955,6 +963,7 @@ async function main() {
   });
   if (!(await Auth.check())) return Auth.ask();
   wire();
+  await loadStates();
   await Connection.poll();
   setInterval(() => Connection.poll(), 4000);
   setInterval(() => { if (state.mission && ACTIVE.has(state.mission.state)) refreshMission().catch(() => {}); }, 1000);

@@ -11,6 +11,7 @@ Grid convention (used by every room of the project):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -74,6 +75,17 @@ class Grid:
         with np.errstate(over="ignore", invalid="ignore"):
             k = np.floor((np.asarray(v, dtype=np.float64) - origin) / self.resolution)
         return np.clip(np.nan_to_num(k, nan=-far, posinf=far, neginf=-far), -far, far).astype(np.int64)
+
+    def cell(self, x: float, y: float) -> tuple[int, int] | None:
+        """The ``(i, j)`` cell holding the point ``(x, y)``, or None off the grid."""
+        i, j = (int(v) for v in self.cell_of(x, y))
+        return (i, j) if 0 <= i < self.rows and 0 <= j < self.cols else None
+
+    def value_at(self, layer: NDArray[np.floating], x: float, y: float, default: float) -> float:
+        """``layer`` at the cell holding ``(x, y)`` where finite, else ``default`` (off the grid too)."""
+        ij = self.cell(x, y)
+        v = float(layer[ij]) if ij is not None else math.nan
+        return v if math.isfinite(v) else default
 
     def contains(self, i: ArrayLike, j: ArrayLike) -> NDArray[np.bool_]:
         i = np.asarray(i)

@@ -249,6 +249,21 @@ class TerrainMap:
         data = self.metadata.get("geo_origin")
         return GeoOrigin.from_dict(data) if data else None
 
+    # -- point queries: the one way fleet, executor and viewer read the map at a position (m, map frame) ----
+
+    def ground_height_m(self, x: float, y: float, default: float) -> float:
+        """Ground height (m) at ``(x, y)`` where the map knows it (measured or inferred), else ``default``."""
+        return self.grid.value_at(self.elevation, x, y, default)
+
+    def roughness_m(self, x: float, y: float, default: float = 0.0) -> float:
+        """Roughness (m) at ``(x, y)`` where known, else ``default``."""
+        return self.grid.value_at(self.roughness, x, y, default)
+
+    def safe_to_land(self, x: float, y: float) -> bool:
+        """Whether a module may land at ``(x, y)``: on the map and not ``unsafe_landing``."""
+        ij = self.grid.cell(x, y)
+        return ij is not None and not bool(self.unsafe_landing[ij])
+
     def summary(self) -> dict[str, Any]:
         """Figures a person checks first: size, coverage, obstacle share, elevation range, map quality."""
         cells = self.observed.size

@@ -15,7 +15,7 @@ from sqlalchemy import select, update
 
 from backend.coordination import HEARTBEAT_S, Coordinator, owner_is_gone
 from backend.errors import Conflict
-from backend.executor import MissionManager
+from backend.missions.manager import MissionManager
 from storage.models import EventRecord, Intervention, MissionCommand, MissionMetrics, MissionRecord, utcnow
 from tests.mission_fixtures import seed_plan
 from tests.test_api_missions import create, wait_for

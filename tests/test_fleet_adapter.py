@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import asyncio
-import importlib
-import importlib.util
 import itertools
 import math
 import time
 
 import pytest
 
-from fleet.adapter import Broadcast, FleetAdapter, create_adapter
+from fleet.adapter import Broadcast, FleetAdapter, adapter_class, create_adapter
 from fleet.commands import DriveAssembled, FlyFormation, Undock, commands_from_route
 from fleet.errors import CommandAborted, CommandRejected, LinkLost
 from fleet.sim import SimParams, StartPose, start_pose_for_route
@@ -180,12 +178,7 @@ def test_broadcast_drops_the_oldest_for_bounded_subscribers_and_keeps_everything
 def test_adapters_are_chosen_by_name():
     with pytest.raises(ValueError, match="unknown fleet adapter 'ros'"):
         create_adapter("ros")
-    built = importlib.util.find_spec("fleet.mavlink") is not None and hasattr(
-        importlib.import_module("fleet.mavlink"), "MavlinkFleetAdapter"
-    )
-    if not built:  # until the MAVLink backend lands, choosing it is a clear error
-        with pytest.raises(ValueError, match="not available in this build"):
-            create_adapter("mavlink")
+    assert adapter_class("mavlink").__name__ == "MavlinkFleetAdapter"
     with pytest.raises(ValueError, match="speed_factor"):
         create_adapter("sim", speed_factor=0.0)
     adapter = create_adapter("sim", params=SimParams(), seed=1)

@@ -6,7 +6,7 @@ import threading
 
 from sqlalchemy import event, func, select
 
-from backend.recorder import Recorder
+from backend.missions.recorder import Recorder
 from fleet.geometry import MODULES
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from storage.models import TelemetrySample

@@ -336,3 +336,20 @@ def test_a_sparse_scan_of_a_flat_field_is_drivable_and_routed_on_the_ground(dens
     assert interior.mean() >= 0.95  # about 4 returns a cell: a quarter of the cells hold fewer than 3
     route = plan(terrain, (9.0, 9.0), [(3.0, 3.0)]).routes[0]
     assert route.feasible and route.air_length_m == 0.0 and route.ground_length_m > 8.0
+
+
+def test_point_queries_read_the_cell_under_a_position_and_fall_back_off_the_map():
+    from tests.planner_helpers import make_map
+
+    elevation = np.array([[1.0, 2.0], [3.0, 4.0]])
+    unobserved = np.array([[False, True], [False, False]])
+    unsafe = np.array([[False, False], [True, False]])
+    terrain = make_map(elevation, res=1.0, unobserved=unobserved, unsafe=unsafe, roughness=0.02)
+    assert terrain.grid.cell(0.5, 1.5) == (1, 0) and terrain.grid.cell(2.5, 0.5) is None
+    assert terrain.ground_height_m(1.5, 1.5, default=-1.0) == 4.0
+    assert terrain.ground_height_m(1.5, 0.5, default=-1.0) == -1.0  # unobserved: NaN elevation
+    assert terrain.ground_height_m(-0.5, 0.5, default=-1.0) == -1.0  # off the map
+    assert terrain.roughness_m(0.5, 0.5) == 0.02 and terrain.roughness_m(9.0, 9.0, default=0.5) == 0.5
+    assert terrain.safe_to_land(0.5, 0.5) and not terrain.safe_to_land(0.5, 1.5)
+    assert not terrain.safe_to_land(1.5, 0.5)  # unobserved cells are never landing sites
+    assert not terrain.safe_to_land(5.0, 5.0)

@@ -13,7 +13,8 @@ from backend import mission_feed
 from backend.auth import access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
-from backend.executor import ACTIVE_STATES, STREAM_QUEUE, is_telemetry_message
+from backend.missions.run import STREAM_QUEUE, is_telemetry_message
+from backend.missions.state import ACTIVE, describe
 from backend.schemas import (
     ErrorBody,
     InterventionAction,
@@ -22,6 +23,7 @@ from backend.schemas import (
     MissionList,
     MissionRead,
     MissionState,
+    MissionStates,
 )
 from backend.services import missions as service
 from storage.models import Intervention
@@ -77,6 +79,15 @@ def list_missions(
     return MissionList(
         missions=[MissionRead.model_validate(service.mission_read(session, m, ctx.missions)) for m in records]
     )
+
+
+@router.get(
+    "/states",
+    response_model=MissionStates,
+    summary="The mission state machine: every state, which are active, final or startable, and the moves",
+)
+def mission_states() -> MissionStates:
+    return MissionStates.model_validate(describe())
 
 
 @router.get(
@@ -172,7 +183,7 @@ async def stream(websocket: WebSocket, mission_id: PathId) -> None:
             await _relay(websocket, {**run.snapshot(), "mission": mission.model_dump(mode="json")}, subscription)
         finally:
             subscription.close()
-    elif mission.state in ACTIVE_STATES:  # executed by another worker process: follow what it commits
+    elif mission.state in ACTIVE:  # executed by another worker process: follow what it commits
         tail = mission_feed.tail(ctx.sessions, mission_id)
         try:
             await _relay(websocket, {**_snapshot_of(mission), "mission": mission.model_dump(mode="json")}, tail)

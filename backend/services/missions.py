@@ -11,7 +11,8 @@ from sqlalchemy.orm import Session
 from backend import mission_feed as feed
 from backend.auth import Forbidden
 from backend.errors import InvalidInput, NotFound
-from backend.executor import ACTIVE_STATES, MissionManager
+from backend.missions.manager import MissionManager
+from backend.missions.state import ACTIVE, MissionState
 from fleet.commands import commands_from_route
 from planner.route import Route
 from storage.metrics import autonomy_ratio
@@ -49,7 +50,7 @@ def create_mission(
     if fleet == "mavlink":
         _check_connections(fleet_options.get("connections"), mavlink_allow)
     mission = MissionRecord(
-        plan_id=plan_id, route_index=route_index, fleet=fleet, fleet_options=fleet_options, state="created"
+        plan_id=plan_id, route_index=route_index, fleet=fleet, fleet_options=fleet_options, state=MissionState.CREATED
     )
     session.add(mission)
     session.flush()
@@ -120,7 +121,7 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
         assert run is not None
         now = {k: live[k] for k in ("state", "phase", "current_segment", "awaiting_operator")}
         now |= {"modules": (live["telemetry"] or {}).get("modules", []), "open_intervention": run.open_intervention}
-    elif mission.state in ACTIVE_STATES:  # executed by another worker process: as it committed it
+    elif mission.state in ACTIVE:  # executed by another worker process: as it committed it
         now = {
             "state": mission.state,
             "phase": mission.phase,

@@ -21,7 +21,6 @@ one drawing operation whole.
 
 from __future__ import annotations
 
-import math
 import re
 import threading
 import time
@@ -102,11 +101,7 @@ class _Terrain:
     fallback_z: float
 
     def ground_z(self, x: float, y: float) -> float:
-        i, j = self.grid.cell_of(x, y)
-        i = int(np.clip(i, 0, self.grid.rows - 1))
-        j = int(np.clip(j, 0, self.grid.cols - 1))
-        z = self.elevation[i, j]
-        return float(z) if math.isfinite(z) else self.fallback_z
+        return self.grid.value_at(self.elevation, x, y, self.fallback_z)
 
 
 @dataclass

@@ -23,9 +23,9 @@ from sqlalchemy import select, update
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from backend.errors import DomainError
-from backend.executor import ACTIVE_STATES
 from backend.heavy import blocking
 from backend.mission_feed import frames_of, samples_after
+from backend.missions.state import ACTIVE
 from fleet.commands import commands_from_route
 from planner.route import Route
 from storage.models import MissionRecord, PlanRecord, ViewerSelection
@@ -154,7 +154,7 @@ class SharedView:
         with self.sessions() as session:
             return session.scalar(
                 select(MissionRecord.id)
-                .where(MissionRecord.state.in_(ACTIVE_STATES))
+                .where(MissionRecord.state.in_(ACTIVE))
                 .order_by(MissionRecord.started_at.desc(), MissionRecord.id.desc())
                 .limit(1)
             )
@@ -177,7 +177,7 @@ class SharedView:
         index and its commands."""
         with self.sessions() as session:
             mission = session.get(MissionRecord, mission_id)
-            if mission is None or mission.state not in ACTIVE_STATES:
+            if mission is None or mission.state not in ACTIVE:
                 return [], None, []
             rows = samples_after(session, mission_id, self._last_sample.get(mission_id, 0), LIVE_ROWS)
             return rows, mission.current_segment, self._commands_of(session, mission)

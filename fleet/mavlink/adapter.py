@@ -42,12 +42,12 @@ import math
 import time
 from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter
+from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter, MissionSetup
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
 from fleet.docking import DockingCriteria, docking_positions, formation_centre
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected, CommandTimeout, LinkLost, LowBattery
@@ -118,6 +118,12 @@ class MavlinkFleetAdapter(FleetAdapter):
     """
 
     name = "mavlink"
+
+    @classmethod
+    def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
+        """A mission's MAVLink team: its geo origin from the plan's map (unless the options name one), the
+        plan's energy parameters (its batteries and reserves), and the options as the constructor takes them."""
+        return cls(**{"terrain": setup.terrain, "energy": setup.params.energy, **options})
 
     def __init__(
         self,
@@ -430,21 +436,11 @@ class MavlinkFleetAdapter(FleetAdapter):
         return hb is not None and time.monotonic() - hb <= self.link_timeout_s
 
     def ground_z(self, x: float, y: float) -> float:
-        """Ground height (m) at ``(x, y)``: the map's where observed, else where the team last stood."""
-        if self.terrain is not None:
-            i, j = (int(v) for v in self.terrain.grid.cell_of(x, y))
-            if 0 <= i < self.terrain.shape[0] and 0 <= j < self.terrain.shape[1]:
-                h = float(self.terrain.elevation[i, j])
-                if math.isfinite(h):
-                    return h
-        return self.ground_ref_m
+        """Ground height (m) at ``(x, y)``: the map's where known, else where the team last stood."""
+        return self.ground_ref_m if self.terrain is None else self.terrain.ground_height_m(x, y, self.ground_ref_m)
 
     def safe_to_land(self, x: float, y: float) -> bool:
-        if self.terrain is None:
-            return False
-        i, j = (int(v) for v in self.terrain.grid.cell_of(x, y))
-        inside = 0 <= i < self.terrain.shape[0] and 0 <= j < self.terrain.shape[1]
-        return bool(inside and not self.terrain.unsafe_landing[i, j])
+        return self.terrain is not None and self.terrain.safe_to_land(x, y)
 
     # ======================================================================================================
     # commands

@@ -19,19 +19,24 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import logging
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Self
 
-from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter
-from fleet.commands import Command
+import numpy as np
+
+from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter, MissionSetup
+from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, Undock
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.geometry import AssemblyGeometry
 from fleet.sim.faults import Fault
 from fleet.sim.params import SimParams
-from fleet.sim.team import SimTeam, StartPose
+from fleet.sim.team import SimTeam, StartPose, start_pose_for_route
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.geo import GeoOrigin
+from planner.route import Route
 from planner.terrain import TerrainMap
 
 log = logging.getLogger(__name__)
@@ -72,6 +77,29 @@ class SimFleetAdapter(FleetAdapter):
         self.team.on_telemetry = self._on_telemetry
         self.team.on_progress = self._on_progress
         self.team.on_finish = self._on_finish
+
+    @classmethod
+    def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
+        """A mission's simulated team: it flies by the plan's energy, flight and drive parameters, stands where
+        the mission starts (or resumes), on the plan's map. Options: ``speed`` (the speed factor),
+        ``telemetry_hz``, and the constructor's ``seed`` and ``faults``."""
+        options = dict(options)
+        speed = options.pop("speed", 1.0)
+        telemetry_hz = options.pop("telemetry_hz", None)
+        p, terrain = setup.params, setup.terrain
+        sim = SimParams(
+            energy=p.energy, flight=p.flight, drive=p.drive, geometry=AssemblyGeometry.from_energy(p.energy)
+        )
+        if telemetry_hz is not None:
+            sim = dataclasses.replace(sim, telemetry_hz=float(telemetry_hz))
+        return cls(
+            **options,
+            params=sim,
+            speed_factor=float(speed),
+            start=resume_pose(setup.route, setup.commands, setup.next_index, terrain),
+            terrain=terrain,
+            geo_origin=terrain.geo_origin if terrain is not None else None,
+        )
 
     # --- contract -----------------------------------------------------------------------------------------
     async def start(self) -> None:
@@ -184,3 +212,30 @@ class SimFleetAdapter(FleetAdapter):
                 if not handle.done():
                     handle.finish(self._closed_result(handle))
             self._handles.clear()
+
+
+def resume_pose(route: Route, commands: Sequence[Command], index: int, terrain: TerrainMap | None) -> StartPose:
+    """Where the simulated team stands before ``commands[index]``: the route's start, or, when a mission
+    resumes after an interruption, the start of the next command (assembled, or hovering for a flight)."""
+    if index == 0:
+        return start_pose_for_route(route)
+    command = commands[index]
+
+    def ground_z(x: float, y: float) -> float:
+        return 0.0 if terrain is None else terrain.ground_height_m(x, y, 0.0)
+
+    if isinstance(command, DriveAssembled):
+        p = command.path
+        d = p[min(1, len(p) - 1), :2] - p[0, :2]
+        heading = math.degrees(math.atan2(d[1], d[0])) if np.hypot(*d) > 1e-9 else 0.0
+        return StartPose(float(p[0, 0]), float(p[0, 1]), float(p[0, 2]), heading)
+    if isinstance(command, Undock):
+        return StartPose(command.x, command.y, ground_z(command.x, command.y), command.heading_deg)
+    if isinstance(command, FlyFormation):
+        x, y, z = (float(v) for v in command.path[0])
+        return StartPose(x, y, ground_z(x, y), command.heading_deg, flying_altitude_m=z)
+    assert isinstance(command, Dock)
+    previous = commands[index - 1]
+    z = ground_z(command.x, command.y)
+    altitude = float(previous.path[-1, 2]) if isinstance(previous, FlyFormation) else z + 3.0
+    return StartPose(command.x, command.y, z, command.heading_deg, flying_altitude_m=max(altitude, z + 1.0))

@@ -724,12 +724,7 @@ class SimTeam:
         grade = float(getattr(self, "_drive_grade", 0.0))
         if self.terrain is None:
             return 0.0, grade
-        i, j = self.terrain.grid.cell_of(self.pose[0], self.pose[1])
-        i, j = int(i), int(j)
-        if 0 <= i < self.terrain.shape[0] and 0 <= j < self.terrain.shape[1]:
-            r = float(self.terrain.roughness[i, j])
-            return (r if math.isfinite(r) else 0.0), grade
-        return 0.0, grade
+        return self.terrain.roughness_m(float(self.pose[0]), float(self.pose[1])), grade
 
     # ======================================================================================================
     # faults and watchdogs
@@ -861,23 +856,11 @@ class SimTeam:
         return timer + self._dt if ok else 0.0
 
     def ground_z(self, x: float, y: float) -> float:
-        """Ground height (m) at ``(x, y)``: the map's elevation where observed, else the last known ground."""
-        if self.terrain is not None:
-            i, j = self.terrain.grid.cell_of(x, y)
-            i, j = int(i), int(j)
-            if 0 <= i < self.terrain.shape[0] and 0 <= j < self.terrain.shape[1]:
-                h = float(self.terrain.elevation[i, j])
-                if math.isfinite(h):
-                    return h
-        return self._ground_ref
+        """Ground height (m) at ``(x, y)``: the map's where known, else the last known ground."""
+        return self._ground_ref if self.terrain is None else self.terrain.ground_height_m(x, y, self._ground_ref)
 
     def _safe_to_land(self, x: float, y: float) -> bool:
-        if self.terrain is None:
-            return False
-        i, j = self.terrain.grid.cell_of(x, y)
-        i, j = int(i), int(j)
-        inside = 0 <= i < self.terrain.shape[0] and 0 <= j < self.terrain.shape[1]
-        return bool(inside and not self.terrain.unsafe_landing[i, j])
+        return self.terrain is not None and self.terrain.safe_to_land(x, y)
 
     def _takeoff_landed(self, clearance_m: float, only: Sequence[int] | None = None) -> Behaviour:
         """Sub-behaviour: lift the landed modules (of ``only``) vertically by ``clearance_m``; others hover."""

@@ -1,0 +1,136 @@
+"""The missions this server process executes: started, looked up, finished and measured, stopped with the server.
+
+A server that stops mid-mission loses nothing committed; once its lease lapses (or at once, when the next
+server on this host sees the process is gone) its unfinished missions are marked ``interrupted`` and can be
+resumed from the segment after the last completed one, by any server process sharing the database. Writes to
+the mission row are fenced by the owner: a process whose lease was taken over writes nothing more there
+(:mod:`backend.coordination`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import socket
+import uuid
+from typing import Any
+
+from sqlalchemy import update
+from sqlalchemy.orm import Session, sessionmaker
+
+from backend.errors import Conflict, InvalidInput, NotFound
+from backend.missions.run import MissionRun, RunServices
+from backend.missions.state import STARTABLE, MissionState
+from fleet.commands import commands_from_route
+from fleet.telemetry import TeamTelemetry
+from planner.platforms import recorded_params
+from planner.route import Route
+from storage.models import MissionRecord, PlanRecord, utcnow
+
+log = logging.getLogger("harp.executor")
+
+
+class MissionManager:
+    """The missions this server process executes; created and closed in the app's lifespan."""
+
+    def __init__(
+        self,
+        sessions: sessionmaker[Session],
+        *,
+        telemetry_rate_hz: float,
+        docking_retries: int,
+        load_terrain: Any = None,
+    ) -> None:
+        self.sessions = sessions
+        self.load_terrain = load_terrain
+        """``load_terrain(map_record) -> TerrainMap`` for the fleet's ground heights and geo origin."""
+        self.telemetry_rate_hz = telemetry_rate_hz
+        self.docking_retries = docking_retries
+        self.owner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        """This process's name as a mission owner (see :mod:`backend.coordination`)."""
+        self.runs: dict[int, MissionRun] = {}
+        self.telemetry_listeners: list[Any] = []
+        self.services = RunServices(
+            sessions, self.owner, telemetry_rate_hz, docking_retries, self.notify_telemetry, self.mission_finished
+        )
+
+    async def start(self, mission_id: int) -> MissionRun:
+        if mission_id in self.runs:
+            raise Conflict(f"mission {mission_id} is already running")
+        with self.sessions() as session, session.begin():
+            record = session.get(MissionRecord, mission_id)
+            if record is None:
+                raise NotFound(f"mission {mission_id} not found")
+            if record.state not in STARTABLE:
+                raise Conflict(f"mission {mission_id} is {record.state}; only a new or interrupted mission starts")
+            plan = session.get(PlanRecord, record.plan_id)
+            assert plan is not None
+            route = Route.from_dict(plan.routes[record.route_index])
+            start_at = record.last_completed_segment + 1
+            try:
+                commands_from_route(route)
+            except ValueError as exc:
+                raise InvalidInput(f"the plan's route cannot be executed: {exc}") from None
+            terrain = self.load_terrain(plan.map) if self.load_terrain is not None else None
+            claimed = session.execute(
+                update(MissionRecord)
+                .where(MissionRecord.id == mission_id, MissionRecord.state == record.state)
+                .values(
+                    state=MissionState.RUNNING,
+                    owner=self.owner,
+                    owner_seen_at=utcnow(),
+                    phase=None,
+                    awaiting_operator=False,
+                    started_at=record.started_at or utcnow(),
+                )
+            )
+            if claimed.rowcount != 1:  # type: ignore[attr-defined]
+                raise Conflict(f"mission {mission_id} was started by another process")
+        params = recorded_params(plan.params)
+        run = MissionRun(self.services, record, route, start_at=start_at, terrain=terrain, params=params)
+        self.runs[mission_id] = run
+        run.recorder.note(
+            0.0 if start_at == 0 else -1.0,
+            "mission_started" if start_at == 0 else "mission_resumed",
+            {"from_segment": start_at, "owner": self.owner},
+        )
+        run.task = asyncio.create_task(run.run(), name=f"mission-{mission_id}")
+        return run
+
+    def get(self, mission_id: int) -> MissionRun | None:
+        return self.runs.get(mission_id)
+
+    def running(self, mission_id: int) -> MissionRun:
+        run = self.runs.get(mission_id)
+        if run is None:
+            raise Conflict(f"mission {mission_id} is not running on this server")
+        return run
+
+    def mission_finished(self, mission_id: int) -> None:
+        run = self.runs.pop(mission_id, None)
+        if run is not None and run.lease_lost:
+            return  # another process owns it now, and will measure it when it ends
+        from storage.metrics import store_mission_metrics
+
+        try:
+            with self.sessions() as session, session.begin():
+                store_mission_metrics(session, mission_id)
+        except Exception:
+            log.exception("metrics of mission %s could not be computed", mission_id)
+
+    def notify_telemetry(self, mission_id: int, frame: TeamTelemetry) -> None:
+        for listener in list(self.telemetry_listeners):
+            listener(mission_id, frame)
+
+    async def close(self) -> None:
+        """Stop every run: each is marked interrupted and can be resumed by the next server."""
+        for run in list(self.runs.values()):
+            if run.task is not None:
+                run.task.cancel()
+        for run in list(self.runs.values()):
+            if run.task is not None:
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await run.task
+        self.runs.clear()
