@@ -23,8 +23,8 @@ from backend.errors import install_error_handlers
 from backend.guard import RequestGuard, SecurityHeaders, SocketTokenWatch
 from backend.heavy import HeavyWork
 from backend.missions.manager import MissionManager
-from backend.routers import auth, field_exports, health, logs, maps, missions, plans
-from backend.routers import viewer as viewer_routes  # operator experience (issue 6): 3-D view and its bridge
+from backend.routers import auth, exports, health, maps, metrics, missions, plans
+from backend.routers import viewer as viewer_routes  # the 3-D view and its bridge
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
 from backend.settings import Settings
@@ -33,7 +33,7 @@ from storage.db import make_engine, migrate, session_factory, startup_lock
 
 log = logging.getLogger("harp")
 API_PREFIX = "/api/v1"
-# issue 6: the page's files sit beside the packages in a checkout, and in the working directory of the image
+# the page's files sit beside the packages in a checkout, and in the working directory of the image
 # (where pip installed the packages into site-packages without them).
 _CHECKOUT_FRONTEND = Path(__file__).resolve().parents[1] / "frontend_static"
 FRONTEND_DIR = _CHECKOUT_FRONTEND if _CHECKOUT_FRONTEND.is_dir() else Path.cwd() / "frontend_static"
@@ -114,11 +114,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with open_context(settings) as ctx:
             app.state.ctx = ctx
-            viewer = ctx.extras["viewer"] = await ViewerService(ctx).start()  # issue 6: the 3-D view
+            viewer = ctx.extras["viewer"] = await ViewerService(ctx).start()
             try:
                 yield
             finally:
-                await viewer.close()  # issue 6
+                await viewer.close()
 
     app = FastAPI(
         title="HARP Mission Control",
@@ -140,10 +140,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]
         )
     api = APIRouter(prefix=API_PREFIX)
-    for module in (health, auth, maps, plans, missions, logs, field_exports):
+    for module in (health, auth, maps, plans, missions, metrics, exports):
         api.include_router(module.router)
-    api.include_router(viewer_routes.router)  # issue 6: /api/v1/viewer
+    api.include_router(viewer_routes.router)  # /api/v1/viewer
     app.include_router(api)
-    app.include_router(viewer_routes.page_router)  # issue 6: /viser page and WebSocket bridge
-    app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True, check_dir=False), name="frontend")  # issue 6: last
+    app.include_router(viewer_routes.page_router)  # /viser page and WebSocket bridge
+    # mounted last: every path the API and the view do not claim is the page
+    app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True, check_dir=False), name="frontend")
     return app

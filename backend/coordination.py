@@ -41,7 +41,6 @@ HEARTBEAT_S = 1.0
 """How often an owner renews its leases and every process looks for missions of dead owners."""
 POLL_S = 0.05
 """How often an owner looks for queued commands of its missions (and a requester for their results)."""
-ACTIONS = ("pause", "resume", "abort", "intervention_begin", "intervention_end")
 
 _live_owners: set[str] = set()
 """Owners alive in this process (several apps may run in one process, e.g. in tests)."""

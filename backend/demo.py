@@ -18,9 +18,9 @@ from backend.services import plans as plan_service
 from backend.services.maps import get_map_record, load_demo_map, load_terrain
 from backend.settings import Settings
 from planner.synthetic import field_course
-from storage import exports
+from storage import log_exports
 from storage.metrics import compute_mission_metrics
-from storage.models import DockingAttempt, MapRecord
+from storage.models import DockingAttemptRecord, MapRecord
 
 
 async def run_demo(settings: Settings, *, speed: float, seed: int) -> dict[str, Any]:
@@ -53,12 +53,14 @@ def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -
     with ctx.sessions() as session:
         mission = mission_service.get_mission(session, mission_id)
         metrics = compute_mission_metrics(session, mission_id)
-        attempts = session.scalars(select(DockingAttempt).where(DockingAttempt.mission_id == mission_id)).all()
+        attempts = session.scalars(
+            select(DockingAttemptRecord).where(DockingAttemptRecord.mission_id == mission_id)
+        ).all()
         segments = mission_service.segment_rows(session, mission_id)
     logs = {}
     for fmt, suffix in (("jsonl", "jsonl"), ("mcap", "mcap"), ("csv", "csv.zip")):
         path = data_dir / "exports" / f"mission-{mission_id}.{suffix}"
-        exports.write_chunks(exports.export_mission(ctx.sessions, mission_id, fmt), path)  # type: ignore[arg-type]
+        log_exports.write_chunks(log_exports.export_mission(ctx.sessions, mission_id, fmt), path)  # type: ignore[arg-type]
         logs[fmt] = str(path)
     executed = metrics["energy"]
     by_segment = {row["index"]: row for row in metrics["energy_by_phase"]["by_segment"]}

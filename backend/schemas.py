@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from backend.missions.state import MissionState
 
@@ -338,3 +338,62 @@ class CompareRead(Model):
     starts: list[list[float]]
     platforms: list[PlanRead] = Field(description="harp, monolithic, aerial, ground: each stored as a plan")
     report: ComparisonReport
+
+
+# -- exports ----------------------------------------------------------------------------------------------
+
+TableName = Literal[
+    "maps",
+    "plans",
+    "missions",
+    "segment_executions",
+    "events",
+    "telemetry",
+    "interventions",
+    "docking_attempts",
+    "mission_metrics",
+]
+STREAM_DOC = {
+    200: {
+        "content": {"text/csv": {}, "application/x-ndjson": {}, "application/octet-stream": {}},
+        "description": "the export, streamed",
+    }
+}
+
+
+MAX_VERTICES = 1000
+"""Most vertices of a survey polygon: a field outline, not a coastline."""
+
+
+class SurveyRequest(BaseModel):
+    """A lawn-mower survey for the scout: the area as map-frame metres of a stored map, or as WGS84 lon/lat."""
+
+    map_id: int | None = Field(None, description="Map whose geo origin and frame the polygon is in.")
+    polygon_m: list[tuple[float, float]] | None = Field(
+        None, min_length=3, max_length=MAX_VERTICES, description="Vertices (x, y) in the map frame (m)."
+    )
+    polygon_lonlat: list[tuple[float, float]] | None = Field(
+        None, min_length=3, max_length=MAX_VERTICES, description="Vertices (lon, lat) in WGS84 (deg)."
+    )
+    overlap: float = Field(0.3, ge=0, lt=1, description="Share of the swath adjacent lines share.")
+    altitude_m: float | None = Field(None, gt=0, description="Altitude above ground (m); or give line_spacing_m.")
+    line_spacing_m: float | None = Field(None, gt=0, description="Distance between lines (m); or give altitude_m.")
+    angle_deg: float | None = Field(
+        None, description="Line direction, counter-clockwise from east (default: longest edge)."
+    )
+    speed_mps: float = Field(2.0, gt=0, le=20, description="Survey speed (m/s).")
+    home_m: tuple[float, float, float] | None = Field(None, description="Takeoff and landing point (map frame, m).")
+
+    @model_validator(mode="after")
+    def _one_polygon(self) -> SurveyRequest:
+        if (self.polygon_m is None) == (self.polygon_lonlat is None):
+            raise ValueError("give polygon_m (with map_id) or polygon_lonlat, exactly one")
+        if self.polygon_m is not None and self.map_id is None:
+            raise ValueError("polygon_m is in a map's frame: give its map_id")
+        if self.altitude_m is not None and self.line_spacing_m is not None:
+            raise ValueError("give altitude_m or line_spacing_m, not both: the overlap sets the other")
+        if self.polygon_lonlat is not None and not all(
+            -180 <= lon <= 180 and -90 <= lat <= 90 for lon, lat in self.polygon_lonlat
+        ):
+            raise ValueError("polygon_lonlat vertices must be (lon, lat) with lon in [-180, 180], lat in [-90, 90]")
+        return self

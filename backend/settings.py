@@ -30,7 +30,6 @@ class Settings(BaseSettings):
     max_points: int = Field(50_000_000, gt=0, description="Most points accepted in one uploaded cloud.")
     max_cells: int = Field(50_000_000, gt=0, description="Largest terrain grid accepted (cells).")
     demo_map: bool = Field(True, description="Load the synthetic field-course map on first start.")
-    default_fleet: str = Field("sim", description="Fleet backend used when a mission names none.")
     docking_retries: int = Field(2, ge=0, le=10, description="Docking re-tries before asking an operator.")
     workers: int = Field(
         1, ge=1, le=64, description="API worker processes of `harp serve`; more than one needs PostgreSQL."

@@ -19,7 +19,7 @@ from pathlib import Path
 from sqlalchemy import Float, case, cast, insert, literal, select, text
 
 from storage.db import make_engine, migrate, session_factory, sqlite_url, transaction
-from storage.exports import BATCH_ROWS, export_mission, export_table
+from storage.log_exports import BATCH_ROWS, export_mission, export_table
 from storage.models import MapRecord, MissionRecord, PlanRecord, TelemetrySample
 
 MODULES = ("scout", "rover1", "rover2", "rover3", "rover4", "payload")

@@ -8,7 +8,7 @@ mission on the ideal team (``SimParams.ideal``: no noise, wind, slip or touchdow
 once): what is left there is the model's own error, not the weather's or the dice's. Then the duration of
 each undock and dock phase on that team against the plan's timing of it.
 
-Targets (issue "plan and flight agree"): mean within 2 % for team and payload, each phase within 10 %.
+Targets: mean within 2 % for team and payload, each phase within 10 %.
 
     .venv/bin/python benchmarks/bench_plan_vs_flight.py [--seeds 20] [--json]
 """

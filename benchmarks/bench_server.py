@@ -6,7 +6,7 @@
    modules, watched by 50 WebSocket clients for a few seconds; delivered rate per client, samples dropped
    and p95 delay (receive time - publish time), against the same with 1 client.
 
-Goals (issue 5): p95 of a new start under 50 ms; fan-out with no dropped samples and p95 delay under 100 ms.
+Goals: p95 of a new start under 50 ms; fan-out with no dropped samples and p95 delay under 100 ms.
 
     .venv/bin/python benchmarks/bench_server.py [--clients 50] [--seconds 6] [--starts 50]
 """

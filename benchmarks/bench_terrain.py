@@ -2,7 +2,7 @@
 
 Prints points per second end to end (file reading excluded), peak resident memory (in a fresh process),
 and the ratio to a floor measured in the same run: one ``numpy.argsort`` (default kind) of the points' cell keys.
-Goals (issue 2): >= 5 M points/s, <= 2x the floor's time, peak memory <= 3x cloud size plus the grid.
+Goals: >= 5 M points/s, <= 2x the floor's time, peak memory <= 3x cloud size plus the grid.
 
     .venv/bin/python benchmarks/bench_terrain.py [--points 10000000] [--resolution 0.1] [--repeat 3]
 """

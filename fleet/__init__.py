@@ -1,4 +1,4 @@
-"""HARP fleet: the adapter contract, the paper's control laws, the simulated team (and, later, MAVLink).
+"""HARP fleet: the adapter contract, the paper's control laws, the simulated team and MAVLink vehicles.
 
 - :mod:`fleet.adapter`: :class:`FleetAdapter` (asyncio contract), handles, progress, results, subscriptions.
 - :mod:`fleet.commands`: segment and control commands, :func:`commands_from_route`.

@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session
 from fleet.commands import commands_from_route
 from planner.route import Route
 from storage.models import (
-    DockingAttempt,
+    DockingAttemptRecord,
     Intervention,
     MissionMetrics,
     MissionRecord,
@@ -331,9 +331,9 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
     spans: list[ModuleInterval] = [(row.module, row.started_t_s, row.ended_t_s) for row in interventions]
     intervals = [(start, end) for _, start, end in spans]
     attempts = session.execute(
-        select(DockingAttempt.touchdown_error_m, DockingAttempt.success)
-        .where(DockingAttempt.mission_id == mission_id)
-        .order_by(DockingAttempt.t_s, DockingAttempt.id)
+        select(DockingAttemptRecord.touchdown_error_m, DockingAttemptRecord.success)
+        .where(DockingAttemptRecord.mission_id == mission_id)
+        .order_by(DockingAttemptRecord.t_s, DockingAttemptRecord.id)
     ).all()
     segments = session.scalars(
         select(SegmentExecution)

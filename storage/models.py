@@ -223,7 +223,7 @@ class Intervention(Base):
     """True when the executor asked for help (docking retries exhausted, link lost...)."""
 
 
-class DockingAttempt(Base):
+class DockingAttemptRecord(Base):
     """One vertical docking attempt: touchdown error and which locks engaged."""
 
     __tablename__ = "docking_attempts"

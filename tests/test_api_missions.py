@@ -8,7 +8,7 @@ import time
 import pytest
 from sqlalchemy import func, select
 
-from storage.models import DockingAttempt, EventRecord, SegmentExecution, TelemetrySample
+from storage.models import DockingAttemptRecord, EventRecord, SegmentExecution, TelemetrySample
 from tests.mission_fixtures import FIELD_ROUTE, seed_plan
 
 
@@ -67,7 +67,7 @@ def test_whole_mission_with_a_websocket_watching(api):
         assert kinds == ["drive_assembled", "undock", "fly_formation", "dock", "drive_assembled"]
         stored = session.scalars(select(EventRecord.kind).where(EventRecord.mission_id == mission["id"])).all()
     assert stored.count("segment_completed") == 5  # every streamed event is in the database
-    assert count(ctx, DockingAttempt, mission["id"]) >= 1
+    assert count(ctx, DockingAttemptRecord, mission["id"]) >= 1
     assert count(ctx, TelemetrySample, mission["id"]) > 6 * 100  # 5 Hz of mission time, 6 modules
 
 

@@ -10,14 +10,14 @@ import math
 import numpy as np
 import pytest
 
-from backend.services.field_exports import survey_file
+from backend.services.field_files import survey_file
+from fleet.field_files import plan_items, plan_problems
 from fleet.mavlink import FlyMission
 from fleet.sim.team import StartPose
 from planner.rasterize import build_terrain_map
 from planner.survey import LidarFootprint, scan_from_poses, survey_coverage, survey_pattern
 from planner.synthetic import field_course, scene_map
 from planner.terrain import TerrainParams
-from storage.field_exports import plan_items, plan_problems
 from tests.mavlink_fixtures import adapter_for, sim_vehicles
 
 FIELD = np.array([[0.0, 0.0], [18.0, 0.0], [18.0, 8.0], [0.0, 8.0]])

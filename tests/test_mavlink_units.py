@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from fleet.formation import formation_errors
-from fleet.mavlink.behaviours import TeamControlParams, consensus_setpoints, flight_formation
+from fleet.mavlink.behaviours import consensus_setpoints, flight_formation
+from fleet.mavlink.control import TeamControlParams
 from fleet.mavlink.frames import (
     LocalFrame,
     MapFrame,

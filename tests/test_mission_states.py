@@ -16,7 +16,7 @@ def test_every_state_has_its_moves_and_final_states_have_none():
     assert TRANSITIONS[S.INTERRUPTED] == {S.RUNNING}
     assert TRANSITIONS[S.RUNNING] == {S.PAUSED, S.COMPLETED, S.FAILED, S.ABORTED, S.INTERRUPTED}
     assert TRANSITIONS[S.PAUSED] == {S.RUNNING, S.COMPLETED, S.FAILED, S.ABORTED, S.INTERRUPTED}
-    assert ACTIVE == {S.RUNNING, S.PAUSED} and S.PAUSED.active and not S.INTERRUPTED.active
+    assert {S.RUNNING, S.PAUSED} == ACTIVE and S.PAUSED.active and not S.INTERRUPTED.active
     assert S.ABORTED.final and not S.INTERRUPTED.final
 
 

@@ -1,5 +1,5 @@
 """Several server processes on one PostgreSQL database: each mission is executed by exactly one of them, and
-any of them serves its reads, its live stream and its operator commands (issue 8).
+any of them serves its reads, its live stream and its operator commands.
 
 Two `harp serve` processes on their own ports make the routing deterministic (which process a request
 reaches); `harp serve --workers 2` is then checked as users run it, one port for both workers."""

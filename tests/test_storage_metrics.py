@@ -28,7 +28,7 @@ from storage.metrics import (
     store_mission_metrics,
 )
 from storage.models import (
-    DockingAttempt,
+    DockingAttemptRecord,
     Intervention,
     MissionMetrics,
     MissionRecord,
@@ -291,7 +291,7 @@ def write_mission(session, add_mission):
                 requested_by_system=True,
             ),
             Intervention(mission_id=mission.id, started_t_s=90.0, module="payload", reason="hold", operator="bo"),
-            DockingAttempt(
+            DockingAttemptRecord(
                 mission_id=mission.id,
                 segment_index=3,
                 attempt=1,
@@ -300,7 +300,7 @@ def write_mission(session, add_mission):
                 locks_engaged=[True, True, False, True],
                 success=False,
             ),
-            DockingAttempt(
+            DockingAttemptRecord(
                 mission_id=mission.id,
                 segment_index=3,
                 attempt=2,

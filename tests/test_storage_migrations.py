@@ -16,7 +16,7 @@ from sqlalchemy.exc import IntegrityError
 from storage.db import MIGRATIONS, downgrade, make_engine, migrate, transaction
 from storage.models import (
     Base,
-    DockingAttempt,
+    DockingAttemptRecord,
     EventRecord,
     Intervention,
     MapRecord,
@@ -27,7 +27,7 @@ from storage.models import (
     TelemetrySample,
 )
 
-MISSION_TABLES = (SegmentExecution, EventRecord, TelemetrySample, Intervention, DockingAttempt, MissionMetrics)
+MISSION_TABLES = (SegmentExecution, EventRecord, TelemetrySample, Intervention, DockingAttemptRecord, MissionMetrics)
 
 
 def alembic_config(connection) -> Config:
@@ -103,7 +103,7 @@ def add_mission_with_rows(session, add_mission) -> MissionRecord:
                 energy_used_wh=0.0,
             ),
             Intervention(mission_id=mid, started_t_s=0.0, reason="r", operator="o"),
-            DockingAttempt(
+            DockingAttemptRecord(
                 mission_id=mid,
                 segment_index=1,
                 attempt=1,

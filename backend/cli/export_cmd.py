@@ -28,7 +28,7 @@ def _write(files: list[Any], output: Path, *, folder: bool) -> list[str]:
 
 
 def _stored_plan(plan_id: int, data_dir: Path | None, fmt: str, **options: Any) -> list[Any]:
-    from backend.services.field_exports import stored_plan_export
+    from backend.services.field_files import stored_plan_export
     from backend.services.files import ContentStore
     from backend.settings import Settings
     from storage.db import make_engine, session_factory
@@ -43,7 +43,7 @@ def _stored_plan(plan_id: int, data_dir: Path | None, fmt: str, **options: Any) 
 
 
 def _file_plan(path: Path, fmt: str, **options: Any) -> list[Any]:
-    from backend.services import field_exports as service
+    from backend.services import field_files as service
     from planner.geo import GeoOrigin
     from planner.terrain import TerrainMap
 
@@ -100,7 +100,7 @@ def export_command(
     """Write a plan for field tools: QGroundControl .plan and QGC WPL .waypoints of every module's aerial legs,
     GeoJSON of the routes, GeoTIFF of the terrain and cost-to-go layers in the map's CRS."""
     from backend.errors import DomainError
-    from backend.services.field_exports import FORMATS, check_modules
+    from backend.services.field_files import FORMATS, check_modules
 
     if fmt not in FORMATS:
         fail(f"unknown --format {fmt!r}; choose one of {', '.join(FORMATS)}")
@@ -155,7 +155,7 @@ def survey_command(
     import numpy as np
 
     from backend.errors import DomainError
-    from backend.services.field_exports import survey_file
+    from backend.services.field_files import survey_file
     from planner.geo import GeoOrigin
     from planner.terrain import TerrainMap
 

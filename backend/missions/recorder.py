@@ -21,7 +21,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from fleet.commands import Command
 from fleet.telemetry import FleetEvent, TeamTelemetry
-from storage.models import DockingAttempt, EventRecord, MissionRecord, SegmentExecution, TelemetrySample
+from storage.models import DockingAttemptRecord, EventRecord, MissionRecord, SegmentExecution, TelemetrySample
 
 log = logging.getLogger("harp.recorder")
 
@@ -87,7 +87,7 @@ class Recorder:
                 if event.kind == "docking_attempt":
                     a = event.data
                     session.add(
-                        DockingAttempt(
+                        DockingAttemptRecord(
                             mission_id=self.mission_id,
                             segment_index=segment_index if segment_index is not None else -1,
                             attempt=int(a.get("attempt", 1)),

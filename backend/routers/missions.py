@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
+from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 
 from backend import mission_feed
@@ -16,20 +17,25 @@ from backend.errors import NotFound
 from backend.missions.run import STREAM_QUEUE, is_telemetry_message
 from backend.missions.state import ACTIVE, describe
 from backend.schemas import (
+    STREAM_DOC,
     ErrorBody,
     InterventionAction,
     InterventionRead,
     MissionCreate,
     MissionList,
+    MissionMetricsRead,
     MissionRead,
     MissionState,
     MissionStates,
 )
 from backend.services import missions as service
+from storage import log_exports
+from storage.metrics import MissionNotFound, compute_mission_metrics
 from storage.models import Intervention
 
 router = APIRouter(prefix="/missions", tags=["missions"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 409: {"model": ErrorBody}, 422: {"model": ErrorBody}}
+READ_ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}}
 COMMAND_ERRORS = {
     **ERRORS,
     503: {"model": ErrorBody, "description": "the worker process executing the mission did not take the command"},
@@ -216,3 +222,41 @@ def _snapshot_of(mission: MissionRead) -> dict[str, Any]:
         "awaiting_operator": mission.awaiting_operator,
         "telemetry": {"t_s": mission.mission_time_s, "modules": mission.modules} if mission.modules else None,
     }
+
+
+@router.get(
+    "/{mission_id}/export",
+    dependencies=[access("analyst", "analyst")],
+    tags=["logs"],
+    responses={**READ_ERRORS, **STREAM_DOC},
+    response_class=StreamingResponse,
+    summary="Everything recorded of one mission: csv (a ZIP of one CSV per table), jsonl or mcap",
+)
+def export_mission(
+    mission_id: PathId,
+    ctx: ContextDep,
+    format: Literal["csv", "jsonl", "mcap"] = "jsonl",
+) -> StreamingResponse:
+    try:
+        chunks = log_exports.export_mission(ctx.sessions, mission_id, format)
+    except MissionNotFound as exc:
+        raise NotFound(str(exc)) from None
+    filename = log_exports.mission_export_filename(mission_id, format)
+    return StreamingResponse(
+        chunks,
+        media_type=log_exports.mission_export_media_type(format),
+        headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+    )
+
+
+@router.get(
+    "/{mission_id}/metrics",
+    dependencies=[access("analyst", "analyst")],
+    tags=["logs"],
+    response_model=MissionMetricsRead,
+    responses=READ_ERRORS,
+    summary="Autonomy ratio (team and per module), interventions, docking, distance and energy by mode",
+)
+def mission_metrics(mission_id: PathId, session: SessionDep) -> MissionMetricsRead:
+    service.get_mission(session, mission_id)
+    return MissionMetricsRead(mission_id=mission_id, metrics=compute_mission_metrics(session, mission_id))

@@ -160,7 +160,7 @@ async def show(body: ViewerShow, viewer: ViewerDep) -> ViewerRead:
         viewer.view.follow_missions = body.follow_missions
     for layer, visible in body.layers.items():
         viewer.scene.set_visible(layer, visible)  # type: ignore[union-attr]
-    viewer.shared.publish()  # the other worker processes' views show the same
+    viewer.publish_selection()  # the other worker processes' views show the same
     return ViewerRead.model_validate(viewer.state())
 
 

@@ -7,7 +7,7 @@
   bridge alone (:mod:`backend.viewer.gate`);
 - shows what the page asks for (a map, a plan's cost-to-go layers and routes, a mission): data is read and
   meshes are built in a worker thread, never on the event loop; what it shows is shared with the other
-  worker processes of the server through the database (:mod:`backend.viewer.shared`);
+  worker processes of the server through the database (:mod:`backend.viewer.selection`);
 - moves the modules of the followed mission from the mission manager's telemetry listeners, at most
   :data:`LIVE_RATE_HZ` times a second, and highlights the segment being executed;
 - publishes picks on the terrain (goal or new start) through :attr:`events`, each with the API token of the
@@ -28,12 +28,13 @@ import viser
 from fastapi.concurrency import run_in_threadpool
 
 from backend.context import AppContext
-from backend.errors import InvalidInput, NotFound
+from backend.errors import DomainError, InvalidInput, NotFound
 from backend.heavy import blocking
+from backend.mission_feed import frames_of
 from backend.services.maps import get_map_record, load_terrain
 from backend.viewer.gate import BridgeGate, new_secret
 from backend.viewer.scene import LAYERS, MissionScene, Pick, PickTarget
-from backend.viewer.shared import SharedView
+from backend.viewer.selection import SYNC_S, SelectionStore
 from fleet.adapter import Broadcast
 from fleet.commands import Command, Dock, Undock
 from fleet.telemetry import TeamTelemetry
@@ -84,8 +85,8 @@ class ViewerService:
         self._following: asyncio.Task[None] | None = None
         self._requested_mission: int | None = None
         self._backlog: dict[int, list[TeamTelemetry]] = {}
-        self.shared = SharedView(self)
-        """The selection shared with the other worker processes (:mod:`backend.viewer.shared`)."""
+        self.selection = SelectionStore(ctx.sessions, ctx.missions.owner)
+        """The selection shared with the other worker processes (:mod:`backend.viewer.selection`)."""
         self._sync: asyncio.Task[None] | None = None
 
     # -- lifecycle ---------------------------------------------------------------------------------------------
@@ -99,7 +100,7 @@ class ViewerService:
         self.scene = MissionScene(self.server)
         self.scene.pick_listeners.append(self._pick_from_any_thread)
         self.ctx.missions.telemetry_listeners.append(self.on_telemetry)
-        self._sync = asyncio.create_task(self.shared.run(), name="viewer-sync")
+        self._sync = asyncio.create_task(self._follow_other_workers(), name="viewer-sync")
         log.info("3-D view (viser) on %s:%s, bridged at /viser", VIEWER_HOST, self.port)
         return self
 
@@ -171,7 +172,7 @@ class ViewerService:
             elif mission_id is not None:
                 self.view.follow_missions = False
         if shared:
-            await blocking(self.shared.publish)
+            await blocking(self.publish_selection)
         state = self.state()
         self.events.publish({"type": "view", **state})
         return state
@@ -241,7 +242,7 @@ class ViewerService:
     def set_pick_target(self, target: PickTarget | None, *, shared: bool = True) -> dict[str, Any]:
         self._scene().set_pick_target(target)
         if shared:
-            self.shared.publish()
+            self.publish_selection()
         state = self.state()
         self.events.publish({"type": "view", **state})
         return state
@@ -254,8 +255,65 @@ class ViewerService:
             return
         by = self.gate.caller_of(pick.client_id) if self.gate is not None else None
         shared = {**pick.to_dict(), "by_token_id": by}
-        self.shared.publish_pick(shared)  # the page's event stream may be served by another worker
+        self.publish_selection(pick=shared)  # the page's event stream may be served by another worker
         loop.call_soon_threadsafe(self.events.publish, shared)
+
+    # -- the other worker processes --------------------------------------------------------------------------
+
+    def publish_selection(self, pick: dict[str, Any] | None = None) -> None:
+        """Share what this view shows (and ``pick``, a point picked here) with the other workers' views."""
+        scene = self.scene
+        values = {
+            "map_id": self.view.map_id,
+            "plan_id": self.view.plan_id,
+            "mission_id": self.view.mission_id,
+            "follow_missions": self.view.follow_missions,
+            "layers": dict(scene.visible) if scene is not None else {},
+            "pick_target": scene.pick_target if scene is not None else None,
+        }
+        self.selection.publish(values, pick)
+
+    async def _follow_other_workers(self) -> None:
+        while True:
+            await asyncio.sleep(SYNC_S)
+            try:
+                await self.sync_step()
+            except Exception:  # keep the view alive through a database hiccup or a deleted record
+                log.exception("the view could not follow the shared selection; retrying")
+
+    async def sync_step(self) -> None:
+        """Show what another worker chose, follow a mission started anywhere, draw one run elsewhere."""
+        selection = await blocking(self.selection.changed_elsewhere)
+        if selection is not None:
+            await self._apply_selection(selection)
+        if self.view.follow_missions:
+            newest = await blocking(self.selection.newest_active_mission)
+            if newest is not None and newest != self.view.mission_id and self.ctx.missions.get(newest) is None:
+                await self.show(mission_id=newest, follow_missions=True)  # one of this worker's comes by telemetry
+        mission_id = self.view.mission_id
+        if mission_id is not None and self.ctx.missions.get(mission_id) is None and self.scene is not None:
+            rows, current, commands = await blocking(self.selection.new_samples, mission_id)
+            if rows and self.scene is not None:
+                for frame in frames_of(rows):
+                    self.scene.update_modules(frame)
+                self.highlight_command(commands[current] if current is not None and current < len(commands) else None)
+
+    async def _apply_selection(self, selection: dict[str, Any]) -> None:
+        targets = {k: selection[k] for k in ("map_id", "plan_id", "mission_id")}
+        if any(v is not None for v in targets.values()):
+            try:
+                await self.show(**targets, follow_missions=selection["follow_missions"], shared=False)
+            except DomainError as exc:  # e.g. the map was deleted since another worker chose it
+                log.warning("the shared view names something this worker cannot show: %s", exc.message)
+        scene = self.scene
+        if scene is not None:
+            for layer, visible in selection["layers"].items():
+                if scene.visible.get(layer) != visible:
+                    scene.set_visible(layer, visible)
+            if scene.pick_target != selection["pick_target"]:
+                self.set_pick_target(selection["pick_target"], shared=False)
+        if selection["new_pick"] and selection["last_pick"] is not None:
+            self.events.publish(selection["last_pick"])  # a click in another worker's view
 
     # -- live modules ----------------------------------------------------------------------------------------
 

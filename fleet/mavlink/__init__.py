@@ -11,8 +11,8 @@ MAVLink vehicles.
 
 from fleet.mavlink.adapter import MavlinkFleetAdapter
 from fleet.mavlink.autopilot import AutopilotTeam
-from fleet.mavlink.behaviours import TeamControlParams
 from fleet.mavlink.client import MissionTransferFailed
+from fleet.mavlink.control import TeamControlParams
 from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.missions import FlyMission, aerial_leg_missions, aerial_legs
 from fleet.mavlink.protocol import LockWiring, MissionItem, adapter_connections, default_connections, system_id

@@ -53,8 +53,8 @@ from fleet.docking import DockingCriteria, docking_positions, formation_centre
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected, CommandTimeout, LinkLost, LowBattery
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
 from fleet.mavlink import behaviours
-from fleet.mavlink.behaviours import TeamControlParams
 from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
+from fleet.mavlink.control import TeamControlParams
 from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.missions import FlyMission, mission_length_m
 from fleet.mavlink.protocol import MAV, LockWiring, MissionItem, adapter_connections, result_name, system_id

@@ -21,8 +21,7 @@ COMMAND_LONGs acknowledged by the modules.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,58 +39,13 @@ from fleet.formation import FormationController, ring_graph
 from fleet.geometry import ROVERS, TEAM, rotation, wrap_angle
 from fleet.ground import allocate_tracks, path_follower
 from fleet.mavlink.client import DriveTarget, FlightTarget
+from fleet.mavlink.control import TeamControl, TeamControlParams
 from fleet.mavlink.protocol import MAV
-from fleet.sim.params import FailsafeParams
 from planner.manoeuvres import BELOW_FLOOR_M, DriveParams, FlightParams
-
-if TYPE_CHECKING:
-    from fleet.mavlink.adapter import MavlinkFleetAdapter
 
 FloatArray = NDArray[np.float64]
 _FLIGHT = FlightParams()
 _DRIVE = DriveParams()
-_FAILSAFE = FailsafeParams()
-
-
-@dataclass(frozen=True)
-class TeamControlParams:
-    """Gains-free figures of the team controllers (the modules' autopilots close the loops).
-
-    Defaults are the simulated team's (:class:`planner.manoeuvres.FlightParams` and ``FailsafeParams``), so a
-    plan flies the same on both backends.
-    """
-
-    formation_spread: float = _FLIGHT.formation_spread
-    """Flight offsets are the docking geometry scaled by this (rovers 1.26 m from the payload)."""
-    rover_hover_agl_m: float = _FLIGHT.rover_hover_agl_m
-    payload_clearance_m: float = _FLIGHT.payload_clearance_m
-    converge_position_m: float = _FLIGHT.converge_position_m
-    converge_speed_mps: float = _FLIGHT.converge_speed_mps
-    converge_yaw_deg: float = _FLIGHT.converge_yaw_deg
-    settle_s: float = _FLIGHT.settle_s
-    arrive_position_m: float = _FLIGHT.arrive_position_m
-    path_accel_mps2: float = _FLIGHT.path_accel_mps2
-    final_height_m: float = _FLIGHT.final_height_m
-    final_descent_mps: float = _FLIGHT.final_descent_mps
-    battery_reserve_soc: float = _FAILSAFE.battery_reserve_soc
-    time_factor: float = _FAILSAFE.time_factor
-    time_margin_s: float = _FAILSAFE.time_margin_s
-    abort_bound_s: float = _FAILSAFE.abort_bound_s
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"TeamControlParams.{f.name} must be a non-negative number, got {value}")
-
-    @classmethod
-    def from_value(cls, value: TeamControlParams | dict[str, Any] | None) -> TeamControlParams:
-        if value is None or isinstance(value, TeamControlParams):
-            return value or cls()
-        unknown = sorted(set(value) - {f.name for f in fields(cls)})
-        if unknown:
-            raise ValueError(f"unknown team control parameter(s): {', '.join(unknown)}")
-        return cls(**value)
 
 
 def consensus_setpoints(
@@ -149,7 +103,7 @@ class Settle:
 # ==========================================================================================================
 # the behaviours
 # ==========================================================================================================
-async def drive_assembled(ctl: MavlinkFleetAdapter, cmd: DriveAssembled) -> dict[str, Any]:
+async def drive_assembled(ctl: TeamControl, cmd: DriveAssembled) -> dict[str, Any]:
     """Follow ``cmd.path`` with the assembled vehicle: pure pursuit, rigid-body allocation, one setpoint per rover."""
     geom = ctl.geometry
     follower = path_follower(cmd, _DRIVE, ctl.energy)
@@ -180,7 +134,7 @@ async def drive_assembled(ctl: MavlinkFleetAdapter, cmd: DriveAssembled) -> dict
     }
 
 
-async def undock(ctl: MavlinkFleetAdapter, cmd: Undock) -> dict[str, Any]:
+async def undock(ctl: TeamControl, cmd: Undock) -> dict[str, Any]:
     """Release the locks, lift the payload, lift the rovers, spread into the flight formation and climb."""
     cp, e, geom = ctl.control, ctl.energy, ctl.geometry
     p0, _, _ = ctl.estimate("payload")
@@ -226,7 +180,7 @@ async def undock(ctl: MavlinkFleetAdapter, cmd: Undock) -> dict[str, Any]:
             return {"altitude_m": round(float(altitude), 3)}
 
 
-async def fly_formation(ctl: MavlinkFleetAdapter, cmd: FlyFormation) -> dict[str, Any]:
+async def fly_formation(ctl: TeamControl, cmd: FlyFormation) -> dict[str, Any]:
     """The payload flies the path (trapezoidal speed profile); the rovers hold the formation by consensus."""
     cp, e = ctl.control, ctl.energy
     psi = math.radians(cmd.heading_deg)
@@ -270,7 +224,7 @@ async def fly_formation(ctl: MavlinkFleetAdapter, cmd: FlyFormation) -> dict[str
             return {"length_m": round(length, 3)}
 
 
-async def dock(ctl: MavlinkFleetAdapter, cmd: Dock) -> dict[str, Any]:
+async def dock(ctl: TeamControl, cmd: Dock) -> dict[str, Any]:
     """Align and land the rovers in the docking geometry, then land the payload on them, lock, retry."""
     cp, geom = ctl.control, ctl.geometry
     psi = math.radians(cmd.heading_deg)
@@ -313,7 +267,7 @@ async def dock(ctl: MavlinkFleetAdapter, cmd: Dock) -> dict[str, Any]:
 
 
 async def align_rovers(
-    ctl: MavlinkFleetAdapter, site: FloatArray, targets: FloatArray, psi: float, rover_z: float, payload_wait_z: float
+    ctl: TeamControl, site: FloatArray, targets: FloatArray, psi: float, rover_z: float, payload_wait_z: float
 ) -> None:
     """Rover 1 leads to its docking point and yaw; rovers 2..4 hold their offsets to it by consensus."""
     cp = ctl.control
@@ -351,7 +305,7 @@ async def align_rovers(
             return
 
 
-async def land_rovers(ctl: MavlinkFleetAdapter, site: FloatArray, psi: float, payload_wait_z: float) -> None:
+async def land_rovers(ctl: TeamControl, site: FloatArray, psi: float, payload_wait_z: float) -> None:
     """The converged rovers land where they are (NAV_LAND); the payload waits above the site."""
     ctl.set_phase("rover_landing", 0.35)
     ctl.hold_target("payload", np.array([site[0], site[1], payload_wait_z]), psi)
@@ -362,7 +316,7 @@ async def land_rovers(ctl: MavlinkFleetAdapter, site: FloatArray, psi: float, pa
         await ctl.tick()
 
 
-async def land_payload(ctl: MavlinkFleetAdapter, attempt: int, psi: float, z_touch: float) -> DockingAttempt:
+async def land_payload(ctl: TeamControl, attempt: int, psi: float, z_touch: float) -> DockingAttempt:
     """One landing of the payload on the rover formation's centre, the locks, and the verdict."""
     cp, e = ctl.control, ctl.energy
     align_z = z_touch + cp.payload_clearance_m
@@ -419,7 +373,7 @@ def docking_failure(attempts: list[DockingAttempt]) -> DockingMiss | LockFailure
     )
 
 
-async def lift(ctl: MavlinkFleetAdapter, modules: list[str], heights: dict[str, float], psi: float) -> None:
+async def lift(ctl: TeamControl, modules: list[str], heights: dict[str, float], psi: float) -> None:
     """Take ``modules`` off vertically to their ``heights`` (map z, m): setpoints, OFFBOARD, arm, climb."""
     e = ctl.energy
     refs = {m: float(ctl.estimate(m)[0][2]) for m in modules}
@@ -438,7 +392,7 @@ async def lift(ctl: MavlinkFleetAdapter, modules: list[str], heights: dict[str, 
             return
 
 
-async def take_over(ctl: MavlinkFleetAdapter, modules: list[str]) -> None:
+async def take_over(ctl: TeamControl, modules: list[str]) -> None:
     """Flying ``modules`` that are not in OFFBOARD (loitering after a failsafe or a landing) hover where they
     are and switch to OFFBOARD, so the team controller flies them again."""
     drifting = [m for m in modules if ctl.client(m).flying and ctl.client(m).mode != "OFFBOARD"]
@@ -449,7 +403,7 @@ async def take_over(ctl: MavlinkFleetAdapter, modules: list[str]) -> None:
         await ctl.engage_offboard(drifting)
 
 
-def formation_flight_targets(ctl: MavlinkFleetAdapter, ctrl: FormationController, psi: float) -> float:
+def formation_flight_targets(ctl: TeamControl, ctrl: FormationController, psi: float) -> float:
     """Set every rover's consensus setpoint around the payload; returns the largest formation error (m)."""
     p0, v0, _ = ctl.estimate("payload")
     pf = np.array([ctl.estimate(r)[0] for r in ROVERS])
@@ -460,7 +414,7 @@ def formation_flight_targets(ctl: MavlinkFleetAdapter, ctrl: FormationController
     return float(np.linalg.norm(pf - ctrl.offsets - p0, axis=1).max())
 
 
-async def safe_stop(ctl: MavlinkFleetAdapter) -> dict[str, Any]:
+async def safe_stop(ctl: TeamControl) -> dict[str, Any]:
     """Abort: the assembled vehicle stops; flying modules land where the map says it is safe (and no other module
     is within 1 m), the others hover where they are."""
     ctl.set_phase("safe_stop", 0.0)

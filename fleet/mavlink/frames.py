@@ -20,8 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from planner.geo import GeoOrigin, geodetic_to_local, local_to_geodetic
 
 Vec3 = tuple[float, float, float]
@@ -60,11 +58,6 @@ def yaw_rate_enu_to_ned(rate_enu_rps: float) -> float:
     return -float(rate_enu_rps)
 
 
-def flu_to_frd(v: Vec3) -> Vec3:
-    """A body vector Forward-Left-Up as Forward-Right-Down."""
-    return (float(v[0]), -float(v[1]), -float(v[2]))
-
-
 @dataclass(frozen=True)
 class MapFrame:
     """The map frame tied to WGS84 with MAVLink's AMSL altitudes (see the module docstring)."""
@@ -93,12 +86,6 @@ class MapFrame:
 
     def from_global_int(self, lat_int: int, lon_int: int, alt_amsl_m: float) -> Vec3:
         return self.from_global(lat_int / DEG_E7, lon_int / DEG_E7, alt_amsl_m)
-
-    def points_to_global(self, xyz: np.ndarray) -> np.ndarray:
-        """``(N, 3)`` map points to ``(N, 3)`` ``(lat_deg, lon_deg, alt_amsl_m)``."""
-        p = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
-        lat, lon, h = local_to_geodetic(p[:, 0], p[:, 1], p[:, 2], self.origin)
-        return np.column_stack([lat, lon, np.asarray(h) - self.geoid_height_m])
 
 
 @dataclass(frozen=True)

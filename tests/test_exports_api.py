@@ -13,9 +13,9 @@ from typer.testing import CliRunner
 
 from backend.cli import app as cli
 from backend.errors import install_error_handlers
-from backend.routers import field_exports
+from backend.routers import exports
+from fleet.field_files import geojson_problems, plan_problems, read_geotiff
 from planner.synthetic import DEMO_GEO_ORIGIN, field_course, scene_map
-from storage.field_exports import geojson_problems, plan_problems, read_geotiff
 from storage.models import PlanRecord
 from tests.api_fixtures import ADMIN_TOKEN
 from tests.mission_fixtures import FIELD_ROUTE, seed_plan
@@ -81,7 +81,7 @@ def _api(ctx) -> TestClient:
     app = FastAPI()
     install_error_handlers(app)
     app.state.ctx = ctx
-    app.include_router(field_exports.router, prefix="/api/v1")
+    app.include_router(exports.router, prefix="/api/v1")
     return TestClient(app, headers={"Authorization": f"Bearer {ADMIN_TOKEN}"})
 
 

@@ -9,13 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from backend.services.field_exports import geojson_file, mission_files
-from fleet.geometry import ROVERS, TEAM, AssemblyGeometry, rotation
-from fleet.mavlink.frames import MapFrame
-from fleet.mavlink.protocol import MAV
-from planner.geo import geodetic_to_local, local_to_geodetic
-from planner.synthetic import DEMO_GEO_ORIGIN, field_course, scene_map
-from storage.field_exports import (
+from backend.services.field_files import geojson_file, mission_files
+from fleet.field_files import (
     geojson_problems,
     map_crs_wkt,
     parse_wpl,
@@ -25,6 +20,11 @@ from storage.field_exports import (
     terrain_layers,
     write_geotiff,
 )
+from fleet.geometry import ROVERS, TEAM, AssemblyGeometry, rotation
+from fleet.mavlink.frames import MapFrame
+from fleet.mavlink.protocol import MAV
+from planner.geo import geodetic_to_local, local_to_geodetic
+from planner.synthetic import DEMO_GEO_ORIGIN, field_course, scene_map
 from tests.mission_fixtures import FIELD_ROUTE
 
 FRAME = MapFrame(DEMO_GEO_ORIGIN)

@@ -1,5 +1,5 @@
 """Exports for field tools (QGroundControl, Mission Planner, QGIS): the shared core of ``harp export`` and the
-``/exports`` API. The file formats themselves live in :mod:`storage.field_exports`.
+``/exports`` API. The file formats themselves live in :mod:`fleet.field_files`.
 
 Formats:
 
@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session
 from backend.errors import InvalidInput, NotFound
 from backend.services.files import ContentStore
 from backend.services.maps import get_map_record, load_terrain
+from fleet import field_files as files
 from fleet.geometry import MODULES, TEAM
 from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.missions import aerial_legs, leg_mission, survey_mission
@@ -32,10 +33,8 @@ from planner.geo import GeoOrigin
 from planner.route import Route
 from planner.survey import LidarFootprint, survey_pattern
 from planner.terrain import TerrainMap
-from storage import field_exports as files
 from storage.models import PlanRecord
 
-ExportFormat = Literal["qgc", "wpl", "geojson", "geotiff"]
 FORMATS: tuple[str, ...] = ("qgc", "wpl", "geojson", "geotiff")
 
 

@@ -1,66 +1,31 @@
-"""Exports for field tools: QGroundControl plans, QGC WPL waypoints, GeoJSON routes, GeoTIFF layers, the survey."""
+"""Exports under ``/exports``: log tables across missions for analysts (CSV, JSON Lines), and files for field tools
+(QGroundControl plans, QGC WPL waypoints, GeoJSON routes, GeoTIFF layers, the scout's survey)."""
 
 from __future__ import annotations
 
 import json
+from datetime import datetime
 from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, Query, Response
 from fastapi.concurrency import run_in_threadpool
-from pydantic import BaseModel, Field, model_validator
+from fastapi.responses import StreamingResponse
 
 from backend.auth import access
-from backend.deps import ContextDep, PathId, SessionDep
+from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import InvalidInput
-from backend.schemas import ErrorBody
-from backend.services import field_exports as service
+from backend.schemas import STREAM_DOC, ErrorBody, MissionState, SurveyRequest, TableName
+from backend.services import field_files as service
 from backend.services.maps import get_map_record, load_terrain
 from planner.geo import GeoOrigin, geodetic_to_local
+from storage import log_exports
 
 router = APIRouter(prefix="/exports", tags=["exports"], dependencies=[access("analyst", "analyst")])
 ERRORS = {404: {"model": ErrorBody}, 422: {"model": ErrorBody}, 503: {"model": ErrorBody}}
 LayersQuery = Annotated[
     str | None, Query(description="Comma-separated layers (default: all), e.g. elevation,cost_to_go_ground")
 ]
-
-
-MAX_VERTICES = 1000
-"""Most vertices of a survey polygon: a field outline, not a coastline."""
-
-
-class SurveyRequest(BaseModel):
-    """A lawn-mower survey for the scout: the area as map-frame metres of a stored map, or as WGS84 lon/lat."""
-
-    map_id: int | None = Field(None, description="Map whose geo origin and frame the polygon is in.")
-    polygon_m: list[tuple[float, float]] | None = Field(
-        None, min_length=3, max_length=MAX_VERTICES, description="Vertices (x, y) in the map frame (m)."
-    )
-    polygon_lonlat: list[tuple[float, float]] | None = Field(
-        None, min_length=3, max_length=MAX_VERTICES, description="Vertices (lon, lat) in WGS84 (deg)."
-    )
-    overlap: float = Field(0.3, ge=0, lt=1, description="Share of the swath adjacent lines share.")
-    altitude_m: float | None = Field(None, gt=0, description="Altitude above ground (m); or give line_spacing_m.")
-    line_spacing_m: float | None = Field(None, gt=0, description="Distance between lines (m); or give altitude_m.")
-    angle_deg: float | None = Field(
-        None, description="Line direction, counter-clockwise from east (default: longest edge)."
-    )
-    speed_mps: float = Field(2.0, gt=0, le=20, description="Survey speed (m/s).")
-    home_m: tuple[float, float, float] | None = Field(None, description="Takeoff and landing point (map frame, m).")
-
-    @model_validator(mode="after")
-    def _one_polygon(self) -> SurveyRequest:
-        if (self.polygon_m is None) == (self.polygon_lonlat is None):
-            raise ValueError("give polygon_m (with map_id) or polygon_lonlat, exactly one")
-        if self.polygon_m is not None and self.map_id is None:
-            raise ValueError("polygon_m is in a map's frame: give its map_id")
-        if self.altitude_m is not None and self.line_spacing_m is not None:
-            raise ValueError("give altitude_m or line_spacing_m, not both: the overlap sets the other")
-        if self.polygon_lonlat is not None and not all(
-            -180 <= lon <= 180 and -90 <= lat <= 90 for lon, lat in self.polygon_lonlat
-        ):
-            raise ValueError("polygon_lonlat vertices must be (lon, lat) with lon in [-180, 180], lat in [-90, 90]")
-        return self
 
 
 def _file(export: service.ExportFile) -> Response:
@@ -70,6 +35,34 @@ def _file(export: service.ExportFile) -> Response:
 
 def _layers(text: str | None) -> list[str] | None:
     return [n.strip() for n in text.split(",") if n.strip()] if text else None
+
+
+@router.get(
+    "/{table}",
+    responses={**ERRORS, **STREAM_DOC},
+    response_class=StreamingResponse,
+    summary="One table across missions, filtered by time, map and mission state",
+)
+def export_table(
+    table: TableName,
+    ctx: ContextDep,
+    format: Literal["csv", "jsonl"] = "csv",
+    since: Annotated[datetime | None, Query(description="at or after (ISO 8601)")] = None,
+    until: Annotated[datetime | None, Query(description="before (ISO 8601)")] = None,
+    map_id: QueryId = None,
+    state: MissionState | None = None,
+    mission_id: QueryId = None,
+) -> StreamingResponse:
+    try:
+        filters = log_exports.ExportFilter(since=since, until=until, map_id=map_id, state=state, mission_id=mission_id)
+        chunks = log_exports.export_table(ctx.sessions, table, format, filters)
+    except ValueError as exc:
+        raise InvalidInput(str(exc)) from None
+    filename = log_exports.table_export_filename(table, format)
+    media = "text/csv" if format == "csv" else "application/x-ndjson"
+    return StreamingResponse(
+        chunks, media_type=media, headers={"Content-Disposition": f'attachment; filename="{filename}"'}
+    )
 
 
 @router.get(

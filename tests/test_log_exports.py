@@ -16,14 +16,14 @@ from mcap.decoder import DecoderFactory
 from mcap.reader import make_reader
 from sqlalchemy import Float, case, cast, event, insert, literal, select
 
-from storage import exports
+from storage import log_exports
 from storage.db import transaction
-from storage.exports import TABLES, ExportFilter, export_mission, export_table, write_chunks
+from storage.log_exports import TABLES, ExportFilter, export_mission, export_table, write_chunks
 from storage.mcap_schemas import SCHEMAS
 from storage.metrics import MissionNotFound, store_mission_metrics
 from storage.models import (
     Base,
-    DockingAttempt,
+    DockingAttemptRecord,
     EventRecord,
     Intervention,
     MapRecord,
@@ -99,7 +99,7 @@ def write_missions(session, add_mission) -> tuple[int, int]:
     session.add(Intervention(mission_id=a.id, started_t_s=1.0, ended_t_s=1.5, reason="align", operator="ana"))
     session.add_all(
         [
-            DockingAttempt(
+            DockingAttemptRecord(
                 mission_id=a.id,
                 segment_index=1,
                 attempt=n,
@@ -493,9 +493,9 @@ def test_mission_export_streams_in_bounded_memory(db_session_factory, long_missi
     Small batch and chunk sizes let a few thousand rows (fast under tracing) stand for a long mission: memory
     follows those sizes, not the number of rows.
     """
-    monkeypatch.setattr(exports, "BATCH_ROWS", 200)
-    monkeypatch.setattr(exports, "CHUNK_BYTES", 16 * 1024)
-    monkeypatch.setattr(exports, "MCAP_CHUNK_BYTES", 64 * 1024)
+    monkeypatch.setattr(log_exports, "BATCH_ROWS", 200)
+    monkeypatch.setattr(log_exports, "CHUNK_BYTES", 16 * 1024)
+    monkeypatch.setattr(log_exports, "MCAP_CHUNK_BYTES", 64 * 1024)
     mission_id, n = long_mission
     read(export_mission(db_session_factory, mission_id, fmt))  # warm up: imports, compiled statements, pools
 
@@ -537,7 +537,7 @@ def test_a_200k_row_mission_streams_through_the_database_cursor(db_engine, db_se
     finally:
         event.remove(db_engine, "before_cursor_execute", remember_cursor)
     assert rows == n + 1  # and the header
-    assert len(sizes) > 50 and max(sizes) < exports.CHUNK_BYTES + 1024
+    assert len(sizes) > 50 and max(sizes) < log_exports.CHUNK_BYTES + 1024
     if db_engine.dialect.name == "postgresql":
         assert cursors == ["ServerCursor"]  # rows come BATCH_ROWS at a time, not all at once
 
@@ -549,5 +549,5 @@ def test_csv_cells_a_spreadsheet_would_run_as_formulas_are_kept_as_text(db_sessi
             record.name = formula
     rows = csv_rows(read(export_table(db_session_factory, "maps", "csv")))
     assert rows and {r["name"] for r in rows} == {"'" + formula}
-    assert exports.spreadsheet_safe("-3.5 m off") == "'-3.5 m off" and exports.spreadsheet_safe("ok") == "ok"
+    assert log_exports.spreadsheet_safe("-3.5 m off") == "'-3.5 m off" and log_exports.spreadsheet_safe("ok") == "ok"
     assert {r["name"] for r in jsonl_rows(read(export_table(db_session_factory, "maps", "jsonl")))} == {formula}
