@@ -152,7 +152,7 @@ def test_commands_in_the_wrong_mode_or_while_busy_are_rejected():
     team = SimTeam(seed=0, start=StartPose(0, 0, 0, 0))
     with pytest.raises(CommandRejected, match="undock first"):
         team.start(FlyFormation(path=line((0, 0), (1, 0), 1.5), heading_deg=0))
-    with pytest.raises(CommandRejected, match="already assembled"):
+    with pytest.raises(CommandRejected, match="dock rejected: the team is assembled; undock first"):
         team.start(Dock(x=0, y=0, heading_deg=0))
     with pytest.raises(CommandRejected, match="no command is held"):
         team.start(Resume())

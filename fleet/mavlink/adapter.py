@@ -41,16 +41,16 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter, MissionSetup
+from fleet.adapter import CommandHandle, FleetAdapter, MissionSetup
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
 from fleet.docking import DockingCriteria, docking_positions, formation_centre
-from fleet.errors import CommandAborted, CommandFailure, CommandRejected, CommandTimeout, LinkLost, LowBattery
+from fleet.errors import CommandAborted, CommandFailure, CommandRejected
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
 from fleet.mavlink import behaviours
 from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
@@ -59,6 +59,7 @@ from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.missions import FlyMission, mission_length_m
 from fleet.mavlink.protocol import MAV, LockWiring, MissionItem, adapter_connections, result_name, system_id
 from fleet.mavlink.transport import Endpoint, MavlinkLink
+from fleet.runs import CommandLifecycle, CommandRun, TimeBounds, check_mode, link_lost, low_battery, time_bound_s
 from fleet.telemetry import EventKind, FleetEvent, ModuleMode, ModuleTelemetry, TeamTelemetry
 from planner.energy import EnergyParams
 from planner.geo import GeoOrigin, local_to_geodetic
@@ -78,23 +79,13 @@ _BEHAVIOURS: dict[type[Command], Behaviour] = {
 
 
 @dataclass
-class _Run:
-    id: int
-    command: Command
-    handle: CommandHandle
-    started_s: float
-    bound_s: float
-    energy_at_start: dict[str, float]
-    modules: tuple[str, ...]
-    """The modules whose loss fails this command."""
+class _Run(CommandRun):
+    """A command the adapter executes: its behaviour runs as a task on the event loop."""
+
+    handle: CommandHandle | None = None
     task: asyncio.Task[None] | None = None
-    active_s: float = 0.0
-    phase: str = "starting"
-    fraction: float = 0.0
-    held: bool = False
     failure: CommandFailure | None = None
-    last_progress: tuple[str, float, bool] = ("", -1.0, False)
-    data: dict[str, Any] = field(default_factory=dict)
+    """Why the task was cancelled (a watchdog, an abort, closing)."""
 
 
 def _geo_origin(value: GeoOrigin | dict[str, Any] | str | None, terrain: TerrainMap | None) -> GeoOrigin:
@@ -196,7 +187,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         self.assembled = False
         self.lock_state = [False] * 4
         self.ground_ref_m = 0.0
-        self._run: _Run | None = None
+        self._life = CommandLifecycle(self._emit_event, lambda: self.t_s, self._energy_by_module)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task[None] | None = None
         self._tick_future: asyncio.Future[None] | None = None
@@ -276,7 +267,8 @@ class MavlinkFleetAdapter(FleetAdapter):
             behaviour: Behaviour = self._fly_mission
         else:
             modules, behaviour = TEAM, _BEHAVIOURS[type(command)]
-        self._open_run(handle, command, behaviour, modules)
+        run = self._life.open(self._new_run(handle, modules))
+        self._start_task(run, behaviour)  # type: ignore[arg-type]
         return handle
 
     def telemetry(self) -> TeamTelemetry:
@@ -285,6 +277,10 @@ class MavlinkFleetAdapter(FleetAdapter):
     @property
     def active(self) -> CommandHandle | None:
         return None if self._run is None else self._run.handle
+
+    @property
+    def _run(self) -> _Run | None:
+        return self._life.run  # type: ignore[return-value]
 
     @property
     def t_s(self) -> float:
@@ -356,8 +352,7 @@ class MavlinkFleetAdapter(FleetAdapter):
     def set_phase(self, phase: str, fraction: float) -> None:
         run = self._run
         if run is not None:
-            run.phase = phase
-            run.fraction = max(run.fraction, min(1.0, fraction))
+            run.set_phase(phase, fraction)
 
     async def tick(self) -> float:
         """Wait for the next control tick (while held, for the resume); returns the vehicle time elapsed (s)."""
@@ -368,14 +363,9 @@ class MavlinkFleetAdapter(FleetAdapter):
             if run is None or not run.held:
                 break
         dt = self._tick_dt
-        if run is not None:
-            run.active_s += dt
-            if run.active_s > run.bound_s:
-                raise CommandTimeout(
-                    f"{run.command.kind} did not finish within {run.bound_s:.0f} s (phase {run.phase})",
-                    t_s=self.t_s,
-                    detail={"bound_s": run.bound_s, "phase": run.phase},
-                )
+        overdue = None if run is None else run.overdue(dt, self.t_s)
+        if overdue is not None:
+            raise overdue
         return dt
 
     async def wait_s(self, seconds: float) -> None:
@@ -420,9 +410,15 @@ class MavlinkFleetAdapter(FleetAdapter):
         return tuple(self.lock_state)
 
     def emit(self, kind: EventKind, module: str | None, data: dict[str, Any]) -> None:
+        """An event of the running command (or of none)."""
+        self._emit_event(kind, self._life.run_id, module, data)
+
+    def _emit_event(self, kind: EventKind, command_id: int | None, module: str | None, data: dict[str, Any]) -> None:
         self._seq += 1
-        run_id = None if self._run is None else self._run.id
-        self._events.publish(FleetEvent(self._seq, self.t_s, kind, run_id, module, data))
+        self._events.publish(FleetEvent(self._seq, self.t_s, kind, command_id, module, data))
+
+    def _energy_by_module(self) -> dict[str, float]:
+        return {name: c.energy_wh for name, c in self.clients.items()}
 
     def rover_centre(self) -> FloatArray:
         return formation_centre(np.array([self.estimate(r)[0][:2] for r in ROVERS]))
@@ -446,12 +442,7 @@ class MavlinkFleetAdapter(FleetAdapter):
     # commands
     # ======================================================================================================
     def _check_can_start(self, command: Command) -> None:
-        run = self._run
-        if run is not None:
-            raise CommandRejected(
-                f"{command.kind} rejected: {run.command.kind} (command {run.id}) is still running; "
-                "wait for it, resume it or abort it"
-            )
+        self._life.check_idle(command)
         if isinstance(command, FlyMission):
             if command.module not in self.clients or not self.link_ok(command.module):
                 raise CommandRejected(f"fly_mission rejected: {command.module} is not connected")
@@ -461,21 +452,16 @@ class MavlinkFleetAdapter(FleetAdapter):
         lost = [m for m in TEAM if not self.link_ok(m)]
         if lost:
             raise CommandRejected(f"{command.kind} rejected: no link to {', '.join(lost)}")
-        needs_assembled = isinstance(command, (DriveAssembled, Undock))
-        if needs_assembled and not self.assembled:
-            raise CommandRejected(f"{command.kind} rejected: the team is not assembled")
-        if not needs_assembled and self.assembled:
-            raise CommandRejected(f"{command.kind} rejected: the team is assembled; undock first")
+        check_mode(command, all_assembled=self.assembled, any_assembled=self.assembled)
 
-    def _open_run(
-        self, handle: CommandHandle, command: Command, behaviour: Behaviour, modules: tuple[str, ...]
-    ) -> None:
-        energy = {name: c.energy_wh for name, c in self.clients.items()}
-        run = _Run(handle.id, command, handle, self.t_s, self._time_bound(command), energy, modules)
-        self._run = run
-        self.emit("segment_started", None, command.describe())
+    def _new_run(self, handle: CommandHandle, modules: tuple[str, ...]) -> _Run:
+        command = handle.command
+        bound = self._time_bound(command)
+        return _Run(handle.id, command, self.t_s, bound, self._energy_by_module(), modules, handle=handle)
+
+    def _start_task(self, run: _Run, behaviour: Behaviour) -> None:
         assert self._loop is not None
-        run.task = self._loop.create_task(self._execute(run, behaviour), name=f"harp-mavlink-{command.kind}")
+        run.task = self._loop.create_task(self._execute(run, behaviour), name=f"harp-mavlink-{run.command.kind}")
 
     async def _execute(self, run: _Run, behaviour: Behaviour) -> None:
         failure: CommandFailure | None = None
@@ -491,62 +477,35 @@ class MavlinkFleetAdapter(FleetAdapter):
             failure = CommandFailure(f"the MAVLink adapter failed: {type(exc).__name__}: {exc}")
         if failure is not None and failure.t_s == 0.0:
             failure.t_s = self.t_s
-        self._finish(run, failure, data)
-
-    def _finish(self, run: _Run, failure: CommandFailure | None, data: dict[str, Any]) -> None:
-        if self._run is run:
-            self._run = None
         self._hold_all()
-        energy = {name: c.energy_wh - run.energy_at_start.get(name, 0.0) for name, c in self.clients.items()}
-        result = CommandResult(run.id, run.command.kind, run.started_s, self.t_s, failure, energy, dict(data))
-        info = {**run.command.describe(), "duration_s": round(self.t_s - run.started_s, 3)}
-        saved, self._run = self._run, run  # events carry this command's id
-        if failure is None:
-            self.emit("segment_completed", None, {**info, "energy_wh": {k: round(v, 5) for k, v in energy.items()}})
-        else:
-            self.emit("segment_failed", failure.module, {**info, "failure": failure.to_dict()})
-            if not isinstance(failure, CommandAborted):
-                self.emit(
-                    "intervention_requested", failure.module, {"reason": failure.code, "message": failure.message}
-                )
-        self._run = saved
+        result = self._life.finish(run, failure, data)
+        assert run.handle is not None
         run.handle.finish(result)
 
-    def _fail(self, run: _Run, failure: CommandFailure) -> None:
+    def _fail(self, run: CommandRun, failure: CommandFailure) -> None:
+        """End ``run`` with ``failure``: its task is cancelled and finishes it."""
+        assert isinstance(run, _Run)
         if run.failure is None and run.task is not None and not run.task.done():
             run.failure = failure
             run.task.cancel()
 
     def _instant(self, handle: CommandHandle, data: dict[str, Any]) -> CommandHandle:
-        t = self.t_s
-        handle.finish(CommandResult(handle.id, handle.command.kind, t, t, None, {}, data))
+        handle.finish(self._life.instant(handle.id, handle.command, data))
         return handle
 
     def _hold(self, handle: CommandHandle) -> CommandHandle:
-        run = self._run
-        if run is not None and not run.held and not isinstance(run.command, Abort):
-            run.held = True
+        if self._life.hold() is not None:
             self._hold_all()
-            self.emit("hold", None, {"command": run.command.kind, "phase": run.phase})
+        run = self._run
         return self._instant(handle, {"held": None if run is None else run.id})
 
     def _resume(self, handle: CommandHandle) -> CommandHandle:
-        run = self._run
-        if run is None or not run.held:
-            raise CommandRejected("resume rejected: no command is held")
-        run.held = False
-        self.emit("resumed", None, {"command": run.command.kind, "phase": run.phase})
-        return self._instant(handle, {"resumed": run.id})
+        return self._instant(handle, {"resumed": self._life.resume().id})
 
     def _abort(self, handle: CommandHandle) -> CommandHandle:
-        run = self._run
-        if run is not None and isinstance(run.command, Abort):
-            raise CommandRejected(f"abort rejected: abort {run.id} is already bringing the team to a safe stop")
-        if run is not None:
-            self._fail(run, CommandAborted(f"{run.command.kind} aborted", t_s=self.t_s))
-            self._run = None
-        self._open_run(handle, handle.command, _safe_stop, TEAM)
-        self.emit("aborted", None, {"stopped": None if run is None else run.id})
+        safe_stop = self._new_run(handle, TEAM)
+        self._life.abort(safe_stop, self._fail)
+        self._start_task(safe_stop, _safe_stop)
         return handle
 
     def _hold_all(self) -> None:
@@ -559,24 +518,12 @@ class MavlinkFleetAdapter(FleetAdapter):
                 self.targets[name] = DriveTarget(0.0, 0.0)
 
     def _time_bound(self, command: Command) -> float:
-        """The command's ``timeout_s``, else ``time_factor`` x its nominal duration + ``time_margin_s`` (s)."""
-        if command.timeout_s is not None:
-            return float(command.timeout_s)
-        e, cp = self.energy, self.control
-        if isinstance(command, Abort):
-            return cp.abort_bound_s
-        if isinstance(command, DriveAssembled):
-            nominal = command.length_m / (command.speed_mps or e.ground_speed_m_s)
-        elif isinstance(command, FlyFormation):
-            nominal = command.length_m / (command.speed_mps or e.air_speed_m_s) + 10.0
-        elif isinstance(command, Undock):
-            nominal = e.undock_release_s + 3.0 * e.flight_clearance_m / e.climb_rate_m_s + 10.0
-        elif isinstance(command, FlyMission):
+        cp = self.control
+        bounds = TimeBounds(cp.time_factor, cp.time_margin_s, cp.abort_bound_s)
+        nominal = None
+        if isinstance(command, FlyMission):
             nominal = mission_length_m(list(command.items), self.frame) / command.speed_mps + 60.0
-        else:
-            attempts = (command.max_attempts if isinstance(command, Dock) else None) or self.docking.max_attempts
-            nominal = 20.0 + attempts * (2.0 * e.flight_clearance_m / e.descent_rate_m_s + e.dock_lock_s + 10.0)
-        return cp.time_factor * nominal + cp.time_margin_s
+        return time_bound_s(command, self.energy, bounds, max_attempts=self.docking.max_attempts, nominal_s=nominal)
 
     async def _fly_mission(self, ctl: MavlinkFleetAdapter, cmd: FlyMission) -> dict[str, Any]:
         """Upload, arm, MISSION_START, and follow MISSION_CURRENT / MISSION_ITEM_REACHED to the end."""
@@ -719,30 +666,15 @@ class MavlinkFleetAdapter(FleetAdapter):
     def _module_failure(self, name: str, client: ModuleClient, now: float) -> CommandFailure | None:
         hb = client.heartbeat_wall
         if hb is None or now - hb > self.link_timeout_s:
-            quiet = math.inf if hb is None else now - hb
-            return LinkLost(
-                f"no heartbeat from {name} for {quiet:.1f} s" if hb is not None else f"no heartbeat from {name} yet",
-                module=name,
-                t_s=self.t_s,
-                detail={"silent_s": None if hb is None else round(quiet, 3), "timeout_s": self.link_timeout_s},
-            )
+            return link_lost(name, None if hb is None else now - hb, self.t_s, self.link_timeout_s)
         if client.soc < self.control.battery_reserve_soc:
-            return LowBattery(
-                f"{name} battery at {100 * client.soc:.0f}% (reserve {100 * self.control.battery_reserve_soc:.0f}%)",
-                module=name,
-                t_s=self.t_s,
-                detail={"soc": round(client.soc, 4), "reserve_soc": self.control.battery_reserve_soc},
-            )
+            return low_battery(name, client.soc, self.control.battery_reserve_soc, self.t_s)
         return None
 
     def _publish(self, now: float) -> None:
-        run = self._run
-        if run is not None:
-            key = (run.phase, round(run.fraction, 3), run.held)
-            if key != run.last_progress:
-                run.last_progress = key
-                status = "held" if run.held else "running"
-                run.handle.update(CommandProgress(run.id, self.t_s, run.fraction, run.phase, status))
+        run, progress = self._run, self._life.progress_if_changed()
+        if run is not None and run.handle is not None and progress is not None:
+            run.handle.update(progress)
         if now < self._next_frame:
             return
         self._next_frame = now + 1.0 / self.telemetry_hz

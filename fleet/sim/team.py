@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Generator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -50,16 +50,22 @@ from fleet.errors import (
     CommandAborted,
     CommandFailure,
     CommandRejected,
-    CommandTimeout,
     DockingMiss,
-    LinkLost,
     LockFailure,
-    LowBattery,
-    ModuleUnresponsive,
 )
 from fleet.formation import FormationController, ring_graph
 from fleet.geometry import MODULES, TEAM, rotation, wrap_angle
 from fleet.ground import allocate_tracks, path_follower
+from fleet.runs import (
+    CommandLifecycle,
+    CommandRun,
+    TimeBounds,
+    check_mode,
+    link_lost,
+    low_battery,
+    time_bound_s,
+    unresponsive,
+)
 from fleet.sim.faults import Fault
 from fleet.sim.kernels import (
     NORMALS_PER_STEP_PER_MODULE,
@@ -84,6 +90,7 @@ ROWS = np.arange(N_TEAM)
 PAYLOAD = 0
 ROVER_IDX = np.arange(1, N_TEAM)
 # Telemetry order (MODULES) -> team index; the scout is not in the team arrays.
+
 _TEAM_INDEX = {name: k for k, name in enumerate(TEAM)}
 
 
@@ -126,21 +133,10 @@ def start_pose_for_route(route: Route) -> StartPose:
 
 
 @dataclass
-class _Run:
-    """A command being executed."""
+class _Run(CommandRun):
+    """A command the simulated team executes: a behaviour (generator) stepped once per time step."""
 
-    id: int
-    command: Command
-    behaviour: Behaviour | None
-    started_s: float
-    bound_s: float
-    energy_at_start: FloatArray
-    active_s: float = 0.0
-    phase: str = "starting"
-    fraction: float = 0.0
-    held: bool = False
-    data: dict[str, Any] = field(default_factory=dict)
-    last_progress: tuple[str, float, bool] = ("", -1.0, False)
+    behaviour: Behaviour | None = None
 
 
 @dataclass
@@ -272,7 +268,7 @@ class SimTeam:
         self._command_starts: dict[str, float] = {}
 
         # --- commands and output ------------------------------------------------------------------------------
-        self._run: _Run | None = None
+        self._life = CommandLifecycle(self._emit, lambda: self.t, self.energy_by_module)
         self._ending: tuple[_Run, CommandFailure | None, dict[str, Any]] | None = None
         self._ids = 0
         self._seq = 0
@@ -290,6 +286,10 @@ class SimTeam:
     # ======================================================================================================
     # public API
     # ======================================================================================================
+    @property
+    def _run(self) -> _Run | None:
+        return self._life.run  # type: ignore[return-value]
+
     @property
     def active(self) -> int | None:
         """Id of the running command (a segment command or an abort), if any."""
@@ -310,10 +310,7 @@ class SimTeam:
         return self._latest
 
     def progress(self) -> CommandProgress | None:
-        run = self._run
-        if run is None:
-            return None
-        return CommandProgress(run.id, self.t, run.fraction, run.phase, "held" if run.held else "running")
+        return self._life.progress()
 
     def start(self, command: Command, *, command_id: int | None = None) -> int:
         """Start ``command`` and return its id (``command_id`` if given, else the next free one). Hold and
@@ -328,15 +325,9 @@ class SimTeam:
             return self._start_resume(command, cid)
         if isinstance(command, Abort):
             return self._start_abort(command, cid)
-        if self._run is not None:
-            raise CommandRejected(
-                f"{command.kind} rejected: {self._run.command.kind} (command {self._run.id}) is still running; "
-                "wait for it, resume it or abort it"
-            )
+        self._life.check_idle(command)
         behaviour = self._behaviour_for(command)
-        run = self._open_run(cid, command, behaviour, self._time_bound(command))
-        self._emit("segment_started", run.id, None, command.describe())
-        return run.id
+        return self._life.open(self._open_run(cid, command, behaviour, self._time_bound(command))).id
 
     def cancel(self, message: str = "adapter closed") -> None:
         """End the running command with :class:`CommandAborted` without a safe-stop manoeuvre."""
@@ -360,8 +351,11 @@ class SimTeam:
             if failure is not None:
                 failure.t_s = self.t
             self._finish(run, failure, data)
-        if self._run is not None and not self._run.held:
-            self._run.active_s += self._dt
+        run = self._run
+        if run is not None and not run.held:
+            overdue = run.overdue(self._dt, self.t)
+            if overdue is not None:
+                self._finish(run, overdue)
         if self.steps % self._telemetry_every == 0:
             self._watchdogs()
             self._snapshot()
@@ -390,112 +384,60 @@ class SimTeam:
     # ======================================================================================================
     def _open_run(self, cid: int, command: Command, behaviour: Behaviour | None, bound_s: float) -> _Run:
         self._ids = max(self._ids, cid)
-        run = _Run(cid, command, behaviour, self.t, bound_s, self.energy_used_wh.copy())
-        self._run = run
+        run = _Run(cid, command, self.t, bound_s, self.energy_by_module(), behaviour=behaviour)
         self.last_ack[:] = self.t
         self._command_starts.setdefault(command.kind, self.t)
         return run
 
     def _instant(self, cid: int, command: Command, data: dict[str, Any]) -> int:
         self._ids = max(self._ids, cid)
-        result = CommandResult(cid, command.kind, self.t, self.t, None, {}, data)
+        result = self._life.instant(cid, command, data)
         self.results[cid] = result
         if self.on_finish is not None:
             self.on_finish(result)
         return cid
 
     def _start_hold(self, command: Hold, cid: int) -> int:
-        run = self._run
-        if run is not None and not run.held and not isinstance(run.command, Abort):
-            run.held = True
+        held = self._life.hold()
+        if held is not None:
             self._capture_hold()
-            self._emit("hold", run.id, None, {"command": run.command.kind, "phase": run.phase})
             self._report_progress(force=True)
+        run = self._run
         return self._instant(cid, command, {"held": None if run is None else run.id})
 
     def _start_resume(self, command: Resume, cid: int) -> int:
-        run = self._run
-        if run is None or not run.held:
-            raise CommandRejected("resume rejected: no command is held")
-        run.held = False
-        self._emit("resumed", run.id, None, {"command": run.command.kind, "phase": run.phase})
+        run = self._life.resume()
         self._report_progress(force=True)
         return self._instant(cid, command, {"resumed": run.id})
 
     def _start_abort(self, command: Abort, cid: int) -> int:
-        run = self._run
-        if run is not None and isinstance(run.command, Abort):
-            raise CommandRejected(f"abort rejected: abort {run.id} is already bringing the team to a safe stop")
-        if run is not None:
-            self._finish(run, CommandAborted(f"{run.command.kind} aborted", t_s=self.t))
-        abort_run = self._open_run(cid, command, self._abort(), self.params.failsafe.abort_bound_s)
-        self._emit("aborted", abort_run.id, None, {"stopped": None if run is None else run.id})
-        return abort_run.id
+        safe_stop = self._open_run(cid, command, self._abort(), self._time_bound(command))
+        return self._life.abort(safe_stop, self._finish).id
 
     def _behaviour_for(self, command: Command) -> Behaviour:
         assembled = [m == "assembled" for m in self.mode]
-        if isinstance(command, DriveAssembled):
-            if not all(assembled):
-                raise CommandRejected("drive_assembled rejected: the team is not assembled")
-            return self._drive(command)
-        if isinstance(command, Undock):
-            if not all(assembled):
-                raise CommandRejected("undock rejected: the team is not assembled")
-            return self._undock(command)
-        if isinstance(command, FlyFormation):
-            if any(assembled):
-                raise CommandRejected("fly_formation rejected: the team is assembled; undock first")
-            return self._fly(command)
-        if isinstance(command, Dock):
-            if any(assembled):
-                raise CommandRejected("dock rejected: the team is already assembled")
-            return self._dock(command)
-        raise CommandRejected(f"unknown command {type(command).__name__}")
+        check_mode(command, all_assembled=all(assembled), any_assembled=any(assembled))
+        behaviours = {DriveAssembled: self._drive, Undock: self._undock, FlyFormation: self._fly, Dock: self._dock}
+        make = behaviours.get(type(command))
+        if make is None:
+            raise CommandRejected(f"unknown command {type(command).__name__}")
+        return make(command)  # type: ignore[operator]
 
     def _time_bound(self, command: Command) -> float:
-        """The command's ``timeout_s``, else factor x nominal duration + margin (s)."""
-        if command.timeout_s is not None:
-            return float(command.timeout_s)
-        e, fs = self.params.energy, self.params.failsafe
-        if isinstance(command, DriveAssembled):
-            nominal = command.length_m / (command.speed_mps or e.ground_speed_m_s)
-        elif isinstance(command, FlyFormation):
-            nominal = command.length_m / (command.speed_mps or e.air_speed_m_s) + 10.0
-        elif isinstance(command, Undock):
-            nominal = e.undock_release_s + 3.0 * e.flight_clearance_m / e.climb_rate_m_s + 10.0
-        else:
-            attempts = (command.max_attempts if isinstance(command, Dock) else None) or self.params.docking.max_attempts
-            per_attempt = 2.0 * e.flight_clearance_m / e.descent_rate_m_s + e.dock_lock_s + 10.0
-            nominal = 20.0 + attempts * per_attempt
-        return fs.time_factor * nominal + fs.time_margin_s
+        fs = self.params.failsafe
+        bounds = TimeBounds(fs.time_factor, fs.time_margin_s, fs.abort_bound_s)
+        return time_bound_s(command, self.params.energy, bounds, max_attempts=self.params.docking.max_attempts)
 
     def _finish(self, run: _Run, failure: CommandFailure | None, data: dict[str, Any] | None = None) -> None:
-        if self._run is run:
-            self._run = None
         if run.behaviour is not None:
             run.behaviour.close()
-        run.data.update(data or {})
-        delta = self.energy_used_wh - run.energy_at_start
-        energy = {name: float(delta[k]) for k, name in enumerate(MODULES)}
-        result = CommandResult(run.id, run.command.kind, run.started_s, self.t, failure, energy, dict(run.data))
-        self.results[run.id] = result
         self._twist[:] = 0.0
         self._capture_hold()
-        self._snapshot()
+        self._snapshot()  # the frame of the end comes before the events that end the command
         if self.on_telemetry is not None:
             self.on_telemetry(self.telemetry())
-        info = {**run.command.describe(), "duration_s": round(self.t - run.started_s, 3)}
-        if failure is None:
-            self._emit("segment_completed", run.id, None, {**info, "energy_wh": _rounded(energy)})
-        else:
-            self._emit("segment_failed", run.id, failure.module, {**info, "failure": failure.to_dict()})
-            if not isinstance(failure, CommandAborted):
-                self._emit(
-                    "intervention_requested",
-                    run.id,
-                    failure.module,
-                    {"reason": failure.code, "message": failure.message},
-                )
+        result = self._life.finish(run, failure, data)
+        self.results[run.id] = result
         if self.on_progress is not None:
             status: CommandStatus = "succeeded" if failure is None else "failed"
             fraction = 1.0 if failure is None else run.fraction
@@ -504,13 +446,9 @@ class SimTeam:
             self.on_finish(result)
 
     def _report_progress(self, force: bool = False) -> None:
-        run = self._run
-        if run is None or self.on_progress is None:
-            return
-        key = (run.phase, round(run.fraction, 3), run.held)
-        if force or key != run.last_progress:
-            run.last_progress = key
-            self.on_progress(run.id, self.progress())  # type: ignore[arg-type]
+        progress = self._life.progress_if_changed(force)
+        if progress is not None and self.on_progress is not None:
+            self.on_progress(progress.command_id, progress)
 
     def _emit(self, kind: EventKind, command_id: int | None, module: str | None, data: dict[str, Any]) -> None:
         self._seq += 1
@@ -781,46 +719,17 @@ class SimTeam:
                 self._raised.add(key)
                 self._emit("fault_raised", None if self._run is None else self._run.id, name, failure.to_dict())
             run = self._run
-            if run is not None and not isinstance(run.command, Abort) and name in _TEAM_INDEX:
+            if run is not None and not isinstance(run.command, Abort) and name in run.modules:
                 self._finish(run, failure)
-        run = self._run
-        if run is not None and run.active_s > run.bound_s:
-            self._finish(
-                run,
-                CommandTimeout(
-                    f"{run.command.kind} did not finish within {run.bound_s:.0f} s (phase {run.phase})",
-                    t_s=self.t,
-                    detail={"bound_s": run.bound_s, "phase": run.phase},
-                ),
-            )
 
     def _module_failure(self, mi: int, silent: bool, deaf: bool) -> CommandFailure:
         """The typed failure for module ``mi``'s watchdog: link first, then acknowledgements, then battery."""
-        name = MODULES[mi]
-        fs = self.params.failsafe
+        name, fs = MODULES[mi], self.params.failsafe
         if silent:
-            quiet = self.t - self.last_heartbeat[mi]
-            return LinkLost(
-                f"no heartbeat from {name} for {quiet:.1f} s",
-                module=name,
-                t_s=self.t,
-                detail={"silent_s": round(quiet, 3)},
-            )
+            return link_lost(name, self.t - self.last_heartbeat[mi], self.t, fs.link_timeout_s)
         if deaf:
-            quiet = self.t - self.last_ack[mi]
-            return ModuleUnresponsive(
-                f"{name} sends heartbeats but acknowledged no setpoint for {quiet:.1f} s",
-                module=name,
-                t_s=self.t,
-                detail={"unacknowledged_s": round(quiet, 3)},
-            )
-        soc = float(self.remaining_wh[mi] / self.capacity_wh[mi])
-        return LowBattery(
-            f"{name} battery at {100 * soc:.0f}% (reserve {100 * fs.battery_reserve_soc:.0f}%)",
-            module=name,
-            t_s=self.t,
-            detail={"soc": round(soc, 4), "reserve_soc": fs.battery_reserve_soc},
-        )
+            return unresponsive(name, self.t - self.last_ack[mi], self.t)
+        return low_battery(name, float(self.remaining_wh[mi] / self.capacity_wh[mi]), fs.battery_reserve_soc, self.t)
 
     # ======================================================================================================
     # controllers shared by behaviours
@@ -891,8 +800,7 @@ class SimTeam:
     def _run_phase(self, phase: str, fraction: float) -> None:
         run = self._run
         if run is not None:
-            run.phase = phase
-            run.fraction = max(run.fraction, min(1.0, fraction))  # progress never goes back
+            run.set_phase(phase, fraction)
 
     # ======================================================================================================
     # behaviours (generators: one ``yield`` per step; ``return`` data on success, raise a failure)
@@ -1384,7 +1292,7 @@ class SimTeam:
 
 
 _TEAM_TO_MODULE = np.array([MODULES.index(name) for name in TEAM])
-_IN_TEAM = np.array([name in _TEAM_INDEX for name in MODULES])
+_IN_TEAM = np.array([name in TEAM for name in MODULES])
 
 
 def _path_heights(path: FloatArray, kept_xy: FloatArray) -> FloatArray:
