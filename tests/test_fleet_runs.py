@@ -90,9 +90,9 @@ def test_a_run_times_out_after_its_bound_of_active_time():
 
 
 def test_one_set_of_words_for_a_command_the_configuration_refuses():
-    with pytest.raises(CommandRejected, match="^undock rejected: the team is not assembled$"):
+    with pytest.raises(CommandRejected, match=r"^undock rejected: the team is not assembled$"):
         check_mode(Undock(x=0, y=0, heading_deg=0), all_assembled=False, any_assembled=True)
-    with pytest.raises(CommandRejected, match="^dock rejected: the team is assembled; undock first$"):
+    with pytest.raises(CommandRejected, match=r"^dock rejected: the team is assembled; undock first$"):
         check_mode(Dock(x=0, y=0, heading_deg=0), all_assembled=False, any_assembled=True)
     check_mode(drive(), all_assembled=True, any_assembled=True)
     assert link_lost("rover2", None, 3.0, 1.5).message == "no heartbeat from rover2 yet"

@@ -10,6 +10,10 @@ from tqdm import tqdm
 
 from backend.cli.common import app, fail, print_json
 from planner.errors import InputError
+from planner.terrain import TerrainParams
+
+_T = TerrainParams()
+"""The defaults of every option below."""
 
 
 def _crop(text: str | None) -> tuple[float, ...] | None:
@@ -34,20 +38,24 @@ def map_command(
             help="Cell side in metres, or 'auto': the finest cell that holds --target-returns ground returns "
             "(median over the scanned area)."
         ),
-    ] = "0.1",
+    ] = str(_T.resolution_m),
     target_returns: Annotated[
         float, typer.Option(help="Ground returns per cell that --resolution auto aims for.")
-    ] = 4.0,
-    min_returns: Annotated[int, typer.Option(help="Fewest ground returns for a cell to count as observed.")] = 1,
+    ] = _T.target_returns_per_cell,
+    min_returns: Annotated[
+        int, typer.Option(help="Fewest ground returns for a cell to count as observed.")
+    ] = _T.min_returns,
     smoothing_radius: Annotated[
         float, typer.Option(help="Radius (m) of the neighbour mean that smooths the elevation; 0 for none.")
-    ] = 0.1,
+    ] = _T.smoothing_radius_m,
     max_hole_cells: Annotated[
         int, typer.Option(help="Largest hole in planar ground filled and marked inferred (cells); 0 for none.")
-    ] = 8,
-    max_step: Annotated[float, typer.Option(help="Abrupt height step (m) the tracks climb.")] = 0.07,
-    max_slope: Annotated[float, typer.Option(help="Steepest drivable slope (deg).")] = 20.0,
-    max_roughness: Annotated[float, typer.Option(help="Roughest safe landing cell: IQR of z (m).")] = 0.05,
+    ] = _T.max_hole_cells,
+    max_step: Annotated[float, typer.Option(help="Abrupt height step (m) the tracks climb.")] = _T.max_step_m,
+    max_slope: Annotated[float, typer.Option(help="Steepest drivable slope (deg).")] = _T.max_slope_deg,
+    max_roughness: Annotated[
+        float, typer.Option(help="Roughest safe landing cell: IQR of z (m).")
+    ] = _T.max_landing_roughness_m,
     voxel: Annotated[float | None, typer.Option(help="Voxel down-sampling size (m); off by default.")] = None,
     remove_outliers: Annotated[
         bool,
@@ -60,7 +68,7 @@ def map_command(
         str | None,
         typer.Option(help="LAT,LON[,ALT] of the map frame's origin (WGS84); LAS/LAZ with a CRS set their own."),
     ] = None,
-    max_cells: Annotated[int, typer.Option(help="Largest grid accepted (cells).")] = 50_000_000,
+    max_cells: Annotated[int, typer.Option(help="Largest grid accepted (cells).")] = _T.max_cells,
     ignore_classes: Annotated[
         bool,
         typer.Option(
@@ -76,11 +84,17 @@ def map_command(
             help="Without ground classes, pick the ground returns with SMRF first (else canopy lifts the ground).",
         ),
     ] = True,
-    smrf_cell: Annotated[float, typer.Option(help="SMRF minimum-surface cell (m).")] = 1.0,
-    smrf_slope: Annotated[float, typer.Option(help="SMRF slope: rise over run an object may not exceed.")] = 0.15,
-    smrf_window: Annotated[float, typer.Option(help="SMRF widest object to remove (m).")] = 18.0,
-    smrf_threshold: Annotated[float, typer.Option(help="SMRF height band above the ground on flat terrain (m).")] = 0.5,
-    smrf_scalar: Annotated[float, typer.Option(help="SMRF widening of that band per unit grade (m per m/m).")] = 1.25,
+    smrf_cell: Annotated[float, typer.Option(help="SMRF minimum-surface cell (m).")] = _T.ground_cell_m,
+    smrf_slope: Annotated[
+        float, typer.Option(help="SMRF slope: rise over run an object may not exceed.")
+    ] = _T.ground_slope,
+    smrf_window: Annotated[float, typer.Option(help="SMRF widest object to remove (m).")] = _T.ground_window_m,
+    smrf_threshold: Annotated[
+        float, typer.Option(help="SMRF height band above the ground on flat terrain (m).")
+    ] = _T.ground_threshold_m,
+    smrf_scalar: Annotated[
+        float, typer.Option(help="SMRF widening of that band per unit grade (m per m/m).")
+    ] = _T.ground_scalar,
     preview: Annotated[
         Path | None, typer.Option(help="Also write a PNG preview of the layers (elevation, classes...).")
     ] = None,

@@ -21,6 +21,8 @@ from storage.models import PlanRecord
 
 router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer", "operator")])
 ERRORS = {code: {"model": ErrorBody} for code in (404, 413, 422, 503)}
+_T = TerrainParams()
+"""The form's defaults."""
 
 
 @router.post(
@@ -40,23 +42,33 @@ async def upload_map(
             description="Cell side (m), or 'auto': the finest cell holding target_returns_per_cell ground returns",
             examples=["0.1", "auto"],
         ),
-    ] = "0.1",
+    ] = str(_T.resolution_m),
     name: Annotated[str | None, Form(max_length=200, description="Display name; default: the file name")] = None,
-    min_returns: Annotated[int, Form(ge=1, le=1000, description="ground returns that make a cell observed")] = 1,
-    target_returns_per_cell: Annotated[float, Form(gt=0, le=1000)] = 4.0,
-    smoothing_radius_m: Annotated[float, Form(ge=0, le=1000, description="elevation smoothing radius")] = 0.1,
-    max_hole_cells: Annotated[int, Form(ge=0, le=10_000, description="largest hole filled as inferred")] = 8,
+    min_returns: Annotated[
+        int, Form(ge=1, le=1000, description="ground returns that make a cell observed")
+    ] = _T.min_returns,
+    target_returns_per_cell: Annotated[float, Form(gt=0, le=1000)] = _T.target_returns_per_cell,
+    smoothing_radius_m: Annotated[
+        float, Form(ge=0, le=1000, description="elevation smoothing radius")
+    ] = _T.smoothing_radius_m,
+    max_hole_cells: Annotated[
+        int, Form(ge=0, le=10_000, description="largest hole filled as inferred")
+    ] = _T.max_hole_cells,
     ground_filter: Annotated[
         bool, Form(description="without ground classes, pick ground returns with SMRF (else canopy lifts h)")
-    ] = True,
-    ground_cell_m: Annotated[float, Form(gt=0, le=100, description="SMRF minimum-surface cell (m)")] = 1.0,
-    ground_slope: Annotated[float, Form(gt=0, le=10, description="SMRF slope (rise over run)")] = 0.15,
-    ground_window_m: Annotated[float, Form(gt=0, le=1000, description="SMRF widest object (m)")] = 18.0,
-    ground_threshold_m: Annotated[float, Form(gt=0, le=100, description="SMRF height band (m)")] = 0.5,
-    ground_scalar: Annotated[float, Form(ge=0, le=100, description="SMRF band widening per unit grade")] = 1.25,
-    max_step_m: Annotated[float, Form(gt=0)] = 0.07,
-    max_slope_deg: Annotated[float, Form(gt=0, lt=90)] = 20.0,
-    max_landing_roughness_m: Annotated[float, Form(ge=0)] = 0.05,
+    ] = _T.ground_filter,
+    ground_cell_m: Annotated[float, Form(gt=0, le=100, description="SMRF minimum-surface cell (m)")] = _T.ground_cell_m,
+    ground_slope: Annotated[float, Form(gt=0, le=10, description="SMRF slope (rise over run)")] = _T.ground_slope,
+    ground_window_m: Annotated[float, Form(gt=0, le=1000, description="SMRF widest object (m)")] = _T.ground_window_m,
+    ground_threshold_m: Annotated[
+        float, Form(gt=0, le=100, description="SMRF height band (m)")
+    ] = _T.ground_threshold_m,
+    ground_scalar: Annotated[
+        float, Form(ge=0, le=100, description="SMRF band widening per unit grade")
+    ] = _T.ground_scalar,
+    max_step_m: Annotated[float, Form(gt=0)] = _T.max_step_m,
+    max_slope_deg: Annotated[float, Form(gt=0, lt=90)] = _T.max_slope_deg,
+    max_landing_roughness_m: Annotated[float, Form(ge=0)] = _T.max_landing_roughness_m,
     voxel_size_m: Annotated[float | None, Form(gt=0)] = None,
     remove_outliers: Annotated[bool, Form()] = False,
     use_classes: Annotated[
