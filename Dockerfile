@@ -4,13 +4,14 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends libusb-1.0-0 libgomp1 curl \
  && rm -rf /var/lib/apt/lists/*
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md requirements.lock ./
 COPY planner ./planner
 COPY fleet ./fleet
 COPY storage ./storage
 COPY backend ./backend
 COPY frontend_static ./frontend_static
-RUN pip install --no-cache-dir .
+# the runtime dependencies at the versions the tests passed with (requirements.lock holds dev tools too)
+RUN pip install --no-cache-dir -c requirements.lock .
 ENV HARP_DATA_DIR=/data \
     HARP_HOST=0.0.0.0 \
     HARP_PORT=8000

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import asyncio
 import importlib
+import inspect
 import itertools
 from abc import ABC, abstractmethod
 from collections import deque
@@ -155,7 +156,7 @@ class Subscription(Generic[T]):
     def get_nowait(self) -> T | None:
         """The next queued item, or ``None`` when nothing is queued (or the stream ended)."""
         if self._items and self._items[0] is not _CLOSED:
-            return self._items.popleft()  # type: ignore[no-any-return]
+            return self._items.popleft()
         return None
 
     def pending(self) -> list[T]:
@@ -178,7 +179,7 @@ class Subscription(Generic[T]):
         item = self._items[0]
         if item is _CLOSED:
             raise StopAsyncIteration
-        return self._items.popleft()  # type: ignore[no-any-return]
+        return self._items.popleft()
 
     def __aiter__(self) -> AsyncIterator[T]:
         return self
@@ -304,6 +305,20 @@ class FleetAdapter(ABC):
     """Abstract fleet backend. Use as ``async with adapter:`` (or ``await start()`` / ``await close()``)."""
 
     name: str = "fleet"
+
+    FROM_SETUP: tuple[str, ...] = ()
+    """Constructor keywords :meth:`for_mission` fills from the mission's setup, not from its options."""
+
+    @classmethod
+    def check_options(cls, options: dict[str, Any]) -> None:
+        """Refuse (``ValueError``) mission options this backend would not take, before the mission is stored:
+        by default, names that are not keywords of its constructor (or are filled from the setup)."""
+        known = set(inspect.signature(cls.__init__).parameters) - {"self", *cls.FROM_SETUP}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown {cls.name} fleet option(s): {', '.join(unknown)}; use {', '.join(sorted(known))}"
+            )
 
     @classmethod
     def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:

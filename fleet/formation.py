@@ -48,7 +48,7 @@ def unreachable_followers(adjacency: ArrayLike, pinning: ArrayLike) -> list[int]
     a = np.asarray(adjacency, dtype=np.float64)
     b = np.asarray(pinning, dtype=np.float64)
     reached = b > 0
-    frontier = list(np.flatnonzero(reached))
+    frontier: list[int] = [int(i) for i in np.flatnonzero(reached)]
     while frontier:
         j = frontier.pop()
         for i in np.flatnonzero((a[:, j] > 0) & ~reached):

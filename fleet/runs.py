@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from fleet.adapter import CommandProgress, CommandResult
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Undock
@@ -34,6 +34,7 @@ from fleet.geometry import TEAM
 from fleet.telemetry import EventKind
 from planner.energy import EnergyParams
 
+R = TypeVar("R", bound="CommandRun")
 Emit = Callable[[EventKind, int | None, str | None, dict[str, Any]], None]
 """``emit(kind, command_id, module, data)``: the backend's way to publish one event."""
 
@@ -153,7 +154,7 @@ def low_battery(module: str, soc: float, reserve_soc: float, t_s: float) -> LowB
 # -- the lifecycle ----------------------------------------------------------------------------------------
 
 
-class CommandLifecycle:
+class CommandLifecycle(Generic[R]):
     """The running command of one team and the events of its life; see the module docstring.
 
     ``emit`` publishes an event, ``now`` reads the backend's clock (s), ``energy`` the energy each module has
@@ -164,7 +165,7 @@ class CommandLifecycle:
         self._emit = emit
         self._now = now
         self._energy = energy
-        self.run: CommandRun | None = None
+        self.run: R | None = None
 
     @property
     def run_id(self) -> int | None:
@@ -178,14 +179,14 @@ class CommandLifecycle:
                 "wait for it, resume it or abort it"
             )
 
-    def open(self, run: CommandRun) -> CommandRun:
+    def open(self, run: R) -> R:
         """``run`` is now the running command (an abort's safe stop announces itself with ``aborted``)."""
         self.run = run
         if not isinstance(run.command, Abort):
             self._emit("segment_started", run.id, None, run.command.describe())
         return run
 
-    def hold(self) -> CommandRun | None:
+    def hold(self) -> R | None:
         """Hold the running command (not an abort's safe stop); the run held, None when nothing was."""
         run = self.run
         if run is None or run.held or isinstance(run.command, Abort):
@@ -194,7 +195,7 @@ class CommandLifecycle:
         self._emit("hold", run.id, None, {"command": run.command.kind, "phase": run.phase})
         return run
 
-    def resume(self) -> CommandRun:
+    def resume(self) -> R:
         run = self.run
         if run is None or not run.held:
             raise CommandRejected("resume rejected: no command is held")
@@ -202,7 +203,7 @@ class CommandLifecycle:
         self._emit("resumed", run.id, None, {"command": run.command.kind, "phase": run.phase})
         return run
 
-    def abort(self, safe_stop: CommandRun, stop: Callable[[CommandRun, CommandAborted], None]) -> CommandRun:
+    def abort(self, safe_stop: R, stop: Callable[[R, CommandAborted], None]) -> R:
         """Start ``safe_stop`` (an :class:`Abort`'s run); the running command, if any, is ended first with
         ``stop(run, failure)`` (the backend's way: at once, or by cancelling its task)."""
         run = self.run
@@ -214,9 +215,7 @@ class CommandLifecycle:
         self._emit("aborted", safe_stop.id, None, {"stopped": None if run is None else run.id})
         return safe_stop
 
-    def finish(
-        self, run: CommandRun, failure: CommandFailure | None, data: dict[str, Any] | None = None
-    ) -> CommandResult:
+    def finish(self, run: R, failure: CommandFailure | None, data: dict[str, Any] | None = None) -> CommandResult:
         """End ``run``: its result, and the events it ends with (the next command may start)."""
         if self.run is run:
             self.run = None

@@ -10,7 +10,7 @@ received values with ``link = "lost"``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 ModuleMode = Literal["assembled", "flying", "landed"]
 LinkStatus = Literal["ok", "lost"]
@@ -25,7 +25,7 @@ EventKind = Literal[
     "resumed",
     "aborted",
 ]
-EVENT_KINDS: tuple[str, ...] = EventKind.__args__  # type: ignore[attr-defined]
+EVENT_KINDS: tuple[str, ...] = get_args(EventKind)
 
 
 @dataclass(frozen=True)

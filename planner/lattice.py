@@ -93,7 +93,8 @@ def footprint_offsets(length: float, width: float, heading_rad: float, resolutio
     """Cells ``(di, dj)`` (``(M, 2)``, read-only) whose centres lie in the rectangle at ``heading_rad``,
     centred on a cell. Cached: it depends on the vehicle and the resolution only."""
     di, dj = _candidate_offsets(length, width, resolution)
-    inside = rectangle_contains(dj * resolution, di * resolution, length, width, heading_rad)
+    dx, dy = (dj * resolution).astype(np.float64), (di * resolution).astype(np.float64)
+    inside = rectangle_contains(dx, dy, length, width, heading_rad)
     return _read_only(np.stack([di[inside], dj[inside]], axis=1))
 
 

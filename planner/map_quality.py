@@ -44,7 +44,9 @@ def ground_density_per_m2(ground: NDArray[np.float64], bounds: NDArray[np.float6
 
 
 @numba.njit(cache=True, nogil=True)
-def _block_counts(points: NDArray[np.float64], x0: float, y0: float, block: float, rows: int, cols: int) -> NDArray:
+def _block_counts(
+    points: NDArray[np.float64], x0: float, y0: float, block: float, rows: int, cols: int
+) -> NDArray[np.int64]:
     counts = np.zeros(rows * cols, dtype=np.int64)
     for k in range(points.shape[0]):
         j = min(int((points[k, 0] - x0) / block), cols - 1)

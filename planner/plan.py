@@ -350,7 +350,8 @@ def _segment_cells(kind: IntArray, ci: IntArray, cj: IntArray, edges: _Edges, a:
     cells = np.stack([ci[a:b], cj[a:b]], axis=1)
     climbs = np.flatnonzero(edges.kind[a : b - 1] == CLIMB) if b - 1 > a else np.zeros(0, np.int64)
     for k in climbs[::-1]:  # from the back, so earlier indices stay valid
-        path = straight_path((int(cells[k, 0]), int(cells[k, 1])), tuple(int(v) for v in cells[k + 1] - cells[k]))
+        step = cells[k + 1] - cells[k]
+        path = straight_path((int(cells[k, 0]), int(cells[k, 1])), (int(step[0]), int(step[1])))
         cells = np.concatenate([cells[: k + 1], path[1:-1], cells[k + 1 :]])
     keep = np.ones(cells.shape[0], dtype=bool)
     keep[1:] = (np.diff(cells, axis=0) != 0).any(axis=1)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -354,7 +355,7 @@ class PlatformModel:
         """The aerial platform's payload lands once, at the goal; the others may land wherever it is safe."""
         return self.name == "aerial"
 
-    def _edge(self, team: ArrayLike, modules: dict[str, ArrayLike]) -> EdgeEnergy:
+    def _edge(self, team: ArrayLike, modules: Mapping[str, ArrayLike]) -> EdgeEnergy:
         return EdgeEnergy(
             np.asarray(team, np.float64),
             {k: np.asarray(v, np.float64) for k, v in modules.items()},

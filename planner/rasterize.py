@@ -446,12 +446,10 @@ def build_terrain_map(
     split = split_by_class(points, None if classes is None else np.asarray(classes), params, bounds=bounds)
     requested = params.resolution_m
     suggested = auto_resolution(split.ground, params.target_returns_per_cell, params.max_cells)
-    if requested is None:
-        params = replace(params, resolution_m=suggested)
+    resolution_m = suggested if requested is None else requested
+    params = replace(params, resolution_m=resolution_m)
     extent = points if split.water is None else np.concatenate([split.solid, split.water])
-    grid = grid_for_points(
-        extent, float(params.resolution_m), params.max_cells, bounds=bounds if extent is points else None
-    )
+    grid = grid_for_points(extent, resolution_m, params.max_cells, bounds=bounds if extent is points else None)
     del extent
     returns = SortedReturns(split.ground, grid)
     stats = returns.statistics(params.min_returns)

@@ -53,7 +53,7 @@ def comparison_report(plans: dict[str, Plan], goal: XY, starts: list[XY]) -> dic
     """The comparison as a JSON-ready dict: ``platforms`` (per platform ``payload_wh`` per start, None where
     infeasible, ``mean_payload_wh``, ``feasible``), ``reductions_pct`` (HARP against each feasible baseline),
     ``preset`` and ``paper`` (the paper's figures for these inputs, or None)."""
-    platforms = {}
+    platforms: dict[str, dict[str, Any]] = {}
     for name, p in plans.items():
         platforms[name] = {
             "payload_wh": [r.payload_energy_wh if r.feasible else None for r in p.routes],

@@ -10,6 +10,7 @@ with least ``c(q, q') + V(q')``, until a goal state.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
@@ -97,7 +98,7 @@ def cost_to_go(lattice: Lattice, goal: tuple[int, int]) -> CostToGo:
         lat.turn_ok,
         lat.turn_cost,
         lat.undock_ok,
-        lat.undock_ok.any(axis=2),
+        np.asarray(lat.undock_ok.any(axis=2)),
         dock_ok,
         lat.flies,
         lat.air_step_cost[0],
@@ -177,7 +178,7 @@ def _reverse_dijkstra(
 
 
 @numba.njit(cache=True, nogil=True)
-def _doubled(a: NDArray[np.generic]) -> NDArray[np.generic]:
+def _doubled(a: NDArray[Any]) -> NDArray[Any]:
     out = np.empty(2 * a.shape[0], dtype=a.dtype)
     out[: a.shape[0]] = a
     return out
@@ -366,7 +367,7 @@ def _follow(
     takeoff = headings + 1
     out = np.empty(64, dtype=np.int64)
     n = 0
-    s = state
+    s: int | np.int64 = state
     while True:
         if n == out.shape[0]:
             grown = np.empty(2 * n, dtype=np.int64)
@@ -384,7 +385,7 @@ def _follow(
         j = c - i * cols
         base = layer * cells
         best = np.inf
-        nxt = -1
+        nxt: int | np.int64 = -1
         if kind < headings:
             h = kind
             for m in range(2 if headings == 4 else 8):

@@ -189,7 +189,7 @@ def _lines(poly: FloatArray, angle: float, spacing: float, swath: float, run_in_
             f"{MAX_SURVEY_LINES:,}: use a spacing of at least {width / MAX_SURVEY_LINES:.3g} m or a higher altitude"
         )
     first = lo + 0.5 * (width - (n - 1) * spacing)
-    points = []
+    points: list[tuple[float, float]] = []
     for k in range(n):
         y = min(max(first + k * spacing, lo + 1e-9), hi - 1e-9)
         xs = _crossings(q, y)

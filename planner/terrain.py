@@ -228,11 +228,11 @@ class TerrainMap:
     resolution: float
     origin: tuple[float, float]
     metadata: dict[str, Any] = field(default_factory=dict)
-    inferred: BoolArray | None = None
+    inferred: BoolArray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
     """Observed cells whose ground is filled from a small hole's rim, not measured (none if not given)."""
 
     def __post_init__(self) -> None:
-        if self.inferred is None:
+        if self.inferred.shape != self.observed.shape:  # not given (or a version-1 map): no cell is inferred
             self.inferred = np.zeros(self.observed.shape, dtype=bool)
 
     @property
@@ -242,7 +242,8 @@ class TerrainMap:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.elevation.shape  # type: ignore[return-value]
+        rows, cols = self.elevation.shape
+        return rows, cols
 
     @property
     def geo_origin(self) -> GeoOrigin | None:
@@ -344,5 +345,5 @@ class TerrainMap:
             resolution=resolution,
             origin=(origin[0], origin[1]),
             metadata=metadata,
-            inferred=arrays["inferred"].astype(bool) if "inferred" in arrays else None,
+            inferred=arrays["inferred"].astype(bool) if "inferred" in arrays else np.zeros((0, 0), dtype=bool),
         )

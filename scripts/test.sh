@@ -9,4 +9,5 @@ cd "$ROOT"
 "$ROOT/scripts/chromium.sh"
 "$VENV/bin/ruff" check .
 "$VENV/bin/ruff" format --check .
+"$VENV/bin/mypy"  # strict on planner/ and fleet/ (pyproject.toml)
 "$VENV/bin/python" -m pytest "$@"

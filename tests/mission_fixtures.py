@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -45,3 +46,24 @@ def seed_plan(ctx: Any, route: Route = FIELD_ROUTE) -> int:
         session.add(plan)
         session.flush()
         return plan.id
+
+
+def wait_for(
+    client: Any, mission_id: int, states: tuple[str, ...] | set[str] | list[str], timeout_s: float = 60.0
+) -> Any:
+    """The mission's body once its state is one of ``states`` (AssertionError after ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        body = client.get(f"/api/v1/missions/{mission_id}").json()
+        if body["state"] in states:
+            return body
+        time.sleep(0.02)
+    raise AssertionError(f"mission {mission_id} never reached {states}; last {body}")
+
+
+def create(client: Any, plan_id: int, start: bool = True, **options: Any) -> Any:
+    """A mission on the plan's first route, on the simulated team at 1000x (started unless ``start=False``)."""
+    options = {"speed": 1000, "seed": 3, **options}
+    response = client.post("/api/v1/missions", json={"plan_id": plan_id, "fleet_options": options, "start": start})
+    assert response.status_code == 201, response.text
+    return response.json()

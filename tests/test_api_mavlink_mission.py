@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from sqlalchemy import select
 
 from fleet.mavlink import adapter_connections
@@ -9,10 +10,10 @@ from fleet.sim.team import SimTeam, start_pose_for_route
 from planner.synthetic import field_course, scene_map
 from storage.models import SegmentExecution, TelemetrySample
 from tests.mavlink_fixtures import SPEED, mavlink_threads, sim_vehicles
-from tests.mission_fixtures import FIELD_ROUTE, seed_plan
-from tests.test_api_missions import wait_for
+from tests.mission_fixtures import FIELD_ROUTE, seed_plan, wait_for
 
 
+@pytest.mark.slow
 def test_field_mission_through_the_mavlink_adapter(api):
     client, ctx = api
     plan_id = seed_plan(ctx)

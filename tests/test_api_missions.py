@@ -9,24 +9,7 @@ import pytest
 from sqlalchemy import func, select
 
 from storage.models import DockingAttemptRecord, EventRecord, SegmentExecution, TelemetrySample
-from tests.mission_fixtures import FIELD_ROUTE, seed_plan
-
-
-def wait_for(client, mission_id, states, timeout_s=60.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        body = client.get(f"/api/v1/missions/{mission_id}").json()
-        if body["state"] in states:
-            return body
-        time.sleep(0.02)
-    raise AssertionError(f"mission {mission_id} never reached {states}; last {body}")
-
-
-def create(client, plan_id, start=True, **options):
-    options = {"speed": 1000, "seed": 3, **options}
-    response = client.post("/api/v1/missions", json={"plan_id": plan_id, "fleet_options": options, "start": start})
-    assert response.status_code == 201, response.text
-    return response.json()
+from tests.mission_fixtures import FIELD_ROUTE, create, seed_plan, wait_for
 
 
 def count(ctx, model, mission_id):
@@ -152,6 +135,12 @@ def test_link_loss_holds_and_asks_for_help(api):
         ({"plan_id": 1, "fleet_options": {"speed": float("inf")}}, 422, ""),
         ({"plan_id": 1, "fleet_options": {"faults": [{"kind": "gremlin"}]}}, 422, "unknown fault kind"),
         ({"plan_id": 1, "fleet_options": {"warp": 9}}, 422, "unknown simulated-fleet option"),
+        (
+            {"plan_id": 1, "fleet": "mavlink", "fleet_options": {"warp": 9}},
+            422,
+            "unknown mavlink fleet option(s): warp",
+        ),
+        ({"plan_id": 1, "fleet": "mavlink", "fleet_options": {"energy": {}}}, 422, "unknown mavlink fleet option"),
         ({"plan_id": 1, "extra": True}, 422, "extra"),
     ],
 )

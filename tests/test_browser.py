@@ -27,6 +27,8 @@ import pytest
 
 from tests.api_fixtures import ADMIN_TOKEN
 
+pytestmark = pytest.mark.browser
+
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = [
     "--no-sandbox",

@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 from concurrent.futures import ThreadPoolExecutor
 
+import pytest
 from sqlalchemy import func, select
 
 from planner.synthetic import field_course
 from storage.models import EventRecord
-from tests.mission_fixtures import seed_plan
-from tests.test_api_missions import create, wait_for
+from tests.mission_fixtures import create, seed_plan, wait_for
 
 
 def watch(client, mission_id):
@@ -25,6 +25,7 @@ def watch(client, mission_id):
                 return snapshot, kinds, message["state"]
 
 
+@pytest.mark.slow
 def test_missions_planners_and_watchers_at_once(api):
     client, ctx = api
     plan_id = seed_plan(ctx)

@@ -17,8 +17,7 @@ from backend.coordination import HEARTBEAT_S, Coordinator, owner_is_gone
 from backend.errors import Conflict
 from backend.missions.manager import MissionManager
 from storage.models import EventRecord, Intervention, MissionCommand, MissionMetrics, MissionRecord, utcnow
-from tests.mission_fixtures import seed_plan
-from tests.test_api_missions import create, wait_for
+from tests.mission_fixtures import create, seed_plan, wait_for
 
 ELSEWHERE = "another-host:4242:0badc0de"
 """An owner on another host: only its lease tells whether it lives."""

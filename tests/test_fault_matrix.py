@@ -8,12 +8,11 @@ import pytest
 from sqlalchemy import select
 
 from storage.models import EventRecord, Intervention
-from tests.mission_fixtures import seed_plan
-from tests.test_api_missions import create, wait_for
+from tests.mission_fixtures import create, seed_plan, wait_for
 
-MODULES = ["rover1", "rover2", "rover3", "rover4", "payload"]
+# one rover stands for the four (their watchdogs and holds are the same code, by index) and the payload for itself
 FAULTS = (
-    [{"kind": "link_loss", "module": m, "during": "fly_formation", "after_s": 1.0} for m in MODULES]
+    [{"kind": "link_loss", "module": m, "during": "fly_formation", "after_s": 1.0} for m in ("rover2", "payload")]
     + [{"kind": "unresponsive", "module": m, "during": "fly_formation", "after_s": 1.0} for m in ("rover3", "payload")]
     + [
         {"kind": "low_battery", "module": m, "during": "drive_assembled", "after_s": 1.0, "soc": 0.05}

@@ -8,6 +8,7 @@ landing, payload alignment over the formation centre, descent, touchdown, lockin
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from fleet.commands import Dock
 from fleet.sim import SimTeam, StartPose
@@ -24,6 +25,7 @@ def attempt(seed: int) -> dict:
     return attempts[0]
 
 
+@pytest.mark.slow
 def test_touchdown_error_and_success_rate_match_the_paper():
     attempts = [attempt(seed) for seed in range(TRIALS)]
     errors = np.array([a["touchdown_error_m"] for a in attempts])

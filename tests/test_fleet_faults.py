@@ -16,7 +16,7 @@ from fleet.errors import (
     ModuleUnresponsive,
 )
 from fleet.sim import Fault, SimParams, SimTeam, StartPose
-from tests.test_fleet_sim import line
+from tests.fleet_helpers import line
 
 FLYING = StartPose(0, 0, 0, 0, flying_altitude_m=1.5)
 GROUND = StartPose(0, 0, 0, 0)

@@ -52,6 +52,7 @@ def read_stream(url: str, messages: list[dict], until_closed: bool, seconds: flo
                 return
 
 
+@pytest.mark.slow
 @on_postgresql
 def test_a_mission_is_served_and_commanded_by_a_worker_that_does_not_own_it(shared, database_url):
     ctx, data = shared, shared.settings.data_dir
@@ -141,6 +142,7 @@ def test_a_mission_is_served_and_commanded_by_a_worker_that_does_not_own_it(shar
         assert session.get(MissionRecord, mid).owner is None
 
 
+@pytest.mark.slow
 @on_postgresql
 def test_harp_serve_with_two_workers_on_one_port(shared, database_url):
     ctx, data = shared, shared.settings.data_dir

@@ -6,6 +6,7 @@ import os
 import signal
 
 import httpx
+import pytest
 from sqlalchemy import func, select
 
 from backend.context import AppContext
@@ -17,6 +18,7 @@ from tests.mission_fixtures import seed_plan
 from tests.server_process import AUTH, free_port, poll, start_server
 
 
+@pytest.mark.slow
 def test_killed_server_loses_nothing_and_resumes(tmp_path):
     data = tmp_path / "data"
     settings = Settings(data_dir=data, demo_map=False)

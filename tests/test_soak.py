@@ -1,19 +1,17 @@
-"""Missions back to back for a bounded time: the server's memory and the database's growth per mission stay
-bounded (no leak of runs, subscriptions or planners, no runaway rows)."""
+"""Missions back to back: the server's memory and the database's growth per mission stay bounded (no leak of
+runs, subscriptions or planners, no runaway rows). A fixed number of missions, however fast the machine."""
 
 from __future__ import annotations
 
 import gc
-import time
 
+import pytest
 from sqlalchemy import func, select
 
 from storage.models import EventRecord, TelemetrySample
-from tests.mission_fixtures import seed_plan
-from tests.test_api_missions import create, wait_for
+from tests.mission_fixtures import create, seed_plan, wait_for
 
-MISSIONS = 8
-BUDGET_S = 60.0
+MISSIONS = 6
 
 
 def rss_bytes() -> int:
@@ -24,14 +22,12 @@ def rss_bytes() -> int:
     raise RuntimeError("no VmRSS")
 
 
+@pytest.mark.slow
 def test_back_to_back_missions_stay_bounded(api):
     client, ctx = api
     plan_id = seed_plan(ctx)
-    deadline = time.monotonic() + BUDGET_S
     rss, rows = [], []
     for k in range(MISSIONS):
-        if time.monotonic() > deadline:
-            break
         mission = create(client, plan_id, seed=k)
         assert wait_for(client, mission["id"], {"completed", "failed", "paused"})["state"] == "completed"
         gc.collect()
@@ -41,7 +37,6 @@ def test_back_to_back_missions_stay_bounded(api):
                 session.scalar(select(func.count()).select_from(TelemetrySample))
                 + session.scalar(select(func.count()).select_from(EventRecord))
             )
-    assert len(rss) >= 4, "too few missions ran in the time budget"
     assert ctx.missions.runs == {}  # every finished run was let go
     growth = (rss[-1] - rss[1]) / (len(rss) - 2)
     assert growth < 8 * 2**20, f"memory grows {growth / 2**20:.1f} MiB per mission"

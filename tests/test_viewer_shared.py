@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from tests.mission_fixtures import seed_plan
-from tests.test_viewer_api import GOAL, STARTS, click_terrain, wait_until
+from tests.viewer_helpers import GOAL, STARTS, click_terrain, wait_until
 
 
 @pytest.fixture

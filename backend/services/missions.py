@@ -13,6 +13,7 @@ from backend.auth import Forbidden
 from backend.errors import InvalidInput, NotFound
 from backend.missions.manager import MissionManager
 from backend.missions.state import ACTIVE, MissionState
+from fleet.adapter import adapter_class
 from fleet.commands import commands_from_route
 from planner.route import Route
 from storage.metrics import autonomy_ratio
@@ -45,9 +46,11 @@ def create_mission(
     route = Route.from_dict(plan.routes[route_index])
     if not route.feasible:
         raise InvalidInput(f"route {route_index} of plan {plan_id} is infeasible ({route.reason})")
-    if fleet == "sim":
-        _check_sim_options(fleet_options)
-    if fleet == "mavlink":
+    try:
+        adapter_class(fleet).check_options(fleet_options)
+    except ValueError as exc:
+        raise InvalidInput(str(exc)) from None
+    if fleet == "mavlink":  # a server policy, not the backend's: which links an operator may make it open
         _check_connections(fleet_options.get("connections"), mavlink_allow)
     mission = MissionRecord(
         plan_id=plan_id, route_index=route_index, fleet=fleet, fleet_options=fleet_options, state=MissionState.CREATED
@@ -149,22 +152,6 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
         "failure": mission.failure,
         **now,
     }
-
-
-def _check_sim_options(options: dict[str, Any]) -> None:
-    """Reject bad simulated-team options when the mission is created, not when it starts."""
-    from fleet.sim.faults import Fault
-
-    for k, fault in enumerate(options.get("faults", [])):
-        try:
-            Fault.from_dict(fault)
-        except (TypeError, ValueError) as exc:
-            raise InvalidInput(f"fleet_options.faults[{k}]: {exc}") from None
-    unknown = sorted(set(options) - {"speed", "seed", "faults", "telemetry_hz"})
-    if unknown:
-        raise InvalidInput(
-            f"unknown simulated-fleet option(s): {', '.join(unknown)}; use speed, seed, faults, telemetry_hz"
-        )
 
 
 def segment_rows(session: Session, mission_id: int) -> list[SegmentExecution]:

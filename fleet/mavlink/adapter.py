@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import time
@@ -110,6 +111,8 @@ class MavlinkFleetAdapter(FleetAdapter):
 
     name = "mavlink"
 
+    FROM_SETUP = ("terrain", "energy")
+
     @classmethod
     def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
         """A mission's MAVLink team: its geo origin from the plan's map (unless the options name one), the
@@ -175,7 +178,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         self._assembled_option = assembled
         self._source = (int(source_system), int(source_component))
         self._systems = {m: int((systems or {}).get(m, system_id(m))) for m in chosen}
-        self._client_options = {
+        self._client_options: dict[str, Any] = {
             "ack_timeout_s": float(ack_timeout_s),
             "retries": int(command_retries),
             "mission_timeout_s": float(mission_timeout_s),
@@ -187,7 +190,9 @@ class MavlinkFleetAdapter(FleetAdapter):
         self.assembled = False
         self.lock_state = [False] * 4
         self.ground_ref_m = 0.0
-        self._life = CommandLifecycle(self._emit_event, lambda: self.t_s, self._energy_by_module)
+        self._life: CommandLifecycle[_Run] = CommandLifecycle(
+            self._emit_event, lambda: self.t_s, self._energy_by_module
+        )
         self._loop: asyncio.AbstractEventLoop | None = None
         self._task: asyncio.Task[None] | None = None
         self._tick_future: asyncio.Future[None] | None = None
@@ -213,7 +218,7 @@ class MavlinkFleetAdapter(FleetAdapter):
                 url,
                 source_system=self._source[0],
                 source_component=self._source[1],
-                on_messages=lambda msgs, n=name: self._from_link(n, msgs),
+                on_messages=functools.partial(self._from_link, name),
                 expected_system=self._systems[name],
                 name=name,
             )
@@ -268,7 +273,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         else:
             modules, behaviour = TEAM, _BEHAVIOURS[type(command)]
         run = self._life.open(self._new_run(handle, modules))
-        self._start_task(run, behaviour)  # type: ignore[arg-type]
+        self._start_task(run, behaviour)
         return handle
 
     def telemetry(self) -> TeamTelemetry:
@@ -280,7 +285,7 @@ class MavlinkFleetAdapter(FleetAdapter):
 
     @property
     def _run(self) -> _Run | None:
-        return self._life.run  # type: ignore[return-value]
+        return self._life.run
 
     @property
     def t_s(self) -> float:
@@ -482,9 +487,8 @@ class MavlinkFleetAdapter(FleetAdapter):
         assert run.handle is not None
         run.handle.finish(result)
 
-    def _fail(self, run: CommandRun, failure: CommandFailure) -> None:
+    def _fail(self, run: _Run, failure: CommandFailure) -> None:
         """End ``run`` with ``failure``: its task is cancelled and finishes it."""
-        assert isinstance(run, _Run)
         if run.failure is None and run.task is not None and not run.task.done():
             run.failure = failure
             run.task.cancel()

@@ -207,7 +207,7 @@ async def fly_formation(ctl: TeamControl, cmd: FlyFormation) -> dict[str, Any]:
             v_ref = min(v_max, v_ref + cp.path_accel_mps2 * dt)
             v_ref = min(v_ref, math.sqrt(max(0.0, 2.0 * cp.path_accel_mps2 * (length - s_ref))))
             s_ref = min(length, s_ref + v_ref * dt)
-            k = int(min(np.searchsorted(s_cum, s_ref, side="right") - 1, len(seg_len) - 1))
+            k = min(int(np.searchsorted(s_cum, s_ref, side="right")) - 1, len(seg_len) - 1)
             tangent = seg[k] / seg_len[k]
             p_ref, v_vec = starts[k] + tangent * (s_ref - s_cum[k]), tangent * v_ref
         else:

@@ -149,7 +149,7 @@ class MissionItem:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MissionItem:
         known = set(cls.__dataclass_fields__)
-        values = {k: (math.nan if v is None else v) for k, v in data.items() if k in known}
+        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in data.items() if k in known}
         return cls(**values)
 
 

@@ -26,6 +26,7 @@ thread of its :class:`~fleet.mavlink.transport.MavlinkLink`.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import queue
@@ -175,7 +176,7 @@ class SimVehicles:
             url,
             source_system=sysid,
             source_component=COMPONENT,
-            on_messages=lambda msgs, n=name: self._deliver(n, msgs),
+            on_messages=functools.partial(self._deliver, name),
             name=f"sim-{name}",
         )
         vehicle = _Vehicle(name, sysid, link, boot_offset_s, intervals_s=dict(self.default_intervals))

@@ -78,6 +78,21 @@ class SimFleetAdapter(FleetAdapter):
         self.team.on_progress = self._on_progress
         self.team.on_finish = self._on_finish
 
+    MISSION_OPTIONS = ("speed", "seed", "faults", "telemetry_hz")
+
+    @classmethod
+    def check_options(cls, options: dict[str, Any]) -> None:
+        unknown = sorted(set(options) - set(cls.MISSION_OPTIONS))
+        if unknown:
+            raise ValueError(
+                f"unknown simulated-fleet option(s): {', '.join(unknown)}; use {', '.join(cls.MISSION_OPTIONS)}"
+            )
+        for k, fault in enumerate(options.get("faults", [])):
+            try:
+                Fault.from_dict(fault)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"fleet_options.faults[{k}]: {exc}") from None
+
     @classmethod
     def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
         """A mission's simulated team: it flies by the plan's energy, flight and drive parameters, stands where

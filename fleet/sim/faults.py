@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from fleet.geometry import MODULES, ROVERS
 
 FaultKind = Literal["lock_failure", "docking_miss", "link_loss", "low_battery", "unresponsive"]
-FAULT_KINDS: tuple[str, ...] = FaultKind.__args__  # type: ignore[attr-defined]
+FAULT_KINDS: tuple[str, ...] = get_args(FaultKind)
 COMMAND_KINDS = ("drive_assembled", "undock", "fly_formation", "dock")
 
 

@@ -268,7 +268,7 @@ class SimTeam:
         self._command_starts: dict[str, float] = {}
 
         # --- commands and output ------------------------------------------------------------------------------
-        self._life = CommandLifecycle(self._emit, lambda: self.t, self.energy_by_module)
+        self._life: CommandLifecycle[_Run] = CommandLifecycle(self._emit, lambda: self.t, self.energy_by_module)
         self._ending: tuple[_Run, CommandFailure | None, dict[str, Any]] | None = None
         self._ids = 0
         self._seq = 0
@@ -288,7 +288,7 @@ class SimTeam:
     # ======================================================================================================
     @property
     def _run(self) -> _Run | None:
-        return self._life.run  # type: ignore[return-value]
+        return self._life.run
 
     @property
     def active(self) -> int | None:
@@ -346,11 +346,11 @@ class SimTeam:
         self.t = (self.steps + 1) * self._dt
         self.steps += 1
         if self._ending is not None:
-            run, failure, data = self._ending
+            ending, failure, data = self._ending
             self._ending = None
             if failure is not None:
                 failure.t_s = self.t
-            self._finish(run, failure, data)
+            self._finish(ending, failure, data)
         run = self._run
         if run is not None and not run.held:
             overdue = run.overdue(self._dt, self.t)
@@ -417,11 +417,15 @@ class SimTeam:
     def _behaviour_for(self, command: Command) -> Behaviour:
         assembled = [m == "assembled" for m in self.mode]
         check_mode(command, all_assembled=all(assembled), any_assembled=any(assembled))
-        behaviours = {DriveAssembled: self._drive, Undock: self._undock, FlyFormation: self._fly, Dock: self._dock}
-        make = behaviours.get(type(command))
-        if make is None:
-            raise CommandRejected(f"unknown command {type(command).__name__}")
-        return make(command)  # type: ignore[operator]
+        if isinstance(command, DriveAssembled):
+            return self._drive(command)
+        if isinstance(command, Undock):
+            return self._undock(command)
+        if isinstance(command, FlyFormation):
+            return self._fly(command)
+        if isinstance(command, Dock):
+            return self._dock(command)
+        raise CommandRejected(f"unknown command {type(command).__name__}")
 
     def _time_bound(self, command: Command) -> float:
         fs = self.params.failsafe
@@ -940,7 +944,7 @@ class SimTeam:
                 v_ref = min(v_max, v_ref + fp.path_accel_mps2 * self._dt)
                 v_ref = min(v_ref, math.sqrt(max(0.0, 2.0 * fp.path_accel_mps2 * (length - s_ref))))
                 s_ref = min(length, s_ref + v_ref * self._dt)
-                k = int(min(np.searchsorted(s_cum, s_ref, side="right") - 1, len(seg_len) - 1))
+                k = min(int(np.searchsorted(s_cum, s_ref, side="right")) - 1, len(seg_len) - 1)
                 tangent = seg[k] / seg_len[k]
                 p_ref = starts[k] + tangent * (s_ref - s_cum[k])
                 v_vec = tangent * v_ref
