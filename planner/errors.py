@@ -8,9 +8,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields, replace
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
-P = TypeVar("P")
+if TYPE_CHECKING:  # typeshed's protocol of a dataclass instance: what fields() and replace() accept
+    from _typeshed import DataclassInstance
+
+P = TypeVar("P", bound="DataclassInstance")
 
 
 class InputError(ValueError):
@@ -34,11 +37,11 @@ class MapFormatError(InputError):
 
 
 def check_numbers(
-    params: object, what: str, *, may_be_zero: frozenset[str] = frozenset(), skip: tuple[str, ...] = ()
+    params: DataclassInstance, what: str, *, may_be_zero: frozenset[str] = frozenset(), skip: tuple[str, ...] = ()
 ) -> None:
     """Every field of the dataclass ``params`` (but ``skip``) is a finite number, > 0, or >= 0 where it
     ``may_be_zero``; else :class:`InputError` naming it (``what`` says whose parameter, e.g. "flight")."""
-    for f in fields(params):  # type: ignore[arg-type]
+    for f in fields(params):
         if f.name in skip:
             continue
         value = getattr(params, f.name)
@@ -54,7 +57,7 @@ def overridden(params: P, data: Any, what: str) -> P:
     :class:`InputError` for a non-object or unknown keys, naming them (``what``: "flight", "energy"...)."""
     if not isinstance(data, dict):
         raise InputError(f"{what} parameters must be a JSON object, got {type(data).__name__}")
-    unknown = sorted(set(data) - {f.name for f in fields(params)})  # type: ignore[arg-type]
+    unknown = sorted(set(data) - {f.name for f in fields(params)})
     if unknown:
         raise InputError(f"unknown {what} parameter(s): {', '.join(unknown)}")
-    return replace(params, **data)  # type: ignore[type-var]
+    return replace(params, **data)

@@ -32,7 +32,7 @@ from planner.lattice import (
     straight_path,
 )
 from planner.platforms import PLATFORMS, EdgeEnergy, PlatformModel, PlatformParams, platform_model
-from planner.route import Route, Segment, Transition
+from planner.route import Mode, Route, Segment, Transition
 from planner.search import CostToGo, cost_to_go
 from planner.terrain import TerrainMap
 
@@ -303,10 +303,11 @@ def _route_from_edges(
         inner = slice(a, b - 1)
         priced = slice(a, b) if b < kind.size and edges.kind[b - 1] == UNDOCK else inner
         cells = _segment_cells(kind, ci, cj, edges, a, b)
-        if kind[a] < lat.headings:
-            mode, z = "ground", planner.terrain.elevation[cells[:, 0], cells[:, 1]]
+        mode: Mode = "ground" if kind[a] < lat.headings else "air"
+        if mode == "ground":
+            z = planner.terrain.elevation[cells[:, 0], cells[:, 1]]
         else:
-            mode, z = "air", planner.flight_altitude(cells[:, 0], cells[:, 1])
+            z = planner.flight_altitude(cells[:, 0], cells[:, 1])
         x, y = lat.grid.cell_centers(cells[:, 0], cells[:, 1])
         team = float(energy.team[priced].sum())
         payload = float(energy.modules[key][priced].sum())
@@ -314,7 +315,7 @@ def _route_from_edges(
         # nothing, unless it is all there is (the start is the goal)
         if cells.shape[0] > 1 or float(energy.team[inner].sum()) > 0 or (b == kind.size and not segments):
             points = np.stack([x, y, z], axis=1)
-            segments.append(Segment(mode, points, float(lengths[inner].sum()), team, payload))  # type: ignore[arg-type]
+            segments.append(Segment(mode, points, float(lengths[inner].sum()), team, payload))
         else:
             unspent = (team, payload)
         if b < kind.size:

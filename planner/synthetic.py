@@ -153,7 +153,7 @@ _FIELD = _ScanSpec(
     viewpoints=((2.0, 2.0), (2.0, 6.0), (9.0, 4.0), (16.0, 2.0), (16.0, 6.0)),
     altitude_m=3.5,
 )
-_CASE_SPEC = dict(
+_CASE_SPEC = _ScanSpec(
     extent=(0.0, 30.0, 0.0, 30.0),
     density_per_m2=400.0,
     viewpoints=((5.0, 5.0), (5.0, 25.0), (15.0, 15.0), (25.0, 5.0), (25.0, 25.0), (5, 15), (25, 15)),
@@ -204,7 +204,7 @@ def planner_case(case: int, seed: int = 0) -> SyntheticScene:
         raise ValueError(f"case must be 1, 2 or 3, got {case}")
     surface, description, starts, goal = _CASES[case]
     rng = np.random.default_rng(1000 * case + seed)
-    spec = _ScanSpec(**_CASE_SPEC)  # type: ignore[arg-type]
+    spec = _CASE_SPEC
     return SyntheticScene(
         name=f"case{case}",
         points=_scan(surface, spec, rng),

@@ -71,14 +71,15 @@ class Endpoint:
             if not device:
                 raise ValueError(f"serial connection needs a device, e.g. serial:/dev/ttyACM0:57600, got {url!r}")
             return cls("serial", device=device, baud=int(baud) if baud else 57600)
-        if scheme not in ("udpin", "udpout", "tcp", "tcpin"):
+        schemes: dict[str, Scheme] = {"udpin": "udpin", "udpout": "udpout", "tcp": "tcp", "tcpin": "tcpin"}
+        if scheme not in schemes:
             raise ValueError(
                 f"unknown connection scheme {scheme!r} in {url!r}; use udpin, udpout, tcp, tcpin or serial"
             )
         host, _, port = rest.rpartition(":")
         if not host or not port.isdigit() or not 0 < int(port) < 65536:
             raise ValueError(f"connection string {url!r} needs HOST:PORT with a port in 1..65535")
-        return cls(scheme, host=host, port=int(port))  # type: ignore[arg-type]
+        return cls(schemes[scheme], host=host, port=int(port))
 
     def __str__(self) -> str:
         if self.scheme == "serial":
