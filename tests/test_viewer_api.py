@@ -130,7 +130,8 @@ def test_a_running_mission_moves_the_modules_in_the_view(api):
     ).json()
     wait_until(lambda: client.get("/api/v1/viewer").json()["mission_id"] == mission["id"], what="the view to follow")
     wait_until(lambda: scene.live_updates >= 10, timeout_s=60.0, what="live module updates")
-    assert "/plan/highlight" in scene.nodes  # the segment being executed
+    # the part being executed (moving from one part to the next, the highlight is redrawn: wait for it)
+    wait_until(lambda: "/plan/highlight" in scene.nodes, what="the executed part highlighted")
     client.post(f"/api/v1/missions/{mission['id']}/abort")
     wait_until(lambda: client.get(f"/api/v1/missions/{mission['id']}").json()["state"] == "aborted", what="abort")
     payload = scene.frame.to_map(scene.nodes["/modules/payload"].position)

@@ -413,8 +413,9 @@ class MissionScene:
             key = None if route_index is None or kind is None or index is None else (route_index, kind, index)
             if key == self._highlighted:
                 return
-            self._highlighted = key
             self._remove_prefix("/plan/highlight")
+            # a route not drawn yet is highlighted by a later call, once it is
+            self._highlighted = key if key is None or route_index in self.routes else None
             if key is None or route_index not in self.routes:
                 return
             route = self.routes[route_index]
