@@ -1,22 +1,18 @@
-"""`harp map` and `harp demo-cloud` as a user runs them: real processes, stdout JSON, exit codes."""
+"""`harp map` and `harp demo-cloud` as a user runs them: real processes, stdout JSON, exit codes (the table of
+bad input runs in-process, its first case also as a process)."""
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-HARP = [sys.executable, "-m", "backend.cli"]
+from tests.cli_helpers import harp, harp_here
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def harp(*args: str) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([*HARP, *args], capture_output=True, text=True, env=env, timeout=120, cwd=ROOT)
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +104,8 @@ def test_bad_input_one_line_exit_2(tmp_path, name, content, args, message):
     path = tmp_path / name
     path.write_bytes(content)
     out = tmp_path / "out.npz"
-    result = harp("map", str(path), "-o", str(out), *args)
+    run = harp if name == "empty.pcd" else harp_here
+    result = run("map", str(path), "-o", str(out), *args)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("harp: error:"), result.stderr

@@ -1,20 +1,18 @@
-"""`harp plan` and `harp compare` as a user runs them: real processes, stdout JSON, exit codes."""
+"""`harp plan` and `harp compare` as a user runs them: real processes, stdout JSON, exit codes (the table of
+bad input runs in-process, its first case also as a process)."""
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from planner.synthetic import planner_case, scene_map
+from tests.cli_helpers import harp, harp_here
 from tests.planner_helpers import make_map
 
-HARP = [sys.executable, "-m", "backend.cli"]
 ROOT = Path(__file__).resolve().parents[1]
 ROUTE_FIELDS = {
     "start",
@@ -27,11 +25,6 @@ ROUTE_FIELDS = {
     "segments",
     "transitions",
 }
-
-
-def harp(*args: str) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([*HARP, *args], capture_output=True, text=True, env=env, timeout=120, cwd=ROOT)
 
 
 @pytest.fixture(scope="module")
@@ -167,10 +160,11 @@ def test_params_file_overrides_and_is_recorded(small_map, tmp_path):
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(small_map, args, message):
+    run = harp if message == "goal (30, 1.5) is outside the map" else harp_here
     for command in ("plan", "compare"):
         if command == "compare" and "--platform" in args:
             continue
-        result = harp(command, str(small_map), *args)
+        result = run(command, str(small_map), *args)
         assert result.returncode == 2
         assert result.stdout == ""
         lines = result.stderr.strip().splitlines()
