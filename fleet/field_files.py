@@ -48,13 +48,21 @@ def _json_number(value: float) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
 
 
+QGC_ALT_RELATIVE, QGC_ALT_ABSOLUTE = 1, 2
+"""QGroundControl's ``AltMode`` for an item: relative to home (MAV_FRAME_GLOBAL_RELATIVE_ALT) or AMSL
+(MAV_FRAME_GLOBAL). Its 0 is "mixed", meaningful only for a whole plan's global mode, never for an item."""
+
+
+def _qgc_altitude_mode(frame: int) -> int:
+    return QGC_ALT_RELATIVE if frame in RELATIVE_ALT_FRAMES else QGC_ALT_ABSOLUTE
+
+
 def simple_item(item: MissionItem, seq: int) -> dict[str, Any]:
     """One mission item as a QGC ``SimpleItem`` (``doJumpId`` is ``seq + 1``)."""
-    relative = item.frame in RELATIVE_ALT_FRAMES
     return {
         "AMSLAltAboveTerrain": None,
         "Altitude": _json_number(item.z),
-        "AltitudeMode": 0 if relative else 1,
+        "AltitudeMode": _qgc_altitude_mode(item.frame),
         "autoContinue": bool(item.autocontinue),
         "command": int(item.command),
         "doJumpId": seq + 1,
@@ -192,8 +200,11 @@ def _mission_problems(mission: dict[str, Any], need: Any) -> list[str]:
             continue
         if need(item, "command", int, where) not in known:
             problems.append(f"{where}.command is not a MAV_CMD")
-        if need(item, "frame", int, where) not in MAV.enums["MAV_FRAME"]:
+        frame = need(item, "frame", int, where)
+        if frame not in MAV.enums["MAV_FRAME"]:
             problems.append(f"{where}.frame is not a MAV_FRAME")
+        elif "AltitudeMode" in item and item["AltitudeMode"] != _qgc_altitude_mode(frame):
+            problems.append(f"{where}.AltitudeMode must be {_qgc_altitude_mode(frame)} for frame {frame}")
         need(item, "autoContinue", bool, where)
         need(item, "doJumpId", int, where)
         params = need(item, "params", list, where)

@@ -74,12 +74,15 @@ def test_plan_problems_names_what_breaks_the_format(field_map):
     broken["fileType"] = "Mission"
     broken["mission"]["items"][1]["params"] = [0, 0, 0]
     broken["mission"]["items"][2]["command"] = 99999
+    broken["mission"]["items"][3]["AltitudeMode"] = 0  # QGC's "mixed": a whole plan's mode, not an item's
     del broken["mission"]["plannedHomePosition"]
     problems = plan_problems(broken)
     assert 'plan.fileType must be "Plan"' in problems
     assert "mission.items[1].params must be 7 numbers or nulls" in problems
     assert "mission.items[2].command is not a MAV_CMD" in problems
     assert "mission.plannedHomePosition is missing" in problems
+    frame = broken["mission"]["items"][3]["frame"]
+    assert f"mission.items[3].AltitudeMode must be {1 if frame == 3 else 2} for frame {frame}" in problems
 
 
 def test_wpl_110_round_trips():
