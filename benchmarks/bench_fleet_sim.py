@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from fleet.commands import commands_from_route
+from fleet.commands import DriveAssembled, commands_from_route
 from fleet.sim import SimTeam, StartPose, start_pose_for_route
 from fleet.sim.adapter import SimFleetAdapter
 from fleet.sim.kernels import flight_step, sense_step
@@ -100,6 +100,15 @@ async def run_mission(
         return wall, fleet.team.steps, outcomes, fleet.team.energy_by_module(), float(frames[-1].t_s)
 
 
+async def paced_drive(speed_factor: float) -> tuple[float, float]:
+    """Simulated and wall seconds of one 1.5 m drive at ``speed_factor``: the paced clock's own figure."""
+    path = np.column_stack([np.linspace(0.0, 1.5, 12), np.zeros(12), np.zeros(12)])
+    async with SimFleetAdapter(seed=5, start=StartPose(0, 0, 0, 0), speed_factor=speed_factor) as fleet:
+        t0 = time.perf_counter()
+        result = await fleet.run(DriveAssembled(path=path))
+        return result.duration_s, time.perf_counter() - t0
+
+
 def bare_integrator(steps: int) -> float:
     """Wall time of ``steps`` steps of the compiled sense and flight kernels alone (5 hovering modules)."""
     team = SimTeam(seed=0, start=StartPose(0.0, 0.0, 0.0, 0.0, flying_altitude_m=1.5))
@@ -142,6 +151,7 @@ def main() -> None:
     runs = [asyncio.run(run_mission(route, args.seed, terrain)) for _ in range(args.repeat)]
     wall, steps, outcomes, energy, sim_s = min(runs, key=lambda r: r[0])
     bare = min(bare_integrator(steps) for _ in range(args.repeat))
+    paced_sim_s, paced_wall_s = asyncio.run(paced_drive(25.0))
     figures = {
         "route": args.route,
         "mission_length_m": round(route.ground_length_m + route.air_length_m, 2),
@@ -157,7 +167,9 @@ def main() -> None:
         "bare_integrator_wall_s": round(bare, 4),
         "cost_vs_bare_integrator": round(wall / bare, 1),
         "energy_wh": {k: round(v, 3) for k, v in energy.items()},
-    }
+        "paced_25x": {"simulated_s": round(paced_sim_s, 2), "wall_s": round(paced_wall_s, 3),
+                      "achieved_factor": round(paced_sim_s / paced_wall_s, 1)},
+    }  # fmt: skip
     if args.json:
         print(json.dumps(figures))
         return
@@ -168,6 +180,8 @@ def main() -> None:
     print(f"speed: {sim_s / wall:.0f} simulated seconds per wall second (goal >= 50)")
     print(f"baseline, bare integrator loop, same steps: {bare:.4f} s; full simulation costs {wall / bare:.1f}x it")
     print("energy (Wh): " + ", ".join(f"{k} {v:.2f}" for k, v in energy.items()))
+    print(f"paced at 25x: {paced_sim_s:.2f} simulated s in {paced_wall_s:.3f} wall s "
+          f"({paced_sim_s / paced_wall_s:.1f}x; at most 25x: the clock never runs ahead)")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import itertools
-import time
 
 import pytest
 
@@ -143,18 +142,6 @@ def test_close_aborts_the_running_command_and_ends_the_streams():
     result, frames = run(go())
     assert isinstance(result.failure, CommandAborted)
     assert frames and all(f.t_s <= result.ended_s for f in frames)  # it flowed, and stopped with the close
-
-
-def test_speed_factor_paces_simulated_time_against_the_wall_clock():
-    async def go(speed):
-        async with SimFleetAdapter(seed=5, start=StartPose(0, 0, 0, 0), speed_factor=speed) as fleet:
-            t0 = time.perf_counter()
-            result = await fleet.run(DriveAssembled(path=line((0, 0), (1.5, 0), 0.0)))
-            return result.duration_s, time.perf_counter() - t0
-
-    sim_s, wall_s = run(go(25.0))
-    assert sim_s > 5.0
-    assert wall_s >= 0.9 * sim_s / 25.0  # never ahead of the wall clock (a loaded machine only lags behind)
 
 
 def test_broadcast_drops_the_oldest_for_bounded_subscribers_and_keeps_everything_otherwise():

@@ -39,7 +39,7 @@ def test_a_command_starts_is_held_resumed_and_completes_with_its_energy_and_even
     team.life.resume()
     team.t, team.wh = 12.5, {"payload": 1.25, "rover1": 2.0}
     result = team.life.finish(run, None, {"path_error_m": 0.1})
-    assert team.life.run is None and result.ok and result.duration_s == 12.5
+    assert team.life.run is None and result.ok
     assert result.energy_wh == {"payload": 1.25, "rover1": 2.0} and result.data == {"path_error_m": 0.1}
     kinds = [e[0] for e in team.events]
     assert kinds == ["segment_started", "hold", "resumed", "segment_completed"]

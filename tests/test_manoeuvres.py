@@ -33,8 +33,9 @@ def test_a_phase_is_priced_at_each_modules_power_for_its_state():
 def test_the_locks_cost_every_module_its_electronics_over_the_lock_time():
     unlocking = mv.undock_timeline(E, F)[0]
     locking = next(p for p in mv.dock_timeline(E, F) if p.name == "locking")
-    for phase, seconds in ((unlocking, 5.0), (locking, 5.0)):  # undock_release_s, dock_lock_s
-        assert mv.phase_energy_wh(E, phase) == pytest.approx((10.5 * seconds / 3600, 8.0 * seconds / 3600))
+    # a rover's 10.5 W and the payload's 8 W of electronics over the 5 s release and the 5 s lock
+    for phase in (unlocking, locking):
+        assert mv.phase_energy_wh(E, phase) == pytest.approx((0.0145833, 0.0111111), rel=1e-5)
 
 
 def test_a_docking_retry_is_priced_at_its_expected_number():
