@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
 from fleet.adapter import CommandProgress, CommandResult
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Undock
@@ -74,13 +74,17 @@ class CommandRun:
         )
 
 
-@dataclass(frozen=True)
-class TimeBounds:
-    """How long a command may take: ``time_factor`` x its nominal duration + ``time_margin_s`` (s)."""
+class TimeBounds(Protocol):
+    """How long a command may take: ``time_factor`` x its nominal duration + ``time_margin_s`` (s); an
+    abort's safe stop ``abort_bound_s``. The sim's ``FailsafeParams`` and MAVLink's ``TeamControlParams``
+    both are these."""
 
-    time_factor: float
-    time_margin_s: float
-    abort_bound_s: float
+    @property
+    def time_factor(self) -> float: ...
+    @property
+    def time_margin_s(self) -> float: ...
+    @property
+    def abort_bound_s(self) -> float: ...
 
 
 def time_bound_s(

@@ -8,7 +8,8 @@ import pytest
 
 from fleet.commands import Abort, Dock, DriveAssembled, FlyFormation, Undock
 from fleet.errors import CommandAborted, CommandRejected, CommandTimeout, LinkLost
-from fleet.runs import CommandLifecycle, CommandRun, TimeBounds, check_mode, link_lost, time_bound_s
+from fleet.runs import CommandLifecycle, CommandRun, check_mode, link_lost, time_bound_s
+from fleet.sim.params import FailsafeParams
 from planner.energy import EnergyParams
 
 
@@ -69,7 +70,7 @@ def test_a_failure_asks_for_an_operator_and_an_abort_does_not():
 
 
 def test_time_bounds_are_the_factor_times_the_nominal_duration_plus_the_margin():
-    e, bounds = EnergyParams(), TimeBounds(time_factor=2.0, time_margin_s=5.0, abort_bound_s=30.0)
+    e, bounds = EnergyParams(), FailsafeParams(time_factor=2.0, time_margin_s=5.0, abort_bound_s=30.0)
     path = np.array([[0.0, 0.0, 2.0], [30.0, 40.0, 2.0]])
     assert time_bound_s(drive(), e, bounds, max_attempts=3) == 2.0 * 5.0 / e.ground_speed_m_s + 5.0
     fly = FlyFormation(path=path, heading_deg=0, speed_mps=5.0)

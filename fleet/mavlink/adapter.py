@@ -60,7 +60,7 @@ from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.missions import FlyMission, mission_length_m
 from fleet.mavlink.protocol import MAV, LockWiring, MissionItem, adapter_connections, result_name, system_id
 from fleet.mavlink.transport import Endpoint, MavlinkLink
-from fleet.runs import CommandLifecycle, CommandRun, TimeBounds, check_mode, link_lost, low_battery, time_bound_s
+from fleet.runs import CommandLifecycle, CommandRun, check_mode, link_lost, low_battery, time_bound_s
 from fleet.telemetry import EventKind, FleetEvent, ModuleMode, ModuleTelemetry, TeamTelemetry
 from planner.energy import EnergyParams
 from planner.geo import GeoOrigin, local_to_geodetic
@@ -522,12 +522,12 @@ class MavlinkFleetAdapter(FleetAdapter):
                 self.targets[name] = DriveTarget(0.0, 0.0)
 
     def _time_bound(self, command: Command) -> float:
-        cp = self.control
-        bounds = TimeBounds(cp.time_factor, cp.time_margin_s, cp.abort_bound_s)
         nominal = None
         if isinstance(command, FlyMission):
             nominal = mission_length_m(list(command.items), self.frame) / command.speed_mps + 60.0
-        return time_bound_s(command, self.energy, bounds, max_attempts=self.docking.max_attempts, nominal_s=nominal)
+        return time_bound_s(
+            command, self.energy, self.control, max_attempts=self.docking.max_attempts, nominal_s=nominal
+        )
 
     async def _fly_mission(self, ctl: MavlinkFleetAdapter, cmd: FlyMission) -> dict[str, Any]:
         """Upload, arm, MISSION_START, and follow MISSION_CURRENT / MISSION_ITEM_REACHED to the end."""

@@ -59,7 +59,6 @@ from fleet.ground import allocate_tracks, path_follower
 from fleet.runs import (
     CommandLifecycle,
     CommandRun,
-    TimeBounds,
     check_mode,
     link_lost,
     low_battery,
@@ -428,9 +427,8 @@ class SimTeam:
         raise CommandRejected(f"unknown command {type(command).__name__}")
 
     def _time_bound(self, command: Command) -> float:
-        fs = self.params.failsafe
-        bounds = TimeBounds(fs.time_factor, fs.time_margin_s, fs.abort_bound_s)
-        return time_bound_s(command, self.params.energy, bounds, max_attempts=self.params.docking.max_attempts)
+        p = self.params
+        return time_bound_s(command, p.energy, p.failsafe, max_attempts=p.docking.max_attempts)
 
     def _finish(self, run: _Run, failure: CommandFailure | None, data: dict[str, Any] | None = None) -> None:
         if run.behaviour is not None:
