@@ -27,9 +27,10 @@ import time
 import numpy as np
 
 from fleet.commands import DriveAssembled, commands_from_route
-from fleet.sim import SimTeam, StartPose, start_pose_for_route
+from fleet.sim import SimParams, StartPose, start_pose_for_route
 from fleet.sim.adapter import SimFleetAdapter
 from fleet.sim.kernels import flight_step, sense_step
+from fleet.sim.physics import TeamPhysics
 from planner.route import Route, Segment, Transition
 from planner.synthetic import DEMO_GEO_ORIGIN
 from planner.terrain import TerrainMap
@@ -111,29 +112,20 @@ async def paced_drive(speed_factor: float) -> tuple[float, float]:
 
 def bare_integrator(steps: int) -> float:
     """Wall time of ``steps`` steps of the compiled sense and flight kernels alone (5 hovering modules)."""
-    team = SimTeam(seed=0, start=StartPose(0.0, 0.0, 0.0, 0.0, flying_altitude_m=1.5))
-    fp = team.params.flight
+    ph = TeamPhysics(SimParams(), start=StartPose(0.0, 0.0, 0.0, 0.0, flying_altitude_m=1.5))
+    fp = ph.params.flight
     flying = np.ones(5, dtype=bool)
-    normals = np.random.default_rng(0).standard_normal((256, team._normals.shape[1]))
-    args = (
-        team._bias_decay,
-        team._bias_kick,
-        team._white_sigma,
-        0.02,
-        0.01,
-        team._local_decay,
-        team._local_kick,
-        team._gust_decay,
-        team._gust_kick,
-    )
+    normals = np.random.default_rng(0).standard_normal((256, ph._normals.shape[1]))
+    args = (ph.bias_decay, ph.bias_kick, ph.white_sigma, 0.02, 0.01, ph.local_decay, ph.local_kick, ph.gust_decay,
+            ph.gust_kick)  # fmt: skip
     t0 = time.perf_counter()
     for k in range(steps):
-        sense_step(team.pos, team.vel, team.yaw, team._bias, team._local, team._gust, normals[k % 256], *args,
-                   team.est_pos, team.est_vel, team.est_yaw)  # fmt: skip
-        flight_step(team.pos, team.vel, team.acc, team.yaw, team._dist_hat, team._u, team._yaw_ref, team._wind_mean,
-                    team._gust, team._local, flying, team._landing, team._floor, team._dt, fp.actuator_tau_s,
+        sense_step(ph.pos, ph.vel, ph.yaw, ph.bias, ph.local, ph.gust, normals[k % 256], *args,
+                   ph.est_pos, ph.est_vel, ph.est_yaw)  # fmt: skip
+        flight_step(ph.pos, ph.vel, ph.acc, ph.yaw, ph.dist_hat, ph.u, ph.yaw_ref, ph.wind_mean,
+                    ph.gust, ph.local, flying, ph.landing, ph.floor, ph.dt, fp.actuator_tau_s,
                     fp.disturbance_tau_s, 0.35, fp.max_accel_xy_mps2, fp.max_accel_z_mps2, fp.yaw_gain, 0.78,
-                    team._touched)  # fmt: skip
+                    ph.touched)  # fmt: skip
     return time.perf_counter() - t0
 
 

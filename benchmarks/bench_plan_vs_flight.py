@@ -65,14 +65,12 @@ def phase_times(route, commands, terrain) -> list[tuple[str, str, float, float]]
     team = SimTeam(seed=1, start=start_pose_for_route(route), terrain=terrain, params=SimParams.ideal())
     planned = {"undock": manoeuvres.undock_timeline(E, F), "dock": manoeuvres.dock_timeline(E, F)}
     marks: list[tuple[str, float]] = []
-    report = team._run_phase
 
     def spy(phase: str, fraction: float) -> None:
         if not marks or marks[-1][0] != phase:
             marks.append((phase, team.t))
-        report(phase, fraction)
 
-    team._run_phase = spy  # type: ignore[method-assign]
+    team.on_phase = spy
     out = []
     for command in commands:
         marks.clear()

@@ -24,6 +24,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fleet.errors import DockingMiss, LockFailure
 from fleet.formation import FormationController, ring_graph
 from fleet.geometry import AssemblyGeometry, rotation
 from planner.energy import EnergyParams
@@ -157,3 +158,23 @@ def judge_attempt(
     else:
         outcome = "docked"
     return DockingAttempt(attempt, float(touchdown_error_m), locks, outcome, float(t_s))
+
+
+def docking_failure(attempts: list[DockingAttempt], tolerance_m: float) -> DockingMiss | LockFailure:
+    """The typed failure after the last of ``attempts``: a miss beyond ``tolerance_m`` (m), or the locks that
+    did not engage. Both teams end a failed dock with it, so the message is the same for every backend."""
+    last = attempts[-1]
+    detail = {"attempts": [a.to_dict() for a in attempts]}
+    if last.outcome == "miss":
+        return DockingMiss(
+            f"docking failed after {len(attempts)} attempt(s): touchdown {last.touchdown_error_m:.3f} m from "
+            f"the formation centre (tolerance {tolerance_m} m)",
+            module="payload",
+            detail=detail,
+        )
+    missing = [f"rover{k + 1}" for k, ok in enumerate(last.locks_engaged) if not ok]
+    return LockFailure(
+        f"docking failed after {len(attempts)} attempt(s): lock(s) of {', '.join(missing)} did not engage",
+        module=missing[0],
+        detail=detail,
+    )

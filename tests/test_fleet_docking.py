@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from fleet.docking import (
+    DockingAttempt,
     DockingCriteria,
+    docking_failure,
     docking_formation,
     docking_positions,
     formation_centre,
@@ -16,6 +18,7 @@ from fleet.docking import (
     lock_misalignment,
     touchdown_error,
 )
+from fleet.errors import DockingMiss, LockFailure
 from fleet.geometry import AssemblyGeometry
 
 
@@ -92,3 +95,17 @@ def test_docking_formation_has_rover_one_as_leader_and_zero_error_in_the_geometr
     e, _ = ctrl.errors(moved, np.zeros((3, 2)), targets[0], np.zeros(2))
     assert e[1, 0] == pytest.approx(0.3)  # pinned (1) + two neighbours (1 each)
     assert e[0, 0] == pytest.approx(-0.1) and e[2, 0] == pytest.approx(-0.1)
+
+
+def test_a_failed_dock_ends_in_one_typed_failure_for_every_backend():
+    """Both teams end a failed dock through ``docking_failure``: the last attempt decides the type."""
+    miss = DockingAttempt(2, 0.2345, (True, True, True, True), "miss", t_s=9.0)
+    failure = docking_failure([DockingAttempt(1, 0.01, (True, False, True, True), "locks"), miss], 0.15)
+    assert isinstance(failure, DockingMiss) and failure.module == "payload"
+    assert str(failure) == (
+        "docking failed after 2 attempt(s): touchdown 0.234 m from the formation centre (tolerance 0.15 m)"
+    )
+    assert [a["outcome"] for a in failure.detail["attempts"]] == ["locks", "miss"]
+    locks = docking_failure([DockingAttempt(1, 0.01, (True, False, True, False), "locks")], 0.15)
+    assert isinstance(locks, LockFailure) and locks.module == "rover2"
+    assert str(locks) == "docking failed after 1 attempt(s): lock(s) of rover2, rover4 did not engage"

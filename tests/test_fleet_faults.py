@@ -80,7 +80,7 @@ def test_each_fault_ends_in_its_typed_failure_within_a_bounded_time(
 ):
     team = SimTeam(STEADY, seed=3, start=start, faults=[fault])
     cmd = command()
-    bound = team._time_bound(cmd)
+    bound = team.time_bound_s(cmd)
     cid = team.start(cmd)
     t0 = team.t
     while cid not in team.results:
@@ -104,7 +104,7 @@ def test_each_fault_ends_in_its_typed_failure_within_a_bounded_time(
     assert kinds[-2:] == ["segment_failed", "intervention_requested"]
     # afterwards the team holds where it is: nothing runs away
     team.advance(3.0)
-    assert float(np.linalg.norm(team.vel, axis=1).max()) < 0.5
+    assert float(np.linalg.norm(team.physics.vel, axis=1).max()) < 0.5
 
 
 def test_a_lock_that_fails_once_is_recovered_by_the_retry():
@@ -180,10 +180,10 @@ def test_after_a_failed_dock_a_new_dock_command_reuses_the_landed_rovers():
     team = SimTeam(STEADY, seed=9, start=FLYING, faults=faults)
     failed = team.execute(dock_command())
     assert isinstance(failed.failure, DockingMiss)
-    assert [team.mode[k] for k in range(1, 5)] == ["landed"] * 4  # the rovers wait in the docking geometry
-    rovers_before = team.pos[1:, :2].copy()
+    assert [team.physics.mode[k] for k in range(1, 5)] == ["landed"] * 4  # the rovers wait in the docking geometry
+    rovers_before = team.physics.pos[1:, :2].copy()
     again = team.execute(dock_command())
     assert again.ok and len(again.data["attempts"]) == 1
-    moved = np.abs(team.pos[1:, :2] - rovers_before).max()
+    moved = np.abs(team.physics.pos[1:, :2] - rovers_before).max()
     assert moved < 0.05  # rovers did not take off again: the guides only nudged them
-    assert team.mode == ["assembled"] * 5
+    assert team.physics.mode == ["assembled"] * 5

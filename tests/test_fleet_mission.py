@@ -45,7 +45,7 @@ def test_the_field_course_plan_runs_to_the_goal_in_order(field_plan):
     # at the goal, assembled and locked
     payload = last.module("payload")
     assert payload.mode == "assembled" and payload.locks == (True,) * 4
-    assert math.hypot(team.pose[0] - scene.goal[0], team.pose[1] - scene.goal[1]) < 0.15
+    assert math.hypot(team.physics.pose[0] - scene.goal[0], team.physics.pose[1] - scene.goal[1]) < 0.15
     assert last.module("rover1").geo is not None  # the synthetic map carries a geo origin
 
     # segments and transitions happen in the route's order, each started before it completed

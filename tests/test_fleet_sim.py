@@ -50,8 +50,8 @@ def test_a_whole_mission_runs_to_the_goal_with_segments_in_order():
         if r.kind == "dock" and not r.ok:
             pytest.fail(f"dock failed twice with seed 5: {r.failure}")
         assert r.ok, r.failure
-    assert team.mode == ["assembled"] * 5 and team.locks.all()
-    assert math.hypot(team.pose[0] - 13.0, team.pose[1] - 5.0) < 0.1
+    assert team.physics.mode == ["assembled"] * 5 and team.physics.locks.all()
+    assert math.hypot(team.physics.pose[0] - 13.0, team.physics.pose[1] - 5.0) < 0.1
     # events: each command started and completed in order; docking attempts inside the dock
     started = [e for e in team.events if e.kind == "segment_started"]
     completed = [e for e in team.events if e.kind == "segment_completed"]
@@ -80,7 +80,7 @@ def test_the_simulation_is_deterministic_for_a_seed():
         results = run_route(team, route)
         return (
             [(e.seq, e.t_s, e.kind, repr(e.data)) for e in team.events],
-            team.pos.tobytes(),
+            team.physics.pos.tobytes(),
             [r.energy_wh for r in results],
         )
 
@@ -122,7 +122,7 @@ def test_tracks_never_exceed_their_rated_speed_on_a_curved_drive():
     peak = 0.0
     while cid not in team.results:
         team.step()
-        peak = max(peak, float(np.abs(team.last_tracks).max()))
+        peak = max(peak, float(np.abs(team.physics.last_tracks).max()))
     assert team.results[cid].ok
     assert limit * 0.95 < peak <= limit * (1 + 1e-12)  # it drives at the limit and never above
 
@@ -146,16 +146,16 @@ def test_hold_pauses_a_flight_and_resume_finishes_it():
     team.advance(4.0)
     hold = team.execute(Hold())
     assert hold.ok and team.held
-    x_held = team.pos[0, 0]
+    x_held = team.physics.pos[0, 0]
     fraction = team.progress().fraction
     team.advance(60.0)  # longer than the command's time bound: held time does not count
-    assert abs(team.pos[0, 0] - x_held) < 0.5
+    assert abs(team.physics.pos[0, 0] - x_held) < 0.5
     assert team.progress().fraction == fraction and team.progress().status == "held"
     assert team.execute(Resume()).ok
     while cid not in team.results:
         team.step()
     assert team.results[cid].ok
-    assert team.pos[0, 0] == pytest.approx(8.0, abs=0.35)
+    assert team.physics.pos[0, 0] == pytest.approx(8.0, abs=0.35)
     kinds = [e.kind for e in team.events]
     assert kinds.index("hold") < kinds.index("resumed") < kinds.index("segment_completed")
 
@@ -167,8 +167,8 @@ def test_abort_stops_the_command_and_hovers_without_a_map():
     abort = team.execute(Abort())
     assert isinstance(team.results[cid].failure, CommandAborted)
     assert abort.ok and abort.data["landed"] == [] and len(abort.data["hovering"]) == 5
-    assert team.mode == ["flying"] * 5
-    assert float(np.linalg.norm(team.vel, axis=1).max()) < 0.3
+    assert team.physics.mode == ["flying"] * 5
+    assert float(np.linalg.norm(team.physics.vel, axis=1).max()) < 0.3
 
 
 def test_abort_lands_where_the_map_says_it_is_safe():
@@ -177,8 +177,8 @@ def test_abort_lands_where_the_map_says_it_is_safe():
     team.advance(2.0)
     abort = team.execute(Abort())
     assert abort.ok and sorted(abort.data["landed"]) == sorted(["payload", "rover1", "rover2", "rover3", "rover4"])
-    assert team.mode == ["landed"] * 5
-    np.testing.assert_allclose(team.pos[:, 2], 0.0, atol=1e-9)
+    assert team.physics.mode == ["landed"] * 5
+    np.testing.assert_allclose(team.physics.pos[:, 2], 0.0, atol=1e-9)
     # unsafe everywhere: hover instead
     team = SimTeam(seed=7, start=StartPose(0, 0, 0, 0, flying_altitude_m=1.5), terrain=flat_map(safe=False))
     assert team.execute(Abort()).data["landed"] == []
@@ -205,7 +205,7 @@ def test_rtk_noise_is_centimetre_grade():
     errors = []
     for _ in range(500):
         team.step()
-        errors.append(team.est_pos - team.pos)
+        errors.append(team.physics.est_pos - team.physics.pos)
     errors = np.array(errors)
     horizontal = np.hypot(errors[..., 0], errors[..., 1])
     assert 0.003 < float(np.sqrt((horizontal**2).mean())) < 0.03
@@ -215,11 +215,11 @@ def test_rtk_noise_is_centimetre_grade():
 def test_undock_and_dock_change_modes_and_locks():
     team = SimTeam(seed=10, start=StartPose(0, 0, 0, 0))
     r = team.execute(Undock(x=0, y=0, heading_deg=0, altitude_m=1.5))
-    assert r.ok and team.mode == ["flying"] * 5 and not team.locks.any()
-    assert float(np.abs(team.pos[:, 2] - 1.5).max()) < 0.2
+    assert r.ok and team.physics.mode == ["flying"] * 5 and not team.physics.locks.any()
+    assert float(np.abs(team.physics.pos[:, 2] - 1.5).max()) < 0.2
     r = team.execute(Dock(x=1.0, y=0.5, heading_deg=45.0, ground_z_m=0.0, max_attempts=3))
-    assert r.ok and team.mode == ["assembled"] * 5 and team.locks.all()
-    assert math.degrees(team.pose[2]) == pytest.approx(45.0, abs=3.0)
+    assert r.ok and team.physics.mode == ["assembled"] * 5 and team.physics.locks.all()
+    assert math.degrees(team.physics.pose[2]) == pytest.approx(45.0, abs=3.0)
     assert 1 <= len(r.data["attempts"]) <= 3
 
 
@@ -240,15 +240,15 @@ def test_abort_on_the_ground_stops_the_vehicle_and_a_landed_team_can_fly_again()
     team.advance(3.0)
     abort = team.execute(Abort())
     assert isinstance(team.results[cid].failure, CommandAborted) and abort.ok
-    x = team.pose[0]
+    x = team.physics.pose[0]
     team.advance(2.0)
-    assert team.pose[0] == x and team.mode == ["assembled"] * 5
+    assert team.physics.pose[0] == x and team.physics.mode == ["assembled"] * 5
     # a team that an abort landed in the field takes off again for the next flight
     team = SimTeam(seed=13, start=StartPose(0, 0, 0, 0, flying_altitude_m=1.5), terrain=flat_map(safe=True))
     team.execute(Abort())
-    assert team.mode == ["landed"] * 5
+    assert team.physics.mode == ["landed"] * 5
     r = team.execute(FlyFormation(path=line((0, 0), (3, 0), 1.5), heading_deg=0))
-    assert r.ok and team.mode == ["flying"] * 5
+    assert r.ok and team.physics.mode == ["flying"] * 5
 
 
 def test_track_figures_have_one_source():

@@ -75,16 +75,14 @@ def test_a_vertical_move_that_never_ends_is_refused():
 def _phase_energies(team: SimTeam, command) -> dict[str, tuple[float, float]]:
     """``{phase: (one rover's Wh, the payload's Wh)}`` the sim spent in each phase of a command."""
     marks: list[tuple[str, np.ndarray]] = []
-    report = team._run_phase
 
     def spy(phase: str, fraction: float) -> None:
         if not marks or marks[-1][0] != phase:
-            marks.append((phase, team.energy_used_wh.copy()))
-        report(phase, fraction)
+            marks.append((phase, team.physics.energy_used_wh.copy()))
 
-    team._run_phase = spy  # type: ignore[method-assign]
+    team.on_phase = spy
     assert team.execute(command).ok
-    marks.append(("end", team.energy_used_wh.copy()))
+    marks.append(("end", team.physics.energy_used_wh.copy()))
     rovers = [MODULES.index(r) for r in ROVERS]
     used = {a[0]: b[1] - a[1] for a, b in itertools.pairwise(marks)}
     return {name: (float(wh[rovers].mean()), float(wh[MODULES.index("payload")])) for name, wh in used.items()}

@@ -137,9 +137,9 @@ def test_arm_takeoff_land_by_hand_and_locks_through_relays():
                 await wait_for(lambda: scout.on_ground and not scout.armed)
                 modes.append(vehicles.call(lambda t: t.autopilots["scout"].mode))
                 released = await fleet.set_all_locks(False)
-                team_after_release = vehicles.call(lambda t: t.mode[0])
+                team_after_release = vehicles.call(lambda t: t.physics.mode[0])
                 engaged = await fleet.set_all_locks(True)
-                team_after_engage = vehicles.call(lambda t: t.mode[0])
+                team_after_engage = vehicles.call(lambda t: t.physics.mode[0])
         return modes, released, team_after_release, engaged, team_after_engage
 
     modes, released, after_release, engaged, after_engage = asyncio.run(scenario())

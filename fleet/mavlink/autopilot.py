@@ -1,10 +1,11 @@
 """PX4-like autopilots on the simulated team: what the MAVLink face of :mod:`fleet.mavlink.sim_vehicles` drives.
 
-:class:`AutopilotTeam` is the simulated team of :class:`~fleet.sim.team.SimTeam` (same dynamics, estimates,
-wind, energy, touchdown dispersion, lock capture and faults), with the team behaviours replaced by one
-autopilot per module, as on the real Pixhawks: each module is armed, switched between flight modes and fed
-setpoints from outside, and flies itself. The scout, which SimTeam keeps parked, gets the same multirotor
-dynamics (the shared flight kernel) so it can fly missions and scan.
+:class:`AutopilotTeam` flies the simulated team's physics (:class:`~fleet.sim.physics.TeamPhysics`: the same
+dynamics, estimates, wind, energy, touchdown dispersion and lock capture as :class:`~fleet.sim.team.SimTeam`)
+and its faults (:class:`~fleet.sim.health.TeamHealth`), with one autopilot per module in place of the team
+behaviours, as on the real Pixhawks: each module is armed, switched between flight modes and fed setpoints
+from outside, and flies itself. The scout, which SimTeam keeps parked, gets the same multirotor dynamics
+(the shared flight kernel) so it can fly missions and scan.
 
 Autopilot behaviour, per module (map frame, ENU; positions in metres):
 
@@ -39,15 +40,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from fleet.docking import formation_centre, lock_misalignment
+from fleet.docking import formation_centre
 from fleet.geometry import MODULES, ROVERS, TEAM
 from fleet.ground import twist_from_track_speeds
 from fleet.mavlink.frames import LocalFrame, MapFrame
 from fleet.mavlink.protocol import MAV, RELATIVE_ALT_FRAMES, MissionItem
 from fleet.sim.faults import Fault
+from fleet.sim.health import TeamHealth
 from fleet.sim.kernels import flight_step
 from fleet.sim.params import SimParams
-from fleet.sim.team import SimTeam, StartPose
+from fleet.sim.physics import StartPose, TeamPhysics
 from planner.energy import flight_power_w
 from planner.geo import GeoOrigin
 from planner.manoeuvres import BELOW_FLOOR_M
@@ -126,7 +128,7 @@ class ScanPose:
     yaw_rad: float
 
 
-class AutopilotTeam(SimTeam):
+class AutopilotTeam:
     """The simulated team flown by per-module autopilots; see the module docstring."""
 
     def __init__(
@@ -145,7 +147,12 @@ class AutopilotTeam(SimTeam):
     ) -> None:
         if any(f.during is not None for f in faults):
             raise ValueError("faults of MAVLink vehicles count from the simulation's start: leave 'during' unset")
-        super().__init__(params, seed=seed, start=start, faults=faults, terrain=terrain, geo_origin=geo_origin)
+        self.params = params or SimParams()
+        self.seed = int(seed)
+        self.terrain = terrain
+        self.geo_origin = geo_origin if geo_origin is not None else (terrain.geo_origin if terrain else None)
+        self.physics = TeamPhysics(self.params, seed=self.seed, start=start, terrain=terrain)
+        self.health = TeamHealth(self.physics, faults)
         origin = self.geo_origin or GeoOrigin(0.0, 0.0, 0.0)
         self.frame = MapFrame(origin, geoid_height_m)
         self.offboard_loss_s = float(offboard_loss_s)
@@ -156,9 +163,9 @@ class AutopilotTeam(SimTeam):
         self.scan: list[ScanPose] = []
         self._link_back_at: dict[str, float | None] = {}
         self._scan_next_t = 0.0
-        self._scout = _Body(self.scout_pos.copy(), self.scout_yaw)
+        self._scout = _Body(self.physics.scout_pos.copy(), self.physics.scout_yaw)
         self._scout_rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(3)[2])
-        self._payload_on_supports = self.mode[PAYLOAD] == "assembled"
+        self._payload_on_supports = self.physics.mode[PAYLOAD] == "assembled"
         for name in MODULES:
             ap = self.autopilots[name]
             here = self.module_estimate(name)[0]
@@ -166,8 +173,8 @@ class AutopilotTeam(SimTeam):
             ap.origin = LocalFrame((float(here[0]), float(here[1]), float(here[2])))
             ap.hold_m = here.copy()
             ap.hold_yaw_rad = self.module_estimate(name)[2]
-            ap.lock_engaged = name in ROVERS and bool(self.locks[ROVERS.index(name)])
-        if self.mode[PAYLOAD] == "flying":
+            ap.lock_engaged = name in ROVERS and bool(self.physics.locks[ROVERS.index(name)])
+        if self.physics.mode[PAYLOAD] == "flying":
             for name in TEAM:
                 self.autopilots[name].armed = True
                 self.autopilots[name].mode = "AUTO.LOITER"
@@ -181,13 +188,13 @@ class AutopilotTeam(SimTeam):
         if name == SCOUT:
             return self._scout.est_pos, self._scout.est_vel, self._scout.est_yaw
         k = _TEAM_INDEX[name]
-        return self.est_pos[k], self.est_vel[k], float(self.est_yaw[k])
+        return self.physics.est_pos[k], self.physics.est_vel[k], float(self.physics.est_yaw[k])
 
     def module_mode(self, name: str) -> str:
         """``flying``, ``landed`` or ``assembled``."""
         if name == SCOUT:
             return "flying" if self._scout.flying else "landed"
-        return self.mode[_TEAM_INDEX[name]]
+        return self.physics.mode[_TEAM_INDEX[name]]
 
     def landed_state(self, name: str) -> int:
         """MAV_LANDED_STATE of the module (EXTENDED_SYS_STATE)."""
@@ -203,8 +210,8 @@ class AutopilotTeam(SimTeam):
     def battery(self, name: str) -> tuple[float, float]:
         """State of charge in ``[0, 1]`` and energy drawn (Wh) of the module's pack."""
         mi = MODULES.index(name)
-        soc = max(0.0, float(self.remaining_wh[mi] / self.capacity_wh[mi]))
-        return soc, float(self.energy_used_wh[mi])
+        soc = max(0.0, float(self.physics.remaining_wh[mi] / self.physics.capacity_wh[mi]))
+        return soc, float(self.physics.energy_used_wh[mi])
 
     # ======================================================================================================
     # what the vehicles are told (MAV_RESULT codes)
@@ -217,7 +224,7 @@ class AutopilotTeam(SimTeam):
                 return DENIED
             ap.armed = False
             return ACCEPTED
-        if name == "payload" and self.mode[PAYLOAD] == "assembled":
+        if name == "payload" and self.physics.mode[PAYLOAD] == "assembled":
             return DENIED  # locked onto the rovers: it cannot lift them
         ap.armed = True
         ap.landed_at_s = None
@@ -281,19 +288,19 @@ class AutopilotTeam(SimTeam):
         ends in the asked state, FAILED when it was powered but did not capture."""
         k = ROVERS.index(rover)
         if not engage:
-            self.locks[k] = False
+            self.physics.locks[k] = False
             self.autopilots[rover].lock_engaged = False
-            if self.mode[PAYLOAD] == "assembled":
+            if self.physics.mode[PAYLOAD] == "assembled":
                 self._disassemble()
             return ACCEPTED
-        if self.locks[k] and self.autopilots[rover].lock_engaged:
+        if self.physics.locks[k] and self.autopilots[rover].lock_engaged:
             return ACCEPTED
         engaged = self._capture(k)
-        self.locks[k] = engaged
+        self.physics.locks[k] = engaged
         self.autopilots[rover].lock_engaged = engaged
-        if engaged and all(self.autopilots[r].lock_engaged for r in ROVERS) and self.mode[PAYLOAD] == "landed":
-            self._ground_ref = float(np.mean(self.pos[1:, 2]))
-            self._assemble()
+        if engaged and all(self.autopilots[r].lock_engaged for r in ROVERS) and self.physics.mode[PAYLOAD] == "landed":
+            self.physics.ground_ref = float(np.mean(self.physics.pos[1:, 2]))
+            self.physics.assemble()
             for name in TEAM:
                 self.autopilots[name].armed = False
         return ACCEPTED if engaged else FAILED
@@ -301,53 +308,64 @@ class AutopilotTeam(SimTeam):
     def cut_link(self, name: str, duration_s: float | None = None) -> None:
         """The module's radio goes silent (no heartbeats, no commands) and it holds where it is; it comes back
         after ``duration_s`` of simulated time (never when None)."""
-        mi = MODULES.index(name)
-        self.link_up[mi] = False
-        if name in _TEAM_INDEX:
-            self._freeze_p[_TEAM_INDEX[name]] = self.est_pos[_TEAM_INDEX[name]].copy()
-        else:
+        self.health.cut_link(name)
+        if name == SCOUT:
             self._scout.freeze = self._scout.est_pos.copy()
         self._link_back_at[name] = None if duration_s is None else self.t + duration_s
 
     # ======================================================================================================
     # stepping
     # ======================================================================================================
+    @property
+    def t(self) -> float:
+        """Simulated time (s)."""
+        return self.physics.t
+
     def step(self) -> None:
-        before = list(self.mode)
+        """Advance the simulation by one time step."""
+        ph, health = self.physics, self.health
+        before = list(ph.mode)
         for name, back in list(self._link_back_at.items()):
             if back is not None and self.t >= back:
-                self.link_up[MODULES.index(name)] = True
+                health.restore_link(name)
                 del self._link_back_at[name]
-        super().step()
+        health.update_faults({})  # faults of MAVLink vehicles count from the simulation's start
+        ph.sense()
+        health.heartbeats(commanding=False)
+        self._control()
+        health.hold_failed()
+        ph.dynamics()
+        ph.account_energy()
+        ph.tick()
         for k, name in enumerate(TEAM):
-            if before[k] == "flying" and self.mode[k] == "landed":
+            if before[k] == "flying" and self.physics.mode[k] == "landed":
                 self._touched_down(name, k)
         self._step_scout()
         self._auto_disarm()
 
     def _control(self) -> None:
-        """Every team module's command from its autopilot (replaces SimTeam's team behaviours)."""
-        self._twist[:] = 0.0
+        """Every team module's command from its autopilot."""
+        self.physics.twist[:] = 0.0
         for k, name in enumerate(TEAM):
             ap = self.autopilots[name]
-            if self.mode[k] == "assembled":
-                self._u[k] = 0.0
+            if self.physics.mode[k] == "assembled":
+                self.physics.u[k] = 0.0
                 continue
             floor = self._floor_for(k)
-            self._floor[k] = floor
-            p, v, yaw = self.est_pos[k], self.est_vel[k], float(self.est_yaw[k])
-            if self.mode[k] == "landed":
-                self._u[k] = 0.0
+            self.physics.floor[k] = floor
+            p, v, yaw = self.physics.est_pos[k], self.physics.est_vel[k], float(self.physics.est_yaw[k])
+            if self.physics.mode[k] == "landed":
+                self.physics.u[k] = 0.0
                 if ap.armed and self._wants_takeoff(ap, p):
-                    self._take_off(k)
+                    self.physics.take_off(k)
                     ap.airborne, ap.took_off_s = False, self.t
                 continue
             u, yaw_ref = self._command(ap, p, v, yaw, floor)
-            self._u[k] = u
-            self._yaw_ref[k] = yaw_ref
+            self.physics.u[k] = u
+            self.physics.yaw_ref[k] = yaw_ref
             ap.airborne = bool(ap.airborne or p[2] - floor > 0.15)
-            self._landing[k] = ap.airborne or self.t - ap.took_off_s > LANDING_ARMED_AFTER_S
-        if self.mode[PAYLOAD] == "assembled":
+            self.physics.landing[k] = ap.airborne or self.t - ap.took_off_s > LANDING_ARMED_AFTER_S
+        if self.physics.mode[PAYLOAD] == "assembled":
             self._drive_command()
 
     # --- per-module autopilot --------------------------------------------------------------------------------
@@ -409,7 +427,7 @@ class AutopilotTeam(SimTeam):
         if sp.yaw_rad is not None:
             return u, sp.yaw_rad
         if sp.yaw_rate_rps is not None:
-            return u, yaw + sp.yaw_rate_rps * self._dt
+            return u, yaw + sp.yaw_rate_rps * self.physics.dt
         return u, yaw
 
     def _hold(self, ap: Autopilot, p: FloatArray, v: FloatArray) -> tuple[FloatArray, float]:
@@ -422,7 +440,7 @@ class AutopilotTeam(SimTeam):
         ref = ap.ref_m if ap.ref_m is not None else target.copy()
         delta = target - ref
         dist = float(np.linalg.norm(delta))
-        step = speed * self._dt
+        step = speed * self.physics.dt
         if dist <= step or dist < 1e-9:
             ap.ref_m = target.copy()
             return np.zeros(3)
@@ -533,17 +551,17 @@ class AutopilotTeam(SimTeam):
 
     # --- touchdown, locks, assembly --------------------------------------------------------------------------
     def _floor_for(self, k: int) -> float:
-        x, y = float(self.pos[k, 0]), float(self.pos[k, 1])
+        x, y = float(self.physics.pos[k, 0]), float(self.physics.pos[k, 1])
         if k == PAYLOAD:
             on = self._over_supports()
             if on:
-                return float(np.mean(self.pos[1:, 2])) + self._geom.payload_support_height_m
-        return self.ground_z(x, y)
+                return float(np.mean(self.physics.pos[1:, 2])) + self.physics.geom.payload_support_height_m
+        return self.physics.ground_z(x, y)
 
     def _over_supports(self) -> bool:
-        rovers_down = all(self.mode[j] == "landed" for j in range(1, len(TEAM)))
-        centre = formation_centre(self.pos[1:, :2])
-        return rovers_down and float(np.hypot(*(self.pos[PAYLOAD, :2] - centre))) < SUPPORT_CAPTURE_M
+        rovers_down = all(self.physics.mode[j] == "landed" for j in range(1, len(TEAM)))
+        centre = formation_centre(self.physics.pos[1:, :2])
+        return rovers_down and float(np.hypot(*(self.physics.pos[PAYLOAD, :2] - centre))) < SUPPORT_CAPTURE_M
 
     def _touched_down(self, name: str, k: int) -> None:
         ap = self.autopilots[name]
@@ -553,26 +571,23 @@ class AutopilotTeam(SimTeam):
         if k == PAYLOAD:
             self._payload_on_supports = self._over_supports()
             if self._payload_on_supports:
-                self.pos[PAYLOAD, :2] += self._touchdown_slide()
-                miss = self._fault_spoils("docking_miss")
-                if miss is not None:
-                    angle = self.rng.uniform(0.0, 2.0 * math.pi)
-                    self.pos[PAYLOAD, :2] += miss.miss_m * np.array([math.cos(angle), math.sin(angle)])
+                miss = self.health.spoils("docking_miss")
+                self.physics.touchdown_slide(None if miss is None else miss.miss_m)
 
     def _capture(self, k: int) -> bool:
         """Whether rover ``k``'s lock captures the payload arm now."""
-        if self.mode[PAYLOAD] != "landed" or not self._payload_on_supports:
+        if self.physics.mode[PAYLOAD] != "landed" or not self._payload_on_supports:
             return False
-        misalign = lock_misalignment(self.pos[PAYLOAD, :2], float(self.yaw[PAYLOAD]), self.pos[1:, :2], self._geom)
-        chance = self.rng.random() >= self.params.lock_fault_probability
-        spoiled = self._fault_spoils("lock_failure", ROVERS[k]) is not None
-        return bool(misalign[k] < self._geom.lock_capture_radius_m and chance and not spoiled)
+        misalign = self.physics.lock_misalignment_m()
+        chance = self.physics.rng.random() >= self.params.lock_fault_probability
+        spoiled = self.health.spoils("lock_failure", ROVERS[k]) is not None
+        return bool(misalign[k] < self.physics.geom.lock_capture_radius_m and chance and not spoiled)
 
     def _disassemble(self) -> None:
-        self._ground_ref = self._drive_z
-        self._set_mode(None, "landed")
-        self.vel[:] = 0.0
-        self.acc[:] = 0.0
+        self.physics.ground_ref = self.physics.drive_z
+        self.physics.set_mode(None, "landed")
+        self.physics.vel[:] = 0.0
+        self.physics.acc[:] = 0.0
         self._payload_on_supports = True
         for name in TEAM:
             ap = self.autopilots[name]
@@ -590,7 +605,7 @@ class AutopilotTeam(SimTeam):
     # --- assembled driving ------------------------------------------------------------------------------------
     def _drive_command(self) -> None:
         """The rigid body's twist from the rovers' own velocity setpoints (through their track speeds)."""
-        geom = self._geom
+        geom = self.physics.geom
         tracks = np.zeros((geom.rovers, 2))
         for i, name in enumerate(ROVERS):
             ap = self.autopilots[name]
@@ -602,7 +617,7 @@ class AutopilotTeam(SimTeam):
                 and sp.body
                 and self.wall_s - sp.wall_s <= self.offboard_loss_s
             )
-            if not live or not self.link_up[MODULES.index(name)]:
+            if not live or not self.health.link_up[MODULES.index(name)]:
                 continue
             assert sp is not None
             forward = 0.0 if sp.velocity is None else float(sp.velocity[0])
@@ -611,25 +626,29 @@ class AutopilotTeam(SimTeam):
         if not tracks.any():
             return
         twist = twist_from_track_speeds(tracks, geom)
-        self._twist = twist
-        z_new = self.ground_z(float(self.pose[0]), float(self.pose[1])) if self.terrain is not None else self._drive_z
-        dl = abs(float(twist[0])) * self._dt
-        self._drive_grade = math.atan2(z_new - self._drive_z, dl) if dl > 1e-9 else 0.0
-        self._drive_z = z_new
+        self.physics.twist = twist
+        z_new = (
+            self.physics.ground_z(float(self.physics.pose[0]), float(self.physics.pose[1]))
+            if self.terrain is not None
+            else self.physics.drive_z
+        )
+        dl = abs(float(twist[0])) * self.physics.dt
+        self.physics.drive_grade = math.atan2(z_new - self.physics.drive_z, dl) if dl > 1e-9 else 0.0
+        self.physics.drive_z = z_new
 
     # --- the scout ----------------------------------------------------------------------------------------------
     def _step_scout(self) -> None:
         body, ap = self._scout, self.autopilots[SCOUT]
         mi = MODULES.index(SCOUT)
-        floor = self.ground_z(float(body.pos[0]), float(body.pos[1]))
-        if self.link_up[mi] or body.flying:
+        floor = self.physics.ground_z(float(body.pos[0]), float(body.pos[1]))
+        if self.health.link_up[mi] or body.flying:
             if not body.flying:
                 if ap.armed and self._wants_takeoff(ap, body.est_pos):
                     body.flying = True
                     ap.airborne, ap.took_off_s = False, self.t
                 u, yaw_ref = np.zeros(3), body.yaw
             else:
-                if not self.link_up[mi]:  # no link: the scout's own failsafe holds where the link went
+                if not self.health.link_up[mi]:  # no link: the scout's own failsafe holds where the link went
                     fp = self.params.flight
                     u, yaw_ref = fp.kp * (body.freeze - body.est_pos) - fp.kd * body.est_vel, body.yaw
                 else:
@@ -640,7 +659,7 @@ class AutopilotTeam(SimTeam):
             if touched:
                 self._touched_down_scout(ap, floor)
         body.sense(self._scout_rng, self.params)
-        self.scout_pos, self.scout_yaw = body.est_pos.copy(), body.est_yaw
+        self.physics.scout_pos, self.physics.scout_yaw = body.est_pos.copy(), body.est_yaw
         self._scout_energy(body)
         self._record_scan(body)
 
@@ -667,9 +686,9 @@ class AutopilotTeam(SimTeam):
             power = float(flight_power_w(e, SCOUT, phase))
         else:
             power = e.module(SCOUT).electronics_w
-        used = power * self._dt / 3600.0
-        self.energy_used_wh[mi] += used
-        self.remaining_wh[mi] -= used
+        used = power * self.physics.dt / 3600.0
+        self.physics.energy_used_wh[mi] += used
+        self.physics.remaining_wh[mi] -= used
 
     def _record_scan(self, body: _Body) -> None:
         if body.flying and self.autopilots[SCOUT].mode == "AUTO.MISSION" and self.t >= self._scan_next_t:
@@ -697,16 +716,26 @@ class _Body:
         if not self.flying:
             return False
         fp = team.params.flight
-        pos, vel, acc = self.pos[None, :].copy(), self.vel[None, :].copy(), self.acc[None, :].copy()
+        pos, vel, acc = (
+            self.pos[None, :].copy(),
+            self.vel[None, :].copy(),
+            self.acc[None, :].copy(),
+        )
         yaw, dist = np.array([self.yaw]), self.dist_hat[None, :].copy()
         touched = np.zeros(1, dtype=bool)
         flight_step(
             pos, vel, acc, yaw, dist, np.asarray(u, dtype=np.float64)[None, :], np.array([yaw_ref]),
-            team._wind_mean, team._gust, np.zeros((1, 3)), np.ones(1, dtype=bool), np.array([landing]),
-            np.array([floor]), team._dt, fp.actuator_tau_s, fp.disturbance_tau_s, fp.drag_per_s,
+            team.physics.wind_mean, team.physics.gust, np.zeros((1, 3)), np.ones(1, dtype=bool), np.array([landing]),
+            np.array([floor]), team.physics.dt, fp.actuator_tau_s, fp.disturbance_tau_s, fp.drag_per_s,
             fp.max_accel_xy_mps2, fp.max_accel_z_mps2, fp.yaw_gain, math.radians(fp.max_yaw_rate_dps), touched,
         )  # fmt: skip
-        self.pos, self.vel, self.acc, self.yaw, self.dist_hat = pos[0], vel[0], acc[0], float(yaw[0]), dist[0]
+        self.pos, self.vel, self.acc, self.yaw, self.dist_hat = (
+            pos[0],
+            vel[0],
+            acc[0],
+            float(yaw[0]),
+            dist[0],
+        )
         return bool(touched[0])
 
     def sense(self, rng: np.random.Generator, params: SimParams) -> None:

@@ -29,12 +29,12 @@ from numpy.typing import NDArray
 from fleet.commands import Dock, DriveAssembled, FlyFormation, Undock
 from fleet.docking import (
     DockingAttempt,
+    docking_failure,
     docking_formation,
     docking_positions,
     judge_attempt,
     touchdown_error,
 )
-from fleet.errors import DockingMiss, LockFailure
 from fleet.formation import FormationController, ring_graph
 from fleet.geometry import ROVERS, TEAM, rotation, wrap_angle
 from fleet.ground import allocate_tracks, path_follower
@@ -263,7 +263,7 @@ async def dock(ctl: TeamControl, cmd: Dock) -> dict[str, Any]:
                 "touchdown_error_m": round(result.touchdown_error_m, 4),
             }
         await ctl.set_all_locks(False)
-    raise docking_failure(attempts)
+    raise docking_failure(attempts, ctl.docking.max_touchdown_error_m)
 
 
 async def align_rovers(
@@ -352,25 +352,6 @@ async def land_payload(ctl: TeamControl, attempt: int, psi: float, z_touch: floa
     engaged = await ctl.set_all_locks(True)
     await ctl.wait_s(e.dock_lock_s)
     return judge_attempt(attempt, error, engaged, ctl.docking, t_s=ctl.t_s)
-
-
-def docking_failure(attempts: list[DockingAttempt]) -> DockingMiss | LockFailure:
-    """The typed failure after the last attempt: a miss, or the locks that did not engage."""
-    last = attempts[-1]
-    detail = {"attempts": [a.to_dict() for a in attempts]}
-    if last.outcome == "miss":
-        return DockingMiss(
-            f"docking failed after {len(attempts)} attempt(s): touchdown {last.touchdown_error_m:.3f} m from the "
-            "formation centre",
-            module="payload",
-            detail=detail,
-        )
-    missing = [f"rover{k + 1}" for k, ok in enumerate(last.locks_engaged) if not ok]
-    return LockFailure(
-        f"docking failed after {len(attempts)} attempt(s): lock(s) of {', '.join(missing)} did not engage",
-        module=missing[0],
-        detail=detail,
-    )
 
 
 async def lift(ctl: TeamControl, modules: list[str], heights: dict[str, float], psi: float) -> None:

@@ -312,7 +312,7 @@ class SimVehicles:
             if target is not None and target not in (0, vehicle.sysid):
                 vehicle.ignore("other_target")
                 return
-        if not self.team.link_up[MODULES.index(vehicle.module)]:
+        if not self.team.health.link_up[MODULES.index(vehicle.module)]:
             vehicle.ignore("radio_silent")
             return
         handler = _HANDLERS.get(msg.get_type())
@@ -590,7 +590,7 @@ class SimVehicles:
         team = self.team
         ap = team.autopilots[vehicle.module]
         links = [vehicle.link] + ([self.gcs] if self.gcs is not None else [])
-        if not team.link_up[MODULES.index(vehicle.module)]:
+        if not team.health.link_up[MODULES.index(vehicle.module)]:
             ap.events.clear()
             return
         messages = []

@@ -10,7 +10,8 @@ from fleet.sim.params import (
     TouchdownParams,
     WindParams,
 )
-from fleet.sim.team import SimTeam, StartPose, start_pose_for_route
+from fleet.sim.physics import StartPose
+from fleet.sim.team import SimTeam, start_pose_for_route
 from planner.manoeuvres import FlightParams
 
 __all__ = [

@@ -33,7 +33,8 @@ from fleet.errors import CommandAborted, CommandFailure, CommandRejected
 from fleet.geometry import AssemblyGeometry
 from fleet.sim.faults import Fault
 from fleet.sim.params import SimParams
-from fleet.sim.team import SimTeam, StartPose, start_pose_for_route
+from fleet.sim.physics import StartPose
+from fleet.sim.team import SimTeam, start_pose_for_route
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.geo import GeoOrigin
 from planner.route import Route
