@@ -11,13 +11,18 @@ Autopilot behaviour, per module (map frame, ENU; positions in metres):
 
 - ``OFFBOARD``: tracks the latest position/velocity/yaw setpoint with the simulation's position controller
   (``a = a_ff + kp (p_sp - p) + kd (v_sp - v)``). A landed, armed module takes off when its setpoint lies
-  above it. Entering needs setpoints arriving at more than 2 Hz; when none arrived for ``offboard_loss_s``
-  the module falls back to ``AUTO.LOITER`` (PX4's offboard-loss failsafe). On the ground, assembled rovers
+  above it. Entering needs a setpoint younger than ``COM_OF_LOSS_T``; when none arrived for that long the
+  module falls back to ``AUTO.LOITER`` (PX4's offboard-loss failsafe). On the ground, assembled rovers
   take body-frame velocity and yaw-rate setpoints: each rover's command becomes its two track speeds, and
   the rigid body moves by the twist that best explains all four (:func:`fleet.ground.twist_from_track_speeds`).
-- ``AUTO.TAKEOFF`` climbs to its altitude and loiters; ``AUTO.LAND`` descends where it is and lands;
-  ``AUTO.LOITER`` / ``POSCTL`` hold position; ``AUTO.MISSION`` flies the uploaded mission (NAV_TAKEOFF,
-  NAV_WAYPOINT with hold time and acceptance radius, NAV_LAND, NAV_RETURN_TO_LAUNCH, DO_CHANGE_SPEED).
+- ``AUTO.TAKEOFF`` climbs to its altitude (never less than ``MIS_TAKEOFF_ALT`` above the module, as PX4)
+  and loiters; ``AUTO.LAND`` descends where it is and lands; ``AUTO.LOITER`` holds position, or flies to a
+  DO_REPOSITION target at ``MPC_XY_CRUISE`` and holds there; ``POSCTL`` holds; ``AUTO.RTL`` climbs to
+  ``RTL_RETURN_ALT`` above home (or stays higher), flies over home and lands; ``AUTO.MISSION`` flies the
+  uploaded mission (NAV_TAKEOFF, NAV_WAYPOINT with hold time and acceptance radius, NAV_LAND,
+  NAV_RETURN_TO_LAUNCH, DO_CHANGE_SPEED) at ``MPC_XY_CRUISE`` unless a DO_CHANGE_SPEED says otherwise.
+- A module locked into the assembled vehicle refuses takeoff and return; refusals are said in ``status``
+  (STATUSTEXT), as PX4 says them.
 - A module that touches its floor after being airborne lands and disarms; the payload's floor is the rovers'
   supports when it is over a landed rover formation, and the ground elsewhere.
 - Electromagnetic locks engage only with the payload sitting on the supports and each arm within the capture
@@ -44,6 +49,7 @@ from fleet.docking import formation_centre
 from fleet.geometry import MODULES, ROVERS, TEAM
 from fleet.ground import twist_from_track_speeds
 from fleet.mavlink.frames import LocalFrame, MapFrame
+from fleet.mavlink.params import ParamStore
 from fleet.mavlink.protocol import MAV, RELATIVE_ALT_FRAMES, MissionItem
 from fleet.sim.faults import Fault
 from fleet.sim.health import TeamHealth
@@ -106,7 +112,8 @@ class Autopilot:
     ref_m: FloatArray | None = None
     mission: list[MissionItem] = field(default_factory=list)
     mission_seq: int = 0
-    mission_speed_mps: float = 2.0
+    speed_mps: float | None = None
+    """Speed a DO_CHANGE_SPEED set for missions, go-to and return (None: the MPC_XY_CRUISE parameter)."""
     hold_until_s: float | None = None
     landed_at_s: float | None = None
     descending: bool = False
@@ -116,6 +123,22 @@ class Autopilot:
     home_m: FloatArray = field(default_factory=lambda: np.zeros(3))
     origin: LocalFrame = field(default_factory=lambda: LocalFrame((0.0, 0.0, 0.0)))
     lock_engaged: bool = False
+    params: ParamStore = field(default_factory=ParamStore)
+    """The vehicle's PX4 parameters; the autopilot reads those of :data:`~fleet.mavlink.params.PX4_PARAMETERS`
+    marked as read by the simulation."""
+    status: list[tuple[int, str]] = field(default_factory=list)
+    """``(MAV_SEVERITY, text)`` the vehicle has to say (STATUSTEXT), e.g. why it refused a command."""
+    rtl_stage: str = "climb"
+    paused_mission: bool = False
+    """A DO_PAUSE_CONTINUE paused the mission (a continue resumes it)."""
+    """Where a return is: ``climb`` to the return altitude, ``home`` (fly over home), ``land``."""
+
+    @property
+    def cruise_mps(self) -> float:
+        return self.speed_mps if self.speed_mps is not None else self.params.get("MPC_XY_CRUISE")
+
+    def say(self, severity: int, text: str) -> None:
+        self.status.append((severity, text))
 
 
 @dataclass
@@ -155,11 +178,12 @@ class AutopilotTeam:
         self.health = TeamHealth(self.physics, faults)
         origin = self.geo_origin or GeoOrigin(0.0, 0.0, 0.0)
         self.frame = MapFrame(origin, geoid_height_m)
-        self.offboard_loss_s = float(offboard_loss_s)
-        self.auto_disarm_s = float(auto_disarm_s)
         self.scan_period_s = float(scan_period_s)
         self.wall_s = 0.0
-        self.autopilots = {name: Autopilot(name) for name in MODULES}
+        self.autopilots = {
+            name: Autopilot(name, params=_vehicle_params(name, self.params, offboard_loss_s, auto_disarm_s))
+            for name in MODULES
+        }
         self.scan: list[ScanPose] = []
         self._link_back_at: dict[str, float | None] = {}
         self._scan_next_t = 0.0
@@ -189,6 +213,12 @@ class AutopilotTeam:
             return self._scout.est_pos, self._scout.est_vel, self._scout.est_yaw
         k = _TEAM_INDEX[name]
         return self.physics.est_pos[k], self.physics.est_vel[k], float(self.physics.est_yaw[k])
+
+    def module_acceleration(self, name: str) -> FloatArray:
+        """The module's achieved acceleration (m/s^2, map frame): what tilts a multirotor."""
+        if name == SCOUT:
+            return self._scout.acc
+        return self.physics.acc[_TEAM_INDEX[name]]
 
     def module_mode(self, name: str) -> str:
         """``flying``, ``landed`` or ``assembled``."""
@@ -233,23 +263,98 @@ class AutopilotTeam:
     def set_mode(self, name: str, mode: str) -> int:
         ap = self.autopilots[name]
         if mode == "OFFBOARD" and not self._offboard_stream_ok(ap):
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available: no setpoints")
             return TEMPORARILY_REJECTED
         if mode == "AUTO.MISSION" and not ap.mission:
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Switching to Mission is currently not available: no mission")
             return DENIED
         if mode not in ("POSCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LAND", "AUTO.MISSION", "AUTO.RTL"):
             return UNSUPPORTED
+        if mode in ("AUTO.TAKEOFF", "AUTO.RTL") and not self._can_fly(name):
+            return DENIED
+        if mode == "AUTO.TAKEOFF":
+            self._set_takeoff_altitude(ap, None)
         self._enter(ap, mode)
         return ACCEPTED
 
     def takeoff(self, name: str, altitude_m: float | None) -> int:
-        """NAV_TAKEOFF: climb to map height ``altitude_m`` (default 2.5 m above the module)."""
+        """NAV_TAKEOFF to map height ``altitude_m``, as PX4 takes off: never lower than ``MIS_TAKEOFF_ALT``
+        above the module (a lower or missing altitude climbs to that, and says so)."""
         ap = self.autopilots[name]
-        if not ap.armed:
+        if not self._can_fly(name):
             return DENIED
-        here = self.module_estimate(name)[0]
-        ap.target_z_m = float(altitude_m) if altitude_m is not None and math.isfinite(altitude_m) else here[2] + 2.5
+        if not ap.armed:
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Takeoff denied: disarmed")
+            return DENIED
+        self._set_takeoff_altitude(ap, altitude_m)
         self._enter(ap, "AUTO.TAKEOFF")
         return ACCEPTED
+
+    def go_to(self, name: str, target_m: FloatArray, speed_mps: float | None = None) -> int:
+        """DO_REPOSITION: fly to ``target_m`` (map frame; a NaN coordinate keeps the current one) and hold."""
+        ap = self.autopilots[name]
+        if self.module_mode(name) != "flying":
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Reposition denied: not flying")
+            return DENIED
+        here = self.module_estimate(name)[0]
+        goal = np.where(np.isfinite(target_m), target_m, here)
+        self._enter(ap, "AUTO.LOITER")
+        ap.hold_m = goal
+        if speed_mps is not None and math.isfinite(speed_mps) and speed_mps > 0:
+            ap.speed_mps = float(speed_mps)
+        return ACCEPTED
+
+    def pause(self, name: str, pause: bool) -> int:
+        """DO_PAUSE_CONTINUE: hold where the module is (a mission keeps its place), or go on with the mission."""
+        ap = self.autopilots[name]
+        if pause:
+            if ap.mode == "AUTO.MISSION":
+                ap.paused_mission = True
+            self._enter(ap, "AUTO.LOITER")
+            return ACCEPTED
+        if not ap.paused_mission:
+            return DENIED
+        ap.paused_mission = False
+        self._enter(ap, "AUTO.MISSION")
+        return ACCEPTED
+
+    def set_home(self, name: str, home_m: FloatArray | None) -> int:
+        """DO_SET_HOME at ``home_m`` (map frame), or where the module is when None."""
+        ap = self.autopilots[name]
+        here = self.module_estimate(name)[0]
+        home = here.copy() if home_m is None else np.asarray(home_m, dtype=np.float64)
+        if not np.all(np.isfinite(home)):
+            return DENIED
+        ap.home_m = home
+        return ACCEPTED
+
+    def reboot(self, name: str) -> int:
+        """PREFLIGHT_REBOOT_SHUTDOWN: a disarmed autopilot restarts (mode, setpoints and speed reset; its mission
+        and parameters are kept, as PX4 keeps them on its SD card); an armed one refuses."""
+        ap = self.autopilots[name]
+        if ap.armed:
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Reboot denied: disarm first")
+            return DENIED
+        ap.mode, ap.setpoint, ap.setpoint_gap_s, ap.speed_mps = "POSCTL", None, math.inf, None
+        ap.mission_seq = 0
+        return ACCEPTED
+
+    def _can_fly(self, name: str) -> bool:
+        """Whether the module can leave the ground on its own (not locked into the assembled vehicle)."""
+        if self.module_mode(name) == "assembled":
+            self.autopilots[name].say(
+                MAV.MAV_SEVERITY_CRITICAL, "Takeoff denied: locked into the assembled vehicle; release the locks"
+            )
+            return False
+        return True
+
+    def _set_takeoff_altitude(self, ap: Autopilot, altitude_m: float | None) -> None:
+        here = self.module_estimate(ap.module)[0]
+        least = float(here[2]) + ap.params.get("MIS_TAKEOFF_ALT")
+        asked = altitude_m is not None and math.isfinite(altitude_m)
+        ap.target_z_m = max(least, float(altitude_m)) if asked and altitude_m is not None else least
+        if not asked or (altitude_m is not None and altitude_m < least - 0.1):
+            ap.say(MAV.MAV_SEVERITY_INFO, f"Using minimum takeoff altitude: {ap.params.get('MIS_TAKEOFF_ALT'):.2f} m")
 
     def land(self, name: str) -> int:
         if self.module_mode(name) != "flying":
@@ -377,19 +482,17 @@ class AutopilotTeam:
         ap.ref_m = p.copy()
         ap.hold_until_s = None
         ap.descending = False
-        if mode == "AUTO.RTL":
-            ap.mode = "AUTO.MISSION"
-            ap.mission = [MissionItem(MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH)]
-            ap.mission_seq = 0
+        ap.rtl_stage = "climb"
 
     def _offboard_stream_ok(self, ap: Autopilot) -> bool:
+        """PX4 enters offboard when a setpoint arrived within COM_OF_LOSS_T (the stream must then keep up)."""
         sp = ap.setpoint
-        return sp is not None and self.wall_s - sp.wall_s < 0.5 and ap.setpoint_gap_s < 0.5
+        return sp is not None and self.wall_s - sp.wall_s < ap.params.get("COM_OF_LOSS_T")
 
     def _wants_takeoff(self, ap: Autopilot, p: FloatArray) -> bool:
         if ap.mode == "OFFBOARD":
             sp = ap.setpoint
-            if sp is None or sp.body or self.wall_s - sp.wall_s > self.offboard_loss_s:
+            if sp is None or sp.body or self.wall_s - sp.wall_s > ap.params.get("COM_OF_LOSS_T"):
                 return False
             climbing = sp.velocity is not None and sp.velocity[2] > 0.1
             above = sp.position is not None and sp.position[2] > p[2] + TAKEOFF_MARGIN_M
@@ -406,7 +509,7 @@ class AutopilotTeam:
         """Acceleration command (m/s^2) and yaw reference (rad) of a flying module."""
         if ap.mode == "OFFBOARD":
             sp = ap.setpoint
-            if sp is None or sp.body or self.wall_s - sp.wall_s > self.offboard_loss_s:
+            if sp is None or sp.body or self.wall_s - sp.wall_s > ap.params.get("COM_OF_LOSS_T"):
                 self._enter(ap, "AUTO.LOITER")  # offboard-loss failsafe: hold position
             else:
                 return self._track(sp, p, v, yaw)
@@ -416,7 +519,42 @@ class AutopilotTeam:
             return self._descend(ap, p, v, floor)
         if ap.mode == "AUTO.MISSION":
             return self._mission(ap, p, v, yaw, floor)
+        if ap.mode == "AUTO.RTL":
+            return self._return(ap, p, v, yaw, floor)
+        if ap.mode == "AUTO.LOITER":
+            return self._follow_ref(
+                ap, p, v, self._ramp_to(ap, self._hold_target(ap, p), ap.cruise_mps)
+            ), ap.hold_yaw_rad
         return self._hold(ap, p, v)
+
+    def _hold_target(self, ap: Autopilot, p: FloatArray) -> FloatArray:
+        return ap.hold_m if ap.hold_m is not None else p
+
+    def _return(
+        self, ap: Autopilot, p: FloatArray, v: FloatArray, yaw: float, floor: float
+    ) -> tuple[FloatArray, float]:
+        """RTL as PX4 flies it: climb to RTL_RETURN_ALT above home (or stay higher), fly over home, land."""
+        home = ap.home_m
+        cruise_z = max(
+            float(p[2]) if ap.rtl_stage == "climb" else float(ap.target_z_m), home[2] + ap.params.get("RTL_RETURN_ALT")
+        )
+        if ap.rtl_stage == "climb":
+            ap.target_z_m = cruise_z
+            ap.hold_m = np.array([p[0], p[1], cruise_z]) if ap.hold_m is None else ap.hold_m
+            goal = np.array([ap.hold_m[0], ap.hold_m[1], cruise_z])
+            v_ref = self._ramp_to(ap, goal, self.params.energy.climb_rate_m_s)
+            if abs(p[2] - cruise_z) < 0.2:
+                ap.rtl_stage = "home"
+            return self._follow_ref(ap, p, v, v_ref), yaw
+        if ap.rtl_stage == "home":
+            over = np.array([home[0], home[1], ap.target_z_m])
+            v_ref = self._ramp_to(ap, over, ap.cruise_mps)
+            if float(np.hypot(*(p[:2] - home[:2]))) < 0.3:
+                ap.rtl_stage = "land"
+                ap.hold_m = np.array([home[0], home[1], p[2]])
+            heading = math.atan2(v_ref[1], v_ref[0]) if np.hypot(v_ref[0], v_ref[1]) > 0.1 else yaw
+            return self._follow_ref(ap, p, v, v_ref), heading
+        return self._descend(ap, p, v, floor)[0], yaw
 
     def _track(self, sp: Setpoint, p: FloatArray, v: FloatArray, yaw: float) -> tuple[FloatArray, float]:
         fp = self.params.flight
@@ -487,7 +625,7 @@ class AutopilotTeam:
             cmd = item.command
             if cmd == MAV.MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 > 0:
-                    ap.mission_speed_mps = float(item.param2)
+                    ap.speed_mps = float(item.param2)
                 self._item_done(ap)
                 continue
             if cmd not in (
@@ -515,7 +653,7 @@ class AutopilotTeam:
             return self._follow_ref(ap, p, v, v_ref), yaw
         if cmd == MAV.MAV_CMD_NAV_WAYPOINT:
             target = self._item_target(ap, item, p)
-            v_ref = self._ramp_to(ap, target, ap.mission_speed_mps)
+            v_ref = self._ramp_to(ap, target, ap.cruise_mps)
             radius = item.param2 if item.param2 > 0 else 0.5
             if float(np.linalg.norm(p - target)) < radius:
                 if ap.hold_until_s is None:
@@ -528,7 +666,7 @@ class AutopilotTeam:
         spot = ap.home_m if cmd == MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH else self._item_target(ap, item, p)
         over = np.array([spot[0], spot[1], max(p[2], floor + 1.0)])
         if not ap.descending and float(np.hypot(*(p[:2] - spot[:2]))) > 0.3:
-            v_ref = self._ramp_to(ap, over, ap.mission_speed_mps)
+            v_ref = self._ramp_to(ap, over, ap.cruise_mps)
             return self._follow_ref(ap, p, v, v_ref), yaw
         ap.descending = True
         ap.hold_m = np.array([spot[0], spot[1], p[2]])
@@ -597,7 +735,8 @@ class AutopilotTeam:
     def _auto_disarm(self) -> None:
         for name in MODULES:
             ap = self.autopilots[name]
-            if ap.armed and ap.landed_at_s is not None and self.t - ap.landed_at_s >= self.auto_disarm_s:
+            wait_s = ap.params.get("COM_DISARM_LAND")
+            if ap.armed and ap.landed_at_s is not None and wait_s >= 0 and self.t - ap.landed_at_s >= wait_s:
                 if self.module_mode(name) != "flying":
                     ap.armed = False
                 ap.landed_at_s = None
@@ -615,7 +754,7 @@ class AutopilotTeam:
                 and ap.mode == "OFFBOARD"
                 and sp is not None
                 and sp.body
-                and self.wall_s - sp.wall_s <= self.offboard_loss_s
+                and self.wall_s - sp.wall_s <= ap.params.get("COM_OF_LOSS_T")
             )
             if not live or not self.health.link_up[MODULES.index(name)]:
                 continue
@@ -744,3 +883,17 @@ class _Body:
         self.est_pos = self.pos + rng.standard_normal(3) * sigma
         self.est_vel = self.vel + rng.standard_normal(3) * nz.velocity_mps
         self.est_yaw = self.yaw + float(rng.standard_normal()) * math.radians(nz.yaw_deg)
+
+
+def _vehicle_params(name: str, sim: SimParams, offboard_loss_s: float, auto_disarm_s: float) -> ParamStore:
+    """A module's parameters: the PX4 set, with what the simulated module really does filled in."""
+    return ParamStore(
+        {
+            "MAV_SYS_ID": MODULES.index(name) + 1,
+            "HARP_MODULE": MODULES.index(name),
+            "MPC_TKO_SPEED": sim.energy.climb_rate_m_s,
+            "MPC_LAND_SPEED": sim.flight.final_descent_mps,
+            "COM_OF_LOSS_T": offboard_loss_s,
+            "COM_DISARM_LAND": auto_disarm_s,
+        }
+    )

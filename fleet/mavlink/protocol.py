@@ -7,8 +7,9 @@ Message ids, commands and enums are pymavlink's (``common`` dialect, MAVLink 2).
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import asdict, dataclass
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -39,6 +40,7 @@ VELOCITY_YAW_RATE = IGNORE_POSITION | IGNORE_ACCEL | IGNORE_YAW
 """Type mask of a ground-drive setpoint: body velocity and yaw rate."""
 
 FORCE_DISARM = 21196.0
+"""MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms in flight (PX4's magic number)."""
 DEFAULT_BASE_PORT = 14540
 """PX4 SITL's first offboard port: vehicle ``k`` sends to ``14540 + k``."""
 
@@ -58,7 +60,34 @@ def adapter_connections(host: str = "127.0.0.1", base_port: int = DEFAULT_BASE_P
     return {name: f"udpin:{host}:{base_port + k}" for k, name in enumerate(MODULES)}
 
 
-"""MAV_CMD_COMPONENT_ARM_DISARM param2 that disarms in flight (PX4's magic number)."""
+class ProtocolVersionMessage(mavlink.MAVLink_message):  # type: ignore[misc]  # pymavlink is untyped
+    """PROTOCOL_VERSION (id 300), which pymavlink's ``common`` dialect leaves out: the MAVLink versions a
+    system speaks (100 v1 ... 200 v2) and the hashes of its definitions (zero: not pinned)."""
+
+    id = 300
+    msgname = "PROTOCOL_VERSION"
+    fieldnames: ClassVar[list[str]] = [
+        "version",
+        "min_version",
+        "max_version",
+        "spec_version_hash",
+        "library_version_hash",
+    ]
+    ordered_fieldnames = fieldnames
+    crc_extra = 217
+    unpacker = struct.Struct("<HHH8s8s")
+
+    def __init__(self, version: int = 200, min_version: int = 100, max_version: int = 200) -> None:
+        mavlink.MAVLink_message.__init__(self, self.id, self.msgname)
+        self._fieldnames = self.fieldnames
+        self.version, self.min_version, self.max_version = version, min_version, max_version
+        self.spec_version_hash = self.library_version_hash = bytes(8)
+
+    def pack(self, mav: Any, force_mavlink1: bool = False) -> bytes:
+        payload = self.unpacker.pack(
+            self.version, self.min_version, self.max_version, self.spec_version_hash, self.library_version_hash
+        )
+        return bytes(self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1))
 
 
 @dataclass(frozen=True)

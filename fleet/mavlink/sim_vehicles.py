@@ -9,11 +9,20 @@ MAVProxy sees the whole team.
 Each vehicle answers like a PX4 autopilot, through :class:`~fleet.mavlink.autopilot.AutopilotTeam`:
 
 - HEARTBEAT (PX4 custom modes, armed flag), GLOBAL_POSITION_INT, LOCAL_POSITION_NED (around its own EKF
-  origin), ATTITUDE, EXTENDED_SYS_STATE, BATTERY_STATUS, SYS_STATUS, MISSION_CURRENT, and GPS_GLOBAL_ORIGIN,
-  HOME_POSITION, AUTOPILOT_VERSION on request;
+  origin), ATTITUDE (roll and pitch from the tilt its acceleration needs, and rates), EXTENDED_SYS_STATE,
+  BATTERY_STATUS, SYS_STATUS (a PX4 multirotor's sensors and its pre-arm check), GPS_RAW_INT (RTK fixed),
+  VFR_HUD, HOME_POSITION, MISSION_CURRENT, GPS_GLOBAL_ORIGIN and STATUSTEXT (what it refused, and why);
+  AUTOPILOT_VERSION (honest capabilities, PX4 v1.15) and PROTOCOL_VERSION on request; TIMESYNC answered;
+- the parameter protocol with PX4's bytewise encoding over :data:`~fleet.mavlink.params.PX4_PARAMETERS`
+  (list, read by name or index, set; the autopilot reads takeoff altitude, cruise speed, return altitude,
+  offboard-loss timeout and auto-disarm from them);
 - COMMAND_LONG / COMMAND_INT with COMMAND_ACK: ARM_DISARM, DO_SET_MODE, NAV_TAKEOFF, NAV_LAND,
-  MISSION_START, the lock command of its :class:`~fleet.mavlink.protocol.LockWiring` (DO_GRIPPER by default),
-  REQUEST_MESSAGE, SET_MESSAGE_INTERVAL, DO_CHANGE_SPEED; anything else is MAV_RESULT_UNSUPPORTED;
+  NAV_RETURN_TO_LAUNCH, MISSION_START, DO_REPOSITION (go to), DO_PAUSE_CONTINUE, DO_SET_HOME,
+  DO_CHANGE_SPEED, PREFLIGHT_REBOOT_SHUTDOWN (reboot), the lock command of its
+  :class:`~fleet.mavlink.protocol.LockWiring` (DO_GRIPPER by default), REQUEST_MESSAGE,
+  REQUEST_AUTOPILOT_CAPABILITIES, REQUEST_PROTOCOL_VERSION, GET_HOME_POSITION, SET_MESSAGE_INTERVAL;
+  anything else is MAV_RESULT_UNSUPPORTED (DO_ORBIT among them: the modules do not orbit);
+- messages to system 0 on the ground-station link reach every vehicle;
 - SET_POSITION_TARGET_LOCAL_NED (local NED or body frame) and SET_POSITION_TARGET_GLOBAL_INT;
 - the mission protocol as the vehicle's side (upload, download, clear, set current; missions, fences and
   rally points are stored, missions are flown) with the protocol's timeouts and retries.
@@ -50,6 +59,7 @@ from fleet.mavlink.frames import (
     yaw_enu_to_ned,
     yaw_ned_to_enu,
 )
+from fleet.mavlink.params import INT32, decode, encode, param_name
 from fleet.mavlink.protocol import (
     DEFAULT_BASE_PORT,
     FORCE_DISARM,
@@ -63,6 +73,7 @@ from fleet.mavlink.protocol import (
     MAV,
     LockWiring,
     MissionItem,
+    ProtocolVersionMessage,
     adapter_connections,
     default_connections,
     system_id,
@@ -106,6 +117,8 @@ class _Vehicle:
     intervals_s: dict[str, float] = field(default_factory=dict)
     due: dict[str, float] = field(default_factory=dict)
     last_mission_current: int = -1
+    last_attitude: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """``(t, roll, pitch, yaw)`` of the last ATTITUDE sent (for its rates)."""
     ignored: dict[str, int] = field(default_factory=dict)
 
     def ignore(self, reason: str) -> None:
@@ -154,6 +167,9 @@ class SimVehicles:
             "SYS_STATUS": 1.0 / status_hz,
             "MISSION_CURRENT": 1.0,
             "GPS_GLOBAL_ORIGIN": 5.0,
+            "HOME_POSITION": 2.0,
+            "GPS_RAW_INT": 1.0 / status_hz,
+            "VFR_HUD": 1.0 / status_hz,
         }
         chosen = dict(connections) if connections is not None else default_connections(host, base_port)
         unknown = sorted(set(chosen) - set(MODULES))
@@ -275,7 +291,10 @@ class SimVehicles:
                     return
                 continue
             self.team.wall_s = time.monotonic()
-            self._dispatch(module, msg, link)
+            try:
+                self._dispatch(module, msg, link)
+            except Exception:  # one message a handler cannot take must not stop six vehicles
+                log.exception("simulated vehicles: %s from system %s not handled", msg.get_type(), msg.get_srcSystem())
 
     def _run_calls(self) -> None:
         while True:
@@ -303,7 +322,11 @@ class SimVehicles:
     # --- receiving ----------------------------------------------------------------------------------------------
     def _dispatch(self, module: str | None, msg: Any, link: MavlinkLink) -> None:
         target = getattr(msg, "target_system", None)
-        if module is None:  # the shared ground-station link: route by target system
+        if module is None:  # the shared ground-station link: route by target system (0: every vehicle)
+            if target == 0:
+                for each in list(self.vehicles.values()):
+                    self._dispatch_to(each, msg, link)
+                return
             vehicle = next((v for v in self.vehicles.values() if v.sysid == target), None)
             if vehicle is None:
                 return
@@ -312,6 +335,9 @@ class SimVehicles:
             if target is not None and target not in (0, vehicle.sysid):
                 vehicle.ignore("other_target")
                 return
+        self._dispatch_to(vehicle, msg, link)
+
+    def _dispatch_to(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
         if not self.team.health.link_up[MODULES.index(vehicle.module)]:
             vehicle.ignore("radio_silent")
             return
@@ -364,13 +390,43 @@ class SimVehicles:
             return team.start_mission(name, int(params[0]) if params[0] >= 0 else 0)
         if command == MAV.MAV_CMD_DO_CHANGE_SPEED:
             if params[1] > 0:
-                team.autopilots[name].mission_speed_mps = float(params[1])
+                team.autopilots[name].speed_mps = float(params[1])
             return ACCEPTED
+        if command == MAV.MAV_CMD_DO_REPOSITION:
+            target = self._global_to_map(name, params[4], params[5], params[6])
+            return team.go_to(name, target, params[0] if params[0] > 0 else None)
+        if command == MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return team.set_mode(name, "AUTO.RTL")
+        if command == MAV.MAV_CMD_DO_PAUSE_CONTINUE:
+            return team.pause(name, params[0] < 0.5)
+        if command == MAV.MAV_CMD_DO_SET_HOME:
+            here = params[0] >= 0.5
+            return team.set_home(name, None if here else self._global_to_map(name, params[4], params[5], params[6]))
+        if command == MAV.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            return team.reboot(name) if round(params[0]) == 1 else UNSUPPORTED
         if command == MAV.MAV_CMD_REQUEST_MESSAGE:
             return self._send_requested(vehicle, link, int(params[0]))
+        if command == MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return self._send_requested(vehicle, link, MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        if command == MAV.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+            return self._send_requested(vehicle, link, ProtocolVersionMessage.id)
+        if command == MAV.MAV_CMD_GET_HOME_POSITION:
+            return self._send_requested(vehicle, link, MAV.MAVLINK_MSG_ID_HOME_POSITION)
         if command == MAV.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(vehicle, int(params[0]), params[1])
         return UNSUPPORTED
+
+    def _global_to_map(self, name: str, lat: float, lon: float, alt_amsl: float) -> np.ndarray:
+        """A command's WGS84 point in the map frame; NaN (or, for lat/lon, 0) parts stay NaN (keep current)."""
+        here = self.team.module_estimate(name)[0]
+        h_lat, h_lon, h_alt = self.team.frame.to_global((float(here[0]), float(here[1]), float(here[2])))
+        has_xy = math.isfinite(lat) and math.isfinite(lon) and (lat != 0.0 or lon != 0.0)
+        x, y, z = self.team.frame.from_global(
+            lat if has_xy else h_lat, lon if has_xy else h_lon, alt_amsl if math.isfinite(alt_amsl) else h_alt
+        )
+        return np.array(
+            [x if has_xy else math.nan, y if has_xy else math.nan, z if math.isfinite(alt_amsl) else math.nan]
+        )
 
     def _amsl_to_map_z(self, name: str, altitude_amsl_m: float) -> float:
         p = self.team.module_estimate(name)[0]
@@ -571,6 +627,8 @@ class SimVehicles:
             MAV.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
             MAV.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            MAV.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw,
+            ProtocolVersionMessage.id: self._protocol_version,
         }
         build = builders.get(message_id)
         if build is None:
@@ -578,12 +636,48 @@ class SimVehicles:
         self._reply(vehicle, link, build(vehicle))
         return ACCEPTED
 
-    def _on_param_request(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
-        """The one parameter a vehicle has: HARP_MODULE, its index in MODULES (ground stations ask for all)."""
-        value = MAV.MAVLink_param_value_message(
-            b"HARP_MODULE", float(MODULES.index(vehicle.module)), MAV.MAV_PARAM_TYPE_INT32, 1, 0
-        )
-        self._reply(vehicle, link, value)
+    # --- the parameter protocol (PX4's: bytewise INT32 encoding) ---------------------------------------------
+    def _param_value(self, vehicle: _Vehicle, name: str) -> Any:
+        store = self.team.autopilots[vehicle.module].params
+        spec = store.specs[name]
+        carried = encode(store.get(name), spec.type)
+        index = store.index(name)
+        return MAV.MAVLink_param_value_message(name.encode("ascii"), carried, spec.type, len(store), index)
+
+    def _on_param_request_list(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
+        for name in self.team.autopilots[vehicle.module].params.names:
+            self._reply(vehicle, link, self._param_value(vehicle, name))
+
+    def _on_param_request_read(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
+        """By name (``param_index`` -1) or by index; an unknown one gets no answer, as on PX4."""
+        store = self.team.autopilots[vehicle.module].params
+        index = int(msg.param_index)
+        name = param_name(msg.param_id) if index < 0 else (store.names[index] if index < len(store) else "")
+        if name not in store.specs:
+            vehicle.ignore("param_unknown")
+            return
+        self._reply(vehicle, link, self._param_value(vehicle, name))
+
+    def _on_param_set(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
+        """Set and answer with the value now held: the new one, or the old one (and why) when refused."""
+        ap = self.team.autopilots[vehicle.module]
+        name = param_name(msg.param_id)
+        spec = ap.params.specs.get(name)
+        if spec is None:
+            vehicle.ignore("param_unknown")
+            return
+        declared = int(msg.param_type)
+        value = decode(float(msg.param_value), INT32 if declared == INT32 else declared)
+        if not ap.params.set(name, value):
+            ap.say(
+                MAV.MAV_SEVERITY_WARNING, f"{name}: {value:g} refused (allowed {spec.minimum:g} to {spec.maximum:g})"
+            )
+        self._reply(vehicle, link, self._param_value(vehicle, name))
+
+    def _on_timesync(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
+        """A TIMESYNC request (``tc1`` 0) is answered with this vehicle's clock; responses are not ours."""
+        if int(msg.tc1) == 0:
+            self._reply(vehicle, link, MAV.MAVLink_timesync_message(time.monotonic_ns(), int(msg.ts1)))
 
     # --- streaming ---------------------------------------------------------------------------------------------
     def _stream(self, vehicle: _Vehicle, now: float) -> None:
@@ -592,12 +686,16 @@ class SimVehicles:
         links = [vehicle.link] + ([self.gcs] if self.gcs is not None else [])
         if not team.health.link_up[MODULES.index(vehicle.module)]:
             ap.events.clear()
+            ap.status.clear()
             return
         messages = []
         for kind, interval in vehicle.intervals_s.items():
             if now >= vehicle.due.get(kind, 0.0) and math.isfinite(interval):
                 vehicle.due[kind] = now + interval
                 messages.append(_BUILDERS[kind](self, vehicle))
+        for severity, text in ap.status:
+            messages.append(MAV.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50]))
+        ap.status.clear()
         for event, seq in ap.events:
             if event == "reached":
                 messages.append(MAV.MAVLink_mission_item_reached_message(seq))
@@ -646,8 +744,46 @@ class SimVehicles:
         )
 
     def _attitude(self, vehicle: _Vehicle) -> Any:
+        """Roll and pitch are the tilt that makes the module's achieved acceleration (a multirotor tilts its
+        thrust); rates are their change since the last ATTITUDE (rad, rad/s, NED body frame)."""
         _, _, yaw = self.team.module_estimate(vehicle.module)
-        return MAV.MAVLink_attitude_message(self._time_boot_ms(vehicle), 0.0, 0.0, yaw_enu_to_ned(yaw), 0.0, 0.0, 0.0)
+        roll, pitch = _tilt(self.team.module_acceleration(vehicle.module), yaw)
+        if self.team.module_mode(vehicle.module) != "flying":
+            roll = pitch = 0.0
+        yaw_ned = yaw_enu_to_ned(yaw)
+        t = self.team.t
+        last = vehicle.last_attitude
+        dt = t - last[0]
+        rates = (
+            (0.0, 0.0, 0.0)
+            if dt <= 0
+            else ((roll - last[1]) / dt, (pitch - last[2]) / dt, _wrap(yaw_ned - last[3]) / dt)
+        )
+        vehicle.last_attitude = (t, roll, pitch, yaw_ned)
+        return MAV.MAVLink_attitude_message(self._time_boot_ms(vehicle), roll, pitch, yaw_ned, *rates)
+
+    def _gps_raw(self, vehicle: _Vehicle) -> Any:
+        """An RTK-fixed receiver (fix type 6) at the module's estimate."""
+        p, v, _ = self.team.module_estimate(vehicle.module)
+        lat, lon, alt = self.team.frame.to_global((float(p[0]), float(p[1]), float(p[2])))
+        speed = float(np.hypot(v[0], v[1]))
+        cog = (math.degrees(math.atan2(v[0], v[1])) % 360.0) if speed > 0.1 else 0.0
+        return MAV.MAVLink_gps_raw_int_message(
+            int(time.time() * 1e6), MAV.GPS_FIX_TYPE_RTK_FIXED, round(lat * DEG_E7), round(lon * DEG_E7),
+            round(alt * 1000.0), 70, 120, round(speed * 100.0), round(cog * 100.0) % 36000, 24,
+            h_acc=20, v_acc=30, vel_acc=50,
+        )  # fmt: skip
+
+    def _vfr_hud(self, vehicle: _Vehicle) -> Any:
+        p, v, yaw = self.team.module_estimate(vehicle.module)
+        _, _, alt = self.team.frame.to_global((float(p[0]), float(p[1]), float(p[2])))
+        speed = float(np.hypot(v[0], v[1]))
+        heading = round(math.degrees(yaw_enu_to_ned(yaw))) % 360
+        throttle = 50 if self.team.module_mode(vehicle.module) == "flying" else 0
+        return MAV.MAVLink_vfr_hud_message(speed, speed, heading, throttle, alt, float(v[2]))
+
+    def _protocol_version(self, vehicle: _Vehicle) -> Any:
+        return ProtocolVersionMessage()
 
     def _extended_sys_state(self, vehicle: _Vehicle) -> Any:
         return MAV.MAVLink_extended_sys_state_message(
@@ -678,11 +814,16 @@ class SimVehicles:
         )
 
     def _sys_status(self, vehicle: _Vehicle) -> Any:
+        """The sensors a PX4 multirotor reports, all present, enabled and healthy, and its pre-arm check: passed
+        unless the module cannot arm now (the payload locked onto the rovers)."""
         volts, _, _, remaining = self._battery_figures(vehicle)
-        sensors = MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO | MAV.MAV_SYS_STATUS_SENSOR_GPS | MAV.MAV_SYS_STATUS_SENSOR_BATTERY
+        sensors = _SENSORS
+        healthy = sensors
+        if vehicle.module == "payload" and self.team.module_mode("payload") == "assembled":
+            healthy &= ~MAV.MAV_SYS_STATUS_PREARM_CHECK
         dropped = sum(vehicle.link.stats.to_dict()[k] for k in ("malformed", "unknown", "duplicate", "out_of_order"))
         return MAV.MAVLink_sys_status_message(
-            sensors, sensors, sensors, 250, round(volts * 1000.0), -1, remaining, 0, min(dropped, 65535), 0, 0, 0, 0
+            sensors, sensors, healthy, 250, round(volts * 1000.0), -1, remaining, 0, min(dropped, 65535), 0, 0, 0, 0
         )
 
     def _mission_current(self, vehicle: _Vehicle) -> Any:
@@ -712,15 +853,20 @@ class SimVehicles:
         )
 
     def _autopilot_version(self, vehicle: _Vehicle) -> Any:
+        """What the vehicle really does: mission, fence and rally storage, COMMAND_INT, position targets,
+        MAVLink 2 and PX4's bytewise parameter encoding; the protocol subset of PX4 v1.15."""
         caps = (
             MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | MAV.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | MAV.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
             | MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | MAV.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
             | MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
             | MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
             | MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         )
         return MAV.MAVLink_autopilot_version_message(
-            caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, vehicle.sysid, [0] * 18
+            caps, PX4_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, vehicle.sysid, [0] * 18
         )
 
 
@@ -760,8 +906,10 @@ _HANDLERS: dict[str, str] = {  # message type -> handler method (looked up on th
     "MISSION_ACK": "_on_mission_ack",
     "MISSION_CLEAR_ALL": "_on_mission_clear_all",
     "MISSION_SET_CURRENT": "_on_mission_set_current",
-    "PARAM_REQUEST_LIST": "_on_param_request",
-    "PARAM_REQUEST_READ": "_on_param_request",
+    "PARAM_REQUEST_LIST": "_on_param_request_list",
+    "PARAM_REQUEST_READ": "_on_param_request_read",
+    "PARAM_SET": "_on_param_set",
+    "TIMESYNC": "_on_timesync",
 }
 _BUILDERS: dict[str, Callable[[SimVehicles, _Vehicle], Any]] = {
     "HEARTBEAT": SimVehicles._heartbeat,
@@ -773,4 +921,37 @@ _BUILDERS: dict[str, Callable[[SimVehicles, _Vehicle], Any]] = {
     "SYS_STATUS": SimVehicles._sys_status,
     "MISSION_CURRENT": SimVehicles._mission_current,
     "GPS_GLOBAL_ORIGIN": SimVehicles._gps_origin,
+    "HOME_POSITION": SimVehicles._home_position,
+    "GPS_RAW_INT": SimVehicles._gps_raw,
+    "VFR_HUD": SimVehicles._vfr_hud,
 }
+_SENSORS = (
+    MAV.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | MAV.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | MAV.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | MAV.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | MAV.MAV_SYS_STATUS_SENSOR_GPS
+    | MAV.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | MAV.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | MAV.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | MAV.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | MAV.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | MAV.MAV_SYS_STATUS_SENSOR_BATTERY
+    | MAV.MAV_SYS_STATUS_PREARM_CHECK
+)
+PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
+"""AUTOPILOT_VERSION flight_sw_version: v1.15.0, official release (PX4's major.minor.patch.type bytes)."""
+GRAVITY_MPS2 = 9.80665
+
+
+def _tilt(acc_enu: np.ndarray, yaw_enu: float) -> tuple[float, float]:
+    """Roll and pitch (rad, NED body frame) of a multirotor whose thrust makes acceleration ``acc_enu``."""
+    c, s = math.cos(yaw_enu), math.sin(yaw_enu)
+    forward = c * acc_enu[0] + s * acc_enu[1]
+    left = -s * acc_enu[0] + c * acc_enu[1]
+    up = GRAVITY_MPS2 + acc_enu[2]
+    return math.atan2(-left, up), math.atan2(-forward, up)
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -294,28 +294,37 @@ class _SequenceCheck:
 
     RESYNC_AFTER = 3
     """Consecutive 'late' packets after which the sender is taken to have restarted (its counter reset)."""
+    RESYNC_SILENCE_S = 0.5
+    """After this long without a packet from its sender, a packet that runs backwards, or that numbers one of
+    the first 16 of a count, starts a new count: the sender restarted or reconnected (a late packet is late by
+    milliseconds, and every sender heartbeats). Packets lost in such a silence are then not counted."""
 
     def __init__(self) -> None:
         self._last: dict[tuple[int, int], int] = {}
         self._late: dict[tuple[int, int], int] = {}
+        self._heard: dict[tuple[int, int], float] = {}
 
-    def verdict(self, key: tuple[int, int], seq: int) -> tuple[str, int]:
-        """``("ok", lost)``, ``("duplicate", 0)`` or ``("out_of_order", 0)`` for packet ``seq`` of ``key``."""
+    def verdict(self, key: tuple[int, int], seq: int, now_s: float) -> tuple[str, int]:
+        """``("ok", lost)``, ``("duplicate", 0)`` or ``("out_of_order", 0)`` for packet ``seq`` of ``key``
+        arriving at monotonic time ``now_s``."""
         last = self._last.get(key)
-        if last is None:
+        silent = now_s - self._heard.get(key, now_s) >= self.RESYNC_SILENCE_S
+        self._heard[key] = now_s
+        if last is None or (silent and seq < 16):
             self._last[key] = seq
+            self._late[key] = 0
             return "ok", 0
         step = (seq - last) & 0xFF
-        if step == 0:
+        if step == 0 and not silent:
             return "duplicate", 0
-        if step >= 128:
+        if step >= 128 and not silent:
             late = self._late.get(key, 0) + 1
             self._late[key] = late
             if late < self.RESYNC_AFTER:
                 return "out_of_order", 0
         self._late[key] = 0
         self._last[key] = seq
-        return "ok", (step - 1) if step < 128 else 0
+        return "ok", (step - 1) if 0 < step < 128 else 0
 
 
 class MavlinkLink:
@@ -485,7 +494,8 @@ class MavlinkLink:
         if not from_peer or (self.expected_system is not None and msg.get_srcSystem() != self.expected_system):
             self.stats.foreign += 1
             return False
-        verdict, lost = self._sequence.verdict((msg.get_srcSystem(), msg.get_srcComponent()), msg.get_seq())
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        verdict, lost = self._sequence.verdict(key, msg.get_seq(), time.monotonic())
         if verdict == "duplicate":
             self.stats.duplicate += 1
             return False
