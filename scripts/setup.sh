@@ -30,15 +30,16 @@ if [ ! -x "$VENV/bin/python" ]; then
   "$PYTHON" -m venv "$VENV"
 fi
 
-# Reinstall only when pyproject.toml or the lock changed since the last successful install. The lock
+# Reinstall only when pyproject.toml, the lock or the field tools changed since the last successful install. The lock
 # (requirements.lock, refreshed by scripts/lock.sh) pins every dependency, so every fresh install is the
 # tested one; the project itself is installed editable on top, without resolving anything again.
 stamp="$VENV/.harp-installed"
-want="$(cat "$ROOT/pyproject.toml" "$ROOT/requirements.lock" | sha256sum | cut -d' ' -f1)"
+want="$(cat "$ROOT/pyproject.toml" "$ROOT/requirements.lock" "$ROOT/requirements-field-tools.txt" | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   echo "setup: installing the locked dependencies and the project into $VENV" >&2
   "$VENV/bin/python" -m pip install -q --upgrade pip >&2
   "$VENV/bin/python" -m pip install -q -r "$ROOT/requirements.lock" >&2
+  "$VENV/bin/python" -m pip install -q --no-deps -r "$ROOT/requirements-field-tools.txt" >&2
   "$VENV/bin/python" -m pip install -q --no-deps -e "$ROOT" >&2
   echo "$want" > "$stamp"
 fi

@@ -14,6 +14,7 @@ from tests.mission_fixtures import FIELD_ROUTE, seed_plan, wait_for
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("empty_database_url", ["sqlite"], indirect=True)  # the MAVLink path, not the database
 def test_field_mission_through_the_mavlink_adapter(api):
     client, ctx = api
     plan_id = seed_plan(ctx)

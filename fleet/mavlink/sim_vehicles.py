@@ -674,6 +674,20 @@ class SimVehicles:
             )
         self._reply(vehicle, link, self._param_value(vehicle, name))
 
+    def _on_ftp(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
+        """MAVLink FTP: these vehicles have no file system, so every request is refused at once (NAK, file not
+        found) and a client falls back to the message protocols (MAVProxy fetches parameters by FTP first)."""
+        request = bytes(msg.payload)
+        seq, session, opcode = int.from_bytes(request[0:2], "little"), request[2], request[3]
+        if opcode in (FTP_ACK, FTP_NAK):
+            return
+        nak = bytearray(251)
+        nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        nak[2], nak[3], nak[4], nak[5] = session, FTP_NAK, 1, opcode
+        nak[12] = FTP_FILE_NOT_FOUND
+        reply = MAV.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(), msg.get_srcComponent(), list(nak))
+        self._reply(vehicle, link, reply)
+
     def _on_timesync(self, vehicle: _Vehicle, msg: Any, link: MavlinkLink) -> None:
         """A TIMESYNC request (``tc1`` 0) is answered with this vehicle's clock; responses are not ours."""
         if int(msg.tc1) == 0:
@@ -910,6 +924,7 @@ _HANDLERS: dict[str, str] = {  # message type -> handler method (looked up on th
     "PARAM_REQUEST_READ": "_on_param_request_read",
     "PARAM_SET": "_on_param_set",
     "TIMESYNC": "_on_timesync",
+    "FILE_TRANSFER_PROTOCOL": "_on_ftp",
 }
 _BUILDERS: dict[str, Callable[[SimVehicles, _Vehicle], Any]] = {
     "HEARTBEAT": SimVehicles._heartbeat,
@@ -939,6 +954,8 @@ _SENSORS = (
     | MAV.MAV_SYS_STATUS_SENSOR_BATTERY
     | MAV.MAV_SYS_STATUS_PREARM_CHECK
 )
+FTP_ACK, FTP_NAK = 128, 129
+FTP_FILE_NOT_FOUND = 10
 PX4_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
 """AUTOPILOT_VERSION flight_sw_version: v1.15.0, official release (PX4's major.minor.patch.type bytes)."""
 GRAVITY_MPS2 = 9.80665

@@ -1,0 +1,230 @@
+"""Ground stations nobody here wrote, against the simulated vehicles on free loopback ports.
+
+MAVSDK-Python (its own C++ ``mavsdk_server``, over gRPC) and MAVProxy (a real process, driven through its
+command line) connect to ``SimVehicles`` as field teams connect to PX4: health, home, parameters, missions,
+fences, arming, takeoff, go-to, return and offboard.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import queue
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from fleet.sim.team import StartPose
+from tests.mavlink_fixtures import sim_vehicles
+
+mavsdk = pytest.importorskip("mavsdk_grpc", reason="MAVSDK-Python (mavsdk-grpc) is a dev dependency")
+M_PER_DEG_LAT = 111_320.0
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def _first(stream, where=lambda x: True, timeout_s: float = 10.0):
+    async def scan():
+        async for item in stream:
+            if where(item):
+                return item
+        raise AssertionError("stream ended")
+
+    return await asyncio.wait_for(scan(), timeout_s)
+
+
+async def _connect(port: int):
+    """A MAVSDK system with its own mavsdk_server on a free gRPC port, listening where the vehicle sends."""
+    drone = mavsdk.System(port=_free_tcp_port())
+    await drone.connect(system_address=f"udpin://127.0.0.1:{port}")
+    await _first(drone.core.connection_state(), lambda s: s.is_connected)
+    return drone
+
+
+def test_mavsdk_flies_the_scout_as_it_flies_a_px4():
+    from mavsdk_grpc.mission_raw import MissionItem
+
+    async def scenario(base: int) -> dict:
+        drone = await _connect(base)  # the scout
+        out: dict = {}
+        out["health"] = await _first(drone.telemetry.health(), lambda h: h.is_armable and h.is_home_position_ok)
+        home = await _first(drone.telemetry.home())
+        out["home"] = home
+        await drone.action.set_takeoff_altitude(4.0)
+        out["takeoff_alt"] = await drone.action.get_takeoff_altitude()
+        await drone.param.set_param_int("NAV_DLL_ACT", 1)
+        out["dll"] = await drone.param.get_param_int("NAV_DLL_ACT")
+        out["gps"] = await _first(drone.telemetry.gps_info())
+        lat, lon = home.latitude_deg, home.longitude_deg
+        x, y, x5 = int(lat * 1e7), int(lon * 1e7), int((lat + 5 / M_PER_DEG_LAT) * 1e7)
+        items = [  # takeoff to 4 m, a waypoint 5 m north, land where it started (relative-altitude frame 6)
+            MissionItem(0, 6, 22, 1, 1, 0, 0, 0, math.nan, x, y, 4.0, 0),
+            MissionItem(1, 6, 16, 0, 1, 0, 0.5, 0, math.nan, x5, y, 4.0, 0),
+            MissionItem(2, 6, 21, 0, 1, 0, 0, 0, math.nan, x, y, 0.0, 0),
+        ]
+        await drone.mission_raw.upload_mission(items)
+        out["mission"] = await drone.mission_raw.download_mission()
+        await drone.action.arm()
+        await drone.action.takeoff()
+        out["up"] = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 3.85)
+        north = lat + 3.0 / M_PER_DEG_LAT
+        await drone.action.goto_location(north, lon, home.absolute_altitude_m + 4.0, 0.0)
+        out["there"] = await _first(
+            drone.telemetry.position(), lambda p: abs(p.latitude_deg - north) * M_PER_DEG_LAT < 0.3, 15.0
+        )
+        await drone.action.return_to_launch()
+        await _first(drone.telemetry.in_air(), lambda air: air is False, 30.0)
+        out["back"] = await _first(drone.telemetry.position())
+        out["disarmed"] = await _first(drone.telemetry.armed(), lambda a: a is False, 10.0)
+        return out
+
+    with sim_vehicles(start=StartPose(0.0, 0.0, 0.0, 0.0)) as (vehicles, base):
+        out = asyncio.run(scenario(base))
+        held = vehicles.call(
+            lambda t: (t.autopilots["scout"].params.get("MIS_TAKEOFF_ALT"), len(t.autopilots["scout"].mission))
+        )
+    h = out["health"]
+    assert h.is_gyrometer_calibration_ok and h.is_accelerometer_calibration_ok and h.is_magnetometer_calibration_ok
+    assert h.is_global_position_ok and h.is_local_position_ok
+    assert out["takeoff_alt"] == pytest.approx(4.0) and held == (4.0, 3)
+    assert out["dll"] == 1
+    assert out["gps"].num_satellites > 0 and str(out["gps"].fix_type) == "RTK_FIXED"
+    assert [(m.seq, m.command, m.z) for m in out["mission"]] == [(0, 22, 4.0), (1, 16, 4.0), (2, 21, 0.0)]
+    assert out["up"].relative_altitude_m == pytest.approx(4.0, abs=0.2)
+    back, home = out["back"], out["home"]
+    assert abs(back.latitude_deg - home.latitude_deg) * M_PER_DEG_LAT < 0.4
+    assert abs(back.relative_altitude_m) < 0.2
+
+
+def test_mavsdk_offboard_set_then_start_works_on_fresh_vehicles():
+    """MAVSDK's usual order: one setpoint, then ``start()`` (which then streams it): on every fresh vehicle."""
+    from mavsdk_grpc.offboard import PositionNedYaw
+
+    async def scenario(base: int) -> list[str]:
+        outcomes = []
+        for port in (base, base + 5):  # the scout and the payload, hovering in formation
+            drone = await _connect(port)
+            await _first(drone.telemetry.health(), lambda h: h.is_armable)
+            await drone.action.arm()
+            await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -2.0, 0.0))
+            await drone.offboard.start()
+            outcomes.append(str(await _first(drone.telemetry.flight_mode(), lambda m: str(m) == "OFFBOARD")))
+            await drone.offboard.stop()
+        return outcomes
+
+    with sim_vehicles(start=StartPose(0.0, 0.0, 0.0, 0.0, flying_altitude_m=2.0)) as (_, base):
+        assert asyncio.run(scenario(base)) == ["OFFBOARD", "OFFBOARD"]
+
+
+class _MavProxy:
+    """MAVProxy as a process on one vehicle's port: commands on its stdin, its console lines read back."""
+
+    def __init__(self, port: int, state_dir: Path) -> None:
+        exe = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
+        if exe is None:
+            pytest.skip("MAVProxy is not installed (scripts/setup.sh installs requirements-field-tools.txt)")
+        self.proc = subprocess.Popen(
+            [sys.executable, exe, f"--master=udpin:127.0.0.1:{port}", f"--state-basedir={state_dir}"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=state_dir,
+        )
+        self.lines: queue.SimpleQueue[str] = queue.SimpleQueue()
+        self.log: list[str] = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.rstrip("\n"))
+
+    def send(self, command: str) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, text: str, timeout_s: float = 15.0) -> str:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            self.log.append(line)
+            if text in line:
+                return line
+        raise AssertionError(f"MAVProxy never said {text!r}; it said:\n" + "\n".join(self.log[-30:]))
+
+    def shown(self, name: str, value: str, timeout_s: float = 5.0) -> str:
+        """``param show NAME`` until MAVProxy's copy holds ``value`` (a set is answered asynchronously)."""
+        deadline = time.monotonic() + timeout_s
+        line = ""
+        while time.monotonic() < deadline:
+            self.send(f"param show {name}")
+            line = self.expect(name)
+            if line.split()[-1] == value:
+                return line
+            time.sleep(0.3)
+        return line
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.send("exit")
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        for stream in (self.proc.stdin, self.proc.stdout):
+            if stream is not None:
+                stream.close()
+
+
+def test_mavproxy_sets_parameters_loads_and_lists_waypoints_and_takes_off(tmp_path):
+    wpl = tmp_path / "survey.txt"
+    wpl.write_text(
+        "QGC WPL 110\n"
+        "0\t1\t0\t16\t0\t0\t0\t0\t36.0014135\t-78.9382166\t120.0\t1\n"
+        "1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t4.0\t1\n"
+        "2\t0\t3\t16\t0\t0.5\t0\t0\t36.0014585\t-78.9382166\t4.0\t1\n"
+        "3\t0\t3\t21\t0\t0\t0\t0\t0\t0\t0\t1\n"
+    )
+    with sim_vehicles(start=StartPose(0.0, 0.0, 0.0, 0.0)) as (vehicles, base):
+        proxy = _MavProxy(base, tmp_path)
+        try:
+            proxy.expect("Received 15 parameters")  # after its FTP attempt is refused at once
+            proxy.send("param set MIS_TAKEOFF_ALT 3.5")
+            shown = proxy.shown("MIS_TAKEOFF_ALT", "3.5")
+            proxy.send("param show MAV_SYS_ID")
+            sysid = proxy.expect("MAV_SYS_ID")
+            proxy.send(f"wp load {wpl}")
+            proxy.expect("Sent all 4 waypoints")
+            proxy.send("wp list")
+            proxy.expect("Saved 4 waypoints")
+            proxy.send("arm throttle")
+            proxy.expect("ARMED")
+            proxy.send("takeoff 5")  # 5 m AMSL on a field at 120 m: PX4 climbs to MIS_TAKEOFF_ALT instead
+            proxy.expect("NAV_TAKEOFF: ACCEPTED")
+            proxy.expect("Mode LOITER", timeout_s=20.0)  # PX4 loiters once the takeoff altitude is reached
+            scout = vehicles.team.autopilots["scout"]
+            state = vehicles.call(
+                lambda t: (scout.params.get("MIS_TAKEOFF_ALT"), len(scout.mission), t.module_estimate("scout")[0][2])
+            )
+        finally:
+            proxy.close()
+    assert shown.split()[-1] == "3.5" and sysid.split()[-1] == "1"  # PX4's bytewise integer, decoded
+    assert state[0] == 3.5 and state[1] == 4
+    assert state[2] == pytest.approx(3.5, abs=0.2)
