@@ -93,6 +93,12 @@ class ModuleUnresponsive(CommandFailure):
     code = "module_unresponsive"
 
 
+class NotArmable(CommandFailure):
+    """A vehicle reports failing pre-arm checks (SYS_STATUS): the team cannot start until it passes them."""
+
+    code = "not_armable"
+
+
 class CommandTimeout(CommandFailure):
     """The command did not finish within its time bound (given, or derived from its length and speeds)."""
 

@@ -178,7 +178,7 @@ def test_an_assembled_rover_refuses_takeoff_and_says_why():
             assert gcs.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1) == MAV.MAV_RESULT_ACCEPTED
             nan = math.nan
             assert gcs.command(MAV.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan) == MAV.MAV_RESULT_DENIED
-            assert "locked into the assembled vehicle" in gcs.recv("STATUSTEXT").text
+            assert "locked in the assembled vehicle" in gcs.recv("STATUSTEXT").text
             assert gcs.command(MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH) == MAV.MAV_RESULT_DENIED
         finally:
             gcs.close()

@@ -32,11 +32,13 @@ def test_garbage_and_wrong_sequence_messages_change_nothing():
                 seq = link.encoder.seq
                 boot_ms = vehicles.call(lambda t: int((t.t + vehicles.vehicles["payload"].boot_offset_s) * 1000))
                 good = _packet(6, seq, MAV.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3))
+                # an id no dialect knows, numbered as the vehicle's last packet (a real one never reuses a number)
+                unknown = _packet(6, seq - 1, MAV.MAVLink_heartbeat_message(2, 12, 1, 0, 3, 3))
                 sends = [
                     bytes(rng.integers(0, 256, 300, dtype=np.uint8)),  # noise
                     good[:-1] + bytes([good[-1] ^ 0xFF]),  # a checksum that does not match
                     good[: len(good) // 2],  # a packet cut short
-                    good[:7] + bytes([0x60, 0xEA, 0x00]) + good[10:],  # an id no dialect knows
+                    unknown[:7] + bytes([0x60, 0xEA, 0x00]) + unknown[10:],
                     _packet(6, seq - 40, far),  # an old packet delivered late
                     _packet(42, 0, far),  # another system on this link
                 ]

@@ -164,6 +164,8 @@ class MissionRun:
             raise
         except (ValueError, TypeError) as exc:
             failure = {"code": "bad_fleet_options", "message": str(exc)}
+        except CommandFailure as exc:  # the fleet would not start (a vehicle not armable...)
+            failure = exc.to_dict()
         except Exception as exc:
             log.exception("mission %s failed unexpectedly", self.mission_id)
             failure = {"code": "internal", "message": f"the executor failed: {exc}"}

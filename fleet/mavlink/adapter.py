@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from fleet.adapter import CommandHandle, FleetAdapter, MissionSetup
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
 from fleet.docking import DockingCriteria, docking_positions, formation_centre
-from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.errors import CommandAborted, CommandFailure, CommandRejected, NotArmable
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
 from fleet.mavlink import behaviours
 from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
@@ -233,6 +233,11 @@ class MavlinkFleetAdapter(FleetAdapter):
         self._tick_future = self._loop.create_future()
         self._task = self._loop.create_task(self._control_loop(), name="harp-mavlink-control")
         await self._await_modules()
+        try:
+            self._check_armable()
+        except NotArmable:
+            await self.close()
+            raise
         self._read_assembly()
 
     async def close(self) -> None:
@@ -595,6 +600,21 @@ class MavlinkFleetAdapter(FleetAdapter):
         quiet = [n for n, c in self.clients.items() if c.heartbeat_wall is None]
         if quiet:
             log.warning("no heartbeat from %s within %.1f s", ", ".join(quiet), self.connect_timeout_s)
+
+    def _check_armable(self) -> None:
+        """Refuse to start when a disarmed module's pre-arm checks fail, naming it and quoting its reasons."""
+        failing = {n: c for n, c in self.clients.items() if c.prearm_ok is False and not c.armed}
+        if not failing:
+            return
+        why = {n: c.said_since(0.0)[-2:] for n, c in failing.items()}
+        told = "; ".join(
+            f"{n}: {' / '.join(t) if t else 'no reason given (see its ground station)'}" for n, t in why.items()
+        )
+        raise NotArmable(
+            f"{', '.join(failing)} report failing pre-arm checks, so the team cannot start ({told})",
+            module=next(iter(failing)),
+            detail={"modules": list(failing), "vehicle_said": why},
+        )
 
     async def _ask_origin(self, client: ModuleClient) -> None:
         with contextlib.suppress(CommandFailure):

@@ -130,6 +130,8 @@ class Autopilot:
     """``(MAV_SEVERITY, text)`` the vehicle has to say (STATUSTEXT), e.g. why it refused a command."""
     rtl_stage: str = "climb"
     paused_mission: bool = False
+    prearm_failure: str | None = None
+    """Why the pre-arm check fails (None: it passes): SYS_STATUS reports it and arming is refused, as on PX4."""
     """A DO_PAUSE_CONTINUE paused the mission (a continue resumes it)."""
     """Where a return is: ``climb`` to the return altitude, ``home`` (fly over home), ``land``."""
 
@@ -138,6 +140,7 @@ class Autopilot:
         return self.speed_mps if self.speed_mps is not None else self.params.get("MPC_XY_CRUISE")
 
     def say(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT (MAVLink carries 50 characters; PX4's texts are short)."""
         self.status.append((severity, text))
 
 
@@ -254,8 +257,13 @@ class AutopilotTeam:
                 return DENIED
             ap.armed = False
             return ACCEPTED
+        if ap.prearm_failure is not None:
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first")
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, f"Preflight Fail: {ap.prearm_failure}")
+            return DENIED
         if name == "payload" and self.physics.mode[PAYLOAD] == "assembled":
-            return DENIED  # locked onto the rovers: it cannot lift them
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Arming denied: locked onto the rovers")
+            return DENIED
         ap.armed = True
         ap.landed_at_s = None
         return ACCEPTED
@@ -263,10 +271,10 @@ class AutopilotTeam:
     def set_mode(self, name: str, mode: str) -> int:
         ap = self.autopilots[name]
         if mode == "OFFBOARD" and not self._offboard_stream_ok(ap):
-            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available: no setpoints")
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Switching to Offboard is currently not available")
             return TEMPORARILY_REJECTED
         if mode == "AUTO.MISSION" and not ap.mission:
-            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Switching to Mission is currently not available: no mission")
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Switching to Mission is currently not available")
             return DENIED
         if mode not in ("POSCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LAND", "AUTO.MISSION", "AUTO.RTL"):
             return UNSUPPORTED
@@ -342,9 +350,7 @@ class AutopilotTeam:
     def _can_fly(self, name: str) -> bool:
         """Whether the module can leave the ground on its own (not locked into the assembled vehicle)."""
         if self.module_mode(name) == "assembled":
-            self.autopilots[name].say(
-                MAV.MAV_SEVERITY_CRITICAL, "Takeoff denied: locked into the assembled vehicle; release the locks"
-            )
+            self.autopilots[name].say(MAV.MAV_SEVERITY_CRITICAL, "Takeoff denied: locked in the assembled vehicle")
             return False
         return True
 

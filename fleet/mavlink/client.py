@@ -6,8 +6,11 @@ timeouts, never on sockets.
 
 - Telemetry into the map frame (:mod:`fleet.mavlink.frames`): LOCAL_POSITION_NED through the vehicle's EKF
   origin (GPS_GLOBAL_ORIGIN) when it is known, else GLOBAL_POSITION_INT; ATTITUDE yaw; velocity NED to ENU;
-  EXTENDED_SYS_STATE landed state; BATTERY_STATUS (else SYS_STATUS) charge and energy. Position or attitude
-  messages whose ``time_boot_ms`` runs backwards (by less than a reboot would) are stale and ignored.
+  EXTENDED_SYS_STATE landed state; BATTERY_STATUS (else SYS_STATUS) charge and energy: ``energy_consumed``
+  where the autopilot fills it, else (PX4 always sends -1) the drawn charge ``current_consumed`` (mAh) times
+  the pack voltage of each report, summed; SYS_STATUS pre-arm check; HOME_POSITION; STATUSTEXT (the
+  vehicle's reasons, quoted when it refuses a command). Position or attitude messages whose
+  ``time_boot_ms`` runs backwards (by less than a reboot would) are stale and ignored.
 - :meth:`ModuleClient.command` sends COMMAND_LONG and waits for the matching COMMAND_ACK, resending after
   ``ack_timeout_s`` (``confirmation`` counts the resends) up to ``retries`` times; ``IN_PROGRESS`` extends
   the wait. No answer at all is :class:`~fleet.errors.ModuleUnresponsive`.
@@ -116,7 +119,14 @@ class ModuleClient:
         self.soc = 1.0
         self.energy_wh = 0.0
         self._energy_base_wh: float | None = None
+        self._charge_mah: float | None = None
         self._battery_seen = False
+        self.prearm_ok: bool | None = None
+        """The SYS_STATUS pre-arm check: True passing, False failing, None when the vehicle does not report it."""
+        self.home: FloatArray | None = None
+        """HOME_POSITION in the map frame (m), once the vehicle has said it."""
+        self.status_texts: list[tuple[float, int, str]] = []
+        """The latest STATUSTEXT s: ``(wall s, MAV_SEVERITY, text)``, newest last (the last 20)."""
         self._boot_ms: dict[str, int] = {}
         # commands and missions
         self._pending: dict[int, asyncio.Future[int]] = {}
@@ -215,10 +225,33 @@ class ModuleClient:
             if self._energy_base_wh is None:
                 self._energy_base_wh = wh
             self.energy_wh = wh - self._energy_base_wh
+        elif msg.current_consumed >= 0:
+            self._integrate_charge(float(msg.current_consumed), _pack_voltage(msg))
+
+    def _integrate_charge(self, charge_mah: float, volts: float | None) -> None:
+        """Energy (Wh) from drawn charge: each report's new charge at that report's pack voltage."""
+        last, self._charge_mah = self._charge_mah, charge_mah
+        if last is None or volts is None or charge_mah < last:  # the first report, or a counter reset
+            return
+        self.energy_wh += (charge_mah - last) / 1000.0 * volts
 
     def _on_sys_status(self, msg: Any) -> None:
         if not self._battery_seen and msg.battery_remaining >= 0:
             self.soc = msg.battery_remaining / 100.0
+        prearm = MAV.MAV_SYS_STATUS_PREARM_CHECK
+        if msg.onboard_control_sensors_present & prearm:
+            self.prearm_ok = bool(msg.onboard_control_sensors_health & prearm)
+
+    def _on_home(self, msg: Any) -> None:
+        self.home = np.array(self.frame.from_global_int(msg.latitude, msg.longitude, msg.altitude / 1000.0))
+
+    def _on_statustext(self, msg: Any) -> None:
+        text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) else str(msg.text)
+        self.status_texts = [*self.status_texts[-19:], (self._clock(), int(msg.severity), text.rstrip("\x00"))]
+
+    def said_since(self, wall_s: float) -> list[str]:
+        """What the vehicle said (STATUSTEXT) since wall time ``wall_s``."""
+        return [text for t, _, text in self.status_texts if t >= wall_s]
 
     def _on_ack(self, msg: Any) -> None:
         future = self._pending.get(int(msg.command))
@@ -286,13 +319,18 @@ class ModuleClient:
         )
 
     async def command_ok(self, command: int, params: Sequence[float] = (), *, what: str | None = None) -> None:
-        """:meth:`command` that must be ACCEPTED; any other result is a :class:`CommandFailure`."""
+        """:meth:`command` that must be ACCEPTED; any other result is a :class:`CommandFailure` that quotes
+        what the vehicle said about it (STATUSTEXT, e.g. PX4's "Arming denied: ...")."""
+        sent = self._clock()
         result = await self.command(command, params)
         if result != MAV.MAV_RESULT_ACCEPTED:
+            await asyncio.sleep(0.05)  # a reason sent just after the ack
+            said = self.said_since(sent)
+            because = f" ({'; '.join(said)})" if said else ""
             raise CommandFailure(
-                f"{self.name} refused {what or command_name(command)}: {result_name(result)}",
+                f"{self.name} refused {what or command_name(command)}: {result_name(result)}{because}",
                 module=self.name,
-                detail={"command": command_name(command), "result": result_name(result)},
+                detail={"command": command_name(command), "result": result_name(result), "vehicle_said": said},
             )
 
     async def set_mode(self, mode: str) -> int:
@@ -450,6 +488,8 @@ _HANDLERS: dict[str, Callable[[ModuleClient, Any], None]] = {
     "EXTENDED_SYS_STATE": ModuleClient._on_extended_state,
     "BATTERY_STATUS": ModuleClient._on_battery,
     "SYS_STATUS": ModuleClient._on_sys_status,
+    "HOME_POSITION": ModuleClient._on_home,
+    "STATUSTEXT": ModuleClient._on_statustext,
     "COMMAND_ACK": ModuleClient._on_ack,
     "MISSION_COUNT": ModuleClient._on_mission,
     "MISSION_REQUEST_INT": ModuleClient._on_mission,
@@ -459,3 +499,9 @@ _HANDLERS: dict[str, Callable[[ModuleClient, Any], None]] = {
     "MISSION_CURRENT": ModuleClient._on_mission_current,
     "MISSION_ITEM_REACHED": ModuleClient._on_item_reached,
 }
+
+
+def _pack_voltage(msg: Any) -> float | None:
+    """The pack voltage (V) of a BATTERY_STATUS: its cells summed (UINT16_MAX marks a cell not reported)."""
+    cells = [v for v in list(msg.voltages) + list(getattr(msg, "voltages_ext", []) or []) if 0 < v < 65535]
+    return sum(cells) / 1000.0 if cells else None

@@ -117,6 +117,9 @@ class _Vehicle:
     intervals_s: dict[str, float] = field(default_factory=dict)
     due: dict[str, float] = field(default_factory=dict)
     last_mission_current: int = -1
+    charge_mah: float = 0.0
+    charge_wh: float = 0.0
+    """Charge drawn (mAh) as BATTERY_STATUS reports it, and the energy (Wh) it accounts for."""
     last_attitude: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     """``(t, roll, pitch, yaw)`` of the last ATTITUDE sent (for its rates)."""
     ignored: dict[str, int] = field(default_factory=dict)
@@ -804,16 +807,18 @@ class SimVehicles:
             MAV.MAV_VTOL_STATE_UNDEFINED, self.team.landed_state(vehicle.module)
         )
 
-    def _battery_figures(self, vehicle: _Vehicle) -> tuple[float, int, int, int]:
-        """Pack voltage (V), energy drawn (hJ), charge drawn (mAh) and remaining (%)."""
+    def _battery_figures(self, vehicle: _Vehicle) -> tuple[float, int, int]:
+        """Pack voltage (V), charge drawn (mAh) and remaining (%). The charge is the energy drawn since the last
+        report at this report's voltage, summed, so a client's charge times voltage gives the energy back."""
         soc, used_wh = self.team.battery(vehicle.module)
         volts = BATTERY_CELLS * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * soc)
-        energy_hj = round(used_wh * 3600.0 / 100.0)
-        consumed_mah = round(1000.0 * used_wh / (BATTERY_CELLS * 3.7))
-        return volts, energy_hj, consumed_mah, max(0, min(100, round(100.0 * soc)))
+        vehicle.charge_mah += 1000.0 * max(0.0, used_wh - vehicle.charge_wh) / volts
+        vehicle.charge_wh = max(vehicle.charge_wh, used_wh)
+        return volts, round(vehicle.charge_mah), max(0, min(100, round(100.0 * soc)))
 
     def _battery_status(self, vehicle: _Vehicle) -> Any:
-        volts, energy_hj, consumed_mah, remaining = self._battery_figures(vehicle)
+        """As PX4 sends it: ``energy_consumed`` -1 (not measured), the drawn charge, cell voltages, remaining."""
+        volts, consumed_mah, remaining = self._battery_figures(vehicle)
         cells = [round(1000.0 * volts / BATTERY_CELLS)] * BATTERY_CELLS + [65535] * (10 - BATTERY_CELLS)
         return MAV.MAVLink_battery_status_message(
             id=0,
@@ -823,17 +828,17 @@ class SimVehicles:
             voltages=cells,
             current_battery=-1,
             current_consumed=consumed_mah,
-            energy_consumed=energy_hj,
+            energy_consumed=-1,
             battery_remaining=remaining,
         )
 
     def _sys_status(self, vehicle: _Vehicle) -> Any:
-        """The sensors a PX4 multirotor reports, all present, enabled and healthy, and its pre-arm check: passed
-        unless the module cannot arm now (the payload locked onto the rovers)."""
-        volts, _, _, remaining = self._battery_figures(vehicle)
+        """The sensors a PX4 multirotor reports, all present, enabled and healthy, and its pre-arm check:
+        passing unless a pre-arm failure was set on the autopilot."""
+        volts, _, remaining = self._battery_figures(vehicle)
         sensors = _SENSORS
         healthy = sensors
-        if vehicle.module == "payload" and self.team.module_mode("payload") == "assembled":
+        if self.team.autopilots[vehicle.module].prearm_failure is not None:
             healthy &= ~MAV.MAV_SYS_STATUS_PREARM_CHECK
         dropped = sum(vehicle.link.stats.to_dict()[k] for k in ("malformed", "unknown", "duplicate", "out_of_order"))
         return MAV.MAVLink_sys_status_message(

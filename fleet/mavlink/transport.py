@@ -20,7 +20,8 @@ What the link drops, and counts in :class:`LinkStats`, before anyone sees it: by
 fail their checksum (``malformed``), messages of an unknown id (``unknown``), packets from another address
 than the peer's or another system than the expected one (``foreign``), and packets whose sequence number
 repeats (``duplicate``) or runs backwards (``out_of_order``, an old packet delivered late). Gaps in the
-sequence are counted as ``lost`` (the packets after a gap are kept).
+sequence are counted as ``lost`` (the packets after a gap are kept); a message of an unknown id from the
+peer still takes its place in the count, so the dialects we do not speak are not counted as lost.
 """
 
 from __future__ import annotations
@@ -490,11 +491,16 @@ class MavlinkLink:
             return False
         if kind.startswith("UNKNOWN_"):
             self.stats.unknown += 1
-            return False
-        if not from_peer or (self.expected_system is not None and msg.get_srcSystem() != self.expected_system):
-            self.stats.foreign += 1
+            header = _raw_header(bytes(msg.data))  # pymavlink does not decode an unknown message's header
+            if from_peer and header is not None and self.expected_system in (None, header[1]):
+                # a message of a dialect we do not speak still holds its place in the sender's count
+                self.stats.lost += self._sequence.verdict(header[1:], header[0], time.monotonic())[1]
             return False
         key = (msg.get_srcSystem(), msg.get_srcComponent())
+        peer = from_peer and (self.expected_system is None or key[0] == self.expected_system)
+        if not peer:
+            self.stats.foreign += 1
+            return False
         verdict, lost = self._sequence.verdict(key, msg.get_seq(), time.monotonic())
         if verdict == "duplicate":
             self.stats.duplicate += 1
@@ -504,3 +510,12 @@ class MavlinkLink:
             return False
         self.stats.lost += lost
         return True
+
+
+def _raw_header(packet: bytes) -> tuple[int, int, int] | None:
+    """``(seq, system, component)`` from a raw MAVLink 2 (0xFD) or 1 (0xFE) packet's header."""
+    if len(packet) >= 7 and packet[0] == 0xFD:
+        return packet[4], packet[5], packet[6]
+    if len(packet) >= 5 and packet[0] == 0xFE:
+        return packet[2], packet[3], packet[4]
+    return None

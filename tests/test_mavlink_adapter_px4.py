@@ -1,0 +1,97 @@
+"""The MAVLink fleet adapter reads vehicles the way PX4 reports: energy from charge, pre-arm checks, reasons.
+
+Against the simulated vehicles (which report as PX4 does: ``energy_consumed`` -1, the drawn charge and cell
+voltages, the SYS_STATUS pre-arm check, STATUSTEXT reasons) over loopback UDP.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from fleet.commands import DriveAssembled
+from fleet.errors import CommandFailure, NotArmable
+from fleet.mavlink.protocol import MAV
+from fleet.sim.team import StartPose
+from tests.mavlink_fixtures import adapter_for, mavlink_threads, sim_vehicles
+
+START = StartPose(2.0, 1.5, 0.0, 0.0)
+
+
+def test_energy_comes_from_the_drawn_charge_when_the_autopilot_reports_none():
+    """PX4 sends ``energy_consumed`` -1: the adapter sums charge times voltage and meets the pack's own energy."""
+
+    async def scenario():
+        with sim_vehicles(start=START) as (vehicles, base):
+            async with adapter_for(base) as fleet:
+                await asyncio.sleep(0.3)
+                before = fleet.telemetry().module("payload").energy_used_wh
+                result = await fleet.run(DriveAssembled(path=np.array([[2.0, 1.5, 0.0], [4.0, 1.5, 0.0]])))
+                await asyncio.sleep(1.0)  # the next battery reports
+                seen = {m.module: m.energy_used_wh for m in fleet.telemetry().modules}
+                drawn = vehicles.call(lambda t: {m: t.battery(m)[1] for m in seen})
+        return before, result, seen, drawn
+
+    before, result, seen, drawn = asyncio.run(scenario())
+    assert result.ok, result.failure
+    assert seen["rover1"] > 0.05  # a 2 m drive is not free
+    assert sum(result.energy_wh.values()) > 0.1
+    for module, wh in seen.items():  # within the 1 mAh resolution of the reports and their latency
+        assert wh == pytest.approx(drawn[module], abs=0.04), module
+    assert before < 0.05
+
+
+def test_a_vehicle_failing_its_pre_arm_checks_stops_the_start_and_says_why():
+    async def scenario():
+        with sim_vehicles(start=START) as (vehicles, base):
+            rover = vehicles.team.autopilots["rover3"]
+            vehicles.call(lambda t: setattr(rover, "prearm_failure", "Compass 0 uncalibrated"))
+            vehicles.call(lambda t: t.arm("rover3", True))  # its refusal says why (STATUSTEXT), as on PX4
+            with pytest.raises(NotArmable) as refused:
+                async with adapter_for(base):
+                    pass
+        return refused.value
+
+    refused = asyncio.run(scenario())
+    assert refused.module == "rover3" and refused.detail["modules"] == ["rover3"]
+    assert "rover3 report failing pre-arm checks" in str(refused)
+    assert mavlink_threads() == []  # the refusing adapter closed its links
+
+
+def test_a_refused_command_quotes_what_the_vehicle_said():
+    async def scenario():
+        with sim_vehicles(start=START) as (_, base):
+            async with adapter_for(base) as fleet:
+                with pytest.raises(CommandFailure) as refused:  # the payload is locked onto the rovers
+                    await fleet.client("payload").command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")
+        return refused.value
+
+    refused = asyncio.run(scenario())
+    assert "payload refused arming: MAV_RESULT_DENIED (Arming denied: locked onto the rovers)" in str(refused)
+    assert refused.detail["vehicle_said"]
+
+
+def test_messages_of_a_dialect_the_adapter_does_not_speak_are_not_counted_as_lost():
+    """PX4 streams messages outside pymavlink's common dialect; their sequence numbers are not gaps."""
+
+    async def scenario():
+        with sim_vehicles(start=START) as (vehicles, base):
+            async with adapter_for(base) as fleet:
+                await asyncio.sleep(0.3)
+                link = vehicles.vehicles["payload"].link
+                for _ in range(30):  # PROTOCOL_VERSION is not in the common dialect: unknown to the adapter
+                    vehicles.call(
+                        lambda t: link.send(
+                            __import__("fleet.mavlink.protocol").mavlink.protocol.ProtocolVersionMessage()
+                        )
+                    )
+                    await asyncio.sleep(0.01)
+                await asyncio.sleep(0.3)
+                stats = fleet.link_stats()["payload"]
+        return stats
+
+    stats = asyncio.run(scenario())
+    assert stats["unknown"] >= 30
+    assert stats["lost"] == 0
