@@ -212,7 +212,9 @@ class InterventionRead(Model):
 class MissionMetricsRead(Model):
     mission_id: int
     metrics: dict[str, Any] = Field(
-        description="autonomy_ratio, autonomy_ratio_by_module, interventions, mean_time_between_interventions_s, "
+        description="autonomy_ratio, autonomy_ratio_by_module, interventions, interventions_requested (the "
+        "times the team asked for an operator), interventions_requested_by_system (take-overs answering such "
+        "a request), mean_time_between_interventions_s, "
         "docking, by_mode, energy (planned vs executed), energy_by_phase (planned vs executed per command and "
         "per phase: ground, undock, flight, dock; team and payload)"
     )

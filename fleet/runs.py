@@ -235,7 +235,7 @@ class CommandLifecycle(Generic[R]):
         else:
             self._emit("segment_failed", run.id, failure.module, {**info, "failure": failure.to_dict()})
             if not isinstance(failure, CommandAborted):
-                reason = {"reason": failure.code, "message": failure.message}
+                reason = {"reason": failure.code, "message": failure.message, "failure": failure.to_dict()}
                 self._emit("intervention_requested", run.id, failure.module, reason)
         return result
 

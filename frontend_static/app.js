@@ -923,7 +923,7 @@ function metricsList(x) {
   add("Autonomy ratio", pct(x.autonomy_ratio, 2));
   if (x.autonomy_ratio_by_module) add("AR by module", Object.entries(x.autonomy_ratio_by_module).map(([k, v]) => `${k} ${pct(v, 1)}`).join(" · "));
   add("Mission time", `${fmt(x.mission_time_s, 1)} s`);
-  add("Interventions", `${x.interventions ?? "–"} (${fmt(x.intervention_time_s, 1)} s; ${x.interventions_requested_by_system ?? 0} requested by the team)`);
+  add("Interventions", `${x.interventions ?? "–"} (${fmt(x.intervention_time_s, 1)} s); the team asked ${x.interventions_requested ?? 0} time(s), ${x.interventions_requested_by_system ?? 0} answered by a take-over`);
   add("Mean time between interventions", x.mean_time_between_interventions_s === null ? "–" : `${fmt(x.mean_time_between_interventions_s, 1)} s`);
   const d = x.docking;
   if (d) {

@@ -20,13 +20,14 @@ from collections.abc import Iterable, Mapping
 from datetime import UTC, datetime
 from typing import Any, Protocol
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from fleet.commands import commands_from_route
 from planner.route import Route
 from storage.models import (
     DockingAttemptRecord,
+    EventRecord,
     Intervention,
     MissionMetrics,
     MissionRecord,
@@ -308,12 +309,22 @@ def _mission_modules(session: Session, mission_id: int) -> list[str]:
     return sorted(session.scalars(stmt))
 
 
+def _count_events(session: Session, mission_id: int, kind: str) -> int:
+    stmt = (
+        select(func.count())
+        .select_from(EventRecord)
+        .where(EventRecord.mission_id == mission_id, EventRecord.kind == kind)
+    )
+    return int(session.scalar(stmt) or 0)
+
+
 def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]:
     """Every metric of one mission from its stored rows, as a JSON-ready dict (see the module docstring).
 
     Keys: ``mission_time_s``, ``autonomy_ratio``, ``autonomy_ratio_by_module`` (modules seen in telemetry,
     segment energies or interventions), ``intervention_time_s``, ``interventions``,
-    ``interventions_by_module``, ``interventions_requested_by_system``,
+    ``interventions_by_module``, ``interventions_requested_by_system`` (take-overs that answered a request),
+    ``interventions_requested`` (the times the team asked for an operator, answered or not),
     ``mean_time_between_interventions_s``, ``docking`` (:func:`docking_statistics`), ``by_mode``
     (:func:`mode_totals`), ``energy`` (:func:`energy_totals`), ``energy_by_phase`` (:func:`energy_by_phase`)
     and ``segments`` (executions per state).
@@ -353,6 +364,7 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
         "interventions": len(spans),
         "interventions_by_module": intervention_counts(module for module, _, _ in spans),
         "interventions_requested_by_system": sum(1 for row in interventions if row.requested_by_system),
+        "interventions_requested": _count_events(session, mission_id, "intervention_requested"),
         "mean_time_between_interventions_s": mean_time_between_interventions(mission_time_s, intervals),
         "docking": docking_statistics((row.touchdown_error_m, row.success) for row in attempts),
         "by_mode": mode_totals(segments),

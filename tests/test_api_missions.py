@@ -186,6 +186,7 @@ def test_metrics_and_exports_of_a_finished_mission(api):
     wait_for(client, mid, {"completed"})
     metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
     assert metrics["autonomy_ratio"] == 1.0 and metrics["interventions"] == 0
+    assert metrics["interventions_requested"] == 0
     assert metrics["docking"]["attempts"] >= 1
     assert metrics["by_mode"]["air"]["distance_m"] > 5 and metrics["by_mode"]["ground"]["distance_m"] > 3
     stored = client.get("/api/v1/metrics", params={"state": "completed"}).json()

@@ -33,7 +33,7 @@ def test_each_fault_ends_safe_and_recorded(api, fault):
     with ctx.sessions() as session:
         events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mid)).all()
     requested = [e for e in events if e.kind == "intervention_requested"]
-    assert requested and "failure" in requested[-1].data
+    assert len(requested) == 1 and "failure" in requested[0].data  # one request, recorded once
     assert any(e.kind in ("fault_raised", "segment_failed") for e in events)
     # The operator takes over, then gives up on this mission: it ends aborted, the intervention closed.
     client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "inspect the fault"})
@@ -43,3 +43,5 @@ def test_each_fault_ends_safe_and_recorded(api, fault):
         (intervention,) = session.scalars(select(Intervention).where(Intervention.mission_id == mid)).all()
     assert intervention.requested_by_system and intervention.ended_t_s is not None
     assert body["autonomy_ratio"] < 1.0
+    metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
+    assert metrics["interventions_requested"] == 1 and metrics["interventions_requested_by_system"] == 1

@@ -208,11 +208,8 @@ class MissionRun:
         return MissionState.COMPLETED, None
 
     async def _ask_operator(self, failure: CommandFailure | None) -> None:
-        """Hold the team, pause the mission and wait until an operator hands back (or aborts)."""
-        reason = failure.message if failure else "the command failed"
-        data = {"reason": reason, "failure": failure.to_dict() if failure else None}
-        self.recorder.note(self.t_s, "intervention_requested", data, failure.module if failure else None)
-        self._publish({"type": "event", "data": {"kind": "intervention_requested", "t_s": self.t_s, **data}})
+        """Hold the team, pause the mission and wait until an operator hands back (or aborts). The request
+        itself is the fleet's ``intervention_requested`` event, already recorded: it is not written twice."""
         self.awaiting_operator.clear()
         self._set_state(MissionState.PAUSED)
 
