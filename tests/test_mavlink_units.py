@@ -128,3 +128,15 @@ def test_mission_item_int_encoding_round_trips():
     assert back.same_as(item)
     assert abs(back.x - item.x) <= 0.5e-7 and back.param4 != back.param4  # NaN yaw stays NaN
     assert MissionItem.from_dict(item.to_dict()).same_as(item)
+
+
+def test_a_settle_time_of_zero_still_needs_the_condition():
+    """``settle_s: 0`` means 'holds now', not 'always passes' (it once turned every convergence check off)."""
+    from fleet.mavlink.behaviours import Settle
+
+    assert Settle(0.0).update(False, 0.02) is False
+    assert Settle(0.0).update(True, 0.02) is True
+    settle = Settle(0.05)
+    assert [settle.update(ok, 0.02) for ok in (True, True, False, True, True, True)] == [
+        False, False, False, False, False, True
+    ]  # fmt: skip

@@ -96,8 +96,9 @@ class Settle:
         self.held_s = 0.0
 
     def update(self, ok: bool, dt: float) -> bool:
+        """Whether the condition has now held for ``needed_s`` (with 0: whether it holds now)."""
         self.held_s = self.held_s + dt if ok else 0.0
-        return self.held_s >= self.needed_s
+        return ok and self.held_s >= self.needed_s
 
 
 # ==========================================================================================================
@@ -296,7 +297,7 @@ async def align_rovers(
         yaw_err = max(abs(wrap_angle(ctl.estimate(r)[2] - psi)) for r in ROVERS)
         ok = (
             err < cp.converge_position_m
-            and heights < 0.1
+            and heights < cp.converge_height_m
             and ctl.max_speed(ROVERS) < cp.converge_speed_mps
             and yaw_err < math.radians(cp.converge_yaw_deg)
         )
@@ -332,7 +333,7 @@ async def land_payload(ctl: TeamControl, attempt: int, psi: float, z_touch: floa
         p, v, yaw = ctl.estimate("payload")
         ok = (
             float(np.hypot(*(p[:2] - centre))) < cp.converge_position_m
-            and abs(float(p[2]) - align_z) < 0.1
+            and abs(float(p[2]) - align_z) < cp.converge_height_m
             and float(np.linalg.norm(v)) < cp.converge_speed_mps
             and abs(wrap_angle(yaw - psi)) < math.radians(cp.converge_yaw_deg)
         )
@@ -368,7 +369,7 @@ async def lift(ctl: TeamControl, modules: list[str], heights: dict[str, float], 
         for m in modules:
             refs[m], vz = ramp(refs[m], heights[m], e.climb_rate_m_s, dt)
             ctl.set_target(m, FlightTarget(np.array([*spots[m], refs[m]]), np.array([0.0, 0.0, vz]), psi))
-            done &= abs(float(ctl.estimate(m)[0][2]) - heights[m]) < 0.1
+            done &= abs(float(ctl.estimate(m)[0][2]) - heights[m]) < ctl.control.converge_height_m
         if done:
             return
 

@@ -41,6 +41,10 @@ class TeamControlParams:
     rover_hover_agl_m: float = _FLIGHT.rover_hover_agl_m
     payload_clearance_m: float = _FLIGHT.payload_clearance_m
     converge_position_m: float = _FLIGHT.converge_position_m
+    """Horizontal convergence limit (m). The simulated team holds 0.15 m; real PX4 positions wander about
+    0.4 m (loosen it, and ``converge_height_m``, for a real team)."""
+    converge_height_m: float = 0.1
+    """Height convergence limit (m) of the climbs, the rovers' hover and the payload's alignment."""
     converge_speed_mps: float = _FLIGHT.converge_speed_mps
     converge_yaw_deg: float = _FLIGHT.converge_yaw_deg
     settle_s: float = _FLIGHT.settle_s
