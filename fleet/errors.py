@@ -93,6 +93,12 @@ class ModuleUnresponsive(CommandFailure):
     code = "module_unresponsive"
 
 
+class LeftOffboard(CommandFailure):
+    """A module left offboard control on its own (its autopilot's failsafe took over): the team's command ends."""
+
+    code = "left_offboard"
+
+
 class NotArmable(CommandFailure):
     """A vehicle reports failing pre-arm checks (SYS_STATUS): the team cannot start until it passes them."""
 

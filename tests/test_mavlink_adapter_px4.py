@@ -1,4 +1,4 @@
-"""The MAVLink fleet adapter reads vehicles the way PX4 reports: energy from charge, pre-arm checks, reasons.
+"""The MAVLink fleet adapter reads vehicles as PX4 reports: energy from charge, pre-arm checks, reasons, modes.
 
 Against the simulated vehicles (which report as PX4 does: ``energy_consumed`` -1, the drawn charge and cell
 voltages, the SYS_STATUS pre-arm check, STATUSTEXT reasons) over loopback UDP.
@@ -11,8 +11,9 @@ import asyncio
 import numpy as np
 import pytest
 
-from fleet.commands import DriveAssembled
-from fleet.errors import CommandFailure, NotArmable
+from fleet.commands import DriveAssembled, FlyFormation
+from fleet.errors import CommandFailure, CommandRejected, LeftOffboard, NotArmable
+from fleet.geometry import TEAM
 from fleet.mavlink.protocol import MAV
 from fleet.sim.team import StartPose
 from tests.mavlink_fixtures import adapter_for, mavlink_threads, sim_vehicles
@@ -95,3 +96,40 @@ def test_messages_of_a_dialect_the_adapter_does_not_speak_are_not_counted_as_los
     stats = asyncio.run(scenario())
     assert stats["unknown"] >= 30
     assert stats["lost"] == 0
+
+
+def test_a_module_that_leaves_offboard_on_its_own_fails_the_leg_and_is_held_on_close():
+    """A PX4 failsafe switching a rover to hold mid-leg ends the leg at once (not at its time limit); a
+    closing adapter hands the modules it flew in offboard to hold, not to PX4's offboard-loss failsafe."""
+    start = StartPose(4.0, 2.0, 0.0, 15.0, flying_altitude_m=2.0)
+    path = np.array([[4.0, 2.0, 2.0], [12.0, 4.0, 2.0]])
+
+    async def scenario():
+        with sim_vehicles(start=start) as (vehicles, base):
+            async with adapter_for(base) as fleet:
+                handle = await fleet.submit(FlyFormation(path=path, heading_deg=15.0))
+                while handle.progress.fraction < 0.2:
+                    await asyncio.sleep(0.05)
+                rover = vehicles.team.autopilots["rover2"]
+                vehicles.call(lambda t: t._enter(rover, "AUTO.LOITER"))  # as a PX4 failsafe would
+                result = await handle.wait(10.0)
+                in_offboard = sorted(fleet.offboard)
+            modes = vehicles.call(lambda t: {m: t.autopilots[m].mode for m in TEAM})
+        return result, in_offboard, modes
+
+    result, in_offboard, modes = asyncio.run(scenario())
+    assert isinstance(result.failure, LeftOffboard) and result.failure.module == "rover2"
+    assert "rover2 left OFFBOARD on its own (now AUTO.LOITER)" in result.failure.message
+    assert "payload" in in_offboard  # the others hovered under the adapter's setpoints until it closed
+    assert all(modes[m] == "AUTO.LOITER" for m in TEAM), modes
+
+
+def test_a_drive_far_from_the_teams_position_is_refused():
+    async def scenario():
+        with sim_vehicles(start=START) as (_, base):
+            async with adapter_for(base) as fleet:
+                await asyncio.sleep(0.3)
+                with pytest.raises(CommandRejected, match=r"the team is 16\.\d m from the drive's start"):
+                    await fleet.submit(DriveAssembled(path=np.array([[18.0, 1.5, 0.0], [20.0, 1.5, 0.0]])))
+
+    asyncio.run(scenario())

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from fleet.adapter import CommandHandle, FleetAdapter, MissionSetup
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
 from fleet.docking import DockingCriteria, docking_positions, formation_centre
-from fleet.errors import CommandAborted, CommandFailure, CommandRejected, NotArmable
+from fleet.errors import CommandAborted, CommandFailure, CommandRejected, LeftOffboard, NotArmable
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
 from fleet.mavlink import behaviours
 from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
@@ -187,6 +187,9 @@ class MavlinkFleetAdapter(FleetAdapter):
         self._urls = chosen
         self.clients: dict[str, ModuleClient] = {}
         self.targets: dict[str, Target] = {}
+        self.offboard: dict[str, int] = {}
+        """Modules this adapter put in OFFBOARD, with their heartbeat count then: one that reports another mode
+        after that left offboard control on its own (a PX4 failsafe), and fails the command it serves."""
         self.assembled = False
         self.lock_state = [False] * 4
         self.ground_ref_m = 0.0
@@ -250,6 +253,7 @@ class MavlinkFleetAdapter(FleetAdapter):
             run.task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await run.task
+        await self._hand_over_offboard()
         if self._task is not None:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -313,13 +317,20 @@ class MavlinkFleetAdapter(FleetAdapter):
     # --- single modules, by hand (arming, modes, takeoff, landing, locks) -------------------------------------
     async def arm(self, module: str, arm: bool = True) -> None:
         """Arm (or disarm) ``module``: MAV_CMD_COMPONENT_ARM_DISARM, which must be accepted."""
+        if not arm:
+            self.offboard.pop(module, None)
         await self._connected(module).command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
 
     async def set_mode(self, module: str, mode: str) -> None:
         """Switch ``module`` to a PX4 mode (``OFFBOARD``, ``AUTO.LOITER``, ``AUTO.MISSION``...)."""
-        result = await self._connected(module).set_mode(mode)
+        if mode != "OFFBOARD":
+            self.offboard.pop(module, None)
+        client = self._connected(module)
+        result = await client.set_mode(mode)
         if result != MAV.MAV_RESULT_ACCEPTED:
             raise CommandFailure(f"{module} refused mode {mode}: {result_name(result)}", module=module)
+        if mode == "OFFBOARD":
+            self.offboard[module] = client.heartbeats
 
     async def takeoff(self, module: str, altitude_m: float) -> None:
         """MAV_CMD_NAV_TAKEOFF to map height ``altitude_m`` (sent as AMSL through the geo origin)."""
@@ -331,6 +342,7 @@ class MavlinkFleetAdapter(FleetAdapter):
     async def land(self, module: str) -> None:
         """MAV_CMD_NAV_LAND where ``module`` is."""
         params = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, math.nan)
+        self.offboard.pop(module, None)
         await self._connected(module).command_ok(MAV.MAV_CMD_NAV_LAND, params)
 
     def _connected(self, module: str) -> ModuleClient:
@@ -395,6 +407,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         for _ in range(5):
             result = await client.set_mode("OFFBOARD")
             if result == MAV.MAV_RESULT_ACCEPTED:
+                self.offboard[module] = client.heartbeats
                 break
             if result != MAV.MAV_RESULT_TEMPORARILY_REJECTED:
                 raise CommandFailure(f"{module} refused OFFBOARD: {result_name(result)}", module=module)
@@ -404,6 +417,8 @@ class MavlinkFleetAdapter(FleetAdapter):
         await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")
 
     async def command_all(self, modules: Sequence[str], command: int, params: Sequence[float]) -> None:
+        for m in modules:  # every command the behaviours send to a group takes it out of offboard control
+            self.offboard.pop(m, None)
         await asyncio.gather(*(self.clients[m].command_ok(command, params) for m in modules))
 
     async def set_all_locks(self, engage: bool) -> tuple[bool, ...]:
@@ -463,6 +478,14 @@ class MavlinkFleetAdapter(FleetAdapter):
         if lost:
             raise CommandRejected(f"{command.kind} rejected: no link to {', '.join(lost)}")
         check_mode(command, all_assembled=self.assembled, any_assembled=self.assembled)
+        if isinstance(command, DriveAssembled):
+            here = self.estimate("payload")[0][:2]
+            away = float(np.hypot(*(command.path[0, :2] - here)))
+            if away > self.control.start_tolerance_m:
+                raise CommandRejected(
+                    f"drive_assembled rejected: the team is {away:.1f} m from the drive's start "
+                    f"(at most {self.control.start_tolerance_m} m); move it there first"
+                )
 
     def _new_run(self, handle: CommandHandle, modules: tuple[str, ...]) -> _Run:
         command = handle.command
@@ -601,6 +624,18 @@ class MavlinkFleetAdapter(FleetAdapter):
         if quiet:
             log.warning("no heartbeat from %s within %.1f s", ", ".join(quiet), self.connect_timeout_s)
 
+    async def _hand_over_offboard(self) -> None:
+        """Before the links close, modules still under offboard control are switched to hold (AUTO.LOITER): a
+        closing adapter must not leave them to PX4's offboard-loss failsafe."""
+        held = [m for m in self.offboard if m in self.clients and self.link_ok(m)]
+        self.offboard.clear()
+        if held and self._task is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(
+                    asyncio.gather(*(self.clients[m].set_mode("AUTO.LOITER") for m in held), return_exceptions=True),
+                    timeout=2.0 * self.clients[held[0]].ack_timeout_s,
+                )
+
     def _check_armable(self) -> None:
         """Refuse to start when a disarmed module's pre-arm checks fail, naming it and quoting its reasons."""
         failing = {n: c for n, c in self.clients.items() if c.prearm_ok is False and not c.armed}
@@ -693,6 +728,15 @@ class MavlinkFleetAdapter(FleetAdapter):
             return link_lost(name, None if hb is None else now - hb, self.t_s, self.link_timeout_s)
         if client.soc < self.control.battery_reserve_soc:
             return low_battery(name, client.soc, self.control.battery_reserve_soc, self.t_s)
+        engaged = self.offboard.get(name)
+        if engaged is not None and client.heartbeats > engaged and client.mode != "OFFBOARD":
+            said = client.said_since(now - 5.0)
+            return LeftOffboard(
+                f"{name} left OFFBOARD on its own (now {client.mode}){': ' + '; '.join(said) if said else ''}",
+                module=name,
+                t_s=self.t_s,
+                detail={"mode": client.mode, "vehicle_said": said},
+            )
         return None
 
     def _publish(self, now: float) -> None:

@@ -108,6 +108,7 @@ class ModuleClient:
         self._clock = clock
         # telemetry
         self.heartbeat_wall: float | None = None
+        self.heartbeats = 0
         self.armed = False
         self.mode = "UNKNOWN"
         self.landed_state = MAV.MAV_LANDED_STATE_UNDEFINED
@@ -181,6 +182,7 @@ class ModuleClient:
         if msg.autopilot == MAV.MAV_AUTOPILOT_INVALID or msg.get_srcComponent() != self.component:
             return  # another component of the vehicle (camera, companion), not its autopilot
         self.heartbeat_wall = self._clock()
+        self.heartbeats += 1
         self.armed = bool(msg.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
         custom = bool(msg.base_mode & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         self.mode = px4_mode_name(msg.custom_mode) if custom else f"BASE({msg.base_mode})"

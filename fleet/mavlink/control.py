@@ -45,6 +45,8 @@ class TeamControlParams:
     0.4 m (loosen it, and ``converge_height_m``, for a real team)."""
     converge_height_m: float = 0.1
     """Height convergence limit (m) of the climbs, the rovers' hover and the payload's alignment."""
+    start_tolerance_m: float = 1.0
+    """A drive starts only with the team within this of its first point (m)."""
     converge_speed_mps: float = _FLIGHT.converge_speed_mps
     converge_yaw_deg: float = _FLIGHT.converge_yaw_deg
     settle_s: float = _FLIGHT.settle_s
