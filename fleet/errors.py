@@ -99,6 +99,13 @@ class LeftOffboard(CommandFailure):
     code = "left_offboard"
 
 
+class LocksNotReady(CommandFailure):
+    """A lock host's parameters do not enable the docking locks as they are wired (PX4's gripper is off by
+    default): docking would fail, so the team does not start."""
+
+    code = "locks_not_ready"
+
+
 class NotArmable(CommandFailure):
     """A vehicle reports failing pre-arm checks (SYS_STATUS): the team cannot start until it passes them."""
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pytest
 
+from fleet.mavlink.params import PX4_PARAMETERS
 from fleet.sim.team import StartPose
 from tests.mavlink_fixtures import sim_vehicles
 
@@ -205,7 +206,7 @@ def test_mavproxy_sets_parameters_loads_and_lists_waypoints_and_takes_off(tmp_pa
     with sim_vehicles(start=StartPose(0.0, 0.0, 0.0, 0.0)) as (vehicles, base):
         proxy = _MavProxy(base, tmp_path)
         try:
-            proxy.expect("Received 15 parameters")  # after its FTP attempt is refused at once
+            proxy.expect(f"Received {len(PX4_PARAMETERS)} parameters")  # after its FTP attempt is refused at once
             proxy.send("param set MIS_TAKEOFF_ALT 3.5")
             shown = proxy.shown("MIS_TAKEOFF_ALT", "3.5")
             proxy.send("param show MAV_SYS_ID")

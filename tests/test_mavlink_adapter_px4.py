@@ -7,16 +7,20 @@ voltages, the SYS_STATUS pre-arm check, STATUSTEXT reasons) over loopback UDP.
 from __future__ import annotations
 
 import asyncio
+import threading
 
 import numpy as np
 import pytest
 
 from fleet.commands import DriveAssembled, FlyFormation
-from fleet.errors import CommandFailure, CommandRejected, LeftOffboard, NotArmable
+from fleet.errors import CommandFailure, CommandRejected, LeftOffboard, LocksNotReady, NotArmable
 from fleet.geometry import TEAM
-from fleet.mavlink.protocol import MAV
+from fleet.mavlink import SimVehicles
+from fleet.mavlink.autopilot import AutopilotTeam
+from fleet.mavlink.protocol import MAV, ProtocolVersionMessage
 from fleet.sim.team import StartPose
-from tests.mavlink_fixtures import adapter_for, mavlink_threads, sim_vehicles
+from planner.synthetic import DEMO_GEO_ORIGIN
+from tests.mavlink_fixtures import SPEED, STEADY, adapter_for, free_udp_base, mavlink_threads, sim_vehicles
 
 START = StartPose(2.0, 1.5, 0.0, 0.0)
 
@@ -83,11 +87,7 @@ def test_messages_of_a_dialect_the_adapter_does_not_speak_are_not_counted_as_los
                 await asyncio.sleep(0.3)
                 link = vehicles.vehicles["payload"].link
                 for _ in range(30):  # PROTOCOL_VERSION is not in the common dialect: unknown to the adapter
-                    vehicles.call(
-                        lambda t: link.send(
-                            __import__("fleet.mavlink.protocol").mavlink.protocol.ProtocolVersionMessage()
-                        )
-                    )
+                    vehicles.call(lambda t: link.send(ProtocolVersionMessage()))
                     await asyncio.sleep(0.01)
                 await asyncio.sleep(0.3)
                 stats = fleet.link_stats()["payload"]
@@ -133,3 +133,58 @@ def test_a_drive_far_from_the_teams_position_is_refused():
                     await fleet.submit(DriveAssembled(path=np.array([[18.0, 1.5, 0.0], [20.0, 1.5, 0.0]])))
 
     asyncio.run(scenario())
+
+
+def test_locks_wired_as_grippers_need_the_gripper_enabled_on_their_hosts():
+    """PX4's gripper is off by default (PD_GRIPPER_EN 0): the adapter says so at connect, not at the first dock."""
+
+    async def scenario():
+        with sim_vehicles(start=START) as (vehicles, base):
+            rover = vehicles.team.autopilots["rover2"]
+            vehicles.call(lambda t: rover.params.set("PD_GRIPPER_EN", 0))
+            with pytest.raises(LocksNotReady) as refused:
+                async with adapter_for(base):
+                    pass
+        return refused.value
+
+    refused = asyncio.run(scenario())
+    assert "rover2 has PD_GRIPPER_EN = 0" in str(refused) and "set PD_GRIPPER_EN = 1" in str(refused)
+    assert mavlink_threads() == []
+
+
+class _SlowGrippers(SimVehicles):
+    """Grippers that answer as PX4's does: IN_PROGRESS at once, the result after a while (PD_GRIPPER_TO)."""
+
+    delay_s = 1.6  # beyond the adapter's 1 s acknowledgement timeout
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.gripper_commands = 0
+
+    def _command(self, vehicle, msg, link, command, params):
+        if command != MAV.MAV_CMD_DO_GRIPPER:
+            return super()._command(vehicle, msg, link, command, params)
+        self.gripper_commands += 1
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+
+        def ack(result: int) -> None:
+            self._reply(vehicle, link, MAV.MAVLink_command_ack_message(command, result, 0, 0, *peer))
+
+        ack(MAV.MAV_RESULT_IN_PROGRESS)
+        result = self._execute(vehicle, link, command, params)
+        threading.Timer(self.delay_s, ack, args=(result,)).start()
+
+
+def test_a_lock_that_answers_in_progress_is_waited_for_not_commanded_again():
+    async def scenario():
+        base = free_udp_base()
+        team = AutopilotTeam(STEADY, seed=3, start=START, geo_origin=DEMO_GEO_ORIGIN)
+        with _SlowGrippers(team, base_port=base, speed_factor=SPEED, telemetry_hz=20.0, heartbeat_hz=5.0) as vehicles:
+            async with adapter_for(base) as fleet:
+                released = await fleet.set_all_locks(False)
+                engaged = await fleet.set_all_locks(True)
+        return released, engaged, vehicles.gripper_commands
+
+    released, engaged, commands = asyncio.run(scenario())
+    assert released == (False,) * 4 and engaged == (True,) * 4
+    assert commands == 8  # one command per lock and way: no resend while the gripper works

@@ -51,7 +51,14 @@ from numpy.typing import NDArray
 from fleet.adapter import CommandHandle, FleetAdapter, MissionSetup
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
 from fleet.docking import DockingCriteria, docking_positions, formation_centre
-from fleet.errors import CommandAborted, CommandFailure, CommandRejected, LeftOffboard, NotArmable
+from fleet.errors import (
+    CommandAborted,
+    CommandFailure,
+    CommandRejected,
+    LeftOffboard,
+    LocksNotReady,
+    NotArmable,
+)
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
 from fleet.mavlink import behaviours
 from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
@@ -238,7 +245,8 @@ class MavlinkFleetAdapter(FleetAdapter):
         await self._await_modules()
         try:
             self._check_armable()
-        except NotArmable:
+            await self._check_lock_parameters()
+        except (NotArmable, LocksNotReady):
             await self.close()
             raise
         self._read_assembly()
@@ -316,10 +324,16 @@ class MavlinkFleetAdapter(FleetAdapter):
 
     # --- single modules, by hand (arming, modes, takeoff, landing, locks) -------------------------------------
     async def arm(self, module: str, arm: bool = True) -> None:
-        """Arm (or disarm) ``module``: MAV_CMD_COMPONENT_ARM_DISARM, which must be accepted."""
+        """Arm (or disarm) ``module``: MAV_CMD_COMPONENT_ARM_DISARM, which must be accepted (a refusal quotes
+        the vehicle's reason). From any prior mode: a module sitting in OFFBOARD without this adapter's
+        setpoints (PX4 returns there after an offboard flight ends in a landing) is switched to hold first,
+        since PX4 refuses to arm there."""
+        client = self._connected(module)
         if not arm:
             self.offboard.pop(module, None)
-        await self._connected(module).command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
+        elif client.mode == "OFFBOARD" and module not in self.targets:
+            await self.set_mode(module, "AUTO.LOITER")
+        await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
 
     async def set_mode(self, module: str, mode: str) -> None:
         """Switch ``module`` to a PX4 mode (``OFFBOARD``, ``AUTO.LOITER``, ``AUTO.MISSION``...)."""
@@ -332,12 +346,27 @@ class MavlinkFleetAdapter(FleetAdapter):
         if mode == "OFFBOARD":
             self.offboard[module] = client.heartbeats
 
-    async def takeoff(self, module: str, altitude_m: float) -> None:
-        """MAV_CMD_NAV_TAKEOFF to map height ``altitude_m`` (sent as AMSL through the geo origin)."""
+    async def takeoff(self, module: str, altitude_m: float, *, climb_within_s: float = 10.0) -> None:
+        """MAV_CMD_NAV_TAKEOFF to map height ``altitude_m`` (sent as AMSL through the geo origin), confirmed by
+        the climb: PX4 accepts a takeoff it will not fly (disarmed, say), so accepted is not enough; no
+        0.3 m of climb within ``climb_within_s`` (vehicle seconds) is a :class:`CommandFailure`."""
+        client = self._connected(module)
         p = self.estimate(module)[0]
         amsl = self.frame.to_global((float(p[0]), float(p[1]), float(altitude_m)))[2]
         params = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, amsl)
-        await self._connected(module).command_ok(MAV.MAV_CMD_NAV_TAKEOFF, params)
+        await client.command_ok(MAV.MAV_CMD_NAV_TAKEOFF, params)
+        ground = float(p[2])
+        deadline = time.monotonic() + climb_within_s / self.time_scale
+        while float(self.estimate(module)[0][2]) < ground + 0.3:
+            if time.monotonic() > deadline:
+                said = client.said_since(deadline - climb_within_s / self.time_scale)
+                raise CommandFailure(
+                    f"{module} accepted the takeoff but did not climb (armed: {client.armed}, mode: {client.mode})"
+                    + (f": {'; '.join(said)}" if said else ""),
+                    module=module,
+                    detail={"armed": client.armed, "mode": client.mode, "vehicle_said": said},
+                )
+            await asyncio.sleep(0.05)
 
     async def land(self, module: str) -> None:
         """MAV_CMD_NAV_LAND where ``module`` is."""
@@ -636,6 +665,25 @@ class MavlinkFleetAdapter(FleetAdapter):
                     timeout=2.0 * self.clients[held[0]].ack_timeout_s,
                 )
 
+    async def _check_lock_parameters(self) -> None:
+        """Refuse to start when a lock host's parameters disable the locks as wired (a host that has no such
+        parameter, not a PX4, is not judged)."""
+        needed = self.locks.px4_parameters()
+        hosts = sorted({self.locks.host_of(r) for r in ROVERS} & set(self.clients))
+        wrong = []
+        for host in hosts:
+            for name, want in needed.items():
+                value = await self.clients[host].read_param(name)
+                if value is not None and value != want:
+                    wrong.append(f"{host} has {name} = {value:g}")
+        if wrong:
+            raise LocksNotReady(
+                f"the docking locks are wired as {self.locks.command}s, but {', '.join(wrong)}: set "
+                + ", ".join(f"{n} = {v:g}" for n, v in needed.items())
+                + " on the lock hosts (PX4's gripper is off by default)",
+                detail={"wrong": wrong, "needed": needed},
+            )
+
     def _check_armable(self) -> None:
         """Refuse to start when a disarmed module's pre-arm checks fail, naming it and quoting its reasons."""
         failing = {n: c for n, c in self.clients.items() if c.prearm_ok is False and not c.armed}
@@ -658,6 +706,11 @@ class MavlinkFleetAdapter(FleetAdapter):
     def _read_assembly(self) -> None:
         """Assembled at start when told so, or when every module is down and the rovers sit in the docking
         geometry of the payload (within 0.15 m)."""
+        if any(m not in self.clients for m in TEAM):  # single modules only (the scout, a test vehicle)
+            self.assembled = False
+            self.lock_state = [False] * 4
+            self._hold_all()
+            return
         if self._assembled_option is not None:
             self.assembled = bool(self._assembled_option)
         elif all(self.clients[m].on_ground for m in TEAM):

@@ -45,12 +45,15 @@ from fleet.mavlink.frames import (
     yaw_ned_to_enu,
     yaw_rate_enu_to_ned,
 )
+from fleet.mavlink.params import FLOAT, INT32, decode, param_name
 from fleet.mavlink.protocol import MAV, POSITION_VELOCITY_YAW, VELOCITY_YAW_RATE, MissionItem, command_name, result_name
 from fleet.mavlink.transport import LinkStats, MavlinkLink
 
 FloatArray = NDArray[np.float64]
 FLYING_STATES = (MAV.MAV_LANDED_STATE_IN_AIR, MAV.MAV_LANDED_STATE_TAKEOFF, MAV.MAV_LANDED_STATE_LANDING)
 REBOOT_JUMP_MS = 10_000
+IN_PROGRESS_TIMEOUT_S = 10.0
+"""How long a command acknowledged IN_PROGRESS may take to give its final result (wall s)."""
 """A ``time_boot_ms`` that falls back by more than this is a reboot, not a late packet."""
 
 
@@ -109,6 +112,7 @@ class ModuleClient:
         # telemetry
         self.heartbeat_wall: float | None = None
         self.heartbeats = 0
+        self.autopilot = MAV.MAV_AUTOPILOT_INVALID
         self.armed = False
         self.mode = "UNKNOWN"
         self.landed_state = MAV.MAV_LANDED_STATE_UNDEFINED
@@ -131,6 +135,8 @@ class ModuleClient:
         self._boot_ms: dict[str, int] = {}
         # commands and missions
         self._pending: dict[int, asyncio.Future[int]] = {}
+        self._in_progress: set[int] = set()
+        self._params: dict[str, asyncio.Future[float]] = {}
         self._mission_inbox: asyncio.Queue[Any] | None = None
         self._mission_lock = asyncio.Lock()
         self.mission_current = -1
@@ -183,6 +189,7 @@ class ModuleClient:
             return  # another component of the vehicle (camera, companion), not its autopilot
         self.heartbeat_wall = self._clock()
         self.heartbeats += 1
+        self.autopilot = int(msg.autopilot)
         self.armed = bool(msg.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
         custom = bool(msg.base_mode & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         self.mode = px4_mode_name(msg.custom_mode) if custom else f"BASE({msg.base_mode})"
@@ -262,6 +269,7 @@ class ModuleClient:
             self.stats.ignore("ack_unexpected")
             return
         if msg.result == MAV.MAV_RESULT_IN_PROGRESS:
+            self._in_progress.add(int(msg.command))  # the final answer follows: wait for it, do not resend
             return
         future.set_result(int(msg.result))
 
@@ -300,6 +308,7 @@ class ModuleClient:
             self._pending[command].cancel()  # one outstanding command of each kind: the newer one wins
         future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
         self._pending[command] = future
+        self._in_progress.discard(command)
         try:
             for attempt in range(tries):
                 self.send(
@@ -310,8 +319,14 @@ class ModuleClient:
                 try:
                     return await asyncio.wait_for(asyncio.shield(future), timeout)
                 except TimeoutError:
-                    continue
+                    if command not in self._in_progress:
+                        continue
+                try:  # IN_PROGRESS (PX4's gripper answers so, then its result after PD_GRIPPER_TO)
+                    return await asyncio.wait_for(asyncio.shield(future), IN_PROGRESS_TIMEOUT_S)
+                except TimeoutError:
+                    break
         finally:
+            self._in_progress.discard(command)
             if self._pending.get(command) is future:
                 del self._pending[command]
         raise ModuleUnresponsive(
@@ -341,6 +356,31 @@ class ModuleClient:
 
     async def arm(self, arm: bool = True) -> int:
         return await self.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
+
+    async def read_param(self, name: str, *, timeout_s: float | None = None) -> float | None:
+        """The value of parameter ``name`` (PARAM_REQUEST_READ; PX4's bytewise integers decoded), or None when
+        the vehicle does not answer (it has no such parameter)."""
+        future: asyncio.Future[float] = asyncio.get_running_loop().create_future()
+        self._params[name] = future
+        request = MAV.MAVLink_param_request_read_message(self.system, self.component, name.encode("ascii"), -1)
+        try:
+            for _ in range(self.retries + 1):
+                self.send(request)
+                try:
+                    return await asyncio.wait_for(asyncio.shield(future), timeout_s or self.ack_timeout_s)
+                except TimeoutError:
+                    continue
+            return None
+        finally:
+            self._params.pop(name, None)
+
+    def _on_param_value(self, msg: Any) -> None:
+        name = param_name(msg.param_id)
+        future = self._params.get(name)
+        if future is None or future.done():
+            return
+        bytewise = int(msg.param_type) == INT32 and self.autopilot == MAV.MAV_AUTOPILOT_PX4
+        future.set_result(decode(float(msg.param_value), INT32 if bytewise else FLOAT))
 
     async def request_message(self, message_id: int) -> int:
         return await self.command(MAV.MAV_CMD_REQUEST_MESSAGE, (float(message_id),))
@@ -492,6 +532,7 @@ _HANDLERS: dict[str, Callable[[ModuleClient, Any], None]] = {
     "SYS_STATUS": ModuleClient._on_sys_status,
     "HOME_POSITION": ModuleClient._on_home,
     "STATUSTEXT": ModuleClient._on_statustext,
+    "PARAM_VALUE": ModuleClient._on_param_value,
     "COMMAND_ACK": ModuleClient._on_ack,
     "MISSION_COUNT": ModuleClient._on_mission,
     "MISSION_REQUEST_INT": ModuleClient._on_mission,

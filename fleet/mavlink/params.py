@@ -70,6 +70,8 @@ PX4_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("COM_DISARM_LAND", FLOAT, 1.0, -1.0, 20.0, "s", "Disarm this long after landing (-1: never)",
               read_by_sim=True),
     ParamSpec("COM_ARM_WO_GPS", INT32, 0, 0, 2, "", "Arming without GPS: 0 refused (the modules fly on RTK)"),
+    ParamSpec("PD_GRIPPER_EN", INT32, 1, 0, 1, "", "The gripper function, which drives the docking lock "
+              "(MAV_CMD_DO_GRIPPER); off on a stock PX4, on here"),
     ParamSpec("BAT1_N_CELLS", INT32, 6, 1, 14, "", "Cells in series of the module's pack (its voltage reports)"),
     ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250, "", "This vehicle's MAVLink system id (set per module)"),
     ParamSpec("HARP_MODULE", INT32, 0, 0, 5, "", "The HARP module this vehicle is: its index in scout, rover1-4, "

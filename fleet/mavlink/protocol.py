@@ -229,6 +229,11 @@ class LockWiring:
             raise ValueError(f"lock channels must be four non-negative numbers, got {self.channels!r}")
         object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
 
+    def px4_parameters(self) -> dict[str, float]:
+        """The PX4 parameters the lock hosts need for this wiring: the gripper function is off on a stock PX4
+        (``PD_GRIPPER_EN`` 0); PX4's servo and relay commands have none (stock builds answer UNSUPPORTED)."""
+        return {"PD_GRIPPER_EN": 1.0} if self.command == "gripper" else {}
+
     @classmethod
     def from_value(cls, value: LockWiring | dict[str, Any] | None) -> LockWiring:
         """A wiring from configuration (a dict such as ``{"command": "relay", "channels": [0, 0, 0, 0]}``)."""
