@@ -230,7 +230,11 @@ def _is_lat_lon(value: Any) -> bool:
 # ==========================================================================================================
 def qgc_wpl(items: Sequence[MissionItem], *, home: tuple[float, float, float]) -> str:
     """``QGC WPL 110`` text: line 0 the home position (AMSL), then the items, tab-separated fields
-    ``INDEX CURRENT FRAME COMMAND P1 P2 P3 P4 LAT LON ALT AUTOCONTINUE``."""
+    ``INDEX CURRENT FRAME COMMAND P1 P2 P3 P4 LAT LON ALT AUTOCONTINUE``.
+
+    Line 0 is home as QGroundControl and Mission Planner read it and ArduPilot stores it; PX4 has no home
+    item, so a tool that uploads every line to a PX4 (MAVProxy ``wp load``) flies line 0 as a waypoint: for
+    PX4 the ``.plan`` file is the one to load."""
     rows = [
         ["0", "1", str(MAV.MAV_FRAME_GLOBAL), str(MAV.MAV_CMD_NAV_WAYPOINT), "0", "0", "0", "0"]
         + [_wpl_number(v) for v in home]
