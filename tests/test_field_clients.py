@@ -54,6 +54,7 @@ async def _connect(port: int):
 
 
 def test_mavsdk_flies_the_scout_as_it_flies_a_px4():
+    from mavsdk_grpc.geofence import FenceType, GeofenceData, Point, Polygon
     from mavsdk_grpc.mission_raw import MissionItem
 
     async def scenario(base: int) -> dict:
@@ -76,6 +77,10 @@ def test_mavsdk_flies_the_scout_as_it_flies_a_px4():
         ]
         await drone.mission_raw.upload_mission(items)
         out["mission"] = await drone.mission_raw.download_mission()
+        d = 20.0 / M_PER_DEG_LAT
+        corners = [Point(lat - d, lon - d), Point(lat - d, lon + d), Point(lat + d, lon + d), Point(lat + d, lon - d)]
+        await drone.geofence.upload_geofence(GeofenceData([Polygon(corners, FenceType.INCLUSION)], []))
+        out["fence"] = await drone.mission_raw.download_geofence()
         await drone.action.arm()
         await drone.action.takeoff()
         out["up"] = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 3.85)
@@ -102,6 +107,8 @@ def test_mavsdk_flies_the_scout_as_it_flies_a_px4():
     assert out["dll"] == 1
     assert out["gps"].num_satellites > 0 and str(out["gps"].fix_type) == "RTK_FIXED"
     assert [(m.seq, m.command, m.z) for m in out["mission"]] == [(0, 22, 4.0), (1, 16, 4.0), (2, 21, 0.0)]
+    fence = out["fence"]  # the inclusion polygon as its four vertices (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION)
+    assert [m.command for m in fence] == [5001] * 4 and all(m.param1 == 4 for m in fence)
     assert out["up"].relative_altitude_m == pytest.approx(4.0, abs=0.2)
     back, home = out["back"], out["home"]
     assert abs(back.latitude_deg - home.latitude_deg) * M_PER_DEG_LAT < 0.4
