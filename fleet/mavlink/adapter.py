@@ -74,6 +74,8 @@ from planner.geo import GeoOrigin, local_to_geodetic
 from planner.terrain import TerrainMap
 
 log = logging.getLogger(__name__)
+ARM_WAIT_S = 15.0
+"""How long (wall s) arming retries while the vehicle answers TEMPORARILY_REJECTED (PX4 before it is ready)."""
 FloatArray = NDArray[np.float64]
 Behaviour = Callable[[Any, Any], Awaitable[dict[str, Any]]]
 DEFAULT_SOURCE_SYSTEM = 245
@@ -146,6 +148,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         locks: LockWiring | dict[str, Any] | None = None,
         control: TeamControlParams | dict[str, Any] | None = None,
         assembled: bool | None = None,
+        team: bool = True,
         source_system: int = DEFAULT_SOURCE_SYSTEM,
         source_component: int = MAV.MAV_COMP_ID_MISSIONPLANNER,
         energy: EnergyParams | None = None,
@@ -166,7 +169,9 @@ class MavlinkFleetAdapter(FleetAdapter):
                 f"unknown module(s) in connections: {', '.join(unknown)}; modules are {', '.join(MODULES)}"
             )
         missing = [m for m in TEAM if m not in chosen]
-        if missing:
+        self.team = bool(team)
+        """False: only the modules of ``connections`` (a scout, one test vehicle); team commands are refused."""
+        if missing and self.team:
             raise ValueError(f"connections must include every team module; missing {', '.join(missing)}")
         for url in chosen.values():
             Endpoint.parse(url)  # a bad connection string is a configuration error, found before anything opens
@@ -232,7 +237,10 @@ class MavlinkFleetAdapter(FleetAdapter):
                 expected_system=self._systems[name],
                 name=name,
             )
-            self.clients[name] = ModuleClient(name, self._systems[name], link, self.frame, **self._client_options)
+            capacity = self.energy.module("rover" if name in ROVERS else name).battery_wh
+            self.clients[name] = ModuleClient(
+                name, self._systems[name], link, self.frame, capacity_wh=capacity, **self._client_options
+            )
         try:
             await asyncio.to_thread(self._open_links)
         except OSError as exc:
@@ -333,6 +341,12 @@ class MavlinkFleetAdapter(FleetAdapter):
             self.offboard.pop(module, None)
         elif client.mode == "OFFBOARD" and module not in self.targets:
             await self.set_mode(module, "AUTO.LOITER")
+        deadline = time.monotonic() + ARM_WAIT_S
+        while arm and time.monotonic() < deadline:  # PX4 answers "temporarily rejected" until it is ready
+            result = await client.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+            if result != MAV.MAV_RESULT_TEMPORARILY_REJECTED:
+                break
+            await asyncio.sleep(0.5)
         await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
 
     async def set_mode(self, module: str, mode: str) -> None:
@@ -503,6 +517,10 @@ class MavlinkFleetAdapter(FleetAdapter):
             return
         if type(command) not in _BEHAVIOURS:
             raise CommandRejected(f"unknown command {type(command).__name__}")
+        if not self.team:
+            raise CommandRejected(
+                f"{command.kind} needs the whole team; this adapter connects {', '.join(self.clients)}"
+            )
         lost = [m for m in TEAM if not self.link_ok(m)]
         if lost:
             raise CommandRejected(f"{command.kind} rejected: no link to {', '.join(lost)}")
@@ -706,7 +724,7 @@ class MavlinkFleetAdapter(FleetAdapter):
     def _read_assembly(self) -> None:
         """Assembled at start when told so, or when every module is down and the rovers sit in the docking
         geometry of the payload (within 0.15 m)."""
-        if any(m not in self.clients for m in TEAM):  # single modules only (the scout, a test vehicle)
+        if not self.team:
             self.assembled = False
             self.lock_state = [False] * 4
             self._hold_all()

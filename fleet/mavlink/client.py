@@ -8,7 +8,8 @@ timeouts, never on sockets.
   origin (GPS_GLOBAL_ORIGIN) when it is known, else GLOBAL_POSITION_INT; ATTITUDE yaw; velocity NED to ENU;
   EXTENDED_SYS_STATE landed state; BATTERY_STATUS (else SYS_STATUS) charge and energy: ``energy_consumed``
   where the autopilot fills it, else (PX4 always sends -1) the drawn charge ``current_consumed`` (mAh) times
-  the pack voltage of each report, summed; SYS_STATUS pre-arm check; HOME_POSITION; STATUSTEXT (the
+  the pack voltage of each report, summed, else (no current sensor: PX4 SITL counts no charge) the charge
+  fraction lost times the pack's ``capacity_wh``; SYS_STATUS pre-arm check; HOME_POSITION; STATUSTEXT (the
   vehicle's reasons, quoted when it refuses a command). Position or attitude messages whose
   ``time_boot_ms`` runs backwards (by less than a reboot would) are stale and ignored.
 - :meth:`ModuleClient.command` sends COMMAND_LONG and waits for the matching COMMAND_ACK, resending after
@@ -98,6 +99,7 @@ class ModuleClient:
         mission_timeout_s: float = 1.5,
         mission_retries: int = 5,
         clock: Callable[[], float] = time.monotonic,
+        capacity_wh: float | None = None,
     ) -> None:
         self.name = name
         self.system = system
@@ -125,6 +127,14 @@ class ModuleClient:
         self.energy_wh = 0.0
         self._energy_base_wh: float | None = None
         self._charge_mah: float | None = None
+        self._charge_energy_wh = 0.0
+        self._soc_base: float | None = None
+        self.capacity_wh = capacity_wh
+        """The pack's energy (Wh): with neither an energy nor a charge counter, energy is the charge fraction lost
+        times this."""
+        self.energy_source = "none"
+        """Where ``energy_wh`` comes from: ``energy_consumed``, ``current_consumed`` (charge at the pack
+        voltage), ``battery_remaining`` (the fraction lost, times ``capacity_wh``) or ``none`` yet."""
         self._battery_seen = False
         self.prearm_ok: bool | None = None
         """The SYS_STATUS pre-arm check: True passing, False failing, None when the vehicle does not report it."""
@@ -234,15 +244,24 @@ class ModuleClient:
             if self._energy_base_wh is None:
                 self._energy_base_wh = wh
             self.energy_wh = wh - self._energy_base_wh
-        elif msg.current_consumed >= 0:
+            self.energy_source = "energy_consumed"
+            return
+        if msg.current_consumed >= 0:
             self._integrate_charge(float(msg.current_consumed), _pack_voltage(msg))
+        if self._charge_energy_wh > 0.0:
+            self.energy_wh, self.energy_source = self._charge_energy_wh, "current_consumed"
+        elif self.capacity_wh is not None and msg.battery_remaining >= 0:
+            # no charge counter (PX4 SITL, a pack without a current sensor): the charge fraction it lost
+            soc = msg.battery_remaining / 100.0
+            self._soc_base = soc if self._soc_base is None else max(self._soc_base, soc)
+            self.energy_wh, self.energy_source = (self._soc_base - soc) * self.capacity_wh, "battery_remaining"
 
     def _integrate_charge(self, charge_mah: float, volts: float | None) -> None:
         """Energy (Wh) from drawn charge: each report's new charge at that report's pack voltage."""
         last, self._charge_mah = self._charge_mah, charge_mah
         if last is None or volts is None or charge_mah < last:  # the first report, or a counter reset
             return
-        self.energy_wh += (charge_mah - last) / 1000.0 * volts
+        self._charge_energy_wh += (charge_mah - last) / 1000.0 * volts
 
     def _on_sys_status(self, msg: Any) -> None:
         if not self._battery_seen and msg.battery_remaining >= 0:

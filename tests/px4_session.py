@@ -1,0 +1,134 @@
+"""One session of the MAVLink fleet adapter with a real PX4 (SITL, SIH): run inside the instances' network
+namespace by ``tests/test_px4_sitl.py`` (``px4-sitl exec python -m tests.px4_session ...``); prints one JSON
+object of what it saw, which the test judges.
+
+``single``: instance 0 as the scout. Telemetry and energy from real battery messages, the home position,
+a mission round trip, arming from the mode PX4 left it in, a takeoff confirmed by its climb, an offboard
+move, landing. ``survey``: instance 0 flies a scout survey mission (QGC plan items) to its own landing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+from fleet.mavlink import MavlinkFleetAdapter
+from fleet.mavlink.client import FlightTarget
+from fleet.mavlink.protocol import MAV, MissionItem
+from planner.geo import GeoOrigin
+
+HOME = GeoOrigin(47.397742, 8.545594, 489.4)
+"""Where the SIH vehicle starts (px4-sitl's default home)."""
+
+
+async def _until(condition, timeout_s: float, what: str) -> float:
+    start = time.monotonic()
+    while not condition():
+        if time.monotonic() - start > timeout_s:
+            raise TimeoutError(f"timed out waiting for {what}")
+        await asyncio.sleep(0.05)
+    return time.monotonic() - start
+
+
+def _adapter() -> MavlinkFleetAdapter:
+    return MavlinkFleetAdapter(
+        connections={"scout": "udpin:127.0.0.1:14540"},
+        systems={"scout": 1},
+        geo_origin=HOME,
+        connect_timeout_s=30.0,
+        link_timeout_s=3.0,
+        ack_timeout_s=1.5,
+        team=False,
+    )
+
+
+async def single() -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    async with _adapter() as fleet:
+        scout = fleet.client("scout")
+        await _until(lambda: scout.prearm_ok is not False and scout.home is not None, 40.0, "pre-arm checks and home")
+        out["mode_at_connect"] = scout.mode
+        out["home"] = None if scout.home is None else scout.home.tolist()
+        ground = float(fleet.estimate("scout")[0][2])
+        items = [
+            MissionItem(MAV.MAV_CMD_NAV_TAKEOFF, z=5.0, x=HOME.lat_deg, y=HOME.lon_deg),
+            MissionItem(MAV.MAV_CMD_NAV_WAYPOINT, z=5.0, x=HOME.lat_deg + 8e-5, y=HOME.lon_deg),
+            MissionItem(MAV.MAV_CMD_NAV_LAND, z=0.0, x=HOME.lat_deg + 8e-5, y=HOME.lon_deg),
+        ]
+        await fleet.upload_mission("scout", items)
+        back = await fleet.download_mission("scout")
+        out["mission_round_trip"] = [(i.command, round(i.x, 7), round(i.y, 7), round(i.z, 2)) for i in back] == [
+            (i.command, round(i.x, 7), round(i.y, 7), round(i.z, 2)) for i in items
+        ]
+        out["energy_before_wh"] = scout.energy_wh
+        await fleet.arm("scout")
+        await fleet.takeoff("scout", ground + 4.0)
+        out["climbed"] = True
+        await _until(lambda: fleet.estimate("scout")[0][2] > ground + 3.5, 40.0, "the takeoff altitude")
+        p, _, yaw = fleet.estimate("scout")
+        goal = p + np.array([6.0, 0.0, 0.0])
+        fleet.set_target("scout", FlightTarget(goal, None, yaw))
+        await fleet.engage_offboard(["scout"])  # setpoints stream a moment first, as PX4 needs
+        out["offboard_s"] = await _until(
+            lambda: float(np.linalg.norm(fleet.estimate("scout")[0] - goal)) < 1.0, 40.0, "the offboard move"
+        )
+        fleet.clear_target("scout")
+        await fleet.land("scout")
+        await _until(lambda: scout.on_ground, 60.0, "the landing")
+        await _until(lambda: not scout.armed, 30.0, "the auto-disarm")
+        await asyncio.sleep(1.5)  # the next battery reports
+        out["energy_after_wh"] = scout.energy_wh
+        out["energy_source"] = scout.energy_source
+        out["soc"] = scout.soc
+        out["mode_after_landing"] = scout.mode
+        await fleet.arm("scout")  # from whatever mode PX4 went to after the landing (it returns to OFFBOARD)
+        out["rearmed"] = scout.armed or await _until(lambda: scout.armed, 5.0, "the re-arm") >= 0
+        await fleet.arm("scout", False)
+        out["stats"] = fleet.link_stats()["scout"]
+    return out
+
+
+async def survey() -> dict[str, Any]:
+    """A scout survey as the product builds it (lawnmower pattern, mission items), flown by PX4's own mission
+    mode to its landing."""
+    from fleet.mavlink.missions import survey_mission
+    from planner.survey import survey_pattern
+
+    out: dict[str, Any] = {}
+    async with _adapter() as fleet:
+        scout = fleet.client("scout")
+        await _until(lambda: scout.prearm_ok is not False and scout.home is not None, 40.0, "pre-arm checks and home")
+        home = fleet.estimate("scout")[0]
+        x, y = float(home[0]), float(home[1])
+        area = [[x, y], [x + 10.0, y], [x + 10.0, y + 6.0], [x, y + 6.0]]
+        pattern = survey_pattern(area, overlap=0.3, altitude_m=5.0)
+        items = survey_mission(pattern.waypoints, pattern.altitude_m, fleet.frame, home_m=home, speed_mps=3.0)
+        await fleet.upload_mission("scout", items)
+        await fleet.arm("scout")
+        await fleet.set_mode("scout", "AUTO.MISSION")
+        await _until(lambda: scout.flying, 20.0, "the mission's takeoff")
+        out["flight_s"] = await _until(lambda: scout.on_ground, 300.0, "the mission's end")
+        out["reached"] = sorted(scout.reached)
+        out["items"] = len(items)
+        out["energy_wh"] = scout.energy_wh
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("session", choices=("single", "survey"))
+    args = parser.parse_args()
+    try:
+        out = asyncio.run(single() if args.session == "single" else survey())
+    except Exception as exc:  # the test reports it as one line, with the type
+        out = {"error": f"{type(exc).__name__}: {exc}"}
+    print(json.dumps(out, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))
+
+
+if __name__ == "__main__":
+    main()

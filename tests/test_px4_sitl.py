@@ -1,0 +1,79 @@
+"""The MAVLink fleet adapter against a real PX4 autopilot (SITL with its SIH simulator, no Gazebo).
+
+``../shared/tools/px4-sitl`` runs PX4 in a private network namespace (it binds its UDP ports on every
+interface); each session runs ``tests/px4_session.py`` inside that namespace and judges what it printed.
+Skipped, with the reason, where the tool or root (for the namespace) is missing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PX4 = ROOT.parent / "shared" / "tools" / "px4-sitl" / "px4-sitl"
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.px4,
+    pytest.mark.skipif(not PX4.exists(), reason=f"PX4 SITL not found at {PX4} (a clone on its own has no ../shared)"),
+    pytest.mark.skipif(os.geteuid() != 0, reason="PX4 SITL's private network namespace needs root"),
+    pytest.mark.skipif(shutil.which("unshare") is None, reason="PX4 SITL needs unshare and nsenter (util-linux)"),
+]
+
+
+def _px4(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(PX4), *args], capture_output=True, text=True, timeout=timeout_s, check=False)
+
+
+@pytest.fixture
+def px4_instance() -> Iterator[None]:
+    """PX4 instance 0 (system id 1, sending to 127.0.0.1:14540 in the namespace), fresh parameters."""
+    home = Path(os.environ.get("PX4_SITL_HOME", f"/tmp/px4-sitl-{os.getuid()}"))
+    shutil.rmtree(home / "px4-sitl" / "rootfs" / "0", ignore_errors=True)  # last run's parameters
+    _px4("stop-all")
+    started = _px4("start", "0", timeout_s=180.0)  # the first start unpacks PX4
+    assert started.returncode == 0, started.stderr
+    try:
+        yield
+    finally:
+        _px4("stop-all")
+
+
+def _session(name: str, timeout_s: float) -> dict:
+    done = _px4("exec", sys.executable, "-m", "tests.px4_session", name, timeout_s=timeout_s)
+    lines = [line for line in done.stdout.splitlines() if line.startswith("{")]
+    assert lines, f"the session printed nothing to judge:\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
+    out = json.loads(lines[-1])
+    print(name, json.dumps(out))  # shown with -s, and in the report of a failure
+    assert "error" not in out, out["error"]
+    return out
+
+
+def test_the_adapter_flies_one_px4_vehicle(px4_instance):
+    out = _session("single", timeout_s=300.0)
+    assert out["home"] is not None  # HOME_POSITION read
+    assert out["mission_round_trip"]
+    assert out["climbed"]  # a takeoff confirmed by its climb, not by its acknowledgement
+    # PX4 reports energy_consumed -1, and SITL counts no charge either (current_consumed stays 0): the energy
+    # is the charge fraction lost times the module's pack, and a flight costs some
+    assert out["energy_source"] in ("current_consumed", "battery_remaining")
+    assert out["energy_after_wh"] > out["energy_before_wh"] + 0.05
+    assert 0.0 < out["soc"] <= 1.0
+    assert out["rearmed"]  # armed again from the mode PX4 left it in after the landing
+    stats = out["stats"]
+    assert stats["unknown"] > 0  # PX4 speaks dialects beyond common
+    assert stats["lost"] < stats["unknown"] / 2  # ... and their messages are not counted as lost
+
+
+def test_px4_flies_the_scouts_survey_to_its_landing(px4_instance):
+    out = _session("survey", timeout_s=400.0)
+    assert out["reached"][-1] == out["items"] - 1  # every item, the landing last
+    assert out["energy_wh"] > 0.05
