@@ -4,7 +4,9 @@ object of what it saw, which the test judges.
 
 ``single``: instance 0 as the scout. Telemetry and energy from real battery messages, the home position,
 a mission round trip, arming from the mode PX4 left it in, a takeoff confirmed by its climb, an offboard
-move, landing. ``survey``: instance 0 flies a scout survey mission (QGC plan items) to its own landing.
+move, landing. ``survey``: instance 0 flies a scout survey mission to its own landing. ``formation``: PX4
+instances 1 and 5 are rover 1 and the payload of a team whose other modules are simulated; the team flies
+one formation leg. ``homes`` prints where the formation's PX4 instances start.
 """
 
 from __future__ import annotations
@@ -119,12 +121,66 @@ async def survey() -> dict[str, Any]:
     return out
 
 
+def formation_homes() -> dict[str, tuple[float, float, float]]:
+    """Where the PX4 instances of the formation session start (``PX4_HOME_*``): the payload at the map origin,
+    rover 1 at its docking place around it, both on the ground."""
+    from fleet.docking import docking_positions
+    from fleet.geometry import AssemblyGeometry
+    from planner.geo import local_to_geodetic
+
+    rover1 = docking_positions((0.0, 0.0), 0.0, AssemblyGeometry())[0]
+    lat, lon, _ = local_to_geodetic(np.array([0.0, rover1[0]]), np.array([0.0, rover1[1]]), np.zeros(2), HOME)
+    return {"payload": (float(lat[0]), float(lon[0]), HOME.alt_m), "rover1": (float(lat[1]), float(lon[1]), HOME.alt_m)}
+
+
+async def formation() -> dict[str, Any]:
+    """One formation leg of the whole team: the payload and rover 1 are PX4 instances 5 and 1 (system ids 6 and
+    2, the project's defaults), the scout and rovers 2-4 simulated vehicles beside them, all disassembled on
+    the ground at their docking places. The adapter lifts them, flies the leg and holds."""
+    from fleet.commands import FlyFormation
+    from fleet.mavlink import SimVehicles, default_connections
+    from fleet.mavlink.autopilot import AutopilotTeam
+    from fleet.mavlink.control import TeamControlParams
+    from fleet.sim.physics import StartPose
+
+    simulated = ("scout", "rover2", "rover3", "rover4")
+    team = AutopilotTeam(seed=4, start=StartPose(0.0, 0.0, 0.0, 0.0), geo_origin=HOME)
+    for rover in ("rover1", "rover2", "rover3", "rover4"):
+        team.set_lock(rover, False)  # disassembled: each rover on the ground at its docking place
+    connections = {m: url for m, url in default_connections().items() if m in simulated}
+    out: dict[str, Any] = {}
+    loose = TeamControlParams(converge_position_m=0.5, converge_height_m=0.3)  # PX4 positions wander ~0.4 m
+    with SimVehicles(team, connections=connections):
+        fleet = MavlinkFleetAdapter(geo_origin=HOME, assembled=False, control=loose, connect_timeout_s=40.0)
+        async with fleet:
+            payload = fleet.client("payload")
+            await _until(lambda: payload.home is not None and fleet.client("rover1").home is not None, 40.0, "homes")
+            start = fleet.estimate("payload")[0]
+            out["rover1_offset_start"] = (fleet.estimate("rover1")[0] - start).tolist()
+            path = start + np.array([[0.0, 0.0, 1.5], [8.0, 0.0, 1.5]])
+            result = await fleet.run(FlyFormation(path=path, heading_deg=0.0))
+            out["ok"] = result.ok
+            out["failure"] = None if result.failure is None else result.failure.message
+            out["duration_s"] = result.duration_s
+            end = {m: fleet.estimate(m)[0].tolist() for m in ("payload", "rover1", "rover2")}
+            out["payload_end"] = end["payload"]
+            out["goal"] = path[-1].tolist()
+            offsets = np.array(fleet.estimate("rover1")[0]) - np.array(end["payload"])
+            out["rover1_offset"] = offsets.tolist()
+            out["energy_wh"] = result.energy_wh
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("session", choices=("single", "survey"))
+    parser.add_argument("session", choices=("single", "survey", "formation", "homes"))
     args = parser.parse_args()
+    if args.session == "homes":
+        print(json.dumps(formation_homes()))
+        return
+    sessions = {"single": single, "survey": survey, "formation": formation}
     try:
-        out = asyncio.run(single() if args.session == "single" else survey())
+        out = asyncio.run(sessions[args.session]())
     except Exception as exc:  # the test reports it as one line, with the type
         out = {"error": f"{type(exc).__name__}: {exc}"}
     print(json.dumps(out, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)))

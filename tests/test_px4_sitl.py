@@ -8,6 +8,7 @@ Skipped, with the reason, where the tool or root (for the namespace) is missing.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -29,16 +30,24 @@ pytestmark = [
 ]
 
 
-def _px4(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(PX4), *args], capture_output=True, text=True, timeout=timeout_s, check=False)
+def _px4(*args: str, timeout_s: float = 60.0, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    run_env = {**os.environ, **(env or {})}
+    return subprocess.run(
+        [str(PX4), *args], capture_output=True, text=True, timeout=timeout_s, check=False, env=run_env
+    )
+
+
+def _fresh(instances: list[int]) -> None:
+    home = Path(os.environ.get("PX4_SITL_HOME", f"/tmp/px4-sitl-{os.getuid()}"))
+    for n in instances:
+        shutil.rmtree(home / "px4-sitl" / "rootfs" / str(n), ignore_errors=True)  # last run's parameters
+    _px4("stop-all")
 
 
 @pytest.fixture
 def px4_instance() -> Iterator[None]:
     """PX4 instance 0 (system id 1, sending to 127.0.0.1:14540 in the namespace), fresh parameters."""
-    home = Path(os.environ.get("PX4_SITL_HOME", f"/tmp/px4-sitl-{os.getuid()}"))
-    shutil.rmtree(home / "px4-sitl" / "rootfs" / "0", ignore_errors=True)  # last run's parameters
-    _px4("stop-all")
+    _fresh([0])
     started = _px4("start", "0", timeout_s=180.0)  # the first start unpacks PX4
     assert started.returncode == 0, started.stderr
     try:
@@ -77,3 +86,33 @@ def test_px4_flies_the_scouts_survey_to_its_landing(px4_instance):
     out = _session("survey", timeout_s=400.0)
     assert out["reached"][-1] == out["items"] - 1  # every item, the landing last
     assert out["energy_wh"] > 0.05
+
+
+@pytest.fixture
+def px4_pair() -> Iterator[None]:
+    """PX4 instances 1 and 5 (rover 1 and the payload: system ids 2 and 6), on the ground at their docking
+    places: two instances is what this 2-core machine flies reliably beside the simulated rest of the team."""
+    from tests.px4_session import formation_homes
+
+    _fresh([1, 5])
+    homes = formation_homes()
+    try:
+        for n, module in ((5, "payload"), (1, "rover1")):
+            lat, lon, alt = homes[module]
+            env = {"PX4_HOME_LAT": repr(lat), "PX4_HOME_LON": repr(lon), "PX4_HOME_ALT": repr(alt)}
+            env["PX4_PARAM_PD_GRIPPER_EN"] = "1"  # the lock is PX4's gripper, off by default (the adapter checks)
+            started = _px4("start", str(n), timeout_s=180.0, env=env)
+            assert started.returncode == 0, started.stderr
+        yield
+    finally:
+        _px4("stop-all")
+
+
+def test_a_formation_leg_with_two_px4_modules_in_the_team(px4_pair):
+    out = _session("formation", timeout_s=400.0)
+    assert out["ok"], out["failure"]
+    end, goal = out["payload_end"], out["goal"]
+    assert abs(end[0] - goal[0]) < 1.0 and abs(end[1] - goal[1]) < 1.0
+    # rover 1 (PX4) followed the payload the 8 m, near its flight-formation place (0.91, 0.87) m off it
+    assert math.dist(out["rover1_offset"][:2], (0.91, 0.87)) < 1.2
+    assert out["energy_wh"]["payload"] > 0.0 and out["energy_wh"]["rover1"] > 0.0

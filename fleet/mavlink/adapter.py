@@ -341,13 +341,10 @@ class MavlinkFleetAdapter(FleetAdapter):
             self.offboard.pop(module, None)
         elif client.mode == "OFFBOARD" and module not in self.targets:
             await self.set_mode(module, "AUTO.LOITER")
-        deadline = time.monotonic() + ARM_WAIT_S
-        while arm and time.monotonic() < deadline:  # PX4 answers "temporarily rejected" until it is ready
-            result = await client.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
-            if result != MAV.MAV_RESULT_TEMPORARILY_REJECTED:
-                break
-            await asyncio.sleep(0.5)
-        await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
+        if arm:
+            await _arm_when_ready(client)
+        else:
+            await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (0.0,))
 
     async def set_mode(self, module: str, mode: str) -> None:
         """Switch ``module`` to a PX4 mode (``OFFBOARD``, ``AUTO.LOITER``, ``AUTO.MISSION``...)."""
@@ -457,7 +454,7 @@ class MavlinkFleetAdapter(FleetAdapter):
             await self.tick()
         else:
             raise CommandFailure(f"{module} kept refusing OFFBOARD (setpoints not arriving?)", module=module)
-        await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")
+        await _arm_when_ready(client)
 
     async def command_all(self, modules: Sequence[str], command: int, params: Sequence[float]) -> None:
         for m in modules:  # every command the behaviours send to a group takes it out of offboard control
@@ -862,3 +859,17 @@ class MavlinkFleetAdapter(FleetAdapter):
 
 async def _safe_stop(ctl: MavlinkFleetAdapter, command: Command) -> dict[str, Any]:
     return await behaviours.safe_stop(ctl)
+
+
+async def _arm_when_ready(client: ModuleClient) -> None:
+    """Arm ``client``'s module, retrying for ``ARM_WAIT_S`` while it answers TEMPORARILY_REJECTED (PX4 does
+    until its estimator is ready, seconds after boot); any other refusal fails at once, quoting the vehicle."""
+    deadline = time.monotonic() + ARM_WAIT_S
+    while time.monotonic() < deadline:
+        result = await client.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,))
+        if result == MAV.MAV_RESULT_ACCEPTED:
+            return
+        if result != MAV.MAV_RESULT_TEMPORARILY_REJECTED:
+            break
+        await asyncio.sleep(0.5)
+    await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")

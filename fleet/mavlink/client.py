@@ -140,6 +140,7 @@ class ModuleClient:
         """The SYS_STATUS pre-arm check: True passing, False failing, None when the vehicle does not report it."""
         self.home: FloatArray | None = None
         """HOME_POSITION in the map frame (m), once the vehicle has said it."""
+        self._status_id = 0
         self.status_texts: list[tuple[float, int, str]] = []
         """The latest STATUSTEXT s: ``(wall s, MAV_SEVERITY, text)``, newest last (the last 20)."""
         self._boot_ms: dict[str, int] = {}
@@ -275,11 +276,18 @@ class ModuleClient:
 
     def _on_statustext(self, msg: Any) -> None:
         text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) else str(msg.text)
-        self.status_texts = [*self.status_texts[-19:], (self._clock(), int(msg.severity), text.rstrip("\x00"))]
+        text = text.split("\x00", 1)[0]
+        chunk_id, chunk = int(getattr(msg, "id", 0) or 0), int(getattr(msg, "chunk_seq", 0) or 0)
+        if chunk_id and chunk and self.status_texts and self._status_id == chunk_id:
+            t, severity, head = self.status_texts[-1]  # the next 50 characters of a longer text
+            self.status_texts[-1] = (t, severity, head + text)
+            return
+        self._status_id = chunk_id
+        self.status_texts = [*self.status_texts[-19:], (self._clock(), int(msg.severity), text)]
 
     def said_since(self, wall_s: float) -> list[str]:
         """What the vehicle said (STATUSTEXT) since wall time ``wall_s``."""
-        return [text for t, _, text in self.status_texts if t >= wall_s]
+        return [text.strip() for t, _, text in self.status_texts if t >= wall_s]
 
     def _on_ack(self, msg: Any) -> None:
         future = self._pending.get(int(msg.command))
