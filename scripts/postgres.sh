@@ -111,9 +111,11 @@ harp_pg_up() {
     bin="$(_harp_pg_bin)" || { _harp_pg_log "PostgreSQL binaries still missing after install"; return 1; }
   fi
   _harp_pg_user || return 1
+  HARP_PG_STARTED=0
   if ! _harp_pg_running "$bin"; then
     _harp_pg_init "$bin" || return 1
     _harp_pg_start "$bin" || return 1
+    HARP_PG_STARTED=1  # this call started it (the test command then stops it when the suite ends)
   fi
   port="$(_harp_pg_port)"
   [ -n "$port" ] || { _harp_pg_log "cannot read the server's port from $HARP_PG_DIR/data/postmaster.pid"; return 1; }

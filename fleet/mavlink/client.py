@@ -406,8 +406,12 @@ class ModuleClient:
         future = self._params.get(name)
         if future is None or future.done():
             return
-        bytewise = int(msg.param_type) == INT32 and self.autopilot == MAV.MAV_AUTOPILOT_PX4
-        future.set_result(decode(float(msg.param_value), INT32 if bytewise else FLOAT))
+        carried = float(msg.param_value)
+        # PX4 sends an INT32's bytes; a small integer's bytes read as a float are a denormal, which a C-cast
+        # integer never is: that tells the encoding even before the vehicle's heartbeat named its autopilot
+        denormal = carried != 0.0 and abs(carried) < 1.2e-38
+        bytewise = int(msg.param_type) == INT32 and (self.autopilot == MAV.MAV_AUTOPILOT_PX4 or denormal)
+        future.set_result(decode(carried, INT32 if bytewise else FLOAT))
 
     async def request_message(self, message_id: int) -> int:
         return await self.command(MAV.MAV_CMD_REQUEST_MESSAGE, (float(message_id),))
