@@ -17,4 +17,6 @@ fi
 "$VENV/bin/ruff" check .
 "$VENV/bin/ruff" format --check .
 "$VENV/bin/mypy"  # strict on planner/ and fleet/ (pyproject.toml)
-"$VENV/bin/python" -m pytest "$@"
+# On every core (HARP_TEST_WORKERS=N, or -n N among the arguments, picks another count; 0 runs in-process);
+# tests of one xdist_group (the PX4 ones) share a worker.
+"$VENV/bin/python" -m pytest -n "${HARP_TEST_WORKERS:-auto}" --dist loadgroup "$@"
