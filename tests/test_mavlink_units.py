@@ -73,24 +73,23 @@ def test_connection_strings():
 def test_sequence_check_drops_duplicates_and_late_packets_and_counts_gaps():
     check = _SequenceCheck()
     key = (6, 1)
-    assert check.verdict(key, 10, 0.00) == ("ok", 0)
-    assert check.verdict(key, 10, 0.01) == ("duplicate", 0)
-    assert check.verdict(key, 5, 0.02) == ("out_of_order", 0)
-    assert check.verdict(key, 14, 0.03) == ("ok", 3)
-    assert check.verdict(key, 255, 0.04) == ("out_of_order", 0)  # 14 - 255 wraps to "behind"
-    assert check.verdict(key, 2, 0.05) == ("out_of_order", 0)
-    assert check.verdict(key, 3, 0.06) == ("ok", 0)  # third late packet in a row: the sender restarted
+    assert check.verdict(key, 10) == ("ok", 0)
+    assert check.verdict(key, 10) == ("duplicate", 0)
+    assert check.verdict(key, 5) == ("out_of_order", 0)
+    assert check.verdict(key, 14) == ("ok", 3)
+    assert check.verdict(key, 255) == ("out_of_order", 0)  # 14 - 255 wraps to "behind"
+    assert check.verdict(key, 2) == ("out_of_order", 0)
+    assert check.verdict(key, 3) == ("ok", 0)  # third late packet in a row: the sender restarted
 
 
 def test_a_sender_that_reconnects_with_the_same_ids_loses_nothing():
     """A client restarts its counter at 0 after a silence: its first packets are its own, not late ones."""
     check = _SequenceCheck()
     key = (255, 190)
-    for k, seq in enumerate(range(100, 140)):
-        assert check.verdict(key, seq, 0.02 * k) == ("ok", 0)
-    t = 0.02 * 39 + check.RESYNC_SILENCE_S
-    assert [check.verdict(key, seq, t + 0.02 * k) for k, seq in enumerate(range(3))] == [("ok", 0)] * 3
-    assert check.verdict(key, 1, t + 0.1) == ("out_of_order", 0)  # ... and a late packet right after is still one
+    assert all(check.verdict(key, seq) == ("ok", 0) for seq in range(100, 140))
+    assert check.verdict(key, 0, silent=True) == ("ok", 0)  # back after a silence, counting from 0
+    assert [check.verdict(key, seq) for seq in (1, 2)] == [("ok", 0)] * 2
+    assert check.verdict(key, 1) == ("out_of_order", 0)  # ... and a late packet right after is still one
 
 
 def test_consensus_setpoints_are_the_paper_law_as_positions():

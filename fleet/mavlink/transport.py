@@ -305,12 +305,16 @@ class _SequenceCheck:
         self._late: dict[tuple[int, int], int] = {}
         self._heard: dict[tuple[int, int], float] = {}
 
-    def verdict(self, key: tuple[int, int], seq: int, now_s: float) -> tuple[str, int]:
-        """``("ok", lost)``, ``("duplicate", 0)`` or ``("out_of_order", 0)`` for packet ``seq`` of ``key``
-        arriving at monotonic time ``now_s``."""
-        last = self._last.get(key)
+    def heard(self, key: tuple[int, int], now_s: float) -> bool:
+        """Note a packet of ``key`` at monotonic ``now_s``; whether its sender had been silent before it."""
         silent = now_s - self._heard.get(key, now_s) >= self.RESYNC_SILENCE_S
         self._heard[key] = now_s
+        return silent
+
+    def verdict(self, key: tuple[int, int], seq: int, silent: bool = False) -> tuple[str, int]:
+        """``("ok", lost)``, ``("duplicate", 0)`` or ``("out_of_order", 0)`` for packet ``seq`` of ``key``;
+        ``silent``: its sender had been silent (:meth:`heard`)."""
+        last = self._last.get(key)
         if last is None or (silent and seq < 16):
             self._last[key] = seq
             self._late[key] = 0
@@ -494,14 +498,17 @@ class MavlinkLink:
             header = _raw_header(bytes(msg.data))  # pymavlink does not decode an unknown message's header
             if from_peer and header is not None and self.expected_system in (None, header[1]):
                 # a message of a dialect we do not speak still holds its place in the sender's count
-                self.stats.lost += self._sequence.verdict(header[1:], header[0], time.monotonic())[1]
+                sender = (header[1], header[2])
+                self.stats.lost += self._sequence.verdict(
+                    sender, header[0], self._sequence.heard(sender, time.monotonic())
+                )[1]
             return False
         key = (msg.get_srcSystem(), msg.get_srcComponent())
         peer = from_peer and (self.expected_system is None or key[0] == self.expected_system)
         if not peer:
             self.stats.foreign += 1
             return False
-        verdict, lost = self._sequence.verdict(key, msg.get_seq(), time.monotonic())
+        verdict, lost = self._sequence.verdict(key, msg.get_seq(), self._sequence.heard(key, time.monotonic()))
         if verdict == "duplicate":
             self.stats.duplicate += 1
             return False
