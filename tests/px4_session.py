@@ -3,7 +3,8 @@ namespace by ``tests/test_px4_sitl.py`` (``px4-sitl exec python -m tests.px4_ses
 object of what it saw, which the test judges.
 
 ``single``: instance 0 as the scout. Telemetry and energy from real battery messages, the home position,
-a mission round trip, arming from the mode PX4 left it in, a takeoff confirmed by its climb, an offboard
+the events metadata, a mission round trip, an arming refusal with PX4's reason, arming from the mode PX4 left
+it in, a takeoff confirmed by its climb, an offboard
 move, landing. ``survey``: instance 0 flies a scout survey mission to its own landing. ``formation``: PX4
 instances 1 and 5 are rover 1 and the payload of a team whose other modules are simulated; the team flies
 one formation leg. ``homes`` prints where the formation's PX4 instances start.
@@ -19,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from fleet.errors import CommandFailure
 from fleet.mavlink import MavlinkFleetAdapter
 from fleet.mavlink.client import FlightTarget
 from fleet.mavlink.protocol import MAV, MissionItem
@@ -55,6 +57,7 @@ async def single() -> dict[str, Any]:
         scout = fleet.client("scout")
         await _until(lambda: scout.prearm_ok is not False and scout.home is not None, 40.0, "pre-arm checks and home")
         out["mode_at_connect"] = scout.mode
+        out["events_known"] = 0 if scout.events is None else len(scout.events)  # read over MAVLink FTP
         out["home"] = None if scout.home is None else scout.home.tolist()
         ground = float(fleet.estimate("scout")[0][2])
         items = [
@@ -88,6 +91,11 @@ async def single() -> dict[str, Any]:
         out["energy_source"] = scout.energy_source
         out["soc"] = scout.soc
         out["mode_after_landing"] = scout.mode
+        try:  # arming where PX4 left it (OFFBOARD, no setpoints): refused, and the events say why
+            await scout.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")
+            out["refusal"] = None
+        except CommandFailure as exc:
+            out["refusal"] = str(exc)
         await fleet.arm("scout")  # from whatever mode PX4 went to after the landing (it returns to OFFBOARD)
         out["rearmed"] = scout.armed or await _until(lambda: scout.armed, 5.0, "the re-arm") >= 0
         await fleet.arm("scout", False)

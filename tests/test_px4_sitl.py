@@ -77,6 +77,10 @@ def test_the_adapter_flies_one_px4_vehicle(px4_instance):
     assert out["energy_source"] in ("current_consumed", "battery_remaining")
     assert out["energy_after_wh"] > out["energy_before_wh"] + 0.05
     assert 0.0 < out["soc"] <= 1.0
+    # PX4 refuses to arm in the OFFBOARD it returns to; STATUSTEXT says only "Resolve system health failures
+    # first", the reason comes from its arming-check events, decoded with the metadata read from the vehicle
+    assert out["events_known"] > 100
+    assert out["refusal"] is not None and "arming check: No offboard signal" in out["refusal"], out["refusal"]
     assert out["rearmed"]  # armed again from the mode PX4 left it in after the landing
     stats = out["stats"]
     assert stats["unknown"] > 0  # PX4 speaks dialects beyond common

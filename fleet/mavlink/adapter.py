@@ -251,6 +251,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         self._tick_future = self._loop.create_future()
         self._task = self._loop.create_task(self._control_loop(), name="harp-mavlink-control")
         await self._await_modules()
+        await self._read_events_metadata()
         try:
             self._check_armable()
             await self._check_lock_parameters()
@@ -679,6 +680,18 @@ class MavlinkFleetAdapter(FleetAdapter):
                     asyncio.gather(*(self.clients[m].set_mode("AUTO.LOITER") for m in held), return_exceptions=True),
                     timeout=2.0 * self.clients[held[0]].ack_timeout_s,
                 )
+
+    async def _read_events_metadata(self) -> None:
+        """Read each PX4's events metadata (once per firmware: the others find it cached), so that refusals
+        quote the vehicle's own reasons. A vehicle without it still flies; its refusals quote STATUSTEXT only."""
+        for client in self.clients.values():
+            if client.autopilot != MAV.MAV_AUTOPILOT_PX4:
+                continue
+            try:
+                catalog = await client.load_events_metadata()
+                log.info("%s: events metadata read (%d events)", client.name, len(catalog))
+            except CommandFailure as exc:
+                log.info("%s: no events metadata (%s); its refusals quote STATUSTEXT only", client.name, exc)
 
     async def _check_lock_parameters(self) -> None:
         """Refuse to start when a lock host's parameters disable the locks as wired (a host that has no such

@@ -9,9 +9,11 @@ timeouts, never on sockets.
   EXTENDED_SYS_STATE landed state; BATTERY_STATUS (else SYS_STATUS) charge and energy: ``energy_consumed``
   where the autopilot fills it, else (PX4 always sends -1) the drawn charge ``current_consumed`` (mAh) times
   the pack voltage of each report, summed, else (no current sensor: PX4 SITL counts no charge) the charge
-  fraction lost times the pack's ``capacity_wh``; SYS_STATUS pre-arm check; HOME_POSITION; STATUSTEXT (the
-  vehicle's reasons, quoted when it refuses a command). Position or attitude messages whose
-  ``time_boot_ms`` runs backwards (by less than a reboot would) are stale and ignored.
+  fraction lost times the pack's ``capacity_wh``; SYS_STATUS pre-arm check; HOME_POSITION; STATUSTEXT and
+  PX4's events (:mod:`fleet.mavlink.events`, once :meth:`ModuleClient.load_events_metadata` read the vehicle's
+  metadata over MAVLink FTP): the vehicle's reasons, quoted when it refuses a command, and its arming-check
+  report. Position (local and global apart) or attitude messages whose ``time_boot_ms`` runs backwards (by
+  less than a reboot would) are stale and ignored.
 - :meth:`ModuleClient.command` sends COMMAND_LONG and waits for the matching COMMAND_ACK, resending after
   ``ack_timeout_s`` (``confirmation`` counts the resends) up to ``retries`` times; ``IN_PROGRESS`` extends
   the wait. No answer at all is :class:`~fleet.errors.ModuleUnresponsive`.
@@ -25,7 +27,11 @@ timeouts, never on sockets.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import json
+import lzma
 import math
+import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -35,11 +41,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleet.errors import CommandFailure, ModuleUnresponsive
+from fleet.mavlink.events import COMPONENT_METADATA, METADATA_TYPE_EVENTS, ArmingReport, EventCatalog
 from fleet.mavlink.frames import (
     LocalFrame,
     MapFrame,
     enu_to_ned,
     ned_to_enu,
+    px4_custom_mode,
     px4_mode_name,
     px4_mode_numbers,
     yaw_enu_to_ned,
@@ -53,9 +61,13 @@ from fleet.mavlink.transport import LinkStats, MavlinkLink
 FloatArray = NDArray[np.float64]
 FLYING_STATES = (MAV.MAV_LANDED_STATE_IN_AIR, MAV.MAV_LANDED_STATE_TAKEOFF, MAV.MAV_LANDED_STATE_LANDING)
 REBOOT_JUMP_MS = 10_000
+"""A ``time_boot_ms`` that falls back by more than this is a reboot, not a late packet."""
 IN_PROGRESS_TIMEOUT_S = 10.0
 """How long a command acknowledged IN_PROGRESS may take to give its final result (wall s)."""
-"""A ``time_boot_ms`` that falls back by more than this is a reboot, not a late packet."""
+FTP_CHUNK = 239
+"""Data bytes in one MAVLink FTP payload."""
+_CATALOGS: dict[tuple[str, int], EventCatalog] = {}
+"""Events metadata already read, by file and CRC: a team of one firmware reads it once."""
 
 
 class MissionTransferFailed(CommandFailure):
@@ -117,6 +129,7 @@ class ModuleClient:
         self.autopilot = MAV.MAV_AUTOPILOT_INVALID
         self.armed = False
         self.mode = "UNKNOWN"
+        self.custom_mode: int | None = None
         self.landed_state = MAV.MAV_LANDED_STATE_UNDEFINED
         self.position: FloatArray | None = None
         self.velocity = np.zeros(3)
@@ -144,6 +157,14 @@ class ModuleClient:
         self.status_texts: list[tuple[float, int, str]] = []
         """The latest STATUSTEXT s: ``(wall s, MAV_SEVERITY, text)``, newest last (the last 20)."""
         self._boot_ms: dict[str, int] = {}
+        self.events: EventCatalog | None = None
+        """The vehicle's events metadata, once read; events arriving before it are counted, not decoded."""
+        self.arming = ArmingReport()
+        self.arming_report_wall: float | None = None
+        self._ftp_inbox: asyncio.Queue[Any] | None = None
+        self._ftp_lock = asyncio.Lock()
+        self._ftp_seq = 0
+        self._metadata: asyncio.Future[Any] | None = None
         # commands and missions
         self._pending: dict[int, asyncio.Future[int]] = {}
         self._in_progress: set[int] = set()
@@ -204,9 +225,10 @@ class ModuleClient:
         self.armed = bool(msg.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
         custom = bool(msg.base_mode & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         self.mode = px4_mode_name(msg.custom_mode) if custom else f"BASE({msg.base_mode})"
+        self.custom_mode = int(msg.custom_mode) if custom else None
 
     def _on_global_position(self, msg: Any) -> None:
-        if not self._fresh("position", int(msg.time_boot_ms)):
+        if not self._fresh("global_position", int(msg.time_boot_ms)):
             return
         if self.local is None:
             self.position = np.array(self.frame.from_global_int(msg.lat, msg.lon, msg.alt / 1000.0))
@@ -216,7 +238,7 @@ class ModuleClient:
             self.yaw_rad = yaw_ned_to_enu(math.radians(msg.hdg / 100.0))
 
     def _on_local_position(self, msg: Any) -> None:
-        if self.local is None or not self._fresh("position", int(msg.time_boot_ms)):
+        if self.local is None or not self._fresh("local_position", int(msg.time_boot_ms)):
             return
         values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
         if not all(math.isfinite(v) for v in values):
@@ -286,8 +308,42 @@ class ModuleClient:
         self.status_texts = [*self.status_texts[-19:], (self._clock(), int(msg.severity), text)]
 
     def said_since(self, wall_s: float) -> list[str]:
-        """What the vehicle said (STATUSTEXT) since wall time ``wall_s``."""
-        return [text.strip() for t, _, text in self.status_texts if t >= wall_s]
+        """What the vehicle said (STATUSTEXT and events, a text said both ways once) since wall time ``wall_s``."""
+        said: list[str] = []
+        for t, _, text in self.status_texts:
+            if t >= wall_s and text.strip() not in said:
+                said.append(text.strip())
+        return said
+
+    def _on_event(self, msg: Any) -> None:
+        if self.events is None or msg.destination_system not in (0, self.link.encoder.srcSystem):
+            self.stats.ignore("event_undecoded" if self.events is None else "event_not_mine")
+            return
+        event = self.events.describe(int(msg.id), bytes(msg.arguments), int(msg.log_levels))
+        if event is None:
+            self.stats.ignore("event_unknown_id")
+        elif event.group == "arming_check":
+            self.arming.take(event)
+            self.arming_report_wall = self._clock()
+        elif event.group != "health" and event.text:
+            self.status_texts = [*self.status_texts[-19:], (self._clock(), event.level, event.text)]
+
+    def _mode_group(self, custom_mode: int | None) -> int | None:
+        """The arming report's mode group of a HEARTBEAT ``custom_mode`` (from the events metadata)."""
+        if self.events is None or custom_mode is None:
+            return None
+        return self.events.mode_groups.get(custom_mode)
+
+    def arming_blockers(self, mode: str | None = None) -> list[str]:
+        """The failing arming checks of the vehicle's last report that block ``mode`` (a PX4 mode name; the
+        mode it is in when None; every failing check when the mode's group is not known)."""
+        return self.arming.blocking(self._mode_group(px4_custom_mode(mode) if mode else self.custom_mode))
+
+    def armable_in(self, mode: str) -> bool | None:
+        """Whether the vehicle's last arming report lets it arm in ``mode`` (a PX4 mode name); None when it
+        has not reported (no events metadata, or no report yet)."""
+        bit = self._mode_group(px4_custom_mode(mode))
+        return None if bit is None else self.arming.can_arm(bit)
 
     def _on_ack(self, msg: Any) -> None:
         future = self._pending.get(int(msg.command))
@@ -370,12 +426,21 @@ class ModuleClient:
         if result != MAV.MAV_RESULT_ACCEPTED:
             await asyncio.sleep(0.05)  # a reason sent just after the ack
             said = self.said_since(sent)
+            if command == MAV.MAV_CMD_COMPONENT_ARM_DISARM and self.events is not None:
+                said += await self._fresh_arming_blockers(sent)
             because = f" ({'; '.join(said)})" if said else ""
             raise CommandFailure(
                 f"{self.name} refused {what or command_name(command)}: {result_name(result)}{because}",
                 module=self.name,
                 detail={"command": command_name(command), "result": result_name(result), "vehicle_said": said},
             )
+
+    async def _fresh_arming_blockers(self, since: float, wait_s: float = 0.5) -> list[str]:
+        """The failing checks of an arming report sent after ``since`` (PX4 re-sends it on a refusal)."""
+        deadline = self._clock() + wait_s
+        while (self.arming_report_wall or -math.inf) < since and self._clock() < deadline:
+            await asyncio.sleep(0.05)
+        return [f"arming check: {text}" for text in self.arming_blockers()]
 
     async def set_mode(self, mode: str) -> int:
         main, sub = px4_mode_numbers(mode)
@@ -446,6 +511,105 @@ class ModuleClient:
                 lat, lon, alt, vn, ve, vd, 0.0, 0.0, 0.0, yaw, 0.0,
             )  # fmt: skip
         self.send(message)
+
+    # ======================================================================================================
+    # the vehicle's files (MAVLink FTP) and its events metadata
+    # ======================================================================================================
+    async def load_events_metadata(self) -> EventCatalog:
+        """Read the vehicle's events metadata as QGroundControl does: COMPONENT_METADATA names the general
+        metadata file, which names the events file; both are read over MAVLink FTP. Raises
+        :class:`CommandFailure` (the step that failed named) when the vehicle has none or a file cannot be read."""
+        general_uri = (await self._component_metadata()).split("\x00", 1)[0]
+        try:
+            general = json.loads(_maybe_xz(await self.ftp_read(_mftp_path(general_uri, self.name))))
+            entry = next(e for e in general.get("metadataTypes", []) if e.get("type") == METADATA_TYPE_EVENTS)
+        except (ValueError, StopIteration, AttributeError, lzma.LZMAError) as exc:
+            raise CommandFailure(f"{self.name}'s general metadata ({general_uri}) names no events file: {exc}") from exc
+        key = (str(entry.get("uri")), int(entry.get("fileCrc", 0)))
+        if key not in _CATALOGS:
+            data = await self.ftp_read(_mftp_path(key[0], self.name))
+            try:
+                _CATALOGS[key] = EventCatalog.from_file_bytes(data)
+            except ValueError as exc:
+                raise CommandFailure(f"{self.name}'s events metadata ({key[0]}) is unreadable: {exc}") from exc
+        self.events = _CATALOGS[key]
+        return self.events
+
+    async def _component_metadata(self) -> str:
+        self._metadata = asyncio.get_running_loop().create_future()
+        try:
+            result = await self.request_message(COMPONENT_METADATA)
+            if result != MAV.MAV_RESULT_ACCEPTED:
+                raise CommandFailure(f"{self.name} has no component metadata: {result_name(result)}", module=self.name)
+            msg = await asyncio.wait_for(self._metadata, 2.0 * self.ack_timeout_s)
+        except TimeoutError:
+            raise CommandFailure(f"{self.name} accepted but sent no COMPONENT_METADATA", module=self.name) from None
+        finally:
+            self._metadata = None
+        uri = msg.uri
+        return uri.decode("ascii", "replace") if isinstance(uri, bytes) else str(uri)
+
+    def _on_component_metadata(self, msg: Any) -> None:
+        if self._metadata is not None and not self._metadata.done():
+            self._metadata.set_result(msg)
+
+    async def ftp_read(self, path: str) -> bytes:
+        """The whole file ``path`` from the vehicle (MAVLink FTP: OpenFileRO, ReadFile until its size,
+        TerminateSession); a refusal or no answer is a :class:`CommandFailure` naming the file."""
+        async with self._ftp_lock:
+            self._ftp_inbox = asyncio.Queue()
+            session = None
+            try:
+                opened = await self._ftp(_FTP_OPEN_RO, path, data=path.encode("utf-8"))
+                session, size = opened[1], struct.unpack_from("<I", opened[4].ljust(4, b"\x00"))[0]
+                content = bytearray()
+                while len(content) < size:
+                    chunk = await self._ftp(_FTP_READ, path, session=session, offset=len(content), size=FTP_CHUNK)
+                    if not chunk[4]:
+                        break
+                    content += chunk[4]
+                if len(content) != size:
+                    raise CommandFailure(f"{self.name}: {path} ended at {len(content)} of {size} bytes")
+                return bytes(content)
+            finally:
+                if session is not None:
+                    with contextlib.suppress(CommandFailure):
+                        await self._ftp(_FTP_TERMINATE, path, session=session)
+                self._ftp_inbox = None
+
+    async def _ftp(
+        self, opcode: int, path: str, *, session: int = 0, offset: int = 0, size: int = 0, data: bytes = b""
+    ) -> tuple[int, int, int, int, bytes]:
+        """One FTP request and its answer ``(seq, session, opcode, req_opcode, data)``, resent on silence."""
+        assert self._ftp_inbox is not None
+        self._ftp_seq = (self._ftp_seq + 1) & 0xFFFF
+        seq = self._ftp_seq
+        header = struct.pack("<HBBBBBBI", seq, session, opcode, size or len(data), 0, 0, 0, offset)
+        request = MAV.MAVLink_file_transfer_protocol_message(
+            0, self.system, self.component, list((header + data).ljust(251, b"\x00"))
+        )
+        for _ in range(self.retries + 1):
+            self.send(request)
+            deadline = self._clock() + self.ack_timeout_s
+            while (left := deadline - self._clock()) > 0:
+                try:
+                    answer = _ftp_answer(await asyncio.wait_for(self._ftp_inbox.get(), left))
+                except TimeoutError:
+                    break
+                if answer[0] != (seq + 1) & 0xFFFF or answer[3] != opcode:
+                    self.stats.ignore("ftp_unexpected")
+                    continue
+                if answer[2] == _FTP_NAK:
+                    error = answer[4][0] if answer[4] else 0
+                    raise CommandFailure(f"{self.name} refused to read {path}: {_FTP_ERRORS.get(error, error)}")
+                return answer
+        raise CommandFailure(f"{self.name} did not answer the file transfer of {path}", module=self.name)
+
+    def _on_ftp(self, msg: Any) -> None:
+        if self._ftp_inbox is None or msg.target_system not in (0, self.link.encoder.srcSystem):
+            self.stats.ignore("ftp_unexpected")
+            return
+        self._ftp_inbox.put_nowait(bytes(msg.payload))
 
     # ======================================================================================================
     # the mission protocol (the ground side)
@@ -547,6 +711,30 @@ class ModuleClient:
         return MissionTransferFailed(f"mission {what} to {self.name} failed: {why}", module=self.name)
 
 
+_FTP_TERMINATE, _FTP_OPEN_RO, _FTP_READ, _FTP_ACK, _FTP_NAK = 1, 4, 5, 128, 129
+_FTP_ERRORS = {1: "failed", 2: "failed (errno)", 3: "invalid data size", 4: "invalid session", 5: "no sessions left",
+               6: "end of file", 7: "unknown command", 8: "file exists", 9: "file is write-protected",
+               10: "file not found"}  # fmt: skip
+
+
+def _ftp_answer(payload: bytes) -> tuple[int, int, int, int, bytes]:
+    """``(seq, session, opcode, req_opcode, data)`` of an FTP payload."""
+    seq, session, opcode, size, req_opcode = struct.unpack_from("<HBBBB", payload.ljust(12, b"\x00"))
+    return seq, session, opcode, req_opcode, payload[12 : 12 + size]
+
+
+def _mftp_path(uri: str, module: str) -> str:
+    """The file path of an ``mftp://[;comp=N]path`` URI (the component part dropped: we read the autopilot's)."""
+    if not uri.startswith("mftp://"):
+        raise CommandFailure(f"{module}'s metadata is at {uri!r}, not on the vehicle (mftp://)", module=module)
+    path = uri[len("mftp://") :]
+    return path.split("]", 1)[1] if path.startswith("[") else path
+
+
+def _maybe_xz(data: bytes) -> bytes:
+    return lzma.decompress(data) if data[:6] == b"\xfd7zXZ\x00" else data
+
+
 def _mission_result(value: int) -> str:
     entry = MAV.enums["MAV_MISSION_RESULT"].get(int(value))
     return entry.name if entry is not None else str(value)
@@ -562,6 +750,9 @@ _HANDLERS: dict[str, Callable[[ModuleClient, Any], None]] = {
     "BATTERY_STATUS": ModuleClient._on_battery,
     "SYS_STATUS": ModuleClient._on_sys_status,
     "HOME_POSITION": ModuleClient._on_home,
+    "EVENT": ModuleClient._on_event,
+    "COMPONENT_METADATA": ModuleClient._on_component_metadata,
+    "FILE_TRANSFER_PROTOCOL": ModuleClient._on_ftp,
     "STATUSTEXT": ModuleClient._on_statustext,
     "PARAM_VALUE": ModuleClient._on_param_value,
     "COMMAND_ACK": ModuleClient._on_ack,

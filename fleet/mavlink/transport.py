@@ -17,7 +17,8 @@ to the event loop with ``call_soon_threadsafe``). Sending from any thread only e
 queues the bytes; the I/O thread writes them. Nothing here blocks the caller.
 
 What the link drops, and counts in :class:`LinkStats`, before anyone sees it: bytes that are not MAVLink or
-fail their checksum (``malformed``), messages of an unknown id (``unknown``), packets from another address
+fail their checksum (``malformed``), messages of an id neither pymavlink nor :mod:`fleet.mavlink.events` knows
+(``unknown``), packets from another address
 than the peer's or another system than the expected one (``foreign``), and packets whose sequence number
 repeats (``duplicate``) or runs backwards (``out_of_order``, an old packet delivered late). Gaps in the
 sequence are counted as ``lost`` (the packets after a gap are kept); a message of an unknown id from the
@@ -41,6 +42,8 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from fleet.mavlink.events import decode_packet
 
 log = logging.getLogger(__name__)
 
@@ -481,6 +484,7 @@ class MavlinkLink:
         except Exception:  # the robust parser should not raise; a bug there must not end the link
             self.stats.malformed += 1
             messages = []
+        messages = [_known(m) for m in messages]
         if datagram and self._parser.buf_len() > 0:  # a datagram ends its packets: a partial one is garbage
             self.stats.malformed += 1
             self._parser.buf = bytearray()
@@ -517,6 +521,13 @@ class MavlinkLink:
             return False
         self.stats.lost += lost
         return True
+
+
+def _known(msg: Message) -> Message:
+    """A message pymavlink's dialect lacks but :mod:`fleet.mavlink.events` decodes (PX4's EVENT...), decoded."""
+    if msg.get_type().startswith("UNKNOWN_"):
+        return decode_packet(bytes(msg.data)) or msg
+    return msg
 
 
 def _raw_header(packet: bytes) -> tuple[int, int, int] | None:
