@@ -106,6 +106,12 @@ class LocksNotReady(CommandFailure):
     code = "locks_not_ready"
 
 
+class ParametersNotSet(CommandFailure):
+    """A vehicle did not take a parameter the team depends on (it refused the value or did not answer)."""
+
+    code = "parameters_not_set"
+
+
 class NotArmable(CommandFailure):
     """A vehicle reports failing pre-arm checks (SYS_STATUS): the team cannot start until it passes them."""
 

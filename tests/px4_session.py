@@ -58,6 +58,7 @@ async def single() -> dict[str, Any]:
         await _until(lambda: scout.prearm_ok is not False and scout.home is not None, 40.0, "pre-arm checks and home")
         out["mode_at_connect"] = scout.mode
         out["events_known"] = 0 if scout.events is None else len(scout.events)  # read over MAVLink FTP
+        out["offboard_loss_action"] = await scout.read_param("COM_OBL_RC_ACT")  # set by the adapter (PX4's is 0)
         out["home"] = None if scout.home is None else scout.home.tolist()
         ground = float(fleet.estimate("scout")[0][2])
         items = [

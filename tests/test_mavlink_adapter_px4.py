@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from fleet.commands import DriveAssembled, FlyFormation
-from fleet.errors import CommandFailure, CommandRejected, LeftOffboard, LocksNotReady, NotArmable
+from fleet.errors import CommandFailure, CommandRejected, LeftOffboard, LocksNotReady, NotArmable, ParametersNotSet
 from fleet.geometry import TEAM
 from fleet.mavlink import SimVehicles
+from fleet.mavlink.adapter import TEAM_PX4_PARAMETERS
 from fleet.mavlink.autopilot import AutopilotTeam
 from fleet.mavlink.protocol import MAV, ProtocolVersionMessage
 from fleet.sim.team import StartPose
@@ -145,10 +146,37 @@ def test_locks_wired_as_grippers_need_the_gripper_enabled_on_their_hosts():
             with pytest.raises(LocksNotReady) as refused:
                 async with adapter_for(base):
                     pass
-        return refused.value
+            after = vehicles.call(lambda t: rover.params.get("PD_GRIPPER_EN"))
+        return refused.value, after
 
-    refused = asyncio.run(scenario())
-    assert "rover2 has PD_GRIPPER_EN = 0" in str(refused) and "set PD_GRIPPER_EN = 1" in str(refused)
+    refused, after = asyncio.run(scenario())
+    assert "rover2 has PD_GRIPPER_EN = 0" in str(refused)
+    # the adapter set it (PX4 keeps it, and applies it when it boots) and says what is left to do
+    assert "set it on rover2" in str(refused) and "reboot them" in str(refused)
+    assert refused.detail["set"] == ["rover2"] and after == 1
+    assert mavlink_threads() == []
+
+
+def test_the_adapter_sets_the_parameters_the_team_depends_on_and_says_when_one_does_not_take():
+    async def scenario():
+        with sim_vehicles(start=START) as (vehicles, base):
+            payload = vehicles.team.autopilots["payload"]
+            vehicles.call(lambda t: payload.params.set("COM_OBL_RC_ACT", 0))  # PX4's default
+            async with adapter_for(base):
+                pass
+            held = vehicles.call(lambda t: payload.params.get("COM_OBL_RC_ACT"))
+            with pytest.raises(ParametersNotSet) as refused:
+                async with adapter_for(base, parameters={"COM_OBL_RC_ACT": 9, "NO_SUCH_PARAM": 1}):
+                    pass
+        return held, refused.value
+
+    held, refused = asyncio.run(scenario())
+    assert held == TEAM_PX4_PARAMETERS["COM_OBL_RC_ACT"] == 5  # hold on offboard loss
+    # 9 is out of PX4's range: every module keeps its value and is named; a parameter it lacks is no failure
+    assert "payload kept COM_OBL_RC_ACT = 5" in str(refused) and "NO_SUCH_PARAM" not in str(refused.detail["refused"])
+    assert len(refused.detail["refused"]) == 6
+    with pytest.raises(ValueError, match="must be a number"):
+        adapter_for(1, parameters={"COM_OBL_RC_ACT": "hold"})
     assert mavlink_threads() == []
 
 

@@ -80,6 +80,7 @@ def test_the_adapter_flies_one_px4_vehicle(px4_instance):
     # PX4 refuses to arm in the OFFBOARD it returns to; STATUSTEXT says only "Resolve system health failures
     # first", the reason comes from its arming-check events, decoded with the metadata read from the vehicle
     assert out["events_known"] > 100
+    assert out["offboard_loss_action"] == 5  # the adapter set hold-on-offboard-loss, PX4 took it
     assert out["refusal"] is not None and "arming check: No offboard signal" in out["refusal"], out["refusal"]
     assert out["rearmed"]  # armed again from the mode PX4 left it in after the landing
     stats = out["stats"]

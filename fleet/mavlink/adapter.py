@@ -31,6 +31,10 @@ How it works (see :mod:`fleet.mavlink.behaviours` for the team controllers):
 - The team's state: assembled (locks engaged) is known from the lock acknowledgements; at start it is read
   from the geometry (every module on the ground and the rovers in the docking geometry around the payload)
   unless ``assembled`` says it.
+- **At connect**, before any command: each PX4's events metadata is read (so refusals quote PX4's reasons,
+  :mod:`fleet.mavlink.events`); the ``parameters`` the team depends on (:data:`TEAM_PX4_PARAMETERS`) are set
+  and read back; a lock host whose parameters disable the locks as wired is given them and named (PX4
+  applies them at boot); a module failing its pre-arm checks is named. Any of these stops the start.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ from fleet.errors import (
     LeftOffboard,
     LocksNotReady,
     NotArmable,
+    ParametersNotSet,
 )
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
 from fleet.mavlink import behaviours
@@ -75,6 +80,11 @@ from planner.terrain import TerrainMap
 
 log = logging.getLogger(__name__)
 ARM_WAIT_S = 15.0
+TEAM_PX4_PARAMETERS: dict[str, float] = {"COM_OBL_RC_ACT": 5.0}
+"""PX4 parameters the adapter sets on every module at connect (the ``parameters`` option replaces them):
+``COM_OBL_RC_ACT`` 5, hold on offboard loss. PX4's default (0, position mode, which without RC falls back
+further) suits a pilot with sticks; a module of a team whose adapter went silent must stop where it is, not
+fly a fallback of its own through its teammates."""
 """How long (wall s) arming retries while the vehicle answers TEMPORARILY_REJECTED (PX4 before it is ready)."""
 FloatArray = NDArray[np.float64]
 Behaviour = Callable[[Any, Any], Awaitable[dict[str, Any]]]
@@ -152,6 +162,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         source_system: int = DEFAULT_SOURCE_SYSTEM,
         source_component: int = MAV.MAV_COMP_ID_MISSIONPLANNER,
         energy: EnergyParams | None = None,
+        parameters: Mapping[str, float] | None = None,
     ) -> None:
         super().__init__()
         for label, value in (("time_scale", time_scale), ("setpoint_hz", setpoint_hz), ("telemetry_hz", telemetry_hz)):
@@ -183,6 +194,8 @@ class MavlinkFleetAdapter(FleetAdapter):
         self.link_timeout_s = float(link_timeout_s)
         self.connect_timeout_s = float(connect_timeout_s)
         self.locks = LockWiring.from_value(locks)
+        self.parameters = _parameters(TEAM_PX4_PARAMETERS if parameters is None else parameters)
+        """PX4 parameters set on every PX4 module at connect (a module without the parameter is left alone)."""
         self.control = TeamControlParams.from_value(control)
         self.energy = energy or EnergyParams()
         self.geometry = AssemblyGeometry.from_energy(self.energy)
@@ -254,8 +267,9 @@ class MavlinkFleetAdapter(FleetAdapter):
         await self._read_events_metadata()
         try:
             self._check_armable()
+            await self._set_parameters()
             await self._check_lock_parameters()
-        except (NotArmable, LocksNotReady):
+        except (NotArmable, LocksNotReady, ParametersNotSet):
             await self.close()
             raise
         self._read_assembly()
@@ -693,23 +707,53 @@ class MavlinkFleetAdapter(FleetAdapter):
             except CommandFailure as exc:
                 log.info("%s: no events metadata (%s); its refusals quote STATUSTEXT only", client.name, exc)
 
+    async def _set_parameters(self) -> None:
+        """Set :attr:`parameters` on every PX4 module, each read back; refuse to start when one does not take."""
+        refused = []
+        for client in self.clients.values():
+            if client.autopilot != MAV.MAV_AUTOPILOT_PX4:
+                continue
+            for name, want in self.parameters.items():
+                value = await client.read_param(name)
+                if value is None or value == want:
+                    continue  # no such parameter on this firmware, or already so
+                echoed = await client.set_param(name, want)
+                if echoed != want:
+                    refused.append(f"{client.name} kept {name} = {'no answer' if echoed is None else f'{echoed:g}'}")
+                else:
+                    log.info("%s: set %s = %g (was %g)", client.name, name, want, value)
+        if refused:
+            raise ParametersNotSet(
+                f"the team needs {', '.join(f'{n} = {v:g}' for n, v in self.parameters.items())}, but "
+                + "; ".join(refused),
+                detail={"refused": refused, "needed": self.parameters},
+            )
+
     async def _check_lock_parameters(self) -> None:
         """Refuse to start when a lock host's parameters disable the locks as wired (a host that has no such
-        parameter, not a PX4, is not judged)."""
+        parameter, not a PX4, is not judged). The adapter sets them, but PX4 reads them when it boots: the
+        operator reboots the hosts and connects again."""
         needed = self.locks.px4_parameters()
         hosts = sorted({self.locks.host_of(r) for r in ROVERS} & set(self.clients))
-        wrong = []
+        wrong, set_now = [], []
         for host in hosts:
             for name, want in needed.items():
                 value = await self.clients[host].read_param(name)
                 if value is not None and value != want:
                     wrong.append(f"{host} has {name} = {value:g}")
+                    if await self.clients[host].set_param(name, want) == want:
+                        set_now.append(host)
         if wrong:
+            done = (
+                f"the adapter set it on {', '.join(set_now)}, which take it when they boot: reboot them (disarmed) "
+                "and connect again"
+                if set_now
+                else "set " + ", ".join(f"{n} = {v:g}" for n, v in needed.items()) + " on the lock hosts"
+            )
             raise LocksNotReady(
-                f"the docking locks are wired as {self.locks.command}s, but {', '.join(wrong)}: set "
-                + ", ".join(f"{n} = {v:g}" for n, v in needed.items())
-                + " on the lock hosts (PX4's gripper is off by default)",
-                detail={"wrong": wrong, "needed": needed},
+                f"the docking locks are wired as {self.locks.command}s, but {', '.join(wrong)} (PX4's gripper is "
+                f"off by default): {done}",
+                detail={"wrong": wrong, "needed": needed, "set": set_now},
             )
 
     def _check_armable(self) -> None:
@@ -872,6 +916,18 @@ class MavlinkFleetAdapter(FleetAdapter):
 
 async def _safe_stop(ctl: MavlinkFleetAdapter, command: Command) -> dict[str, Any]:
     return await behaviours.safe_stop(ctl)
+
+
+def _parameters(values: Mapping[str, float]) -> dict[str, float]:
+    """The ``parameters`` option checked: PX4 names (at most 16 characters) to finite numbers."""
+    checked = {}
+    for name, value in dict(values).items():
+        if not (isinstance(name, str) and 0 < len(name) <= 16 and name.isascii()):
+            raise ValueError(f"parameter names are PX4's (up to 16 ASCII characters), got {name!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"parameter {name} must be a number, got {value!r}")
+        checked[name] = float(value)
+    return checked
 
 
 async def _arm_when_ready(client: ModuleClient) -> None:

@@ -54,7 +54,7 @@ from fleet.mavlink.frames import (
     yaw_ned_to_enu,
     yaw_rate_enu_to_ned,
 )
-from fleet.mavlink.params import FLOAT, INT32, decode, param_name
+from fleet.mavlink.params import FLOAT, INT32, decode, encode, param_name
 from fleet.mavlink.protocol import MAV, POSITION_VELOCITY_YAW, VELOCITY_YAW_RATE, MissionItem, command_name, result_name
 from fleet.mavlink.transport import LinkStats, MavlinkLink
 
@@ -169,6 +169,8 @@ class ModuleClient:
         self._pending: dict[int, asyncio.Future[int]] = {}
         self._in_progress: set[int] = set()
         self._params: dict[str, asyncio.Future[float]] = {}
+        self.param_types: dict[str, int] = {}
+        """MAV_PARAM_TYPE of each parameter the vehicle sent (what a PARAM_SET of it must carry)."""
         self._mission_inbox: asyncio.Queue[Any] | None = None
         self._mission_lock = asyncio.Lock()
         self.mission_current = -1
@@ -466,8 +468,32 @@ class ModuleClient:
         finally:
             self._params.pop(name, None)
 
+    async def set_param(self, name: str, value: float) -> float | None:
+        """Set parameter ``name`` (PARAM_SET, of the type the vehicle gave it, PX4's integers bytewise) and
+        return the value the vehicle echoes (it keeps its own when it refuses one); None when it does not
+        answer (it has no such parameter)."""
+        if name not in self.param_types and await self.read_param(name) is None:
+            return None
+        kind = self.param_types[name]
+        bytewise = kind == INT32 and self.autopilot == MAV.MAV_AUTOPILOT_PX4
+        carried = encode(value, INT32) if bytewise else float(value)
+        request = MAV.MAVLink_param_set_message(self.system, self.component, name.encode("ascii"), carried, kind)
+        future: asyncio.Future[float] = asyncio.get_running_loop().create_future()
+        self._params[name] = future
+        try:
+            for _ in range(self.retries + 1):
+                self.send(request)
+                try:
+                    return await asyncio.wait_for(asyncio.shield(future), self.ack_timeout_s)
+                except TimeoutError:
+                    continue
+            return None
+        finally:
+            self._params.pop(name, None)
+
     def _on_param_value(self, msg: Any) -> None:
         name = param_name(msg.param_id)
+        self.param_types[name] = int(msg.param_type)
         future = self._params.get(name)
         if future is None or future.done():
             return
