@@ -8,9 +8,11 @@ fences, arming, takeoff, go-to, return and offboard.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import queue
+import re
 import shutil
 import socket
 import subprocess
@@ -19,6 +21,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fleet.mavlink.params import PX4_PARAMETERS
@@ -53,7 +56,44 @@ async def _connect(port: int):
     return drone
 
 
+async def _orbit_track(drone, lat: float, lon: float) -> tuple[float, list[tuple[float, float]]]:
+    """The clockwise angle (rad) the drone sweeps about ``lat, lon`` once within 0.6 m of its 3 m circle, and
+    where it was (east, north, m) after its first quarter turn (it is still settling onto the circle before);
+    three quarters of a turn or 30 s."""
+    swept, last, points = 0.0, None, []
+
+    async def watch() -> None:
+        nonlocal swept, last
+        async for p in drone.telemetry.position():
+            east = (p.longitude_deg - lon) * M_PER_DEG_LAT * math.cos(math.radians(lat))
+            north = (p.latitude_deg - lat) * M_PER_DEG_LAT
+            if last is None and abs(math.hypot(east, north) - 3.0) > 0.6:
+                continue  # still flying to the circle
+            angle = math.atan2(north, east)
+            if last is not None:
+                swept += -math.remainder(angle - last, 2.0 * math.pi)
+            last = angle
+            if swept > 0.5 * math.pi:
+                points.append((east, north))
+            if swept > 1.5 * math.pi:
+                return
+
+    with contextlib.suppress(TimeoutError):
+        await asyncio.wait_for(watch(), 30.0)
+    return swept, points
+
+
+def _circle(points: list[tuple[float, float]]) -> tuple[float, float]:
+    """Least-squares circle through ``points``: its radius and the largest distance of a point from it (m)."""
+    xy = np.array(points)
+    a = np.column_stack([2.0 * xy, np.ones(len(xy))])
+    (cx, cy, c), *_ = np.linalg.lstsq(a, (xy**2).sum(axis=1), rcond=None)
+    radius = math.sqrt(c + cx**2 + cy**2)
+    return radius, float(np.abs(np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) - radius).max())
+
+
 def test_mavsdk_flies_the_scout_as_it_flies_a_px4():
+    from mavsdk_grpc.action import OrbitYawBehavior
     from mavsdk_grpc.geofence import FenceType, GeofenceData, Point, Polygon
     from mavsdk_grpc.mission_raw import MissionItem
 
@@ -83,12 +123,19 @@ def test_mavsdk_flies_the_scout_as_it_flies_a_px4():
         out["fence"] = await drone.mission_raw.download_geofence()
         await drone.action.arm()
         await drone.action.takeoff()
-        out["up"] = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 3.85)
+        await _first(drone.telemetry.flight_mode(), lambda m: str(m) == "HOLD", 15.0)  # takeoff done: it holds
+        await asyncio.sleep(1.0)  # past its overshoot (a fast-forward second of the sim's dynamics)
+        out["up"] = await _first(drone.telemetry.position())
         north = lat + 3.0 / M_PER_DEG_LAT
         await drone.action.goto_location(north, lon, home.absolute_altitude_m + 4.0, 0.0)
         out["there"] = await _first(
             drone.telemetry.position(), lambda p: abs(p.latitude_deg - north) * M_PER_DEG_LAT < 0.3, 15.0
         )
+        # QGC's "orbit at location": 3 m about home at 1.5 m/s, facing the centre; watched for 3/4 of a turn
+        await drone.action.do_orbit(
+            3.0, 1.5, OrbitYawBehavior.HOLD_FRONT_TO_CIRCLE_CENTER, lat, lon, home.absolute_altitude_m + 4.0
+        )
+        out["orbit"] = await _orbit_track(drone, lat, lon)
         await drone.action.return_to_launch()
         await _first(drone.telemetry.in_air(), lambda air: air is False, 30.0)
         out["back"] = await _first(drone.telemetry.position())
@@ -110,6 +157,11 @@ def test_mavsdk_flies_the_scout_as_it_flies_a_px4():
     fence = out["fence"]  # the inclusion polygon as its four vertices (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION)
     assert [m.command for m in fence] == [5001] * 4 and all(m.param1 == 4 for m in fence)
     assert out["up"].relative_altitude_m == pytest.approx(4.0, abs=0.2)
+    swept, points = out["orbit"]
+    assert swept > math.pi  # it went round (clockwise: the positive radius), not to a point
+    # a circle of 3 m; its centre may sit ~0.4 m off home: COMMAND_LONG carries MAVSDK's latitude as a float32
+    radius, off = _circle(points)
+    assert radius == pytest.approx(3.0, abs=0.15) and off < 0.2
     back, home = out["back"], out["home"]
     assert abs(back.latitude_deg - home.latitude_deg) * M_PER_DEG_LAT < 0.4
     assert abs(back.relative_altitude_m) < 0.2
@@ -183,10 +235,16 @@ class _MavProxy:
         while time.monotonic() < deadline:
             self.send(f"param show {name}")
             line = self.expect(name)
-            if line.split()[-1] == value:
+            if self.value(line, name) == value:
                 return line
             time.sleep(0.3)
         return line
+
+    @staticmethod
+    def value(line: str, name: str) -> str | None:
+        """The value in MAVProxy's ``NAME VALUE`` line (its prompt can land right behind it, as in ``1POSCTL>``)."""
+        match = re.search(rf"{name}\s+(-?[0-9.]+)", line)
+        return match.group(1) if match else None
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -233,6 +291,7 @@ def test_mavproxy_sets_parameters_loads_and_lists_waypoints_and_takes_off(tmp_pa
             )
         finally:
             proxy.close()
-    assert shown.split()[-1] == "3.5" and sysid.split()[-1] == "1"  # PX4's bytewise integer, decoded
+    assert proxy.value(shown, "MIS_TAKEOFF_ALT") == "3.5"
+    assert proxy.value(sysid, "MAV_SYS_ID") == "1"  # PX4's bytewise integer, decoded
     assert state[0] == 3.5 and state[1] == 4
     assert state[2] == pytest.approx(3.5, abs=0.2)

@@ -52,7 +52,8 @@ def test_map_frame_round_trip_and_geoid_height():
 def test_px4_modes_encode_like_px4():
     assert px4_custom_mode("OFFBOARD") == 6 << 16
     assert px4_custom_mode("AUTO.MISSION") == (4 << 16) | (4 << 24)
-    for name in ("POSCTL", "OFFBOARD", "AUTO.LOITER", "AUTO.LAND", "AUTO.TAKEOFF", "AUTO.MISSION"):
+    assert px4_custom_mode("POSCTL.ORBIT") == (3 << 16) | (1 << 24)  # PX4's orbit: POSCTL, sub-mode 1
+    for name in ("POSCTL", "POSCTL.ORBIT", "OFFBOARD", "AUTO.LOITER", "AUTO.LAND", "AUTO.TAKEOFF", "AUTO.MISSION"):
         assert px4_mode_name(px4_custom_mode(name)) == name
     with pytest.raises(ValueError, match="unknown PX4 mode"):
         px4_custom_mode("AUTO.DANCE")
@@ -139,3 +140,28 @@ def test_a_settle_time_of_zero_still_needs_the_condition():
     assert [settle.update(ok, 0.02) for ok in (True, True, False, True, True, True)] == [
         False, False, False, False, False, True
     ]  # fmt: skip
+
+
+def test_an_orbit_circles_its_centre_the_way_its_radius_says_and_holds_after_its_turns():
+    from fleet.mavlink.autopilot import DENIED, AutopilotTeam, Orbit
+    from fleet.sim.team import StartPose
+
+    team = AutopilotTeam(seed=3, geo_origin=DEMO_GEO_ORIGIN, start=StartPose(0.0, 0.0, 0.0, 0.0))
+    centre = team.module_estimate("scout")[0] + np.array([0.0, 0.0, 4.0])
+    assert team.start_orbit("scout", Orbit(centre, 3.0, 1.5)) == DENIED  # on the ground: nothing to circle
+    team.arm("scout", True)
+    team.takeoff("scout", float(centre[2]))
+    while team.autopilots["scout"].mode != "AUTO.LOITER":
+        team.step()
+    assert team.start_orbit("scout", Orbit(centre, 0.5, 1.5)) == DENIED  # PX4's orbits are 1 m or wider
+    team.start_orbit("scout", Orbit(centre, -3.0, 1.5, orbits=1.0))  # negative: counter-clockwise
+    ap, seen = team.autopilots["scout"], []
+    while ap.mode == "POSCTL.ORBIT":
+        team.step()
+        if ap.orbit is not None and ap.orbit.turned_rad > 0.5 * np.pi:  # settled onto the circle
+            seen.append(team.physics.scout_pos[:2] - centre[:2])
+    xy = np.array(seen)
+    swept = np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))
+    assert ap.mode == "AUTO.LOITER" and ap.status[-1][1] == "Orbit completed"
+    assert swept[-1] - swept[0] == pytest.approx(1.5 * np.pi, abs=0.1)  # counter-clockwise, one turn in all
+    np.testing.assert_allclose(np.hypot(xy[:, 0], xy[:, 1]), 3.0, atol=0.15)

@@ -18,7 +18,8 @@ Autopilot behaviour, per module (map frame, ENU; positions in metres):
 - ``AUTO.TAKEOFF`` climbs to its altitude (never less than ``MIS_TAKEOFF_ALT`` above the module, as PX4)
   and loiters; ``AUTO.LAND`` descends where it is and lands; ``AUTO.LOITER`` holds position, or flies to a
   DO_REPOSITION target at ``MPC_XY_CRUISE`` and holds there; ``POSCTL`` holds; ``AUTO.RTL`` climbs to
-  ``RTL_RETURN_ALT`` above home (or stays higher), flies over home and lands; ``AUTO.MISSION`` flies the
+  ``RTL_RETURN_ALT`` above home (or stays higher), flies over home and lands; ``POSCTL.ORBIT`` circles a
+  DO_ORBIT's centre (:class:`Orbit`) and holds after its orbits; ``AUTO.MISSION`` flies the
   uploaded mission (NAV_TAKEOFF, NAV_WAYPOINT with hold time and acceptance radius, NAV_LAND,
   NAV_RETURN_TO_LAUNCH, DO_CHANGE_SPEED) at ``MPC_XY_CRUISE`` unless a DO_CHANGE_SPEED says otherwise.
 - A module locked into the assembled vehicle refuses takeoff and return; refusals are said in ``status``
@@ -92,6 +93,27 @@ class Setpoint:
 
 
 @dataclass
+class Orbit:
+    """A DO_ORBIT: circle ``centre_m`` (map frame; its height is the orbit's) at ``radius_m`` (positive
+    clockwise seen from above, as MAVLink and PX4 have it) and ``speed_mps``, ``orbits`` times (0: until told
+    otherwise); ``yaw_behaviour`` as ORBIT_YAW_BEHAVIOUR (0 front to the centre, 1 initial heading, 3 along
+    the circle; others keep the heading)."""
+
+    centre_m: FloatArray
+    radius_m: float
+    speed_mps: float
+    yaw_behaviour: int = 0
+    orbits: float = 0.0
+    angle_rad: float = 0.0
+    """Where the reference is on the circle (ENU, from east about the centre)."""
+    turned_rad: float = 0.0
+    speed_now_mps: float = 0.0
+    """The reference's speed on the circle: it speeds up to ``speed_mps`` at the path acceleration."""
+    on_circle: bool = False
+    initial_yaw_rad: float = 0.0
+
+
+@dataclass
 class Autopilot:
     """One module's autopilot state."""
 
@@ -129,6 +151,7 @@ class Autopilot:
     status: list[tuple[int, str]] = field(default_factory=list)
     """``(MAV_SEVERITY, text)`` the vehicle has to say (STATUSTEXT), e.g. why it refused a command."""
     rtl_stage: str = "climb"
+    orbit: Orbit | None = None
     paused_mission: bool = False
     prearm_failure: str | None = None
     """Why the pre-arm check fails (None: it passes): SYS_STATUS reports it and arming is refused, as on PX4."""
@@ -312,6 +335,21 @@ class AutopilotTeam:
             ap.speed_mps = float(speed_mps)
         return ACCEPTED
 
+    def start_orbit(self, name: str, orbit: Orbit) -> int:
+        """DO_ORBIT: fly to the nearest point of the circle, then around it (POSCTL.ORBIT, as PX4 reports it)."""
+        ap = self.autopilots[name]
+        if self.module_mode(name) != "flying":
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Orbit denied: not flying")
+            return DENIED
+        values = (*orbit.centre_m, orbit.radius_m, orbit.speed_mps)
+        if not all(math.isfinite(float(x)) for x in values) or not 1.0 <= abs(orbit.radius_m) <= 1000.0:
+            ap.say(MAV.MAV_SEVERITY_CRITICAL, "Orbit denied: radius must be 1 to 1000 m")
+            return DENIED
+        self._enter(ap, "POSCTL.ORBIT")
+        orbit.initial_yaw_rad = ap.hold_yaw_rad
+        ap.orbit = orbit
+        return ACCEPTED
+
     def pause(self, name: str, pause: bool) -> int:
         """DO_PAUSE_CONTINUE: hold where the module is (a mission keeps its place), or go on with the mission."""
         ap = self.autopilots[name]
@@ -489,6 +527,7 @@ class AutopilotTeam:
         ap.hold_until_s = None
         ap.descending = False
         ap.rtl_stage = "climb"
+        ap.orbit = None
 
     def _offboard_stream_ok(self, ap: Autopilot) -> bool:
         """PX4 enters offboard when a setpoint arrived within COM_OF_LOSS_T (the stream must then keep up)."""
@@ -527,6 +566,8 @@ class AutopilotTeam:
             return self._mission(ap, p, v, yaw, floor)
         if ap.mode == "AUTO.RTL":
             return self._return(ap, p, v, yaw, floor)
+        if ap.mode == "POSCTL.ORBIT" and ap.orbit is not None:
+            return self._orbit(ap, ap.orbit, p, v, yaw)
         if ap.mode == "AUTO.LOITER":
             return self._follow_ref(
                 ap, p, v, self._ramp_to(ap, self._hold_target(ap, p), ap.cruise_mps)
@@ -561,6 +602,43 @@ class AutopilotTeam:
             heading = math.atan2(v_ref[1], v_ref[0]) if np.hypot(v_ref[0], v_ref[1]) > 0.1 else yaw
             return self._follow_ref(ap, p, v, v_ref), heading
         return self._descend(ap, p, v, floor)[0], yaw
+
+    def _orbit(self, ap: Autopilot, o: Orbit, p: FloatArray, v: FloatArray, yaw: float) -> tuple[FloatArray, float]:
+        """An orbit as PX4 flies it: to the circle's nearest point at cruise speed, then around at the orbit's
+        speed (a reference moving on the circle, speeding up at the path acceleration, its velocity and
+        centripetal acceleration fed forward); done after ``orbits``."""
+        r, centre = abs(o.radius_m), o.centre_m
+        if not o.on_circle:
+            away = p[:2] - centre[:2]
+            o.angle_rad = math.atan2(away[1], away[0]) if float(np.hypot(*away)) > 1e-6 else 0.0
+            entry = centre + np.array([r * math.cos(o.angle_rad), r * math.sin(o.angle_rad), 0.0])
+            v_ref = self._ramp_to(ap, entry, ap.cruise_mps)
+            o.on_circle = float(np.linalg.norm(p - entry)) < 0.2 and float(np.linalg.norm(v)) < 0.3  # arrived
+            return self._follow_ref(ap, p, v, v_ref), self._orbit_yaw(o, p, yaw)
+        o.speed_now_mps = min(o.speed_mps, o.speed_now_mps + self.params.flight.path_accel_mps2 * self.physics.dt)
+        omega = -math.copysign(o.speed_now_mps / r, o.radius_m)  # clockwise from above: negative about ENU up
+        o.angle_rad += omega * self.physics.dt
+        o.turned_rad += abs(omega) * self.physics.dt
+        c, s_ = math.cos(o.angle_rad), math.sin(o.angle_rad)
+        ap.ref_m = centre + np.array([r * c, r * s_, 0.0])
+        v_ref = np.array([-r * omega * s_, r * omega * c, 0.0])
+        if o.orbits > 0 and o.turned_rad >= 2.0 * math.pi * o.orbits:
+            self._enter(ap, "AUTO.LOITER")  # PX4 holds where the last orbit ends
+            ap.hold_m, ap.ref_m, ap.orbit = ap.ref_m.copy(), ap.ref_m.copy(), None
+            ap.say(MAV.MAV_SEVERITY_INFO, "Orbit completed")
+            return self._hold(ap, p, v)
+        toward_centre = -(omega**2) * r * np.array([c, s_, 0.0])  # the centripetal acceleration, fed forward
+        return self._follow_ref(ap, p, v, v_ref) + toward_centre, self._orbit_yaw(o, p, yaw)
+
+    @staticmethod
+    def _orbit_yaw(o: Orbit, p: FloatArray, yaw: float) -> float:
+        if o.yaw_behaviour == 0:
+            return math.atan2(o.centre_m[1] - p[1], o.centre_m[0] - p[0])
+        if o.yaw_behaviour == 1:
+            return o.initial_yaw_rad
+        if o.yaw_behaviour == 3:
+            return o.angle_rad - math.copysign(math.pi / 2.0, o.radius_m)
+        return yaw
 
     def _track(self, sp: Setpoint, p: FloatArray, v: FloatArray, yaw: float) -> tuple[FloatArray, float]:
         fp = self.params.flight

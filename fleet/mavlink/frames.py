@@ -107,8 +107,12 @@ class LocalFrame:
 # --- PX4 flight modes (custom_mode of HEARTBEAT; MAV_CMD_DO_SET_MODE param2/param3) -------------------------
 PX4_MAIN_MODES = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
 PX4_AUTO_SUB_MODES = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+PX4_POSCTL_SUB_MODES = {"ORBIT": 1}
+"""PX4 reports an orbit (DO_ORBIT) as a sub-mode of POSCTL."""
+_SUB_MODES = {"AUTO": PX4_AUTO_SUB_MODES, "POSCTL": PX4_POSCTL_SUB_MODES}
 PX4_MODES: tuple[str, ...] = (
     "POSCTL",
+    "POSCTL.ORBIT",
     "OFFBOARD",
     "AUTO.TAKEOFF",
     "AUTO.LOITER",
@@ -124,9 +128,9 @@ PX4_MODES: tuple[str, ...] = (
 def px4_mode_numbers(name: str) -> tuple[int, int]:
     """``(main_mode, sub_mode)`` of a PX4 mode name such as ``OFFBOARD`` or ``AUTO.MISSION``."""
     main, _, sub = name.partition(".")
-    if main not in PX4_MAIN_MODES or (sub and (main != "AUTO" or sub not in PX4_AUTO_SUB_MODES)):
+    if main not in PX4_MAIN_MODES or (sub and sub not in _SUB_MODES.get(main, {})):
         raise ValueError(f"unknown PX4 mode {name!r}; choose one of {', '.join(PX4_MODES)}")
-    return PX4_MAIN_MODES[main], PX4_AUTO_SUB_MODES[sub] if sub else 0
+    return PX4_MAIN_MODES[main], _SUB_MODES[main][sub] if sub else 0
 
 
 def px4_custom_mode(name: str) -> int:
@@ -140,9 +144,9 @@ def px4_mode_name(custom_mode: int) -> str:
     main = (int(custom_mode) >> 16) & 0xFF
     sub = (int(custom_mode) >> 24) & 0xFF
     mains = {v: k for k, v in PX4_MAIN_MODES.items()}
-    subs = {v: k for k, v in PX4_AUTO_SUB_MODES.items()}
     if main not in mains:
         return f"UNKNOWN({custom_mode})"
-    if mains[main] == "AUTO":
-        return f"AUTO.{subs.get(sub, str(sub))}"
+    subs = {v: k for k, v in _SUB_MODES.get(mains[main], {}).items()}
+    if mains[main] == "AUTO" or sub in subs:
+        return f"{mains[main]}.{subs.get(sub, str(sub))}"
     return mains[main]

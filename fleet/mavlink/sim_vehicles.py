@@ -21,7 +21,7 @@ Each vehicle answers like a PX4 autopilot, through :class:`~fleet.mavlink.autopi
   DO_CHANGE_SPEED, PREFLIGHT_REBOOT_SHUTDOWN (reboot), the lock command of its
   :class:`~fleet.mavlink.protocol.LockWiring` (DO_GRIPPER by default), REQUEST_MESSAGE,
   REQUEST_AUTOPILOT_CAPABILITIES, REQUEST_PROTOCOL_VERSION, GET_HOME_POSITION, SET_MESSAGE_INTERVAL;
-  anything else is MAV_RESULT_UNSUPPORTED (DO_ORBIT among them: the modules do not orbit);
+  DO_ORBIT (a flying module circles, reported as POSCTL.ORBIT); anything else is MAV_RESULT_UNSUPPORTED;
 - messages to system 0 on the ground-station link reach every vehicle;
 - SET_POSITION_TARGET_LOCAL_NED (local NED or body frame) and SET_POSITION_TARGET_GLOBAL_INT;
 - the mission protocol as the vehicle's side (upload, download, clear, set current; missions, fences and
@@ -49,7 +49,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from fleet.geometry import MODULES
-from fleet.mavlink.autopilot import ACCEPTED, DENIED, UNSUPPORTED, AutopilotTeam, Setpoint
+from fleet.mavlink.autopilot import ACCEPTED, DENIED, UNSUPPORTED, AutopilotTeam, Orbit, Setpoint
 from fleet.mavlink.frames import (
     DEG_E7,
     PX4_AUTO_SUB_MODES,
@@ -88,6 +88,8 @@ MISSION_TIMEOUT_S = 1.5
 """The mission protocol's timeout for the next message of a transfer (wall s)."""
 MISSION_RETRIES = 5
 BATTERY_CELLS = 6
+DEFAULT_ORBIT_RADIUS_M = 10.0
+"""A DO_ORBIT without a radius circles at this (m)."""
 CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
 
 
@@ -398,6 +400,8 @@ class SimVehicles:
         if command == MAV.MAV_CMD_DO_REPOSITION:
             target = self._global_to_map(name, params[4], params[5], params[6])
             return team.go_to(name, target, params[0] if params[0] > 0 else None)
+        if command == MAV.MAV_CMD_DO_ORBIT:
+            return team.start_orbit(name, self._orbit(name, params))
         if command == MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return team.set_mode(name, "AUTO.RTL")
         if command == MAV.MAV_CMD_DO_PAUSE_CONTINUE:
@@ -435,6 +439,22 @@ class SimVehicles:
         p = self.team.module_estimate(name)[0]
         lat, lon, _ = self.team.frame.to_global((float(p[0]), float(p[1]), float(p[2])))
         return self.team.frame.from_global(lat, lon, altitude_amsl_m)[2]
+
+    def _orbit(self, name: str, params: tuple[float, ...]) -> Orbit:
+        """A DO_ORBIT's parameters: radius (m, signed; NaN: ``DEFAULT_ORBIT_RADIUS_M``), speed (m/s; NaN or 0:
+        the cruise speed), yaw behaviour (NaN: front to the centre), orbits (NaN or 0: until told otherwise),
+        centre (NaN parts keep the vehicle's position)."""
+        here = self.team.module_estimate(name)[0]
+        centre = self._global_to_map(name, params[4], params[5], params[6])
+        centre = np.where(np.isfinite(centre), centre, here)
+        speed = params[1] if math.isfinite(params[1]) and params[1] != 0 else self.team.autopilots[name].cruise_mps
+        return Orbit(
+            centre_m=centre,
+            radius_m=float(params[0]) if math.isfinite(params[0]) else DEFAULT_ORBIT_RADIUS_M,
+            speed_mps=abs(float(speed)),
+            yaw_behaviour=int(params[2]) if math.isfinite(params[2]) else 0,
+            orbits=float(params[3]) if math.isfinite(params[3]) and params[3] > 0 else 0.0,
+        )
 
     def _set_mode(self, name: str, params: tuple[float, ...]) -> int:
         if not int(params[0]) & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
