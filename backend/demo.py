@@ -75,7 +75,7 @@ def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -
                 "mode": s.mode,
                 "state": s.state,
                 "duration_s": round((s.ended_t_s or s.started_t_s) - s.started_t_s, 2),
-                **{k: v for k, v in by_segment.get(s.index, {}).items() if k.endswith("_wh") or k == "phase"},
+                **{k: v for k, v in by_segment.get(s.index, {}).items() if k.endswith("_wh") or k in _ROW_KEYS},
             }
             for s in segments
         ],
@@ -88,9 +88,22 @@ def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -
         "payload_energy_wh": executed.get("executed_payload_wh"),
         "planned_team_energy_wh": route["team_energy_wh"],
         "planned_payload_energy_wh": route["payload_energy_wh"],
+        **_planned_at_attempts(route, metrics["energy_by_phase"]["by_segment"]),
         "energy_by_phase": metrics["energy_by_phase"]["by_phase"],
         "ground_length_m": route["ground_length_m"],
         "air_length_m": route["air_length_m"],
         "logs": logs,
         "database": ctx.settings.resolved_database_url,
     }
+
+
+_ROW_KEYS = ("phase", "attempts")
+
+
+def _planned_at_attempts(route: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, float]:
+    """The route's price with each dock priced at the attempts it took instead of the expected number."""
+    out = {}
+    for who in ("team", "payload"):
+        extra = sum(r[f"planned_at_attempts_{who}_wh"] - r[f"planned_{who}_wh"] for r in rows if "attempts" in r)
+        out[f"planned_at_attempts_{who}_energy_wh"] = route[f"{who}_energy_wh"] + extra
+    return out

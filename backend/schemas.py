@@ -271,8 +271,11 @@ class TransitionBody(Model):
     x: float
     y: float
     heading_deg: float
-    team_energy_wh: float = 0.0
+    team_energy_wh: float = Field(0.0, description="Wh; a dock's at its expected number of retries")
     payload_energy_wh: float = 0.0
+    expected_retries: float = Field(0.0, description="docking retries the price includes, (1 - p) / p")
+    retry_team_energy_wh: float = Field(0.0, description="Wh one docking retry costs the team")
+    retry_payload_energy_wh: float = Field(0.0, description="Wh one docking retry costs the payload")
 
 
 class RouteBody(Model):

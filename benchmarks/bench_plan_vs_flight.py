@@ -8,7 +8,10 @@ mission on the ideal team (``SimParams.ideal``: no noise, wind, slip or touchdow
 once): what is left there is the model's own error, not the weather's or the dice's. Then the duration of
 each undock and dock phase on that team against the plan's timing of it.
 
-Targets: mean within 2 % for team and payload, each phase within 10 %.
+Targets: mean within 2 % for team and payload, each phase within 10 %. Each seed within 15 % holds against
+the plan priced at the docking attempts the seed flew: the plan's own price holds the expected 0.25 retries,
+and one retry costs about a fifth of this short mission's payload energy, so no expected price can also be
+within 15 % of a seed that retried.
 
     .venv/bin/python benchmarks/bench_plan_vs_flight.py [--seeds 20] [--json]
 """
@@ -48,12 +51,20 @@ def fly(route, commands, terrain, seed: int, params: SimParams) -> list[dict]:
             if command.segment_index is not None
             else route.transitions[command.transition_index]
         )
+        attempts = len(result.data.get("attempts", [])) if command.kind == "dock" else 1
+        team_at, payload_at = (
+            part.energy_at_attempts(attempts)
+            if command.kind == "dock"
+            else (part.team_energy_wh, part.payload_energy_wh)
+        )
         rows.append(
             {
                 "phase": PHASES[command.kind],
-                "attempts": len(result.data.get("attempts", [])) if command.kind == "dock" else 1,
+                "attempts": attempts,
                 "team": (sum(result.energy_wh.values()), part.team_energy_wh),
                 "payload": (result.energy_wh["payload"], part.payload_energy_wh),
+                "team_at_attempts": (sum(result.energy_wh.values()), team_at),
+                "payload_at_attempts": (result.energy_wh["payload"], payload_at),
             }
         )
     return rows
@@ -85,10 +96,10 @@ def phase_times(route, commands, terrain) -> list[tuple[str, str, float, float]]
 
 
 def ratios(rows: list[dict]) -> dict[str, float]:
-    out = {}
-    for who in ("team", "payload"):
-        out[who] = sum(r[who][0] for r in rows) / sum(r[who][1] for r in rows)
-    return out
+    """Executed over planned, team and payload; ``*_at_attempts``: over the plan priced at the docking
+    attempts flown (a seed whose dock retried is set against the price of that retry)."""
+    whos = ("team", "payload", "team_at_attempts", "payload_at_attempts")
+    return {who: sum(r[who][0] for r in rows) / sum(r[who][1] for r in rows) for who in whos}
 
 
 def summary(values: list[float]) -> dict[str, float]:
@@ -121,6 +132,8 @@ def main() -> None:
     retries = sum(r["attempts"] - 1 for rows in runs.values() for r in rows if r["phase"] == "dock")
     team = np.array([v["team"] for v in per_seed.values()])
     payload = np.array([v["payload"] for v in per_seed.values()])
+    team_at = np.array([v["team_at_attempts"] for v in per_seed.values()])
+    payload_at = np.array([v["payload_at_attempts"] for v in per_seed.values()])
     report = {
         "seeds": args.seeds,
         "planned_team_wh": route.team_energy_wh,
@@ -129,6 +142,8 @@ def main() -> None:
         "mean_payload_ratio": float(payload.mean()),
         "seed_team_ratio_range": [float(team.min()), float(team.max())],
         "seed_payload_ratio_range": [float(payload.min()), float(payload.max())],
+        "seed_team_ratio_at_attempts_range": [float(team_at.min()), float(team_at.max())],
+        "seed_payload_ratio_at_attempts_range": [float(payload_at.min()), float(payload_at.max())],
         "docking_retries": retries,
         "by_phase": {phase: {who: summary(v) for who, v in values.items()} for phase, values in phases.items()},
         "baseline_windless": ratios(baseline),
@@ -142,6 +157,8 @@ def main() -> None:
     print(f"{args.seeds} seeds, {retries} docking retries ({retries / args.seeds:.2f} per dock; plan prices 0.25)")
     print(f"executed / planned, mean: team {team.mean():.3f}, payload {payload.mean():.3f}")
     print(f"  per seed: team {team.min():.3f}..{team.max():.3f}, payload {payload.min():.3f}..{payload.max():.3f}")
+    print(f"  per seed, against the plan at the docking attempts flown: team {team_at.min():.3f}..{team_at.max():.3f}, "
+          f"payload {payload_at.min():.3f}..{payload_at.max():.3f}")  # fmt: skip
     base = report["baseline_windless"]
     print(f"  baseline, windless and noise-free, docks at once (the plan prices 0.25 retries): "
           f"team {base['team']:.3f}, payload {base['payload']:.3f}")  # fmt: skip

@@ -444,7 +444,7 @@ function svgCanvas(W, H, label) {
 function phaseChart(byPhase) {
   const phases = ["ground", "undock", "flight", "dock"].filter((k) => byPhase[k]);
   const W = 420, H = 190, left = 40, bottom = 30, top = 22;
-  const values = phases.flatMap((k) => [byPhase[k].planned_team_wh, byPhase[k].executed_team_wh]);
+  const values = phases.flatMap((k) => [byPhase[k].planned_team_wh, byPhase[k].executed_team_wh, byPhase[k].planned_at_attempts_team_wh || 0]);
   const maxValue = Math.max(1e-9, ...values);
   const { svg, add } = svgCanvas(W, H, "Planned and executed team energy per phase");
   const plotH = H - bottom - top;
@@ -453,6 +453,7 @@ function phaseChart(byPhase) {
   add("text", { x: left - 4, y: 11, "text-anchor": "end" }, "Wh");
   for (const f of [0, 0.5, 1]) add("text", { x: left - 4, y: y(f * maxValue) + 4, "text-anchor": "end" }, (f * maxValue).toFixed(1));
   const group = (W - left - 10) / Math.max(1, phases.length);
+  let retried = false;
   phases.forEach((k, i) => {
     const p = byPhase[k];
     const gx = left + 8 + i * group, bw = (group - 22) / 2;
@@ -463,10 +464,17 @@ function phaseChart(byPhase) {
       const label = what === "executed" && p.team_ratio !== null ? `${fmt(v)} (${pct(p.team_ratio, 0)})` : fmt(v);
       add("text", { x: bx + bw / 2, y: y(v) - 3, "text-anchor": "middle" }, label);
     });
+    // a dock that retried (or captured at once) against its price at the attempts it took
+    const at = p.planned_at_attempts_team_wh;
+    if (at !== undefined && at !== null && Math.abs(at - p.planned_team_wh) > 1e-6) {
+      add("line", { x1: gx - 2, x2: gx + 2 * bw + 6, y1: y(at), y2: y(at), class: "at-attempts", "data-phase": k, "data-value": at });
+      retried = true;
+    }
   });
   const legend = el("div", { class: "legend" },
     el("span", {}, el("span", { class: "chip", style: "background:#7b8799" }), "planned"),
-    el("span", {}, el("span", { class: "chip", style: "background:#3b8eea" }), "executed (of plan)"));
+    el("span", {}, el("span", { class: "chip", style: "background:#3b8eea" }), "executed (of plan)"),
+    ...(retried ? [el("span", {}, el("span", { class: "chip dashed" }), "planned at the docking attempts flown")] : []));
   return el("div", { class: "chart", id: "phase-chart" }, svg, legend);
 }
 

@@ -291,8 +291,30 @@ def dock_timeline(energy: EnergyParams, flight: FlightParams) -> tuple[PhaseTime
         hover, -BELOW_FLOOR_M, energy.descent_rate_m_s, lambda x, v: x <= 0.0, flight, power_threshold_mps=down
     )
     payload_align = _payload_alignment(energy, flight, hover)
-    descent = _payload_descent(energy, flight)
     lock = energy.dock_lock_s
+    first = (
+        PhaseTime("rover_alignment", rover_alignment_s, _split(rover_alignment_s, rovers_fall),
+                  _split(rover_alignment_s, payload_rise)),
+        PhaseTime("rover_landing", landing.duration_s, _split(landing.duration_s, landing),
+                  {"hover": landing.duration_s}),
+        _payload_phase("payload_alignment", payload_align),
+        _payload_phase("payload_descent", _payload_descent(energy, flight)),
+        PhaseTime("locking", lock, {"ground": lock}, {"ground": lock}),
+    )  # fmt: skip
+    retries = expected_dock_retries(energy)
+    return first + tuple(_scaled(p, retries) for p in dock_retry_timeline(energy, flight))
+
+
+def expected_dock_retries(energy: EnergyParams) -> float:
+    """Retries a dock takes on average, ``(1 - p) / p`` at success probability ``p`` per attempt."""
+    return (1.0 - energy.docking_success_probability) / energy.docking_success_probability
+
+
+@lru_cache(maxsize=64)
+def dock_retry_timeline(energy: EnergyParams, flight: FlightParams) -> tuple[PhaseTime, ...]:
+    """One docking retry: the payload rises by ``payload_clearance_m``, moves back over the centre and
+    settles, descends and locks (the rovers wait on the ground)."""
+    clearance, up = flight.payload_clearance_m, _thresholds(energy)
     lift = vertical_move(0.0, clearance, energy.climb_rate_m_s, lambda x, v: abs(x - clearance) < 0.1, flight,
                          power_threshold_mps=up)  # fmt: skip
     # a failed attempt touched down off-centre: once it has risen, the payload moves back over the centre
@@ -301,24 +323,13 @@ def dock_timeline(energy: EnergyParams, flight: FlightParams) -> tuple[PhaseTime
         0.0, off, None, lambda x, v: abs(x - off) < flight.converge_position_m and abs(v) < flight.converge_speed_mps,
         flight,
     )  # fmt: skip
-    realign = Move(recentre.duration_s + flight.settle_s)
-    retries = (1.0 - energy.docking_success_probability) / energy.docking_success_probability
-    first = (
-        PhaseTime("rover_alignment", rover_alignment_s, _split(rover_alignment_s, rovers_fall),
-                  _split(rover_alignment_s, payload_rise)),
-        PhaseTime("rover_landing", landing.duration_s, _split(landing.duration_s, landing),
-                  {"hover": landing.duration_s}),
-        _payload_phase("payload_alignment", payload_align),
-        _payload_phase("payload_descent", descent),
-        PhaseTime("locking", lock, {"ground": lock}, {"ground": lock}),
-    )  # fmt: skip
-    retry = (
+    lock = energy.dock_lock_s
+    return (
         _payload_phase("retry_takeoff", lift),
-        _payload_phase("retry_alignment", realign),
-        _payload_phase("retry_descent", descent),
+        _payload_phase("retry_alignment", Move(recentre.duration_s + flight.settle_s)),
+        _payload_phase("retry_descent", _payload_descent(energy, flight)),
         PhaseTime("retry_locking", lock, {"ground": lock}, {"ground": lock}),
     )
-    return first + tuple(_scaled(p, retries) for p in retry)
 
 
 def _payload_alignment(energy: EnergyParams, flight: FlightParams, height_m: float) -> Move:
@@ -393,3 +404,10 @@ def undock_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEn
 def dock_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEnergy:
     """Landing plus docking of the HARP team (Wh) at the expected number of attempts (:func:`dock_timeline`)."""
     return timeline_energy(energy, dock_timeline(energy, flight))
+
+
+@lru_cache(maxsize=64)
+def dock_retry_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEnergy:
+    """One docking retry of the HARP team (Wh), as :func:`dock_retry_timeline` flies it: what a dock costs
+    beyond its price for each retry it takes above :func:`expected_dock_retries`."""
+    return timeline_energy(energy, dock_retry_timeline(energy, flight))

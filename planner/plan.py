@@ -375,6 +375,7 @@ def _transition(
         heading = float(edges.direction[near]) * math.pi / 4
     x, y = lat.grid.cell_centers(ci[ground_state], cj[ground_state])
     priced = k + 1 if undock else k  # the undock energy sits on the climb-out edge after it
+    retries, retry_team, retry_payload = (0.0, 0.0, 0.0) if undock else planner.model.dock_retry()
     return Transition(
         "undock" if undock else "dock",
         float(x),
@@ -382,6 +383,9 @@ def _transition(
         math.degrees(heading) % 360.0,
         float(energy.transition_team[priced]),
         float(energy.transition_modules[planner.model.payload_key][priced]),
+        retries,
+        retry_team,
+        retry_payload,
     )
 
 

@@ -449,6 +449,14 @@ class PlatformModel:
         t = manoeuvres.dock_energy(p, self.params.flight)
         return self._edge(t.team_wh, {"rover": t.rover_wh, "payload": t.payload_wh})
 
+    def dock_retry(self) -> tuple[float, float, float]:
+        """``(expected retries, team Wh, payload Wh)`` of one docking retry: what :meth:`dock` prices on top of
+        one attempt (zeros for platforms that land instead of docking)."""
+        if self.name != "harp":
+            return 0.0, 0.0, 0.0
+        t = manoeuvres.dock_retry_energy(self.energy, self.params.flight)
+        return manoeuvres.expected_dock_retries(self.energy), t.team_wh, t.payload_wh
+
 
 def platform_model(platform: str, overrides: dict[str, Any] | None = None) -> PlatformModel:
     """The :class:`PlatformModel` of ``platform`` with ``overrides`` applied (see :func:`platform_params`)."""

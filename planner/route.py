@@ -53,7 +53,9 @@ class Transition:
     ``heading_deg`` is the assembled vehicle's heading there, counter-clockwise from +x. For platforms that
     do not dock (monolithic, aerial-only) ``undock`` and ``dock`` are a plain takeoff and landing.
     ``team_energy_wh`` and ``payload_energy_wh`` are the transition's own energy (undock + takeoff, or
-    landing + dock).
+    landing + dock); a HARP dock's includes ``expected_retries`` retries, each of which costs
+    ``retry_team_energy_wh`` and ``retry_payload_energy_wh`` (0 for an undock and for platforms that do not
+    dock), so a dock that took ``n`` attempts was planned at :meth:`energy_at_attempts`.
     """
 
     kind: TransitionKind
@@ -62,6 +64,18 @@ class Transition:
     heading_deg: float
     team_energy_wh: float = 0.0
     payload_energy_wh: float = 0.0
+    expected_retries: float = 0.0
+    retry_team_energy_wh: float = 0.0
+    retry_payload_energy_wh: float = 0.0
+
+    def energy_at_attempts(self, attempts: int) -> tuple[float, float]:
+        """``(team, payload)`` Wh this transition is priced at once it took ``attempts`` docking attempts
+        instead of the expected number: the price an analyst compares a dock with a retry against."""
+        extra = max(0, attempts - 1) - self.expected_retries
+        return (
+            self.team_energy_wh + extra * self.retry_team_energy_wh,
+            self.payload_energy_wh + extra * self.retry_payload_energy_wh,
+        )
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Transition:
@@ -72,6 +86,9 @@ class Transition:
             float(data["heading_deg"]),
             float(data.get("team_energy_wh", 0.0)),
             float(data.get("payload_energy_wh", 0.0)),
+            float(data.get("expected_retries", 0.0)),
+            float(data.get("retry_team_energy_wh", 0.0)),
+            float(data.get("retry_payload_energy_wh", 0.0)),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -82,6 +99,9 @@ class Transition:
             "heading_deg": float(self.heading_deg),
             "team_energy_wh": float(self.team_energy_wh),
             "payload_energy_wh": float(self.payload_energy_wh),
+            "expected_retries": float(self.expected_retries),
+            "retry_team_energy_wh": float(self.retry_team_energy_wh),
+            "retry_payload_energy_wh": float(self.retry_payload_energy_wh),
         }
 
 

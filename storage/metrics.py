@@ -24,7 +24,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from fleet.commands import commands_from_route
-from planner.route import Route
+from planner.route import Route, Segment, Transition
 from storage.models import (
     DockingAttemptRecord,
     EventRecord,
@@ -235,25 +235,28 @@ PHASES: dict[str, str] = {"drive_assembled": "ground", "undock": "undock", "fly_
 """Phase of each route command: where an analyst looks when a mission spent more than its plan."""
 
 
-def energy_by_phase(segments: Iterable[SegmentLike], planned_route: Mapping[str, Any] | None) -> dict[str, Any]:
+def energy_by_phase(
+    segments: Iterable[SegmentLike],
+    planned_route: Mapping[str, Any] | None,
+    dock_attempts: Mapping[int, int] | None = None,
+) -> dict[str, Any]:
     """Executed against planned energy (Wh) per route command and per phase, team and payload.
 
     ``by_segment``: one entry per executed command index (retries summed), with ``phase``, ``planned_*`` and
-    ``executed_*`` for ``team`` and ``payload``. ``by_phase``: those summed per phase (``ground``, ``undock``,
+    ``executed_*`` for ``team`` and ``payload``. A dock's plan is priced at its expected number of retries;
+    with ``dock_attempts`` (``{command index: docking attempts flown}``) its row also has ``attempts`` and
+    ``planned_at_attempts_team_wh`` / ``_payload_wh``, the price at the attempts it took, so a retry shows as
+    a retry and not as a model error. ``by_phase``: those summed per phase (``ground``, ``undock``,
     ``flight``, ``dock``), with ``team_ratio`` and ``payload_ratio`` (executed over planned; None when
     nothing was planned). Commands are matched to the route's segments and transitions as the executor made
     them (:func:`fleet.commands.commands_from_route`); without a route the planned figures are None.
     """
-    planned = _planned_by_command(planned_route)
+    parts = _planned_parts(planned_route)
     rows: dict[int, dict[str, Any]] = {}
     for seg in sorted(segments, key=lambda s: (s.index, s.attempt)):
-        kind = seg.kind
-        team, payload = planned.get(seg.index, (None, None))
-        row = rows.setdefault(
-            seg.index,
-            {"index": seg.index, "kind": kind, "phase": PHASES.get(kind, "other"), "planned_team_wh": team,
-             "planned_payload_wh": payload, "executed_team_wh": 0.0, "executed_payload_wh": 0.0},
-        )  # fmt: skip
+        row = rows.get(seg.index)
+        if row is None:
+            row = rows[seg.index] = _phase_row(seg.index, seg.kind, parts.get(seg.index), dock_attempts or {})
         row["executed_team_wh"] += sum(float(wh) for wh in (seg.energy_wh or {}).values())
         row["executed_payload_wh"] += float((seg.energy_wh or {}).get(PAYLOAD, 0.0))
     by_phase: dict[str, dict[str, Any]] = {}
@@ -261,19 +264,46 @@ def energy_by_phase(segments: Iterable[SegmentLike], planned_route: Mapping[str,
         total = by_phase.setdefault(row["phase"], dict.fromkeys(_PHASE_FIGURES, 0.0) | {"commands": 0})
         total["commands"] += 1
         for key in _PHASE_FIGURES:
-            total[key] += row[key] or 0.0
+            total[key] += _figure(row, key)
     for total in by_phase.values():
         for who in ("team", "payload"):
-            plan = total[f"planned_{who}_wh"]
+            plan, at_attempts = total[f"planned_{who}_wh"], total[f"planned_at_attempts_{who}_wh"]
             total[f"{who}_ratio"] = total[f"executed_{who}_wh"] / plan if plan > 0 else None
+            total[f"{who}_ratio_at_attempts"] = total[f"executed_{who}_wh"] / at_attempts if at_attempts > 0 else None
     return {"by_segment": list(rows.values()), "by_phase": by_phase}
 
 
-_PHASE_FIGURES = ("planned_team_wh", "executed_team_wh", "planned_payload_wh", "executed_payload_wh")
+_PHASE_FIGURES = (
+    "planned_team_wh", "executed_team_wh", "planned_payload_wh", "executed_payload_wh",
+    "planned_at_attempts_team_wh", "planned_at_attempts_payload_wh",
+)  # fmt: skip
+_PLANNED_AS = {"planned_at_attempts_team_wh": "planned_team_wh", "planned_at_attempts_payload_wh": "planned_payload_wh"}
 
 
-def _planned_by_command(planned_route: Mapping[str, Any] | None) -> dict[int, tuple[float, float]]:
-    """``{command index: (planned team Wh, planned payload Wh)}`` of a stored route (empty if it has none)."""
+def _figure(row: Mapping[str, Any], key: str) -> float:
+    """A row's figure (0 when nothing was planned); a command that does not dock was planned at its
+    attempts as it was planned."""
+    return float(row.get(key, row.get(_PLANNED_AS.get(key, key))) or 0.0)
+
+
+def _phase_row(
+    index: int, kind: str, part: Segment | Transition | None, dock_attempts: Mapping[int, int]
+) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "index": index, "kind": kind, "phase": PHASES.get(kind, "other"),
+        "planned_team_wh": None if part is None else float(part.team_energy_wh),
+        "planned_payload_wh": None if part is None else float(part.payload_energy_wh),
+        "executed_team_wh": 0.0, "executed_payload_wh": 0.0,
+    }  # fmt: skip
+    if isinstance(part, Transition) and part.kind == "dock" and index in dock_attempts:
+        team, payload = part.energy_at_attempts(dock_attempts[index])
+        row |= {"attempts": dock_attempts[index], "planned_at_attempts_team_wh": team,
+                "planned_at_attempts_payload_wh": payload}  # fmt: skip
+    return row
+
+
+def _planned_parts(planned_route: Mapping[str, Any] | None) -> dict[int, Segment | Transition]:
+    """``{command index: the route segment or transition it flies}`` of a stored route (empty if it has none)."""
     if not planned_route:
         return {}
     try:
@@ -281,15 +311,12 @@ def _planned_by_command(planned_route: Mapping[str, Any] | None) -> dict[int, tu
         commands = commands_from_route(route)
     except (KeyError, TypeError, ValueError):
         return {}
-    out = {}
+    out: dict[int, Segment | Transition] = {}
     for k, command in enumerate(commands):
         if command.segment_index is not None:
-            part: Any = route.segments[command.segment_index]
+            out[k] = route.segments[command.segment_index]
         elif command.transition_index is not None:
-            part = route.transitions[command.transition_index]
-        else:
-            continue
-        out[k] = (float(part.team_energy_wh), float(part.payload_energy_wh))
+            out[k] = route.transitions[command.transition_index]
     return out
 
 
@@ -307,6 +334,16 @@ def _planned_route(mission: MissionRecord) -> Mapping[str, Any] | None:
 def _mission_modules(session: Session, mission_id: int) -> list[str]:
     stmt = select(TelemetrySample.module).where(TelemetrySample.mission_id == mission_id).distinct()
     return sorted(session.scalars(stmt))
+
+
+def _dock_attempts(session: Session, mission_id: int) -> dict[int, int]:
+    """``{command index: docking attempts}`` of a mission's docks."""
+    stmt = (
+        select(DockingAttemptRecord.segment_index, func.count())
+        .where(DockingAttemptRecord.mission_id == mission_id)
+        .group_by(DockingAttemptRecord.segment_index)
+    )
+    return {int(index): int(n) for index, n in session.execute(stmt).all()}
 
 
 def _count_events(session: Session, mission_id: int, kind: str) -> int:
@@ -369,7 +406,7 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
         "docking": docking_statistics((row.touchdown_error_m, row.success) for row in attempts),
         "by_mode": mode_totals(segments),
         "energy": energy_totals(segments, planned_route=_planned_route(mission)),
-        "energy_by_phase": energy_by_phase(segments, _planned_route(mission)),
+        "energy_by_phase": energy_by_phase(segments, _planned_route(mission), _dock_attempts(session, mission_id)),
         "segments": {"executions": len(segments), "by_state": segment_states},
     }
 

@@ -231,6 +231,7 @@ class DockingAttemptRecord(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"), index=True)
     segment_index: Mapped[int] = mapped_column(Integer)
+    """The mission command that docked (``segment_executions.index``); -1 when none was running."""
     attempt: Mapped[int] = mapped_column(Integer)
     t_s: Mapped[float] = mapped_column(Float)
     touchdown_error_m: Mapped[float] = mapped_column(Float)

@@ -197,6 +197,10 @@ def test_metrics_and_exports_of_a_finished_mission(api):
     lines = [json.loads(line) for line in jsonl.text.splitlines()]
     tables = {line["table"] for line in lines}
     assert {"missions", "events", "telemetry", "segment_executions", "docking_attempts"} <= tables
+    rows = [line["row"] for line in lines if line["table"] == "segment_executions"]
+    dock = next(row for row in rows if row["kind"] == "dock")
+    docked = [line["row"] for line in lines if line["table"] == "docking_attempts"]
+    assert {row["segment_index"] for row in docked} == {dock["index"]}  # the dock command, not -1
 
     archive = client.get(f"/api/v1/missions/{mid}/export", params={"format": "csv"})
     with zipfile.ZipFile(io.BytesIO(archive.content)) as zf:

@@ -399,6 +399,8 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     for phase in ("ground", "undock", "flight", "dock"):
         bar = page.locator(f"#phase-chart rect[data-phase={phase}][data-series=executed]")
         assert float(bar.get_attribute("data-value")) == pytest.approx(by_phase[phase]["executed_team_wh"])
+    mark = page.locator("#phase-chart line.at-attempts[data-phase=dock]")  # the dock's price at its attempts
+    assert float(mark.get_attribute("data-value")) == pytest.approx(by_phase["dock"]["planned_at_attempts_team_wh"])
     with page.expect_download() as download:
         page.click("#downloads a[data-format=jsonl]")
     lines = Path(download.value.path()).read_text().splitlines()

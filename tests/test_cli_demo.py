@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -29,6 +31,11 @@ def test_demo_runs_the_field_mission(tmp_path):
     assert [t["kind"] for t in summary["transitions"]] == ["undock", "dock"]
     assert summary["docking_attempts"] and summary["docking_attempts"][-1]["success"]
     assert summary["team_energy_wh"] > summary["payload_energy_wh"] > 0
+    dock = next(s for s in summary["segments"] if s["kind"] == "dock")
+    assert dock["attempts"] == len(summary["docking_attempts"])  # the attempts are the dock command's
+    retries = dock["attempts"] - 1 - summary["transitions"][1]["expected_retries"]
+    retry_wh = summary["transitions"][1]["retry_payload_energy_wh"]
+    assert dock["planned_at_attempts_payload_wh"] == pytest.approx(dock["planned_payload_wh"] + retries * retry_wh)
     for path in summary["logs"].values():
         assert Path(path).stat().st_size > 0
     assert summary["mission_id"] >= 1 and summary["air_length_m"] > 0 < summary["ground_length_m"]

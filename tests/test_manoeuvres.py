@@ -49,6 +49,8 @@ def test_a_docking_retry_is_priced_at_its_expected_number():
     assert one_retry > 0
     assert dock_wh(0.25) - always == pytest.approx(3 * one_retry)
     assert dock_wh(0.8) - always == pytest.approx(0.25 * one_retry)
+    assert mv.dock_retry_energy(E, F).team_wh == pytest.approx(one_retry)  # what a route stores per retry
+    assert mv.expected_dock_retries(EnergyParams(docking_success_probability=0.8)) == pytest.approx(0.25)
 
 
 def test_a_flight_leg_adds_its_acceleration_and_braking():

@@ -58,6 +58,11 @@ def test_cut_ground_layer_is_flown_over_and_left_on_the_ground(cut_case):
         dock = route.transitions[-1]
         assert np.hypot(dock.x - scene.goal[0], dock.y - scene.goal[1]) > 0  # lands before the goal...
         assert modes[-1] == "ground"  # ...and drives the rest of the way
+        # its price holds 0.25 retries (p = 0.8): at 1.25 attempts it is priced as planned, a retry costs more
+        assert dock.expected_retries == pytest.approx(0.25) and dock.retry_payload_energy_wh > 0
+        (team_once, payload_once), (team_twice, payload_twice) = dock.energy_at_attempts(1), dock.energy_at_attempts(2)
+        assert team_once < dock.team_energy_wh < team_twice and payload_once < dock.payload_energy_wh < payload_twice
+        assert route.transitions[0].retry_team_energy_wh == 0.0  # an undock does not retry
     for route in plans["ground"].routes:
         assert not route.feasible and "cut" in route.reason
 

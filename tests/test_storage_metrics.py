@@ -256,6 +256,39 @@ def test_energy_by_phase_sets_each_command_against_its_part_of_the_route():
     assert unplanned["planned_team_wh"] == 0.0 and unplanned["team_ratio"] is None
 
 
+def test_a_dock_that_retried_is_also_set_against_its_price_at_the_attempts_it_took():
+    """The plan prices 0.25 retries (p = 0.8), each 0.8 Wh team and 0.4 Wh payload; this dock took 3 attempts."""
+    dock = {"kind": "dock", "x": 2.0, "y": 0.0, "heading_deg": 0.0, "team_energy_wh": 4.0, "payload_energy_wh": 2.0,
+            "expected_retries": 0.25, "retry_team_energy_wh": 0.8, "retry_payload_energy_wh": 0.4}  # fmt: skip
+    undock = {"kind": "undock", "x": 0.0, "y": 0.0, "heading_deg": 0.0, "team_energy_wh": 3.0, "payload_energy_wh": 1.0}
+    route = {
+        "start": [0.0, 0.0],
+        "feasible": True,
+        "segments": [
+            {"mode": "air", "length_m": 2.0, "team_energy_wh": 2.0, "payload_energy_wh": 0.5, "points": [[0, 0, 0]]}
+        ],
+        "transitions": [undock, dock],
+    }
+    rows = [
+        SegmentExecution(index=k, kind=kind, mode=None, state="succeeded", attempt=1, started_t_s=0.0, ended_t_s=1.0,
+                         length_m=0.0, planned_energy_wh=0.0, energy_wh={"rover1": 4.0, "payload": 3.0})
+        for k, kind in enumerate(["undock", "fly_formation", "dock"])
+    ]  # fmt: skip
+    breakdown = energy_by_phase(rows, route, {2: 3})
+    assert [r["kind"] for r in breakdown["by_segment"]] == ["undock", "fly_formation", "dock"]
+    row = breakdown["by_segment"][2]
+    assert row["attempts"] == 3
+    assert row["planned_at_attempts_team_wh"] == pytest.approx(4.0 + 1.75 * 0.8)  # two retries, 0.25 priced
+    assert row["planned_at_attempts_payload_wh"] == pytest.approx(2.0 + 1.75 * 0.4)
+    phase = breakdown["by_phase"]["dock"]
+    assert phase["payload_ratio"] == pytest.approx(1.5)
+    assert phase["payload_ratio_at_attempts"] == pytest.approx(3.0 / 2.7)
+    flight = breakdown["by_phase"]["flight"]  # nothing to retry: planned at its attempts as planned
+    assert "attempts" not in breakdown["by_segment"][1] and flight["planned_at_attempts_team_wh"] == 2.0
+    first_time = energy_by_phase(rows, route, {2: 1})["by_segment"][2]  # one attempt: below the expected price
+    assert first_time["planned_at_attempts_payload_wh"] == pytest.approx(2.0 - 0.25 * 0.4)
+
+
 # --- over stored rows ----------------------------------------------------------------------------------------
 
 ROUTE = {"team_energy_wh": 20.0, "payload_energy_wh": 5.0, "segments": []}

@@ -70,7 +70,7 @@ class Recorder:
         self._last_sample_t = -1e9
         self._writer: TelemetryWriter | None = None
 
-    def events(self, events: list[FleetEvent], segment_index: int | None) -> None:
+    def events(self, events: list[FleetEvent], command_index: int | None) -> None:
         if not events:
             return
         with self.sessions() as session, session.begin():
@@ -89,7 +89,7 @@ class Recorder:
                     session.add(
                         DockingAttemptRecord(
                             mission_id=self.mission_id,
-                            segment_index=segment_index if segment_index is not None else -1,
+                            segment_index=command_index if command_index is not None else -1,
                             attempt=int(a.get("attempt", 1)),
                             t_s=float(a.get("t_s", event.t_s)),
                             touchdown_error_m=float(a["touchdown_error_m"]),

@@ -221,9 +221,7 @@ class MissionRun:
 
     def _persist(self, events: list[FleetEvent], frames: list[TeamTelemetry]) -> None:
         if events:
-            self.recorder.events(
-                events, self.commands[self.next_index].segment_index if self.next_index < len(self.commands) else None
-            )
+            self.recorder.events(events, self.next_index if self.next_index < len(self.commands) else None)
             for event in events:
                 if event.kind == "segment_completed":
                     self.streamed_done = self.next_index + 1
