@@ -212,11 +212,13 @@ class InterventionRead(Model):
 class MissionMetricsRead(Model):
     mission_id: int
     metrics: dict[str, Any] = Field(
-        description="autonomy_ratio, autonomy_ratio_by_module, interventions, interventions_requested (the "
-        "times the team asked for an operator), interventions_requested_by_system (take-overs answering such "
-        "a request), mean_time_between_interventions_s, "
+        description="autonomy_ratio (AR = 1 - T_h / T, after MOSAIC: T_h is the time taken over by an operator "
+        "and the time the team held for one, asking for help or paused; waiting for an operator is not autonomy), "
+        "autonomy_ratio_by_module, intervention_time_s, held_for_operator_s, interventions, "
+        "interventions_requested (the times the team asked for an operator), "
+        "interventions_requested_by_system (take-overs answering such a request), mean_time_between_interventions_s, "
         "docking, by_mode, energy (planned vs executed), energy_by_phase (planned vs executed per command and "
-        "per phase: ground, undock, flight, dock; team and payload)"
+        "per phase: ground, undock, flight, dock; team and payload; a dock also at the attempts it took)"
     )
 
 

@@ -6,10 +6,12 @@ reads one mission's rows, and :func:`store_mission_metrics`, which keeps the res
 Units: times are mission seconds (``t_s``, the fleet's clock), distances metres, energies Wh.
 
 The autonomy ratio (paper, after MOSAIC) is ``AR = 1 - T_h / T`` with ``T`` the mission time and ``T_h``
-the time under human intervention: the union of the intervention intervals, clipped to ``[0, T]``, an
-intervention still open counting up to ``T``. The team's AR counts every intervention (the team is not
-autonomous while a person controls any of its modules); a module's AR counts its own interventions and the
-team interventions (``module`` null), which control every module.
+the time under human intervention: the union of the intervention intervals and of the spans in which the
+team held for an operator (:func:`held_for_operator`: it asked for help, or was paused, and waited), clipped
+to ``[0, T]``, an intervention still open counting up to ``T``. Waiting for an operator is not autonomy.
+The team's AR counts every intervention (the team is not autonomous while a person controls any of its
+modules); a module's AR counts its own interventions and the team interventions and holds (``module``
+null), which govern every module.
 """
 
 from __future__ import annotations
@@ -127,6 +129,33 @@ def autonomy_ratio_by_module(
         name: autonomy_ratio(mission_time_s, team + [(start, end) for module, start, end in rows if module == name])
         for name in names
     }
+
+
+HELD_FOR_OPERATOR = frozenset({"intervention_requested", "paused_by_operator"})
+"""Events after which the team holds until a person acts: it asked for help, or an operator paused it."""
+OPERATOR_ACTED = frozenset({"intervention_begin", "resumed_by_operator", "abort_requested"})
+"""Events that end such a hold (a take-over then counts as its own intervention)."""
+
+
+def held_for_operator(events: Iterable[tuple[float, str]]) -> list[Interval]:
+    """Spans (s) in which the team held for a person: from an ``intervention_requested`` or
+    ``paused_by_operator`` event to the next take-over, resume or abort (open, None, if none came).
+
+    Waiting for an operator is not autonomy: these spans count in ``T_h`` as a take-over does (MOSAIC's AR
+    counts the time a person's input governs the team, not only the time a person steers it).
+
+    >>> held_for_operator([(5.0, "intervention_requested"), (8.0, "intervention_begin"), (20.0, "paused_by_operator")])
+    [(5.0, 8.0), (20.0, None)]
+    """
+    spans: list[Interval] = []
+    since: float | None = None
+    for t_s, kind in sorted(events, key=lambda e: e[0]):
+        if kind in HELD_FOR_OPERATOR and since is None:
+            since = float(t_s)
+        elif kind in OPERATOR_ACTED and since is not None:
+            spans.append((since, float(t_s)))
+            since = None
+    return [*spans, (since, None)] if since is not None else spans
 
 
 def mean_time_between_interventions(mission_time_s: float, intervals: Iterable[Interval]) -> float | None:
@@ -346,6 +375,16 @@ def _dock_attempts(session: Session, mission_id: int) -> dict[int, int]:
     return {int(index): int(n) for index, n in session.execute(stmt).all()}
 
 
+def stored_holds(session: Session, mission_id: int) -> list[Interval]:
+    """:func:`held_for_operator` of a mission's stored events."""
+    stmt = (
+        select(EventRecord.t_s, EventRecord.kind)
+        .where(EventRecord.mission_id == mission_id, EventRecord.kind.in_(sorted(HELD_FOR_OPERATOR | OPERATOR_ACTED)))
+        .order_by(EventRecord.t_s, EventRecord.id)
+    )
+    return held_for_operator((float(t_s), str(kind)) for t_s, kind in session.execute(stmt).all())
+
+
 def _count_events(session: Session, mission_id: int, kind: str) -> int:
     stmt = (
         select(func.count())
@@ -359,7 +398,8 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
     """Every metric of one mission from its stored rows, as a JSON-ready dict (see the module docstring).
 
     Keys: ``mission_time_s``, ``autonomy_ratio``, ``autonomy_ratio_by_module`` (modules seen in telemetry,
-    segment energies or interventions), ``intervention_time_s``, ``interventions``,
+    segment energies or interventions), ``intervention_time_s`` (take-overs), ``held_for_operator_s`` (the team
+    held for an operator, :func:`held_for_operator`; both count in the AR), ``interventions``,
     ``interventions_by_module``, ``interventions_requested_by_system`` (take-overs that answered a request),
     ``interventions_requested`` (the times the team asked for an operator, answered or not),
     ``mean_time_between_interventions_s``, ``docking`` (:func:`docking_statistics`), ``by_mode``
@@ -378,6 +418,8 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
     ).all()
     spans: list[ModuleInterval] = [(row.module, row.started_t_s, row.ended_t_s) for row in interventions]
     intervals = [(start, end) for _, start, end in spans]
+    held = stored_holds(session, mission_id)
+    human = [*intervals, *held]  # T_h: take-overs and holds for an operator
     attempts = session.execute(
         select(DockingAttemptRecord.touchdown_error_m, DockingAttemptRecord.success)
         .where(DockingAttemptRecord.mission_id == mission_id)
@@ -395,9 +437,12 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
         segment_states[seg.state] = segment_states.get(seg.state, 0) + 1
     return {
         "mission_time_s": mission_time_s,
-        "autonomy_ratio": autonomy_ratio(mission_time_s, intervals),
-        "autonomy_ratio_by_module": autonomy_ratio_by_module(mission_time_s, spans, modules),
+        "autonomy_ratio": autonomy_ratio(mission_time_s, human),
+        "autonomy_ratio_by_module": autonomy_ratio_by_module(
+            mission_time_s, [*spans, *((None, start, end) for start, end in held)], modules
+        ),
         "intervention_time_s": intervention_time_s(mission_time_s, intervals),
+        "held_for_operator_s": intervention_time_s(mission_time_s, held),
         "interventions": len(spans),
         "interventions_by_module": intervention_counts(module for module, _, _ in spans),
         "interventions_requested_by_system": sum(1 for row in interventions if row.requested_by_system),

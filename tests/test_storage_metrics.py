@@ -20,6 +20,7 @@ from storage.metrics import (
     docking_statistics,
     energy_by_phase,
     energy_totals,
+    held_for_operator,
     intervention_counts,
     intervention_time_s,
     mean_time_between_interventions,
@@ -29,6 +30,7 @@ from storage.metrics import (
 )
 from storage.models import (
     DockingAttemptRecord,
+    EventRecord,
     Intervention,
     MissionMetrics,
     MissionRecord,
@@ -374,6 +376,38 @@ def test_compute_mission_metrics_from_stored_rows(db_session_factory, add_missio
     assert metrics["energy"]["planned_payload_wh"] == 5.0
     assert metrics["energy"]["executed_team_wh"] == pytest.approx(8.375)
     assert metrics["segments"] == {"executions": 6, "by_state": {"succeeded": 4, "failed": 1, "running": 1}}
+
+
+def test_held_for_operator_spans_run_from_the_request_or_pause_to_the_operator_acting():
+    events = [
+        (40.0, "intervention_requested"), (42.0, "intervention_requested"),  # asked twice: one hold
+        (50.0, "intervention_begin"), (60.0, "paused_by_operator"), (61.0, "resumed_by_operator"),
+        (70.0, "resumed_by_operator"),  # nothing held: ends nothing
+        (80.0, "intervention_requested"),
+    ]  # fmt: skip
+    assert held_for_operator(events) == [(40.0, 50.0), (60.0, 61.0), (80.0, None)]
+    assert held_for_operator([]) == []
+
+
+def test_waiting_for_an_operator_is_not_autonomy(db_session_factory, add_mission):
+    """The issue's case: the team asks at 40 s, waits 10 s for a take-over of 20 s, in a 100 s mission."""
+    with transaction(db_session_factory) as session:
+        mission = add_mission(session, routes=[ROUTE], mission_time_s=100.0)
+        session.add_all(
+            [
+                EventRecord(mission_id=mission.id, t_s=40.0, kind="intervention_requested", module="payload", data={}),
+                EventRecord(mission_id=mission.id, t_s=50.0, kind="intervention_begin", data={}),
+                Intervention(mission_id=mission.id, started_t_s=50.0, ended_t_s=70.0, reason="dock", operator="ana"),
+                *(telemetry(mission.id, float(t), m) for t in range(3) for m in ("rover1", "payload")),
+            ]
+        )
+        mission_id = mission.id
+    with db_session_factory() as session:
+        metrics = compute_mission_metrics(session, mission_id)
+    assert metrics["intervention_time_s"] == pytest.approx(20.0)
+    assert metrics["held_for_operator_s"] == pytest.approx(10.0)
+    assert metrics["autonomy_ratio"] == pytest.approx(0.7)  # 1 - (10 waiting + 20 taken over) / 100
+    assert metrics["autonomy_ratio_by_module"] == pytest.approx({"payload": 0.7, "rover1": 0.7})
 
 
 def test_store_mission_metrics_inserts_then_updates(db_session_factory, add_mission):

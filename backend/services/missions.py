@@ -16,7 +16,7 @@ from backend.missions.state import ACTIVE, MissionState
 from fleet.adapter import adapter_class
 from fleet.commands import commands_from_route
 from planner.route import Route
-from storage.metrics import autonomy_ratio
+from storage.metrics import autonomy_ratio, stored_holds
 from storage.models import Intervention, MissionRecord, PlanRecord, SegmentExecution
 
 EXECUTABLE_PLATFORMS = ("harp", "ground")
@@ -118,6 +118,7 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
     live = run.snapshot() if run is not None else None
     mission_time = run.t_s if run is not None else mission.mission_time_s
     spans = [(iv.started_t_s, iv.ended_t_s) for iv in intervals(session, mission.id)]
+    spans += stored_holds(session, mission.id)  # waiting for an operator is not autonomy
     plan = session.get(PlanRecord, mission.plan_id)
     segments = len(commands_from_route(Route.from_dict(plan.routes[mission.route_index]))) if plan else 0
     if live is not None and mission.ended_at is None:  # a run's last moments: its final row is the truth
