@@ -193,7 +193,9 @@ class InterventionAction(Model):
 
     action: Literal["begin", "end"]
     reason: str = Field("", max_length=2000, examples=["final formation adjustment before docking"])
-    operator: str = Field("operator", min_length=1, max_length=100)
+    operator: str | None = Field(
+        None, min_length=1, max_length=100, description="who takes over or hands back (default: the token's name)"
+    )
     module: Literal["scout", "rover1", "rover2", "rover3", "rover4", "payload"] | None = Field(
         None, description="the module taken over; null for the whole team"
     )

@@ -102,12 +102,15 @@ def test_docking_failure_is_retried_then_handed_to_an_operator(api):
         kinds = session.scalars(select(EventRecord.kind).where(EventRecord.mission_id == mission["id"])).all()
     assert "intervention_requested" in kinds and kinds.count("docking_attempt") == 3
     mid = mission["id"]
-    client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "re-align by hand"})
+    begin = client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "re-align by hand"})
+    assert begin.json()["operator"] == "bootstrap admin"  # who holds control: the token's name when none is given
     client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "end"})
     body = wait_for(client, mid, {"completed", "failed"})
     assert body["state"] == "completed" and body["autonomy_ratio"] < 1.0
     metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
     assert metrics["interventions"] == 1 and metrics["interventions_requested_by_system"] == 1
+    assert metrics["held_for_operator_s"] > 0  # it waited from its request to the take-over, and that counts
+    assert metrics["autonomy_ratio"] < 1 - metrics["intervention_time_s"] / metrics["mission_time_s"]
 
 
 def test_link_loss_holds_and_asks_for_help(api):

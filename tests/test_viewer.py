@@ -100,12 +100,40 @@ def test_cost_to_go_runs_from_yellow_to_blue_purple_with_infeasible_gray():
     assert tuple(colors.cost_to_go_colors([4.0], high=4.0)[0]) == PURPLE
 
 
-def test_route_colours_are_red_cyan_yellow_for_the_first_three_starts():
-    r, c, y = (colors.route_color(k) for k in range(3))
+def _cie_lab(rgb) -> np.ndarray:
+    """CIE L*a*b* (D65) of sRGB colours (0-255), to measure how far apart two colours look."""
+    c = np.asarray(rgb, np.float64) / 255.0
+    c = np.where(c > 0.04045, ((c + 0.055) / 1.055) ** 2.4, c / 12.92)
+    m = np.array([[0.4124, 0.3576, 0.1805], [0.2126, 0.7152, 0.0722], [0.0193, 0.1192, 0.9505]])
+    xyz = c @ m.T / np.array([0.95047, 1.0, 1.08883])
+    f = np.where(xyz > 0.008856, np.cbrt(xyz), 7.787 * xyz + 16 / 116)
+    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
+
+
+def test_route_colours_are_red_and_cyan_first_and_never_clash_with_the_layers():
+    r, c = colors.route_color(0), colors.route_color(1)
     assert r[0] > 200 and r[1] < 60 and r[2] < 60
     assert c[0] < 30 and c[1] > 200 and c[2] > 200
-    assert y[0] > 200 and y[1] > 200 and y[2] < 30
     assert colors.route_color(6) == colors.route_color(0)
+    # every route against every colour a layer can take (cost-to-go scale, infeasible gray, terrain tones)
+    layers = np.vstack(
+        [
+            colors.cost_to_go_colors(np.linspace(0.0, 1.0, 256)),
+            [colors.INFEASIBLE_GRAY, colors.TERRAIN_LOW, colors.TERRAIN_HIGH, colors.OBSTACLE_TINT],
+        ]
+    )
+    routes = _cie_lab(colors.ROUTE_COLORS)
+    apart = np.linalg.norm(routes[:, None, :] - _cie_lab(layers)[None, :, :], axis=-1)
+    assert apart.min() > 35  # CIE76: about 2.3 is a just-noticeable difference
+    between = np.linalg.norm(routes[:, None, :] - routes[None, :, :], axis=-1)[np.triu_indices(len(routes), 1)]
+    assert between.min() > 40  # and the routes apart from each other
+
+
+def test_the_palette_gives_the_page_the_views_colours():
+    p = colors.palette()
+    assert p["routes"][:2] == ["#e61e1e", "#00ffff"] and len(p["routes"]) == len(colors.ROUTE_COLORS)
+    assert p["cost_to_go"][0] == colors.hex_color(colors.cost_to_go_colors(np.array([0.0]))[0])  # V = 0: yellow
+    assert p["infeasible"] == "#969696" and len(p["elevation"]) == 9
 
 
 def test_glb_round_trip_keeps_vertices_colours_faces_and_opacity():

@@ -117,6 +117,20 @@ def test_a_pick_goes_to_the_page_of_the_operator_who_clicked_alone(demo):
     assert picks[0]["target"] == "goal" and picks[0]["x"] == pytest.approx(4.0, abs=0.01)
 
 
+def test_a_change_of_the_shared_view_says_who_made_it_and_the_palette_is_the_views(demo):
+    """A second operator's page learns who changed the view (to say so); the page draws in the view's colours."""
+    client, _, map_id = demo
+    other = client.post("/api/v1/tokens", json={"name": "second operator", "role": "operator"}).json()["token"]
+    with client.websocket_connect("/api/v1/viewer/events") as mine:
+        assert mine.receive_json()["type"] == "view"
+        client.put("/api/v1/viewer", json={"map_id": map_id}, headers={"Authorization": f"Bearer {other}"})
+        change = mine.receive_json()
+    assert change["type"] == "view" and change["map_id"] == map_id and change["by"]["name"] == "second operator"
+    assert change["by"]["token_id"] != admin_token_id(client)
+    palette = client.get("/api/v1/viewer/palette").json()
+    assert palette["routes"][:3] == ["#e61e1e", "#00ffff", "#ff8c00"] and palette["infeasible"] == "#969696"
+
+
 def admin_token_id(client):
     return next(t["id"] for t in client.get("/api/v1/tokens").json() if t["role"] == "admin")
 

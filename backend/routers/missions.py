@@ -11,7 +11,7 @@ from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 
 from backend import mission_feed
-from backend.auth import access
+from backend.auth import CallerDep, access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
 from backend.missions.run import STREAM_QUEUE, is_telemetry_message
@@ -148,8 +148,10 @@ async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     responses=COMMAND_ERRORS,
     summary="Take over (begin) or hand back (end): autonomy pauses while an intervention is open",
 )
-async def intervention(mission_id: PathId, body: InterventionAction, ctx: ContextDep) -> InterventionRead:
-    params = {"operator": body.operator}
+async def intervention(
+    mission_id: PathId, body: InterventionAction, ctx: ContextDep, caller: CallerDep
+) -> InterventionRead:
+    params = {"operator": body.operator or caller.name}
     if body.action == "begin":
         params |= {"reason": body.reason, "module": body.module}
     result = await ctx.coordinator.command(mission_id, f"intervention_{body.action}", params)

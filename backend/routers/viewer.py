@@ -26,8 +26,9 @@ from websockets.asyncio.client import ClientConnection, connect
 from backend.auth import CallerDep, access
 from backend.errors import Conflict
 from backend.schemas import ErrorBody
+from backend.viewer.colors import palette
 from backend.viewer.gate import BRIDGE_HEADER, CALLER_HEADER
-from backend.viewer.schemas import ViewerPick, ViewerRead, ViewerShow
+from backend.viewer.schemas import ViewerPalette, ViewerPick, ViewerRead, ViewerShow
 from backend.viewer.service import ViewerService
 
 VISER_CLIENT = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
@@ -141,13 +142,18 @@ def viewer_state(viewer: ViewerDep) -> ViewerRead:
     return ViewerRead.model_validate(viewer.state())
 
 
+@router.get("/palette", response_model=ViewerPalette, summary="The 3-D view's colours: routes, layers, elevation")
+def viewer_palette() -> ViewerPalette:
+    return ViewerPalette.model_validate(palette())
+
+
 @router.put(
     "",
     response_model=ViewerRead,
     responses=ERRORS,
     summary="Show a map, a plan (cost-to-go layers and routes) or a mission; toggle layers",
 )
-async def show(body: ViewerShow, viewer: ViewerDep) -> ViewerRead:
+async def show(body: ViewerShow, viewer: ViewerDep, caller: CallerDep) -> ViewerRead:
     if body.map_id is not None or body.plan_id is not None or body.mission_id is not None:
         await viewer.show(
             map_id=body.map_id,
@@ -155,6 +161,7 @@ async def show(body: ViewerShow, viewer: ViewerDep) -> ViewerRead:
             mission_id=body.mission_id,
             follow_missions=body.follow_missions,
             shared=False,
+            by={"name": caller.name, "token_id": caller.token_id},
         )
     elif body.follow_missions is not None:
         viewer.view.follow_missions = body.follow_missions
@@ -176,8 +183,9 @@ def pick(body: ViewerPick, viewer: ViewerDep) -> ViewerRead:
 
 @router.websocket("/events")
 async def events(websocket: WebSocket, viewer: ViewerDep, caller: CallerDep) -> None:
-    """First the view's state, then every view change, and the caller's own picks (``{"type": "pick", "target",
-    "x", "y", "z", "by_token_id"}``): a click in another operator's view is not added to this one's plan."""
+    """First the view's state, then every view change (``{"type": "view", ..., "by": {"name", "token_id"}}``
+    when a caller changed it through the API), and the caller's own picks (``{"type": "pick", "target", "x", "y",
+    "z", "by_token_id"}``): a click in another operator's view is not added to this one's plan."""
     await websocket.accept()
     subscription = viewer.events.subscribe(maxsize=256)
     receiver = asyncio.create_task(_until_disconnect(websocket))

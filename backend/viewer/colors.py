@@ -31,13 +31,15 @@ _TURBO = np.array(
 INFEASIBLE_GRAY: tuple[int, int, int] = (150, 150, 150)
 """Blocked states of a cost-to-go layer (paper, Fig. 4: "blocked states shown in gray")."""
 ROUTE_COLORS: tuple[tuple[int, int, int], ...] = (
-    (230, 30, 30),  # red: start 1
-    (0, 215, 230),  # cyan: start 2
-    (250, 215, 0),  # yellow: start 3
-    (230, 60, 230),  # magenta, then green and orange for further starts
-    (40, 200, 60),
-    (255, 140, 0),
+    (230, 30, 30),  # red: start 1 (the paper's)
+    (0, 255, 255),  # cyan: start 2 (the paper's)
+    (255, 140, 0),  # orange: start 3 (the paper's yellow would vanish on the low end of the cost-to-go)
+    (230, 60, 230),  # magenta, blue and pink for further starts
+    (0, 80, 255),
+    (255, 120, 170),
 )
+"""One colour per start, each far (CIE76 distance at least 35) from every colour of the cost-to-go scale, the
+infeasible gray and the terrain's tones, so a route stays visible on any layer."""
 GOAL_WHITE: tuple[int, int, int] = (255, 255, 255)
 HIGHLIGHT: tuple[int, int, int] = (255, 255, 255)
 TERRAIN_LOW: tuple[int, int, int] = (96, 88, 78)
@@ -100,5 +102,25 @@ def cost_to_go_colors(values: ArrayLike, high: float | None = None) -> U8:
 
 
 def route_color(index: int) -> tuple[int, int, int]:
-    """The colour of start ``index`` (0-based): red, cyan, yellow for the first three, as in the paper."""
+    """The colour of start ``index`` (0-based): red, cyan, orange for the first three (the paper: red, cyan,
+    yellow; yellow is the low end of the cost-to-go)."""
     return ROUTE_COLORS[index % len(ROUTE_COLORS)]
+
+
+def hex_color(rgb: tuple[int, int, int] | NDArray[np.uint8]) -> str:
+    """``#rrggbb`` of an RGB triple."""
+    r, g, b = (int(v) for v in rgb)
+    return f"#{r:02x}{g:02x}{b:02x}"
+
+
+def palette() -> dict[str, object]:
+    """The view's colours for the page (``GET /viewer/palette``), so the page draws routes and legends in the
+    colours the 3-D view uses: routes by start, cost-to-go stops from V = 0 to the layer's maximum, the
+    infeasible gray, elevation stops from low to high, the goal."""
+    return {
+        "routes": [hex_color(c) for c in ROUTE_COLORS],
+        "cost_to_go": [hex_color(c) for c in cost_to_go_colors(np.linspace(0.0, 1.0, 9))],
+        "infeasible": hex_color(INFEASIBLE_GRAY),
+        "elevation": [hex_color(c) for c in _TURBO.astype(np.uint8)],
+        "goal": hex_color(GOAL_WHITE),
+    }

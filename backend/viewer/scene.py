@@ -8,7 +8,7 @@ Scene nodes (names are stable: tests and the browser's ``window.__viserSceneTree
   blue-purple (high), infeasible gray; the air layer is drawn above the ground layer at flight height.
 - ``/plan/goal``: white diamond. ``/plan/starts/<k>`` (+ ``/label``): start ``k`` in its route colour.
   ``/plan/routes/<k>/ground`` (solid), ``/plan/routes/<k>/air`` (dashed), ``/plan/routes/<k>/transitions``
-  (vertical segments between the layers); red, cyan, yellow for the first three starts.
+  (vertical segments between the layers); red, cyan, orange for the first three starts.
 - ``/plan/highlight``: the mission's current segment (or transition), white and thicker.
 - ``/modules/<name>`` (frame, moved by telemetry) with ``/model``, ``/label`` and ``/lock<k>`` children;
   ``/trails/<name>/<chunk>``: the path each module has flown or driven.
@@ -162,7 +162,7 @@ class MissionScene:
         with gui.add_folder("Legend", expand_by_default=False):
             gui.add_markdown(
                 "Cost-to-go V: **yellow** low, **blue-purple** high, **gray** infeasible.  \n"
-                "Routes: start 1 **red**, 2 **cyan**, 3 **yellow**; solid = ground, dashed = air, "
+                "Routes: start 1 **red**, 2 **cyan**, 3 **orange**; solid = ground, dashed = air, "
                 "vertical = undock/dock.  \nGoal: **white diamond**. Current segment: **white**."
             )
 

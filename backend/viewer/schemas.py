@@ -51,3 +51,13 @@ class ViewerRead(_Model):
     live_updates: int = Field(description="module-pose updates drawn since start")
     live_rate_hz: float = Field(description="module-pose updates per second over the last 2 s")
     clients: int = Field(description="browsers connected to the view")
+
+
+class ViewerPalette(_Model):
+    """The 3-D view's colours (``#rrggbb``), for legends and route chips on the page."""
+
+    routes: list[str] = Field(description="one per start, in order; start k takes routes[k % len]")
+    cost_to_go: list[str] = Field(description="stops from V = 0 (low energy to go) to the layer's maximum")
+    infeasible: str = Field(description="states with no route to the goal")
+    elevation: list[str] = Field(description="stops from low to high ground (2nd to 98th percentile)")
+    goal: str

@@ -156,9 +156,11 @@ class ViewerService:
         mission_id: int | None = None,
         follow_missions: bool | None = None,
         shared: bool = True,
+        by: dict[str, Any] | None = None,
     ) -> dict[str, Any]:
         """Show a mission (its plan and map), else a plan (and its map), else a map; reloads a changed plan.
-        ``shared``: the other worker processes show it too (False when following them)."""
+        ``shared``: the other worker processes show it too (False when following them). ``by``: who asked
+        (``name``, ``token_id``), told with the change so other operators' pages can say who changed the view."""
         async with self._draw_lock:
             self._requested_mission = mission_id
             shown = await blocking(self._show_blocking, map_id, plan_id, mission_id)
@@ -174,7 +176,7 @@ class ViewerService:
         if shared:
             await blocking(self.publish_selection)
         state = self.state()
-        self.events.publish({"type": "view", **state})
+        self.events.publish({"type": "view", **state, **({"by": by} if by else {})})
         return state
 
     def _show_blocking(self, map_id: int | None, plan_id: int | None, mission_id: int | None) -> tuple[int, int] | None:
