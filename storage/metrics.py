@@ -149,7 +149,8 @@ def held_for_operator(events: Iterable[tuple[float, str]]) -> list[Interval]:
     """
     spans: list[Interval] = []
     since: float | None = None
-    for t_s, kind in sorted(events, key=lambda e: e[0]):
+    # a request and an action at the same time: the request first, so the action ends it
+    for t_s, kind in sorted(events, key=lambda e: (e[0], e[1] not in HELD_FOR_OPERATOR)):
         if kind in HELD_FOR_OPERATOR and since is None:
             since = float(t_s)
         elif kind in OPERATOR_ACTED and since is not None:
@@ -376,13 +377,16 @@ def _dock_attempts(session: Session, mission_id: int) -> dict[int, int]:
 
 
 def stored_holds(session: Session, mission_id: int) -> list[Interval]:
-    """:func:`held_for_operator` of a mission's stored events."""
+    """:func:`held_for_operator` of a mission's stored events; a stored take-over ends a hold as its
+    ``intervention_begin`` event does (rows written without that event count too)."""
     stmt = (
         select(EventRecord.t_s, EventRecord.kind)
         .where(EventRecord.mission_id == mission_id, EventRecord.kind.in_(sorted(HELD_FOR_OPERATOR | OPERATOR_ACTED)))
         .order_by(EventRecord.t_s, EventRecord.id)
     )
-    return held_for_operator((float(t_s), str(kind)) for t_s, kind in session.execute(stmt).all())
+    events = [(float(t_s), str(kind)) for t_s, kind in session.execute(stmt).all()]
+    starts = session.scalars(select(Intervention.started_t_s).where(Intervention.mission_id == mission_id)).all()
+    return held_for_operator([*events, *((float(t_s), "intervention_begin") for t_s in starts)])
 
 
 def _count_events(session: Session, mission_id: int, kind: str) -> int:

@@ -33,7 +33,10 @@ def test_field_mission_through_the_mavlink_adapter(api):
         )
         assert created.status_code == 201, created.text
         body = wait_for(client, created.json()["id"], {"completed", "failed", "paused", "aborted"}, timeout_s=120)
-        assert body["state"] == "completed", body
+        if body["state"] != "completed":  # say why: the segment that failed and what the team asked for
+            with ctx.sessions() as session:
+                failed = session.scalars(select(SegmentExecution.failure).where(SegmentExecution.state == "failed"))
+                raise AssertionError(f"mission {body['state']}: {body.get('failure')}; failed segments: {list(failed)}")
     with ctx.sessions() as session:
         kinds = session.scalars(select(SegmentExecution.kind).where(SegmentExecution.state == "succeeded")).all()
         samples = session.scalars(select(TelemetrySample).where(TelemetrySample.module == "payload")).all()
