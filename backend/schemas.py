@@ -172,10 +172,20 @@ class MissionRead(Model):
     last_completed_segment: int
     segments: int = Field(description="number of segment commands")
     awaiting_operator: bool = False
-    autonomy_ratio: float | None = Field(None, examples=[0.9075], description="1 - intervention time / mission time")
+    autonomy_ratio: float | None = Field(
+        None, examples=[0.9075], description="1 - (taken-over time and time held for an operator) / mission time"
+    )
     failure: dict[str, Any] | None = None
     modules: list[dict[str, Any]] = Field(default_factory=list, description="latest telemetry per module")
     open_intervention: int | None = None
+    control: dict[str, Any] | None = Field(
+        None,
+        examples=[{"operator": "ana", "module": "payload", "reason": "final formation adjustment", "since_t_s": 41.2}],
+        description="who holds control now (the open intervention); null while the team runs on its own",
+    )
+    battery_wh: dict[str, float] = Field(
+        default_factory=dict, description="each module's battery capacity (Wh) as the plan was made with"
+    )
 
 
 class MissionList(Model):

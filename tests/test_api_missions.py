@@ -104,7 +104,13 @@ def test_docking_failure_is_retried_then_handed_to_an_operator(api):
     mid = mission["id"]
     begin = client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "re-align by hand"})
     assert begin.json()["operator"] == "bootstrap admin"  # who holds control: the token's name when none is given
+    held = client.get(f"/api/v1/missions/{mid}").json()
+    assert held["control"] == {"operator": "bootstrap admin", "module": None, "reason": "re-align by hand",
+                               "since_t_s": begin.json()["started_t_s"]}  # fmt: skip
+    assert set(held["battery_wh"]) == {"scout", "rover1", "rover2", "rover3", "rover4", "payload"}
+    assert all(wh > 0 for wh in held["battery_wh"].values())
     client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "end"})
+    assert client.get(f"/api/v1/missions/{mid}").json()["control"] is None
     body = wait_for(client, mid, {"completed", "failed"})
     assert body["state"] == "completed" and body["autonomy_ratio"] < 1.0
     metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]

@@ -15,6 +15,7 @@ from backend.missions.manager import MissionManager
 from backend.missions.state import ACTIVE, MissionState
 from fleet.adapter import adapter_class
 from fleet.commands import commands_from_route
+from planner.platforms import recorded_params
 from planner.route import Route
 from storage.metrics import autonomy_ratio, stored_holds
 from storage.models import Intervention, MissionRecord, PlanRecord, SegmentExecution
@@ -117,7 +118,8 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
     run = manager.get(mission.id)
     live = run.snapshot() if run is not None else None
     mission_time = run.t_s if run is not None else mission.mission_time_s
-    spans = [(iv.started_t_s, iv.ended_t_s) for iv in intervals(session, mission.id)]
+    taken = intervals(session, mission.id)
+    spans = [(iv.started_t_s, iv.ended_t_s) for iv in taken]
     spans += stored_holds(session, mission.id)  # waiting for an operator is not autonomy
     plan = session.get(PlanRecord, mission.plan_id)
     segments = len(commands_from_route(Route.from_dict(plan.routes[mission.route_index]))) if plan else 0
@@ -152,7 +154,26 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
         "autonomy_ratio": autonomy_ratio(mission_time, spans) if mission_time > 0 else None,
         "failure": mission.failure,
         **now,
+        "control": _control(taken, now["open_intervention"]),
+        "battery_wh": _battery_wh(plan),
     }
+
+
+def _control(taken: list[Intervention], open_id: int | None) -> dict[str, Any] | None:
+    """Who holds control now (the open intervention: operator, module, reason, since when), None: autonomy."""
+    row = next((iv for iv in taken if iv.id == open_id), None)
+    if row is None:
+        return None
+    return {"operator": row.operator, "module": row.module, "reason": row.reason, "since_t_s": row.started_t_s}
+
+
+def _battery_wh(plan: PlanRecord | None) -> dict[str, float]:
+    """Each module's battery capacity (Wh) as the plan was made with (its energy parameters)."""
+    if plan is None:
+        return {}
+    energy = recorded_params(plan.params or {}).energy
+    kinds = {"scout": "scout", "payload": "payload", **{f"rover{k}": "rover" for k in range(1, 5)}}
+    return {name: round(energy.module(kind).battery_wh, 3) for name, kind in kinds.items()}
 
 
 def segment_rows(session: Session, mission_id: int) -> list[SegmentExecution]:
