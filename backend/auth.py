@@ -52,6 +52,13 @@ class Caller:
     token_id: int
     name: str
     role: str
+    person: str = ""
+    """Who acts: the token's name, or for a page session the name of the token that logged in (what an
+    intervention records as its operator and a view change as its author)."""
+
+    def __post_init__(self) -> None:
+        if not self.person:
+            object.__setattr__(self, "person", self.name)
 
     def allows(self, role: str) -> bool:
         return ROLES.index(self.role) >= ROLES.index(role)
@@ -161,10 +168,11 @@ def lookup_caller(connection: HTTPConnection) -> Caller:
     sessions = connection.app.state.ctx.sessions
     with sessions() as session:
         row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
+        parent = session.get(ApiToken, row.session_of) if row is not None and row.session_of is not None else None
     if not usable(row):
         raise Unauthorized("the token is not valid (unknown, revoked or expired)")
     assert row is not None
-    return Caller(row.id, row.name, row.role)
+    return Caller(row.id, row.name, row.role, parent.name if parent is not None else row.name)
 
 
 def usable(row: ApiToken | None) -> bool:

@@ -66,6 +66,10 @@ COUNT_VISER_FRAMES = """
 """
 """Counts what viser's WebSocket worker hands the 3-D view (time stamps), installed before the page's scripts."""
 BANNERS = "() => [...document.querySelectorAll('[id^=banner-]')].map((b) => b.id + ': ' + b.textContent.trim())"
+STATE_COLOUR = "() => getComputedStyle(document.querySelector('#top-state')).backgroundColor"
+SHOW_PLATFORM = """(name) => window.harp.showPlan(
+    window.harp.state.compare.platforms.find((p) => p.platform === name), {draw: false})"""
+"""Show the comparison's plan of one platform on the page (the 3-D view keeps the one it draws)."""
 TREE = "() => window.__viserSceneTree ? Object.keys(window.__viserSceneTree.getState()) : []"
 
 
@@ -149,14 +153,75 @@ def page():
     ARTIFACTS.mkdir(parents=True)
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
-        context = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
+        context = browser.new_context(viewport={"width": 1600, "height": 1000}, accept_downloads=True)
         context.add_init_script(COUNT_VISER_FRAMES)
-        tab = context.new_page()
-        tab.errors = []
-        tab.on("pageerror", lambda e: tab.errors.append(str(e)))
-        tab.on("dialog", lambda d: d.accept())
+        tab = _watched(context.new_page())
+        tab.browser_ = browser
         yield tab
         browser.close()
+
+
+EXPECTED_CONSOLE = ("Failed to load resource", "net::ERR_", "WebSocket connection to", "WebSocket is closed")
+"""Console errors a lost server or a refused request causes (the page says those in its own words)."""
+
+
+def _watched(tab):
+    """A page whose script errors and unexpected console errors are collected; dialogs are accepted."""
+    tab.errors = []
+    tab.on("pageerror", lambda e: tab.errors.append(str(e)))
+    tab.on(
+        "console",
+        lambda m: m.type == "error" and not any(x in m.text for x in EXPECTED_CONSOLE) and tab.errors.append(m.text),
+    )
+    tab.on("dialog", lambda d: d.accept())
+    return tab
+
+
+def _call(live, method: str, path: str, body=None, token: str = ADMIN_TOKEN):
+    data = None if body is None else json.dumps(body).encode()
+    request = urllib.request.Request(
+        live.url + path, data=data, method=method,
+        headers={"Authorization": f"Bearer {token}", "Content-Type": "application/json"},
+    )  # fmt: skip
+    with urllib.request.urlopen(request, timeout=10) as response:
+        return json.loads(response.read())
+
+
+def _second_page(page, live, token: str, width: int, height: int):
+    """Another operator's (or viewer's) browser at ``width`` x ``height``, logged in with ``token``."""
+    context = page.browser_.new_context(viewport={"width": width, "height": height})
+    # this browser's layout is what is checked: an empty 3-D view spares two cores a second software renderer
+    context.route("**/viser", lambda route: route.fulfill(body="<!doctype html><title>3-D view</title>"))
+    other = _watched(context.new_page())
+    other.goto(live.url + "/")
+    until(other, "() => document.querySelector('#login').open")
+    other.fill("#login-token", token)
+    other.click("#login-submit")
+    until(other, "() => document.querySelector('#server-status').textContent === 'server: connected'", timeout=30_000)
+    return other
+
+
+def _box(page, selector: str) -> dict:
+    return page.locator(selector).bounding_box()
+
+
+def _inside(box: dict, width: int, height: int) -> bool:
+    return (
+        box is not None
+        and box["x"] >= 0
+        and box["y"] >= 0
+        and box["x"] + box["width"] <= width + 1
+        and (box["y"] + box["height"] <= height + 1)
+    )
+
+
+def _apart(a: dict, b: dict) -> bool:
+    return (
+        a["x"] + a["width"] <= b["x"]
+        or b["x"] + b["width"] <= a["x"]
+        or a["y"] + a["height"] <= b["y"]
+        or (b["y"] + b["height"] <= a["y"])
+    )
 
 
 class Steps:
@@ -210,6 +275,7 @@ def _pick_a_start(page, view, live) -> str | None:
     picks = live.get("/api/v1/viewer")["last_pick"]
     press(page, "#pick-start")
     page.wait_for_selector("#banner-flash:has-text('Click the terrain')")
+    until(page, "() => document.querySelector('#pick-start').getAttribute('aria-pressed') === 'true'")  # armed, shown
     box = page.locator("#viewer").bounding_box()
     u, v = _on_screen(live, PICKED_START)
     for _ in range(20):  # the first click may reach the view before viser has enabled its click reports
@@ -272,6 +338,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
         close.first.click()
 
     # -- a scout cloud: upload with progress, summary ------------------------------------------------------
+    assert page.locator("#upload-progress").is_hidden()  # no "0 %" before any upload
     page.set_input_files("#upload-file", str(_scout_cloud(tmp_path / "field_course.las")))
     page.fill("#upload-name", "field course (browser test)")
     page.click("#upload-form button[type=submit]")
@@ -306,6 +373,27 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert "infeasible" in _text(page, "#energy-chart")
     table = _text(page, "#route-table")
     assert "undock" in table and "dock" in table and "formation flight" in table
+    # every row of the table carries its energy, transitions too, and the rows add up to the route's total
+    sums = page.evaluate(
+        """() => {
+            const cells = (sel) => [...document.querySelectorAll(sel)].map((td) => parseFloat(td.textContent));
+            return {rows: cells('#route-table tbody td:nth-child(4)'),
+                    total: cells('#route-table tfoot td:nth-child(4)')[0],
+                    undock: cells('#route-table tbody tr[data-kind=undock] td:nth-child(4)')};
+        }"""
+    )
+    assert sums["undock"] and sums["undock"][0] > 0 and all(np.isfinite(sums["rows"]))
+    assert sum(sums["rows"]) == pytest.approx(sums["total"], abs=0.005 * len(sums["rows"]))
+    assert "2 of 2 starts reach the goal" in _text(page, "#plan-status")
+    # a plan whose starts cannot reach the goal (ground-only here) marks each start row with its reason
+    page.evaluate(SHOW_PLATFORM, "ground")
+    until(page, "() => document.querySelectorAll('.start-row.infeasible').length === 2")
+    assert page.locator(".start-row.infeasible").first.get_attribute("title")
+    assert (
+        page.locator("#route-tabs button.infeasible").count() == 2 and page.locator(".infeasible-reason").count() == 1
+    )
+    page.evaluate(SHOW_PLATFORM, "harp")
+    until(page, "() => document.querySelectorAll('.start-row.infeasible').length === 0")
     until(view, f"() => ({TREE})().includes('/plan/routes/1/air')", timeout=20_000)
     nodes = set(view.evaluate(TREE))
     assert {"/cost_to_go/ground", "/cost_to_go/air", "/plan/goal", "/plan/starts/0", "/plan/starts/1"} <= nodes
@@ -330,6 +418,8 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert (pick["x"], pick["y"]) == pytest.approx(PICKED_START, abs=0.15)  # where the click meant
     rows = page.locator(".start-row").count()
     assert rows >= 3 and page.locator("#route-tabs button").count() == rows  # one route per start
+    assert f"of {rows} starts reach the goal" in _text(page, "#plan-status")  # the status follows the starts
+    assert page.locator("#pick-start").get_attribute("aria-pressed") == "false"  # the pick is done
     steps.shot("start-picked")
 
     # -- a mission on the simulated team; its first three landings miss, so the team asks for an operator ------
@@ -339,7 +429,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     page.locator("#mission-form details summary").click()
     page.fill("#mission-faults", json.dumps([{"kind": "docking_miss", "attempts": 3, "miss_m": 0.3}]))
     press(page, "#mission-create")
-    until(page, "() => document.querySelectorAll('#modules tbody tr[data-module]').length === 6", timeout=20_000)
+    until(page, "() => document.querySelectorAll('#fleet tbody tr[data-module]').length === 6", timeout=20_000)
     until(view, f"() => ({TREE})().includes('/modules/payload/model')", timeout=20_000)
     position = "() => window.__viserSceneTree.getState()['/modules/payload'].position"
     first = json.dumps(view.evaluate(position))
@@ -357,20 +447,70 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     figures = {**rates, "server_hz": live.get("/api/v1/viewer")["live_rate_hz"], "pick_to_route_s": picked_in_s}
     (ARTIFACTS / "figures.json").write_text(json.dumps(figures))
     assert rates["frames"] >= 10, f"the view received {rates['frames']} frames per second"
+    bar = [_box(page, selector) for selector in ("#top-ar", "#top-telemetry", "#alert-bell", "#intervention")]
+    assert all(_apart(a, b) for k, a in enumerate(bar) for b in bar[k + 1 :])  # nothing in the top bar covers another
+    until(page, "() => /Wh/.test(document.querySelector('#fleet tr[data-module=payload]').textContent)")
+    # the energy-against-plan check, with numbers made for it: 4 Wh used where 1 + 2 Wh were planned so far
+    against = page.evaluate(
+        """async () => (await import('/js/fleet.js')).energyAgainstPlan(
+            [{planned_team_wh: 1}, {planned_team_wh: 2}, {planned_team_wh: 3}], 1, 4.0)"""
+    )
+    assert against == {"used": 4.0, "planned": 3.0, "ratio": pytest.approx(4 / 3), "ahead": True}
+    # another operator changes the shared view: this page says who did
+    other = _call(live, "POST", "/api/v1/tokens", {"name": "second operator", "role": "operator"})["token"]
+    _call(live, "PUT", "/api/v1/viewer", {"map_id": record["id"]}, token=other)
+    until(page, "() => document.querySelector('#view-notice').textContent.includes('second operator changed')")
+    _call(live, "PUT", "/api/v1/viewer", {"mission_id": int(_text(page, "#top-mission").lstrip("#"))})
     steps.shot("mission-running")
 
     # -- the team holds at the dock: take over, then hand back; the autonomy ratio drops ---------------------
     page.wait_for_selector("#banner-awaiting", timeout=30_000)
     assert "asks for an operator" in _text(page, "#banner-awaiting")
-    assert _text(page, "#top-state") == "paused" and _text(page, "#top-phase") == "dock"
+    assert _text(page, "#top-state") == "paused: needs operator" and _text(page, "#top-phase") == "dock"
+    awaiting_colour = page.evaluate(STATE_COLOUR)
+    assert _text(page, "#top-control") == "needs operator"
+    # the request is a critical alert that lasts until acknowledged, with an unread count
+    until(page, "() => document.querySelector('#alert-bell').classList.contains('critical')")
+    assert int(_text(page, "#alert-count")) >= 1
+    page.click("#alert-bell")
+    assert "asks for an operator" in _text(page, "#alert-list")
+    steps.shot("alerts")
+    page.click("#alert-close")
+    # a supervisor's phone: state, autonomy ratio, alerts and TAKE OVER on screen, and the 3-D view
+    phone = _second_page(page, live, ADMIN_TOKEN, 390, 844)
+    until(phone, "() => document.querySelector('#top-state').textContent === 'paused: needs operator'", timeout=20_000)
+    for selector in ("#top-state", "#top-ar", "#alert-bell", "#intervention-button"):
+        assert _inside(_box(phone, selector), 390, 844), selector
+    assert _box(phone, "#viewer")["height"] > 250
+    phone.screenshot(path=str(ARTIFACTS / "phone-390x844.png"))
+    assert phone.errors == []
+    phone.context.close()
+    # a viewer's laptop at 1280 x 720: operator controls disabled and saying why; nothing covers the AR
+    watcher = _call(live, "POST", "/api/v1/tokens", {"name": "watcher", "role": "viewer"})["token"]
+    laptop = _second_page(page, live, watcher, 1280, 720)
+    until(laptop, "() => document.querySelector('#top-state').textContent === 'paused: needs operator'", timeout=20_000)
+    for selector in ("#intervention-button", "#plan-button", "#btn-abort", "#mission-create"):
+        assert laptop.locator(selector).is_disabled(), selector
+        assert "Needs the operator role" in laptop.locator(selector).get_attribute("title"), selector
+    bar = [_box(laptop, selector) for selector in ("#top-ar", "#top-telemetry", "#alert-bell", "#intervention")]
+    assert all(_apart(a, b) for k, a in enumerate(bar) for b in bar[k + 1 :])
+    assert _inside(_box(laptop, "#top-ar"), 1280, 720) and _inside(_box(laptop, "#intervention-button"), 1280, 720)
+    laptop.screenshot(path=str(ARTIFACTS / "viewer-1280x720.png"))
+    assert laptop.errors == []
+    laptop.context.close()
     page.select_option("#intervention-module", "payload")
     page.fill("#intervention-reason", "final formation adjustment before docking")
     press(page, "#intervention-button")
     until(page, "() => document.querySelector('#intervention-button').textContent === 'HAND BACK'")
     until(page, "() => parseFloat(document.querySelector('#top-ar').textContent) < 100", timeout=10_000)
+    until(page, "() => document.querySelector('#top-control').textContent.startsWith('bootstrap admin · payload')")
     steps.shot("taken-over")
-    press(page, "#intervention-button")
+    page.click("#top-mission")  # out of the reason field: keys are shortcuts again
+    page.keyboard.press("t")  # hand back by keyboard
     until(page, "() => document.querySelector('#intervention-button').textContent === 'TAKE OVER'")
+    page.keyboard.press("a")  # acknowledge every alert
+    until(page, "() => document.querySelector('#alert-count').textContent === '0'")
+    assert not page.locator("#alert-bell").evaluate("b => b.classList.contains('critical')")
     until(page, "() => document.querySelector('#top-state').textContent === 'completed'", timeout=60_000)
     mission_id = int(_text(page, "#top-mission").lstrip("#"))
     ar = live.get(f"/api/v1/missions/{mission_id}")["autonomy_ratio"]
@@ -388,6 +528,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
 
     # -- analysts: the list, metrics, a download ------------------------------------------------------------
     page.click("#tabs button[data-tab=analysis]")
+    assert page.locator("#fleet tr[data-module=payload]").is_visible()  # the fleet panel is on every tab
     page.select_option("#f-state", "completed")
     page.click("#filter-form button[type=submit]")
     row = page.locator(f"#missions tbody tr[data-mission='{mission_id}']")
@@ -417,15 +558,35 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     press(page, "#mission-create")
     page.wait_for_selector("#banner-link", timeout=30_000)
     assert "rover2" in _text(page, "#banner-link")
-    page.wait_for_selector("#modules .link-lost")
+    page.wait_for_selector("#fleet .link-lost")
+    until(
+        page,
+        "() => [...document.querySelectorAll('#alert-list li.critical')].some((l) => /rover2/.test(l.textContent))",
+    )
     steps.shot("link-lost")
     press(page, "#btn-abort")
     until(page, "() => document.querySelector('#top-state').textContent === 'aborted'", timeout=30_000)
+    # a mission in progress when the server goes away
+    page.fill("#mission-faults", "")
+    page.fill("#mission-speed", "2")
+    press(page, "#mission-create")
+    until(page, "() => document.querySelector('#top-state').dataset.state === 'running'", timeout=30_000)
+    # the status bar at a glance: the state in its colour, who is in control, the telemetry's age
+    assert page.evaluate(STATE_COLOUR) not in (awaiting_colour, "rgba(0, 0, 0, 0)")
+    until(page, "() => document.querySelector('#top-control').textContent === 'autonomy'")
+    until(page, "() => /^[0-9.]+ s ago$/.test(document.querySelector('#top-telemetry').textContent)")
+    assert not page.evaluate("() => document.body.classList.contains('stale')")
 
     # -- the server goes away: the page says so ---------------------------------------------------------------
     live.stop()
     page.wait_for_selector("#banner-server", timeout=15_000)
     assert "Lost contact" in _text(page, "#banner-server")
+    until(page, "() => document.body.classList.contains('stale')")  # its values grey out, commands are off
+    assert page.locator("#top-telemetry").evaluate("t => t.classList.contains('stale')")
+    for selector in ("#btn-pause", "#intervention-button"):
+        assert page.locator(selector).is_disabled() and "server is lost" in page.locator(selector).get_attribute(
+            "title"
+        )
     steps.shot("server-lost")
     assert page.errors == []
     assert all(p.stat().st_size > 10_000 for p in steps.paths)

@@ -162,9 +162,12 @@ def test_the_page_is_served_at_the_root(api):
     client, _ = api
     page = client.get("/")
     assert page.status_code == 200 and 'id="intervention-button"' in page.text and 'src="/viser"' in page.text
-    script = client.get("/app.js")
-    assert script.status_code == 200 and "javascript" in script.headers["content-type"]
-    assert 'const API = "/api/v1"' in script.text and "Auth.headers()" in script.text
+    assert '<script type="module" src="js/main.js">' in page.text
+    modules = {"api", "state", "maps", "plan", "mission", "analysis", "alerts", "fleet", "status", "main"}
+    for name in modules:  # the page's ES modules, served as JavaScript (browsers refuse a module of another type)
+        script = client.get(f"/js/{name}.js")
+        assert script.status_code == 200 and "javascript" in script.headers["content-type"], name
+    assert 'export const API = "/api/v1"' in client.get("/js/api.js").text
     assert client.get("/style.css").status_code == 200
 
 

@@ -38,9 +38,10 @@ class Login(Model):
 
 
 class Me(Model):
-    name: str = Field(examples=["first admin"])
+    name: str = Field(examples=["first admin"], description="the token's name (a page session: its login token's)")
     role: RoleName
     roles: list[str] = Field(description="what this token may do: its role and every lower one")
+    token_id: int | None = Field(None, description="the token's id (the page tells its own view changes by it)")
 
 
 class TokenCreate(Model):
@@ -64,7 +65,8 @@ class TokenCreated(TokenRead):
 
 @router.get("/auth/me", response_model=Me, responses=ERRORS, summary="Who the token belongs to, and its role")
 def me(caller: CallerDep) -> Me:
-    return Me(name=caller.name, role=caller.role, roles=[r for r in ROLES if caller.allows(r)])  # type: ignore[arg-type]
+    roles = [r for r in ROLES if caller.allows(r)]
+    return Me(name=caller.person, role=caller.role, roles=roles, token_id=caller.token_id)  # type: ignore[arg-type]
 
 
 @router.post("/auth/login", response_model=Me, responses=ERRORS, summary="Check a token and open a page session")

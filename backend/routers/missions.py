@@ -151,7 +151,7 @@ async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
 async def intervention(
     mission_id: PathId, body: InterventionAction, ctx: ContextDep, caller: CallerDep
 ) -> InterventionRead:
-    params = {"operator": body.operator or caller.name}
+    params = {"operator": body.operator or caller.person}
     if body.action == "begin":
         params |= {"reason": body.reason, "module": body.module}
     result = await ctx.coordinator.command(mission_id, f"intervention_{body.action}", params)

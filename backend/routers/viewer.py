@@ -161,7 +161,7 @@ async def show(body: ViewerShow, viewer: ViewerDep, caller: CallerDep) -> Viewer
             mission_id=body.mission_id,
             follow_missions=body.follow_missions,
             shared=False,
-            by={"name": caller.name, "token_id": caller.token_id},
+            by={"name": caller.person, "token_id": caller.token_id},
         )
     elif body.follow_missions is not None:
         viewer.view.follow_missions = body.follow_missions

@@ -1,0 +1,67 @@
+/* HARP Mission Control page: plain JavaScript modules, no build step. Everything goes through the REST and
+ * WebSocket API under /api/v1 (and the 3-D view at /viser). This module wires the parts and starts the page. */
+import { $, el } from "./dom.js";
+import { Auth, Connection, api } from "./api.js";
+import { Banners, wireAlerts } from "./alerts.js";
+import { loadMissions } from "./analysis.js";
+import { ACTIVE, loadServerConfig } from "./config.js";
+import { renderFleet } from "./fleet.js";
+import { SHORTCUTS, wireKeys } from "./keys.js";
+import { chooseMap, loadMaps, uploadMap } from "./maps.js";
+import { createMission, followMission, missionAction, refreshMission, renderMission, toggleIntervention, watchNewMissions } from "./mission.js";
+import { ViewerEvents, addStartRow, renderPlanStatus, showPlan, startPicking, submitPlan } from "./plan.js";
+import { state } from "./state.js";
+import { gateStaticControls, renderTelemetryAge } from "./status.js";
+import { showTab } from "./tabs.js";
+
+function wire() {
+  for (const b of document.querySelectorAll("#tabs button")) b.addEventListener("click", () => showTab(b.dataset.tab));
+  document.addEventListener("harp:tab", (e) => { if (e.detail.name === "analysis") loadMissions().catch(Banners.error); });
+  document.addEventListener("harp:connection", () => { gateStaticControls(); renderMission(); renderTelemetryAge(); });
+  $("#upload-form").addEventListener("submit", uploadMap);
+  $("#map-select").addEventListener("change", (e) => e.target.value && chooseMap(Number(e.target.value)).catch(Banners.error));
+  $("#add-start").addEventListener("click", () => { addStartRow(); renderPlanStatus(); });
+  $("#pick-goal").addEventListener("click", () => startPicking("goal"));
+  $("#pick-start").addEventListener("click", () => startPicking("start"));
+  $("#plan-form").addEventListener("submit", submitPlan);
+  $("#mission-form").addEventListener("submit", createMission);
+  $("#btn-pause").addEventListener("click", () => missionAction("pause"));
+  $("#btn-resume").addEventListener("click", () => missionAction("resume"));
+  $("#btn-abort").addEventListener("click", () => missionAction("abort"));
+  $("#intervention-button").addEventListener("click", toggleIntervention);
+  $("#filter-form").addEventListener("submit", (e) => loadMissions(e).catch(Banners.error));
+  $("#viewer").addEventListener("error", () => Banners.show("viewer", "warn", "The 3-D view could not be loaded."));
+  for (const list of document.querySelectorAll("[data-keys]")) {
+    list.replaceChildren(...SHORTCUTS.map(([key, what]) => el("li", {}, el("kbd", { text: key }), ` ${what}`)));
+  }
+  wireAlerts();
+  wireKeys();
+}
+
+async function main() {
+  $("#login-form").addEventListener("submit", (event) => {
+    event.preventDefault();
+    Auth.login($("#login-token").value.trim());
+  });
+  if (!(await Auth.check())) return Auth.ask();
+  wire();
+  await loadServerConfig();
+  gateStaticControls();
+  renderMission();
+  renderFleet();
+  await Connection.poll();
+  setInterval(() => Connection.poll(), 4000);
+  setInterval(() => { if (state.mission && ACTIVE.has(state.mission.state)) refreshMission().catch(() => {}); }, 1000);
+  setInterval(() => renderTelemetryAge(), 500);
+  setInterval(() => watchNewMissions().catch(() => {}), 5000);
+  ViewerEvents.open();
+  try { await loadMaps(); } catch (err) { Banners.error(err); }
+  try {
+    const { missions } = await api("/missions?limit=5");
+    const live = missions.find((m) => ACTIVE.has(m.state));
+    if (live) await followMission(live);
+  } catch { /* nothing to resume watching */ }
+  window.harp = { state, api, followMission, showPlan }; // for tests and the browser console
+}
+
+main().catch(Banners.error);

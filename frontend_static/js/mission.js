@@ -1,0 +1,342 @@
+/* The Mission tab: create and start (confirmed), follow the live stream, the timeline and docking attempts,
+ * pause, resume, abort, take over (confirmed, with a reason) and hand back. */
+import { $, el, fmt, wsUrl } from "./dom.js";
+import { API, Auth, api } from "./api.js";
+import { Alerts, Banners } from "./alerts.js";
+import { ACTIVE, ENDED } from "./config.js";
+import { notePower, renderFleet } from "./fleet.js";
+import { routeSteps } from "./plan.js";
+import { state } from "./state.js";
+import { gate, renderStatus, renderTelemetryAge } from "./status.js";
+import { showTab } from "./tabs.js";
+
+export async function createMission(event) {
+  event.preventDefault();
+  const planId = Number($("#mission-plan").value);
+  if (!planId) { Banners.flash("Plan first, or type a plan number.", "warn"); return; }
+  const fleet = $("#mission-fleet").value;
+  const fleet_options = fleet === "sim" ? { speed: Number($("#mission-speed").value || 1), seed: Number($("#mission-seed").value || 0) } : {};
+  const faults = $("#mission-faults").value.trim();
+  if (fleet === "sim" && faults) {
+    try { fleet_options.faults = JSON.parse(faults); } catch (err) { Banners.flash(`The simulated faults are not valid JSON: ${err.message}`, "bad"); return; }
+  }
+  const route = Number($("#mission-route").value || 0);
+  const team = fleet === "sim" ? "the simulated team" : "the MAVLink vehicles";
+  if (!confirm(`Start plan #${planId}, route of start ${route + 1}, on ${team}? The team moves as soon as it starts.`)) return;
+  $("#mission-create").disabled = true;
+  try {
+    const mission = await api("/missions", { method: "POST", json: { plan_id: planId, route_index: route, fleet, fleet_options, start: true } });
+    await followMission(mission);
+  } catch (err) { Banners.flash(`The mission could not start: ${err.message}`, "bad"); }
+  finally { gate($("#mission-create")); }
+}
+
+export async function followMission(mission, { switchTab = true } = {}) {
+  closeStream();
+  state.mission = mission;
+  state.modules.clear();
+  state.power.clear();
+  state.lastTelemetryAt = null;
+  state.serverAwaiting = null;
+  state.awaitingReason = null;
+  state.docking = [];
+  state.linkLost.clear();
+  Banners.clear("link");
+  Banners.clear("awaiting");
+  $("#events").replaceChildren();
+  state.missionRoute = null;
+  try {
+    const plan = state.plan && state.plan.id === mission.plan_id ? state.plan : await api(`/plans/${mission.plan_id}`);
+    state.missionRoute = plan.routes[mission.route_index];
+  } catch { state.missionRoute = null; }
+  const steps = routeSteps(state.missionRoute);
+  state.commands = Array.from({ length: mission.segments }, (_, k) => ({
+    label: steps[k] ? steps[k].label : `command ${k + 1}`, mode: steps[k] ? steps[k].mode : "",
+    planned_team_wh: steps[k] ? steps[k].team_wh : 0,
+    status: k <= mission.last_completed_segment ? "done" : "pending",
+  }));
+  for (const m of mission.modules || []) state.modules.set(m.module, m);
+  renderMission();
+  renderFleet();
+  renderTimeline();
+  renderDocking();
+  refreshDocking();
+  if (!ENDED.has(mission.state) || mission.state === "interrupted") openStream();
+  if (Auth.can("operator")) api("/viewer", { method: "PUT", json: { mission_id: mission.id } }).catch(() => {});
+  if (switchTab) showTab("mission");
+}
+
+function openStream() {
+  const mission = state.mission;
+  if (!mission) return;
+  state.streamWanted = true;
+  const socket = new WebSocket(wsUrl(`${API}/missions/${mission.id}/stream`));
+  state.stream = socket;
+  socket.onopen = () => Banners.clear("stream");
+  socket.onmessage = (e) => onStreamMessage(JSON.parse(e.data));
+  socket.onclose = () => {
+    if (state.stream !== socket) return;
+    state.stream = null;
+    if (state.streamWanted && state.mission && !ENDED.has(state.mission.state)) {
+      Banners.show("stream", "warn", "The live mission stream dropped; reconnecting…");
+      setTimeout(() => { if (state.streamWanted && !state.stream) openStream(); }, 1500);
+    }
+    refreshMission().catch(() => {});
+  };
+}
+
+function closeStream() {
+  state.streamWanted = false;
+  if (state.stream) { const s = state.stream; state.stream = null; s.close(); }
+  Banners.clear("stream");
+}
+
+function onStreamMessage(msg) {
+  switch (msg.type) {
+    case "snapshot":
+      Object.assign(state.mission, msg.mission || msg);
+      if (msg.phase) state.mission.phase = msg.phase;
+      if (msg.telemetry) onTelemetry(msg.telemetry);
+      if (msg.current_segment !== undefined && msg.current_segment !== null) markCommand(msg.current_segment, "running");
+      renderMission();
+      break;
+    case "telemetry": onTelemetry(msg.data); break;
+    case "segment":
+      state.mission.phase = msg.phase;
+      state.mission.current_segment = msg.index;
+      markCommand(msg.index, "running");
+      renderMission();
+      break;
+    case "event": onEvent(msg.data); break;
+    case "state": onState(msg); break;
+    default: break;
+  }
+}
+
+function onState(msg) {
+  const m = state.mission;
+  m.state = msg.state;
+  if (ENDED.has(msg.state)) {
+    if (msg.state === "completed") state.commands.forEach((c) => { if (c.status !== "failed") c.status = "done"; });
+    state.linkLost.forEach((name) => Alerts.clear(`link:${m.id}:${name}`));
+    state.linkLost.clear();
+    Banners.clear("link");
+    Banners.clear("awaiting");
+    Alerts.clear(`awaiting:${m.id}`);
+    m.phase = msg.state;
+    state.streamWanted = false;
+    if (msg.state === "failed" || msg.state === "aborted") {
+      Alerts.raise(`ended:${m.id}`, msg.state === "failed" ? "critical" : "warning", `Mission #${m.id} ${msg.state}${msg.failure ? `: ${msg.failure.message}` : ""}`);
+    }
+  }
+  addEvent(msg.t_s, `mission ${msg.state}${msg.failure ? `: ${msg.failure.message}` : ""}`, msg.state === "failed" ? "bad" : "");
+  renderMission();
+  renderTimeline();
+  refreshMission().catch(() => {});
+}
+
+function markCommand(index, status) {
+  state.commands.forEach((c, k) => {
+    if (k < index && c.status !== "failed") c.status = "done";
+    if (k === index) c.status = status;
+  });
+  renderTimeline();
+}
+
+function onTelemetry(frame) {
+  for (const m of frame.modules || []) { state.modules.set(m.module, m); notePower(m); }
+  state.mission.mission_time_s = frame.t_s;
+  state.lastTelemetryAt = performance.now();
+  const lost = [...state.modules.values()].filter((m) => m.link !== "ok").map((m) => m.module);
+  if (lost.join(",") !== [...state.linkLost].join(",")) {
+    const id = state.mission.id;
+    for (const name of state.linkLost) if (!lost.includes(name)) Alerts.clear(`link:${id}:${name}`);
+    for (const name of lost) Alerts.raise(`link:${id}:${name}`, "critical", `Link lost to ${name}: the team holds`, { module: name });
+    state.linkLost = new Set(lost);
+    if (lost.length) Banners.show("link", "bad", `Link lost to ${lost.join(", ")}: the team holds. Take over if it does not come back.`);
+    else Banners.clear("link");
+  }
+  const now = performance.now();
+  if (now - state.lastModuleRender > 250) { state.lastModuleRender = now; renderFleet(); renderClock(); renderTelemetryAge(); }
+}
+
+function onEvent(ev) {
+  const kind = ev.kind;
+  const data = ev.data || {};
+  const m = state.mission;
+  if (kind === "docking_attempt") {
+    refreshDocking();
+    if (!data.success) Alerts.raise(`dock:${m.id}:${data.attempt}:${ev.t_s}`, "warning", `Docking attempt ${data.attempt} failed: touchdown error ${fmt(data.touchdown_error_m, 3)} m (${data.outcome})`, { module: "payload" });
+    addEvent(ev.t_s, `docking attempt ${data.attempt}: touchdown error ${fmt(data.touchdown_error_m, 3)} m, ${data.outcome}`, data.success ? "" : "bad");
+    return;
+  }
+  const idx = m.current_segment;
+  if ((kind === "segment_completed" || kind === "segment_failed") && idx !== null && idx !== undefined && state.commands[idx]) {
+    state.commands[idx].status = kind === "segment_completed" ? "done" : "failed";
+    renderTimeline();
+  }
+  if (kind === "segment_failed") Alerts.raise(`failed:${m.id}:${idx}`, "critical", `Command ${Number(idx) + 1} failed: ${data.failure ? data.failure.message : ""}`);
+  if (kind === "fault_raised") Alerts.raise(`fault:${m.id}:${ev.module}:${data.code || data.kind || ""}`, "critical", `Fault${ev.module ? ` on ${ev.module}` : ""}: ${data.message || data.code || ""}`, { module: ev.module });
+  if (kind === "intervention_requested") {
+    m.awaiting_operator = true;
+    state.awaitingReason = data.reason || ev.reason;
+    Banners.show("awaiting", "warn", awaitingText(state.awaitingReason));
+    renderMission();
+  }
+  addEvent(ev.t_s, describeEvent(ev), kind.includes("fail") || kind === "fault_raised" ? "bad" : kind.startsWith("intervention") ? "op" : "");
+}
+
+const awaitingText = (reason) => `The team is holding and asks for an operator: ${reason || "a command failed"}. Take over, fix it, then hand back.`;
+
+/** The server's word on whether the team waits for an operator (the event comes first; the flag follows). */
+function onAwaiting(awaiting, wasAwaiting) {
+  const key = `awaiting:${state.mission.id}`;
+  if (awaiting) {
+    Banners.show("awaiting", "warn", awaitingText(state.awaitingReason));
+    Alerts.raise(key, "critical", `The team asks for an operator: ${state.awaitingReason || "a command failed"}`);
+  } else if (wasAwaiting) {
+    Banners.clear("awaiting");
+    Alerts.clear(key);
+  }
+}
+
+function describeEvent(ev) {
+  const d = ev.data || {};
+  const what = d.command ? ` ${d.command.replace("_", " ")}` : "";
+  switch (ev.kind) {
+    case "segment_started": return `started${what}`;
+    case "segment_completed": return `completed${what}`;
+    case "segment_failed": return `FAILED${what}: ${d.failure ? d.failure.message : ""}`;
+    case "fault_raised": return `fault${ev.module ? ` on ${ev.module}` : ""}: ${d.message || d.code || ""}`;
+    case "intervention_requested": return `intervention requested: ${d.reason || ev.reason || ""}`;
+    default: return ev.kind.replaceAll("_", " ") + (ev.module ? ` (${ev.module})` : "");
+  }
+}
+
+function addEvent(t, text, cls = "") {
+  const list = $("#events");
+  list.prepend(el("li", { class: cls }, el("span", { class: "t", text: t === undefined || t === null ? "" : `${Number(t).toFixed(1)} s` }), text));
+  while (list.children.length > 200) list.lastChild.remove();
+}
+
+export async function refreshMission() {
+  if (!state.mission) return;
+  const fresh = await api(`/missions/${state.mission.id}`);
+  if (!state.mission || fresh.id !== state.mission.id) return; // another mission is followed now
+  const wasAwaiting = state.serverAwaiting === fresh.id;
+  const telemetryT = state.mission.mission_time_s;
+  Object.assign(state.mission, fresh);
+  if (state.lastTelemetryAt !== null) state.mission.mission_time_s = Math.max(telemetryT, fresh.mission_time_s);
+  state.serverAwaiting = fresh.awaiting_operator ? fresh.id : null;
+  onAwaiting(fresh.awaiting_operator, wasAwaiting);
+  if (fresh.awaiting_operator !== wasAwaiting || fresh.phase === "dock" || ENDED.has(fresh.state)) refreshDocking();
+  renderMission();
+}
+
+export function renderMission() {
+  const m = state.mission;
+  renderStatus();
+  const active = !!m && ACTIVE.has(m.state);
+  gate($("#btn-pause"), !!m && m.state === "running", "Pause needs a running mission");
+  gate($("#btn-resume"), !!m && m.state === "paused" && !m.open_intervention, m && m.open_intervention ? "Hand back first: an operator holds control" : "Resume needs a paused mission");
+  gate($("#btn-abort"), active, "Abort needs a mission in progress");
+  const button = $("#intervention-button");
+  if (m && m.open_intervention) {
+    button.textContent = "HAND BACK";
+    button.className = "big handback";
+    button.dataset.title = "End the intervention: autonomy continues (T)";
+  } else {
+    button.textContent = "TAKE OVER";
+    button.className = "big takeover";
+    button.dataset.title = "Take the team over from autonomy: pauses it and starts timing the intervention (T)";
+  }
+  gate(button, active, "Take over needs a mission in progress");
+  const phase = m ? m.phase || (ENDED.has(m.state) ? m.state : "–") : "–";
+  for (const li of document.querySelectorAll("#phase-strip li")) {
+    li.classList.toggle("now", li.dataset.phase === phase);
+    li.classList.toggle("done", phase === "completed");
+  }
+  renderClock();
+}
+
+function renderClock() {
+  const m = state.mission;
+  $("#mission-clock").textContent = m ? `mission time ${fmt(m.mission_time_s, 1)} s · segment ${m.current_segment === null || m.current_segment === undefined ? "–" : m.current_segment + 1} of ${m.segments}` : "";
+}
+
+function renderTimeline() {
+  const list = $("#timeline");
+  if (!state.commands.length) { list.replaceChildren(el("li", { class: "muted", text: "No mission yet." })); return; }
+  list.replaceChildren(...state.commands.map((c, k) => el("li", { "data-status": c.status },
+    el("span", { class: `status ${c.status}`, text: c.status }),
+    el("span", { class: `mode-${c.mode}`, text: `${k + 1}. ${c.label}` }))));
+}
+
+/** Docking attempts as recorded by the server (a live view that missed an event still shows them all). */
+async function refreshDocking() {
+  const m = state.mission;
+  if (!m || !Auth.can("analyst")) return;
+  let response;
+  try {
+    response = await fetch(`${API}/exports/docking_attempts?format=jsonl&mission_id=${m.id}`, { headers: Auth.headers() });
+  } catch { return; }
+  if (!response.ok || !state.mission || state.mission.id !== m.id) return;
+  const rows = (await response.text()).split("\n").filter((l) => l.trim()).map((l) => JSON.parse(l)).map((r) => r.row || r);
+  state.docking = rows.map((r) => ({ ...r, outcome: r.success ? "docked" : r.touchdown_error_m >= 0.15 ? "miss" : "locks" }));
+  renderDocking();
+}
+
+function renderDocking() {
+  const body = $("#docking tbody");
+  if (!state.docking.length) { body.replaceChildren(el("tr", {}, el("td", { colspan: 4, class: "muted", text: "None yet." }))); return; }
+  body.replaceChildren(...state.docking.map((d, k) => el("tr", { title: `attempt ${d.attempt} of its dock command, at ${fmt(d.t_s, 1)} s` },
+    el("td", { text: k + 1 }),
+    el("td", { class: "num", text: `${fmt(d.touchdown_error_m, 3)} m` }),
+    el("td", {}, (d.locks_engaged || []).map((on) => el("span", { class: `lock${on ? " on" : ""}` }))),
+    el("td", { class: d.success ? "link-ok" : "link-lost", text: d.outcome || (d.success ? "docked" : "failed") }))));
+}
+
+export async function missionAction(action) {
+  const m = state.mission;
+  if (!m) return;
+  if (action === "abort" && !confirm(`Abort mission #${m.id}? The team comes to a safe stop.`)) return;
+  try {
+    const fresh = await api(`/missions/${m.id}/${action}`, { method: "POST" });
+    Object.assign(state.mission, fresh);
+    renderMission();
+  } catch (err) { Banners.flash(`${action} failed: ${err.message}`, "bad"); }
+}
+
+export async function toggleIntervention() {
+  const m = state.mission;
+  if (!m) return;
+  const reasonInput = $("#intervention-reason");
+  const begin = !m.open_intervention;
+  const reason = reasonInput.value.trim();
+  if (begin && !reason) {
+    reasonInput.focus();
+    Banners.flash("Say why you take over (the reason is logged with the intervention).", "warn");
+    return;
+  }
+  const module = $("#intervention-module").value || null;
+  if (begin && !confirm(`Take over ${module || "the whole team"} of mission #${m.id}? Autonomy pauses until you hand back.`)) return;
+  const button = $("#intervention-button");
+  button.disabled = true;
+  try {
+    await api(`/missions/${m.id}/interventions`, { method: "POST", json: { action: begin ? "begin" : "end", reason: begin ? reason : "", module: begin ? module : null } });
+    if (!begin) reasonInput.value = "";
+    addEvent(state.mission.mission_time_s, begin ? `${Auth.who.name} took over: ${reason}` : `${Auth.who.name} handed back`, "op");
+    await refreshMission();
+  } catch (err) { Banners.flash(`${begin ? "Take over" : "Hand back"} failed: ${err.message}`, "bad"); }
+  finally { renderMission(); }
+}
+
+/** A mission started elsewhere (another operator, a REST client) is followed when none is being watched. */
+export async function watchNewMissions() {
+  if (state.mission && ACTIVE.has(state.mission.state)) return;
+  const { missions } = await api("/missions?state=running&limit=1");
+  if (missions.length && (!state.mission || missions[0].id !== state.mission.id)) {
+    await followMission(missions[0], { switchTab: false });
+    Banners.flash(`Mission #${missions[0].id} is running: shown in the Mission tab.`, "info");
+  }
+}

@@ -1,0 +1,25 @@
+/* The page's state: what is shown and followed. One object, read and changed by the parts of the page. */
+
+export const state = {
+  maps: [],
+  mapId: null,
+  planInputs: new Map(), // map id -> {goal: [x, y] | null, starts: [[x, y]...], plan, compare}: plan state per map
+  plan: null, // PlanRead of the map shown
+  compare: null,
+  routeShown: 0,
+  picking: null, // "goal" | "start" while the next click in the 3-D view sets it
+  mission: null, // MissionRead
+  missionRoute: null, // the route dict the mission executes
+  stream: null,
+  streamWanted: false,
+  commands: [], // {label, mode, status, planned_team_wh}
+  modules: new Map(), // name -> latest ModuleTelemetry dict
+  power: new Map(), // name -> {t_s, wh, w}: draw estimated from successive telemetry (W)
+  lastTelemetryAt: null, // performance.now() of the last frame
+  serverAwaiting: null, // id of the followed mission while the server says it waits for an operator
+  awaitingReason: null,
+  docking: [],
+  lastModuleRender: 0,
+  linkLost: new Set(),
+  selectedAnalysis: null,
+};
