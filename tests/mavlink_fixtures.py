@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import random
 import socket
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 from fleet.mavlink import MavlinkFleetAdapter, SimVehicles, adapter_connections
@@ -19,15 +21,22 @@ STEADY = SimParams().with_overrides(touchdown={"slide_mean_m": 0.03, "slide_sigm
 """A team whose docking does not depend on luck (the paper's dispersion misses about one landing in five)."""
 
 
+def _ephemeral_low() -> int:
+    """The first port of the kernel's ephemeral range (32768 on Linux when it cannot be read)."""
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
 def free_udp_base(count: int = 6) -> int:
-    """A port P such that P .. P + count - 1 are free UDP ports on 127.0.0.1 now."""
-    for _ in range(50):
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        base = probe.getsockname()[1]
-        probe.close()
-        if base + count >= 65536:
-            continue
+    """A port P such that P .. P + count - 1 are free UDP ports on 127.0.0.1 now, below the kernel's ephemeral
+    range: a port from that range can be handed to any new socket (a sender's, another test's) between this
+    check and the bind that uses it, which lost the adapter its port once in a loaded run."""
+    rng = random.Random()  # from the OS's entropy: two test workers do not walk the same ports
+    top = _ephemeral_low() - count
+    for _ in range(200):
+        base = rng.randrange(20000, top)
         held = []
         try:
             for port in range(base, base + count):

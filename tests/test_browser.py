@@ -19,6 +19,7 @@ import socket
 import tempfile
 import threading
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -183,8 +184,11 @@ def _call(live, method: str, path: str, body=None, token: str = ADMIN_TOKEN):
         live.url + path, data=data, method=method,
         headers={"Authorization": f"Bearer {token}", "Content-Type": "application/json"},
     )  # fmt: skip
-    with urllib.request.urlopen(request, timeout=10) as response:
-        return json.loads(response.read())
+    try:
+        with urllib.request.urlopen(request, timeout=10) as response:
+            return json.loads(response.read())
+    except urllib.error.HTTPError as exc:
+        raise AssertionError(f"{method} {path}: {exc.code} {exc.read().decode(errors='replace')}") from None
 
 
 def _second_page(page, live, token: str, width: int, height: int):
@@ -421,6 +425,27 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert f"of {rows} starts reach the goal" in _text(page, "#plan-status")  # the status follows the starts
     assert page.locator("#pick-start").get_attribute("aria-pressed") == "false"  # the pick is done
     steps.shot("start-picked")
+
+    # -- each map keeps its own goal, starts and plan ------------------------------------------------------
+    first_map = record["id"]
+    goal_of = lambda: (float(page.input_value("#goal-x")), float(page.input_value("#goal-y")))  # noqa: E731
+    goal_before = goal_of()
+    page.click("#tabs button[data-tab=map]")
+    page.fill("#upload-name", "second field")
+    page.click("#upload-form button[type=submit]")
+    until(page, "() => /map #\\d+ ready/.test(document.querySelector('#upload-text').textContent)", timeout=60_000)
+    second_map = int(page.input_value("#map-select"))
+    assert second_map != first_map
+    page.click("#tabs button[data-tab=plan]")
+    assert page.locator(".start-row").count() == 1 and _text(page, "#plan-status") == ""  # its own, fresh
+    assert goal_of() != goal_before
+    page.click("#tabs button[data-tab=map]")
+    page.select_option("#map-select", str(first_map))
+    page.click("#tabs button[data-tab=plan]")
+    until(page, f"() => document.querySelectorAll('.start-row').length === {rows}")
+    assert goal_of() == goal_before
+    assert f"of {rows} starts reach the goal" in _text(page, "#plan-status")
+    until(view, f"() => ({TREE})().includes('/plan/starts/{rows - 1}')", timeout=20_000)  # its plan, drawn again
 
     # -- a mission on the simulated team; its first three landings miss, so the team asks for an operator ------
     press(page, "#tabs button[data-tab=mission]")

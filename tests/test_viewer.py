@@ -14,7 +14,10 @@ from backend.viewer.geometry import (
     block_reduce,
     dashed_segments,
     heightfield,
+    nice_step,
+    north_arrow,
     ray_heightfield,
+    scale_bar,
     yaw_wxyz,
 )
 from backend.viewer.glb import mesh_glb, read_glb
@@ -269,7 +272,7 @@ def test_routes_goal_starts_and_transitions(mapped):
     goal = read_glb(nodes["/plan/goal"].glb_data)
     assert (goal["colors"][:, :3] == 255).all()
     np.testing.assert_allclose(mapped.frame.to_map(goal["positions"]).mean(axis=0)[:2], GOAL, atol=1e-4)
-    assert "infeasible (boxed in)" in nodes["/plan/starts/2/label"].text
+    assert nodes["/plan/starts/2/label"].text == "start 3 ✗"  # short; the page gives the reason
     assert not any(n.startswith("/plan/routes/2") for n in nodes)
     mapped.set_visible("routes", False)
     assert not nodes["/plan/routes/1/air"].visible and not nodes["/plan/goal"].visible
@@ -311,7 +314,7 @@ def test_live_modules_move_with_models_labels_trails_and_locks(mapped):
     trail = mapped.frame.to_map(nodes["/trails/payload/0"].points)
     np.testing.assert_allclose(trail[:, 0, 0], [354.5, 355.5], atol=1e-4)  # 1 m steps, oldest first
     assert [tuple(nodes[f"/modules/payload/lock{k}"].color) for k in range(1, 5)] == [LOCK_ON] * 4
-    assert "LINK LOST" in nodes["/modules/rover2/label"].text and nodes["/modules/rover2/label"].visible
+    assert nodes["/modules/rover2/label"].text == "R2 80% LINK! ✈" and nodes["/modules/rover2/label"].visible
     widths = {}
     for name in ("scout", "rover1", "payload"):  # each kind has its own model, sized as in the paper
         p = read_glb(nodes[f"/modules/{name}/model"].glb_data)["positions"]
@@ -320,8 +323,34 @@ def test_live_modules_move_with_models_labels_trails_and_locks(mapped):
     mapped.update_modules(_frame(0.3, 355.0, payload_locks=(False, True, True, True)))
     assert tuple(nodes["/modules/payload/lock1"].color) == LOCK_OFF
     assert not nodes["/modules/rover1/label"].visible  # assembled: the payload's label speaks for the vehicle
-    assert nodes["/modules/payload/label"].text.startswith("assembled vehicle")
+    assert nodes["/modules/payload/label"].text.startswith("HARP ")  # the assembled vehicle
+    # labels stay short, so modules standing together do not bury each other's
+    assert all(len(nodes[f"/modules/{n}/label"].text) <= 14 for n in ("scout", "rover2", "payload"))
     assert mapped.live_updates == 4
+
+
+def test_grid_steps_scale_bar_and_north_arrow_are_exact():
+    assert [nice_step(s) for s in (18.0, 100.0, 0.7, 42.0, 0.0)] == [2.0, 10.0, 0.1, 5.0, 1.0]
+    np.testing.assert_allclose(north_arrow(1.0, 2.0, 0.5, 2.0)[0], [[1.0, 2.0, 0.5], [1.0, 4.0, 0.5]])  # points +y
+    np.testing.assert_allclose(north_arrow(1.0, 2.0, 0.5, 2.0)[1, 1], [0.7, 3.4, 0.5])  # a head stroke
+    bar = scale_bar(0.0, -1.0, 0.0, 5.0)
+    np.testing.assert_allclose(bar[0], [[0.0, -1.0, 0.0], [5.0, -1.0, 0.0]])  # 5 m east
+    assert bar.shape == (3, 2, 3)
+
+
+def test_the_map_has_a_grid_a_scale_and_north_and_they_toggle(scene):
+    z = _elevation()
+    scene.show_map(name="geo field", grid=GRID, elevation=z, cloud=_cloud(z), geo_referenced=True)
+    nodes = scene.nodes
+    assert {"/map/grid", "/map/scale", "/map/scale/label", "/map/north", "/map/north/label"} <= set(nodes)
+    step = nice_step(max(GRID.extent[1] - GRID.extent[0], GRID.extent[3] - GRID.extent[2]))
+    assert nodes["/map/grid"].cell_size == step and nodes["/map/north/label"].text == "N"
+    assert nodes["/map/scale/label"].text.endswith(" m") and f"Grid {step:g} m cells" in scene.status.content
+    assert "Cloud colour: elevation" in scene.status.content
+    scene.set_visible("grid", False)
+    assert not nodes["/map/grid"].visible and not nodes["/map/north/label"].visible
+    scene.show_map(name="local field", grid=GRID, elevation=z)  # no geo-reference: +y, not north
+    assert scene.nodes["/map/north/label"].text == "+y" and "no geo-reference" in scene.status.content
 
 
 def test_clicking_the_terrain_picks_the_goal_then_a_start(mapped):

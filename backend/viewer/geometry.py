@@ -218,3 +218,28 @@ def octahedron(radius: float, height: float) -> tuple[FloatArray, NDArray[np.uin
     )
     f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [1, 0, 5], [2, 1, 5], [3, 2, 5], [0, 3, 5]])
     return v, f.astype(np.uint32)
+
+
+def nice_step(span_m: float, cells: int = 10) -> float:
+    """A 1-2-5 step (m) that cuts ``span_m`` into about ``cells`` parts: the grid's cell and the scale bar."""
+    if not math.isfinite(span_m) or span_m <= 0:
+        return 1.0
+    raw = span_m / max(1, cells)
+    power = 10.0 ** math.floor(math.log10(raw))
+    return next(m * power for m in (1.0, 2.0, 5.0, 10.0) if m * power >= raw)
+
+
+def scale_bar(x_m: float, y_m: float, z_m: float, length_m: float) -> NDArray[np.float64]:
+    """Segments ``(n, 2, 3)`` of a scale bar from ``(x, y)`` east by ``length_m``, with end ticks."""
+    tick = 0.08 * length_m
+    a, b = np.array([x_m, y_m, z_m]), np.array([x_m + length_m, y_m, z_m])
+    up = np.array([0.0, tick, 0.0])
+    return np.stack([np.stack([a, b]), np.stack([a - up, a + up]), np.stack([b - up, b + up])])
+
+
+def north_arrow(x_m: float, y_m: float, z_m: float, length_m: float) -> NDArray[np.float64]:
+    """Segments ``(3, 2, 3)`` of an arrow at ``(x, y)`` pointing to ``+y`` (north in an ENU map frame)."""
+    base, tip = np.array([x_m, y_m, z_m]), np.array([x_m, y_m + length_m, z_m])
+    head = 0.3 * length_m
+    left, right = tip + np.array([-0.5 * head, -head, 0.0]), tip + np.array([0.5 * head, -head, 0.0])
+    return np.stack([np.stack([base, tip]), np.stack([tip, left]), np.stack([tip, right])])

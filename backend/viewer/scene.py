@@ -21,6 +21,7 @@ one drawing operation whole.
 
 from __future__ import annotations
 
+import math
 import re
 import threading
 import time
@@ -41,9 +42,12 @@ from backend.viewer.geometry import (
     fill_nan,
     heightfield,
     mesh_stride,
+    nice_step,
+    north_arrow,
     octahedron,
     polyline_segments,
     ray_heightfield,
+    scale_bar,
     yaw_wxyz,
 )
 from backend.viewer.glb import mesh_glb
@@ -53,10 +57,13 @@ from planner.grid import Grid
 
 FloatArray = NDArray[np.float64]
 PickTarget = Literal["goal", "start"]
-LAYERS: tuple[str, ...] = ("cloud", "terrain", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels")
+LAYERS: tuple[str, ...] = (
+    "cloud", "terrain", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
+)  # fmt: skip
 LAYER_TITLES = {
     "cloud": "Point cloud",
     "terrain": "Terrain surface",
+    "grid": "Grid, scale bar, north",
     "cost_to_go_ground": "Cost-to-go: ground layer",
     "cost_to_go_air": "Cost-to-go: air layer",
     "routes": "Routes, goal, starts",
@@ -210,8 +217,10 @@ class MissionScene:
         elevation: FloatArray,
         obstacle: NDArray[np.bool_] | None = None,
         cloud: NDArray[np.floating] | None = None,
+        geo_referenced: bool = False,
     ) -> None:
-        """Draw a terrain map (replacing whatever was shown): its cloud and its surface."""
+        """Draw a terrain map (replacing whatever was shown): its cloud, its surface, and the ground context
+        (grid, scale bar, north arrow: ``geo_referenced`` maps have ENU axes, so ``+y`` is north)."""
         elevation = np.asarray(elevation, dtype=np.float64)
         if elevation.shape != grid.shape:
             raise ValueError(f"elevation must be {grid.shape}, got {elevation.shape}")
@@ -226,8 +235,11 @@ class MissionScene:
             self._highlighted = None
             self.frame = SceneFrame.around(grid, fallback)
             self.terrain = _Terrain(grid, elevation, fallback)
+            legend = ""
             if cloud is not None and len(cloud):
                 pts = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+                low, high = (float(q) for q in np.percentile(pts[:, 2], [2.0, 98.0]))
+                legend = f"  \nCloud colour: elevation, **blue** {low:.2f} m to **red** {high:.2f} m"
                 self._put(
                     "/map/cloud",
                     self.server.scene.add_point_cloud(
@@ -251,10 +263,44 @@ class MissionScene:
             glb = mesh_glb(self.frame.to_scene(vertices), faces, rgb)
             terrain_node = self.server.scene.add_glb("/map/terrain", glb, cast_shadow=False)
             self._put("/map/terrain", terrain_node, "terrain")
+            context = self._show_ground_context(grid, elevation, geo_referenced)
             self.status.content = (
                 f"**Map:** {markdown_text(name)}  \n{grid.rows} x {grid.cols} cells of {grid.resolution:g} m"
+                f"{legend}  \n{context}"
             )
             self._aim_camera(grid, fallback)
+
+    def _show_ground_context(self, grid: Grid, elevation: FloatArray, geo_referenced: bool) -> str:
+        """A grid of 1-2-5 metre cells under the map, a scale bar along its south edge and a north arrow at its
+        north-west corner (``+y``: north in a geo-referenced map's ENU frame); returns the legend's words."""
+        x0, x1, y0, y1 = grid.extent
+        finite = elevation[np.isfinite(elevation)]
+        z = float(finite.min()) - 0.02 if finite.size else self.frame.offset[2]
+        step = nice_step(max(x1 - x0, y1 - y0))
+        width, height = math.ceil((x1 - x0) / step) * step, math.ceil((y1 - y0) / step) * step
+        centre = self.frame.to_scene([(x0 + x1) / 2, (y0 + y1) / 2, z])
+        node = self.server.scene.add_grid(
+            "/map/grid", width, height, cell_size=step, section_size=5 * step, position=centre,
+            cell_color=(90, 96, 108), section_color=(150, 156, 168),
+        )  # fmt: skip
+        self._put("/map/grid", node, "grid")
+        bar_m = step * max(1, round(0.25 * (x1 - x0) / step))
+        self._lines("/map/scale", scale_bar(x0, y0 - 0.6 * step, z, bar_m), "grid")
+        self._ground_label("/map/scale/label", f"{bar_m:g} m", (x0 + bar_m / 2, y0 - 0.8 * step, z), "top-center")
+        self._lines("/map/north", north_arrow(x0 - 0.8 * step, y1 - 1.5 * step, z, 1.5 * step), "grid")
+        north = "N" if geo_referenced else "+y"
+        self._ground_label("/map/north/label", north, (x0 - 0.8 * step, y1 + 0.1 * step, z), "bottom-center")
+        heading = "north up (+y)" if geo_referenced else "+y up (no geo-reference: no north)"
+        return f"Grid {step:g} m cells, {5 * step:g} m sections; scale bar {bar_m:g} m; {heading}"
+
+    def _lines(self, name: str, segments_m: FloatArray, layer: str) -> None:
+        white = (255, 255, 255)
+        handle = self.server.scene.add_line_segments(name, self.frame.to_scene(segments_m), white, thickness=0.06)
+        self._put(name, handle, layer)
+
+    def _ground_label(self, name: str, text: str, xyz_m: tuple[float, float, float], anchor: Any) -> None:
+        position = tuple(float(v) for v in self.frame.to_scene(list(xyz_m)))
+        self._put(name, self.server.scene.add_label(name, text, position=position, anchor=anchor), "grid")
 
     def _aim_camera(self, grid: Grid, ground_z: float) -> None:
         x0, x1, y0, y1 = grid.extent
@@ -350,7 +396,7 @@ class MissionScene:
             start = self.frame.to_scene([sx, sy, terrain.ground_z(sx, sy) + 0.25])
             sphere = self.server.scene.add_icosphere(f"/plan/starts/{index}", radius=0.22, color=color, position=start)
             self._put(f"/plan/starts/{index}", sphere, "routes")
-            text = f"start {index + 1}" + ("" if route.get("feasible") else f": infeasible ({route.get('reason')})")
+            text = f"start {index + 1}" + ("" if route.get("feasible") else " ✗")  # why: on the page
             label = self.server.scene.add_label(f"/plan/starts/{index}/label", text, position=(0.0, 0.0, 0.35))
             self._put(f"/plan/starts/{index}/label", label)
             if not route.get("feasible"):
@@ -450,11 +496,12 @@ class MissionScene:
         base = f"/modules/{name}"
         frame = self._put(base, self.server.scene.add_frame(base, show_axes=False))
         self._put(f"{base}/model", self.server.scene.add_glb(f"{base}/model", model_for(name)))
-        # Staggered heights keep the labels of the assembled team (rovers 0.9 m apart) from covering each other.
-        height = 0.55 + 0.2 * (int(name[-1]) if name.startswith("rover") else 0)
+        # Staggered heights keep the labels of modules standing together (rovers 0.9 m apart) from covering each other.
+        height = 0.55 + 0.25 * (int(name[-1]) if name.startswith("rover") else 0)
         label = self.server.scene.add_label(
-            f"{base}/label", name, position=(0.0, 0.0, height), anchor="bottom-center", font_screen_scale=0.8
-        )
+            f"{base}/label", SHORT_NAMES.get(name, name), position=(0.0, 0.0, height), anchor="bottom-center",
+            font_screen_scale=0.8,
+        )  # fmt: skip
         self._put(f"{base}/label", label)  # its visibility follows the labels toggle and the module's mode
         label.visible = self.visible["labels"]
         locks = []
@@ -580,14 +627,16 @@ def _pick_choice(value: str) -> PickTarget | None:
     return value if value in ("goal", "start") else None  # type: ignore[return-value]
 
 
+SHORT_NAMES = {"scout": "S", "payload": "P", **{f"rover{k}": f"R{k}" for k in range(1, 5)}}
+"""Module labels stay short, so the team's labels do not pile up when the modules stand close together; the
+locks show as the spheres on the models, the whole state on the page's fleet panel."""
+
+
 def _module_label(name: str, battery: float, link: str, locks: tuple[bool, ...], mode: str) -> str:
-    text = f"{name} {round(100 * battery)}%"
-    if name == "payload" and mode == "assembled":
-        text = f"assembled vehicle · payload {round(100 * battery)}%"
+    short = "HARP" if name == "payload" and mode == "assembled" else SHORT_NAMES.get(name, name)
+    text = f"{short} {round(100 * battery)}%"
     if link != "ok":
-        text += " LINK LOST"
-    if locks:
-        text += f" locks {sum(locks)}/{len(locks)}"
+        text += " LINK!"
     if mode == "flying":
         text += " ✈"
     return text

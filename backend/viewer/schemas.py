@@ -6,7 +6,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-LayerToggle = Literal["cloud", "terrain", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"]
+LayerToggle = Literal[
+    "cloud", "terrain", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
+]  # fmt: skip
 
 
 class _Model(BaseModel):

@@ -209,6 +209,7 @@ class ViewerService:
                     elevation=terrain.elevation,
                     obstacle=terrain.obstacle,
                     cloud=cloud,
+                    geo_referenced=record.geo_origin is not None,
                 )
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
             if plan is not None:
