@@ -47,6 +47,14 @@ class Settings(BaseSettings):
         "'serial:/dev/ttyACM*:*'); by default UDP on this machine only, so the API cannot make the server "
         "connect anywhere or open a device.",
     )
+    basemap_url: str | None = Field(
+        None,
+        description="XYZ tile server laid under geo-referenced maps in the 3-D view, e.g. "
+        "'https://tile.openstreetmap.org/{z}/{x}/{y}.png'; off by default (no tile is fetched).",
+    )
+    basemap_attribution: str = Field(
+        "", max_length=200, description="Credit the tile server requires, shown with its imagery in the 3-D view."
+    )
     bootstrap_token: SecretStr | None = Field(
         None,
         description="The first admin token (deployments, scripts), 32 characters or more (a guessable token is "
@@ -60,6 +68,19 @@ class Settings(BaseSettings):
             length = len(token.get_secret_value())
             raise ValueError(f"HARP_BOOTSTRAP_TOKEN must be {MIN_BOOTSTRAP_CHARS} characters or more, not {length}")
         return token
+
+    @field_validator("basemap_url")
+    @classmethod
+    def _tile_template(cls, url: str | None) -> str | None:
+        if not url:
+            return None
+        if not url.startswith(("http://", "https://")) or not all(k in url for k in ("{z}", "{x}", "{y}")):
+            raise ValueError(f"HARP_BASEMAP_URL must be an http(s) URL with {{z}}, {{x}} and {{y}}, not {url!r}")
+        try:
+            url.format(z=0, x=0, y=0)
+        except (KeyError, IndexError, ValueError):
+            raise ValueError(f"HARP_BASEMAP_URL may hold only {{z}}, {{x}} and {{y}} placeholders: {url!r}") from None
+        return url
 
     @cached_property
     def resolved_database_url(self) -> str:

@@ -219,6 +219,30 @@ def test_map_is_drawn_recentred_in_float32_with_a_holed_terrain_surface(mapped):
     assert not np.isin(np.nonzero(corner)[0], used).any()  # the unobserved corner is a hole
     block = (np.abs(xyz[:, 0] - 360.0) < 0.8) & (np.abs(xyz[:, 1] - 1205.0) < 0.8)
     assert terrain["colors"][block, 0].mean() > terrain["colors"][block, 2].mean() + 40  # obstacles tinted red-brown
+    # ... filled, in its own colour, by the unobserved surface at the nearest seen height, and said so
+    unseen = read_glb(mapped.nodes["/map/unobserved"].glb_data)
+    uxyz = mapped.frame.to_map(unseen["positions"][np.unique(unseen["faces"])])
+    assert (uxyz[:, 0] < 352.0).all() and (uxyz[:, 1] < 1202.0).all()  # only around the hole
+    np.testing.assert_allclose(uxyz[:, 2], 100.0 + 0.02 * (uxyz[:, 0] - 350.0), atol=0.03)
+    assert (unseen["colors"][:, :3] == colors.UNOBSERVED).all()
+    assert "not observed" in mapped.status.content
+
+
+def test_glb_vertex_colours_are_linear_as_gltf_requires(scene):
+    """glTF's COLOR_0 is linear light: sRGB bytes written as they are render washed out in the browser."""
+    import json
+    import struct
+
+    data = mesh_glb(np.zeros((2, 3)), np.zeros((0, 3), np.uint32), np.array([[188, 188, 188], [0, 255, 10]], np.uint8))
+    json_len = struct.unpack_from("<I", data, 12)[0]
+    doc = json.loads(data[20 : 20 + json_len])
+    colour = doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"]]
+    assert colour["componentType"] == 5126 and not colour.get("normalized")  # float
+    view = doc["bufferViews"][colour["bufferView"]]
+    start = 20 + json_len + 8 + view["byteOffset"]
+    linear = np.frombuffer(data[start : start + view["byteLength"]], np.float32).reshape(2, 4)
+    np.testing.assert_allclose(linear[0, :3], 0.5029, atol=1e-4)  # sRGB 188 is half the light
+    np.testing.assert_allclose(linear[1], [0.0, 1.0, 0.003035, 1.0], atol=1e-5)
 
 
 def test_cost_to_go_layers_show_v_with_the_air_layer_above_the_ground_layer(mapped):

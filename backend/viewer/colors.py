@@ -45,6 +45,8 @@ HIGHLIGHT: tuple[int, int, int] = (255, 255, 255)
 TERRAIN_LOW: tuple[int, int, int] = (96, 88, 78)
 TERRAIN_HIGH: tuple[int, int, int] = (205, 196, 178)
 OBSTACLE_TINT: tuple[int, int, int] = (135, 62, 48)
+UNOBSERVED: tuple[int, int, int] = (52, 58, 72)
+"""Ground the scan did not see: dark slate, unlike any earth tone or cost-to-go colour."""
 
 
 def _ramp(anchors: NDArray[np.float64], t: NDArray[np.float64]) -> U8:

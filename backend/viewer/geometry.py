@@ -86,12 +86,13 @@ def block_centers(grid: Grid, stride: int) -> tuple[FloatArray, FloatArray]:
 
 
 def heightfield(
-    x: FloatArray, y: FloatArray, z: FloatArray
+    x: FloatArray, y: FloatArray, z: FloatArray, quads: NDArray[np.bool_] | None = None
 ) -> tuple[FloatArray, NDArray[np.uint32], NDArray[np.bool_]]:
     """Vertices ``(R*C, 3)`` and triangles of a grid surface through ``(x, y, z)`` (each ``(R, C)``).
 
-    A quad is drawn only where its four corners have a finite ``z`` (unobserved ground stays a hole). Also
-    returns which vertices are used. Triangles wind counter-clockwise seen from ``+z``.
+    A quad is drawn where ``quads`` (``(R-1, C-1)``) says, by default where its four corners have a finite
+    ``z`` (unobserved ground stays a hole). Also returns which vertices are used. Triangles wind
+    counter-clockwise seen from ``+z``.
     """
     rows, cols = z.shape
     vertices = np.stack([x.ravel(), y.ravel(), np.nan_to_num(z, nan=0.0).ravel()], axis=1)
@@ -100,12 +101,17 @@ def heightfield(
     idx = np.arange(rows * cols).reshape(rows, cols)
     a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
     c, d = idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    ok = np.isfinite(z)
-    quad = (ok[:-1, :-1] & ok[:-1, 1:] & ok[1:, :-1] & ok[1:, 1:]).ravel()
+    quad = (observed_quads(z) if quads is None else np.asarray(quads, dtype=bool)).ravel()
     faces = np.concatenate([np.stack([a, b, d], 1)[quad], np.stack([a, d, c], 1)[quad]]).astype(np.uint32)
     used = np.zeros(rows * cols, bool)
     used[faces.ravel()] = True
     return vertices, faces, used
+
+
+def observed_quads(z: FloatArray) -> NDArray[np.bool_]:
+    """``(R-1, C-1)``: the quads of a ``(R, C)`` grid surface whose four corners have a finite ``z``."""
+    ok = np.isfinite(z)
+    return ok[:-1, :-1] & ok[:-1, 1:] & ok[1:, :-1] & ok[1:, 1:]
 
 
 def fill_nan(z: FloatArray) -> FloatArray:

@@ -10,7 +10,7 @@ import json
 import struct
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 _FLOAT, _UBYTE, _UINT = 5126, 5121, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -44,6 +44,7 @@ def mesh_glb(
         raise ValueError("faces refer to a vertex index beyond the vertices")
     if c.shape[1] == 3:
         c = np.concatenate([c, np.full((c.shape[0], 1), 255, np.uint8)], axis=1)
+    c = srgb_to_linear_rgba(c)  # glTF vertex colours are linear: sRGB bytes as they are would render washed out
     if not 0.0 < opacity <= 1.0:
         raise ValueError(f"opacity must be in (0, 1], got {opacity}")
 
@@ -75,7 +76,7 @@ def mesh_glb(
         "bufferViews": views,
         "accessors": [
             {"bufferView": 0, "componentType": _FLOAT, "count": int(v.shape[0]), "type": "VEC3", "min": lo, "max": hi},
-            {"bufferView": 1, "componentType": _UBYTE, "normalized": True, "count": int(c.shape[0]), "type": "VEC4"},
+            {"bufferView": 1, "componentType": _FLOAT, "count": int(c.shape[0]), "type": "VEC4"},
             {"bufferView": 2, "componentType": _UINT, "count": int(f.size), "type": "SCALAR"},
         ],
     }
@@ -95,9 +96,25 @@ def mesh_glb(
     )
 
 
+def srgb_to_linear_rgba(rgba: NDArray[np.uint8]) -> NDArray[np.float32]:
+    """``(V, 4)`` sRGB bytes to linear float RGBA (the sRGB transfer function; alpha is linear already)."""
+    c = rgba.astype(np.float64) / 255.0
+    rgb = c[:, :3]
+    c[:, :3] = np.where(rgb <= 0.04045, rgb / 12.92, ((rgb + 0.055) / 1.055) ** 2.4)
+    return c.astype(np.float32)
+
+
+def linear_to_srgb_rgba(rgba: NDArray[np.floating]) -> NDArray[np.uint8]:
+    """Inverse of :func:`srgb_to_linear_rgba`, rounded to bytes."""
+    c = np.clip(np.asarray(rgba, dtype=np.float64), 0.0, 1.0)
+    rgb = c[:, :3]
+    c[:, :3] = np.where(rgb <= 0.0031308, rgb * 12.92, 1.055 * rgb ** (1 / 2.4) - 0.055)
+    return np.rint(c * 255.0).astype(np.uint8)
+
+
 def read_glb(data: bytes) -> dict[str, np.ndarray]:
-    """The ``positions``, ``colors`` (uint8 RGBA) and ``faces`` of a GLB written by :func:`mesh_glb`, and its
-    ``opacity``; used by tests and checks to see exactly what the browser receives."""
+    """The ``positions``, ``colors`` (uint8 sRGB RGBA, as given) and ``faces`` of a GLB written by
+    :func:`mesh_glb`, and its ``opacity``; used by tests and checks to see exactly what the browser receives."""
     magic, _, total = struct.unpack_from("<4sII", data, 0)
     if magic != b"glTF" or total != len(data):
         raise ValueError("not a GLB")
@@ -118,7 +135,7 @@ def read_glb(data: bytes) -> dict[str, np.ndarray]:
     material = doc["materials"][prim["material"]]
     return {
         "positions": accessor(prim["attributes"]["POSITION"]),
-        "colors": accessor(prim["attributes"]["COLOR_0"]),
+        "colors": linear_to_srgb_rgba(accessor(prim["attributes"]["COLOR_0"])),
         "faces": accessor(prim["indices"]).reshape(-1, 3),
         "opacity": np.float64(material["pbrMetallicRoughness"]["baseColorFactor"][3]),
     }

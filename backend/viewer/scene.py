@@ -44,6 +44,7 @@ from backend.viewer.geometry import (
     mesh_stride,
     nice_step,
     north_arrow,
+    observed_quads,
     octahedron,
     polyline_segments,
     ray_heightfield,
@@ -58,11 +59,12 @@ from planner.grid import Grid
 FloatArray = NDArray[np.float64]
 PickTarget = Literal["goal", "start"]
 LAYERS: tuple[str, ...] = (
-    "cloud", "terrain", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
+    "cloud", "terrain", "basemap", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
 )  # fmt: skip
 LAYER_TITLES = {
     "cloud": "Point cloud",
     "terrain": "Terrain surface",
+    "basemap": "Basemap imagery",
     "grid": "Grid, scale bar, north",
     "cost_to_go_ground": "Cost-to-go: ground layer",
     "cost_to_go_air": "Cost-to-go: air layer",
@@ -144,6 +146,10 @@ class MissionScene:
         self._lock = threading.RLock()
         self._highlighted: tuple[int, str, int] | None = None
         self._layer_groups: dict[str, list[str]] = {name: [] for name in LAYERS}
+        self.map_serial = 0
+        """Counts the maps drawn: work that finishes late (basemap tiles) checks its map is still the one shown."""
+        self._map_status = ""
+        self._floor_z = 0.0
         server.scene.set_up_direction("+z")
         server.scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows halve a laptop's frame rate
         server.gui.configure_theme(
@@ -235,6 +241,7 @@ class MissionScene:
             self._highlighted = None
             self.frame = SceneFrame.around(grid, fallback)
             self.terrain = _Terrain(grid, elevation, fallback)
+            self.map_serial += 1
             legend = ""
             if cloud is not None and len(cloud):
                 pts = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
@@ -263,19 +270,34 @@ class MissionScene:
             glb = mesh_glb(self.frame.to_scene(vertices), faces, rgb)
             terrain_node = self.server.scene.add_glb("/map/terrain", glb, cast_shadow=False)
             self._put("/map/terrain", terrain_node, "terrain")
+            legend += self._show_unobserved(x, y, z)
             context = self._show_ground_context(grid, elevation, geo_referenced)
-            self.status.content = (
+            self._map_status = (
                 f"**Map:** {markdown_text(name)}  \n{grid.rows} x {grid.cols} cells of {grid.resolution:g} m"
                 f"{legend}  \n{context}"
             )
+            self.status.content = self._map_status
             self._aim_camera(grid, fallback)
+
+    def _show_unobserved(self, x: FloatArray, y: FloatArray, z: FloatArray) -> str:
+        """Ground the scan did not see, drawn dark at the nearest seen height: a sparse scan (a few ground
+        returns under canopy) still shows where its map lies, and never passes for measured ground."""
+        seen = observed_quads(z)
+        if seen.all() or not np.isfinite(z).any():
+            return ""
+        vertices, faces, _ = heightfield(x, y, fill_nan(z), quads=~seen)
+        rgb = np.tile(np.asarray(colors.UNOBSERVED, np.uint8), (len(vertices), 1))
+        glb = mesh_glb(self.frame.to_scene(vertices), faces, rgb)
+        self._put("/map/unobserved", self.server.scene.add_glb("/map/unobserved", glb, cast_shadow=False), "terrain")
+        return f"  \n**Dark slate:** not observed ({100 * (1 - seen.mean()):.0f} %), drawn at the nearest seen height"
 
     def _show_ground_context(self, grid: Grid, elevation: FloatArray, geo_referenced: bool) -> str:
         """A grid of 1-2-5 metre cells under the map, a scale bar along its south edge and a north arrow at its
         north-west corner (``+y``: north in a geo-referenced map's ENU frame); returns the legend's words."""
         x0, x1, y0, y1 = grid.extent
         finite = elevation[np.isfinite(elevation)]
-        z = float(finite.min()) - 0.02 if finite.size else self.frame.offset[2]
+        self._floor_z = float(finite.min()) if finite.size else self.frame.offset[2]
+        z = self._floor_z - 0.02
         step = nice_step(max(x1 - x0, y1 - y0))
         width, height = math.ceil((x1 - x0) / step) * step, math.ceil((y1 - y0) / step) * step
         centre = self.frame.to_scene([(x0 + x1) / 2, (y0 + y1) / 2, z])
@@ -292,6 +314,22 @@ class MissionScene:
         self._ground_label("/map/north/label", north, (x0 - 0.8 * step, y1 + 0.1 * step, z), "bottom-center")
         heading = "north up (+y)" if geo_referenced else "+y up (no geo-reference: no north)"
         return f"Grid {step:g} m cells, {5 * step:g} m sections; scale bar {bar_m:g} m; {heading}"
+
+    def show_basemap(self, map_serial: int, image: NDArray[np.uint8] | None, note: str) -> None:
+        """Lay imagery from :mod:`backend.viewer.basemap` (row 0 along the south edge) just under the lowest
+        ground of the map drawn as ``map_serial``, or with ``image`` None only say why there is none; ``note`` (source,
+        attribution, or the failure) joins the view's status. Nothing is drawn if another map is shown by now."""
+        with self._lock:
+            if self.terrain is None or map_serial != self.map_serial:
+                return
+            if image is not None:
+                x0, x1, y0, y1 = self.terrain.grid.extent
+                centre = self.frame.to_scene([(x0 + x1) / 2, (y0 + y1) / 2, self._floor_z - 0.04])
+                node = self.server.scene.add_image(
+                    "/map/basemap", image, x1 - x0, y1 - y0, position=centre, cast_shadow=False, receive_shadow=False
+                )
+                self._put("/map/basemap", node, "basemap")
+            self.status.content = f"{self._map_status}  \n{markdown_text(note)}"
 
     def _lines(self, name: str, segments_m: FloatArray, layer: str) -> None:
         white = (255, 255, 255)

@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 LayerToggle = Literal[
-    "cloud", "terrain", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
+    "cloud", "terrain", "basemap", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
 ]  # fmt: skip
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,12 +33,15 @@ from backend.errors import DomainError, InvalidInput, NotFound
 from backend.heavy import blocking
 from backend.mission_feed import frames_of
 from backend.services.maps import get_map_record, load_terrain
+from backend.viewer.basemap import BasemapError, TileSource, basemap_image
 from backend.viewer.gate import BridgeGate, new_secret
 from backend.viewer.scene import LAYERS, MissionScene, Pick, PickTarget
 from backend.viewer.selection import SYNC_S, SelectionStore
 from fleet.adapter import Broadcast
 from fleet.commands import Command, Dock, Undock
 from fleet.telemetry import TeamTelemetry
+from planner.geo import GeoOrigin
+from planner.grid import Grid
 from storage.models import MissionRecord, PlanRecord
 
 log = logging.getLogger("harp.viewer")
@@ -211,6 +215,7 @@ class ViewerService:
                     cloud=cloud,
                     geo_referenced=record.geo_origin is not None,
                 )
+                self._start_basemap(scene, terrain.grid, record.geo_origin)
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
             if plan is not None:
                 self._show_plan(scene, plan)
@@ -218,6 +223,31 @@ class ViewerService:
                 scene.clear_plan()
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
             return (mission.id, mission.route_index) if mission is not None else None
+
+    def _start_basemap(self, scene: MissionScene, grid: Grid, geo_origin: dict[str, Any] | None) -> None:
+        """Fetch basemap tiles for the map just drawn, in a thread of their own (a slow tile server must not hold
+        up the map), when a tile server is configured and the map is geo-referenced."""
+        url = self.ctx.settings.basemap_url
+        if url is None or geo_origin is None:
+            return
+        source = TileSource(url, self.ctx.settings.data_dir / "tiles")
+        origin, serial = GeoOrigin.from_dict(geo_origin), scene.map_serial
+        credit = self.ctx.settings.basemap_attribution
+
+        def fetch() -> None:
+            try:
+                image, zoom = basemap_image(grid, origin, source)
+            except BasemapError as exc:
+                log.warning("basemap: %s", exc)
+                scene.show_basemap(serial, None, f"Basemap unavailable: {exc}")
+                return
+            except Exception:  # a thread of its own: nothing else would report it
+                log.exception("basemap failed")
+                scene.show_basemap(serial, None, "Basemap unavailable: see the server log")
+                return
+            scene.show_basemap(serial, image, f"Basemap: {credit or url.split('/')[2]} (zoom {zoom})")
+
+        threading.Thread(target=fetch, name="harp-basemap", daemon=True).start()
 
     def _show_plan(self, scene: MissionScene, plan: PlanRecord) -> None:
         """Draw a plan; a plan already shown that only gained starts gets just its new routes drawn."""
