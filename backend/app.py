@@ -27,6 +27,7 @@ from backend.routers import auth, exports, health, maps, metrics, missions, plan
 from backend.routers import viewer as viewer_routes  # the 3-D view and its bridge
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
+from backend.services.plans import PlannerCache, planner_of
 from backend.settings import Settings
 from backend.viewer import ViewerService
 from storage.db import make_engine, migrate, session_factory, startup_lock
@@ -46,11 +47,13 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
     engine = make_engine(settings.resolved_database_url)
     sessions = session_factory(engine)
     store = ContentStore(settings.data_dir)
+    planners = PlannerCache()
     manager = MissionManager(
         sessions,
         telemetry_rate_hz=settings.telemetry_rate_hz,
         docking_retries=settings.docking_retries,
         load_terrain=lambda record: load_terrain(store, record),
+        load_planner=lambda plan_id: planner_of(sessions, store, planners, plan_id),
     )
     await run_in_threadpool(prepare_database, settings, engine, sessions, store)
     coordinator = await Coordinator(
@@ -62,6 +65,7 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
             engine=engine,
             sessions=sessions,
             store=store,
+            planners=planners,
             missions=manager,
             coordinator=coordinator,
             heavy=HeavyWork(settings.heavy_workers, settings.heavy_queue),

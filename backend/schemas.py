@@ -186,6 +186,9 @@ class MissionRead(Model):
     battery_wh: dict[str, float] = Field(
         default_factory=dict, description="each module's battery capacity (Wh) as the plan was made with"
     )
+    replans: list[ReplanBody] = Field(
+        default_factory=list, description="re-plans in flight, in order; each replaces the commands from its first on"
+    )
 
 
 class MissionList(Model):
@@ -308,6 +311,28 @@ class RouteBody(Model):
     transitions: list[TransitionBody]
 
 
+class TeamStateBody(Model):
+    x_m: float
+    y_m: float
+    mode: Literal["ground", "air"] = Field(description="assembled on the ground, or the modules in the air")
+    heading_deg: float
+
+
+class ReplanBody(Model):
+    """A re-plan in flight (a ``replanned`` event): why, from which command on, and the new route."""
+
+    t_s: float = Field(description="mission time (s)")
+    reason: Literal["operator_hand_back", "docking_failed"]
+    from_command: int = Field(description="index of the first command the new route replaces")
+    from_state: TeamStateBody
+    old_remaining_team_wh: float = Field(description="what the commands it replaced were priced at (Wh)")
+    new_remaining_team_wh: float = Field(description="the new route's team energy (Wh)")
+    compute_ms: float = Field(description="time the re-plan took, a new search included (ms)")
+    excluded_sites: list[list[float]] = Field(default_factory=list, description="docking sites left out, [x, y] m")
+    failure: dict[str, Any] | None = Field(None, description="the docking failure that led to it")
+    route: RouteBody
+
+
 class PlanRead(Model):
     id: int
     map_id: int
@@ -416,3 +441,6 @@ class SurveyRequest(BaseModel):
         ):
             raise ValueError("polygon_lonlat vertices must be (lon, lat) with lon in [-180, 180], lat in [-90, 90]")
         return self
+
+
+MissionRead.model_rebuild()  # it names ReplanBody, defined further down

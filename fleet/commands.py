@@ -16,7 +16,7 @@ Coordinates are metres in the map frame; headings are degrees counter-clockwise 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import numpy as np
@@ -183,8 +183,9 @@ SEGMENT_COMMANDS: tuple[type[Command], ...] = (DriveAssembled, Undock, FlyFormat
 CONTROL_COMMANDS: tuple[type[Command], ...] = (Hold, Resume, Abort)
 
 
-def commands_from_route(route: Route) -> list[Command]:
-    """The segment commands that execute ``route``, in order. The team starts assembled at the start.
+def commands_from_route(route: Route, start_mode: str = "ground") -> list[Command]:
+    """The segment commands that execute ``route``, in order. The team starts assembled at the start, or in
+    formation flight there (``start_mode`` "air": a route re-planned in flight).
 
     Every change of mode between consecutive segments consumes the next transition, whose kind must match
     (``undock`` ground -> air, ``dock`` air -> ground); a route that starts in the air begins with its
@@ -195,7 +196,9 @@ def commands_from_route(route: Route) -> list[Command]:
         raise ValueError(f"route from {route.start} is infeasible ({route.reason}); there is nothing to execute")
     transitions = list(route.transitions)
     commands: list[Command] = []
-    mode = "ground"
+    if start_mode not in ("ground", "air"):
+        raise ValueError(f"start_mode must be 'ground' or 'air', not {start_mode!r}")
+    mode = start_mode
     used = 0
 
     def take(kind: str, next_z: float | None) -> None:
@@ -228,6 +231,42 @@ def commands_from_route(route: Route) -> list[Command]:
     if used != len(transitions):
         raise ValueError(f"route has {len(transitions)} transitions but its segments use {used}")
     return commands
+
+
+REPLANNED = "replanned"
+"""Kind of the event that stores a re-plan in flight; its data holds ``from_command`` (the first command it
+replaces), ``from_state.mode`` (``ground`` or ``air``) and ``route`` (:meth:`Route.to_dict`)."""
+
+
+def commands_with_replans(
+    route: Route, replans: list[dict[str, Any]], docking_attempts: int | None = None
+) -> tuple[list[Command], list[tuple[int, Route]]]:
+    """The commands of ``route`` with each re-plan's commands replacing those from its ``from_command`` on, in
+    order; and the pieces ``(first command index, route)`` each command comes from (the last piece starting at
+    or before its index). Docks get ``docking_attempts`` when given. ``ValueError`` for a re-plan that does not
+    hold a route that executes, or starts beyond the commands."""
+
+    def built(r: Route, mode: str) -> list[Command]:
+        commands = commands_from_route(r, start_mode=mode)
+        if docking_attempts is None:
+            return commands
+        return [replace(c, max_attempts=docking_attempts) if isinstance(c, Dock) else c for c in commands]
+
+    commands, pieces = built(route, "ground"), [(0, route)]
+    for data in replans:
+        try:
+            start, mode, new = (
+                int(data["from_command"]),
+                str(data["from_state"]["mode"]),
+                Route.from_dict(data["route"]),
+            )
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"a re-plan lacks {exc}") from None
+        if not 0 <= start <= len(commands):
+            raise ValueError(f"a re-plan starts at command {start} of {len(commands)}")
+        commands[start:] = built(new, mode)
+        pieces = [p for p in pieces if p[0] < start] + [(start, new)]
+    return commands, pieces
 
 
 def _formation_heading(route: Route, next_transition: int, points: FloatArray) -> float:

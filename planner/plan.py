@@ -12,6 +12,7 @@ one and where; a start the goal cannot be reached from gets a route with ``feasi
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import itertools
 import math
@@ -46,9 +47,9 @@ for _d, (_di, _dj) in enumerate(DIRECTIONS):
     _STEP_DIRECTION[_di + 1, _dj + 1] = _d
 
 
-def locate(terrain: TerrainMap, xy: XY, what: str) -> tuple[int, int]:
+def locate(terrain: TerrainMap, xy: XY, what: str, *, over_anything: bool = False) -> tuple[int, int]:
     """Cell ``(i, j)`` of ``xy`` (m); :class:`InputError` naming ``what`` if it is off the map, unobserved or
-    on an obstacle."""
+    on an obstacle (``over_anything``: only off the map, for a team in the air)."""
     x, y = (float(v) for v in xy)
     if not (math.isfinite(x) and math.isfinite(y)):
         raise InputError(f"{what} ({x}, {y}) is not a finite position")
@@ -57,6 +58,8 @@ def locate(terrain: TerrainMap, xy: XY, what: str) -> tuple[int, int]:
     if not grid.contains(i, j):
         x0, x1, y0, y1 = grid.extent
         raise InputError(f"{what} ({x:g}, {y:g}) is outside the map (x {x0:g} .. {x1:g} m, y {y0:g} .. {y1:g} m)")
+    if over_anything:
+        return int(i), int(j)
     if not terrain.observed[i, j]:
         raise InputError(f"{what} ({x:g}, {y:g}) is on an unobserved cell (row {i}, column {j})")
     if terrain.obstacle[i, j]:
@@ -113,6 +116,40 @@ class Planner:
             if np.isfinite(self.cost_to_go.value[state]):
                 return self._assemble(start, self.cost_to_go.states_from(state))
         return Route(start=start, feasible=False, reason=self._why_infeasible(i, j))
+
+    def route_from(self, position: XY, mode: Mode, heading_deg: float | None = None) -> Route:
+        """The minimum-energy route on from where the team is now, read from the cost-to-go (no new search):
+        at ``position`` (m), assembled on the ground (``mode`` "ground": the heading class nearest
+        ``heading_deg`` when that state can reach the goal, else the best heading) or in formation flight
+        ("air"). Used to re-plan a mission in flight; an infeasible :class:`Route` says why."""
+        start = (float(position[0]), float(position[1]))
+        i, j = locate(self.terrain, start, "the team's position", over_anything=mode == "air")
+        lat, value = self.lattice, self.cost_to_go.value
+        top = lat.layers - 1
+        if mode == "air":
+            state = lat.state(lat.headings, i, j, top)
+        else:
+            state = self.cost_to_go.start_state(i, j)
+            if heading_deg is not None and lat.headings > 1:
+                nearest = lat.state(round(heading_deg / math.degrees(TURN_STEP_RAD)) % lat.headings, i, j, top)
+                state = nearest if np.isfinite(value[nearest]) else state
+        if not np.isfinite(value[state]):
+            where = "in the air" if mode == "air" else "on the ground"
+            reason = f"no route reaches the goal from the team's position {where}"
+            return Route(start=start, feasible=False, reason=self._goal_problem() or reason)
+        return self._assemble(start, self.cost_to_go.states_from(state))
+
+    def without_dock_sites(self, sites: list[XY], radius_m: float) -> Planner:
+        """This planner with docking forbidden within ``radius_m`` of each site (where docking failed), its
+        cost-to-go searched again: seconds on a large map, so call it off the event loop."""
+        xs, ys = self.terrain.grid.axes()
+        keep = np.ones(self.terrain.grid.shape, dtype=bool)
+        for x, y in sites:
+            keep &= (xs[None, :] - x) ** 2 + (ys[:, None] - y) ** 2 > radius_m**2
+        other = copy.copy(self)
+        other.lattice = dataclasses.replace(self.lattice, dock_ok=self.lattice.dock_ok & keep[:, :, None])
+        other.cost_to_go = cost_to_go(other.lattice, self.goal_cell)
+        return other
 
     # --- reasons ---------------------------------------------------------------------------------------
 

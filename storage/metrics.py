@@ -25,7 +25,7 @@ from typing import Any, Protocol
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from fleet.commands import commands_from_route
+from fleet.commands import REPLANNED, commands_with_replans
 from planner.route import Route, Segment, Transition
 from storage.models import (
     DockingAttemptRecord,
@@ -135,6 +135,8 @@ HELD_FOR_OPERATOR = frozenset({"intervention_requested", "paused_by_operator"})
 """Events after which the team holds until a person acts: it asked for help, or an operator paused it."""
 OPERATOR_ACTED = frozenset({"intervention_begin", "resumed_by_operator", "abort_requested"})
 """Events that end such a hold (a take-over then counts as its own intervention)."""
+HOLD_ENDED = OPERATOR_ACTED | {REPLANNED}
+"""...or the executor found its own way on (a docking site that failed, left out by a re-plan)."""
 
 
 def held_for_operator(events: Iterable[tuple[float, str]]) -> list[Interval]:
@@ -153,7 +155,7 @@ def held_for_operator(events: Iterable[tuple[float, str]]) -> list[Interval]:
     for t_s, kind in sorted(events, key=lambda e: (e[0], e[1] not in HELD_FOR_OPERATOR)):
         if kind in HELD_FOR_OPERATOR and since is None:
             since = float(t_s)
-        elif kind in OPERATOR_ACTED and since is not None:
+        elif kind in HOLD_ENDED and since is not None:
             spans.append((since, float(t_s)))
             since = None
     return [*spans, (since, None)] if since is not None else spans
@@ -269,6 +271,7 @@ def energy_by_phase(
     segments: Iterable[SegmentLike],
     planned_route: Mapping[str, Any] | None,
     dock_attempts: Mapping[int, int] | None = None,
+    replans: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """Executed against planned energy (Wh) per route command and per phase, team and payload.
 
@@ -279,9 +282,11 @@ def energy_by_phase(
     a retry and not as a model error. ``by_phase``: those summed per phase (``ground``, ``undock``,
     ``flight``, ``dock``), with ``team_ratio`` and ``payload_ratio`` (executed over planned; None when
     nothing was planned). Commands are matched to the route's segments and transitions as the executor made
-    them (:func:`fleet.commands.commands_from_route`); without a route the planned figures are None.
+    them (:func:`fleet.commands.commands_with_replans`: after a re-plan in flight, from its ``replans``
+    event data, the commands from its first one on are priced by the new route); without a route the
+    planned figures are None.
     """
-    parts = _planned_parts(planned_route)
+    parts = _planned_parts(planned_route, replans or [])
     rows: dict[int, dict[str, Any]] = {}
     for seg in sorted(segments, key=lambda s: (s.index, s.attempt)):
         row = rows.get(seg.index)
@@ -332,17 +337,20 @@ def _phase_row(
     return row
 
 
-def _planned_parts(planned_route: Mapping[str, Any] | None) -> dict[int, Segment | Transition]:
-    """``{command index: the route segment or transition it flies}`` of a stored route (empty if it has none)."""
+def _planned_parts(
+    planned_route: Mapping[str, Any] | None, replans: list[dict[str, Any]]
+) -> dict[int, Segment | Transition]:
+    """``{command index: the route segment or transition it flies}`` of a stored route and its re-plans
+    (empty if it has none)."""
     if not planned_route:
         return {}
     try:
-        route = Route.from_dict(dict(planned_route))
-        commands = commands_from_route(route)
+        commands, pieces = commands_with_replans(Route.from_dict(dict(planned_route)), replans)
     except (KeyError, TypeError, ValueError):
         return {}
     out: dict[int, Segment | Transition] = {}
     for k, command in enumerate(commands):
+        route = next(r for start, r in reversed(pieces) if start <= k)
         if command.segment_index is not None:
             out[k] = route.segments[command.segment_index]
         elif command.transition_index is not None:
@@ -366,6 +374,17 @@ def _mission_modules(session: Session, mission_id: int) -> list[str]:
     return sorted(session.scalars(stmt))
 
 
+def stored_replans(session: Session, mission_id: int, *, with_time: bool = False) -> list[dict[str, Any]]:
+    """The data of a mission's ``replanned`` events, in order (see :mod:`backend.missions.replan`); with
+    ``with_time``, each with its event's ``t_s``."""
+    stmt = (
+        select(EventRecord.t_s, EventRecord.data)
+        .where(EventRecord.mission_id == mission_id, EventRecord.kind == REPLANNED)
+        .order_by(EventRecord.t_s, EventRecord.id)
+    )
+    return [{**data, "t_s": t_s} if with_time else dict(data) for t_s, data in session.execute(stmt)]
+
+
 def _dock_attempts(session: Session, mission_id: int) -> dict[int, int]:
     """``{command index: docking attempts}`` of a mission's docks."""
     stmt = (
@@ -381,7 +400,7 @@ def stored_holds(session: Session, mission_id: int) -> list[Interval]:
     ``intervention_begin`` event does (rows written without that event count too)."""
     stmt = (
         select(EventRecord.t_s, EventRecord.kind)
-        .where(EventRecord.mission_id == mission_id, EventRecord.kind.in_(sorted(HELD_FOR_OPERATOR | OPERATOR_ACTED)))
+        .where(EventRecord.mission_id == mission_id, EventRecord.kind.in_(sorted(HELD_FOR_OPERATOR | HOLD_ENDED)))
         .order_by(EventRecord.t_s, EventRecord.id)
     )
     events = [(float(t_s), str(kind)) for t_s, kind in session.execute(stmt).all()]
@@ -407,7 +426,8 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
     ``interventions_by_module``, ``interventions_requested_by_system`` (take-overs that answered a request),
     ``interventions_requested`` (the times the team asked for an operator, answered or not),
     ``mean_time_between_interventions_s``, ``docking`` (:func:`docking_statistics`), ``by_mode``
-    (:func:`mode_totals`), ``energy`` (:func:`energy_totals`), ``energy_by_phase`` (:func:`energy_by_phase`)
+    (:func:`mode_totals`), ``energy`` (:func:`energy_totals`, against the route as planned), ``energy_by_phase``
+    (:func:`energy_by_phase`, each command against the route it came from), ``replans`` (re-plans in flight)
     and ``segments`` (executions per state).
     Raises :class:`MissionNotFound`.
     """
@@ -423,6 +443,7 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
     spans: list[ModuleInterval] = [(row.module, row.started_t_s, row.ended_t_s) for row in interventions]
     intervals = [(start, end) for _, start, end in spans]
     held = stored_holds(session, mission_id)
+    replans = stored_replans(session, mission_id)
     human = [*intervals, *held]  # T_h: take-overs and holds for an operator
     attempts = session.execute(
         select(DockingAttemptRecord.touchdown_error_m, DockingAttemptRecord.success)
@@ -455,7 +476,10 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
         "docking": docking_statistics((row.touchdown_error_m, row.success) for row in attempts),
         "by_mode": mode_totals(segments),
         "energy": energy_totals(segments, planned_route=_planned_route(mission)),
-        "energy_by_phase": energy_by_phase(segments, _planned_route(mission), _dock_attempts(session, mission_id)),
+        "energy_by_phase": energy_by_phase(
+            segments, _planned_route(mission), _dock_attempts(session, mission_id), replans
+        ),
+        "replans": len(replans),
         "segments": {"executions": len(segments), "by_state": segment_states},
     }
 

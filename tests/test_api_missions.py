@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import pytest
@@ -92,15 +93,22 @@ def test_pause_resume_abort_and_conflicts(api):
     assert end.status_code == 409
 
 
-def test_docking_failure_is_retried_then_handed_to_an_operator(api):
+def test_docking_failure_is_retried_replanned_then_handed_to_an_operator(api):
     client, ctx = api
-    faults = [{"kind": "lock_failure", "module": "rover3", "attempts": 3}]  # spoils 3 attempts: retries are 2
+    faults = [{"kind": "lock_failure", "module": "rover3", "attempts": 6}]  # two sites' attempts: retries are 2
     mission = create(client, seed_plan(ctx), faults=faults)
     body = wait_for(client, mission["id"], {"paused", "completed", "failed"})
     assert body["state"] == "paused" and body["awaiting_operator"], body
     with ctx.sessions() as session:
-        kinds = session.scalars(select(EventRecord.kind).where(EventRecord.mission_id == mission["id"])).all()
-    assert "intervention_requested" in kinds and kinds.count("docking_attempt") == 3
+        events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mission["id"])).all()
+    kinds = [e.kind for e in events]
+    assert kinds.count("docking_attempt") == 6 and kinds.count("intervention_requested") == 1  # asked once
+    (replan,) = [e.data for e in events if e.kind == "replanned"]  # the first site, left out: on to the next
+    assert replan["reason"] == "docking_failed" and replan["failure"]["code"] == "lock_failure"
+    assert replan["from_state"]["mode"] == "air" and len(replan["excluded_sites"]) == 1
+    (first_site,) = replan["excluded_sites"]
+    second = next(t for t in replan["route"]["transitions"] if t["kind"] == "dock")
+    assert math.dist(first_site, (second["x"], second["y"])) > 2.0  # another footprint of ground
     mid = mission["id"]
     begin = client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "re-align by hand"})
     assert begin.json()["operator"] == "bootstrap admin"  # who holds control: the token's name when none is given
@@ -113,10 +121,19 @@ def test_docking_failure_is_retried_then_handed_to_an_operator(api):
     assert client.get(f"/api/v1/missions/{mid}").json()["control"] is None
     body = wait_for(client, mid, {"completed", "failed"})
     assert body["state"] == "completed" and body["autonomy_ratio"] < 1.0
+    with ctx.sessions() as session:
+        replans = session.scalars(
+            select(EventRecord.data).where(EventRecord.mission_id == mid, EventRecord.kind == "replanned")
+        ).all()
+    assert [r["reason"] for r in replans] == ["docking_failed", "operator_hand_back"]
+    assert replans[1]["from_state"]["mode"] == "air"  # on from where the team stood: over the second site
     metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
     assert metrics["interventions"] == 1 and metrics["interventions_requested_by_system"] == 1
+    assert metrics["replans"] == 2
     assert metrics["held_for_operator_s"] > 0  # it waited from its request to the take-over, and that counts
     assert metrics["autonomy_ratio"] < 1 - metrics["intervention_time_s"] / metrics["mission_time_s"]
+    rows = metrics["energy_by_phase"]["by_segment"]
+    assert all(row["planned_team_wh"] is not None for row in rows)  # every command priced by its own route
 
 
 def test_link_loss_holds_and_asks_for_help(api):

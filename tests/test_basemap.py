@@ -139,12 +139,13 @@ def test_the_view_lays_the_imagery_under_the_map_and_names_its_source(tiles, tmp
         elevation = np.full(GRID.shape, 5.0)
         scene.show_map(name="null island", grid=GRID, elevation=elevation, geo_referenced=True)
         serial = scene.map_serial
+        assert not scene.toggles["basemap"].visible  # no imagery yet: no toggle for it
         image, _ = basemap_image(GRID, NULL_ISLAND, TileSource(tiles.url, tmp_path), image_px=60)
         scene.show_basemap(serial, image, "Basemap: test tiles (zoom 19)")
         node = scene.nodes["/map/basemap"]
         assert node.render_width == 60 and node.render_height == 40
         assert float(node.position[2]) < 5.0 - scene.frame.offset[2]  # under the ground, so routes stay on top
-        assert "Basemap: test tiles" in scene.status.content
+        assert "Basemap: test tiles" in scene.status.content and scene.toggles["basemap"].visible
         scene.set_visible("basemap", False)
         assert not node.visible
         scene.show_map(name="another", grid=GRID, elevation=elevation)

@@ -309,6 +309,20 @@ def until(target, script: str, timeout: float = 15_000) -> None:
     target.wait_for_function(script, timeout=timeout, polling=50)
 
 
+def _acknowledge_all(page) -> None:
+    """Press A (acknowledge every alert) until none is unread: the team may raise another one meanwhile."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    for _ in range(20):
+        page.keyboard.press("a")
+        try:
+            until(page, "() => document.querySelector('#alert-count').textContent === '0'", timeout=1_000)
+            return
+        except PlaywrightTimeout:
+            continue
+    raise AssertionError(f"alerts stay unread: {_text(page, '#alert-count')}")
+
+
 def press(page, selector: str) -> None:
     """Click a button once it is enabled, without Playwright's per-frame actionability checks."""
     until(page, f"() => !document.querySelector({json.dumps(selector)}).disabled")
@@ -447,12 +461,13 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert f"of {rows} starts reach the goal" in _text(page, "#plan-status")
     until(view, f"() => ({TREE})().includes('/plan/starts/{rows - 1}')", timeout=20_000)  # its plan, drawn again
 
-    # -- a mission on the simulated team; its first three landings miss, so the team asks for an operator ------
+    # -- a mission on the simulated team; its first six landings miss: the executor re-plans through a second
+    # docking site after the first site's three, then asks for an operator ------------------------------------
     press(page, "#tabs button[data-tab=mission]")
     page.select_option("#mission-route", "0")
     page.fill("#mission-speed", "15")
     page.locator("#mission-form details summary").click()
-    page.fill("#mission-faults", json.dumps([{"kind": "docking_miss", "attempts": 3, "miss_m": 0.3}]))
+    page.fill("#mission-faults", json.dumps([{"kind": "docking_miss", "attempts": 6, "miss_m": 0.3}]))
     press(page, "#mission-create")
     until(page, "() => document.querySelectorAll('#fleet tbody tr[data-module]').length === 6", timeout=20_000)
     until(view, f"() => ({TREE})().includes('/modules/payload/model')", timeout=20_000)
@@ -489,8 +504,10 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     steps.shot("mission-running")
 
     # -- the team holds at the dock: take over, then hand back; the autonomy ratio drops ---------------------
-    page.wait_for_selector("#banner-awaiting", timeout=30_000)
+    page.wait_for_selector("#banner-awaiting", timeout=90_000)
     assert "asks for an operator" in _text(page, "#banner-awaiting")
+    assert "re-planned (docking failed)" in _text(page, "#events")  # the first site was left out
+    until(view, f"() => ({TREE})().includes('/plan/replan/label')", timeout=20_000)  # and its route drawn
     assert _text(page, "#top-state") == "paused: needs operator" and _text(page, "#top-phase") == "dock"
     awaiting_colour = page.evaluate(STATE_COLOUR)
     assert _text(page, "#top-control") == "needs operator"
@@ -533,8 +550,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     page.click("#top-mission")  # out of the reason field: keys are shortcuts again
     page.keyboard.press("t")  # hand back by keyboard
     until(page, "() => document.querySelector('#intervention-button').textContent === 'TAKE OVER'")
-    page.keyboard.press("a")  # acknowledge every alert
-    until(page, "() => document.querySelector('#alert-count').textContent === '0'")
+    _acknowledge_all(page)
     assert not page.locator("#alert-bell").evaluate("b => b.classList.contains('critical')")
     until(page, "() => document.querySelector('#top-state').textContent === 'completed'", timeout=60_000)
     mission_id = int(_text(page, "#top-mission").lstrip("#"))
@@ -544,7 +560,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     metrics = live.get(f"/api/v1/missions/{mission_id}/metrics")["metrics"]
     assert metrics["autonomy_ratio_by_module"]["payload"] == pytest.approx(ar)
     docking = metrics["docking"]
-    assert docking["attempts"] >= 4 and docking["successes"] == 1
+    assert docking["attempts"] >= 7 and docking["successes"] == 1
     until(page, f"() => document.querySelectorAll('#docking tbody td.num').length === {docking['attempts']}")
     errors = [float(t.split()[0]) for t in page.locator("#docking tbody td.num").all_inner_texts()]
     assert max(errors) == pytest.approx(docking["touchdown_error_m"]["max"], abs=5e-4)

@@ -45,3 +45,50 @@ def test_each_fault_ends_safe_and_recorded(api, fault):
     assert body["autonomy_ratio"] < 1.0
     metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
     assert metrics["interventions_requested"] == 1 and metrics["interventions_requested_by_system"] == 1
+
+
+@pytest.mark.parametrize("kind", ["docking_miss", "lock_failure"])
+def test_a_site_that_fails_docking_is_left_and_the_mission_completes_through_another(api, kind):
+    """Docking fails at the first site after its retries: the executor leaves that site out, re-plans
+    through the next best one (recorded), and the team completes without anyone asked."""
+    client, ctx = api
+    mission = create(client, seed_plan(ctx), faults=[{"kind": kind, "module": "rover4", "attempts": 3}])
+    mid = mission["id"]
+    body = wait_for(client, mid, {"paused", "failed", "completed", "aborted"})
+    assert body["state"] == "completed", body
+    with ctx.sessions() as session:
+        events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mid)).all()
+    kinds = [e.kind for e in events]
+    assert "intervention_requested" not in kinds  # the re-plan answered it
+    (replan,) = [e.data for e in events if e.kind == "replanned"]
+    assert replan["reason"] == "docking_failed" and replan["failure"]["code"] == kind
+    assert replan["new_remaining_team_wh"] > 0 and replan["old_remaining_team_wh"] > 0
+    attempts = [e.data for e in events if e.kind == "docking_attempt"]
+    assert [a["success"] for a in attempts] == [False, False, False, True]
+    docks = [e.data for e in events if e.kind == "segment_completed" and e.data.get("command") == "dock"]
+    assert docks, [e.data for e in events if e.kind == "segment_completed"]
+    metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
+    assert metrics["replans"] == 1 and metrics["held_for_operator_s"] == 0 and metrics["autonomy_ratio"] == 1.0
+
+
+def test_after_a_hand_back_mid_flight_the_route_goes_on_from_where_the_team_hovers(api):
+    client, ctx = api
+    fault = {"kind": "link_loss", "module": "rover2", "during": "fly_formation", "after_s": 1.0, "duration_s": 2.0}
+    mission = create(client, seed_plan(ctx), faults=[fault])
+    mid = mission["id"]
+    assert wait_for(client, mid, {"paused", "failed", "completed"})["state"] == "paused"
+    client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "link back: check it"})
+    client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "end"})
+    assert wait_for(client, mid, {"paused", "failed", "completed"})["state"] == "completed"
+    with ctx.sessions() as session:
+        events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mid)).all()
+    (replan,) = [e.data for e in events if e.kind == "replanned"]
+    assert replan["reason"] == "operator_hand_back" and replan["from_state"]["mode"] == "air"
+    modes = [s["mode"] for s in replan["route"]["segments"]]
+    assert modes[0] == "air" and modes[-1] == "ground"  # on in the air from where it hovers, then docks
+    assert replan["route"]["start"] == pytest.approx(
+        [replan["from_state"]["x_m"], replan["from_state"]["y_m"]], abs=1e-3
+    )
+    metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
+    assert metrics["replans"] == 1
+    assert all(row["planned_team_wh"] is not None for row in metrics["energy_by_phase"]["by_segment"])

@@ -21,7 +21,7 @@ from backend.viewer.geometry import (
     yaw_wxyz,
 )
 from backend.viewer.glb import mesh_glb, read_glb
-from backend.viewer.scene import LOCK_OFF, LOCK_ON, MissionScene
+from backend.viewer.scene import LOCK_OFF, LOCK_ON, REPLAN, MissionScene
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from planner.grid import Grid
 
@@ -122,10 +122,10 @@ def test_route_colours_are_red_and_cyan_first_and_never_clash_with_the_layers():
     layers = np.vstack(
         [
             colors.cost_to_go_colors(np.linspace(0.0, 1.0, 256)),
-            [colors.INFEASIBLE_GRAY, colors.TERRAIN_LOW, colors.TERRAIN_HIGH, colors.OBSTACLE_TINT],
+            [colors.INFEASIBLE_GRAY, colors.TERRAIN_LOW, colors.TERRAIN_HIGH, colors.OBSTACLE_TINT, colors.UNOBSERVED],
         ]
     )
-    routes = _cie_lab(colors.ROUTE_COLORS)
+    routes = _cie_lab([*colors.ROUTE_COLORS, colors.REPLAN_GREEN])  # a re-plan in flight among them
     apart = np.linalg.norm(routes[:, None, :] - _cie_lab(layers)[None, :, :], axis=-1)
     assert apart.min() > 35  # CIE76: about 2.3 is a just-noticeable difference
     between = np.linalg.norm(routes[:, None, :] - routes[None, :, :], axis=-1)[np.triu_indices(len(routes), 1)]
@@ -300,6 +300,23 @@ def test_routes_goal_starts_and_transitions(mapped):
     assert not any(n.startswith("/plan/routes/2") for n in nodes)
     mapped.set_visible("routes", False)
     assert not nodes["/plan/routes/1/air"].visible and not nodes["/plan/goal"].visible
+
+
+def test_a_replan_in_flight_is_drawn_green_from_the_air_and_highlighted(mapped):
+    mapped.show_plan(GOAL, [ROUTE_1])
+    air_start = {**ROUTE_1, "start": [360.0, 1205.0], "segments": ROUTE_1["segments"][1:],
+                 "transitions": ROUTE_1["transitions"][1:]}  # fmt: skip
+    air_start["segments"][0] = {**air_start["segments"][0], "points": [[360.0, 1205.0, 103.0], [366.0, 1206.0, 103.0]]}
+    mapped.show_replan(air_start, "re-plan 1")
+    air = mapped.nodes["/plan/replan/air"]
+    assert tuple(np.asarray(air.colors).reshape(-1, 3)[0]) == colors.REPLAN_GREEN
+    (dock,) = mapped.frame.to_map(mapped.nodes["/plan/replan/transitions"].points)
+    assert dock[1, 2] == pytest.approx(103.0)  # the dock's vertical reaches the flight it ends, from the air start
+    mapped.highlight(REPLAN, "transition", 0)
+    np.testing.assert_allclose(mapped.frame.to_map(mapped.nodes["/plan/highlight"].points)[0, :, :2], [[366, 1206]] * 2)
+    assert mapped.nodes["/plan/replan/label"].text == "re-plan 1"
+    mapped.clear_replan()
+    assert not any(n.startswith("/plan/replan") for n in mapped.nodes) and "/plan/routes/0/air" in mapped.nodes
 
 
 def test_highlight_follows_the_segment_or_transition_being_executed(mapped):

@@ -10,6 +10,7 @@ import pytest
 import viser
 
 from backend.viewer.glb import read_glb
+from storage.metrics import stored_replans
 from tests.mission_fixtures import seed_plan
 from tests.viewer_helpers import CAMERA, GOAL, STARTS, click_terrain, wait_until
 
@@ -224,3 +225,23 @@ def test_a_local_process_that_skips_the_bridge_is_shut_out_of_viser(api):
     wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 0, what="viser to forget the refused")
     with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:  # the bridge still gets in
         assert len(ws.receive_bytes()) > 100
+
+
+def test_a_mission_replanned_in_flight_shows_its_new_route(api):
+    """Docking fails at the first site: the view draws the re-plan (green) and highlights along it."""
+    client, ctx = api
+    scene = ctx.extras["viewer"].scene
+    faults = [{"kind": "docking_miss", "attempts": 3}]
+    mission = client.post(
+        "/api/v1/missions",
+        json={"plan_id": seed_plan(ctx), "fleet_options": {"speed": 40, "seed": 2, "faults": faults}, "start": True},
+    ).json()
+    wait_until(lambda: client.get("/api/v1/viewer").json()["mission_id"] == mission["id"], what="the view to follow")
+    wait_until(lambda: "/plan/replan/ground" in scene.nodes, timeout_s=90.0, what="the re-planned route drawn")
+    with ctx.sessions() as session:
+        (replan,) = stored_replans(session, mission["id"])
+    drawn = scene.frame.to_map(scene.nodes["/plan/replan/ground"].points)
+    last = replan["route"]["segments"][-1]["points"][-1]
+    assert drawn[-1, 1, :2] == pytest.approx(last[:2], abs=1e-3)  # the re-plan's own route, to the goal
+    assert scene.nodes["/plan/replan/label"].text == "re-plan 1"
+    client.post(f"/api/v1/missions/{mission['id']}/abort")

@@ -27,6 +27,7 @@ from fleet.commands import commands_from_route
 from fleet.telemetry import TeamTelemetry
 from planner.platforms import recorded_params
 from planner.route import Route
+from storage.metrics import stored_replans
 from storage.models import MissionRecord, PlanRecord, utcnow
 
 log = logging.getLogger("harp.executor")
@@ -42,6 +43,7 @@ class MissionManager:
         telemetry_rate_hz: float,
         docking_retries: int,
         load_terrain: Any = None,
+        load_planner: Any = None,
     ) -> None:
         self.sessions = sessions
         self.load_terrain = load_terrain
@@ -53,8 +55,9 @@ class MissionManager:
         self.runs: dict[int, MissionRun] = {}
         self.telemetry_listeners: list[Any] = []
         self.services = RunServices(
-            sessions, self.owner, telemetry_rate_hz, docking_retries, self.notify_telemetry, self.mission_finished
-        )
+            sessions, self.owner, telemetry_rate_hz, docking_retries, self.notify_telemetry, self.mission_finished,
+            load_planner,
+        )  # fmt: skip
 
     async def start(self, mission_id: int) -> MissionRun:
         if mission_id in self.runs:
@@ -73,6 +76,7 @@ class MissionManager:
                 commands_from_route(route)
             except ValueError as exc:
                 raise InvalidInput(f"the plan's route cannot be executed: {exc}") from None
+            replans = stored_replans(session, mission_id)
             terrain = self.load_terrain(plan.map) if self.load_terrain is not None else None
             claimed = session.execute(
                 update(MissionRecord)
@@ -89,7 +93,9 @@ class MissionManager:
             if claimed.rowcount != 1:  # type: ignore[attr-defined]
                 raise Conflict(f"mission {mission_id} was started by another process")
         params = recorded_params(plan.params)
-        run = MissionRun(self.services, record, route, start_at=start_at, terrain=terrain, params=params)
+        run = MissionRun(
+            self.services, record, route, start_at=start_at, terrain=terrain, params=params, replans=replans
+        )
         self.runs[mission_id] = run
         run.recorder.note(
             0.0 if start_at == 0 else -1.0,

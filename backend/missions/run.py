@@ -5,9 +5,12 @@ Rules it keeps:
 
 - Every fleet event is committed to the database before the next command is submitted.
 - A docking failure is retried inside the dock command (``settings.docking_retries``: re-ascend, re-align,
-  descend); when those are used up, or a link is lost or a module fails, the team holds and the mission
-  pauses with an intervention request. The operator takes over (an intervention, timed for the autonomy
-  ratio) and hands back; the failed segment is then tried again.
+  descend); when those are used up, that site is left out for the rest of the mission and the route re-planned
+  through the next best one (:mod:`backend.missions.replan`; the team holds during the search). When there
+  is none, or a link is lost or a module fails, the team holds and the mission pauses with an intervention
+  request. The operator takes over (an intervention, timed for the autonomy ratio) and hands back; the
+  route is then re-planned from where the team is, in the mode it is in (the failed command is tried again
+  only if there is no plan to re-plan from).
 - A run's state moves only as :mod:`backend.missions.state` allows; the final row is committed before the run
   reports a final state, so a reader that sees it finds the row too.
 """
@@ -29,11 +32,14 @@ from sqlalchemy.orm import Session, sessionmaker
 from backend.errors import Conflict
 from backend.heavy import blocking
 from backend.missions.recorder import Recorder
+from backend.missions.replan import REPLAN_FAILED, REPLANNED, TeamState, replan_event, site_exclusion_radius_m
 from backend.missions.state import MissionState, checked
 from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, MissionSetup, Subscription, adapter_class
-from fleet.commands import Command, Dock, commands_from_route
-from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.commands import Command, Dock, commands_with_replans
+from fleet.errors import CommandAborted, CommandFailure, CommandRejected, DockingFailed
 from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.errors import InputError
+from planner.plan import Planner
 from planner.platforms import PlatformParams, default_platform_params
 from planner.route import Route
 from planner.terrain import TerrainMap
@@ -45,6 +51,9 @@ STREAM_QUEUE = 4096
 """Messages buffered per WebSocket client; one that falls further behind loses its oldest telemetry frames
 (events and state changes are kept: they are few, and a client must not miss them)."""
 TELEMETRY_PREFIX = '{"type":"telemetry"'
+FAILED_SITES_BEFORE_OPERATOR = 2
+"""Docking sites that may fail (after their retries) before a person is asked: when a second site fails too,
+the fault is more likely the team's than the ground's."""
 
 
 def is_telemetry_message(message: str) -> bool:
@@ -64,6 +73,9 @@ class RunServices:
     """Called with every newest telemetry frame (the 3-D view follows it)."""
     finished: Callable[[int], None]
     """Called once the run has ended and committed its final state."""
+    load_planner: Callable[[int], Planner] | None = None
+    """``load_planner(plan_id)``, blocking: the plan's :class:`Planner` (cached, or searched again), for
+    re-planning in flight; None: no re-plans, a failed command is tried again after a hand-back."""
 
 
 @dataclasses.dataclass
@@ -86,6 +98,7 @@ class MissionRun:
         start_at: int,
         terrain: TerrainMap | None = None,
         params: PlatformParams | None = None,
+        replans: list[dict[str, Any]] | None = None,
     ) -> None:
         self.terrain = terrain
         self.params = params or default_platform_params("harp")
@@ -95,12 +108,22 @@ class MissionRun:
         self.fleet = record.fleet
         self.fleet_options = dict(record.fleet_options or {})
         self.route = route
-        retries = services.docking_retries
-        self.commands = [
-            dataclasses.replace(c, max_attempts=retries + 1) if isinstance(c, Dock) else c
-            for c in commands_from_route(route)
-        ]
-        self.expected = [self._expected(c) for c in self.commands]
+        self.commands, self.pieces = commands_with_replans(route, replans or [], services.docking_retries + 1)
+        """``pieces``: ``(first command index, route)``, the route each command comes from; re-plans add pieces
+        (a resumed mission's re-plans are applied again)."""
+        self.excluded_sites: list[tuple[float, float]] = []
+        """Docking sites that failed after their retries, left out for the rest of the mission."""
+        self._replans = list(replans or [])
+        if replans:
+            self.excluded_sites = [(float(x), float(y)) for x, y in replans[-1].get("excluded_sites", [])]
+        self.expected = [self._expected(k, c) for k, c in enumerate(self.commands)]
+        self.plan_id = record.plan_id
+        self.planner: Planner | None = None
+        """What re-plans read: the plan's planner once loaded, with the failed docking sites left out."""
+        self._planner_load: asyncio.Task[Planner | None] | None = None
+        self._replan_reason: str | None = None
+        self._requests: list[FleetEvent] = []
+        """The fleet's ``intervention_requested`` events held until the executor decides (see :meth:`_persist`)."""
         self.next_index = start_at
         self.streamed_done = start_at
         """Segments whose completion the stream has carried: the pump can relay a ``segment_completed`` before
@@ -121,13 +144,14 @@ class MissionRun:
         self.lease_lost = False
         """Another process took the mission over (this one stalled past its lease): stop, write nothing more."""
 
-    def _expected(self, command: Command) -> SegmentPlan:
-        """What the route priced the command at: a segment's length and energy, a transition's energy."""
+    def _expected(self, index: int, command: Command) -> SegmentPlan:
+        """What the route priced command ``index`` at: a segment's length and energy, a transition's energy."""
+        route = next(r for start, r in reversed(self.pieces) if start <= index)
         if command.segment_index is not None:
-            seg = self.route.segments[command.segment_index]
+            seg = route.segments[command.segment_index]
             return SegmentPlan(seg.length_m, seg.team_energy_wh)
         if command.transition_index is not None:
-            return SegmentPlan(0.0, self.route.transitions[command.transition_index].team_energy_wh)
+            return SegmentPlan(0.0, route.transitions[command.transition_index].team_energy_wh)
         return SegmentPlan()
 
     @property
@@ -149,13 +173,16 @@ class MissionRun:
                 events = adapter.subscribe_events()
                 telemetry = adapter.subscribe_telemetry(maxsize=1024)
                 pump = asyncio.create_task(self._pump(events, telemetry))
+                self._planner_load = asyncio.create_task(self._load_planner())
                 try:
                     outcome, failure = await self._execute(adapter, events)
                 finally:
+                    self._planner_load.cancel()
                     pump.cancel()
                     with contextlib.suppress(asyncio.CancelledError):
                         await pump
                     self._persist(events.pending(), telemetry.pending())
+                    self._flush_requests()
         except asyncio.CancelledError:
             await blocking(self.recorder.close)
             self._finish(
@@ -175,11 +202,14 @@ class MissionRun:
     async def _execute(self, adapter: FleetAdapter, events: Subscription[FleetEvent]) -> tuple[MissionState, Any]:
         self._set_state(MissionState.RUNNING)
         while self.next_index < len(self.commands):
-            index = self.next_index
-            command = self.commands[index]
             await self.awaiting_operator.wait()
             if self.abort_requested:
                 return MissionState.ABORTED, None
+            if self._replan_reason is not None:  # handed back: on from where the team is now
+                reason, self._replan_reason = self._replan_reason, None
+                await self._replan(self.next_index, reason)
+            index = self.next_index
+            command = self.commands[index]
             self.phase = phase_of(command)
             self.recorder.mission(current_segment=index, mission_time_s=self.t_s, phase=self.phase)
             row = self.recorder.segment_started(
@@ -204,8 +234,94 @@ class MissionRun:
                 continue
             if isinstance(result.failure, CommandAborted) or self.abort_requested:
                 return MissionState.ABORTED, fail
+            if isinstance(result.failure, DockingFailed) and await self._replan_around(command, index, result.failure):
+                self._requests.clear()  # answered by the re-plan: no person is needed
+                continue
+            self._flush_requests()
             await self._ask_operator(result.failure)
+            self._replan_reason = "operator_hand_back"
         return MissionState.COMPLETED, None
+
+    # -- re-planning in flight -------------------------------------------------------------------------------
+
+    async def _load_planner(self) -> Planner | None:
+        """The plan's planner, loaded (or searched again) in a worker thread as the mission starts, so a
+        re-plan later costs milliseconds; with the sites a resumed mission had left out, left out again."""
+        load = self.services.load_planner
+        if load is None:
+            return None
+        loop = asyncio.get_running_loop()
+        try:
+            planner = await loop.run_in_executor(None, load, self.plan_id)
+            if self.excluded_sites:
+                planner = await loop.run_in_executor(None, self._without_sites, planner, self.excluded_sites)
+        except Exception:
+            log.exception("mission %s: the plan's planner could not be loaded; no re-planning", self.mission_id)
+            return None
+        return planner
+
+    @staticmethod
+    def _without_sites(planner: Planner, sites: list[tuple[float, float]]) -> Planner:
+        model = planner.model
+        return planner.without_dock_sites(
+            sites, site_exclusion_radius_m(model.footprint_m, model.lattice.landing_tolerance_m)
+        )
+
+    async def _replan_around(self, dock: Command, index: int, failure: CommandFailure) -> bool:
+        """After a dock's last attempt failed: on through the next best site, this one left out (unless
+        :data:`FAILED_SITES_BEFORE_OPERATOR` sites have failed)."""
+        if not isinstance(dock, Dock) or len(self.excluded_sites) + 1 >= FAILED_SITES_BEFORE_OPERATOR:
+            return False
+        return await self._replan(index, "docking_failed", exclude=(dock.x, dock.y), failure=failure)
+
+    async def _replan(
+        self, index: int, reason: str, exclude: tuple[float, float] | None = None, failure: CommandFailure | None = None
+    ) -> bool:
+        """Replace the commands from ``index`` on with the minimum-energy route on from the team's state,
+        leaving docking site ``exclude`` out (a new search, off the loop, while the team holds). Recorded and
+        streamed as a ``replanned`` event; False, and a ``replan_failed`` event, when there is none."""
+        assert self.adapter is not None
+        if self.planner is None and self._planner_load is not None:
+            self.planner = await self._planner_load  # loading as the mission started; the team holds meanwhile
+        planner = self.planner
+        state = TeamState.of(self.adapter.telemetry())
+        sites = [*self.excluded_sites, *([exclude] if exclude else [])]
+        loop = asyncio.get_running_loop()
+        started = time.perf_counter()
+        why = "no plan to re-plan from" if planner is None else None
+        route = None
+        if planner is not None:
+            try:
+                if exclude is not None:
+                    planner = await loop.run_in_executor(None, self._without_sites, planner, sites)
+                position = (state.x_m, state.y_m)
+                route = await loop.run_in_executor(None, planner.route_from, position, state.mode, state.heading_deg)
+                why = None if route.feasible else route.reason
+            except InputError as exc:
+                why = str(exc)
+        t = self.t_s
+        if route is None or why is not None:
+            data = {"reason": reason, "from_command": index, "from_state": state.to_dict(), "why": why}
+            self._note(t, REPLAN_FAILED, data)
+            return False
+        old = sum(e.team_energy_wh for e in self.expected[index:])
+        data = replan_event(reason, index, state, route, old, 1000 * (time.perf_counter() - started), sites)
+        if failure is not None:
+            data["failure"] = failure.to_dict()
+        self.commands, self.pieces = commands_with_replans(
+            self.route, [*self._replans, data], self.services.docking_retries + 1
+        )
+        self._replans.append(data)
+        self.expected[index:] = [self._expected(k, c) for k, c in enumerate(self.commands[index:], start=index)]
+        if exclude is not None:
+            self.planner, self.excluded_sites = planner, sites
+        self._note(t, REPLANNED, data)
+        return True
+
+    def _note(self, t: float, kind: str, data: dict[str, Any]) -> None:
+        """An executor event, stored and streamed as the fleet's events are."""
+        self.recorder.note(t, kind, data)
+        self._publish({"type": "event", "data": {"t_s": round(t, 3), "kind": kind, "module": None, "data": data}})
 
     async def _ask_operator(self, failure: CommandFailure | None) -> None:
         """Hold the team, pause the mission and wait until an operator hands back (or aborts). The request
@@ -220,6 +336,17 @@ class MissionRun:
             self._persist(events.pending(), telemetry.pending())
 
     def _persist(self, events: list[FleetEvent], frames: list[TeamTelemetry]) -> None:
+        # The fleet asks for a person after any failure; the executor decides (a re-plan may answer it), so
+        # the request waits for that decision (:meth:`_flush_requests`).
+        self._requests += [e for e in events if e.kind == "intervention_requested"]
+        events = [e for e in events if e.kind != "intervention_requested"]
+        self._store_events(events, frames)
+
+    def _flush_requests(self) -> None:
+        requests, self._requests = self._requests, []
+        self._store_events(requests, [])
+
+    def _store_events(self, events: list[FleetEvent], frames: list[TeamTelemetry]) -> None:
         if events:
             self.recorder.events(events, self.next_index if self.next_index < len(self.commands) else None)
             for event in events:

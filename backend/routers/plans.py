@@ -88,10 +88,7 @@ def get_plan(plan_id: PathId, ctx: ContextDep) -> PlanRead:
 async def add_start(plan_id: PathId, body: StartAdd, ctx: ContextDep) -> RouteBody:
     planner = ctx.planners.get(plan_id)
     if planner is None:
-        with ctx.sessions() as session:
-            inputs = service.plan_inputs(session, plan_id)
-            map_record = service.get_map_record(session, inputs.map_id)
-        planner = await ctx.heavy.run(service.rebuild_planner, inputs, map_record, ctx.store, ctx.planners)
+        planner = await ctx.heavy.run(service.planner_of, ctx.sessions, ctx.store, ctx.planners, plan_id)
     route = service.route_for_start(planner, body.start)
     with ctx.sessions() as session, session.begin():
         service.append_route(session, plan_id, route)

@@ -14,10 +14,10 @@ from backend.errors import InvalidInput, NotFound
 from backend.missions.manager import MissionManager
 from backend.missions.state import ACTIVE, MissionState
 from fleet.adapter import adapter_class
-from fleet.commands import commands_from_route
+from fleet.commands import commands_with_replans
 from planner.platforms import recorded_params
 from planner.route import Route
-from storage.metrics import autonomy_ratio, stored_holds
+from storage.metrics import autonomy_ratio, stored_holds, stored_replans
 from storage.models import Intervention, MissionRecord, PlanRecord, SegmentExecution
 
 EXECUTABLE_PLATFORMS = ("harp", "ground")
@@ -122,7 +122,9 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
     spans = [(iv.started_t_s, iv.ended_t_s) for iv in taken]
     spans += stored_holds(session, mission.id)  # waiting for an operator is not autonomy
     plan = session.get(PlanRecord, mission.plan_id)
-    segments = len(commands_from_route(Route.from_dict(plan.routes[mission.route_index]))) if plan else 0
+    replans = stored_replans(session, mission.id, with_time=True)
+    planned = Route.from_dict(plan.routes[mission.route_index]) if plan else None
+    segments = len(commands_with_replans(planned, replans)[0]) if planned is not None else 0
     if live is not None and mission.ended_at is None:  # a run's last moments: its final row is the truth
         assert run is not None
         now = {k: live[k] for k in ("state", "phase", "current_segment", "awaiting_operator")}
@@ -156,6 +158,7 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
         **now,
         "control": _control(taken, now["open_intervention"]),
         "battery_wh": _battery_wh(plan),
+        "replans": replans,
     }
 
 

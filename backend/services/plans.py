@@ -127,6 +127,18 @@ def rebuild_planner(inputs: Row[Any], map_record: MapRecord, store: ContentStore
     return planner
 
 
+def planner_of(sessions: Any, store: ContentStore, cache: PlannerCache, plan_id: int) -> Planner:
+    """Blocking: the :class:`Planner` of a stored plan, cached or planned again from its inputs (seconds on a
+    large map: run it in a worker thread)."""
+    planner = cache.get(plan_id)
+    if planner is not None:
+        return planner
+    with sessions() as session:
+        inputs = plan_inputs(session, plan_id)
+        map_record = get_map_record(session, inputs.map_id)
+    return rebuild_planner(inputs, map_record, store, cache)
+
+
 def append_route(session: Session, plan_id: int, route: Route) -> PlanRoute:
     """One more start's route on a plan: a new row; the plan's other routes are neither read nor rewritten."""
     count = session.scalar(select(func.count()).select_from(PlanRoute).where(PlanRoute.plan_id == plan_id)) or 0

@@ -168,6 +168,7 @@ class MissionScene:
                 box = gui.add_checkbox(LAYER_TITLES[name], initial_value=True)
                 box.on_update(lambda event, layer=name: self._apply_visibility(layer, bool(event.target.value)))
                 self.toggles[name] = box
+            self.toggles["basemap"].visible = False  # offered once a map has imagery under it
         with gui.add_folder("Pick on the terrain"):
             self.pick_buttons = gui.add_button_group("Click sets", ("off", "goal", "start"))
             self.pick_buttons.on_click(lambda event: self._on_pick_button(event.target.value))
@@ -242,6 +243,7 @@ class MissionScene:
             self.frame = SceneFrame.around(grid, fallback)
             self.terrain = _Terrain(grid, elevation, fallback)
             self.map_serial += 1
+            self.toggles["basemap"].visible = False
             legend = ""
             if cloud is not None and len(cloud):
                 pts = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
@@ -329,6 +331,7 @@ class MissionScene:
                     "/map/basemap", image, x1 - x0, y1 - y0, position=centre, cast_shadow=False, receive_shadow=False
                 )
                 self._put("/map/basemap", node, "basemap")
+                self.toggles["basemap"].visible = True
             self.status.content = f"{self._map_status}  \n{markdown_text(note)}"
 
     def _lines(self, name: str, segments_m: FloatArray, layer: str) -> None:
@@ -437,8 +440,32 @@ class MissionScene:
             text = f"start {index + 1}" + ("" if route.get("feasible") else " ✗")  # why: on the page
             label = self.server.scene.add_label(f"/plan/starts/{index}/label", text, position=(0.0, 0.0, 0.35))
             self._put(f"/plan/starts/{index}/label", label)
-            if not route.get("feasible"):
-                return
+            if route.get("feasible"):
+                self._draw_route_lines(base, route, color)
+
+    def show_replan(self, route: dict[str, Any], label: str) -> None:
+        """Draw the shown mission's route as re-planned in flight (green, from where the team was; replaces an
+        earlier re-plan); the current-segment highlight follows it (:data:`REPLAN`)."""
+        self._require_map()
+        with self._lock:
+            self._remove_prefix("/plan/replan")
+            self.routes[REPLAN] = route
+            self._draw_route_lines("/plan/replan", route, colors.REPLAN_GREEN)
+            sx, sy = (float(v) for v in route["start"])
+            z = float(np.asarray(route["segments"][0]["points"], dtype=np.float64)[0, 2]) if route["segments"] else 0.0
+            mark = self.server.scene.add_label(
+                "/plan/replan/label", label, position=tuple(float(v) for v in self.frame.to_scene([sx, sy, z + 0.6]))
+            )
+            self._put("/plan/replan/label", mark, "routes")
+
+    def clear_replan(self) -> None:
+        with self._lock:
+            self._remove_prefix("/plan/replan")
+            self.routes.pop(REPLAN, None)
+
+    def _draw_route_lines(self, base: str, route: dict[str, Any], color: tuple[int, int, int]) -> None:
+        """A route's lines under ``base``: ground solid, air dashed, transitions vertical."""
+        with self._lock:
             ground, air = [], []
             for seg in route["segments"]:
                 pts = np.asarray(seg["points"], dtype=np.float64).reshape(-1, 3)
@@ -466,17 +493,24 @@ class MissionScene:
         """One vertical ``(2, 3)`` segment per transition, from the ground up to the adjacent flight's height."""
         terrain = self._require_map()
         segments = route.get("segments", [])
+        transitions = route.get("transitions", [])
+        # a route re-planned in flight starts in the air: its first transition is a dock
+        start_mode = (
+            "air"
+            if segments and segments[0]["mode"] == "air" and transitions[:1] and transitions[0]["kind"] == "dock"
+            else "ground"
+        )
         out = []
-        for k, t in enumerate(route.get("transitions", [])):
+        for k, t in enumerate(transitions):
             x, y = float(t["x"]), float(t["y"])
-            z_air = self._transition_air_z(segments, k, t["kind"])
+            z_air = self._transition_air_z(segments, k, t["kind"], start_mode)
             out.append([[x, y, terrain.ground_z(x, y) + ROUTE_LIFT_M], [x, y, z_air]])
         return np.asarray(out, dtype=np.float64).reshape(-1, 2, 3)
 
-    def _transition_air_z(self, segments: list[dict[str, Any]], k: int, kind: str) -> float:
+    def _transition_air_z(self, segments: list[dict[str, Any]], k: int, kind: str, start_mode: str = "ground") -> float:
         """Height of the flight next to transition ``k``: the ``k``-th mode change of the segments."""
         changes = 0
-        mode = "ground"
+        mode = start_mode
         for n, seg in enumerate(segments):
             if seg["mode"] != mode:
                 if changes == k:
@@ -664,6 +698,9 @@ class MissionScene:
 def _pick_choice(value: str) -> PickTarget | None:
     return value if value in ("goal", "start") else None  # type: ignore[return-value]
 
+
+REPLAN = -1
+"""Key of the shown mission's re-planned route among :attr:`MissionScene.routes` (plan routes count from 0)."""
 
 SHORT_NAMES = {"scout": "S", "payload": "P", **{f"rover{k}": f"R{k}" for k in range(1, 5)}}
 """Module labels stay short, so the team's labels do not pile up when the modules stand close together; the

@@ -25,8 +25,9 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from backend.mission_feed import samples_after
 from backend.missions.state import ACTIVE
-from fleet.commands import Command, commands_from_route
+from fleet.commands import Command, commands_with_replans
 from planner.route import Route
+from storage.metrics import stored_replans
 from storage.models import MissionRecord, PlanRecord, ViewerSelection
 
 log = logging.getLogger("harp.viewer")
@@ -48,7 +49,8 @@ class SelectionStore:
         """The row's version this worker has seen (its own writes included)."""
         self.pick_seq = 0
         self._last_sample: dict[int, int] = {}
-        self._commands: dict[int, list[Command]] = {}
+        self._commands: dict[int, tuple[int, list[Command], list[tuple[int, Route]]]] = {}
+        """Per mission: (re-plans seen, its commands, the routes they come from)."""
 
     def publish(self, values: dict[str, Any], pick: dict[str, Any] | None = None) -> None:
         """Write this worker's selection (``values`` are row columns; ``pick`` a pick to hand to the others).
@@ -105,24 +107,28 @@ class SelectionStore:
                 .limit(1)
             )
 
-    def new_samples(self, mission_id: int) -> tuple[list[Any], int | None, list[Command]]:
+    def new_samples(self, mission_id: int) -> tuple[list[Any], int | None, list[Command], list[tuple[int, Route]]]:
         """The telemetry rows of an active mission run elsewhere since the last ones returned, its current
-        command index and its commands."""
+        command index, its commands and the routes they come from (with its re-plans in flight)."""
         with self.sessions() as session:
             mission = session.get(MissionRecord, mission_id)
             if mission is None or mission.state not in ACTIVE:
-                return [], None, []
+                return [], None, [], []
             rows = samples_after(session, mission_id, self._last_sample.get(mission_id, 0), LIVE_ROWS)
             if rows:
                 self._last_sample[mission_id] = rows[-1].id
-            return rows, mission.current_segment, self._commands_of(session, mission)
+            return rows, mission.current_segment, *self._commands_of(session, mission)
 
-    def _commands_of(self, session: Session, mission: MissionRecord) -> list[Command]:
-        if mission.id not in self._commands:
+    def _commands_of(self, session: Session, mission: MissionRecord) -> tuple[list[Command], list[tuple[int, Route]]]:
+        replans = stored_replans(session, mission.id)
+        cached = self._commands.get(mission.id)
+        if cached is None or cached[0] != len(replans):
             plan = session.get(PlanRecord, mission.plan_id)
             route = Route.from_dict(plan.routes[mission.route_index]) if plan is not None else None
-            self._commands[mission.id] = commands_from_route(route) if route is not None else []
-        return self._commands[mission.id]
+            commands, pieces = commands_with_replans(route, replans) if route is not None else ([], [])
+            self._commands[mission.id] = (len(replans), commands, pieces)
+        _, commands, pieces = self._commands[mission.id]
+        return commands, pieces
 
 
 def _as_dict(row: ViewerSelection) -> dict[str, Any]:

@@ -35,13 +35,14 @@ from backend.mission_feed import frames_of
 from backend.services.maps import get_map_record, load_terrain
 from backend.viewer.basemap import BasemapError, TileSource, basemap_image
 from backend.viewer.gate import BridgeGate, new_secret
-from backend.viewer.scene import LAYERS, MissionScene, Pick, PickTarget
+from backend.viewer.scene import LAYERS, REPLAN, MissionScene, Pick, PickTarget
 from backend.viewer.selection import SYNC_S, SelectionStore
 from fleet.adapter import Broadcast
 from fleet.commands import Command, Dock, Undock
 from fleet.telemetry import TeamTelemetry
 from planner.geo import GeoOrigin
 from planner.grid import Grid
+from planner.route import Route
 from storage.models import MissionRecord, PlanRecord
 
 log = logging.getLogger("harp.viewer")
@@ -88,6 +89,8 @@ class ViewerService:
         self._last_live = 0.0
         self._following: asyncio.Task[None] | None = None
         self._requested_mission: int | None = None
+        self._replan_drawn: tuple[int | None, int] | None = None
+        """(mission, first command) of the re-plan drawn, so each is drawn once."""
         self._backlog: dict[int, list[TeamTelemetry]] = {}
         self.selection = SelectionStore(ctx.sessions, ctx.missions.owner)
         """The selection shared with the other worker processes (:mod:`backend.viewer.selection`)."""
@@ -171,6 +174,8 @@ class ViewerService:
             if shown is not None and shown[0] != self.view.mission_id:
                 # On the event loop, in one go: no live frame can slip in before the frames that came first.
                 self._scene().clear_modules()
+                self._scene().clear_replan()
+                self._replan_drawn = None
                 self.view.mission_id, self.view.mission_route = shown
                 self._replay_backlog()
             if follow_missions is not None:
@@ -325,11 +330,11 @@ class ViewerService:
                 await self.show(mission_id=newest, follow_missions=True)  # one of this worker's comes by telemetry
         mission_id = self.view.mission_id
         if mission_id is not None and self.ctx.missions.get(mission_id) is None and self.scene is not None:
-            rows, current, commands = await blocking(self.selection.new_samples, mission_id)
+            rows, current, commands, pieces = await blocking(self.selection.new_samples, mission_id)
             if rows and self.scene is not None:
                 for frame in frames_of(rows):
                     self.scene.update_modules(frame)
-                self.highlight_command(commands[current] if current is not None and current < len(commands) else None)
+                self._follow_pieces(current, commands, pieces)
 
     async def _apply_selection(self, selection: dict[str, Any]) -> None:
         targets = {k: selection[k] for k in ("map_id", "plan_id", "mission_id")}
@@ -386,15 +391,29 @@ class ViewerService:
 
     def _highlight_current(self, mission_id: int) -> None:
         run = self.ctx.missions.get(mission_id)
-        if run is None or run.next_index >= len(run.commands):
+        if run is None:
             self.highlight_command(None)
         else:
-            self.highlight_command(run.commands[run.next_index])
+            self._follow_pieces(run.next_index, run.commands, run.pieces)
 
-    def highlight_command(self, command: Command | None) -> None:
-        """Highlight the route part of the shown mission's command being executed (None: clear)."""
+    def _follow_pieces(self, current: int | None, commands: list[Command], pieces: list[tuple[int, Route]]) -> None:
+        """Draw the shown mission's latest re-plan, if any, and highlight its command ``current``."""
+        start, route = pieces[-1] if pieces else (0, None)
         scene = self._scene()
-        route_index = self.view.mission_route
+        drawn = self._replan_drawn == (self.view.mission_id, start) and REPLAN in scene.routes
+        if start > 0 and route is not None and not drawn:
+            scene.show_replan(route.to_dict(), f"re-plan {len(pieces) - 1}")
+            self._replan_drawn = (self.view.mission_id, start)
+        if current is None or current >= len(commands):
+            self.highlight_command(None)
+        else:
+            self.highlight_command(commands[current], REPLAN if start > 0 and current >= start else None)
+
+    def highlight_command(self, command: Command | None, route_index: int | None = None) -> None:
+        """Highlight the route part of the shown mission's command being executed (None: clear), on the
+        mission's route (or ``route_index``: :data:`~backend.viewer.scene.REPLAN`, its re-plan)."""
+        scene = self._scene()
+        route_index = self.view.mission_route if route_index is None else route_index
         if command is None:
             scene.highlight(None)
         elif isinstance(command, Undock | Dock):

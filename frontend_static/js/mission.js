@@ -50,6 +50,7 @@ export async function followMission(mission, { switchTab = true } = {}) {
     state.missionRoute = plan.routes[mission.route_index];
   } catch { state.missionRoute = null; }
   const steps = routeSteps(state.missionRoute);
+  for (const r of mission.replans || []) steps.splice(r.from_command, Infinity, ...routeSteps(r.route, r.from_state.mode));
   state.commands = Array.from({ length: mission.segments }, (_, k) => ({
     label: steps[k] ? steps[k].label : `command ${k + 1}`, mode: steps[k] ? steps[k].mode : "",
     planned_team_wh: steps[k] ? steps[k].team_wh : 0,
@@ -177,6 +178,8 @@ function onEvent(ev) {
   }
   if (kind === "segment_failed") Alerts.raise(`failed:${m.id}:${idx}`, "critical", `Command ${Number(idx) + 1} failed: ${data.failure ? data.failure.message : ""}`);
   if (kind === "fault_raised") Alerts.raise(`fault:${m.id}:${ev.module}:${data.code || data.kind || ""}`, "critical", `Fault${ev.module ? ` on ${ev.module}` : ""}: ${data.message || data.code || ""}`, { module: ev.module });
+  if (kind === "replanned") onReplanned(ev.t_s, data);
+  if (kind === "replan_failed") Alerts.raise(`replan:${m.id}:${ev.t_s}`, "warning", `No re-plan from here (${why(data.reason)}): ${data.why}`);
   if (kind === "intervention_requested") {
     m.awaiting_operator = true;
     state.awaitingReason = data.reason || ev.reason;
@@ -200,6 +203,18 @@ function onAwaiting(awaiting, wasAwaiting) {
   }
 }
 
+const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back: "handed back" })[reason] || reason;
+
+/** The executor re-planned: the commands from its first one on are the new route's. */
+function onReplanned(t, data) {
+  const steps = routeSteps(data.route, data.from_state.mode);
+  state.commands.splice(data.from_command, Infinity, ...steps.map((s) => ({ label: s.label, mode: s.mode, planned_team_wh: s.team_wh, status: "pending" })));
+  renderTimeline();
+  const text = `Re-planned (${why(data.reason)}) from ${data.from_state.mode === "air" ? "the air" : "the ground"} at (${fmt(data.from_state.x_m)}, ${fmt(data.from_state.y_m)}) m: ` +
+    `${fmt(data.old_remaining_team_wh)} → ${fmt(data.new_remaining_team_wh)} Wh to go`;
+  Alerts.raise(`replanned:${state.mission.id}:${t}`, "warning", text);
+}
+
 function describeEvent(ev) {
   const d = ev.data || {};
   const what = d.command ? ` ${d.command.replace("_", " ")}` : "";
@@ -209,6 +224,8 @@ function describeEvent(ev) {
     case "segment_failed": return `FAILED${what}: ${d.failure ? d.failure.message : ""}`;
     case "fault_raised": return `fault${ev.module ? ` on ${ev.module}` : ""}: ${d.message || d.code || ""}`;
     case "intervention_requested": return `intervention requested: ${d.reason || ev.reason || ""}`;
+    case "replanned": return `re-planned (${why(d.reason)}): ${fmt(d.old_remaining_team_wh)} → ${fmt(d.new_remaining_team_wh)} Wh to go, in ${fmt(d.compute_ms, 0)} ms`;
+    case "replan_failed": return `no re-plan (${why(d.reason)}): ${d.why}`;
     default: return ev.kind.replaceAll("_", " ") + (ev.module ? ` (${ev.module})` : "");
   }
 }

@@ -155,10 +155,12 @@ function fillRouteSelect(plan) {
 
 /** The commands a route executes, in order (as fleet.commands.commands_from_route builds them), each with its
  * planned energy (a transition's own, a segment's own). */
-export function routeSteps(route) {
+/** The commands a route executes, as the server makes them (fleet.commands.commands_from_route); a route
+ * re-planned in flight may start in the air (``startMode``). */
+export function routeSteps(route, startMode = "ground") {
   const steps = [];
   if (!route || !route.feasible) return steps;
-  let mode = "ground";
+  let mode = startMode;
   let used = 0;
   const take = (kind) => {
     const t = route.transitions[used++] || {};
