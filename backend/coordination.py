@@ -62,6 +62,8 @@ async def run_command(run: MissionRun, action: str, params: dict[str, Any]) -> d
         return {"intervention_id": await run.begin_intervention(params["reason"], params["operator"], params["module"])}
     elif action == "intervention_end":
         return {"intervention_id": await run.end_intervention(params["operator"])}
+    elif action == "goal":
+        return await run.change_goal((float(params["goal"][0]), float(params["goal"][1])))
     else:
         raise ValueError(f"unknown mission command {action!r}")
     return {}

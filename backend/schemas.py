@@ -241,6 +241,20 @@ Platform = Literal["harp", "monolithic", "aerial", "ground"]
 XYPair = Annotated[list[float], Field(min_length=2, max_length=2, examples=[[16.5, 6.0]], description="[x, y] (m)")]
 
 
+class GoalChange(Model):
+    model_config = ConfigDict(
+        allow_inf_nan=False, extra="forbid", json_schema_extra={"examples": [{"goal": [14.0, 5.0]}]}
+    )
+
+    goal: XYPair
+
+
+class GoalChanged(Model):
+    goal: list[float]
+    team_energy_wh: float = Field(description="the new route's team energy from where the team was asked (Wh)")
+    applies_from_command: int = Field(description="the command from which the route to the new goal is flown")
+
+
 class PlanCreate(Model):
     model_config = ConfigDict(
         allow_inf_nan=False,
@@ -322,7 +336,7 @@ class ReplanBody(Model):
     """A re-plan in flight (a ``replanned`` event): why, from which command on, and the new route."""
 
     t_s: float = Field(description="mission time (s)")
-    reason: Literal["operator_hand_back", "docking_failed"]
+    reason: Literal["operator_hand_back", "docking_failed", "goal_changed"]
     from_command: int = Field(description="index of the first command the new route replaces")
     from_state: TeamStateBody
     old_remaining_team_wh: float = Field(description="what the commands it replaced were priced at (Wh)")

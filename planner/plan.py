@@ -139,6 +139,19 @@ class Planner:
             return Route(start=start, feasible=False, reason=self._goal_problem() or reason)
         return self._assemble(start, self.cost_to_go.states_from(state))
 
+    def with_goal(self, goal: XY) -> Planner:
+        """This planner's lattice (with any docking sites left out) searched again towards another goal:
+        seconds on a large map, so call it off the event loop. :class:`InputError` if the goal is off the map,
+        unobserved, on an obstacle, or the platform does not fit or cannot land there."""
+        other = copy.copy(self)
+        other.goal = (float(goal[0]), float(goal[1]))
+        other.goal_cell = locate(self.terrain, other.goal, "goal")
+        problem = other._goal_problem()
+        if problem is not None:
+            raise InputError(problem)
+        other.cost_to_go = cost_to_go(self.lattice, other.goal_cell)
+        return other
+
     def without_dock_sites(self, sites: list[XY], radius_m: float) -> Planner:
         """This planner with docking forbidden within ``radius_m`` of each site (where docking failed), its
         cost-to-go searched again: seconds on a large map, so call it off the event loop."""

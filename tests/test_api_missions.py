@@ -317,3 +317,34 @@ def test_mavlink_connections_are_limited_to_the_allowlist(api):
         assert refused.status_code == 403 and "HARP_MAVLINK_ALLOW" in refused.json()["error"], target
     garbled = create_with({**adapter_connections(), "payload": "carrier-pigeon"})
     assert garbled.status_code == 422 and "fleet_options.connections.payload" in garbled.json()["error"]
+
+
+def test_a_new_goal_in_flight_is_taken_and_reached(api):
+    """The operator moves the goal while the team drives: a new search; from the end of that command the team
+    goes to the new goal. A goal that cannot be used or reached leaves the route as it was, and says why."""
+    client, ctx = api
+    mission = create(client, seed_plan(ctx), speed=40.0)
+    mid = mission["id"]
+    deadline = time.monotonic() + 30
+    while client.get(f"/api/v1/missions/{mid}").json()["current_segment"] is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    bad = client.post(f"/api/v1/missions/{mid}/goal", json={"goal": [9.0, 4.0]})
+    assert bad.status_code == 422 and "obstacle" in bad.json()["error"] and "not changed" in bad.json()["error"]
+    assert client.post(f"/api/v1/missions/{mid}/goal", json={"goal": [99.0, 4.0]}).status_code == 422
+    assert client.post(f"/api/v1/missions/{mid}/goal", json={"goal": [1.0]}).status_code == 422
+    changed = client.post(f"/api/v1/missions/{mid}/goal", json={"goal": [14.5, 6.5]})
+    assert changed.status_code == 200, changed.text
+    assert changed.json()["team_energy_wh"] > 0
+    body = wait_for(client, mid, {"completed", "failed", "paused"}, timeout_s=120.0)
+    assert body["state"] == "completed", body
+    (replan,) = [r for r in body["replans"] if r["reason"] == "goal_changed"]
+    assert replan["route"]["segments"][-1]["points"][-1][:2] == pytest.approx([14.5, 6.5], abs=0.071)  # its cell
+    with ctx.sessions() as session:
+        last = session.scalars(
+            select(TelemetrySample)
+            .where(TelemetrySample.mission_id == mid, TelemetrySample.module == "payload")
+            .order_by(TelemetrySample.t_s.desc())
+            .limit(1)
+        ).one()
+    assert math.dist((last.x_m, last.y_m), (14.5, 6.5)) < 0.3  # it drove to the new goal, not the old one
+    assert client.post(f"/api/v1/missions/{mid}/goal", json={"goal": [14.5, 6.5]}).status_code == 409  # over

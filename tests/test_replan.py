@@ -78,3 +78,14 @@ def test_a_resumed_mission_applies_its_stored_replans_again(planner):
         commands_with_replans(planned, [{**event, "from_command": 9}])
     with pytest.raises(ValueError, match="lacks"):
         commands_with_replans(planned, [{"from_command": 1}])
+
+
+def test_a_new_goal_is_searched_on_the_same_lattice_and_priced_exactly(planner):
+    nearer = planner.with_goal((8.5, 0.5))
+    fresh = Planner(corridor(rows=1, walls=(5,)), (8.5, 0.5), overrides=tiny(min_flight_leg_m=0.0))
+    route = nearer.route_from((5.5, 0.5), "air")
+    assert route.team_energy_wh == pytest.approx(fresh.cost_to_go.value[fresh.lattice.state(4, 0, 5)], rel=1e-12)
+    assert route.segments[-1].points[-1, 0] == 8.5 and nearer.lattice is planner.lattice  # no lattice rebuilt
+    assert planner.goal == GOAL  # the mission's planner is untouched until the new one is taken
+    with pytest.raises(InputError, match=r"goal .* obstacle"):
+        planner.with_goal((5.5, 0.5))

@@ -29,7 +29,7 @@ from typing import Any
 from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.errors import Conflict
+from backend.errors import Conflict, InvalidInput
 from backend.heavy import blocking
 from backend.missions.recorder import Recorder
 from backend.missions.replan import REPLAN_FAILED, REPLANNED, TeamState, replan_event, site_exclusion_radius_m
@@ -201,13 +201,15 @@ class MissionRun:
 
     async def _execute(self, adapter: FleetAdapter, events: Subscription[FleetEvent]) -> tuple[MissionState, Any]:
         self._set_state(MissionState.RUNNING)
-        while self.next_index < len(self.commands):
+        while self.next_index < len(self.commands) or self._replan_reason is not None:
             await self.awaiting_operator.wait()
             if self.abort_requested:
                 return MissionState.ABORTED, None
-            if self._replan_reason is not None:  # handed back: on from where the team is now
+            if self._replan_reason is not None:  # handed back, or a new goal: on from where the team is now
                 reason, self._replan_reason = self._replan_reason, None
                 await self._replan(self.next_index, reason)
+                if self.next_index >= len(self.commands):
+                    break
             index = self.next_index
             command = self.commands[index]
             self.phase = phase_of(command)
@@ -267,6 +269,38 @@ class MissionRun:
             sites, site_exclusion_radius_m(model.footprint_m, model.lattice.landing_tolerance_m)
         )
 
+    async def change_goal(self, goal: tuple[float, float]) -> dict[str, Any]:
+        """Search towards a new goal (off the loop) and take it at the end of the running command, from the
+        team's state then. The running command goes on meanwhile: the fleet has no way to end a command
+        in place short of an abort's safe stop. :class:`InvalidInput`, the old route kept, when the goal is
+        unusable or cannot be reached from where the team is."""
+        if not self.state.active:
+            raise Conflict(f"mission {self.mission_id} is {self.state}; only an active mission changes its goal")
+        planner = await self._current_planner()
+        if planner is None or self.adapter is None:
+            raise Conflict(f"mission {self.mission_id} has no plan to re-plan from")
+        loop = asyncio.get_running_loop()
+        state = TeamState.of(self.adapter.telemetry())
+        try:
+            other = await loop.run_in_executor(None, planner.with_goal, goal)
+            route = await loop.run_in_executor(
+                None, other.route_from, (state.x_m, state.y_m), state.mode, state.heading_deg
+            )
+        except InputError as exc:
+            raise InvalidInput(f"the goal is not changed: {exc}") from None
+        if not route.feasible:
+            raise InvalidInput(f"the goal is not changed: {route.reason}")
+        self.planner = other
+        self._replan_reason = "goal_changed"
+        data = {"goal": [float(goal[0]), float(goal[1])], "team_energy_wh": round(route.team_energy_wh, 4)}
+        self._note(self.t_s, "goal_changed", data)
+        return {**data, "applies_from_command": self.next_index + (self.handle is not None)}
+
+    async def _current_planner(self) -> Planner | None:
+        if self.planner is None and self._planner_load is not None:
+            self.planner = await self._planner_load  # loading since the mission started
+        return self.planner
+
     async def _replan_around(self, dock: Command, index: int, failure: CommandFailure) -> bool:
         """After a dock's last attempt failed: on through the next best site, this one left out (unless
         :data:`FAILED_SITES_BEFORE_OPERATOR` sites have failed)."""
@@ -281,9 +315,7 @@ class MissionRun:
         leaving docking site ``exclude`` out (a new search, off the loop, while the team holds). Recorded and
         streamed as a ``replanned`` event; False, and a ``replan_failed`` event, when there is none."""
         assert self.adapter is not None
-        if self.planner is None and self._planner_load is not None:
-            self.planner = await self._planner_load  # loading as the mission started; the team holds meanwhile
-        planner = self.planner
+        planner = await self._current_planner()  # still loading: the team holds meanwhile
         state = TeamState.of(self.adapter.telemetry())
         sites = [*self.excluded_sites, *([exclude] if exclude else [])]
         loop = asyncio.get_running_loop()

@@ -19,6 +19,8 @@ from backend.missions.state import ACTIVE, describe
 from backend.schemas import (
     STREAM_DOC,
     ErrorBody,
+    GoalChange,
+    GoalChanged,
     InterventionAction,
     InterventionRead,
     MissionCreate,
@@ -140,6 +142,17 @@ async def resume_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
 async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     await ctx.coordinator.command(mission_id, "abort", {})
     return _read(ctx, mission_id)
+
+
+@router.post(
+    "/{mission_id}/goal",
+    response_model=GoalChanged,
+    responses=COMMAND_ERRORS,
+    summary="Change the goal in flight: a new search, taken at the end of the running command",
+)
+async def change_goal(mission_id: PathId, body: GoalChange, ctx: ContextDep) -> GoalChanged:
+    result = await ctx.coordinator.command(mission_id, "goal", {"goal": list(body.goal)})
+    return GoalChanged.model_validate(result)
 
 
 @router.post(

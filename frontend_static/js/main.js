@@ -8,7 +8,7 @@ import { ACTIVE, loadServerConfig } from "./config.js";
 import { renderFleet } from "./fleet.js";
 import { SHORTCUTS, wireKeys } from "./keys.js";
 import { chooseMap, loadMaps, uploadMap } from "./maps.js";
-import { createMission, followMission, missionAction, refreshMission, renderMission, toggleIntervention, watchNewMissions } from "./mission.js";
+import { changeGoal, createMission, followMission, missionAction, refreshMission, renderMission, toggleIntervention, watchNewMissions } from "./mission.js";
 import { ViewerEvents, addStartRow, renderPlanStatus, showPlan, startPicking, submitPlan } from "./plan.js";
 import { state } from "./state.js";
 import { gateStaticControls, renderTelemetryAge } from "./status.js";
@@ -28,6 +28,7 @@ function wire() {
   $("#btn-pause").addEventListener("click", () => missionAction("pause"));
   $("#btn-resume").addEventListener("click", () => missionAction("resume"));
   $("#btn-abort").addEventListener("click", () => missionAction("abort"));
+  $("#goal-change").addEventListener("submit", changeGoal);
   $("#intervention-button").addEventListener("click", toggleIntervention);
   $("#filter-form").addEventListener("submit", (e) => loadMissions(e).catch(Banners.error));
   $("#viewer").addEventListener("error", () => Banners.show("viewer", "warn", "The 3-D view could not be loaded."));

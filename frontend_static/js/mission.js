@@ -203,7 +203,7 @@ function onAwaiting(awaiting, wasAwaiting) {
   }
 }
 
-const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back: "handed back" })[reason] || reason;
+const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back: "handed back", goal_changed: "new goal" })[reason] || reason;
 
 /** The executor re-planned: the commands from its first one on are the new route's. */
 function onReplanned(t, data) {
@@ -226,6 +226,7 @@ function describeEvent(ev) {
     case "intervention_requested": return `intervention requested: ${d.reason || ev.reason || ""}`;
     case "replanned": return `re-planned (${why(d.reason)}): ${fmt(d.old_remaining_team_wh)} → ${fmt(d.new_remaining_team_wh)} Wh to go, in ${fmt(d.compute_ms, 0)} ms`;
     case "replan_failed": return `no re-plan (${why(d.reason)}): ${d.why}`;
+    case "goal_changed": return `goal changed to (${fmt(d.goal[0])}, ${fmt(d.goal[1])}) m: ${fmt(d.team_energy_wh)} Wh from there`;
     default: return ev.kind.replaceAll("_", " ") + (ev.module ? ` (${ev.module})` : "");
   }
 }
@@ -257,6 +258,7 @@ export function renderMission() {
   gate($("#btn-pause"), !!m && m.state === "running", "Pause needs a running mission");
   gate($("#btn-resume"), !!m && m.state === "paused" && !m.open_intervention, m && m.open_intervention ? "Hand back first: an operator holds control" : "Resume needs a paused mission");
   gate($("#btn-abort"), active, "Abort needs a mission in progress");
+  gate($("#btn-goal"), active, "A goal changes in flight only: the mission must be in progress");
   const button = $("#intervention-button");
   if (m && m.open_intervention) {
     button.textContent = "HAND BACK";
@@ -322,6 +324,18 @@ export async function missionAction(action) {
     Object.assign(state.mission, fresh);
     renderMission();
   } catch (err) { Banners.flash(`${action} failed: ${err.message}`, "bad"); }
+}
+
+/** A new goal in flight: the server searches again and says what the new route costs, or why not. */
+export async function changeGoal(event) {
+  event.preventDefault();
+  const m = state.mission;
+  if (!m) return;
+  const goal = [Number($("#goal-change-x").value), Number($("#goal-change-y").value)];
+  try {
+    const done = await api(`/missions/${m.id}/goal`, { method: "POST", json: { goal } });
+    Banners.flash(`New goal (${fmt(goal[0])}, ${fmt(goal[1])}) m: ${fmt(done.team_energy_wh)} Wh from here, taken from command ${done.applies_from_command + 1}`, "info");
+  } catch (err) { Banners.flash(`Goal not changed: ${err.message}`, "bad"); }
 }
 
 export async function toggleIntervention() {
