@@ -52,6 +52,7 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
         sessions,
         telemetry_rate_hz=settings.telemetry_rate_hz,
         docking_retries=settings.docking_retries,
+        energy_margin=settings.energy_margin,
         load_terrain=lambda record: load_terrain(store, record),
         load_planner=lambda plan_id: planner_of(sessions, store, planners, plan_id),
     )

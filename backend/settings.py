@@ -31,6 +31,13 @@ class Settings(BaseSettings):
     max_cells: int = Field(50_000_000, gt=0, description="Largest terrain grid accepted (cells).")
     demo_map: bool = Field(True, description="Load the synthetic field-course map on first start.")
     docking_retries: int = Field(2, ge=0, le=10, description="Docking re-tries before asking an operator.")
+    energy_margin: float = Field(
+        0.25,
+        ge=0,
+        le=10,
+        description="How far the team's energy may run ahead of its plan (0.25: 25 %) before the battery reserves "
+        "are checked on the rest of the route; an operator is asked when a module would go below its reserve.",
+    )
     workers: int = Field(
         1, ge=1, le=64, description="API worker processes of `harp serve`; more than one needs PostgreSQL."
     )

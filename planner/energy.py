@@ -431,6 +431,27 @@ def battery_budget_wh(params: EnergyParams, module: str) -> float:
     return params.module(module).battery_wh * params.battery_usable_fraction
 
 
+def reserve_shortfalls(
+    remaining_wh: dict[str, float], soc: dict[str, float], overrun: float, params: EnergyParams
+) -> list[BatteryWarning]:
+    """Modules (``rover1`` .. ``rover4``, ``payload``) that would go below their reserve on the rest of a
+    route if it costs ``overrun`` times its plan, as the mission so far did (at least its plan).
+
+    ``remaining_wh``: each module's planned energy (Wh) for the rest of the route; ``soc``: its state of charge
+    now. What a module may still spend is its charge above the reserve, ``(soc - (1 - usable)) x capacity``;
+    a warning's ``energy_wh`` is the projected need and ``budget_wh`` that (never below 0).
+    """
+    out = []
+    reserve = 1.0 - params.battery_usable_fraction
+    for module, planned in remaining_wh.items():
+        capacity = params.module("rover" if module.startswith("rover") else module).battery_wh
+        available = (soc[module] - reserve) * capacity
+        need = float(planned) * max(float(overrun), 1.0)
+        if need > available:
+            out.append(BatteryWarning(module, need, max(available, 0.0), need - available))
+    return out
+
+
 @dataclass(frozen=True)
 class BatteryWarning:
     """A module whose route energy would take it below its reserve, and by how much (Wh)."""

@@ -237,3 +237,19 @@ def test_a_plan_recorded_by_an_older_version_replays_with_defaults():
     params = recorded_params(recorded)
     assert params.energy.air_speed_m_s == 1.5
     assert params.flight == FlightParams() and params.drive == DriveParams()
+
+
+def test_reserve_shortfalls_project_the_overrun_onto_the_rest_of_the_route():
+    from planner.energy import EnergyParams, reserve_shortfalls
+
+    params = EnergyParams()
+    capacity = params.module("payload").battery_wh
+    remaining = {"payload": 0.1 * capacity}
+    (short,) = reserve_shortfalls(remaining, {"payload": 0.5}, 3.0, params)  # 0.25 C above the 0.25 reserve
+    assert short.module == "payload"
+    assert short.energy_wh == pytest.approx(0.3 * capacity) and short.budget_wh == pytest.approx(0.25 * capacity)
+    assert short.deficit_wh == pytest.approx(0.05 * capacity)
+    assert reserve_shortfalls(remaining, {"payload": 0.5}, 2.4, params) == []  # 0.24 C of 0.25 C: enough
+    assert reserve_shortfalls(remaining, {"payload": 0.36}, 0.5, params) == []  # under plan counts as the plan
+    (low,) = reserve_shortfalls(remaining, {"payload": 0.2}, 1.0, params)  # already inside its reserve
+    assert low.budget_wh == 0.0

@@ -92,3 +92,23 @@ def test_after_a_hand_back_mid_flight_the_route_goes_on_from_where_the_team_hove
     metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
     assert metrics["replans"] == 1
     assert all(row["planned_team_wh"] is not None for row in metrics["energy_by_phase"]["by_segment"])
+
+
+def test_energy_ahead_of_plan_with_a_module_short_of_its_reserve_asks_an_operator(api):
+    """The seed route prices its undock at 0 Wh, so energy runs far ahead of it; with the payload's pack at
+    27 % (reserve 25 %) the rest of the route would take it below its reserve: the team holds and asks."""
+    client, ctx = api
+    mission = create(
+        client, seed_plan(ctx), faults=[{"kind": "low_battery", "module": "payload", "after_s": 0.0, "soc": 0.27}]
+    )
+    mid = mission["id"]
+    body = wait_for(client, mid, {"paused", "failed", "completed"})
+    assert body["state"] == "paused" and body["awaiting_operator"], body
+    with ctx.sessions() as session:
+        events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mid)).all()
+    (asked,) = [e.data for e in events if e.kind == "intervention_requested"]
+    assert asked["reason"] == "battery_reserve" and asked["overrun"] > 1.25
+    assert [m["module"] for m in asked["modules"]] == ["payload"] and "payload needs" in asked["message"]
+    assert not any(e.kind == "segment_failed" for e in events)  # asked before the pack ran into its reserve
+    client.post(f"/api/v1/missions/{mid}/abort")
+    assert wait_for(client, mid, {"aborted"})["state"] == "aborted"

@@ -42,6 +42,7 @@ class MissionManager:
         *,
         telemetry_rate_hz: float,
         docking_retries: int,
+        energy_margin: float = 0.25,
         load_terrain: Any = None,
         load_planner: Any = None,
     ) -> None:
@@ -56,7 +57,7 @@ class MissionManager:
         self.telemetry_listeners: list[Any] = []
         self.services = RunServices(
             sessions, self.owner, telemetry_rate_hz, docking_retries, self.notify_telemetry, self.mission_finished,
-            load_planner,
+            load_planner, energy_margin,
         )  # fmt: skip
 
     async def start(self, mission_id: int) -> MissionRun:

@@ -38,6 +38,7 @@ from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, MissionSetup, 
 from fleet.commands import Command, Dock, commands_with_replans
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected, DockingFailed
 from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.energy import reserve_shortfalls
 from planner.errors import InputError
 from planner.plan import Planner
 from planner.platforms import PlatformParams, default_platform_params
@@ -76,14 +77,22 @@ class RunServices:
     load_planner: Callable[[int], Planner] | None = None
     """``load_planner(plan_id)``, blocking: the plan's :class:`Planner` (cached, or searched again), for
     re-planning in flight; None: no re-plans, a failed command is tried again after a hand-back."""
+    energy_margin: float = 0.25
+    """How far energy may run ahead of the plan before the reserves are checked on the rest of the route."""
 
 
 @dataclasses.dataclass
 class SegmentPlan:
-    """What the planner expected of one command: length (m) and team energy (Wh)."""
+    """What the planner expected of one command: length (m), team and payload energy (Wh)."""
 
     length_m: float = 0.0
     team_energy_wh: float = 0.0
+    payload_energy_wh: float = 0.0
+
+    def module_energy_wh(self) -> dict[str, float]:
+        """The payload's share and each rover's (a quarter of the rest)."""
+        rover = max(0.0, self.team_energy_wh - self.payload_energy_wh) / 4
+        return {"payload": self.payload_energy_wh, **{f"rover{k}": rover for k in range(1, 5)}}
 
 
 class MissionRun:
@@ -123,6 +132,9 @@ class MissionRun:
         self._planner_load: asyncio.Task[Planner | None] | None = None
         self._replan_reason: str | None = None
         self._requests: list[FleetEvent] = []
+        self._energy_base: tuple[int, dict[str, float]] | None = None
+        """(first command, each module's energy used then): where this run's energy against plan counts from."""
+        self._reserves_asked = False
         """The fleet's ``intervention_requested`` events held until the executor decides (see :meth:`_persist`)."""
         self.next_index = start_at
         self.streamed_done = start_at
@@ -149,9 +161,10 @@ class MissionRun:
         route = next(r for start, r in reversed(self.pieces) if start <= index)
         if command.segment_index is not None:
             seg = route.segments[command.segment_index]
-            return SegmentPlan(seg.length_m, seg.team_energy_wh)
+            return SegmentPlan(seg.length_m, seg.team_energy_wh, seg.payload_energy_wh)
         if command.transition_index is not None:
-            return SegmentPlan(0.0, route.transitions[command.transition_index].team_energy_wh)
+            t = route.transitions[command.transition_index]
+            return SegmentPlan(0.0, t.team_energy_wh, t.payload_energy_wh)
         return SegmentPlan()
 
     @property
@@ -210,6 +223,8 @@ class MissionRun:
                 await self._replan(self.next_index, reason)
                 if self.next_index >= len(self.commands):
                     break
+            if await self._reserves_short(self.next_index):
+                continue  # the team holds until an operator hands back (or aborts)
             index = self.next_index
             command = self.commands[index]
             self.phase = phase_of(command)
@@ -268,6 +283,42 @@ class MissionRun:
         return planner.without_dock_sites(
             sites, site_exclusion_radius_m(model.footprint_m, model.lattice.landing_tolerance_m)
         )
+
+    async def _reserves_short(self, index: int) -> bool:
+        """Between commands: when the team's energy since the first command here runs ahead of its plan by
+        more than the margin, and a module would go below its battery reserve on the rest of the route at
+        that rate, ask an operator (once per run) and return True."""
+        if self.adapter is None or self._reserves_asked:
+            return False
+        frame = self.adapter.telemetry()
+        used = {m.module: m.energy_used_wh for m in frame.modules if m.module != "scout"}
+        if self._energy_base is None:
+            self._energy_base = (index, used)
+            return False
+        first, base = self._energy_base
+        planned = sum(e.team_energy_wh for e in self.expected[first:index])
+        executed = sum(wh - base.get(module, 0.0) for module, wh in used.items())
+        if planned <= 0 or executed <= planned * (1.0 + self.services.energy_margin):
+            return False
+        remaining: dict[str, float] = {}
+        for e in self.expected[index:]:
+            for module, wh in e.module_energy_wh().items():
+                remaining[module] = remaining.get(module, 0.0) + wh
+        soc = {m.module: m.battery_soc for m in frame.modules}
+        short = reserve_shortfalls(remaining, soc, executed / planned, self.params.energy)
+        if not short:
+            return False
+        self._reserves_asked = True
+        worst = max(short, key=lambda w: w.deficit_wh)
+        message = (
+            f"energy runs {100 * (executed / planned - 1):.0f} % ahead of the plan; at that rate {worst.module} needs "
+            f"{worst.energy_wh:.1f} Wh for the rest of the route and has {worst.budget_wh:.1f} Wh above its reserve"
+        )
+        data = {"reason": "battery_reserve", "message": message, "overrun": round(executed / planned, 3),
+                "modules": [w.to_dict() for w in short]}  # fmt: skip
+        self._note(self.t_s, "intervention_requested", data)
+        await self._ask_operator(None)
+        return True
 
     async def change_goal(self, goal: tuple[float, float]) -> dict[str, Any]:
         """Search towards a new goal (off the loop) and take it at the end of the running command, from the

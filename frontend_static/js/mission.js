@@ -182,7 +182,7 @@ function onEvent(ev) {
   if (kind === "replan_failed") Alerts.raise(`replan:${m.id}:${ev.t_s}`, "warning", `No re-plan from here (${why(data.reason)}): ${data.why}`);
   if (kind === "intervention_requested") {
     m.awaiting_operator = true;
-    state.awaitingReason = data.reason || ev.reason;
+    state.awaitingReason = data.message || data.reason || ev.reason;
     Banners.show("awaiting", "warn", awaitingText(state.awaitingReason));
     renderMission();
   }
