@@ -224,6 +224,18 @@ class InterventionRead(Model):
     operator: str
 
 
+class EventRead(Model):
+    t_s: float = Field(description="mission time (s)")
+    kind: str = Field(examples=["replanned"])
+    module: str | None = None
+    data: dict[str, Any] = Field(default_factory=dict)
+
+
+class EventList(Model):
+    events: list[EventRead] = Field(description="oldest first")
+    more: bool = Field(description="older events exist beyond the limit")
+
+
 class MissionMetricsRead(Model):
     mission_id: int
     metrics: dict[str, Any] = Field(

@@ -83,13 +83,14 @@ def _free_port() -> int:
 class LiveServer:
     """The whole app under uvicorn on a free loopback port, in a thread of this process."""
 
-    def __init__(self, data_dir: Path) -> None:
+    def __init__(self, data_dir: Path, port: int | None = None) -> None:
         import uvicorn
 
         from backend.app import create_app
         from backend.settings import Settings
 
-        self.port = _free_port()
+        self.data_dir = data_dir
+        self.port = port or _free_port()
         self.app = create_app(Settings(data_dir=data_dir, demo_map=False, bootstrap_token=ADMIN_TOKEN))
         config = uvicorn.Config(
             self.app,
@@ -488,7 +489,9 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     (ARTIFACTS / "figures.json").write_text(json.dumps(figures))
     assert rates["frames"] >= 10, f"the view received {rates['frames']} frames per second"
     bar = [_box(page, selector) for selector in ("#top-ar", "#top-telemetry", "#alert-bell", "#intervention")]
-    assert all(_apart(a, b) for k, a in enumerate(bar) for b in bar[k + 1 :])  # nothing in the top bar covers another
+    if not all(_apart(a, b) for k, a in enumerate(bar) for b in bar[k + 1 :]):  # nothing in the top bar covers another
+        steps.shot("top-bar-overlap")
+        raise AssertionError(f"the top bar's parts overlap: {bar}; texts {_text(page, '#topbar')!r}")
     until(page, "() => /Wh/.test(document.querySelector('#fleet tr[data-module=payload]').textContent)")
     # the energy-against-plan check, with numbers made for it: 4 Wh used where 1 + 2 Wh were planned so far
     against = page.evaluate(
@@ -629,5 +632,37 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
             "title"
         )
     steps.shot("server-lost")
+
+    # -- it comes back, restarted: the page and its 3-D view reconnect by themselves, and the mission the
+    # server was running when it stopped is resumed from the page --------------------------------------------
+    again = LiveServer(live.data_dir, port=live.port).start()
+    try:
+        page.wait_for_selector("#banner-server", state="detached", timeout=20_000)
+        until(page, "() => document.querySelector('#top-state').textContent === 'interrupted'", timeout=20_000)
+        assert not page.evaluate("() => document.body.classList.contains('stale')")
+        _, view = _viewer(page)
+        until(view, f"() => ({TREE})().includes('/plan/routes/0/ground')", timeout=30_000)  # a new session, drawn
+        press(page, "#btn-resume")
+        until(page, "() => document.querySelector('#top-state').dataset.state === 'running'", timeout=20_000)
+        until(view, f"() => ({TREE})().includes('/modules/payload/model')", timeout=30_000)  # the team, live again
+        press(page, "#btn-abort")
+        until(page, "() => document.querySelector('#top-state').textContent === 'aborted'", timeout=30_000)
+
+        # -- a past mission, watched: its own modules and events, not the last one's --------------------------
+        page.click("#tabs button[data-tab=analysis]")
+        page.select_option("#f-state", "completed")
+        page.click("#filter-form button[type=submit]")
+        page.locator(f"#missions tbody tr[data-mission='{mission_id}']").click()
+        page.click("#downloads button")  # Watch
+        until(page, f"() => document.querySelector('#top-mission').textContent === '#{mission_id}'")
+        final = again.get(f"/api/v1/missions/{mission_id}")["modules"]
+        payload = next(m for m in final if m["module"] == "payload")
+        soc = f"{round(100 * payload['battery_soc'])} %"
+        until(page, f"() => document.querySelector('#fleet tr[data-module=payload]').textContent.includes('{soc}')")
+        until(page, "() => /re-planned \\(docking failed\\)/.test(document.querySelector('#events').textContent)")
+        assert "mission completed" in _text(page, "#events")
+        steps.shot("watch-past-mission")
+    finally:
+        again.stop()
     assert page.errors == []
     assert all(p.stat().st_size > 10_000 for p in steps.paths)

@@ -19,6 +19,8 @@ from backend.missions.state import ACTIVE, describe
 from backend.schemas import (
     STREAM_DOC,
     ErrorBody,
+    EventList,
+    EventRead,
     GoalChange,
     GoalChanged,
     InterventionAction,
@@ -33,7 +35,7 @@ from backend.schemas import (
 from backend.services import missions as service
 from storage import log_exports
 from storage.metrics import MissionNotFound, compute_mission_metrics
-from storage.models import Intervention
+from storage.models import EventRecord, Intervention
 
 router = APIRouter(prefix="/missions", tags=["missions"], dependencies=[access("viewer", "operator")])
 ERRORS = {404: {"model": ErrorBody}, 409: {"model": ErrorBody}, 422: {"model": ErrorBody}}
@@ -47,7 +49,7 @@ COMMAND_ERRORS = {
 def _read(ctx: ContextDep, mission_id: PathId) -> MissionRead:
     with ctx.sessions() as session:
         mission = service.get_mission(session, mission_id)
-        return MissionRead.model_validate(service.mission_read(session, mission, ctx.missions))
+        return MissionRead.model_validate(service.mission_read(session, mission, ctx.missions, final_modules=True))
 
 
 @router.post(
@@ -184,6 +186,27 @@ def list_interventions(mission_id: PathId, session: SessionDep) -> list[Interven
     service.get_mission(session, mission_id)
     rows = session.scalars(select(Intervention).where(Intervention.mission_id == mission_id).order_by(Intervention.id))
     return [InterventionRead.model_validate(r, from_attributes=True) for r in rows]
+
+
+@router.get(
+    "/{mission_id}/events",
+    response_model=EventList,
+    responses=READ_ERRORS,
+    summary="A mission's latest stored events (fleet and executor), oldest first: what a page shows of a past mission",
+)
+def list_events(
+    mission_id: PathId, session: SessionDep, limit: Annotated[int, Query(ge=1, le=5000)] = 500
+) -> EventList:
+    service.get_mission(session, mission_id)
+    newest = session.scalars(
+        select(EventRecord)
+        .where(EventRecord.mission_id == mission_id)
+        .order_by(EventRecord.t_s.desc(), EventRecord.id.desc())
+        .limit(limit + 1)
+    ).all()
+    rows = list(reversed(newest[:limit]))
+    events = [EventRead(t_s=r.t_s, kind=r.kind, module=r.module, data=dict(r.data or {})) for r in rows]
+    return EventList(events=events, more=len(newest) > limit)
 
 
 @router.websocket("/{mission_id}/stream")

@@ -113,7 +113,11 @@ def intervals(session: Session, mission_id: int) -> list[Intervention]:
     )
 
 
-def mission_read(session: Session, mission: MissionRecord, manager: MissionManager) -> dict[str, Any]:
+def mission_read(
+    session: Session, mission: MissionRecord, manager: MissionManager, *, final_modules: bool = False
+) -> dict[str, Any]:
+    """A mission as the API reads it; ``final_modules``: an ended mission's modules as last recorded (one
+    mission's read, not a list's)."""
     """A mission's state: live from its run when this process executes it, else as its owner committed it."""
     run = manager.get(mission.id)
     live = run.snapshot() if run is not None else None
@@ -140,7 +144,8 @@ def mission_read(session: Session, mission: MissionRecord, manager: MissionManag
         }
     else:
         now = {"state": mission.state, "phase": None, "current_segment": mission.current_segment}
-        now |= {"awaiting_operator": False, "modules": [], "open_intervention": None}
+        modules = feed.latest_modules(session, mission.id) if final_modules else []
+        now |= {"awaiting_operator": False, "modules": modules, "open_intervention": None}
     return {
         "id": mission.id,
         "plan_id": mission.plan_id,

@@ -17,7 +17,12 @@ import { showTab } from "./tabs.js";
 function wire() {
   for (const b of document.querySelectorAll("#tabs button")) b.addEventListener("click", () => showTab(b.dataset.tab));
   document.addEventListener("harp:tab", (e) => { if (e.detail.name === "analysis") loadMissions().catch(Banners.error); });
-  document.addEventListener("harp:connection", () => { gateStaticControls(); renderMission(); renderTelemetryAge(); });
+  let wasDown = false;
+  document.addEventListener("harp:connection", (event) => {
+    gateStaticControls(); renderMission(); renderTelemetryAge();
+    if (event.detail.up && wasDown) reconnectViewer();
+    wasDown = !event.detail.up;
+  });
   $("#upload-form").addEventListener("submit", uploadMap);
   $("#map-select").addEventListener("change", (e) => e.target.value && chooseMap(Number(e.target.value)).catch(Banners.error));
   $("#add-start").addEventListener("click", () => { addStartRow(); renderPlanStatus(); });
@@ -37,6 +42,15 @@ function wire() {
   }
   wireAlerts();
   wireKeys();
+}
+
+/** The server came back (perhaps restarted): the 3-D view's session is gone with it, so load it again; the
+ * view-events socket and the mission stream reconnect by themselves. */
+function reconnectViewer() {
+  const frame = $("#viewer");
+  frame.src = frame.src;
+  refreshMission().catch(() => {});
+  if (state.mission && Auth.can("operator")) api("/viewer", { method: "PUT", json: { mission_id: state.mission.id } }).catch(() => {});
 }
 
 async function main() {

@@ -33,6 +33,9 @@ export async function createMission(event) {
 
 export async function followMission(mission, { switchTab = true } = {}) {
   closeStream();
+  if (ENDED.has(mission.state)) {
+    try { mission = await api(`/missions/${mission.id}`); } catch { /* the list's row will do */ } // its own final modules
+  }
   state.mission = mission;
   state.modules.clear();
   state.power.clear();
@@ -62,10 +65,22 @@ export async function followMission(mission, { switchTab = true } = {}) {
   renderTimeline();
   renderDocking();
   refreshDocking();
+  if (ENDED.has(mission.state)) await loadPastEvents(mission);
   if (!ENDED.has(mission.state) || mission.state === "interrupted") openStream();
   if (Auth.can("operator")) api("/viewer", { method: "PUT", json: { mission_id: mission.id } }).catch(() => {});
   if (switchTab) showTab("mission");
 }
+
+/** A past mission's stored events, in the event list as they were streamed. */
+async function loadPastEvents(mission) {
+  let body;
+  try { body = await api(`/missions/${mission.id}/events?limit=300`); } catch { return; }
+  if (!state.mission || state.mission.id !== mission.id) return;
+  for (const ev of body.events) addEvent(ev.t_s, describeEvent(ev), eventClass(ev.kind));
+  if (body.more) addEvent(null, "older events: in the mission's export", "muted");
+}
+
+const eventClass = (kind) => (kind.includes("fail") || kind === "fault_raised" ? "bad" : kind.startsWith("intervention") ? "op" : "");
 
 function openStream() {
   const mission = state.mission;
@@ -163,7 +178,7 @@ function onTelemetry(frame) {
 
 function onEvent(ev) {
   const kind = ev.kind;
-  const data = ev.data || {};
+  const data = ev.data || ev; // an executor's event relayed from another worker carries its fields at the top
   const m = state.mission;
   if (kind === "docking_attempt") {
     refreshDocking();
@@ -186,7 +201,7 @@ function onEvent(ev) {
     Banners.show("awaiting", "warn", awaitingText(state.awaitingReason));
     renderMission();
   }
-  addEvent(ev.t_s, describeEvent(ev), kind.includes("fail") || kind === "fault_raised" ? "bad" : kind.startsWith("intervention") ? "op" : "");
+  addEvent(ev.t_s, describeEvent(ev), eventClass(kind));
 }
 
 const awaitingText = (reason) => `The team is holding and asks for an operator: ${reason || "a command failed"}. Take over, fix it, then hand back.`;
@@ -216,7 +231,7 @@ function onReplanned(t, data) {
 }
 
 function describeEvent(ev) {
-  const d = ev.data || {};
+  const d = ev.data || ev;
   const what = d.command ? ` ${d.command.replace("_", " ")}` : "";
   switch (ev.kind) {
     case "segment_started": return `started${what}`;
@@ -256,7 +271,8 @@ export function renderMission() {
   renderStatus();
   const active = !!m && ACTIVE.has(m.state);
   gate($("#btn-pause"), !!m && m.state === "running", "Pause needs a running mission");
-  gate($("#btn-resume"), !!m && m.state === "paused" && !m.open_intervention, m && m.open_intervention ? "Hand back first: an operator holds control" : "Resume needs a paused mission");
+  const resumable = !!m && ((m.state === "paused" && !m.open_intervention) || m.state === "interrupted");
+  gate($("#btn-resume"), resumable, m && m.open_intervention ? "Hand back first: an operator holds control" : "Resume needs a paused or interrupted mission");
   gate($("#btn-abort"), active, "Abort needs a mission in progress");
   gate($("#btn-goal"), active, "A goal changes in flight only: the mission must be in progress");
   const button = $("#intervention-button");
@@ -319,10 +335,13 @@ export async function missionAction(action) {
   const m = state.mission;
   if (!m) return;
   if (action === "abort" && !confirm(`Abort mission #${m.id}? The team comes to a safe stop.`)) return;
+  const interrupted = action === "resume" && m.state === "interrupted"; // the server stopped: start it again
+  if (interrupted && !confirm(`Resume mission #${m.id} from command ${m.last_completed_segment + 2}? The team moves as soon as it starts.`)) return;
   try {
-    const fresh = await api(`/missions/${m.id}/${action}`, { method: "POST" });
+    const fresh = await api(`/missions/${m.id}/${interrupted ? "start" : action}`, { method: "POST" });
     Object.assign(state.mission, fresh);
     renderMission();
+    if (interrupted) openStream();
   } catch (err) { Banners.flash(`${action} failed: ${err.message}`, "bad"); }
 }
 
