@@ -27,7 +27,7 @@ from backend.routers import auth, exports, health, maps, metrics, missions, plan
 from backend.routers import viewer as viewer_routes  # the 3-D view and its bridge
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
-from backend.services.plans import PlannerCache, planner_of
+from backend.services.plans import PlannerCache, planner_of, prepare_planner_kernels
 from backend.settings import Settings
 from backend.viewer import ViewerService
 from storage.db import make_engine, migrate, session_factory, startup_lock
@@ -57,6 +57,7 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
         load_planner=lambda plan_id: planner_of(sessions, store, planners, plan_id),
     )
     await run_in_threadpool(prepare_database, settings, engine, sessions, store)
+    await run_in_threadpool(prepare_planner_kernels)  # before missions: a first compile stalls the process
     coordinator = await Coordinator(
         manager, lease_s=settings.owner_lease_s, command_timeout_s=settings.command_timeout_s
     ).start()

@@ -478,6 +478,23 @@ class Plan:
         }
 
 
+def compile_kernels() -> None:
+    """Plan a tiny flat field, on the ground and from the air, so numba compiles the search kernels (or loads
+    them from its disk cache, about half a second). A first compile holds the GIL for seconds: a server does
+    this once as it starts, before a mission's threads (MAVLink links and their watchdogs) need the CPU."""
+    shape = (6, 12)
+    flat = np.zeros(shape)
+    clear = np.zeros(shape, dtype=bool)
+    terrain = TerrainMap(
+        elevation=flat, roughness=flat + 0.01, count=np.full(shape, 10, np.int32), observed=~clear,
+        obstacle=clear, unsafe_landing=clear, slope=flat, resolution=1.0, origin=(0.0, 0.0),
+    )  # fmt: skip
+    tiny = {"lattice": {"vehicle_length_m": 0.5, "vehicle_width_m": 0.5, "rover_size_m": 0.25}}
+    planner = Planner(terrain, (10.5, 2.5), overrides=tiny)
+    planner.route_from((1.5, 2.5), "ground", 0.0)
+    planner.route_from((5.5, 2.5), "air")
+
+
 def plan(
     terrain: TerrainMap,
     goal: XY,

@@ -3,21 +3,17 @@ on loopback (none is fetched from the internet), laid where the map is, cached, 
 
 from __future__ import annotations
 
-import http.server
-import io
-import threading
-
 import numpy as np
 import pytest
 import viser
-from PIL import Image
 from pydantic import ValidationError
 
 from backend.settings import Settings
-from backend.viewer.basemap import MAX_TILES, TILE_PX, BasemapError, TileSource, basemap_image, pick_zoom, tile_xy
+from backend.viewer.basemap import MAX_TILES, BasemapError, TileSource, basemap_image, pick_zoom, tile_xy
 from backend.viewer.scene import MissionScene
 from planner.geo import GeoOrigin
 from planner.grid import Grid
+from tests.tile_server import TileServer
 
 
 def test_tile_coordinates_of_exact_places():
@@ -41,49 +37,9 @@ def test_zoom_is_the_finest_within_the_tile_budget():
     assert (int(x.max()) - int(x.min()) + 1) * (int(y.max()) - int(y.min()) + 1) > MAX_TILES
 
 
-def _png(rgb: tuple[int, int, int]) -> bytes:
-    out = io.BytesIO()
-    Image.new("RGB", (TILE_PX, TILE_PX), rgb).save(out, "PNG")
-    return out.getvalue()
-
-
-class _TileServer:
-    """XYZ tiles on loopback: red in the east half of the world, green in the south half (so a tile's colour
-    says which side of null island it lies on); ``mode`` makes it fail."""
-
-    def __init__(self) -> None:
-        self.requests: list[tuple[str, str]] = []
-        self.mode = "ok"
-        outer = self
-
-        class Handler(http.server.BaseHTTPRequestHandler):
-            def do_GET(self) -> None:
-                outer.requests.append((self.path, self.headers.get("User-Agent", "")))
-                z, x, y = (int(v) for v in self.path.strip("/").removesuffix(".png").split("/"))
-                half = 2 ** (z - 1)
-                body = {"ok": _png((255 * (x >= half), 255 * (y >= half), 0)), "junk": b"<html>no</html>"}.get(
-                    outer.mode, b""
-                )
-                self.send_response(404 if outer.mode == "missing" else 200)
-                self.send_header("Content-Length", str(len(body)))
-                self.end_headers()
-                self.wfile.write(body)
-
-            def log_message(self, *args: object) -> None:
-                pass
-
-        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/{{z}}/{{x}}/{{y}}.png"
-        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
-
-    def close(self) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
-
-
 @pytest.fixture
 def tiles():
-    server = _TileServer()
+    server = TileServer()
     yield server
     server.close()
 

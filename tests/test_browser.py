@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 from tests.api_fixtures import ADMIN_TOKEN
+from tests.tile_server import TileServer
 
 pytestmark = pytest.mark.browser
 
@@ -83,7 +84,7 @@ def _free_port() -> int:
 class LiveServer:
     """The whole app under uvicorn on a free loopback port, in a thread of this process."""
 
-    def __init__(self, data_dir: Path, port: int | None = None) -> None:
+    def __init__(self, data_dir: Path, port: int | None = None, basemap_url: str | None = None) -> None:
         import uvicorn
 
         from backend.app import create_app
@@ -91,7 +92,9 @@ class LiveServer:
 
         self.data_dir = data_dir
         self.port = port or _free_port()
-        self.app = create_app(Settings(data_dir=data_dir, demo_map=False, bootstrap_token=ADMIN_TOKEN))
+        self.basemap_url = basemap_url
+        settings = Settings(data_dir=data_dir, demo_map=False, bootstrap_token=ADMIN_TOKEN, basemap_url=basemap_url)
+        self.app = create_app(settings)
         config = uvicorn.Config(
             self.app,
             host="127.0.0.1",
@@ -144,9 +147,11 @@ def _scout_cloud(path: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
-    server = LiveServer(tmp_path_factory.mktemp("live")).start()
+    tiles = TileServer()  # basemap imagery from loopback: no tile comes from the internet
+    server = LiveServer(tmp_path_factory.mktemp("live"), basemap_url=tiles.url).start()
     yield server
     server.stop()
+    tiles.close()
 
 
 @pytest.fixture(scope="module")
@@ -307,7 +312,9 @@ def _pick_a_start(page, view, live) -> str | None:
 def until(target, script: str, timeout: float = 15_000) -> None:
     """Wait for a page or frame condition, polling on a timer (Playwright's default polls per animation frame,
     which crawls while the software renderer draws the 3-D view)."""
-    target.wait_for_function(script, timeout=timeout, polling=50)
+    # a page between loads (a login reloads it) has no elements for a moment: false, not an error
+    guarded = f"() => {{ try {{ return ({script})(); }} catch (e) {{ return false; }} }}"
+    target.wait_for_function(guarded, timeout=timeout, polling=50)
 
 
 def _acknowledge_all(page) -> None:
@@ -373,6 +380,9 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert f"Coverage\n{100 * quality['coverage']:.1f} % of the scanned area" in summary
     assert page.locator("#map-summary .map-warnings li").count() == len(quality["warnings"])
     until(view, f"() => ({TREE})().includes('/map/terrain')", timeout=20_000)
+    context = {"/map/grid", "/map/scale", "/map/scale/label", "/map/north", "/map/north/label"}
+    assert context <= set(view.evaluate(TREE))  # ground context: grid, scale bar, north (+y: no geo origin)
+    assert "/map/basemap" not in view.evaluate(TREE)  # and no imagery without one
     steps.shot("map-uploaded")
 
     # -- plan and compare ---------------------------------------------------------------------------------------
@@ -447,10 +457,12 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     goal_before = goal_of()
     page.click("#tabs button[data-tab=map]")
     page.fill("#upload-name", "second field")
+    page.fill("#upload-geo", "0.00005, 0.00005")  # a local scan tied to WGS84: imagery goes under it
     page.click("#upload-form button[type=submit]")
     until(page, "() => /map #\\d+ ready/.test(document.querySelector('#upload-text').textContent)", timeout=60_000)
     second_map = int(page.input_value("#map-select"))
     assert second_map != first_map
+    until(view, f"() => ({TREE})().includes('/map/basemap')", timeout=30_000)  # the tiles, laid under it
     page.click("#tabs button[data-tab=plan]")
     assert page.locator(".start-row").count() == 1 and _text(page, "#plan-status") == ""  # its own, fresh
     assert goal_of() != goal_before
@@ -635,7 +647,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
 
     # -- it comes back, restarted: the page and its 3-D view reconnect by themselves, and the mission the
     # server was running when it stopped is resumed from the page --------------------------------------------
-    again = LiveServer(live.data_dir, port=live.port).start()
+    again = LiveServer(live.data_dir, port=live.port, basemap_url=live.basemap_url).start()
     try:
         page.wait_for_selector("#banner-server", state="detached", timeout=20_000)
         until(page, "() => document.querySelector('#top-state').textContent === 'interrupted'", timeout=20_000)

@@ -363,11 +363,15 @@ def test_live_modules_move_with_models_labels_trails_and_locks(mapped):
     assert 0.4 <= widths["scout"] < 0.7 and 0.5 <= widths["rover1"] < 0.7 and widths["payload"] >= 0.9
     mapped.update_modules(_frame(0.3, 355.0, payload_locks=(False, True, True, True)))
     assert tuple(nodes["/modules/payload/lock1"].color) == LOCK_OFF
-    assert not nodes["/modules/rover1/label"].visible  # assembled: the payload's label speaks for the vehicle
     assert nodes["/modules/payload/label"].text.startswith("HARP ")  # the assembled vehicle
+    # rovers 3 and 4 stand within 1.2 m of the payload: its label speaks for them (their lowest charge)
+    assert not nodes["/modules/rover3/label"].visible and not nodes["/modules/rover4/label"].visible
+    assert nodes["/modules/rover1/label"].visible and nodes["/modules/payload/label"].text == "HARP 80%·R80%"
+    mapped.update_modules(_frame(0.4, 355.0, link="lost"))
+    assert nodes["/modules/rover2/label"].visible  # a lost link shows whatever stands near
     # labels stay short, so modules standing together do not bury each other's
     assert all(len(nodes[f"/modules/{n}/label"].text) <= 14 for n in ("scout", "rover2", "payload"))
-    assert mapped.live_updates == 4
+    assert mapped.live_updates == 5
 
 
 def test_grid_steps_scale_bar_and_north_arrow_are_exact():

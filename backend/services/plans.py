@@ -16,9 +16,20 @@ from backend.services.maps import get_map_record, load_terrain
 
 __all__ = ["get_map_record"]
 from planner.errors import InputError
-from planner.plan import Plan, Planner, compare_platforms, plan
+from planner.plan import Plan, Planner, compare_platforms, compile_kernels, plan
 from planner.route import Route
 from storage.models import MapRecord, PlanRecord, PlanRoute
+
+_kernels_ready = threading.Event()
+_kernels_lock = threading.Lock()
+
+
+def prepare_planner_kernels() -> None:
+    """Blocking, once per process: :func:`planner.plan.compile_kernels` before any mission runs."""
+    with _kernels_lock:
+        if not _kernels_ready.is_set():
+            compile_kernels()
+            _kernels_ready.set()
 
 
 class PlannerCache:

@@ -596,6 +596,7 @@ class MissionScene:
                 now = time.monotonic()
                 self._update_times = [t for t in self._update_times if now - t < 2.0] + [now]
                 self.live_updates += 1
+            gathered = _gathered_rovers(frame)
             for m in frame.modules:
                 module = self._module(m.module)
                 p = np.asarray(m.position_m, dtype=np.float64)
@@ -608,11 +609,14 @@ class MissionScene:
                         handle.color = LOCK_ON if engaged else LOCK_OFF
                     module.lock_state = locks
                 text = _module_label(m.module, m.battery_soc, m.link, locks, m.mode)
+                if m.module == "payload" and gathered:
+                    text = _team_label(text, [frame.module(r) for r in gathered])
                 if text != module.label_text:
                     module.label.text = text
                     module.label_text = text
-                # Assembled, the four rovers sit under the payload: its label speaks for the vehicle.
-                module.hidden_label = m.mode == "assembled" and m.module.startswith("rover")
+                # Rovers gathered round the payload (assembled, docking, close formation) stand too close for
+                # labels of their own: the payload's speaks for them, unless one has lost its link.
+                module.hidden_label = m.module in gathered and m.link == "ok"
                 shown = self.visible["labels"] and not module.hidden_label
                 if module.label.visible != shown:
                     module.label.visible = shown
@@ -715,6 +719,29 @@ def _module_label(name: str, battery: float, link: str, locks: tuple[bool, ...],
     if mode == "flying":
         text += " ✈"
     return text
+
+
+GATHERED_M = 1.2
+"""A rover this close to the payload (m, horizontally) is labelled by the payload's label."""
+
+
+def _gathered_rovers(frame: TeamTelemetry) -> list[str]:
+    """The rovers standing within :data:`GATHERED_M` of the payload."""
+    payload = next((m for m in frame.modules if m.module == "payload"), None)
+    if payload is None:
+        return []
+    px, py = payload.position_m[0], payload.position_m[1]
+    return [
+        m.module for m in frame.modules
+        if m.module.startswith("rover") and math.hypot(m.position_m[0] - px, m.position_m[1] - py) < GATHERED_M
+    ]  # fmt: skip
+
+
+def _team_label(payload_text: str, rovers: list[Any]) -> str:
+    """The payload's label speaking for the rovers round it: their lowest charge."""
+    low = min(round(100 * r.battery_soc) for r in rovers)
+    head, _, tail = payload_text.partition("%")
+    return f"{head}%·R{low}%{tail}"
 
 
 def _trail_color(name: str) -> tuple[int, int, int]:

@@ -73,6 +73,7 @@ export function uploadMap(event) {
     if (value !== "") form.append(field, value);
   }
   if ($("#upload-name").value.trim()) form.append("name", $("#upload-name").value.trim());
+  if ($("#upload-geo").value.trim()) form.append("geo_origin", $("#upload-geo").value.trim());
   const xhr = new XMLHttpRequest();
   const bar = $("#upload-bar");
   const text = $("#upload-text");
