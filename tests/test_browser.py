@@ -578,7 +578,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert docking["attempts"] >= 7 and docking["successes"] == 1
     until(page, f"() => document.querySelectorAll('#docking tbody td.num').length === {docking['attempts']}")
     errors = [float(t.split()[0]) for t in page.locator("#docking tbody td.num").all_inner_texts()]
-    assert max(errors) == pytest.approx(docking["touchdown_error_m"]["max"], abs=5e-4)
+    assert max(errors) == pytest.approx(docking["touchdown_error_m"]["max"], abs=1e-3)  # shown to the mm
     steps.shot("mission-completed")
     steps.shot("timeline", scroll_to="#docking")
 
