@@ -215,6 +215,18 @@ def _box(page, selector: str) -> dict:
     return page.locator(selector).bounding_box()
 
 
+def _boxes(page, selectors: list[str]) -> list[dict]:
+    """The boxes of several elements measured in one go: the bar's texts change several times a second, and
+    boxes read one by one can come from two different layouts."""
+    return page.evaluate(
+        """(selectors) => selectors.map((s) => {
+            const r = document.querySelector(s).getBoundingClientRect();
+            return {x: r.x, y: r.y, width: r.width, height: r.height};
+        })""",
+        selectors,
+    )
+
+
 def _inside(box: dict, width: int, height: int) -> bool:
     return (
         box is not None
@@ -500,7 +512,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     figures = {**rates, "server_hz": live.get("/api/v1/viewer")["live_rate_hz"], "pick_to_route_s": picked_in_s}
     (ARTIFACTS / "figures.json").write_text(json.dumps(figures))
     assert rates["frames"] >= 10, f"the view received {rates['frames']} frames per second"
-    bar = [_box(page, selector) for selector in ("#top-ar", "#top-telemetry", "#alert-bell", "#intervention")]
+    bar = _boxes(page, ["#top-ar", "#top-telemetry", "#alert-bell", "#intervention"])
     if not all(_apart(a, b) for k, a in enumerate(bar) for b in bar[k + 1 :]):  # nothing in the top bar covers another
         steps.shot("top-bar-overlap")
         raise AssertionError(f"the top bar's parts overlap: {bar}; texts {_text(page, '#topbar')!r}")
@@ -549,7 +561,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     for selector in ("#intervention-button", "#plan-button", "#btn-abort", "#mission-create"):
         assert laptop.locator(selector).is_disabled(), selector
         assert "Needs the operator role" in laptop.locator(selector).get_attribute("title"), selector
-    bar = [_box(laptop, selector) for selector in ("#top-ar", "#top-telemetry", "#alert-bell", "#intervention")]
+    bar = _boxes(laptop, ["#top-ar", "#top-telemetry", "#alert-bell", "#intervention"])
     assert all(_apart(a, b) for k, a in enumerate(bar) for b in bar[k + 1 :])
     assert _inside(_box(laptop, "#top-ar"), 1280, 720) and _inside(_box(laptop, "#intervention-button"), 1280, 720)
     laptop.screenshot(path=str(ARTIFACTS / "viewer-1280x720.png"))
