@@ -79,9 +79,12 @@ def test_after_a_hand_back_mid_flight_the_route_goes_on_from_where_the_team_hove
     assert wait_for(client, mid, {"paused", "failed", "completed"})["state"] == "paused"
     client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "begin", "reason": "link back: check it"})
     client.post(f"/api/v1/missions/{mid}/interventions", json={"action": "end"})
-    assert wait_for(client, mid, {"paused", "failed", "completed"})["state"] == "completed"
+    body = wait_for(client, mid, {"failed", "completed"}, timeout_s=60.0)
     with ctx.sessions() as session:
         events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mid)).all()
+    assert body["state"] == "completed", [
+        (e.t_s, e.kind, e.data.get("reason") or e.data.get("command")) for e in events
+    ]
     (replan,) = [e.data for e in events if e.kind == "replanned"]
     assert replan["reason"] == "operator_hand_back" and replan["from_state"]["mode"] == "air"
     modes = [s["mode"] for s in replan["route"]["segments"]]

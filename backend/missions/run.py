@@ -132,8 +132,10 @@ class MissionRun:
         self._planner_load: asyncio.Task[Planner | None] | None = None
         self._replan_reason: str | None = None
         self._requests: list[FleetEvent] = []
-        self._energy_base: tuple[int, dict[str, float]] | None = None
-        """(first command, each module's energy used then): where this run's energy against plan counts from."""
+        self._flown: list[tuple[float, float]] = []
+        """(planned, executed) team energy (Wh) of the commands this run completed without a hold: the rate
+        the rest of the route is priced at (hovering while held or taken over is not the route's cost)."""
+        self._held_in_command = False
         self._reserves_asked = False
         """The fleet's ``intervention_requested`` events held until the executor decides (see :meth:`_persist`)."""
         self.next_index = start_at
@@ -233,6 +235,7 @@ class MissionRun:
                 index, command, self.t_s, self.expected[index].team_energy_wh, self.expected[index].length_m
             )
             self._publish({"type": "segment", "index": index, "kind": command.kind, "phase": self.phase})
+            self._held_in_command = False
             try:
                 self.handle = await adapter.submit(command)
             except CommandRejected as exc:
@@ -246,6 +249,9 @@ class MissionRun:
             fail = result.failure.to_dict() if result.failure else None
             self.recorder.segment_finished(row, state, result.ended_s, result.energy_wh, fail)
             if result.ok:
+                if not self._held_in_command:
+                    executed = sum(wh for module, wh in result.energy_wh.items() if module != "scout")
+                    self._flown.append((self.expected[index].team_energy_wh, executed))
                 self.next_index = index + 1
                 self.recorder.mission(last_completed_segment=index, mission_time_s=self.t_s)
                 continue
@@ -285,19 +291,14 @@ class MissionRun:
         )
 
     async def _reserves_short(self, index: int) -> bool:
-        """Between commands: when the team's energy since the first command here runs ahead of its plan by
-        more than the margin, and a module would go below its battery reserve on the rest of the route at
-        that rate, ask an operator (once per run) and return True."""
+        """Between commands: when the commands this run flew without a hold ran ahead of their plan by more
+        than the margin, and a module would go below its battery reserve on the rest of the route at that
+        rate, ask an operator (once per run) and return True."""
         if self.adapter is None or self._reserves_asked:
             return False
+        planned = sum(p for p, _ in self._flown)
+        executed = sum(e for _, e in self._flown)
         frame = self.adapter.telemetry()
-        used = {m.module: m.energy_used_wh for m in frame.modules if m.module != "scout"}
-        if self._energy_base is None:
-            self._energy_base = (index, used)
-            return False
-        first, base = self._energy_base
-        planned = sum(e.team_energy_wh for e in self.expected[first:index])
-        executed = sum(wh - base.get(module, 0.0) for module, wh in used.items())
         if planned <= 0 or executed <= planned * (1.0 + self.services.energy_margin):
             return False
         remaining: dict[str, float] = {}
@@ -546,6 +547,7 @@ class MissionRun:
         return row_id
 
     async def _hold(self) -> None:
+        self._held_in_command = True
         if self.adapter is not None and self.handle is not None and not self.handle.done():
             with contextlib.suppress(CommandRejected):
                 await self.adapter.hold()
