@@ -349,8 +349,15 @@ def press(page, selector: str) -> None:
     page.click(selector, force=True)
 
 
-def _viewer(page):
-    return page.frame_locator("#viewer"), next(f for f in page.frames if f.url.endswith("/viser"))
+def _viewer(page, timeout_s: float = 30.0):
+    """The 3-D view's iframe, once it has loaded (after a reconnection it is loading again for a moment)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        frame = next((f for f in page.frames if f.url.endswith("/viser")), None)
+        if frame is not None or time.monotonic() > deadline:
+            assert frame is not None, f"no 3-D view among the page's frames: {[f.url for f in page.frames]}"
+            return page.frame_locator("#viewer"), frame
+        page.wait_for_timeout(100)
 
 
 def _text(page, selector: str) -> str:

@@ -187,10 +187,8 @@ def test_events_from_a_vehicle_reach_its_client_over_the_link():
 
                 def send(event_id: int, arguments: bytes, level: int, *, to: int = 0) -> None:
                     values = {"id": event_id, "log_levels": level, "arguments": arguments, "destination_system": to}
-                    vehicles.send_raw(
-                        "payload", encode_packet(EVENT, values, system=6, component=1, seq=link.encoder.seq)
-                    )
-                    link.encoder.seq = (link.encoder.seq + 1) % 256  # the vehicle's own count goes on
+                    # in its place in the vehicle's own packet count, whatever the vehicle sends meanwhile
+                    link.send_with_seq(lambda seq: encode_packet(EVENT, values, system=6, component=1, seq=seq))
 
                 send(BATTERY, struct.pack("<ff", 20.0, 5.0), WARNING)  # before the metadata: counted, not decoded
                 await asyncio.sleep(0.2)

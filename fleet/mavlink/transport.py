@@ -406,11 +406,19 @@ class MavlinkLink:
     def send(self, message: Message, *, source: tuple[int, int] | None = None) -> None:
         """Encode ``message`` with this link's system/component ids (or ``source``, for a link that carries
         several systems, like a ground-station link) and queue it for the I/O thread."""
-        with self._encode_lock:
+        with self._encode_lock:  # queued under the lock too: two senders' packets leave in sequence order
             encoder = self._encoder if source is None else self._encoder_for(source)
             data = bytes(message.pack(encoder))
             encoder.seq = (encoder.seq + 1) % 256
-        self.send_raw(data)
+            self.send_raw(data)
+
+    def send_with_seq(self, build: Callable[[int], bytes]) -> None:
+        """Queue the bytes ``build(seq)`` makes with this link's next packet sequence number, in their place
+        in the sequence (for packets pymavlink cannot encode, such as PX4's EVENT in the tests)."""
+        with self._encode_lock:
+            data = build(self._encoder.seq)
+            self._encoder.seq = (self._encoder.seq + 1) % 256
+            self.send_raw(data)
 
     def _encoder_for(self, source: tuple[int, int]) -> Any:
         encoder = self._encoders.get(source)
