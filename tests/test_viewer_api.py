@@ -237,7 +237,9 @@ def test_a_mission_replanned_in_flight_shows_its_new_route(api):
         json={"plan_id": seed_plan(ctx), "fleet_options": {"speed": 40, "seed": 2, "faults": faults}, "start": True},
     ).json()
     wait_until(lambda: client.get("/api/v1/viewer").json()["mission_id"] == mission["id"], what="the view to follow")
-    wait_until(lambda: "/plan/replan/ground" in scene.nodes, timeout_s=90.0, what="the re-planned route drawn")
+    wait_until(
+        lambda: "/plan/replan/label" in scene.nodes, timeout_s=90.0, what="the re-planned route drawn"
+    )  # added last
     with ctx.sessions() as session:
         (replan,) = stored_replans(session, mission["id"])
     drawn = scene.frame.to_map(scene.nodes["/plan/replan/ground"].points)
