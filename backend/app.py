@@ -28,6 +28,7 @@ from backend.routers import viewer as viewer_routes  # the 3-D view and its brid
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
 from backend.services.plans import PlannerCache, planner_of, prepare_planner_kernels
+from backend.services.surveys import make_survey_map
 from backend.settings import Settings
 from backend.viewer import ViewerService
 from storage.db import make_engine, migrate, session_factory, startup_lock
@@ -55,6 +56,9 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
         energy_margin=settings.energy_margin,
         load_terrain=lambda record: load_terrain(store, record),
         load_planner=lambda plan_id: planner_of(sessions, store, planners, plan_id),
+        make_survey_map=lambda mission_id, scan: make_survey_map(
+            sessions, store, mission_id, scan, max_points=settings.max_points, max_cells=settings.max_cells
+        ),
     )
     await run_in_threadpool(prepare_database, settings, engine, sessions, store)
     await run_in_threadpool(prepare_planner_kernels)  # before missions: a first compile stalls the process

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from backend.missions.state import MissionState
 
@@ -25,6 +25,7 @@ LayerName = Literal[
 
 DbId = Annotated[int, Field(ge=1, le=2**31 - 1, examples=[1])]
 """A row id as clients send it (PostgreSQL ``integer``)."""
+XYPair = Annotated[list[float], Field(min_length=2, max_length=2, examples=[[16.5, 6.0]], description="[x, y] (m)")]
 
 
 class Model(BaseModel):
@@ -89,6 +90,7 @@ class MapRead(Model):
     geo_origin: GeoOriginBody | None = None
     params: dict[str, Any] = Field(description="terrain parameters the map was built with")
     quality: MapQuality | None = Field(None, description="map-quality report (none for maps built before it)")
+    survey_mission_id: int | None = Field(None, description="the survey mission whose scan this map is")
 
 
 class MapList(Model):
@@ -133,6 +135,9 @@ class FleetOptions(BaseModel):
 
 
 class MissionCreate(Model):
+    """A team mission: one route of a plan, flown by the team."""
+
+    kind: Literal["team"] = Field("team", description="team (a plan's route) or survey (the scout's survey)")
     plan_id: DbId
     route_index: int = Field(0, ge=0, description="which start's route of the plan to execute")
     fleet: Literal["sim", "mavlink"] = Field("sim", examples=["sim"])
@@ -144,6 +149,95 @@ class MissionCreate(Model):
         extra="forbid",
         json_schema_extra={"examples": [{"plan_id": 1, "fleet": "sim", "fleet_options": {"speed": 20, "seed": 7}}]},
     )
+
+
+LatLon = Annotated[list[float], Field(min_length=2, max_length=2, examples=[[36.00145, -78.93807]])]
+"""[lat, lon] (deg, WGS84)."""
+MAX_SURVEY_VERTICES = 200
+
+
+class SurveyCreate(Model):
+    """A survey mission: the scout flies a lawn-mower survey of an area of a map, and its scan becomes a new map.
+
+    The area is a polygon in the map frame (``polygon``, m) or in WGS84 (``polygon_wgs84``, the map's geo
+    origin converts it). Give the altitude (above the take-off point) or the line spacing, not both; the
+    overlap of neighbouring swaths sets the other (the Livox Mid-360's swath)."""
+
+    model_config = ConfigDict(
+        allow_inf_nan=False,
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "kind": "survey",
+                    "map_id": 1,
+                    "polygon": [[2, -3], [16, -3], [16, 9], [2, 9]],
+                    "altitude_m": 4,
+                    "overlap": 0.3,
+                    "fleet": "sim",
+                    "fleet_options": {"speed": 20},
+                }
+            ]
+        },
+    )
+
+    kind: Literal["survey"]
+    map_id: DbId = Field(description="the map the area is drawn on (for the simulated scout, the world it scans)")
+    polygon: list[XYPair] | None = Field(None, min_length=3, max_length=MAX_SURVEY_VERTICES)
+    polygon_wgs84: list[LatLon] | None = Field(None, min_length=3, max_length=MAX_SURVEY_VERTICES)
+    altitude_m: float | None = Field(None, gt=0, le=120, examples=[4.0])
+    line_spacing_m: float | None = Field(None, gt=0, le=1000)
+    overlap: float = Field(0.3, ge=0, lt=1, description="share of a swath its neighbour covers again")
+    angle_deg: float | None = Field(None, ge=-360, le=360, description="line direction (default: the longest edge)")
+    speed_mps: float = Field(2.0, gt=0, le=15)
+    home: XYPair | None = Field(
+        None, description="where the scout takes off and lands (default: the first line's start)"
+    )
+    resolution: float | None = Field(None, gt=0, le=100, description="cell side of the new map (default: the map's)")
+    fleet: Literal["sim", "mavlink"] = Field("sim", examples=["sim"])
+    fleet_options: FleetOptions = Field(default_factory=FleetOptions)
+    start: bool = Field(False, description="start at once")
+
+    @model_validator(mode="after")
+    def _one_area(self) -> SurveyCreate:
+        if (self.polygon is None) == (self.polygon_wgs84 is None):
+            raise ValueError("give the area as polygon (map m) or polygon_wgs84 ([lat, lon]), exactly one")
+        if self.altitude_m is not None and self.line_spacing_m is not None:
+            raise ValueError("give altitude_m or line_spacing_m, not both: the overlap sets the other")
+        return self
+
+
+def _mission_kind(body: Any) -> str:
+    kind = body.get("kind", "team") if isinstance(body, dict) else getattr(body, "kind", "team")
+    return kind if kind in ("team", "survey") else "team"
+
+
+MissionRequest = Annotated[
+    Annotated[MissionCreate, Tag("team")] | Annotated[SurveyCreate, Tag("survey")], Discriminator(_mission_kind)
+]
+"""A new mission: a team mission on a plan's route, or a survey (``kind``: team, the default, or survey)."""
+
+
+class SurveyRead(Model):
+    """A survey mission's area, pattern and price."""
+
+    polygon: list[list[float]] = Field(description="the area, map frame (m)")
+    altitude_m: float = Field(examples=[4.0])
+    line_spacing_m: float = Field(examples=[4.8])
+    swath_m: float = Field(examples=[6.9])
+    overlap: float = Field(examples=[0.3])
+    angle_deg: float
+    lines: int = Field(examples=[3])
+    length_m: float = Field(examples=[52.0], description="along the lines")
+    flight_length_m: float = Field(description="home, the lines, home")
+    speed_mps: float
+    home: list[float] = Field(description="[x, y] (m) where the scout takes off and lands")
+    coverage: float = Field(examples=[1.0], description="share of the area within half a swath of a line")
+    duration_s: float = Field(description="the flight as priced")
+    energy_wh: float = Field(description="the scout's energy as priced")
+    budget_wh: float = Field(description="what the scout's pack may spend above its reserve")
+    resolution_m: float = Field(description="cell side of the map the scan becomes")
+    waypoints: list[list[float]]
 
 
 class MissionStates(Model):
@@ -158,7 +252,13 @@ class MissionStates(Model):
 
 class MissionRead(Model):
     id: int
-    plan_id: int
+    kind: Literal["team", "survey"] = "team"
+    plan_id: int | None = Field(description="the plan whose route the team flies; null for a survey")
+    map_id: int | None = Field(None, description="the map the mission flies over")
+    survey: SurveyRead | None = None
+    result_map_id: int | None = Field(
+        None, description="the map a survey's scan became (once made; a MAVLink survey's once its cloud is uploaded)"
+    )
     route_index: int
     fleet: str
     fleet_options: dict[str, Any]
@@ -250,7 +350,6 @@ class MissionMetricsRead(Model):
 
 
 Platform = Literal["harp", "monolithic", "aerial", "ground"]
-XYPair = Annotated[list[float], Field(min_length=2, max_length=2, examples=[[16.5, 6.0]], description="[x, y] (m)")]
 
 
 class GoalChange(Model):

@@ -45,7 +45,9 @@ def empty_mission(factory, state: str = "completed") -> int:
         plan = PlanRecord(map_id=terrain.id, platform="harp", goal=[0, 0], starts=[], params={}, routes=[])
         session.add(plan)
         session.flush()
-        mission = MissionRecord(plan_id=plan.id, fleet="sim", state=state, started_at=datetime.now(UTC))
+        mission = MissionRecord(
+            plan_id=plan.id, map_id=plan.map_id, fleet="sim", state=state, started_at=datetime.now(UTC)
+        )
         session.add(mission)
         session.flush()
         return mission.id

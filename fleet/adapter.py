@@ -294,7 +294,8 @@ class MissionSetup:
     """What a mission tells the adapter that flies it: the route and its commands, the command it starts
     (or resumes) at, the map it was planned on and the parameters its plan priced it with."""
 
-    route: Route
+    route: Route | None
+    """None for a survey: its one command is the scout's."""
     commands: tuple[Command, ...]
     next_index: int
     terrain: TerrainMap | None

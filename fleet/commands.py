@@ -159,6 +159,79 @@ class Dock(Command):
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
+class FlySurvey(Command):
+    """The scout's survey: take off where it stands to ``altitude_m`` above that ground, fly the lawn-mower
+    ``waypoints`` (``(M, 2)`` m, in order) at ``speed_mps`` with its LiDAR sweeping, come back and land where it
+    took off. The altitude is relative to the take-off point (a level survey, as a mission's relative items);
+    the result's data holds the LiDAR's poses (``scan``), where the fleet can report them."""
+
+    kind: ClassVar[str] = "fly_survey"
+    module: ClassVar[str] = "scout"
+    waypoints: FloatArray
+    altitude_m: float
+    speed_mps: float = 2.0
+    home_xy_m: tuple[float, float] | None = None
+    """Where the scout takes off and lands, if known when the command is made (it sizes the time bound)."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.home_xy_m is not None:
+            if len(self.home_xy_m) != 2 or not all(math.isfinite(v) for v in self.home_xy_m):
+                raise ValueError(f"fly_survey home_xy_m must be a finite (x, y), got {self.home_xy_m}")
+            object.__setattr__(self, "home_xy_m", (float(self.home_xy_m[0]), float(self.home_xy_m[1])))
+        w = np.asarray(self.waypoints, dtype=np.float64)
+        if w.ndim != 2 or w.shape[1] != 2 or w.shape[0] < 2 or not np.all(np.isfinite(w)):
+            raise ValueError(f"fly_survey waypoints must be a finite (M, 2) array, M >= 2, got shape {w.shape}")
+        object.__setattr__(self, "waypoints", w)
+        for name in ("altitude_m", "speed_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"fly_survey {name} must be positive, got {value}")
+
+    @property
+    def length_m(self) -> float:
+        """Along the waypoints (m), without the climb, the way out and back, and the descent."""
+        return float(np.hypot(*np.diff(self.waypoints, axis=0).T).sum())
+
+    @property
+    def flight_length_m(self) -> float:
+        """The whole horizontal flight (m): out from home to the first waypoint, the lines, back home."""
+        if self.home_xy_m is None:
+            return self.length_m
+        home = np.asarray(self.home_xy_m)
+        out, back = np.hypot(*(self.waypoints[0] - home)), np.hypot(*(self.waypoints[-1] - home))
+        return self.length_m + float(out + back)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            **super().describe(),
+            "module": self.module,
+            "waypoints": int(self.waypoints.shape[0]),
+            "altitude_m": self.altitude_m,
+            "length_m": round(self.length_m, 3),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """What a stored survey mission keeps, to fly it again after a restart."""
+        return {
+            "waypoints": self.waypoints.round(4).tolist(),
+            "altitude_m": self.altitude_m,
+            "speed_mps": self.speed_mps,
+            "home_xy_m": list(self.home_xy_m) if self.home_xy_m is not None else None,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> FlySurvey:
+        home = data.get("home_xy_m")
+        return cls(
+            waypoints=np.asarray(data["waypoints"]),
+            altitude_m=data["altitude_m"],
+            speed_mps=data["speed_mps"],
+            home_xy_m=(home[0], home[1]) if home is not None else None,
+        )
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Hold(Command):
     """Pause: flying modules hover, the assembled vehicle stops; a running segment command waits."""
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, Protocol, TypeVar
 
 from fleet.adapter import CommandProgress, CommandResult
-from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Undock
+from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, FlySurvey, Undock
 from fleet.errors import (
     CommandAborted,
     CommandFailure,
@@ -109,6 +109,8 @@ def time_bound_s(
         nominal = command.length_m / (command.speed_mps or e.ground_speed_m_s)
     elif isinstance(command, FlyFormation):
         nominal = command.length_m / (command.speed_mps or e.air_speed_m_s) + 10.0
+    elif isinstance(command, FlySurvey):
+        nominal = command.flight_length_m / command.speed_mps + 3.0 * command.altitude_m / e.descent_rate_m_s + 30.0
     elif isinstance(command, Undock):
         nominal = e.undock_release_s + 3.0 * e.flight_clearance_m / e.climb_rate_m_s + 10.0
     else:

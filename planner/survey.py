@@ -24,6 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from planner.energy import EnergyParams, battery_budget_wh, flight_power_w
+from planner.terrain import TerrainMap
+
 FloatArray = NDArray[np.float64]
 
 
@@ -267,3 +270,100 @@ def scan_from_poses(
     kept = np.flatnonzero(seen_by >= 0)
     shift = (est - true)[seen_by[kept]]
     return ref[kept] + shift + rng.normal(0.0, noise_m, (kept.size, 3))
+
+
+# -- checks an operator's area must pass, and what the survey costs ---------------------------------------------
+
+
+def self_intersection(polygon: ArrayLike) -> tuple[int, int] | None:
+    """The first pair of edges ``(a, b)`` (edge ``k`` runs from vertex ``k`` to ``k + 1``) that cross or touch
+    where they should not, or None for a simple polygon. Adjacent edges share only their common vertex."""
+    p = np.asarray(polygon, dtype=np.float64)
+    if np.allclose(p[0], p[-1]):
+        p = p[:-1]
+    k = p.shape[0]
+    a, b = p, np.roll(p, -1, axis=0)
+    for i in range(k):
+        j = np.arange(i + 1, k)
+        j = j[(j != i + 1) & ~((i == 0) & (j == k - 1))]  # neighbours meet at a vertex by construction
+        if j.size and np.any(hit := _segments_meet(a[i], b[i], a[j], b[j])):
+            return i, int(j[np.argmax(hit)])
+    return None
+
+
+def _segments_meet(p: FloatArray, q: FloatArray, r: FloatArray, s: FloatArray) -> NDArray[np.bool_]:
+    """Whether segment ``p q`` meets each segment ``r s`` (``(N, 2)``), collinear overlaps included."""
+
+    def side(o: FloatArray, u: FloatArray, v: FloatArray) -> FloatArray:
+        return np.sign(
+            (u[..., 0] - o[..., 0]) * (v[..., 1] - o[..., 1]) - (u[..., 1] - o[..., 1]) * (v[..., 0] - o[..., 0])
+        )
+
+    def on(o: FloatArray, u: FloatArray, v: FloatArray) -> NDArray[np.bool_]:
+        lo, hi = np.minimum(o, u), np.maximum(o, u)
+        return np.all((v >= lo - 1e-12) & (v <= hi + 1e-12), axis=-1)
+
+    d1, d2 = side(r, s, p), side(r, s, q)
+    d3, d4 = side(p[None], q[None], r), side(p[None], q[None], s)
+    crossing = (d1 * d2 < 0) & (d3 * d4 < 0)
+    touching = ((d1 == 0) & on(r, s, p)) | ((d2 == 0) & on(r, s, q))
+    touching |= ((d3 == 0) & on(p[None], q[None], r)) | ((d4 == 0) & on(p[None], q[None], s))
+    return crossing | touching
+
+
+@dataclass(frozen=True)
+class SurveyCost:
+    """What a survey flight takes from the scout: duration (s), energy (Wh) and what its pack may spend (Wh)."""
+
+    duration_s: float
+    energy_wh: float
+    budget_wh: float
+
+    @property
+    def fits(self) -> bool:
+        return self.energy_wh <= self.budget_wh
+
+    def to_dict(self) -> dict[str, float]:
+        return {"duration_s": round(self.duration_s, 1), "energy_wh": round(self.energy_wh, 3),
+                "budget_wh": round(self.budget_wh, 3)}  # fmt: skip
+
+
+def survey_cost(flight_length_m: float, altitude_m: float, speed_mps: float, params: EnergyParams) -> SurveyCost:
+    """The scout's survey priced as it flies: climb ``altitude_m`` at the climb rate (take-off power), fly
+    ``flight_length_m`` (home, the lines, home) at ``speed_mps`` (cruise power), descend at the descent rate
+    (landing power); against the pack's usable share (the rest is the reserve)."""
+    climb_s = altitude_m / params.climb_rate_m_s
+    cruise_s = flight_length_m / speed_mps
+    descent_s = altitude_m / params.descent_rate_m_s
+    joules = (
+        float(flight_power_w(params, "scout", "takeoff")) * climb_s
+        + float(flight_power_w(params, "scout", "cruise")) * cruise_s
+        + float(flight_power_w(params, "scout", "landing")) * descent_s
+    )
+    return SurveyCost(climb_s + cruise_s + descent_s, joules / 3600.0, battery_budget_wh(params, "scout"))
+
+
+def surface_points(terrain: TerrainMap, where: NDArray[np.bool_] | None = None, *, seed: int = 0) -> FloatArray:
+    """One point per observed cell (of ``where``, if given) at a random place in the cell, at the cell's
+    elevation: the map's ground as a cloud, for a simulated scout to scan where no measured cloud is kept."""
+    cells = terrain.observed & ~terrain.inferred
+    if where is not None:
+        cells &= where
+    i, j = np.nonzero(cells)
+    x, y = terrain.grid.cell_centers(i, j)
+    jitter = np.random.default_rng(seed).uniform(-0.45, 0.45, (i.size, 2)) * terrain.resolution
+    return np.column_stack([x + jitter[:, 0], y + jitter[:, 1], terrain.elevation[i, j]])
+
+
+def simulated_world(terrain: TerrainMap, cloud: ArrayLike | None) -> FloatArray:
+    """What a simulated scout scans over ``terrain``: the map's kept ``cloud`` (what its own scan saw, walls
+    and trees included), and the map's ground surface in the cells that cloud leaves empty (a kept cloud is
+    a thinned copy of the scan)."""
+    if cloud is None:
+        return surface_points(terrain)
+    pts = np.asarray(cloud, dtype=np.float64).reshape(-1, 3)
+    i, j = terrain.grid.cell_of(pts[:, 0], pts[:, 1])
+    inside = terrain.grid.contains(i, j)
+    empty = np.ones(terrain.shape, dtype=bool)
+    empty[i[inside], j[inside]] = False
+    return np.vstack([pts, surface_points(terrain, empty)])

@@ -299,7 +299,7 @@ def _mission_conditions(filters: ExportFilter) -> list[ColumnElement[bool]]:
     if filters.state is not None:
         conditions.append(MISSIONS.c.state == filters.state)
     if filters.map_id is not None:
-        conditions.append(MISSIONS.c.plan_id.in_(select(PLANS.c.id).where(PLANS.c.map_id == filters.map_id)))
+        conditions.append(MISSIONS.c.map_id == filters.map_id)
     if filters.mission_id is not None:
         conditions.append(MISSIONS.c.id == filters.mission_id)
     return conditions
@@ -310,8 +310,9 @@ def _map_conditions(table: Table, filters: ExportFilter) -> list[ColumnElement[b
     if filters.map_id is not None:
         conditions.append(table.c.id == filters.map_id)
     if filters.mission_id is not None:
-        map_of_mission = select(PLANS.c.map_id).join(MISSIONS, MISSIONS.c.plan_id == PLANS.c.id)
-        conditions.append(table.c.id.in_(map_of_mission.where(MISSIONS.c.id == filters.mission_id)))
+        of_mission = MISSIONS.c.id == filters.mission_id  # the map it flew over, and the map a survey made
+        flown = select(MISSIONS.c.map_id).where(of_mission)
+        conditions.append(table.c.id.in_(flown.union(select(MISSIONS.c.result_map_id).where(of_mission))))
     return conditions
 
 
@@ -695,7 +696,9 @@ def _mission_metadata(mission: Row[Any], plan: Row[Any] | None, geo_origin: Any)
     return {
         "mission_id": text(mission.id),
         "plan_id": text(mission.plan_id),
-        "map_id": text(plan.map_id if plan is not None else None),
+        "kind": text(mission.kind),
+        "map_id": text(mission.map_id),
+        "result_map_id": text(mission.result_map_id),
         "route_index": text(mission.route_index),
         "fleet": text(mission.fleet),
         "fleet_options": _redacted_json_text(mission.fleet_options),
@@ -724,8 +727,10 @@ def _mission_header(connection: Connection, mission_id: int) -> tuple[Row[Any], 
         raise MissionNotFound(f"mission {mission_id} not found")
     plan = connection.execute(select(plans).where(plans.c.id == mission.plan_id)).one_or_none()
     geo_origin = None
-    if plan is not None:
-        geo_origin = connection.execute(select(maps.c.geo_origin).where(maps.c.id == plan.map_id)).scalar_one_or_none()
+    if mission.map_id is not None:
+        geo_origin = connection.execute(
+            select(maps.c.geo_origin).where(maps.c.id == mission.map_id)
+        ).scalar_one_or_none()
     return mission, plan, geo_origin
 
 

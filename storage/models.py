@@ -112,12 +112,24 @@ class PlanRoute(Base):
 
 
 class MissionRecord(Base):
-    """One execution of one route of a plan by a fleet backend."""
+    """One execution by a fleet backend: of one route of a plan by the team (kind ``team``), or of the scout's
+    survey over an area of a map (kind ``survey``: no plan; its scan becomes the map ``result_map_id``)."""
 
     __tablename__ = "missions"
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    plan_id: Mapped[int] = mapped_column(ForeignKey("plans.id", ondelete="CASCADE"), index=True)
+    kind: Mapped[str] = mapped_column(String(16), default="team", server_default="team")
+    plan_id: Mapped[int | None] = mapped_column(ForeignKey("plans.id", ondelete="CASCADE"), index=True, nullable=True)
+    map_id: Mapped[int | None] = mapped_column(
+        ForeignKey("maps.id", ondelete="CASCADE", name="fk_missions_map_id_maps"), index=True, nullable=True
+    )
+    """The map the mission flies over (a team mission's: its plan's)."""
+    survey: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    """A survey's request, pattern, cost and command (``FlySurvey.to_dict``)."""
+    result_map_id: Mapped[int | None] = mapped_column(
+        ForeignKey("maps.id", ondelete="SET NULL", name="fk_missions_result_map_id_maps"), nullable=True
+    )
+    """The map a survey's scan became."""
     route_index: Mapped[int] = mapped_column(Integer, default=0)
     fleet: Mapped[str] = mapped_column(String(32))
     fleet_options: Mapped[dict[str, Any]] = mapped_column(JSON, default=dict)
@@ -140,7 +152,7 @@ class MissionRecord(Base):
     """The executor has paused and asks an operator to intervene."""
     failure: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 
-    plan: Mapped[PlanRecord] = relationship(back_populates="missions")
+    plan: Mapped[PlanRecord | None] = relationship(back_populates="missions")
 
 
 class SegmentExecution(Base):

@@ -144,7 +144,7 @@ def add_mission() -> Any:
             "started_at": STORAGE_T0,
         }
         values.update(fields)
-        mission = MissionRecord(plan_id=plan.id, **values)
+        mission = MissionRecord(plan_id=plan.id, map_id=plan.map_id, **values)
         session.add(mission)
         session.flush()
         return mission

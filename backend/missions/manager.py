@@ -23,12 +23,12 @@ from sqlalchemy.orm import Session, sessionmaker
 from backend.errors import Conflict, InvalidInput, NotFound
 from backend.missions.run import MissionRun, RunServices
 from backend.missions.state import STARTABLE, MissionState
-from fleet.commands import commands_from_route
+from fleet.commands import FlySurvey, commands_from_route
 from fleet.telemetry import TeamTelemetry
-from planner.platforms import recorded_params
+from planner.platforms import default_platform_params, recorded_params
 from planner.route import Route
 from storage.metrics import stored_replans
-from storage.models import MissionRecord, PlanRecord, utcnow
+from storage.models import MapRecord, MissionRecord, PlanRecord, utcnow
 
 log = logging.getLogger("harp.executor")
 
@@ -45,6 +45,7 @@ class MissionManager:
         energy_margin: float = 0.25,
         load_terrain: Any = None,
         load_planner: Any = None,
+        make_survey_map: Any = None,
     ) -> None:
         self.sessions = sessions
         self.load_terrain = load_terrain
@@ -57,7 +58,7 @@ class MissionManager:
         self.telemetry_listeners: list[Any] = []
         self.services = RunServices(
             sessions, self.owner, telemetry_rate_hz, docking_retries, self.notify_telemetry, self.mission_finished,
-            load_planner, energy_margin,
+            load_planner, energy_margin, make_survey_map,
         )  # fmt: skip
 
     async def start(self, mission_id: int) -> MissionRun:
@@ -69,16 +70,23 @@ class MissionManager:
                 raise NotFound(f"mission {mission_id} not found")
             if record.state not in STARTABLE:
                 raise Conflict(f"mission {mission_id} is {record.state}; only a new or interrupted mission starts")
-            plan = session.get(PlanRecord, record.plan_id)
-            assert plan is not None
-            route = Route.from_dict(plan.routes[record.route_index])
             start_at = record.last_completed_segment + 1
-            try:
-                commands_from_route(route)
-            except ValueError as exc:
-                raise InvalidInput(f"the plan's route cannot be executed: {exc}") from None
-            replans = stored_replans(session, mission_id)
-            terrain = self.load_terrain(plan.map) if self.load_terrain is not None else None
+            survey, route, params, replans = None, None, default_platform_params("harp"), []
+            if record.kind == "survey":  # one command: flown again from its start after an interruption
+                survey, start_at = FlySurvey.from_dict((record.survey or {})["command"]), 0
+                reference = session.get(MapRecord, record.map_id)
+                terrain = self.load_terrain(reference) if self.load_terrain is not None and reference else None
+            else:
+                plan = session.get(PlanRecord, record.plan_id)
+                assert plan is not None
+                route = Route.from_dict(plan.routes[record.route_index])
+                try:
+                    commands_from_route(route)
+                except ValueError as exc:
+                    raise InvalidInput(f"the plan's route cannot be executed: {exc}") from None
+                replans = stored_replans(session, mission_id)
+                terrain = self.load_terrain(plan.map) if self.load_terrain is not None else None
+                params = recorded_params(plan.params)
             claimed = session.execute(
                 update(MissionRecord)
                 .where(MissionRecord.id == mission_id, MissionRecord.state == record.state)
@@ -93,10 +101,10 @@ class MissionManager:
             )
             if claimed.rowcount != 1:  # type: ignore[attr-defined]
                 raise Conflict(f"mission {mission_id} was started by another process")
-        params = recorded_params(plan.params)
         run = MissionRun(
-            self.services, record, route, start_at=start_at, terrain=terrain, params=params, replans=replans
-        )
+            self.services, record, route, start_at=start_at, terrain=terrain, params=params, replans=replans,
+            survey=survey,
+        )  # fmt: skip
         self.runs[mission_id] = run
         run.recorder.note(
             0.0 if start_at == 0 else -1.0,

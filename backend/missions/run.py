@@ -35,7 +35,7 @@ from backend.missions.recorder import Recorder
 from backend.missions.replan import REPLAN_FAILED, REPLANNED, TeamState, replan_event, site_exclusion_radius_m
 from backend.missions.state import MissionState, checked
 from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, MissionSetup, Subscription, adapter_class
-from fleet.commands import Command, Dock, commands_with_replans
+from fleet.commands import Command, Dock, FlySurvey, commands_with_replans
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected, DockingFailed
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.energy import reserve_shortfalls
@@ -79,6 +79,9 @@ class RunServices:
     re-planning in flight; None: no re-plans, a failed command is tried again after a hand-back."""
     energy_margin: float = 0.25
     """How far energy may run ahead of the plan before the reserves are checked on the rest of the route."""
+    make_survey_map: Callable[[int, list[list[float]]], dict[str, Any]] | None = None
+    """``make_survey_map(mission_id, scan)``, blocking: a survey's map from its scout's LiDAR poses (the new
+    map's id, name and quality); None: a survey's cloud is awaited as an upload."""
 
 
 @dataclasses.dataclass
@@ -102,12 +105,13 @@ class MissionRun:
         self,
         services: RunServices,
         record: MissionRecord,
-        route: Route,
+        route: Route | None,
         *,
         start_at: int,
         terrain: TerrainMap | None = None,
         params: PlatformParams | None = None,
         replans: list[dict[str, Any]] | None = None,
+        survey: FlySurvey | None = None,
     ) -> None:
         self.terrain = terrain
         self.params = params or default_platform_params("harp")
@@ -117,7 +121,16 @@ class MissionRun:
         self.fleet = record.fleet
         self.fleet_options = dict(record.fleet_options or {})
         self.route = route
-        self.commands, self.pieces = commands_with_replans(route, replans or [], services.docking_retries + 1)
+        self.survey = survey
+        """A survey mission's one command (``route`` is None): the scout's flight, then its map."""
+        self._survey_energy_wh = float((record.survey or {}).get("energy_wh", 0.0))
+        self._scan: list[list[float]] | None = None
+        if survey is not None:
+            self.commands: list[Command] = [survey]
+            self.pieces: list[tuple[int, Route]] = []
+        else:
+            assert route is not None
+            self.commands, self.pieces = commands_with_replans(route, replans or [], services.docking_retries + 1)
         """``pieces``: ``(first command index, route)``, the route each command comes from; re-plans add pieces
         (a resumed mission's re-plans are applied again)."""
         self.excluded_sites: list[tuple[float, float]] = []
@@ -159,7 +172,10 @@ class MissionRun:
         """Another process took the mission over (this one stalled past its lease): stop, write nothing more."""
 
     def _expected(self, index: int, command: Command) -> SegmentPlan:
-        """What the route priced command ``index`` at: a segment's length and energy, a transition's energy."""
+        """What the route priced command ``index`` at: a segment's length and energy, a transition's energy (a
+        survey: the scout's flight and energy)."""
+        if isinstance(command, FlySurvey):
+            return SegmentPlan(command.flight_length_m, self._survey_energy_wh)
         route = next(r for start, r in reversed(self.pieces) if start <= index)
         if command.segment_index is not None:
             seg = route.segments[command.segment_index]
@@ -249,6 +265,8 @@ class MissionRun:
             fail = result.failure.to_dict() if result.failure else None
             self.recorder.segment_finished(row, state, result.ended_s, result.energy_wh, fail)
             if result.ok:
+                if isinstance(command, FlySurvey):
+                    self._scan = result.data.get("scan")
                 if not self._held_in_command:
                     executed = sum(wh for module, wh in result.energy_wh.items() if module != "scout")
                     self._flown.append((self.expected[index].team_energy_wh, executed))
@@ -262,7 +280,30 @@ class MissionRun:
                 continue
             self._flush_requests()
             await self._ask_operator(result.failure)
-            self._replan_reason = "operator_hand_back"
+            if self.plan_id is not None:  # else the failed command is flown again after the hand-back
+                self._replan_reason = "operator_hand_back"
+        if self.survey is not None:
+            return await self._map_the_survey()
+        return MissionState.COMPLETED, None
+
+    async def _map_the_survey(self) -> tuple[MissionState, Any]:
+        """The survey flown: its scan becomes a new map (off the loop), or, from a fleet that cannot report its
+        LiDAR (a real scout keeps its cloud on board), the mission ends asking for the cloud's upload."""
+        make, t = self.services.make_survey_map, self.t_s
+        if self._scan is None or make is None:
+            message = f"upload the scout's cloud with survey_mission_id={self.mission_id} to make its map"
+            self._note(t, "survey_cloud_awaited", {"message": message})
+            return MissionState.COMPLETED, None
+        self.phase = "mapping"
+        self.recorder.mission(phase=self.phase, mission_time_s=t)
+        self._publish({"type": "segment", "index": 0, "kind": "mapping", "phase": self.phase})
+        try:
+            made = await asyncio.get_running_loop().run_in_executor(None, make, self.mission_id, self._scan)
+        except (InvalidInput, InputError) as exc:
+            failure = {"code": "survey_map_failed", "message": str(exc)}
+            self._note(t, "survey_map_failed", failure)
+            return MissionState.FAILED, failure
+        self._note(t, "survey_map_ready", made)
         return MissionState.COMPLETED, None
 
     # -- re-planning in flight -------------------------------------------------------------------------------
@@ -271,7 +312,7 @@ class MissionRun:
         """The plan's planner, loaded (or searched again) in a worker thread as the mission starts, so a
         re-plan later costs milliseconds; with the sites a resumed mission had left out, left out again."""
         load = self.services.load_planner
-        if load is None:
+        if load is None or self.plan_id is None:
             return None
         loop = asyncio.get_running_loop()
         try:
@@ -580,4 +621,5 @@ def phase_of(command: Command) -> str:
         "undock": "undock",
         "fly_formation": "formation_flight",
         "dock": "dock",
+        "fly_survey": "survey",
     }.get(command.kind, command.kind)

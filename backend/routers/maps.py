@@ -13,6 +13,7 @@ from backend.deps import MAX_ID, ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
 from backend.schemas import ErrorBody, LayerName, LayerRead, MapList, MapRead
 from backend.services import maps as service
+from backend.services import surveys
 from planner.errors import InputError
 from planner.geo import GeoOrigin
 from planner.ingest import CloudFilters
@@ -75,8 +76,15 @@ async def upload_map(
         bool, Form(description="LAS/LAZ classes: ground (2) alone gives the elevation, water (9) is an obstacle")
     ] = True,
     geo_origin: Annotated[str | None, Form(description="LAT,LON[,ALT] of the map frame's origin")] = None,
+    survey_mission_id: Annotated[
+        int | None,
+        Form(ge=1, le=MAX_ID, description="the survey mission whose scout recorded this cloud (the map is linked)"),
+    ] = None,
 ) -> MapRead:
     filename = file.filename or ""
+    if survey_mission_id is not None:
+        with ctx.sessions() as session:
+            surveys.check_awaits_cloud(session, survey_mission_id)
     try:
         params = TerrainParams(
             resolution_m=parse_resolution(resolution),
@@ -118,6 +126,8 @@ async def upload_map(
         record = service.record_map(
             session, ctx.store, terrain, display, name=name or filename, source_filename=filename
         )
+        if survey_mission_id is not None:
+            surveys.link_uploaded_map(session, survey_mission_id, record)
         return MapRead.model_validate(service.map_read(record))
 
 

@@ -7,6 +7,7 @@ from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import StreamingResponse
 from sqlalchemy import select
 
@@ -25,12 +26,13 @@ from backend.schemas import (
     GoalChanged,
     InterventionAction,
     InterventionRead,
-    MissionCreate,
     MissionList,
     MissionMetricsRead,
     MissionRead,
+    MissionRequest,
     MissionState,
     MissionStates,
+    SurveyCreate,
 )
 from backend.services import missions as service
 from storage import log_exports
@@ -57,18 +59,23 @@ def _read(ctx: ContextDep, mission_id: PathId) -> MissionRead:
     response_model=MissionRead,
     status_code=status.HTTP_201_CREATED,
     responses=ERRORS,
-    summary="Create a mission from a plan's route and a fleet backend",
+    summary="Create a mission: a plan's route for the team, or the scout's survey of an area (kind survey)",
 )
-async def create_mission(body: MissionCreate, ctx: ContextDep) -> MissionRead:
+async def create_mission(body: MissionRequest, ctx: ContextDep) -> MissionRead:
+    options = body.fleet_options.model_dump(exclude_none=True, exclude_defaults=True)
+    allow = tuple(ctx.settings.mavlink_allow)
     with ctx.sessions() as session, session.begin():
-        mission = service.create_mission(
-            session,
-            plan_id=body.plan_id,
-            route_index=body.route_index,
-            fleet=body.fleet,
-            fleet_options=body.fleet_options.model_dump(exclude_none=True, exclude_defaults=True),
-            mavlink_allow=tuple(ctx.settings.mavlink_allow),
-        )
+        if isinstance(body, SurveyCreate):
+            request = body.model_dump(exclude={"kind", "fleet", "fleet_options", "start"})
+            mission = await run_in_threadpool(
+                service.create_survey_mission, session, ctx.store, request, fleet=body.fleet, fleet_options=options,
+                mavlink_allow=allow,
+            )  # fmt: skip
+        else:
+            mission = service.create_mission(
+                session, plan_id=body.plan_id, route_index=body.route_index, fleet=body.fleet, fleet_options=options,
+                mavlink_allow=allow,
+            )  # fmt: skip
         mission_id = mission.id
     if body.start:
         await ctx.missions.start(mission_id)

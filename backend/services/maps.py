@@ -122,6 +122,7 @@ def map_read(record: MapRecord) -> dict[str, Any]:
         "geo_origin": record.geo_origin,
         "params": record.meta.get("params") or {},
         "quality": s.get("quality"),
+        "survey_mission_id": record.meta.get("survey_mission_id"),
     }
 
 

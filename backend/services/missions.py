@@ -13,9 +13,12 @@ from backend.auth import Forbidden
 from backend.errors import InvalidInput, NotFound
 from backend.missions.manager import MissionManager
 from backend.missions.state import ACTIVE, MissionState
+from backend.services import surveys
+from backend.services.files import ContentStore
+from backend.services.maps import get_map_record, load_terrain
 from fleet.adapter import adapter_class
 from fleet.commands import commands_with_replans
-from planner.platforms import recorded_params
+from planner.platforms import default_platform_params, recorded_params
 from planner.route import Route
 from storage.metrics import autonomy_ratio, stored_holds, stored_replans
 from storage.models import Intervention, MissionRecord, PlanRecord, SegmentExecution
@@ -47,18 +50,51 @@ def create_mission(
     route = Route.from_dict(plan.routes[route_index])
     if not route.feasible:
         raise InvalidInput(f"route {route_index} of plan {plan_id} is infeasible ({route.reason})")
+    _check_fleet(fleet, fleet_options, mavlink_allow)
+    mission = MissionRecord(
+        plan_id=plan_id,
+        map_id=plan.map_id,
+        route_index=route_index,
+        fleet=fleet,
+        fleet_options=fleet_options,
+        state=MissionState.CREATED,
+    )
+    session.add(mission)
+    session.flush()
+    return mission
+
+
+def create_survey_mission(
+    session: Session,
+    store: ContentStore,
+    request: dict[str, Any],
+    *,
+    fleet: str,
+    fleet_options: dict[str, Any],
+    mavlink_allow: tuple[str, ...] = (),
+) -> MissionRecord:
+    """A new survey mission over an area of map ``request["map_id"]`` (the :class:`~backend.schemas.
+    SurveyCreate` fields); :class:`InvalidInput` naming why an area cannot be flown."""
+    record = get_map_record(session, request["map_id"])
+    terrain = load_terrain(store, record)
+    survey = surveys.survey_request(terrain, request, default_platform_params("harp").energy)
+    _check_fleet(fleet, fleet_options, mavlink_allow)
+    mission = MissionRecord(
+        kind="survey", map_id=record.id, survey=survey, fleet=fleet, fleet_options=fleet_options,
+        state=MissionState.CREATED,
+    )  # fmt: skip
+    session.add(mission)
+    session.flush()
+    return mission
+
+
+def _check_fleet(fleet: str, fleet_options: dict[str, Any], mavlink_allow: tuple[str, ...]) -> None:
     try:
         adapter_class(fleet).check_options(fleet_options)
     except ValueError as exc:
         raise InvalidInput(str(exc)) from None
     if fleet == "mavlink":  # a server policy, not the backend's: which links an operator may make it open
         _check_connections(fleet_options.get("connections"), mavlink_allow)
-    mission = MissionRecord(
-        plan_id=plan_id, route_index=route_index, fleet=fleet, fleet_options=fleet_options, state=MissionState.CREATED
-    )
-    session.add(mission)
-    session.flush()
-    return mission
 
 
 def _check_connections(connections: Any, allow: tuple[str, ...]) -> None:
@@ -99,7 +135,7 @@ def list_missions(
     if state:
         query = query.where(MissionRecord.state == state)
     if map_id is not None:
-        query = query.join(PlanRecord).where(PlanRecord.map_id == map_id)
+        query = query.where(MissionRecord.map_id == map_id)
     if since is not None:
         query = query.where(MissionRecord.created_at >= since)
     if until is not None:
@@ -118,17 +154,18 @@ def mission_read(
 ) -> dict[str, Any]:
     """A mission as the API reads it; ``final_modules``: an ended mission's modules as last recorded (one
     mission's read, not a list's)."""
-    """A mission's state: live from its run when this process executes it, else as its owner committed it."""
     run = manager.get(mission.id)
     live = run.snapshot() if run is not None else None
     mission_time = run.t_s if run is not None else mission.mission_time_s
     taken = intervals(session, mission.id)
     spans = [(iv.started_t_s, iv.ended_t_s) for iv in taken]
     spans += stored_holds(session, mission.id)  # waiting for an operator is not autonomy
-    plan = session.get(PlanRecord, mission.plan_id)
+    plan = session.get(PlanRecord, mission.plan_id) if mission.plan_id is not None else None
     replans = stored_replans(session, mission.id, with_time=True)
     planned = Route.from_dict(plan.routes[mission.route_index]) if plan else None
     segments = len(commands_with_replans(planned, replans)[0]) if planned is not None else 0
+    if mission.kind == "survey":
+        segments = 1
     if live is not None and mission.ended_at is None:  # a run's last moments: its final row is the truth
         assert run is not None
         now = {k: live[k] for k in ("state", "phase", "current_segment", "awaiting_operator")}
@@ -146,9 +183,14 @@ def mission_read(
         now = {"state": mission.state, "phase": None, "current_segment": mission.current_segment}
         modules = feed.latest_modules(session, mission.id) if final_modules else []
         now |= {"awaiting_operator": False, "modules": modules, "open_intervention": None}
+    survey = {k: v for k, v in mission.survey.items() if k != "command"} if mission.survey else None
     return {
         "id": mission.id,
+        "kind": mission.kind,
         "plan_id": mission.plan_id,
+        "map_id": mission.map_id,
+        "survey": survey,
+        "result_map_id": mission.result_map_id,
         "route_index": mission.route_index,
         "fleet": mission.fleet,
         "fleet_options": mission.fleet_options,
@@ -176,10 +218,9 @@ def _control(taken: list[Intervention], open_id: int | None) -> dict[str, Any] |
 
 
 def _battery_wh(plan: PlanRecord | None) -> dict[str, float]:
-    """Each module's battery capacity (Wh) as the plan was made with (its energy parameters)."""
-    if plan is None:
-        return {}
-    energy = recorded_params(plan.params or {}).energy
+    """Each module's battery capacity (Wh) as the plan was made with (its energy parameters; a survey's: the
+    defaults it was priced with)."""
+    energy = recorded_params(plan.params or {}).energy if plan else default_platform_params("harp").energy
     kinds = {"scout": "scout", "payload": "payload", **{f"rover{k}": "rover" for k in range(1, 5)}}
     return {name: round(energy.module(kind).battery_wh, 3) for name, kind in kinds.items()}
 

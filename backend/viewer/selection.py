@@ -123,7 +123,7 @@ class SelectionStore:
         replans = stored_replans(session, mission.id)
         cached = self._commands.get(mission.id)
         if cached is None or cached[0] != len(replans):
-            plan = session.get(PlanRecord, mission.plan_id)
+            plan = session.get(PlanRecord, mission.plan_id) if mission.plan_id is not None else None
             route = Route.from_dict(plan.routes[mission.route_index]) if plan is not None else None
             commands, pieces = commands_with_replans(route, replans) if route is not None else ([], [])
             self._commands[mission.id] = (len(replans), commands, pieces)

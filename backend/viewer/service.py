@@ -197,6 +197,8 @@ class ViewerService:
                 if mission is None:
                     raise NotFound(f"mission {mission_id} not found")
                 plan_id = mission.plan_id
+                if plan_id is None:  # a survey: the map it flies over, no plan
+                    map_id = mission.map_id
             plan = None
             if plan_id is not None:
                 plan = session.get(PlanRecord, plan_id)

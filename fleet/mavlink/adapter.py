@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fleet.adapter import CommandHandle, FleetAdapter, MissionSetup
-from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
+from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, FlySurvey, Hold, Resume, Undock
 from fleet.docking import DockingCriteria, docking_positions, formation_centre
 from fleet.errors import (
     CommandAborted,
@@ -69,7 +69,7 @@ from fleet.mavlink import behaviours
 from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
 from fleet.mavlink.control import TeamControlParams
 from fleet.mavlink.frames import MapFrame
-from fleet.mavlink.missions import FlyMission, mission_length_m
+from fleet.mavlink.missions import FlyMission, mission_length_m, survey_mission
 from fleet.mavlink.protocol import MAV, LockWiring, MissionItem, adapter_connections, result_name, system_id
 from fleet.mavlink.transport import Endpoint, MavlinkLink
 from fleet.runs import CommandLifecycle, CommandRun, check_mode, link_lost, low_battery, time_bound_s
@@ -299,6 +299,8 @@ class MavlinkFleetAdapter(FleetAdapter):
             raise CommandRejected(f"{command.kind} rejected: the MAVLink fleet is closed")
         if self._task is None:
             await self.start()
+        if isinstance(command, FlySurvey):
+            command = self._survey_mission(command)
         handle = CommandHandle(self._next_id(), command, self.t_s)
         if isinstance(command, Hold):
             return self._hold(handle)
@@ -521,6 +523,14 @@ class MavlinkFleetAdapter(FleetAdapter):
     # ======================================================================================================
     # commands
     # ======================================================================================================
+    def _survey_mission(self, cmd: FlySurvey) -> FlyMission:
+        """The survey as PX4 flies it: a mission from where the scout stands (its home), altitudes relative."""
+        if "scout" not in self.clients:
+            raise CommandRejected("fly_survey rejected: no scout is connected")
+        home = self.estimate("scout")[0]
+        items = survey_mission(cmd.waypoints, cmd.altitude_m, self.frame, home_m=home, speed_mps=cmd.speed_mps)
+        return FlyMission(module="scout", items=tuple(items), speed_mps=cmd.speed_mps, timeout_s=cmd.timeout_s)
+
     def _check_can_start(self, command: Command) -> None:
         self._life.check_idle(command)
         if isinstance(command, FlyMission):

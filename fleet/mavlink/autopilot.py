@@ -54,10 +54,9 @@ from fleet.mavlink.params import ParamStore
 from fleet.mavlink.protocol import MAV, RELATIVE_ALT_FRAMES, MissionItem
 from fleet.sim.faults import Fault
 from fleet.sim.health import TeamHealth
-from fleet.sim.kernels import flight_step
 from fleet.sim.params import SimParams
 from fleet.sim.physics import StartPose, TeamPhysics
-from planner.energy import flight_power_w
+from fleet.sim.scout import ScanPose, ScoutBody
 from planner.geo import GeoOrigin
 from planner.manoeuvres import BELOW_FLOOR_M
 from planner.terrain import TerrainMap
@@ -167,16 +166,6 @@ class Autopilot:
         self.status.append((severity, text))
 
 
-@dataclass
-class ScanPose:
-    """Where the scout was when its LiDAR took a sweep: truth and its own estimate (m), yaw (rad)."""
-
-    t_s: float
-    true_m: FloatArray
-    estimate_m: FloatArray
-    yaw_rad: float
-
-
 class AutopilotTeam:
     """The simulated team flown by per-module autopilots; see the module docstring."""
 
@@ -213,7 +202,7 @@ class AutopilotTeam:
         self.scan: list[ScanPose] = []
         self._link_back_at: dict[str, float | None] = {}
         self._scan_next_t = 0.0
-        self._scout = _Body(self.physics.scout_pos.copy(), self.physics.scout_yaw)
+        self._scout = ScoutBody(self.physics.scout_pos.copy(), self.physics.scout_yaw)
         self._scout_rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(3)[2])
         self._payload_on_supports = self.physics.mode[PAYLOAD] == "assembled"
         for name in MODULES:
@@ -878,95 +867,23 @@ class AutopilotTeam:
                     u, yaw_ref = self._command(ap, body.est_pos, body.est_vel, body.est_yaw, floor)
                 ap.airborne = bool(ap.airborne or body.pos[2] - floor > 0.15)
             landing = ap.airborne or self.t - ap.took_off_s > LANDING_ARMED_AFTER_S
-            touched = body.step(self, u, yaw_ref, floor, landing)
+            touched = body.step(self.physics, u, yaw_ref, floor, landing)
             if touched:
                 self._touched_down_scout(ap, floor)
         body.sense(self._scout_rng, self.params)
-        self.physics.scout_pos, self.physics.scout_yaw = body.est_pos.copy(), body.est_yaw
-        self._scout_energy(body)
+        body.report(self.physics)
+        body.draw_energy(self.physics)
         self._record_scan(body)
 
     def _touched_down_scout(self, ap: Autopilot, floor: float) -> None:
-        body = self._scout
-        body.flying = False
-        body.pos[2] = floor
-        body.vel[:] = 0.0
-        body.acc[:] = 0.0
         ap.airborne = False
         ap.landed_at_s = self.t
         self._landing_item_done(ap)
 
-    def _scout_energy(self, body: _Body) -> None:
-        e = self.params.energy
-        mi = MODULES.index(SCOUT)
-        if body.flying:
-            vz = float(body.vel[2])
-            phase = "cruise"
-            if vz > 0.25 * e.climb_rate_m_s:
-                phase = "takeoff"
-            elif vz < -0.25 * e.descent_rate_m_s:
-                phase = "landing"
-            power = float(flight_power_w(e, SCOUT, phase))
-        else:
-            power = e.module(SCOUT).electronics_w
-        used = power * self.physics.dt / 3600.0
-        self.physics.energy_used_wh[mi] += used
-        self.physics.remaining_wh[mi] -= used
-
-    def _record_scan(self, body: _Body) -> None:
+    def _record_scan(self, body: ScoutBody) -> None:
         if body.flying and self.autopilots[SCOUT].mode == "AUTO.MISSION" and self.t >= self._scan_next_t:
             self.scan.append(ScanPose(self.t, body.pos.copy(), body.est_pos.copy(), body.yaw))
             self._scan_next_t = self.t + self.scan_period_s
-
-
-class _Body:
-    """A lone multirotor (the scout) on the team's flight kernel; estimates are truth plus RTK-grade noise."""
-
-    def __init__(self, position: FloatArray, yaw: float) -> None:
-        self.pos = np.asarray(position, dtype=np.float64).copy()
-        self.vel = np.zeros(3)
-        self.acc = np.zeros(3)
-        self.yaw = float(yaw)
-        self.dist_hat = np.zeros(3)
-        self.flying = False
-        self.est_pos = self.pos.copy()
-        self.est_vel = np.zeros(3)
-        self.est_yaw = self.yaw
-        self.freeze = self.pos.copy()
-
-    def step(self, team: AutopilotTeam, u: FloatArray, yaw_ref: float, floor: float, landing: bool) -> bool:
-        """One flight step; ``True`` when it touched its floor."""
-        if not self.flying:
-            return False
-        fp = team.params.flight
-        pos, vel, acc = (
-            self.pos[None, :].copy(),
-            self.vel[None, :].copy(),
-            self.acc[None, :].copy(),
-        )
-        yaw, dist = np.array([self.yaw]), self.dist_hat[None, :].copy()
-        touched = np.zeros(1, dtype=bool)
-        flight_step(
-            pos, vel, acc, yaw, dist, np.asarray(u, dtype=np.float64)[None, :], np.array([yaw_ref]),
-            team.physics.wind_mean, team.physics.gust, np.zeros((1, 3)), np.ones(1, dtype=bool), np.array([landing]),
-            np.array([floor]), team.physics.dt, fp.actuator_tau_s, fp.disturbance_tau_s, fp.drag_per_s,
-            fp.max_accel_xy_mps2, fp.max_accel_z_mps2, fp.yaw_gain, math.radians(fp.max_yaw_rate_dps), touched,
-        )  # fmt: skip
-        self.pos, self.vel, self.acc, self.yaw, self.dist_hat = (
-            pos[0],
-            vel[0],
-            acc[0],
-            float(yaw[0]),
-            dist[0],
-        )
-        return bool(touched[0])
-
-    def sense(self, rng: np.random.Generator, params: SimParams) -> None:
-        nz = params.noise
-        sigma = np.array([nz.white_xy_m, nz.white_xy_m, nz.white_z_m])
-        self.est_pos = self.pos + rng.standard_normal(3) * sigma
-        self.est_vel = self.vel + rng.standard_normal(3) * nz.velocity_mps
-        self.est_yaw = self.yaw + float(rng.standard_normal()) * math.radians(nz.yaw_deg)
 
 
 def _vehicle_params(name: str, sim: SimParams, offboard_loss_s: float, auto_disarm_s: float) -> ParamStore:

@@ -28,12 +28,12 @@ from typing import Any, Self
 import numpy as np
 
 from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter, MissionSetup
-from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, Undock
+from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, FlySurvey, Undock
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected
 from fleet.geometry import AssemblyGeometry
 from fleet.sim.faults import Fault
 from fleet.sim.params import SimParams
-from fleet.sim.physics import StartPose
+from fleet.sim.physics import SCOUT_PARKED_M, StartPose
 from fleet.sim.team import SimTeam, start_pose_for_route
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.geo import GeoOrigin
@@ -230,15 +230,21 @@ class SimFleetAdapter(FleetAdapter):
             self._handles.clear()
 
 
-def resume_pose(route: Route, commands: Sequence[Command], index: int, terrain: TerrainMap | None) -> StartPose:
+def resume_pose(route: Route | None, commands: Sequence[Command], index: int, terrain: TerrainMap | None) -> StartPose:
     """Where the simulated team stands before ``commands[index]``: the route's start, or, when a mission
-    resumes after an interruption, the start of the next command (assembled, or hovering for a flight)."""
-    if index == 0:
-        return start_pose_for_route(route)
+    resumes after an interruption, the start of the next command (assembled, or hovering for a flight). For
+    a survey (no route), parked so that the scout stands at the survey's home."""
     command = commands[index]
 
     def ground_z(x: float, y: float) -> float:
         return 0.0 if terrain is None else terrain.ground_height_m(x, y, 0.0)
+
+    if isinstance(command, FlySurvey):
+        x, y = command.home_xy_m if command.home_xy_m is not None else (float(v) for v in command.waypoints[0])
+        return StartPose(x + SCOUT_PARKED_M, y, ground_z(x, y), 0.0)
+    if index == 0:
+        assert route is not None
+        return start_pose_for_route(route)
 
     if isinstance(command, DriveAssembled):
         p = command.path

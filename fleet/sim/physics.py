@@ -60,6 +60,10 @@ TEAM_TO_MODULE = np.array([MODULES.index(name) for name in TEAM])
 IN_TEAM = np.array([name in TEAM for name in MODULES])
 
 
+SCOUT_PARKED_M = 2.5
+"""Where the scout parks: this far behind the assembled team (m, against its heading)."""
+
+
 @dataclass(frozen=True)
 class StartPose:
     """Where the assembled team stands at the start: ``(x, y)`` and ground height ``z`` (m), heading (deg)."""
@@ -115,8 +119,11 @@ class TeamPhysics:
         self.last_twist = np.zeros(3)
         self.place_assembled(np.zeros(3))
         c, s = math.cos(self.pose[2]), math.sin(self.pose[2])
-        self.scout_pos = np.array([start.x - 2.5 * c, start.y - 2.5 * s, start.z])
+        self.scout_pos = np.array([start.x - SCOUT_PARKED_M * c, start.y - SCOUT_PARKED_M * s, start.z])
         self.scout_yaw = float(self.pose[2])
+        self.scout_vel = np.zeros(3)
+        self.scout_flying = False
+        """The scout as telemetry shows it (its estimate); whoever flies it (:mod:`fleet.sim.scout`) sets these."""
         self.slip_noise = np.zeros(3)
         self.last_tracks = np.zeros((self.geom.rovers, 2))
         if start.flying_altitude_m is not None:

@@ -46,6 +46,7 @@ class TelemetrySampler:
         pos[_SCOUT] = ph.scout_pos
         vel = np.zeros((n, 3))
         vel[TEAM_TO_MODULE] = ph.est_vel
+        vel[_SCOUT] = ph.scout_vel
         yaw = np.empty(n)
         yaw[TEAM_TO_MODULE] = ph.est_yaw
         yaw[_SCOUT] = ph.scout_yaw
@@ -59,7 +60,7 @@ class TelemetrySampler:
             if not up[mi]:
                 continue
             if mi == _SCOUT:
-                self._mode[mi], self._locks[mi] = "landed", ()
+                self._mode[mi], self._locks[mi] = ("flying" if ph.scout_flying else "landed"), ()
             else:
                 k = TEAM_INDEX[name]
                 self._mode[mi] = ph.mode[k]

@@ -25,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from fleet.adapter import CommandProgress, CommandResult, CommandStatus
-from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, Hold, Resume, Undock
+from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, FlySurvey, Hold, Resume, Undock
 from fleet.docking import DockingAttempt
 from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.geometry import TEAM
 from fleet.runs import CommandLifecycle, CommandRun, check_mode, time_bound_s
 from fleet.sim.behaviours import Behaviour, TeamBehaviours
 from fleet.sim.faults import Fault
@@ -35,6 +36,7 @@ from fleet.sim.health import TeamHealth
 from fleet.sim.params import SimParams
 from fleet.sim.physics import StartPose, TeamPhysics
 from fleet.sim.sampling import TelemetrySampler
+from fleet.sim.scout import ScoutBody, fly_scout, scout_landing, survey_flight, together
 from fleet.telemetry import EventKind, FleetEvent, TeamTelemetry
 from planner.geo import GeoOrigin
 from planner.route import Route
@@ -97,6 +99,9 @@ class SimTeam:
         self.physics = TeamPhysics(self.params, seed=self.seed, start=start, terrain=terrain)
         self.health = TeamHealth(self.physics, faults)
         self.behaviours = TeamBehaviours(self.physics, self.health, self._report_phase, self._report_attempt)
+        self.scout = ScoutBody(self.physics.scout_pos, self.physics.scout_yaw)
+        """The scout: parked beside the team until a survey command flies it."""
+        self._scout_rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(3)[2])
         self._sampler = TelemetrySampler(self.physics, self.health, self.geo_origin)
         self._command_starts: dict[str, float] = {}
         self._life: CommandLifecycle[_Run] = CommandLifecycle(self._emit, lambda: self.t, self.energy_by_module)
@@ -183,6 +188,7 @@ class SimTeam:
         self._control()
         health.hold_failed()
         ph.dynamics()
+        fly_scout(self.scout, ph, self._scout_rng)
         ph.account_energy()
         ph.tick()
         if self._ending is not None:
@@ -229,7 +235,10 @@ class SimTeam:
     # ======================================================================================================
     def _open_run(self, cid: int, command: Command, behaviour: Behaviour) -> _Run:
         self._ids = max(self._ids, cid)
-        run = _Run(cid, command, self.t, self.time_bound_s(command), self.energy_by_module(), behaviour=behaviour)
+        modules = ("scout",) if isinstance(command, FlySurvey) else TEAM
+        run = _Run(
+            cid, command, self.t, self.time_bound_s(command), self.energy_by_module(), modules, behaviour=behaviour
+        )
         self.health.acknowledge_all()
         self._command_starts.setdefault(command.kind, self.t)
         return run
@@ -256,10 +265,17 @@ class SimTeam:
         return self._instant(cid, command, {"resumed": run.id})
 
     def _start_abort(self, command: Abort, cid: int) -> int:
-        safe_stop = self._open_run(cid, command, self.behaviours.safe_stop())
+        stop = self.behaviours.safe_stop()
+        if self.scout.flying:  # a survey aborted: the scout lands where it is, beside the team's safe stop
+            stop = together(stop, scout_landing(self.scout, self.physics))
+        safe_stop = self._open_run(cid, command, stop)
         return self._life.abort(safe_stop, self._finish).id
 
     def _behaviour_for(self, command: Command) -> Behaviour:
+        if isinstance(command, FlySurvey):
+            if self.scout.flying:
+                raise CommandRejected("fly_survey rejected: the scout is already flying")
+            return survey_flight(self.scout, self.physics, command, self._report_phase)
         assembled = [m == "assembled" for m in self.physics.mode]
         check_mode(command, all_assembled=all(assembled), any_assembled=any(assembled))
         b = self.behaviours

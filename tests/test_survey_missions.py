@@ -1,0 +1,112 @@
+"""Survey missions: the scout flies an area of a map, its scan becomes a new map linked to the mission, and
+the new map plans like the map it was flown over; and what an unflyable area gets."""
+
+from __future__ import annotations
+
+import pytest
+
+from backend.services.maps import record_map
+from planner.synthetic import field_course, scene_map
+from tests.mission_fixtures import wait_for
+
+FIELD_AREA = [[0.0, 0.0], [18.0, 0.0], [18.0, 8.0], [0.0, 8.0]]
+"""The whole field course (18 x 8 m)."""
+
+
+def _field_map(ctx) -> int:
+    """The field course as the demo stores it: its map and its scan (the display cloud)."""
+    scene = field_course()
+    with ctx.sessions() as session, session.begin():
+        record = record_map(
+            session, ctx.store, scene_map(scene), scene.points.astype("float32"), name="field", source_filename="f"
+        )
+        return record.id
+
+
+def _survey(client, map_id: int, **fields) -> dict:
+    body = {"kind": "survey", "map_id": map_id, "polygon": FIELD_AREA, "altitude_m": 3.0, "home": [1.0, 1.0],
+            "fleet_options": {"speed": 1000, "seed": 0}, "start": True, **fields}  # fmt: skip
+    return client.post("/api/v1/missions", json=body)
+
+
+def _plan(client, map_id: int) -> dict:
+    scene = field_course()
+    response = client.post(
+        "/api/v1/plans", json={"map_id": map_id, "goal": list(scene.goal), "starts": [list(scene.starts[0])]}
+    )
+    assert response.status_code == 201, response.text
+    return response.json()["routes"][0]
+
+
+@pytest.mark.slow
+def test_a_survey_flies_and_its_scan_becomes_a_map_that_plans_like_the_map_it_surveyed(api):
+    client, ctx = api
+    map_id = _field_map(ctx)
+    response = _survey(client, map_id)
+    assert response.status_code == 201, response.text
+    created = response.json()
+    assert created["kind"] == "survey" and created["plan_id"] is None and created["map_id"] == map_id
+    survey = created["survey"]
+    assert survey["lines"] >= 1 and survey["coverage"] == 1.0 and survey["energy_wh"] < survey["budget_wh"]
+    done = wait_for(client, created["id"], {"completed", "failed"}, timeout_s=120)
+    assert done["state"] == "completed", done["failure"]
+    new_map = done["result_map_id"]
+    assert new_map is not None and new_map != map_id
+    read = client.get(f"/api/v1/maps/{new_map}").json()
+    assert read["survey_mission_id"] == created["id"] and read["name"] == f"survey {created['id']}"
+    assert read["quality"]["coverage"] > 0.95 and read["geo_origin"] is not None
+    kinds = [e["kind"] for e in client.get(f"/api/v1/missions/{created['id']}/events").json()["events"]]
+    assert "survey_map_ready" in kinds and kinds[-1] == "mission_completed"
+    heights = [m["position_m"][2] for m in done["modules"] if m["module"] == "scout"]
+    assert heights and abs(heights[0]) < 0.3  # it landed back
+
+    ours, theirs = _plan(client, new_map), _plan(client, map_id)
+    assert ours["feasible"] and theirs["feasible"]
+    assert [s["mode"] for s in ours["segments"]] == [s["mode"] for s in theirs["segments"]]
+    for a, b in zip(ours["transitions"], theirs["transitions"], strict=True):
+        assert a["kind"] == b["kind"] and ((a["x"] - b["x"]) ** 2 + (a["y"] - b["y"]) ** 2) ** 0.5 <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("fields", "expected"),
+    [
+        ({"polygon": [[1, 1], [5, 1], [9, 1]]}, "is empty"),
+        ({"polygon": [[1, 1], [9, 7], [9, 1], [1, 7]]}, "crosses itself: edges 0 and 2"),
+        ({"polygon": [[1, 1], [30, 1], [30, 7], [1, 7]]}, "vertex 1 (30.00, 1.00) m lies outside the map"),
+        ({"home": [40.0, 1.0]}, "home (40.00, 1.00) m lies outside the map"),
+        ({"speed_mps": 0.05, "altitude_m": 1.0, "overlap": 0.9}, "too large for the scout's battery"),
+    ],
+)
+def test_an_area_the_scout_cannot_fly_gets_422_naming_why_and_no_mission(api, fields, expected):
+    client, ctx = api
+    map_id = _field_map(ctx)
+    response = _survey(client, map_id, **fields)
+    assert response.status_code == 422, response.text
+    assert expected in response.json()["error"]
+    assert client.get("/api/v1/missions").json()["missions"] == []
+
+
+def test_a_survey_in_wgs84_is_flown_over_the_same_area_in_the_map_frame(api):
+    client, ctx = api
+    map_id = _field_map(ctx)
+    origin = client.get(f"/api/v1/maps/{map_id}").json()["geo_origin"]
+    lat, lon = origin["lat_deg"], origin["lon_deg"]
+    d_lat, d_lon = 7.0 / 111_000.0, 16.0 / (111_000.0 * 0.809)  # about 7 m north, 16 m east at 36 deg N
+    body = {"polygon": None, "polygon_wgs84": [[lat, lon], [lat, lon + d_lon], [lat + d_lat, lon + d_lon],
+                                               [lat + d_lat, lon]], "start": False}  # fmt: skip
+    response = _survey(client, map_id, **body)
+    assert response.status_code == 201, response.text
+    polygon = response.json()["survey"]["polygon"]
+    assert polygon[0] == pytest.approx([0.0, 0.0], abs=1e-6)
+    assert polygon[2] == pytest.approx([16.0, 7.0], abs=0.2)
+
+
+def test_a_survey_request_must_say_its_area_once(api):
+    client, ctx = api
+    map_id = _field_map(ctx)
+    both = _survey(client, map_id, polygon_wgs84=[[36.0, -78.9], [36.0, -78.8], [36.1, -78.8]])
+    assert both.status_code == 422 and "exactly one" in both.text
+    neither = _survey(client, map_id, polygon=None)
+    assert neither.status_code == 422 and "exactly one" in neither.text
+    unknown = _survey(client, 9999)
+    assert unknown.status_code == 404
