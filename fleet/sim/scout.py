@@ -28,6 +28,10 @@ FloatArray = NDArray[np.float64]
 SCOUT_INDEX = MODULES.index("scout")
 ARRIVAL_M = 0.3
 """How close over home the scout must be before it descends (m)."""
+TURN_DECEL_MPS2 = 1.0
+"""How hard the survey's reference point slows into a waypoint and speeds up out of it (m/s^2)."""
+TURN_SPEED_MPS = 0.3
+"""The reference point's speed through a waypoint (m/s)."""
 CARROT_LEAD_M = 2.0
 """How far the survey's reference point may run ahead of the scout (m) before it waits (after a hold, a gust)."""
 
@@ -170,7 +174,7 @@ def survey_flight(
     along = np.concatenate([[0.0], np.cumsum(legs)])
     total = float(along[-1])
     lines_from, lines_to = float(along[1]), float(along[-2])
-    s, next_scan = 0.0, 0.0
+    s, next_scan, speed = 0.0, 0.0, 0.0
     scan: list[ScanPose] = []
     heading = scout.yaw
     while s < total or np.hypot(*(scout.est_pos[:2] - xy[-1])) > ARRIVAL_M:
@@ -178,7 +182,9 @@ def survey_flight(
         direction = (xy[k + 1] - xy[k]) / max(float(legs[k]), 1e-9)
         p_ref = np.array([*(xy[k] + direction * (s - along[k])), z])
         lagging = np.hypot(*(scout.est_pos[:2] - p_ref[:2])) > CARROT_LEAD_M
-        speed = 0.0 if lagging or s >= total else cmd.speed_mps
+        # slow into each waypoint and speed up out of it (PX4's mission mode does as much), so turns stay tight
+        braking = math.sqrt(2.0 * TURN_DECEL_MPS2 * max(0.0, float(along[k + 1]) - s)) + TURN_SPEED_MPS
+        speed = 0.0 if lagging or s >= total else min(cmd.speed_mps, braking, speed + TURN_DECEL_MPS2 * dt)
         if legs[k] > 1e-9:
             heading = math.atan2(direction[1], direction[0])
         scout.command = (scout.track(params, p_ref, np.array([*(direction * speed), 0.0])), heading, False)
