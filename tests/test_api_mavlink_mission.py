@@ -5,12 +5,15 @@ from __future__ import annotations
 import pytest
 from sqlalchemy import select
 
+from backend.services.maps import record_map
+from backend.services.surveys import simulated_scan
 from fleet.mavlink import adapter_connections
-from fleet.sim.team import SimTeam, start_pose_for_route
+from fleet.sim.team import SimTeam, StartPose, start_pose_for_route
+from planner.ingest import write_point_cloud
 from planner.synthetic import field_course, scene_map
 from storage.models import SegmentExecution, TelemetrySample
 from tests.mavlink_fixtures import SPEED, mavlink_threads, sim_vehicles
-from tests.mission_fixtures import FIELD_ROUTE, seed_plan, wait_for
+from tests.mission_fixtures import FIELD_ROUTE, create, seed_plan, wait_for
 
 
 @pytest.mark.slow
@@ -43,3 +46,47 @@ def test_field_mission_through_the_mavlink_adapter(api):
     assert len(samples) > 50 and all(s.lat_deg is not None for s in samples)  # from GLOBAL_POSITION_INT
     assert kinds == ["drive_assembled", "undock", "fly_formation", "dock", "drive_assembled"]
     assert mavlink_threads() == []
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("empty_database_url", ["sqlite"], indirect=True)
+def test_a_survey_on_the_mavlink_fleet_flies_px4s_mission_and_its_uploaded_cloud_becomes_its_map(api, tmp_path):
+    client, ctx = api
+    scene = field_course()
+    terrain = scene_map(scene)
+    with ctx.sessions() as session, session.begin():
+        map_id = record_map(session, ctx.store, terrain, None, name="field", source_filename="f").id
+    team_mission = create(client, seed_plan(ctx), start=False)["id"]
+    SimTeam(seed=0).advance(0.5)  # compile the kernels before the vehicles' threads need them
+    with sim_vehicles(start=StartPose(3.5, 1.0, 0.0), terrain=terrain) as (vehicles, base):  # the scout at (1, 1)
+        options = {"connections": adapter_connections(base_port=base), "time_scale": SPEED, "link_timeout_s": 3.0,
+                   "connect_timeout_s": 5.0}  # fmt: skip
+        body = {"kind": "survey", "map_id": map_id, "polygon": [[1, 1], [17, 1], [17, 7], [1, 7]], "altitude_m": 3.0,
+                "home": [1.0, 1.0], "fleet": "mavlink", "fleet_options": options, "start": True}  # fmt: skip
+        created = client.post("/api/v1/missions", json=body)
+        assert created.status_code == 201, created.text
+        survey_id = created.json()["id"]
+        done = wait_for(client, survey_id, {"completed", "failed", "paused", "aborted"}, timeout_s=120)
+        assert done["state"] == "completed", done["failure"]
+        scan = vehicles.call(lambda t: [p.to_list() for p in t.scan])
+    assert done["result_map_id"] is None  # a real scout keeps its cloud: the map waits for its upload
+    events = client.get(f"/api/v1/missions/{survey_id}/events").json()["events"]
+    awaited = [e for e in events if e["kind"] == "survey_cloud_awaited"]
+    assert awaited and f"survey_mission_id={survey_id}" in awaited[0]["data"]["message"]
+
+    cloud = write_point_cloud(simulated_scan(terrain, scene.points, scan, seed=1), tmp_path / "scout.ply")
+
+    def upload(mission_id: int):
+        with cloud.open("rb") as f:
+            files = {"file": ("scout.ply", f, "application/octet-stream")}
+            return client.post("/api/v1/maps", files=files, data={"survey_mission_id": str(mission_id)})
+
+    made = upload(survey_id)
+    assert made.status_code == 201, made.text
+    assert made.json()["survey_mission_id"] == survey_id and made.json()["observed_fraction"] > 0.9
+    assert client.get(f"/api/v1/missions/{survey_id}").json()["result_map_id"] == made.json()["id"]
+    again = upload(survey_id)
+    assert again.status_code == 409 and f"already made map {made.json()['id']}" in again.json()["error"]
+    wrong = upload(team_mission)
+    assert wrong.status_code == 422 and "not a survey" in wrong.json()["error"]
+    assert len(client.get("/api/v1/maps").json()["maps"]) == 3  # the field, the plan's field, the survey's
