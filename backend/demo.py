@@ -1,7 +1,9 @@
 """The paper's end-to-end field mission on the simulated team, without a browser (``harp demo``).
 
 Map (the synthetic field course), plan, mission: ground, undock, formation flight, dock, ground; then the
-metrics and the log files (JSON Lines, MCAP, a ZIP of CSVs) under ``<data_dir>/exports``.
+metrics and the log files (JSON Lines, MCAP, a ZIP of CSVs) under ``<data_dir>/exports``. With ``full``, the
+paper's whole field loop: the scout first surveys the course, and the team's plan and mission are made on
+the map its scan became.
 """
 
 from __future__ import annotations
@@ -22,9 +24,13 @@ from storage import log_exports
 from storage.metrics import compute_mission_metrics
 from storage.models import DockingAttemptRecord, MapRecord
 
+FIELD_SURVEY = {"polygon": [[0.0, 0.0], [18.0, 0.0], [18.0, 8.0], [0.0, 8.0]], "altitude_m": 3.0, "overlap": 0.3}
+"""The scout's survey of the whole field course (18 x 8 m): one line at 3 m covers it."""
 
-async def run_demo(settings: Settings, *, speed: float, seed: int) -> dict[str, Any]:
-    """Run the field mission and return its summary (the ``harp demo --json`` object)."""
+
+async def run_demo(settings: Settings, *, speed: float, seed: int, full: bool = False) -> dict[str, Any]:
+    """Run the field mission and return its summary (the ``harp demo --json`` object); ``full``: survey first,
+    and plan on the survey's map (the summary's ``survey`` says how the survey went)."""
     scene = field_course()
     async with open_context(settings) as ctx:
         with ctx.sessions() as session:
@@ -33,6 +39,12 @@ async def run_demo(settings: Settings, *, speed: float, seed: int) -> dict[str, 
             )
         if map_id is None:
             map_id = (await run_in_threadpool(load_demo_map, ctx.sessions, ctx.store, force=True)).id  # type: ignore[union-attr]
+        survey = None
+        if full:
+            survey = await _survey(ctx, map_id, list(scene.starts[0]), speed=speed, seed=seed)
+            if survey["state"] != "completed" or survey["map_id"] is None:
+                return {"survey": survey, "state": "not_started", "message": "the survey made no map to plan on"}
+            map_id = survey["map_id"]
         with ctx.sessions() as session:
             terrain = load_terrain(ctx.store, get_map_record(session, map_id))
         result = await run_in_threadpool(
@@ -46,7 +58,37 @@ async def run_demo(settings: Settings, *, speed: float, seed: int) -> dict[str, 
         run = await ctx.missions.start(mission_id)
         assert run.task is not None
         await run.task
-        return _summary(ctx, mission_id, result.routes[0].to_dict(), Path(settings.data_dir))
+        summary = _summary(ctx, mission_id, result.routes[0].to_dict(), Path(settings.data_dir))
+        return {"survey": survey, **summary} if full else summary
+
+
+async def _survey(ctx: Any, map_id: int, home: list[float], *, speed: float, seed: int) -> dict[str, Any]:
+    """Fly the scout's survey of the field course and return how it went and the map it made."""
+    options = {"speed": speed, "seed": seed}
+    with ctx.sessions() as session, session.begin():
+        mission = await run_in_threadpool(
+            mission_service.create_survey_mission, session, ctx.store, {"map_id": map_id, "home": home, **FIELD_SURVEY},
+            fleet="sim", fleet_options=options,
+        )  # fmt: skip
+        mission_id = mission.id
+    run = await ctx.missions.start(mission_id)
+    assert run.task is not None
+    await run.task
+    with ctx.sessions() as session:
+        mission = mission_service.get_mission(session, mission_id)
+        made = session.get(MapRecord, mission.result_map_id) if mission.result_map_id else None
+        energy = compute_mission_metrics(session, mission_id)["energy"]
+        return {
+            "mission_id": mission_id,
+            "state": mission.state,
+            "failure": mission.failure,
+            "mission_time_s": round(mission.mission_time_s, 2),
+            "lines": (mission.survey or {}).get("lines"),
+            "planned_scout_energy_wh": (mission.survey or {}).get("energy_wh"),
+            "scout_energy_wh": energy.get("executed_by_module_wh", {}).get("scout"),
+            "map_id": mission.result_map_id,
+            "map_quality": made.summary.get("quality") if made is not None else None,
+        }
 
 
 def _summary(ctx: Any, mission_id: int, route: dict[str, Any], data_dir: Path) -> dict[str, Any]:

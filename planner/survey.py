@@ -311,6 +311,19 @@ def _segments_meet(p: FloatArray, q: FloatArray, r: FloatArray, s: FloatArray) -
     return crossing | touching
 
 
+TURN_DECEL_MPS2 = 1.0
+"""How hard the scout slows into a survey waypoint and speeds up out of it (m/s^2), as PX4's mission mode."""
+TURN_SPEED_MPS = 0.3
+"""Its speed through a waypoint (m/s)."""
+
+
+def turn_time_s(speed_mps: float) -> float:
+    """Time a waypoint adds (s): slowing from ``speed_mps`` to :data:`TURN_SPEED_MPS` and back at
+    :data:`TURN_DECEL_MPS2` covers ``(v^2 - v_t^2) / a`` metres in ``2 (v - v_t) / a`` seconds."""
+    v, vt, a = speed_mps, min(TURN_SPEED_MPS, speed_mps), TURN_DECEL_MPS2
+    return 2.0 * (v - vt) / a - (v * v - vt * vt) / (a * v)
+
+
 @dataclass(frozen=True)
 class SurveyCost:
     """What a survey flight takes from the scout: duration (s), energy (Wh) and what its pack may spend (Wh)."""
@@ -328,12 +341,15 @@ class SurveyCost:
                 "budget_wh": round(self.budget_wh, 3)}  # fmt: skip
 
 
-def survey_cost(flight_length_m: float, altitude_m: float, speed_mps: float, params: EnergyParams) -> SurveyCost:
+def survey_cost(
+    flight_length_m: float, altitude_m: float, speed_mps: float, params: EnergyParams, *, turns: int = 0
+) -> SurveyCost:
     """The scout's survey priced as it flies: climb ``altitude_m`` at the climb rate (take-off power), fly
-    ``flight_length_m`` (home, the lines, home) at ``speed_mps`` (cruise power), descend at the descent rate
-    (landing power); against the pack's usable share (the rest is the reserve)."""
+    ``flight_length_m`` (home, the lines, home) at ``speed_mps`` with ``turns`` waypoints it slows through
+    (:func:`turn_time_s` each; cruise power), descend at the descent rate (landing power); against the pack's
+    usable share (the rest is the reserve)."""
     climb_s = altitude_m / params.climb_rate_m_s
-    cruise_s = flight_length_m / speed_mps
+    cruise_s = flight_length_m / speed_mps + turns * turn_time_s(speed_mps)
     descent_s = altitude_m / params.descent_rate_m_s
     joules = (
         float(flight_power_w(params, "scout", "takeoff")) * climb_s

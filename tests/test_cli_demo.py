@@ -52,3 +52,25 @@ def test_demo_rejects_a_bad_speed(tmp_path):
         cwd=tmp_path,
     )
     assert result.returncode == 2 and result.stderr.strip().startswith("harp: error: --speed")
+
+
+@pytest.mark.slow
+def test_demo_full_surveys_first_and_the_team_flies_the_plan_made_on_the_surveys_map(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    result = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "demo", "--full", "--json", "--data-dir", str(tmp_path / "data")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    survey = summary["survey"]
+    assert survey["state"] == "completed" and survey["lines"] == 1 and survey["map_id"] == 2  # the course is 1
+    assert survey["scout_energy_wh"] == pytest.approx(survey["planned_scout_energy_wh"], rel=0.1)
+    assert survey["map_quality"]["coverage"] > 0.95 and survey["map_quality"]["ground_source"] == "filter"
+    assert summary["state"] == "completed" and summary["mission_id"] == survey["mission_id"] + 1
+    kinds = [s["kind"] for s in summary["segments"] if s["state"] == "succeeded"]
+    assert kinds == ["drive_assembled", "undock", "fly_formation", "dock", "drive_assembled"]

@@ -11,7 +11,7 @@ from fleet.errors import CommandRejected
 from fleet.sim.physics import SCOUT_PARKED_M
 from fleet.sim.team import SimTeam, StartPose
 from planner.energy import EnergyParams, battery_budget_wh
-from planner.survey import self_intersection, simulated_world, surface_points, survey_cost
+from planner.survey import self_intersection, simulated_world, surface_points, survey_cost, turn_time_s
 from planner.synthetic import field_course, scene_map
 
 LINES = np.array([[5.0, 0.0], [25.0, 0.0], [25.0, 8.0], [5.0, 8.0]])
@@ -113,3 +113,10 @@ def test_the_simulated_world_is_the_kept_cloud_and_the_ground_where_it_left_cell
     half = np.array([[x, y, 0.0] for x in np.arange(0.05, 9.0, 0.1) for y in np.arange(0.05, 8.0, 0.1)])
     world = simulated_world(terrain, half)  # a cloud over the west half only
     assert world.shape[0] == half.shape[0] + int(((terrain.observed & ~terrain.inferred)[:, 90:]).sum())
+
+
+def test_a_waypoint_adds_the_time_of_slowing_to_the_turn_speed_and_back():
+    # 2 m/s to 0.3 m/s and back at 1 m/s^2: 3.4 s over 3.91 m, which takes 1.955 s at 2 m/s
+    assert turn_time_s(2.0) == pytest.approx(3.4 - 3.91 / 2.0)
+    assert turn_time_s(0.3) == 0.0
+    assert survey_cost(100.0, 4.0, 2.0, EnergyParams(), turns=2).duration_s == pytest.approx(62.0 + 2 * 1.445)

@@ -74,7 +74,8 @@ def survey_request(terrain: TerrainMap, request: dict[str, Any], energy: EnergyP
         waypoints=pattern.waypoints, altitude_m=pattern.altitude_m, speed_mps=speed,
         home_xy_m=(float(home[0]), float(home[1])),
     )  # fmt: skip
-    cost = survey_cost(command.flight_length_m, pattern.altitude_m, speed, energy)
+    turns = len(command.waypoints) + 1  # each waypoint, and the way out and back home
+    cost = survey_cost(command.flight_length_m, pattern.altitude_m, speed, energy, turns=turns)
     if not cost.fits:
         raise InvalidInput(
             f"the survey is too large for the scout's battery: {cost.energy_wh:.1f} Wh for {cost.duration_s / 60:.1f} "

@@ -23,15 +23,12 @@ from fleet.sim.params import SimParams
 from fleet.sim.physics import TeamPhysics
 from planner.energy import flight_power_w
 from planner.manoeuvres import BELOW_FLOOR_M
+from planner.survey import TURN_DECEL_MPS2, TURN_SPEED_MPS
 
 FloatArray = NDArray[np.float64]
 SCOUT_INDEX = MODULES.index("scout")
 ARRIVAL_M = 0.3
 """How close over home the scout must be before it descends (m)."""
-TURN_DECEL_MPS2 = 1.0
-"""How hard the survey's reference point slows into a waypoint and speeds up out of it (m/s^2)."""
-TURN_SPEED_MPS = 0.3
-"""The reference point's speed through a waypoint (m/s)."""
 CARROT_LEAD_M = 2.0
 """How far the survey's reference point may run ahead of the scout (m) before it waits (after a hold, a gust)."""
 
