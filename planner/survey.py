@@ -359,16 +359,25 @@ def survey_cost(
     return SurveyCost(climb_s + cruise_s + descent_s, joules / 3600.0, battery_budget_wh(params, "scout"))
 
 
-def surface_points(terrain: TerrainMap, where: NDArray[np.bool_] | None = None, *, seed: int = 0) -> FloatArray:
-    """One point per observed cell (of ``where``, if given) at a random place in the cell, at the cell's
-    elevation: the map's ground as a cloud, for a simulated scout to scan where no measured cloud is kept."""
+def surface_points(
+    terrain: TerrainMap, where: NDArray[np.bool_] | None = None, *, per_side: int = 2, seed: int = 0
+) -> FloatArray:
+    """``per_side`` x ``per_side`` points in each observed cell (of ``where``, if given), one at a random place
+    in each part of the cell, at the cell's elevation: the map's ground as a cloud, for a simulated scout to
+    scan where no measured cloud is kept (four a cell give each cell its own roughness)."""
     cells = terrain.observed & ~terrain.inferred
     if where is not None:
         cells &= where
     i, j = np.nonzero(cells)
-    x, y = terrain.grid.cell_centers(i, j)
-    jitter = np.random.default_rng(seed).uniform(-0.45, 0.45, (i.size, 2)) * terrain.resolution
-    return np.column_stack([x + jitter[:, 0], y + jitter[:, 1], terrain.elevation[i, j]])
+    x0, y0 = terrain.grid.cell_centers(i, j)
+    r, n = terrain.resolution, per_side
+    offsets = (np.arange(n) + 0.5) / n - 0.5  # centres of the parts, in cells
+    ox, oy = (a.ravel() for a in np.meshgrid(offsets, offsets))
+    jitter = np.random.default_rng(seed).uniform(-0.45 / n, 0.45 / n, (i.size, n * n, 2))
+    x = x0[:, None] + (ox[None, :] + jitter[..., 0]) * r
+    y = y0[:, None] + (oy[None, :] + jitter[..., 1]) * r
+    z = np.repeat(terrain.elevation[i, j][:, None], n * n, axis=1)
+    return np.column_stack([x.ravel(), y.ravel(), z.ravel()])
 
 
 def simulated_world(terrain: TerrainMap, cloud: ArrayLike | None) -> FloatArray:

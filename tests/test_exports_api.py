@@ -77,6 +77,32 @@ def test_survey_command(tmp_path, map_file):
     assert plan_problems(json.loads((tmp_path / "survey.plan").read_text())) == []
 
 
+def test_survey_command_flies_the_simulated_scout_and_its_scan_maps_and_plans_on_the_ground(tmp_path, map_file):
+    scan = tmp_path / "scan.ply"
+    out = runner.invoke(
+        cli, ["survey", "0,0;18,0;18,8;0,8", "--map", str(map_file), "--altitude", "3", "--home", "1,1",
+              "--fly-sim", str(scan), "--json", "-o", str(tmp_path / "survey.plan")],
+    )  # fmt: skip
+    assert out.exit_code == 0, out.output
+    figures = json.loads(out.stdout)
+    assert figures["points"] > 40_000 and figures["cloud"] == str(scan) and figures["scout_energy_wh"] > 0
+    made = runner.invoke(cli, ["map", str(scan), "-o", str(tmp_path / "scan.npz"), "--json"])
+    assert made.exit_code == 0, made.output
+    assert json.loads(made.stdout)["quality"]["coverage"] > 0.95
+    planned = runner.invoke(cli, ["plan", str(tmp_path / "scan.npz"), "--start", "1,1.5", "--goal", "16.5,6", "--json"])
+    assert planned.exit_code == 0, planned.output
+    assert json.loads(planned.stdout)["routes"][0]["feasible"]
+
+
+def test_survey_command_refuses_what_a_survey_mission_refuses(tmp_path, map_file):
+    outside = runner.invoke(cli, ["survey", "0,0;30,0;18,8;0,8", "--map", str(map_file), "-o", str(tmp_path / "a")])
+    assert outside.exit_code == 2 and "vertex 1 (30.00, 0.00) m lies outside the map" in outside.output
+    bow_tie = runner.invoke(cli, ["survey", "1,1;9,7;9,1;1,7", "--map", str(map_file), "-o", str(tmp_path / "b")])
+    assert bow_tie.exit_code == 2 and "crosses itself" in bow_tie.output
+    no_map = runner.invoke(cli, ["survey", "0,0;9,0;9,7", "--geo-origin", "36,-78", "--fly-sim", str(tmp_path / "c")])
+    assert no_map.exit_code == 2 and "--fly-sim needs --map" in no_map.output
+
+
 def _api(ctx) -> TestClient:
     app = FastAPI()
     install_error_handlers(app)

@@ -107,12 +107,15 @@ def test_a_survey_is_priced_by_climb_cruise_and_descent_power_against_the_scouts
 def test_the_simulated_world_is_the_kept_cloud_and_the_ground_where_it_left_cells_empty():
     terrain = scene_map(field_course())
     ground = surface_points(terrain)
-    assert ground.shape == (int((terrain.observed & ~terrain.inferred).sum()), 3)
+    measured = terrain.observed & ~terrain.inferred
+    assert ground.shape == (4 * int(measured.sum()), 3)
     i, j = terrain.grid.cell_of(ground[:, 0], ground[:, 1])
     assert np.array_equal(ground[:, 2], terrain.elevation[i, j])  # each point in its own cell, at its height
+    assert np.array_equal(np.bincount(np.ravel_multi_index((i, j), terrain.shape), minlength=measured.size),
+                          4 * measured.ravel())  # four in every measured cell, none elsewhere  # fmt: skip
     half = np.array([[x, y, 0.0] for x in np.arange(0.05, 9.0, 0.1) for y in np.arange(0.05, 8.0, 0.1)])
     world = simulated_world(terrain, half)  # a cloud over the west half only
-    assert world.shape[0] == half.shape[0] + int(((terrain.observed & ~terrain.inferred)[:, 90:]).sum())
+    assert world.shape[0] == half.shape[0] + 4 * int(((terrain.observed & ~terrain.inferred)[:, 90:]).sum())
 
 
 def test_a_waypoint_adds_the_time_of_slowing_to_the_turn_speed_and_back():

@@ -149,14 +149,26 @@ def survey_command(
         str | None, typer.Option(help="Takeoff point X,Y[,Z] (m); default: the first line's start.")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the pattern's figures as JSON.")] = False,
+    fly_sim: Annotated[
+        Path | None,
+        typer.Option(
+            "--fly-sim",
+            help="Also fly it on the simulated scout over --map (its world) and write the LiDAR's scan here "
+            "(.ply .pcd .xyz); `harp map` makes it a terrain map.",
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the simulated scout (--fly-sim).")] = 0,
 ) -> None:
     """The scout's lawn-mower survey over a polygon, altitude and line spacing from the LiDAR swath overlap
-    (Livox Mid-360), as a QGroundControl .plan."""
+    (Livox Mid-360), as a QGroundControl .plan; with --map, checked against the map and the scout's battery
+    as a survey mission is, and with --fly-sim flown on the simulated scout."""
     import numpy as np
 
     from backend.errors import DomainError
     from backend.services.field_files import survey_file
+    from backend.services.surveys import survey_request
     from planner.geo import GeoOrigin
+    from planner.platforms import default_platform_params
     from planner.terrain import TerrainMap
 
     try:
@@ -165,8 +177,17 @@ def survey_command(
         if home_m is not None and len(home_m) == 2:
             home_m = (*home_m, 0.0)
         origin = GeoOrigin.parse(geo_origin) if geo_origin else None
-        if origin is None and map_path is not None:
-            origin = TerrainMap.load(map_path).geo_origin
+        terrain = TerrainMap.load(map_path) if map_path is not None else None
+        if fly_sim is not None and terrain is None:
+            fail("--fly-sim needs --map MAP.npz: the simulated scout scans that map's ground")
+        checked = None
+        if terrain is not None:  # the checks a survey mission gets: crossing edges, off the map, the battery
+            request = {"polygon": vertices.tolist(), "overlap": overlap, "altitude_m": altitude,
+                       "line_spacing_m": spacing, "angle_deg": angle, "speed_mps": speed,
+                       "home": list(home_m[:2]) if home_m else None}  # fmt: skip
+            checked = survey_request(terrain, request, default_platform_params("harp").energy)
+        if origin is None and terrain is not None:
+            origin = terrain.geo_origin
         if origin is None:
             fail("the survey needs a geo origin: --geo-origin LAT,LON[,ALT] or --map MAP.npz with one")
         export, figures = survey_file(
@@ -182,6 +203,9 @@ def survey_command(
     except (DomainError, InputError, ValueError) as exc:
         fail(str(getattr(exc, "message", exc)))
     _write([export], output, folder=False)
+    if fly_sim is not None:
+        assert terrain is not None and checked is not None
+        figures |= _fly(terrain, checked, fly_sim, seed)
     if as_json:
         print_json({**figures, "output": str(output)})
     else:
@@ -190,3 +214,27 @@ def survey_command(
             f"spacing {figures['line_spacing_m']} m, swath {figures['swath_m']} m "
             f"({100 * figures['overlap']:.0f}% overlap), {figures['length_m']} m long"
         )
+        if fly_sim is not None:
+            typer.echo(
+                f"{fly_sim}: {figures['points']:,} points from the simulated scout's {figures['flight_s']:.0f} s "
+                f"flight ({figures['scout_energy_wh']:.2f} Wh); next: harp map {fly_sim}"
+            )
+
+
+def _fly(terrain: Any, survey: dict[str, Any], path: Path, seed: int) -> dict[str, Any]:
+    """Fly the checked survey on the simulated scout and write its scan; the figures of the flight."""
+    from backend.services.surveys import fly_simulated_survey
+    from planner.ingest import write_point_cloud
+
+    result, cloud = fly_simulated_survey(terrain, survey, seed=seed)
+    if not result.ok:
+        fail(f"the simulated scout did not finish the survey: {result.failure}")
+    if cloud.shape[0] == 0:
+        fail("the simulated scout's LiDAR saw no ground of the map: is the area over observed cells?")
+    try:
+        write_point_cloud(cloud, path)
+    except (InputError, OSError, ValueError) as exc:
+        fail(str(exc))
+    flight_s = result.ended_s - result.started_s
+    return {"cloud": str(path), "points": int(cloud.shape[0]), "flight_s": round(flight_s, 2),
+            "scout_energy_wh": round(result.energy_wh.get("scout", 0.0), 4)}  # fmt: skip

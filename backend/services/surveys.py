@@ -228,3 +228,19 @@ def link_uploaded_map(session: Any, mission_id: int, record: MapRecord) -> None:
     mission = check_awaits_cloud(session, mission_id)
     mission.result_map_id = record.id
     record.meta = {**record.meta, "survey_mission_id": mission.id}
+
+
+def fly_simulated_survey(terrain: TerrainMap, survey: dict[str, Any], *, seed: int = 0) -> tuple[Any, np.ndarray]:
+    """Fly a checked survey (:func:`survey_request`) on the simulated scout over ``terrain`` as its world
+    (the map's ground surface), at once; the command's result and the LiDAR's cloud. Blocking."""
+    from fleet.sim.physics import SCOUT_PARKED_M, StartPose
+    from fleet.sim.team import SimTeam
+
+    command = FlySurvey.from_dict(survey["command"])
+    x, y = survey["home"]
+    team = SimTeam(seed=seed, start=StartPose(x + SCOUT_PARKED_M, y, terrain.ground_height_m(x, y, 0.0)),
+                   terrain=terrain)  # fmt: skip
+    result = team.execute(command)
+    scan = result.data.get("scan") or []
+    cloud = simulated_scan(terrain, None, scan, seed=seed) if scan else np.zeros((0, 3))
+    return result, cloud
