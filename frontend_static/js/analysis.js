@@ -22,7 +22,7 @@ export async function loadMissions(event) {
   el("td", { text: m.id }),
   el("td", { text: new Date(m.created_at).toLocaleString() }),
   el("td", { text: m.state }),
-  el("td", { text: `#${m.plan_id}/${m.route_index + 1}` }),
+  el("td", { text: m.kind === "survey" ? `survey of map #${m.map_id}` : `#${m.plan_id}/${m.route_index + 1}` }),
   el("td", { class: "num", text: pct(m.autonomy_ratio) }),
   el("td", { class: "num", text: `${fmt(m.mission_time_s, 1)} s` }))));
 }

@@ -25,6 +25,7 @@ export async function chooseMap(mapId) {
   const changed = state.mapId !== mapId;
   state.mapId = mapId;
   renderMapSummary(record);
+  document.dispatchEvent(new CustomEvent("harp:map", { detail: record }));
   if (changed || !state.planInputs.has(mapId)) restorePlanInputs(mapId, record);
   if (Auth.can("operator")) await api("/viewer", { method: "PUT", json: state.plan ? { plan_id: state.plan.id } : { map_id: mapId } });
 }
@@ -74,6 +75,8 @@ export function uploadMap(event) {
   }
   if ($("#upload-name").value.trim()) form.append("name", $("#upload-name").value.trim());
   if ($("#upload-geo").value.trim()) form.append("geo_origin", $("#upload-geo").value.trim());
+  const survey = $("#upload-survey").value; // the survey whose scout recorded this cloud, if one asked for it
+  if (survey) form.append("survey_mission_id", survey);
   const xhr = new XMLHttpRequest();
   const bar = $("#upload-bar");
   const text = $("#upload-text");
@@ -100,6 +103,7 @@ export function uploadMap(event) {
       return;
     }
     bar.style.width = "100%";
+    if (survey) { $("#upload-survey").value = ""; Banners.flash(`Map #${body.id} is survey #${survey}'s map.`, "info"); }
     await loadMaps(body.id);
     const warnings = (body.quality && body.quality.warnings) || [];
     text.textContent = warnings.length ? `map #${body.id} ready, with ${warnings.length} warning(s)` : `map #${body.id} ready`;

@@ -48,11 +48,13 @@ export async function followMission(mission, { switchTab = true } = {}) {
   Banners.clear("awaiting");
   $("#events").replaceChildren();
   state.missionRoute = null;
-  try {
-    const plan = state.plan && state.plan.id === mission.plan_id ? state.plan : await api(`/plans/${mission.plan_id}`);
-    state.missionRoute = plan.routes[mission.route_index];
-  } catch { state.missionRoute = null; }
-  const steps = routeSteps(state.missionRoute);
+  if (mission.plan_id !== null) {
+    try {
+      const plan = state.plan && state.plan.id === mission.plan_id ? state.plan : await api(`/plans/${mission.plan_id}`);
+      state.missionRoute = plan.routes[mission.route_index];
+    } catch { state.missionRoute = null; }
+  }
+  const steps = mission.kind === "survey" ? [surveyStep(mission.survey)] : routeSteps(state.missionRoute);
   for (const r of mission.replans || []) steps.splice(r.from_command, Infinity, ...routeSteps(r.route, r.from_state.mode));
   state.commands = Array.from({ length: mission.segments }, (_, k) => ({
     label: steps[k] ? steps[k].label : `command ${k + 1}`, mode: steps[k] ? steps[k].mode : "",
@@ -69,7 +71,13 @@ export async function followMission(mission, { switchTab = true } = {}) {
   if (!ENDED.has(mission.state) || mission.state === "interrupted") openStream();
   if (Auth.can("operator")) api("/viewer", { method: "PUT", json: { mission_id: mission.id } }).catch(() => {});
   if (switchTab) showTab("mission");
+  announce();
 }
+
+const surveyStep = (s) => ({ label: `survey: ${s.lines} line(s) at ${fmt(s.altitude_m, 1)} m, ${fmt(s.flight_length_m, 0)} m`, mode: "air", team_wh: 0 });
+
+/** Tell the parts of the page that follow the mission (the survey's result card) what it is now. */
+const announce = () => document.dispatchEvent(new CustomEvent("harp:mission", { detail: state.mission }));
 
 /** A past mission's stored events, in the event list as they were streamed. */
 async function loadPastEvents(mission) {
@@ -78,6 +86,17 @@ async function loadPastEvents(mission) {
   if (!state.mission || state.mission.id !== mission.id) return;
   for (const ev of body.events) addEvent(ev.t_s, describeEvent(ev), eventClass(ev.kind));
   if (body.more) addEvent(null, "older events: in the mission's export", "muted");
+}
+
+/** The mission ended while the page was not listening (a stream opened late, or dropped): the stored events
+ * are the whole story. */
+async function showStoredEvents(mission) {
+  if (mission.state === "completed") state.commands.forEach((c) => { if (c.status !== "failed") c.status = "done"; });
+  for (const m of mission.modules || []) state.modules.set(m.module, m); // a single read's final modules
+  renderTimeline();
+  renderFleet();
+  $("#events").replaceChildren();
+  await loadPastEvents(mission);
 }
 
 const eventClass = (kind) => (kind.includes("fail") || kind === "fault_raised" ? "bad" : kind.startsWith("intervention") ? "op" : "");
@@ -109,13 +128,16 @@ function closeStream() {
 
 function onStreamMessage(msg) {
   switch (msg.type) {
-    case "snapshot":
+    case "snapshot": {
+      const ended = ENDED.has(msg.state) && !ENDED.has(state.mission.state); // it ended before we joined
       Object.assign(state.mission, msg.mission || msg);
+      if (ended) refreshMission().then(() => showStoredEvents(state.mission)).catch(() => {});
       if (msg.phase) state.mission.phase = msg.phase;
       if (msg.telemetry) onTelemetry(msg.telemetry);
       if (msg.current_segment !== undefined && msg.current_segment !== null) markCommand(msg.current_segment, "running");
       renderMission();
       break;
+    }
     case "telemetry": onTelemetry(msg.data); break;
     case "segment":
       state.mission.phase = msg.phase;
@@ -194,6 +216,11 @@ function onEvent(ev) {
   if (kind === "segment_failed") Alerts.raise(`failed:${m.id}:${idx}`, "critical", `Command ${Number(idx) + 1} failed: ${data.failure ? data.failure.message : ""}`);
   if (kind === "fault_raised") Alerts.raise(`fault:${m.id}:${ev.module}:${data.code || data.kind || ""}`, "critical", `Fault${ev.module ? ` on ${ev.module}` : ""}: ${data.message || data.code || ""}`, { module: ev.module });
   if (kind === "replanned") onReplanned(ev.t_s, data);
+  if (kind === "survey_map_ready") {
+    Banners.flash(`Survey #${m.id}: map #${data.map_id} is ready to plan on (Mission tab).`, "info");
+    refreshMission().catch(() => {});
+  }
+  if (kind === "survey_map_failed") Alerts.raise(`survey:${m.id}`, "critical", `Survey #${m.id} made no map: ${data.message}`);
   if (kind === "replan_failed") Alerts.raise(`replan:${m.id}:${ev.t_s}`, "warning", `No re-plan from here (${why(data.reason)}): ${data.why}`);
   if (kind === "intervention_requested") {
     m.awaiting_operator = true;
@@ -241,6 +268,9 @@ function describeEvent(ev) {
     case "intervention_requested": return `intervention requested: ${d.reason || ev.reason || ""}`;
     case "replanned": return `re-planned (${why(d.reason)}): ${fmt(d.old_remaining_team_wh)} → ${fmt(d.new_remaining_team_wh)} Wh to go, in ${fmt(d.compute_ms, 0)} ms`;
     case "replan_failed": return `no re-plan (${why(d.reason)}): ${d.why}`;
+    case "survey_map_ready": return `map #${d.map_id} made from the scout's scan (${(d.points || 0).toLocaleString()} points)`;
+    case "survey_map_failed": return `no map from the scan: ${d.message}`;
+    case "survey_cloud_awaited": return d.message;
     case "goal_changed": return `goal changed to (${fmt(d.goal[0])}, ${fmt(d.goal[1])}) m: ${fmt(d.team_energy_wh)} Wh from there`;
     default: return ev.kind.replaceAll("_", " ") + (ev.module ? ` (${ev.module})` : "");
   }
@@ -258,12 +288,15 @@ export async function refreshMission() {
   if (!state.mission || fresh.id !== state.mission.id) return; // another mission is followed now
   const wasAwaiting = state.serverAwaiting === fresh.id;
   const telemetryT = state.mission.mission_time_s;
+  const justEnded = ENDED.has(fresh.state) && !ENDED.has(state.mission.state);
   Object.assign(state.mission, fresh);
+  if (justEnded) await showStoredEvents(fresh);
   if (state.lastTelemetryAt !== null) state.mission.mission_time_s = Math.max(telemetryT, fresh.mission_time_s);
   state.serverAwaiting = fresh.awaiting_operator ? fresh.id : null;
   onAwaiting(fresh.awaiting_operator, wasAwaiting);
   if (fresh.awaiting_operator !== wasAwaiting || fresh.phase === "dock" || ENDED.has(fresh.state)) refreshDocking();
   renderMission();
+  if (ENDED.has(fresh.state) || fresh.kind === "survey") announce();
 }
 
 export function renderMission() {

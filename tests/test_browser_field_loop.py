@@ -1,0 +1,113 @@
+"""The paper's field loop from the operator's page, in a real browser (Debian's Chromium, headless): a map,
+the scout's survey of it, the map its scan became offered and chosen, a plan on that map, and the team's
+mission on it to completion. Screenshots go to ``$HARP_TEST_ARTIFACTS/browser-field-loop``."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from tests.api_fixtures import ADMIN_TOKEN
+from tests.test_browser import (
+    ARTIFACTS,
+    CHROMIUM,
+    CHROMIUM_FLAGS,
+    GOAL,
+    START,
+    TREE,
+    LiveServer,
+    _scout_cloud,
+    _text,
+    _viewer,
+    _watched,
+    press,
+    sync_api,
+    until,
+)
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+SHOTS = ARTIFACTS.parent / "browser-field-loop"
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    server = LiveServer(tmp_path_factory.mktemp("field-loop")).start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def page():
+    shutil.rmtree(SHOTS, ignore_errors=True)
+    SHOTS.mkdir(parents=True)
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        context = browser.new_context(viewport={"width": 1600, "height": 1000})
+        yield _watched(context.new_page())
+        browser.close()
+
+
+def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, page, tmp_path):
+    page.goto(live.url + "/")
+    until(page, "() => document.querySelector('#login').open")
+    page.fill("#login-token", ADMIN_TOKEN)
+    page.click("#login-submit")
+    until(page, "() => document.querySelector('#server-status').textContent === 'server: connected'", timeout=30_000)
+    _, view = _viewer(page)
+    until(view, "() => window.__viserSceneTree !== undefined", timeout=30_000)
+
+    # -- the world: a scan of the field course, uploaded -----------------------------------------------------
+    page.set_input_files("#upload-file", str(_scout_cloud(tmp_path / "field_course.las")))
+    page.click("#upload-form button[type=submit]")
+    until(page, "() => /map #1 ready/.test(document.querySelector('#upload-text').textContent)", timeout=60_000)
+    world = live.get("/api/v1/maps/1")
+    (rows, cols), (x0, y0), r = world["shape"], world["origin"], world["resolution"]
+    x1, y1 = round(x0 + cols * r, 2), round(y0 + rows * r, 2)
+    area = [[float(v) for v in p.split(",")] for p in page.input_value("#survey-area").split(";")]
+    assert area == [[x0, y0], [x1, y0], [x1, y1], [x0, y1]]  # the chosen map's extent
+
+    # -- the scout's survey of it, from the Map tab ---------------------------------------------------------------
+    page.fill("#survey-altitude", "3")
+    page.fill("#survey-sim-speed", "30")
+    press(page, "#survey-button")
+    until(page, "() => !document.querySelector('#tab-mission').hidden")
+    until(page, "() => document.querySelector('#timeline').textContent.includes('survey: 1 line(s) at 3.0 m')")
+    until(view, f"() => ({TREE})().includes('/modules/scout')", timeout=30_000)
+    until(page, "() => document.querySelector('#survey-plan') !== null", timeout=120_000)
+    result = page.locator("#survey-result").text_content()  # its heading is upper case on screen
+    assert "Survey #1: 1 line(s) at 3.0 m" in result and "Map #2 made from the scout's scan: coverage" in result
+    assert _text(page, "#top-state") == "completed"
+    until(page, "() => document.querySelector('#timeline li').dataset.status === 'done'")
+    until(page, "() => document.querySelector('#fleet').textContent.includes('scout')")  # its last report
+    until(page, "() => document.querySelector('#events').textContent.includes(\"map #2 made from the scout's scan\")")
+    page.screenshot(path=str(SHOTS / "1-survey-done.png"))
+
+    # -- the page offers the survey's map: plan on it --------------------------------------------------------------
+    page.click("#survey-plan")
+    until(page, "() => !document.querySelector('#tab-plan').hidden && document.querySelector('#map-select').value == 2")
+    assert live.get("/api/v1/maps/2")["survey_mission_id"] == 1
+    page.fill("#goal-x", str(GOAL[0]))
+    page.fill("#goal-y", str(GOAL[1]))
+    page.locator(".start-row .sx").first.fill(str(START[0]))
+    page.locator(".start-row .sy").first.fill(str(START[1]))
+    press(page, "#plan-button")
+    page.wait_for_selector("#energy-chart svg", timeout=60_000)
+    table = _text(page, "#route-table")
+    assert "undock" in table and "dock" in table
+    plan_id = int(page.input_value("#mission-plan"))
+    assert live.get(f"/api/v1/plans/{plan_id}")["map_id"] == 2
+    page.screenshot(path=str(SHOTS / "2-planned-on-survey-map.png"))
+
+    # -- and the team flies it ----------------------------------------------------------------------------------
+    page.click("#tabs button[data-tab=mission]")
+    page.fill("#mission-speed", "30")
+    press(page, "#mission-create")
+    until(page, "() => document.querySelector('#top-mission').textContent.includes('2')", timeout=30_000)
+    until(page, "() => document.querySelector('#top-state').textContent === 'completed'", timeout=180_000)
+    assert page.locator("#survey-result").is_hidden()  # a team mission: no survey card
+    mission = live.get("/api/v1/missions/2")
+    assert mission["kind"] == "team" and mission["plan_id"] == plan_id and mission["map_id"] == 2
+    assert mission["state"] == "completed"
+    page.screenshot(path=str(SHOTS / "3-team-mission-done.png"))
+    assert page.errors == []
