@@ -291,6 +291,36 @@ class MissionRead(Model):
     )
 
 
+class ReplayModule(Model):
+    """One module's columns: entry ``k`` is the module at frame ``k`` (its last report, when it had none then)."""
+
+    x_m: list[float]
+    y_m: list[float]
+    z_m: list[float]
+    yaw_deg: list[float]
+    battery_soc: list[float]
+    energy_used_wh: list[float]
+    mode: list[int] = Field(description="index into the replay's modes")
+    link_ok: list[bool]
+    locks: list[int] = Field(description="bit k set: lock k engaged")
+
+
+class ReplayRead(Model):
+    """A finished mission as it happened, in columns: frame ``k`` is mission time ``t_s[k]``."""
+
+    mission_id: int
+    duration_s: float
+    modes: list[str] = Field(examples=[["assembled", "flying", "landed"]])
+    t_s: list[float] = Field(description="frame times (s of mission time)")
+    modules: dict[str, ReplayModule]
+    team_energy_wh: list[float] = Field(description="energy drawn by the team (rovers and payload) up to each frame")
+    autonomy_ratio: list[float] = Field(description="AR up to each frame: 1 - (taken over or held) / time so far")
+    events: list[dict[str, Any]] = Field(description="every stored event, in time order: t_s, kind, module, data")
+    segments: list[dict[str, Any]] = Field(description="each command: index, kind, mode, state, started_t_s, ended_t_s")
+    held: list[list[float]] = Field(description="[start, end] spans taken over or held for an operator (s)")
+    replans: list[ReplanBody] = Field(default_factory=list)
+
+
 class MissionList(Model):
     missions: list[MissionRead]
 

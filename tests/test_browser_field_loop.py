@@ -28,6 +28,8 @@ from tests.test_browser import (
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 SHOTS = ARTIFACTS.parent / "browser-field-loop"
+SCRUB = "(t) => { const s = document.querySelector('#replay-scrub'); s.value = t; s.dispatchEvent(new Event('input')) }"
+PAYLOAD_FLYING = "() => [...document.querySelectorAll('#fleet tr')].some((r) => /payload.*flying/s.test(r.textContent))"
 
 
 @pytest.fixture(scope="module")
@@ -110,4 +112,26 @@ def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, pa
     assert mission["kind"] == "team" and mission["plan_id"] == plan_id and mission["map_id"] == 2
     assert mission["state"] == "completed"
     page.screenshot(path=str(SHOTS / "3-team-mission-done.png"))
+
+    # -- its replay: scrub to mid-flight, then play to the end ---------------------------------------------------
+    until(page, "() => !document.querySelector('#replay').hidden", timeout=30_000)
+    replay = live.get("/api/v1/missions/2/replay")
+    flight = next(s for s in replay["segments"] if s["kind"] == "fly_formation")
+    moment = round(0.5 * (flight["started_t_s"] + flight["ended_t_s"]), 1)
+    page.evaluate(SCRUB, moment)
+    until(page, PAYLOAD_FLYING)
+    assert page.locator("#timeline li[data-status=running]").count() == 1  # the formation flight, then
+    assert page.locator("#events li.future").count() > 0  # what came later is greyed
+    until(page, f"() => document.querySelector('#replay-time').textContent.startsWith('{moment:.1f} of')")
+    # the 3-D view follows the scrub (one request at a time, the latest wins)
+    until(page, "() => !window.harpReplay.viewerBusy && window.harpReplay.viewerWanted === null")
+    view_state = live.get("/api/v1/viewer")
+    assert view_state["mission_id"] == 2 and view_state["follow_missions"] is False
+    page.screenshot(path=str(SHOTS / "4-replay-mid-flight.png"))
+    page.select_option("#replay-speed", "64")
+    page.click("#replay-play")
+    until(page, "() => document.querySelector('#replay-play').textContent === 'Pause'")
+    until(page, "() => document.querySelector('#replay-play').textContent === 'Play'", timeout=30_000)  # at its end
+    assert page.locator("#events li.future").count() == 0
+    assert page.locator("#timeline li[data-status=done]").count() == page.locator("#timeline li").count()
     assert page.errors == []

@@ -6,9 +6,10 @@ from collections.abc import AsyncIterator
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
+import msgspec
 from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 from sqlalchemy import select
 
 from backend import mission_feed
@@ -17,6 +18,7 @@ from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
 from backend.missions.run import STREAM_QUEUE, is_telemetry_message
 from backend.missions.state import ACTIVE, describe
+from backend.replay import load_replay
 from backend.schemas import (
     STREAM_DOC,
     ErrorBody,
@@ -32,6 +34,7 @@ from backend.schemas import (
     MissionRequest,
     MissionState,
     MissionStates,
+    ReplayRead,
     SurveyCreate,
 )
 from backend.services import missions as service
@@ -115,6 +118,20 @@ def mission_states() -> MissionStates:
 )
 def get_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     return _read(ctx, mission_id)
+
+
+@router.get(
+    "/{mission_id}/replay",
+    response_model=ReplayRead,
+    responses=READ_ERRORS | {409: {"model": ErrorBody, "description": "the mission has not ended, or sent nothing"}},
+    summary="A finished mission as it happened: the team frame by frame, its events, commands and curves",
+)
+async def get_replay(mission_id: PathId, ctx: ContextDep) -> Response:
+    def read() -> bytes:
+        with ctx.sessions() as session:
+            return msgspec.json.encode(load_replay(session, mission_id).to_dict())
+
+    return Response(await run_in_threadpool(read), media_type="application/json")  # 12,000 frames: no re-validation
 
 
 @router.post(

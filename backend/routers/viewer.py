@@ -28,7 +28,7 @@ from backend.errors import Conflict
 from backend.schemas import ErrorBody
 from backend.viewer.colors import palette
 from backend.viewer.gate import BRIDGE_HEADER, CALLER_HEADER
-from backend.viewer.schemas import ViewerPalette, ViewerPick, ViewerRead, ViewerShow
+from backend.viewer.schemas import ViewerPalette, ViewerPick, ViewerRead, ViewerReplay, ViewerShow
 from backend.viewer.service import ViewerService
 
 VISER_CLIENT = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
@@ -169,6 +169,16 @@ async def show(body: ViewerShow, viewer: ViewerDep, caller: CallerDep) -> Viewer
         viewer.scene.set_visible(layer, visible)  # type: ignore[union-attr]
     viewer.publish_selection()  # the other worker processes' views show the same
     return ViewerRead.model_validate(viewer.state())
+
+
+@router.put(
+    "/replay",
+    response_model=ViewerRead,
+    responses=ERRORS,
+    summary="Show a finished mission at a moment: the team then, its trails up to then, the command running",
+)
+async def replay(body: ViewerReplay, viewer: ViewerDep) -> ViewerRead:
+    return ViewerRead.model_validate(await viewer.replay_at(body.mission_id, body.t_s))
 
 
 @router.post(

@@ -621,6 +621,24 @@ class MissionScene:
                 if module.label.visible != shown:
                     module.label.visible = shown
 
+    def show_moment(self, frame: TeamTelemetry, paths: dict[str, FloatArray]) -> None:
+        """A replay's moment: every module where ``frame`` has it, its trail redrawn as ``paths`` (``(K, 3)``
+        map m each, the way it came up to then), whichever way the replay jumped."""
+        with self._lock:
+            self._remove_prefix("/trails")
+            for name, path in paths.items():
+                module = self._module(name)
+                points = self.frame.to_scene(path)
+                module.trail, module.chunks = list(points[-1:]), 0
+                module.last_trail_point = np.asarray(path[-1], dtype=np.float64) if len(path) else None
+                if len(points) >= 2:
+                    segs = np.stack([points[:-1], points[1:]], axis=1)
+                    chunk = f"/trails/{name}/0"
+                    handle = self.server.scene.add_line_segments(chunk, segs, _trail_color(name), thickness=0.025)
+                    self._put(chunk, handle, "trails")
+                    module.chunks = 1
+        self.update_modules(frame, live=False)
+
     def _extend_trail(self, name: str, module: _Module, p: FloatArray) -> None:
         last = module.last_trail_point
         if last is not None and float(np.linalg.norm(p - last)) < TRAIL_STEP_M:

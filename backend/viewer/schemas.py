@@ -27,6 +27,13 @@ class ViewerShow(_Model):
     layers: dict[LayerToggle, bool] = Field(default_factory=dict, examples=[{"cloud": False}])
 
 
+class ViewerReplay(_Model):
+    """A moment of a finished mission to show: the team then, its trails up to then, the command running."""
+
+    mission_id: int = Field(ge=1, le=2**31 - 1, examples=[4])
+    t_s: float = Field(ge=0, le=1e7, examples=[42.5], description="mission time (s)")
+
+
 class ViewerPick(_Model):
     target: Literal["goal", "start"] | None = Field(
         examples=["start"], description="what the next click on the terrain sets; null turns picking off"
@@ -53,6 +60,7 @@ class ViewerRead(_Model):
     live_updates: int = Field(description="module-pose updates drawn since start")
     live_rate_hz: float = Field(description="module-pose updates per second over the last 2 s")
     clients: int = Field(description="browsers connected to the view")
+    replay_t_s: float | None = Field(None, description="the replayed frame's mission time (s), after a replay request")
 
 
 class ViewerPalette(_Model):

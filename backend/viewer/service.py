@@ -32,13 +32,14 @@ from backend.context import AppContext
 from backend.errors import DomainError, InvalidInput, NotFound
 from backend.heavy import blocking
 from backend.mission_feed import frames_of
+from backend.replay import Replay, load_replay
 from backend.services.maps import get_map_record, load_terrain
 from backend.viewer.basemap import BasemapError, TileSource, basemap_image
 from backend.viewer.gate import BridgeGate, new_secret
 from backend.viewer.scene import LAYERS, REPLAN, MissionScene, Pick, PickTarget
 from backend.viewer.selection import SYNC_S, SelectionStore
 from fleet.adapter import Broadcast
-from fleet.commands import Command, Dock, Undock
+from fleet.commands import Command, Dock, Undock, commands_with_replans
 from fleet.telemetry import TeamTelemetry
 from planner.geo import GeoOrigin
 from planner.grid import Grid
@@ -71,6 +72,10 @@ class ViewState:
     """The route of the plan that the shown mission executes."""
 
 
+REPLAYS_KEPT = 2
+"""Replays kept in memory for scrubbing (a 10-minute mission at 20 Hz is a few MB)."""
+
+
 class ViewerService:
     """The viser view of one app; see the module docstring."""
 
@@ -92,6 +97,9 @@ class ViewerService:
         self._replan_drawn: tuple[int | None, int] | None = None
         """(mission, first command) of the re-plan drawn, so each is drawn once."""
         self._backlog: dict[int, list[TeamTelemetry]] = {}
+        self._replays: dict[int, tuple[Replay, Route | None]] = {}
+        """The replays read last (at most :data:`REPLAYS_KEPT`): a scrub reads nothing from the database."""
+        self._replays_lock = threading.Lock()
         self.selection = SelectionStore(ctx.sessions, ctx.missions.owner)
         """The selection shared with the other worker processes (:mod:`backend.viewer.selection`)."""
         self._sync: asyncio.Task[None] | None = None
@@ -410,6 +418,41 @@ class ViewerService:
             self.highlight_command(None)
         else:
             self.highlight_command(commands[current], REPLAN if start > 0 and current >= start else None)
+
+    async def replay_at(self, mission_id: int, t_s: float) -> dict[str, Any]:
+        """Show finished mission ``mission_id`` at mission time ``t_s``: the modules where they were, their trails
+        up to then, the command running then and the re-plan in effect (live missions no longer take the view)."""
+        replay, route = await blocking(self._replay_of, mission_id)
+        if self.view.mission_id != mission_id:
+            await self.show(mission_id=mission_id, follow_missions=False, shared=False)
+        self.view.follow_missions = False
+        async with self._draw_lock:
+            scene = self._scene()
+            scene.show_moment(replay.frame_at(t_s), replay.paths_until(t_s))
+            if route is not None:
+                replans = [r for r in replay.replans if r["t_s"] <= t_s]
+                if not replans and self._replan_drawn is not None:
+                    scene.clear_replan()
+                    self._replan_drawn = None
+                commands, pieces = commands_with_replans(route, replans)
+                self._follow_pieces(replay.command_at(t_s), commands, pieces)
+        return {**self.state(), "replay_t_s": float(replay.t_s[replay.index_at(t_s)])}
+
+    def _replay_of(self, mission_id: int) -> tuple[Replay, Route | None]:
+        with self._replays_lock:
+            kept = self._replays.get(mission_id)
+        if kept is not None:
+            return kept
+        with self.ctx.sessions() as session:
+            replay = load_replay(session, mission_id)
+            mission = session.get(MissionRecord, mission_id)
+            plan = session.get(PlanRecord, mission.plan_id) if mission and mission.plan_id is not None else None
+            route = Route.from_dict(plan.routes[mission.route_index]) if plan is not None and mission else None
+        with self._replays_lock:
+            while len(self._replays) >= REPLAYS_KEPT:
+                self._replays.pop(next(iter(self._replays)))
+            self._replays[mission_id] = (replay, route)
+        return replay, route
 
     def highlight_command(self, command: Command | None, route_index: int | None = None) -> None:
         """Highlight the route part of the shown mission's command being executed (None: clear), on the

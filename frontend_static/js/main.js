@@ -12,6 +12,7 @@ import { changeGoal, createMission, followMission, missionAction, refreshMission
 import { ViewerEvents, addStartRow, renderPlanStatus, showPlan, startPicking, submitPlan } from "./plan.js";
 import { state } from "./state.js";
 import { gateStaticControls, renderTelemetryAge } from "./status.js";
+import { wireReplay } from "./replay.js";
 import { wireSurvey } from "./survey.js";
 import { showTab } from "./tabs.js";
 
@@ -44,6 +45,7 @@ function wire() {
   wireAlerts();
   wireKeys();
   wireSurvey();
+  wireReplay();
 }
 
 /** The server came back (perhaps restarted): the 3-D view's session is gone with it, so load it again; the

@@ -278,7 +278,8 @@ function describeEvent(ev) {
 
 function addEvent(t, text, cls = "") {
   const list = $("#events");
-  list.prepend(el("li", { class: cls }, el("span", { class: "t", text: t === undefined || t === null ? "" : `${Number(t).toFixed(1)} s` }), text));
+  const stamp = t === undefined || t === null ? {} : { "data-t": String(t) };
+  list.prepend(el("li", { class: cls, ...stamp }, el("span", { class: "t", text: t === undefined || t === null ? "" : `${Number(t).toFixed(1)} s` }), text));
   while (list.children.length > 200) list.lastChild.remove();
 }
 
@@ -332,7 +333,7 @@ function renderClock() {
   $("#mission-clock").textContent = m ? `mission time ${fmt(m.mission_time_s, 1)} s · segment ${m.current_segment === null || m.current_segment === undefined ? "–" : m.current_segment + 1} of ${m.segments}` : "";
 }
 
-function renderTimeline() {
+export function renderTimeline() {
   const list = $("#timeline");
   if (!state.commands.length) { list.replaceChildren(el("li", { class: "muted", text: "No mission yet." })); return; }
   list.replaceChildren(...state.commands.map((c, k) => el("li", { "data-status": c.status },

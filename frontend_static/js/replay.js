@@ -1,0 +1,144 @@
+/* Replay of a finished mission: play, pause, speed and scrub through its stored frames; the fleet table,
+ * timeline, events, autonomy ratio and the 3-D view follow the moment, and the energy and AR curves show up
+ * to it. Every moment is a binary search in the frames the server sent once. */
+import { $, el, fmt, pct, svgCanvas } from "./dom.js";
+import { Auth, api } from "./api.js";
+import { ENDED } from "./config.js";
+import { renderFleet } from "./fleet.js";
+import { renderTimeline } from "./mission.js";
+import { state } from "./state.js";
+
+const replay = { data: null, t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
+
+export function wireReplay() {
+  document.addEventListener("harp:mission", (e) => follow(e.detail).catch(() => {}));
+  $("#replay-play").addEventListener("click", () => (replay.playing ? pause() : play()));
+  $("#replay-scrub").addEventListener("input", (e) => { pause(); seek(Number(e.target.value)); });
+  window.harpReplay = replay; // for tests and the browser console
+}
+
+/** A replay is offered for a followed mission once it has ended (an interrupted one may still resume). */
+async function follow(mission) {
+  const card = $("#replay");
+  const replayable = mission && ENDED.has(mission.state) && mission.state !== "interrupted";
+  if (!replayable) { pause(); card.hidden = true; replay.data = null; return; }
+  if (replay.data && replay.data.mission_id === mission.id) return;
+  let data;
+  try { data = await api(`/missions/${mission.id}/replay`); } catch { card.hidden = true; return; }
+  if (!state.mission || state.mission.id !== mission.id) return;
+  replay.data = data;
+  const scrub = $("#replay-scrub");
+  scrub.max = String(data.duration_s);
+  card.hidden = false;
+  seek(data.duration_s, { view: false }); // as it ended: what the page and the view show already
+}
+
+function play() {
+  if (!replay.data) return;
+  if (replay.t >= replay.data.duration_s) replay.t = 0;
+  replay.playing = true;
+  replay.lastWall = performance.now();
+  $("#replay-play").textContent = "Pause";
+  requestAnimationFrame(tick);
+}
+
+function pause() {
+  replay.playing = false;
+  $("#replay-play").textContent = "Play";
+}
+
+function tick(now) {
+  if (!replay.playing || !replay.data) return;
+  const speed = Number($("#replay-speed").value);
+  const t = Math.min(replay.data.duration_s, replay.t + ((now - replay.lastWall) / 1000) * speed);
+  replay.lastWall = now;
+  seek(t);
+  if (t >= replay.data.duration_s) pause();
+  else requestAnimationFrame(tick);
+}
+
+/** The last frame at or before ``t`` (binary search). */
+function frameAt(t) {
+  const times = replay.data.t_s;
+  let lo = 0, hi = times.length - 1;
+  if (t <= times[0]) return 0;
+  while (lo < hi) {
+    const mid = (lo + hi + 1) >> 1;
+    if (times[mid] <= t) lo = mid; else hi = mid - 1;
+  }
+  return lo;
+}
+
+/** Show moment ``t`` (s of mission time) everywhere; ``view``: move the 3-D view there too. */
+export function seek(t, { view = true } = {}) {
+  const d = replay.data;
+  if (!d) return;
+  replay.t = Math.max(0, Math.min(d.duration_s, t));
+  const k = frameAt(replay.t);
+  $("#replay-scrub").value = String(replay.t);
+  $("#replay-time").textContent = `${fmt(replay.t, 1)} of ${fmt(d.duration_s, 1)} s`;
+  for (const [name, c] of Object.entries(d.modules)) {
+    state.modules.set(name, {
+      module: name, t_s: d.t_s[k], position_m: [c.x_m[k], c.y_m[k], c.z_m[k]], yaw_deg: c.yaw_deg[k],
+      velocity_mps: [0, 0, 0], mode: d.modes[c.mode[k]], battery_soc: c.battery_soc[k], energy_used_wh: c.energy_used_wh[k],
+      link: c.link_ok[k] ? "ok" : "lost", locks: Array.from({ length: name === "payload" ? 4 : name.startsWith("rover") ? 1 : 0 }, (_, b) => !!(c.locks[k] >> b & 1)),
+    });
+  }
+  renderFleet();
+  markCommands(replay.t);
+  for (const li of document.querySelectorAll("#events li[data-t]")) li.classList.toggle("future", Number(li.dataset.t) > replay.t + 1e-6);
+  $("#top-ar").textContent = pct(d.autonomy_ratio[k], 2);
+  drawCurves(k);
+  if (view) moveView(replay.t);
+}
+
+/** Each command's status at ``t``: its last run's, as far as it had got then. */
+function markCommands(t) {
+  const runs = new Map();
+  for (const s of replay.data.segments) if (s.started_t_s <= t) runs.set(s.index, s);
+  state.commands.forEach((c, k) => {
+    const s = runs.get(k);
+    c.status = !s ? "pending" : s.ended_t_s !== null && s.ended_t_s <= t ? (s.state === "succeeded" ? "done" : "failed") : "running";
+  });
+  renderTimeline();
+}
+
+function drawCurves(k) {
+  const d = replay.data;
+  const W = 420, H = 120, left = 34, right = 34, top = 10, bottom = 18;
+  const { svg, add } = svgCanvas(W, H, "Team energy and autonomy ratio up to the replayed moment");
+  const tMax = Math.max(1e-9, d.duration_s);
+  const eMax = Math.max(1e-9, ...d.team_energy_wh);
+  const x = (t) => left + ((W - left - right) * t) / tMax;
+  const yE = (v) => top + (H - top - bottom) * (1 - v / eMax);
+  const yA = (v) => top + (H - top - bottom) * (1 - v);
+  const line = (ys, cls, upTo) => add("polyline", { class: cls, points: d.t_s.slice(0, upTo + 1).map((t, i) => `${x(t).toFixed(1)},${ys(i).toFixed(1)}`).join(" ") });
+  line((i) => yE(d.team_energy_wh[i]), "energy", k);
+  line((i) => yA(d.autonomy_ratio[i]), "ar", k);
+  add("line", { class: "cursor", x1: x(replay.t), x2: x(replay.t), y1: top, y2: H - bottom });
+  add("text", { x: left - 4, y: top + 8, "text-anchor": "end" }, `${fmt(eMax, 1)}`);
+  add("text", { x: left - 4, y: H - bottom, "text-anchor": "end" }, "0 Wh");
+  add("text", { x: W - right + 4, y: top + 8 }, "AR 1");
+  add("text", { x: W - right + 4, y: H - bottom }, "0");
+  add("text", { x: x(replay.t), y: H - 4, "text-anchor": "middle" }, `${fmt(replay.t, 0)} s`);
+  const legend = el("div", { class: "legend" },
+    el("span", {}, el("span", { class: "chip", style: "background:#3b8eea" }), `team energy ${fmt(d.team_energy_wh[k])} Wh`),
+    el("span", {}, el("span", { class: "chip", style: "background:#e0a030" }), `autonomy ratio ${pct(d.autonomy_ratio[k], 1)}`));
+  $("#replay-chart").replaceChildren(svg, legend);
+}
+
+/** The 3-D view follows the replay: one request at a time, the latest moment wins. */
+async function moveView(t) {
+  if (!Auth.can("operator")) return; // the view is shared: moving it is an operator's act
+  replay.viewerWanted = t;
+  if (replay.viewerBusy) return;
+  replay.viewerBusy = true;
+  try {
+    while (replay.viewerWanted !== null && replay.data) {
+      const moment = replay.viewerWanted;
+      replay.viewerWanted = null;
+      await api("/viewer/replay", { method: "PUT", json: { mission_id: replay.data.mission_id, t_s: moment } });
+    }
+  } catch { /* the page shows the moment; the view catches up at the next one */ }
+  finally { replay.viewerBusy = false; }
+}
