@@ -447,7 +447,10 @@ class ViewerService:
             replay = load_replay(session, mission_id)
             mission = session.get(MissionRecord, mission_id)
             plan = session.get(PlanRecord, mission.plan_id) if mission and mission.plan_id is not None else None
-            route = Route.from_dict(plan.routes[mission.route_index]) if plan is not None and mission else None
+            routes = plan.routes if plan is not None else []
+            route = (
+                Route.from_dict(routes[mission.route_index]) if mission and mission.route_index < len(routes) else None
+            )
         with self._replays_lock:
             while len(self._replays) >= REPLAYS_KEPT:
                 self._replays.pop(next(iter(self._replays)))
