@@ -40,6 +40,8 @@ def _plan(client, map_id: int) -> dict:
 
 @pytest.mark.slow
 def test_a_survey_flies_and_its_scan_becomes_a_map_that_plans_like_the_map_it_surveyed(api):
+    """One seed of the scout's noise; benchmarks/bench_survey.py gives the spread over seeds (near-equal routes
+    2.4 m apart, 0.15 % of energy, trade places on some)."""
     client, ctx = api
     map_id = _field_map(ctx)
     response = _survey(client, map_id)
