@@ -105,9 +105,9 @@ async def single() -> dict[str, Any]:
 
 
 async def survey() -> dict[str, Any]:
-    """A scout survey as the product builds it (lawnmower pattern, mission items), flown by PX4's own mission
-    mode to its landing."""
-    from fleet.mavlink.missions import survey_mission
+    """A survey mission's command as the executor submits it (``FlySurvey``): the adapter makes it PX4 mission
+    items from where the scout stands, uploads them, arms, starts the mission and follows it to the landing."""
+    from fleet.commands import FlySurvey
     from planner.survey import survey_pattern
 
     out: dict[str, Any] = {}
@@ -118,15 +118,16 @@ async def survey() -> dict[str, Any]:
         x, y = float(home[0]), float(home[1])
         area = [[x, y], [x + 10.0, y], [x + 10.0, y + 6.0], [x, y + 6.0]]
         pattern = survey_pattern(area, overlap=0.3, altitude_m=5.0)
-        items = survey_mission(pattern.waypoints, pattern.altitude_m, fleet.frame, home_m=home, speed_mps=3.0)
-        await fleet.upload_mission("scout", items)
-        await fleet.arm("scout")
-        await fleet.set_mode("scout", "AUTO.MISSION")
-        await _until(lambda: scout.flying, 20.0, "the mission's takeoff")
-        out["flight_s"] = await _until(lambda: scout.on_ground, 300.0, "the mission's end")
-        out["reached"] = sorted(scout.reached)
-        out["items"] = len(items)
-        out["energy_wh"] = scout.energy_wh
+        command = FlySurvey(waypoints=pattern.waypoints, altitude_m=pattern.altitude_m, speed_mps=3.0, home_xy_m=(x, y))
+        started = time.monotonic()
+        handle = await fleet.submit(command)
+        result = await handle.wait(300.0)
+        out["flight_s"] = time.monotonic() - started
+        out["ok"], out["failure"] = result.ok, str(result.failure)
+        out["reached"] = result.data.get("items_reached", [])
+        out["items"] = result.data.get("items", 0)
+        out["on_ground"] = scout.on_ground
+        out["energy_wh"] = result.energy_wh.get("scout", 0.0)
     return out
 
 

@@ -88,9 +88,10 @@ def test_the_adapter_flies_one_px4_vehicle(px4_instance):
     assert stats["lost"] < stats["unknown"] / 2  # ... and their messages are not counted as lost
 
 
-def test_px4_flies_the_scouts_survey_to_its_landing(px4_instance):
+def test_px4_flies_a_survey_missions_command_to_its_landing(px4_instance):
     out = _session("survey", timeout_s=400.0)
-    assert out["reached"][-1] == out["items"] - 1  # every item, the landing last
+    assert out["ok"], out["failure"]
+    assert out["reached"][-1] == out["items"] - 1 and out["on_ground"]  # every item, the landing last
     assert out["energy_wh"] > 0.05
 
 

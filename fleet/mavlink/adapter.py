@@ -80,12 +80,12 @@ from planner.terrain import TerrainMap
 
 log = logging.getLogger(__name__)
 ARM_WAIT_S = 15.0
+"""How long (wall s) arming retries while the vehicle answers TEMPORARILY_REJECTED (PX4 before it is ready)."""
 TEAM_PX4_PARAMETERS: dict[str, float] = {"COM_OBL_RC_ACT": 5.0}
 """PX4 parameters the adapter sets on every module at connect (the ``parameters`` option replaces them):
 ``COM_OBL_RC_ACT`` 5, hold on offboard loss. PX4's default (0, position mode, which without RC falls back
 further) suits a pilot with sticks; a module of a team whose adapter went silent must stop where it is, not
 fly a fallback of its own through its teammates."""
-"""How long (wall s) arming retries while the vehicle answers TEMPORARILY_REJECTED (PX4 before it is ready)."""
 FloatArray = NDArray[np.float64]
 Behaviour = Callable[[Any, Any], Awaitable[dict[str, Any]]]
 DEFAULT_SOURCE_SYSTEM = 245
@@ -633,7 +633,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         await client.upload_mission(list(cmd.items))
         client.reached.clear()
         self.set_phase("arming", 0.0)
-        await client.command_ok(MAV.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), what="arming")
+        await _arm_when_ready(client)  # PX4 refuses for a while after boot, until its estimator has converged
         last = len(cmd.items) - 1
         await client.command_ok(MAV.MAV_CMD_MISSION_START, (0.0, float(last)))
         lands = cmd.items[-1].command in (MAV.MAV_CMD_NAV_LAND, MAV.MAV_CMD_NAV_RETURN_TO_LAUNCH)
