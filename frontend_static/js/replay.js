@@ -8,7 +8,7 @@ import { renderFleet } from "./fleet.js";
 import { renderTimeline } from "./mission.js";
 import { state } from "./state.js";
 
-const replay = { data: null, t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
+const replay = { data: null, takeovers: [], t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
 
 export function wireReplay() {
   document.addEventListener("harp:mission", (e) => follow(e.detail).catch(() => {}));
@@ -27,6 +27,7 @@ async function follow(mission) {
   try { data = await api(`/missions/${mission.id}/replay`); } catch { card.hidden = true; return; }
   if (!state.mission || state.mission.id !== mission.id) return;
   replay.data = data;
+  replay.takeovers = takeovers(data.events, data.duration_s);
   const scrub = $("#replay-scrub");
   scrub.max = String(data.duration_s);
   card.hidden = false;
@@ -88,8 +89,30 @@ export function seek(t, { view = true } = {}) {
   markCommands(replay.t);
   for (const li of document.querySelectorAll("#events li[data-t]")) li.classList.toggle("future", Number(li.dataset.t) > replay.t + 1e-6);
   $("#top-ar").textContent = pct(d.autonomy_ratio[k], 2);
+  showControl(replay.t);
   drawCurves(k);
   if (view) moveView(replay.t);
+}
+
+/** The take-overs of the mission, from its events: who, of what, from when to when. */
+function takeovers(events, end) {
+  const spans = [];
+  for (const ev of events) {
+    if (ev.kind === "intervention_begin") spans.push({ start: ev.t_s, end, operator: (ev.data || {}).operator || "operator", module: ev.module });
+    if (ev.kind === "intervention_end" && spans.length) spans[spans.length - 1].end = ev.t_s;
+  }
+  return spans;
+}
+
+/** Who held control at ``t``: an operator's take-over, the team holding for one, or autonomy. */
+function showControl(t) {
+  const box = $("#top-control");
+  const taken = replay.takeovers.find((s) => s.start <= t && t < s.end);
+  const held = replay.data.held.some(([a, b]) => a <= t && t < b);
+  box.textContent = taken ? `${taken.operator} · ${taken.module || "team"}` : held ? "held for operator" : "autonomy";
+  box.title = "Who held control at the replayed moment";
+  box.classList.toggle("operator", !!taken);
+  box.classList.toggle("autonomy", !taken && !held);
 }
 
 /** Each command's status at ``t``: its last run's, as far as it had got then. */
