@@ -112,3 +112,13 @@ def test_a_survey_request_must_say_its_area_once(api):
     assert neither.status_code == 422 and "exactly one" in neither.text
     unknown = _survey(client, 9999)
     assert unknown.status_code == 404
+
+
+def test_a_mavlink_survey_over_a_map_without_a_geo_origin_is_refused(api):
+    client, ctx = api
+    terrain = scene_map(field_course())
+    terrain.metadata.pop("geo_origin", None)
+    with ctx.sessions() as session, session.begin():
+        map_id = record_map(session, ctx.store, terrain, None, name="local", source_filename="f").id
+    response = _survey(client, map_id, fleet="mavlink", fleet_options={}, start=False)
+    assert response.status_code == 422 and "has no geo origin" in response.json()["error"]

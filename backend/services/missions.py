@@ -79,6 +79,10 @@ def create_survey_mission(
     terrain = load_terrain(store, record)
     survey = surveys.survey_request(terrain, request, default_platform_params("harp").energy)
     _check_fleet(fleet, fleet_options, mavlink_allow)
+    if fleet == "mavlink" and terrain.geo_origin is None and "geo_origin" not in fleet_options:
+        raise InvalidInput(
+            f"map {record.id} has no geo origin: a MAVLink scout flies in WGS84 (give fleet_options.geo_origin)"
+        )
     mission = MissionRecord(
         kind="survey", map_id=record.id, survey=survey, fleet=fleet, fleet_options=fleet_options,
         state=MissionState.CREATED,
