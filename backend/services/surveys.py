@@ -158,7 +158,9 @@ def build_survey_map(
     cloud = simulated_scan(terrain, display, scan, seed=int((mission.fleet_options or {}).get("seed", 0)))
     params = _terrain_params(reference, mission.survey["resolution_m"], max_cells)
     name = f"survey-{mission.id}.ply"
-    with tempfile.TemporaryDirectory(dir=store.root / "uploads" if (store.root / "uploads").is_dir() else None) as tmp:
+    spool = store.root / "uploads"  # where uploads are spooled: the same disk
+    spool.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=spool, prefix=".survey-") as tmp:
         path = write_point_cloud(cloud, Path(tmp) / name)
         return build_map(
             path, source_filename=name, params=params, filters=CloudFilters(), geo_origin=terrain.geo_origin,
@@ -194,13 +196,13 @@ def make_survey_map(
 ) -> dict[str, Any]:
     """Build, store and link the map of survey ``mission_id`` from its scout's poses; returns the new map's
     id, name and quality report. Blocking (the mission runs it in a worker thread)."""
-    with sessions() as session:
+    with sessions() as session:  # read what the build needs, then let the connection go for the heavy part
         mission = session.get(MissionRecord, mission_id)
         assert mission is not None and mission.map_id is not None
         reference = session.get(MapRecord, mission.map_id)
         if reference is None:
             raise InvalidInput(f"map {mission.map_id}, the survey's world, was deleted during the survey")
-        terrain, display = build_survey_map(store, reference, mission, scan, max_points=max_points, max_cells=max_cells)
+    terrain, display = build_survey_map(store, reference, mission, scan, max_points=max_points, max_cells=max_cells)
     with sessions() as session, session.begin():
         mission = session.get(MissionRecord, mission_id)
         assert mission is not None
