@@ -870,7 +870,7 @@ class AutopilotTeam:
             touched = body.step(self.physics, u, yaw_ref, floor, landing)
             if touched:
                 self._touched_down_scout(ap, floor)
-        body.sense(self._scout_rng, self.params)
+        body.sense(self._scout_rng, self.params, self.physics.dt)
         body.report(self.physics)
         body.draw_energy(self.physics)
         self._record_scan(body)
@@ -882,7 +882,7 @@ class AutopilotTeam:
 
     def _record_scan(self, body: ScoutBody) -> None:
         if body.flying and self.autopilots[SCOUT].mode == "AUTO.MISSION" and self.t >= self._scan_next_t:
-            self.scan.append(ScanPose(self.t, body.pos.copy(), body.est_pos.copy(), body.yaw))
+            self.scan.append(body.scan_pose(self.t))
             self._scan_next_t = self.t + self.scan_period_s
 
 

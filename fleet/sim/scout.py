@@ -35,7 +35,13 @@ CARROT_LEAD_M = 2.0
 
 @dataclass
 class ScanPose:
-    """Where the scout was when its LiDAR took a sweep: truth and its own estimate (m), yaw (rad)."""
+    """Where the scout was when its LiDAR took a sweep: truth, and where its trajectory puts it (m), yaw (rad).
+
+    ``estimate_m`` is the trajectory a LiDAR map is registered with: truth plus the navigation solution's
+    slowly wandering RTK bias. A smoothed (INS-aided or LiDAR-inertial) trajectory does not carry the per-fix
+    white jitter of the estimate the controller flies by; registering each sweep with that jitter would
+    step the ground by a centimetre between sweeps 0.2 s apart.
+    """
 
     t_s: float
     true_m: FloatArray
@@ -53,7 +59,8 @@ class ScanPose:
 
 
 class ScoutBody:
-    """A lone multirotor on the team's flight kernel; estimates are truth plus RTK-grade white noise."""
+    """A lone multirotor on the team's flight kernel; its estimate is truth plus RTK-grade noise as the team's
+    (:class:`~fleet.sim.params.NoiseParams`: a slowly wandering bias and white noise)."""
 
     def __init__(self, position: FloatArray, yaw: float) -> None:
         self.pos = np.asarray(position, dtype=np.float64).copy()
@@ -67,6 +74,9 @@ class ScoutBody:
         self.est_yaw = self.yaw
         self.freeze = self.pos.copy()
         """Where it holds when nothing commands it (its own failsafe hover)."""
+        self.bias = np.zeros(3)
+        """The RTK bias now (m): a Gauss-Markov process, drawn at the first :meth:`sense`."""
+        self._bias_started = False
         self.command: tuple[FloatArray, float, bool] | None = None
         """This step's acceleration (m/s^2), yaw reference (rad) and whether it may land, set by whoever
         flies it; None: it holds :attr:`freeze`."""
@@ -103,12 +113,22 @@ class ScoutBody:
         fp = params.flight
         return fp.kp * (p_ref - self.est_pos) + fp.kd * (v_ref - self.est_vel)
 
-    def sense(self, rng: np.random.Generator, params: SimParams) -> None:
+    def sense(self, rng: np.random.Generator, params: SimParams, dt_s: float) -> None:
         nz = params.noise
+        bias_sigma = np.array([nz.bias_xy_m, nz.bias_xy_m, nz.bias_z_m])
+        if not self._bias_started:
+            self.bias, self._bias_started = rng.standard_normal(3) * bias_sigma, True
+        else:
+            decay = math.exp(-dt_s / nz.bias_tau_s)
+            self.bias = decay * self.bias + math.sqrt(1.0 - decay**2) * bias_sigma * rng.standard_normal(3)
         sigma = np.array([nz.white_xy_m, nz.white_xy_m, nz.white_z_m])
-        self.est_pos = self.pos + rng.standard_normal(3) * sigma
+        self.est_pos = self.pos + self.bias + rng.standard_normal(3) * sigma
         self.est_vel = self.vel + rng.standard_normal(3) * nz.velocity_mps
         self.est_yaw = self.yaw + float(rng.standard_normal()) * math.radians(nz.yaw_deg)
+
+    def scan_pose(self, t_s: float) -> ScanPose:
+        """The pose of a LiDAR sweep now: truth, and the trajectory's position (truth plus the RTK bias)."""
+        return ScanPose(t_s, self.pos.copy(), self.pos + self.bias, self.yaw)
 
     def draw_energy(self, physics: TeamPhysics) -> None:
         """This step's energy from the scout's battery: flight power by phase (climb, cruise, descent) in the
@@ -186,7 +206,7 @@ def survey_flight(
             heading = math.atan2(direction[1], direction[0])
         scout.command = (scout.track(params, p_ref, np.array([*(direction * speed), 0.0])), heading, False)
         if lines_from <= s <= lines_to and physics.t >= next_scan:
-            scan.append(ScanPose(physics.t, scout.pos.copy(), scout.est_pos.copy(), scout.yaw))
+            scan.append(scout.scan_pose(physics.t))
             next_scan = physics.t + scan_period_s
         s = min(total, s + speed * dt)
         report_phase("survey", 0.05 + 0.9 * s / max(total, 1e-9))
@@ -243,6 +263,6 @@ def fly_scout(scout: ScoutBody, physics: TeamPhysics, rng: np.random.Generator) 
     else:
         (u, yaw_ref, landing), scout.freeze = command, scout.est_pos.copy()
     scout.step(physics, u, yaw_ref, floor, landing)
-    scout.sense(rng, physics.params)
+    scout.sense(rng, physics.params, physics.dt)
     scout.report(physics)
     scout.draw_energy(physics)
