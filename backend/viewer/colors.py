@@ -47,6 +47,8 @@ TERRAIN_HIGH: tuple[int, int, int] = (205, 196, 178)
 OBSTACLE_TINT: tuple[int, int, int] = (135, 62, 48)
 UNOBSERVED: tuple[int, int, int] = (52, 58, 72)
 REPLAN_GREEN: tuple[int, int, int] = (0, 255, 0)
+SURVEY_CYAN: tuple[int, int, int] = (0, 220, 255)
+"""A survey's lines: apart from the routes' colours, the re-plan's green and the elevation ramp's ends."""
 """A mission's route re-planned in flight: far from every layer and route colour (CIE76, tested)."""
 """Ground the scan did not see: dark slate, unlike any earth tone or cost-to-go colour."""
 

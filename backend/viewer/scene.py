@@ -458,6 +458,27 @@ class MissionScene:
             )
             self._put("/plan/replan/label", mark, "routes")
 
+    def show_survey(self, waypoints_m: Sequence[Sequence[float]], home_m: Sequence[float], altitude_m: float) -> None:
+        """Draw a survey's lines (``(M, 2)`` m) at its altitude above the scout's home, from home and back,
+        with the home marked: what the scout flies, beside its trail."""
+        terrain = self._require_map()
+        hx, hy = (float(v) for v in home_m)
+        z = terrain.ground_z(hx, hy) + float(altitude_m)
+        xy = np.vstack([[hx, hy], np.asarray(waypoints_m, dtype=np.float64).reshape(-1, 2), [hx, hy]])
+        path = np.column_stack([xy, np.full(len(xy), z)])
+        with self._lock:
+            self._remove_prefix("/plan")
+            self.routes.clear()
+            segs = self.frame.to_scene(np.stack([path[:-1], path[1:]], axis=1))
+            lines = self.server.scene.add_line_segments("/plan/survey", segs, colors.SURVEY_CYAN, thickness=0.04)
+            self._put("/plan/survey", lines, "routes")
+            home = self.frame.to_scene([hx, hy, terrain.ground_z(hx, hy) + 0.2])
+            mark = self.server.scene.add_icosphere("/plan/survey/home", radius=0.18, color=colors.SURVEY_CYAN,
+                                                   position=home)  # fmt: skip
+            self._put("/plan/survey/home", mark, "routes")
+            label = self.server.scene.add_label("/plan/survey/home/label", "survey home", position=(0.0, 0.0, 0.35))
+            self._put("/plan/survey/home/label", label, "routes")
+
     def clear_replan(self) -> None:
         with self._lock:
             self._remove_prefix("/plan/replan")

@@ -234,6 +234,10 @@ class ViewerService:
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
             if plan is not None:
                 self._show_plan(scene, plan)
+            elif mission is not None and mission.kind == "survey" and mission.survey:
+                survey = mission.survey
+                scene.show_survey(survey["waypoints"], survey["home"], survey["altitude_m"])
+                self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
             elif self.view.plan_id is not None:
                 scene.clear_plan()
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
