@@ -39,8 +39,10 @@ async function flySurvey(event) {
   let polygon;
   try { polygon = parseArea($("#survey-area").value); } catch (err) { Banners.flash(`Survey area: ${err.message}`, "bad"); return; }
   const fleet = $("#survey-fleet").value;
+  const spacing = $("#survey-spacing").value;
+  const height = spacing ? { line_spacing_m: Number(spacing) } : { altitude_m: Number($("#survey-altitude").value) };
   const body = {
-    kind: "survey", map_id: state.mapId, polygon, altitude_m: Number($("#survey-altitude").value),
+    kind: "survey", map_id: state.mapId, polygon, ...height,
     overlap: Number($("#survey-overlap").value), speed_mps: Number($("#survey-speed").value), fleet,
     fleet_options: fleet === "sim" ? { speed: Number($("#survey-sim-speed").value || 1) } : {}, start: true,
   };
