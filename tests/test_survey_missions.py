@@ -63,6 +63,9 @@ def test_a_survey_flies_and_its_scan_becomes_a_map_that_plans_like_the_map_it_su
     assert heights and abs(heights[0]) < 0.3  # it landed back
     shown = client.put("/api/v1/viewer", json={"mission_id": created["id"]})  # the 3-D view: map and survey lines
     assert shown.status_code == 200 and shown.json()["map_id"] == map_id
+    shown = client.put("/api/v1/viewer", json={"mission_id": created["id"]})  # asked again (a page following it)
+    assert shown.json()["mission_id"] == created["id"]
+    assert "/modules/scout" in ctx.extras["viewer"].scene.nodes  # the modules it drew stay
     lines = ctx.extras["viewer"].scene.frame.to_map(ctx.extras["viewer"].scene.nodes["/plan/survey"].points)
     assert lines[1, 0, :2] == pytest.approx(survey["waypoints"][0], abs=1e-3)  # home, then the first line
     assert lines[1, 0, 2] == pytest.approx(survey["altitude_m"], abs=0.1)

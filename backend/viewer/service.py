@@ -237,7 +237,7 @@ class ViewerService:
             elif mission is not None and mission.kind == "survey" and mission.survey:
                 survey = mission.survey
                 scene.show_survey(survey["waypoints"], survey["home"], survey["altitude_m"])
-                self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
+                self.view.plan_id, self.view.routes, self.view.plan_key = None, 0, ()  # the mission stays shown
             elif self.view.plan_id is not None:
                 scene.clear_plan()
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)

@@ -8,7 +8,7 @@ import { renderFleet } from "./fleet.js";
 import { renderTimeline } from "./mission.js";
 import { state } from "./state.js";
 
-const replay = { data: null, takeovers: [], t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
+const replay = { data: null, loading: null, takeovers: [], t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
 
 export function wireReplay() {
   document.addEventListener("harp:mission", (e) => follow(e.detail).catch(() => {}));
@@ -22,9 +22,13 @@ async function follow(mission) {
   const card = $("#replay");
   const replayable = mission && ENDED.has(mission.state) && mission.state !== "interrupted";
   if (!replayable) { pause(); card.hidden = true; replay.data = null; return; }
-  if (replay.data && replay.data.mission_id === mission.id) return;
+  // the page announces an ended mission more than once: load its replay once (a second load would jump back
+  // to the end while the operator scrubs)
+  if ((replay.data && replay.data.mission_id === mission.id) || replay.loading === mission.id) return;
+  replay.loading = mission.id;
   let data;
   try { data = await api(`/missions/${mission.id}/replay`); } catch { card.hidden = true; return; }
+  finally { replay.loading = null; }
   if (!state.mission || state.mission.id !== mission.id) return;
   replay.data = data;
   replay.takeovers = takeovers(data.events, data.duration_s);
