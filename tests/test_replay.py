@@ -114,3 +114,23 @@ def test_a_finished_missions_replay_through_the_api_and_the_3d_view(api):
     assert "/trails/payload/0" not in scene.nodes or len(scene.nodes["/trails/payload/0"].points) < long_trail
     assert client.put("/api/v1/viewer/replay", json={"mission_id": 999, "t_s": 1.0}).status_code == 404
     assert client.put("/api/v1/viewer/replay", json={"mission_id": mission["id"], "t_s": -1}).status_code == 422
+
+
+@pytest.mark.slow
+def test_a_replay_shows_the_replan_in_effect_at_its_moment(api):
+    client, ctx = api
+    mission = create(client, seed_plan(ctx), faults=[{"kind": "docking_miss", "module": "rover4", "attempts": 3}])
+    assert wait_for(client, mission["id"], {"completed", "paused", "failed"}, timeout_s=120)["state"] == "completed"
+    replay = client.get(f"/api/v1/missions/{mission['id']}/replay").json()
+    (replan,) = replay["replans"]
+    assert replan["reason"] == "docking_failed" and 0 < replan["t_s"] < replay["duration_s"]
+    scene = ctx.extras["viewer"].scene
+
+    def at(t: float) -> set[str]:
+        shown = client.put("/api/v1/viewer/replay", json={"mission_id": mission["id"], "t_s": t})
+        assert shown.status_code == 200, shown.text
+        return set(scene.nodes)
+
+    assert "/plan/replan/label" in at(replan["t_s"] + 1.0)  # after it: the re-planned route, drawn green
+    assert not any(n.startswith("/plan/replan") for n in at(replan["t_s"] - 1.0))  # before it: the plan alone
+    assert "/plan/replan/label" in at(replay["duration_s"])

@@ -6,9 +6,10 @@ import { Auth, api } from "./api.js";
 import { ENDED } from "./config.js";
 import { renderFleet } from "./fleet.js";
 import { renderTimeline } from "./mission.js";
+import { routeSteps } from "./plan.js";
 import { state } from "./state.js";
 
-const replay = { data: null, loading: null, takeovers: [], t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
+const replay = { data: null, loading: null, takeovers: [], stages: [null], t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
 
 export function wireReplay() {
   document.addEventListener("harp:mission", (e) => follow(e.detail).catch(() => {}));
@@ -32,6 +33,7 @@ async function follow(mission) {
   if (!state.mission || state.mission.id !== mission.id) return;
   replay.data = data;
   replay.takeovers = takeovers(data.events, data.duration_s);
+  replay.stages = commandStages(data.replans);
   const scrub = $("#replay-scrub");
   scrub.max = String(data.duration_s);
   card.hidden = false;
@@ -119,10 +121,24 @@ function showControl(t) {
   box.classList.toggle("autonomy", !taken && !held);
 }
 
-/** Each command's status at ``t``: its last run's, as far as it had got then. */
+/** The mission's command list before its first re-plan, and after each: the timeline at a moment is the
+ * list in effect then (null where the page did not know the route: it keeps its own list). */
+function commandStages(replans) {
+  if (!state.missionRoute) return [null];
+  const stages = [routeSteps(state.missionRoute)];
+  for (const r of replans || []) {
+    stages.push([...stages[stages.length - 1].slice(0, r.from_command), ...routeSteps(r.route, r.from_state.mode)]);
+  }
+  return stages;
+}
+
+/** Each command's status at ``t``: its last run's, as far as it had got then; the commands are those of the
+ * re-plan in effect then. */
 function markCommands(t) {
   const runs = new Map();
   for (const s of replay.data.segments) if (s.started_t_s <= t) runs.set(s.index, s);
+  const stage = replay.stages[(replay.data.replans || []).filter((r) => r.t_s <= t).length];
+  if (stage) state.commands = stage.map((step) => ({ label: step.label, mode: step.mode, planned_team_wh: step.team_wh, status: "pending" }));
   state.commands.forEach((c, k) => {
     const s = runs.get(k);
     c.status = !s ? "pending" : s.ended_t_s !== null && s.ended_t_s <= t ? (s.state === "succeeded" ? "done" : "failed") : "running";
