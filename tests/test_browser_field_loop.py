@@ -17,6 +17,7 @@ from tests.test_browser import (
     START,
     TREE,
     LiveServer,
+    _call,
     _scout_cloud,
     _text,
     _viewer,
@@ -50,12 +51,16 @@ def page():
         browser.close()
 
 
-def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, page, tmp_path):
+def _log_in(page, live) -> None:
     page.goto(live.url + "/")
     until(page, "() => document.querySelector('#login').open")
     page.fill("#login-token", ADMIN_TOKEN)
     page.click("#login-submit")
     until(page, "() => document.querySelector('#server-status').textContent === 'server: connected'", timeout=30_000)
+
+
+def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, page, tmp_path):
+    _log_in(page, live)
     _, view = _viewer(page)
     until(view, "() => window.__viserSceneTree !== undefined", timeout=30_000)
 
@@ -134,4 +139,39 @@ def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, pa
     until(page, "() => document.querySelector('#replay-play').textContent === 'Play'", timeout=30_000)  # at its end
     assert page.locator("#events li.future").count() == 0
     assert page.locator("#timeline li[data-status=done]").count() == page.locator("#timeline li").count()
+    assert page.errors == []
+
+
+def test_a_replay_lists_the_commands_of_the_replan_in_effect_at_its_moment(live, page):
+    """A mission whose first docking site fails, re-planned through another, watched from its replay before
+    and after the re-plan."""
+    from backend.services.maps import load_demo_map
+
+    _log_in(page, live)
+    ctx = live.app.state.ctx
+    map_id = load_demo_map(ctx.sessions, ctx.store, force=True).id
+    plan = _call(live, "POST", "/api/v1/plans", {"map_id": map_id, "goal": list(GOAL), "starts": [list(START)]})
+    fault = {"kind": "docking_miss", "module": "rover4", "attempts": 3}
+    body = {"plan_id": plan["id"], "fleet_options": {"speed": 1000, "seed": 3, "faults": [fault]}, "start": True}
+    mission = _call(live, "POST", "/api/v1/missions", body)
+    for _ in range(600):
+        done = live.get(f"/api/v1/missions/{mission['id']}")
+        if done["state"] in ("completed", "failed", "paused"):
+            break
+        page.wait_for_timeout(100)
+    assert done["state"] == "completed" and len(done["replans"]) == 1, done["state"]
+    replan = live.get(f"/api/v1/missions/{mission['id']}/replay")["replans"][0]
+    page.evaluate("(id) => window.harp.api(`/missions/${id}`).then((m) => window.harp.followMission(m))", mission["id"])
+    until(
+        page, f"() => window.harpReplay.data && window.harpReplay.data.mission_id === {mission['id']}", timeout=30_000
+    )
+    labels = "() => [...document.querySelectorAll('#timeline li span:last-child')].map((s) => s.textContent)"
+    after = page.evaluate(labels)
+    page.evaluate(SCRUB, max(0.0, replan["t_s"] - 1.0))
+    before = page.evaluate(labels)
+    first = replan["from_command"]
+    assert before[:first] == after[:first]  # the commands flown before the re-plan are the same
+    assert before[first:] != after[first:]  # from there on, the route it replaced, then the new one
+    page.evaluate(SCRUB, replan["t_s"] + 1.0)
+    assert page.evaluate(labels) == after
     assert page.errors == []
