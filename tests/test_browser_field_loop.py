@@ -52,11 +52,15 @@ def page():
 
 
 def _log_in(page, live) -> None:
+    """Open the page; log in unless its session cookie (from an earlier test) still does."""
     page.goto(live.url + "/")
-    until(page, "() => document.querySelector('#login').open")
-    page.fill("#login-token", ADMIN_TOKEN)
-    page.click("#login-submit")
+    asked = "() => document.querySelector('#login').open"
+    until(page, f"() => ({asked})() || document.querySelector('#who').textContent.includes('admin')", timeout=30_000)
+    if page.evaluate(asked):
+        page.fill("#login-token", ADMIN_TOKEN)
+        page.click("#login-submit")
     until(page, "() => document.querySelector('#server-status').textContent === 'server: connected'", timeout=30_000)
+    until(page, "() => window.harp !== undefined", timeout=30_000)  # the page has started
 
 
 def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, page, tmp_path):
