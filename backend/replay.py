@@ -21,7 +21,7 @@ from backend.errors import Conflict, NotFound
 from backend.missions.state import ACTIVE
 from fleet.geometry import MODULES
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
-from storage.metrics import stored_holds, stored_replans
+from storage.metrics import merge_intervals, stored_holds, stored_replans
 from storage.models import EventRecord, Intervention, MissionRecord, SegmentExecution, TelemetrySample
 
 FloatArray = NDArray[np.float64]
@@ -46,7 +46,8 @@ class Replay:
     events: list[dict[str, Any]]
     segments: list[dict[str, Any]]
     held: list[tuple[float, float]]
-    """Spans taken over or held for an operator: what the autonomy ratio discounts."""
+    """Spans taken over or held for an operator, merged where they overlap (as the mission's own AR merges
+    them): what the autonomy ratio discounts."""
     replans: list[dict[str, Any]]
 
     def index_at(self, t_s: float) -> int:
@@ -155,16 +156,17 @@ def load_replay(session: Session, mission_id: int) -> Replay:
     if not rows:
         raise Conflict(f"mission {mission_id} recorded no telemetry: there is nothing to replay")
     arrays = _frames(rows)
+    duration = float(max(mission.mission_time_s, float(arrays["t_s"][-1])))
     held = stored_holds(session, mission_id)
     held += [(iv.started_t_s, iv.ended_t_s if iv.ended_t_s is not None else mission.mission_time_s)
              for iv in session.scalars(select(Intervention).where(Intervention.mission_id == mission_id))]  # fmt: skip
     return Replay(
         mission_id=mission_id,
-        duration_s=float(max(mission.mission_time_s, float(arrays["t_s"][-1]))),
+        duration_s=duration,
         **arrays,
         events=_events(session, mission_id),
         segments=_segments(session, mission_id),
-        held=sorted((float(a), float(b)) for a, b in held),
+        held=merge_intervals(held, duration),
         replans=stored_replans(session, mission_id, with_time=True),
     )
 

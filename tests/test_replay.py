@@ -8,6 +8,7 @@ import pytest
 
 from backend.errors import Conflict
 from backend.replay import load_replay
+from storage.metrics import compute_mission_metrics
 from storage.models import EventRecord, Intervention, SegmentExecution, TelemetrySample
 from tests.mission_fixtures import create, seed_plan, wait_for
 
@@ -21,8 +22,8 @@ def _row(mission_id: int, t: float, module: str, x: float, **fields) -> Telemetr
 
 @pytest.fixture
 def stored(db_session_factory, add_mission):
-    """A 10 s mission by hand: the payload at x = t, rover1 silent at t = 4 (its link down), a take-over from
-    2 s to 4 s, two commands (the second from 5 s)."""
+    """A 10 s mission by hand: the payload at x = t, rover1 silent at t = 4 (its link down), the team held for
+    an operator from 1 s and taken over from 2 s to 4 s, two commands (the second from 5 s)."""
     with db_session_factory() as session, session.begin():
         m = add_mission(session, mission_time_s=10.0)
         rows = []
@@ -37,6 +38,8 @@ def stored(db_session_factory, add_mission):
                              ended_t_s=5.0),
             SegmentExecution(mission_id=m.id, index=1, kind="undock", state="succeeded", started_t_s=5.0,
                              ended_t_s=10.0),
+            EventRecord(mission_id=m.id, t_s=1.0, kind="intervention_requested", data={"reason": "r"}),
+            EventRecord(mission_id=m.id, t_s=2.0, kind="intervention_begin", data={"operator": "ana"}),
             EventRecord(mission_id=m.id, t_s=10.0, kind="mission_completed", data={}),
         ])  # fmt: skip
         return m.id
@@ -58,11 +61,14 @@ def test_a_moment_is_the_last_frame_at_or_before_it_and_a_silent_module_keeps_it
     assert later.module("rover1").mode == "flying" and later.module("rover1").link == "lost"
     assert replay.paths_until(4.0)["payload"][:, 0].tolist() == [0.0, 2.0, 4.0]
     assert [replay.command_at(t) for t in (0.0, 4.9, 5.0, 10.0)] == [0, 0, 1, 1]
-    # AR(t) = 1 - (taken over so far) / t: 1 until 2 s, then 1 - 2/4 at 4 s, 1 - 2/10 at the end
-    assert replay.autonomy_ratio().tolist() == pytest.approx([1.0, 1.0, 0.5, 1 - 2 / 6, 0.8])
+    # AR(t) = 1 - (held or taken over so far) / t, the hold (1-2 s) and the take-over (2-4 s) as one span
+    assert replay.held == [(1.0, 4.0)]
+    assert replay.autonomy_ratio().tolist() == pytest.approx([1.0, 0.5, 0.25, 0.5, 0.7])
+    with db_session_factory() as session:  # at the end, the mission's own AR
+        assert compute_mission_metrics(session, stored)["autonomy_ratio"] == pytest.approx(0.7)
     body = replay.to_dict()
     assert body["modules"]["payload"]["locks"] == [11] * 5 and body["team_energy_wh"] == [0.0, 4.0, 6.0, 12.0, 20.0]
-    assert body["events"][-1]["kind"] == "mission_completed" and body["held"] == [[2.0, 4.0]]
+    assert body["events"][-1]["kind"] == "mission_completed" and body["held"] == [[1.0, 4.0]]
 
 
 def test_a_mission_in_progress_or_without_telemetry_has_no_replay(db_session_factory, add_mission):

@@ -94,10 +94,17 @@ export function seek(t, { view = true } = {}) {
   renderFleet();
   markCommands(replay.t);
   for (const li of document.querySelectorAll("#events li[data-t]")) li.classList.toggle("future", Number(li.dataset.t) > replay.t + 1e-6);
-  $("#top-ar").textContent = pct(d.autonomy_ratio[k], 2);
+  $("#top-ar").textContent = pct(autonomyAt(replay.t), 2);
   showControl(replay.t);
   drawCurves(k);
   if (view) moveView(replay.t);
+}
+
+/** AR at ``t`` itself (not its frame): 1 - (time held or taken over up to t) / t; at the end, the mission's. */
+function autonomyAt(t) {
+  if (t <= 0) return 1;
+  const held = replay.data.held.reduce((sum, [a, b]) => sum + Math.max(0, Math.min(b, t) - a), 0);
+  return 1 - held / t;
 }
 
 /** The take-overs of the mission, from its events: who, of what, from when to when. */
