@@ -207,3 +207,37 @@ def test_an_open_websocket_closes_when_its_token_is_revoked(api):
     assert client.delete(f"/api/v1/tokens/{operator['id']}").status_code == 204
     listener.join(timeout=30)
     assert closed == [1008]
+
+
+def test_a_write_is_committed_before_its_response_starts(api):
+    """A client told 201 may use what it made at once: the request's transaction commits before the response
+    leaves (with FastAPI's default dependency scope it committed after, and a new token could be refused)."""
+    import asyncio
+    import json
+
+    client, ctx = api
+    seen: dict[str, bool] = {}
+
+    async def call() -> None:
+        body = json.dumps({"name": "made now", "role": "operator"}).encode()
+        scope = {
+            "type": "http", "http_version": "1.1", "method": "POST", "scheme": "http", "path": "/api/v1/tokens",
+            "raw_path": b"/api/v1/tokens", "root_path": "", "query_string": b"", "client": ("127.0.0.1", 5000),
+            "server": ("testserver", 80), "headers": [(b"authorization", f"Bearer {ADMIN_TOKEN}".encode()),
+                                                      (b"content-type", b"application/json")],
+        }  # fmt: skip
+        messages = [{"type": "http.request", "body": body, "more_body": False}]
+
+        async def receive() -> dict:
+            return messages.pop(0) if messages else {"type": "http.disconnect"}
+
+        async def send(message: dict) -> None:
+            if message["type"] == "http.response.start":
+                seen["status"] = message["status"]
+                with ctx.sessions() as session:  # another connection: what the database holds now
+                    seen["stored"] = session.scalar(select(ApiToken).where(ApiToken.name == "made now")) is not None
+
+        await client.app(scope, receive, send)
+
+    asyncio.run(call())
+    assert seen == {"status": 201, "stored": True}
