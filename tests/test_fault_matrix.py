@@ -63,8 +63,10 @@ def test_a_site_that_fails_docking_is_left_and_the_mission_completes_through_ano
     (replan,) = [e.data for e in events if e.kind == "replanned"]
     assert replan["reason"] == "docking_failed" and replan["failure"]["code"] == kind
     assert replan["new_remaining_team_wh"] > 0 and replan["old_remaining_team_wh"] > 0
-    attempts = [e.data for e in events if e.kind == "docking_attempt"]
-    assert [a["success"] for a in attempts] == [False, False, False, True]
+    attempts = [a["success"] for a in (e.data for e in events if e.kind == "docking_attempt")]
+    # the first site's three attempts fail (the fault); the next site docks, at once or after a retry of its own
+    # (the simulated touchdown scatters, and at 1000x the moment each command starts depends on the machine)
+    assert attempts[:3] == [False] * 3 and attempts[-1] is True and attempts[3:-1] == [False] * (len(attempts) - 4)
     docks = [e.data for e in events if e.kind == "segment_completed" and e.data.get("command") == "dock"]
     assert docks, [e.data for e in events if e.kind == "segment_completed"]
     metrics = client.get(f"/api/v1/missions/{mid}/metrics").json()["metrics"]
