@@ -13,16 +13,15 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_demo_runs_the_field_mission(tmp_path):
+def _demo(tmp_path: Path, *args: str, timeout_s: float = 300) -> subprocess.CompletedProcess[str]:
+    """``harp demo ARGS`` as a user runs it, in its own process, from ``tmp_path``."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "demo", "--json", "--data-dir", str(tmp_path / "data")],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-        cwd=tmp_path,
-    )
+    command = [sys.executable, "-m", "backend.cli", "demo", *args]
+    return subprocess.run(command, capture_output=True, text=True, env=env, timeout=timeout_s, cwd=tmp_path)
+
+
+def test_demo_runs_the_field_mission(tmp_path):
+    result = _demo(tmp_path, "--json", "--data-dir", str(tmp_path / "data"))
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     assert summary["state"] == "completed" and summary["autonomy_ratio"] == 1.0
@@ -42,29 +41,13 @@ def test_demo_runs_the_field_mission(tmp_path):
 
 
 def test_demo_rejects_a_bad_speed(tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "demo", "--speed", "-3"],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=60,
-        cwd=tmp_path,
-    )
+    result = _demo(tmp_path, "--speed", "-3", timeout_s=60)
     assert result.returncode == 2 and result.stderr.strip().startswith("harp: error: --speed")
 
 
 @pytest.mark.slow
 def test_demo_full_surveys_first_and_the_team_flies_the_plan_made_on_the_surveys_map(tmp_path):
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    result = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "demo", "--full", "--json", "--data-dir", str(tmp_path / "data")],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=300,
-        cwd=tmp_path,
-    )
+    result = _demo(tmp_path, "--full", "--json", "--data-dir", str(tmp_path / "data"))
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
     survey = summary["survey"]

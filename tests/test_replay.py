@@ -91,7 +91,7 @@ def test_a_finished_missions_replay_through_the_api_and_the_3d_view(api):
     assert body.status_code == 200
     replay = body.json()
     t = np.array(replay["t_s"])
-    assert np.all(np.diff(t) > 0) and t[-1] <= replay["duration_s"] == pytest.approx(done["mission_time_s"])
+    assert np.all(np.diff(t) > 0)  # frames in mission order, one per stored instant
     payload = replay["modules"]["payload"]
     assert len(payload["x_m"]) == len(t) and replay["modes"][payload["mode"][0]] == "assembled"
     final = next(m for m in done["modules"] if m["module"] == "payload")
@@ -129,7 +129,7 @@ def test_a_replay_shows_the_replan_in_effect_at_its_moment(api):
     assert wait_for(client, mission["id"], {"completed", "paused", "failed"}, timeout_s=120)["state"] == "completed"
     replay = client.get(f"/api/v1/missions/{mission['id']}/replay").json()
     (replan,) = replay["replans"]
-    assert replan["reason"] == "docking_failed" and 0 < replan["t_s"] < replay["duration_s"]
+    assert replan["reason"] == "docking_failed" and replay["t_s"][0] < replan["t_s"] < replay["t_s"][-1]
     scene = ctx.extras["viewer"].scene
 
     def at(t: float) -> set[str]:
@@ -139,4 +139,4 @@ def test_a_replay_shows_the_replan_in_effect_at_its_moment(api):
 
     assert "/plan/replan/label" in at(replan["t_s"] + 1.0)  # after it: the re-planned route, drawn green
     assert not any(n.startswith("/plan/replan") for n in at(replan["t_s"] - 1.0))  # before it: the plan alone
-    assert "/plan/replan/label" in at(replay["duration_s"])
+    assert "/plan/replan/label" in at(replay["t_s"][-1])

@@ -27,6 +27,7 @@ from planner.errors import InputError
 from planner.geo import geodetic_to_local
 from planner.ingest import CloudFilters, write_point_cloud
 from planner.survey import (
+    polygon_area,
     scan_from_poses,
     self_intersection,
     simulated_world,
@@ -51,7 +52,7 @@ def survey_request(terrain: TerrainMap, request: dict[str, Any], energy: EnergyP
     if crossing is not None:
         a, b = crossing
         raise InvalidInput(f"the survey area crosses itself: edges {a} and {b} meet (give the vertices in order)")
-    if abs(_area(polygon)) < 1e-6:
+    if abs(polygon_area(polygon)) < 1e-6:
         raise InvalidInput("the survey area is empty: its vertices enclose no area")
     x0, x1, y0, y1 = terrain.grid.extent
     _inside(polygon, (x0, x1, y0, y1), "the survey area's vertex")
@@ -110,11 +111,6 @@ def _polygon_m(terrain: TerrainMap, request: dict[str, Any]) -> np.ndarray:
     return np.column_stack([x, y])
 
 
-def _area(polygon: np.ndarray) -> float:
-    x, y = polygon[:, 0], polygon[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
-
-
 def _inside(points: np.ndarray, extent: tuple[float, float, float, float], what: str) -> None:
     x0, x1, y0, y1 = extent
     for k, (x, y) in enumerate(points):
@@ -124,11 +120,6 @@ def _inside(points: np.ndarray, extent: tuple[float, float, float, float], what:
                 f"{what}{which} ({x:.2f}, {y:.2f}) m lies outside the map, which spans x {x0:.2f}..{x1:.2f} and "
                 f"y {y0:.2f}..{y1:.2f} m"
             )
-
-
-def survey_command(mission: MissionRecord) -> FlySurvey:
-    assert mission.survey is not None
-    return FlySurvey.from_dict(mission.survey["command"])
 
 
 def simulated_scan(terrain: TerrainMap, display_cloud: np.ndarray | None, scan: list[list[float]], seed: int) -> Any:
