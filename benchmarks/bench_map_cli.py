@@ -5,11 +5,12 @@
   Also with ``--no-ground-filter``: what SMRF adds. Peak memory of each process, and the budget of three
   times the cloud plus the map's layers plus the same process's imports.
 - ``harp plan`` on a 500 x 500 map against ``benchmarks/scipy_plan_floor.py`` (one scipy dijkstra on the
-  two-mode graph, build included), both as processes.
+  two-mode graph, build included), both as processes. It runs the search compiled ahead of time when
+  ``harp compile`` has built it for the current source (the set-up does), else numba's JIT: the script says which.
 
 Each figure is the median of ``--repeat`` runs, taken in turn so drift hits both sides alike.
 
-    .venv/bin/python benchmarks/bench_map_cli.py [--points 10000000] [--repeat 3] [--keep DIR]
+    .venv/bin/python benchmarks/bench_map_cli.py [--points 10000000] [--repeat 3] [--keep DIR] [--plan-only]
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from planner import compiled
 
 HERE = Path(__file__).resolve().parent
 FLOOR = """
@@ -59,13 +62,14 @@ def paired(commands: dict[str, list[str]], repeat: int) -> dict[str, tuple[float
 
 
 def make_inputs(folder: Path, points: int) -> tuple[Path, Path]:
+    """The forest cloud (skipped for ``points = 0``) and the 500 x 500 flat map, made once per folder."""
     from planner.ingest import write_point_cloud
     from planner.rasterize import build_terrain_map
     from planner.synthetic import flat_field, forest_plot
     from planner.terrain import TerrainParams
 
     cloud, terrain = folder / f"forest-{points}.ply", folder / "flat-500.npz"
-    if not cloud.is_file():
+    if points and not cloud.is_file():
         side = float(np.sqrt(points / 592.0))  # a scout-like 592 returns/m² over the plot
         write_point_cloud(forest_plot(side, returns_per_m2=points / side**2, seed=3), cloud)
     if not terrain.is_file():
@@ -78,23 +82,28 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=10_000_000)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--keep", type=Path, help="folder to keep (and reuse) the generated inputs in")
+    parser.add_argument("--plan-only", action="store_true", help="measure harp plan only (the map part takes minutes)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         folder = args.keep or Path(scratch)
         folder.mkdir(parents=True, exist_ok=True)
         # made in a child: a process's peak memory counts its parent's at the fork, so this one stays small
         with multiprocessing.get_context("spawn").Pool(1) as pool:
-            cloud, terrain = pool.apply(make_inputs, (folder, args.points))
+            cloud, terrain = pool.apply(make_inputs, (folder, 0 if args.plan_only else args.points))
         py, harp = sys.executable, [sys.executable, "-m", "backend.cli"]
         out = str(Path(scratch) / "out.npz")
-        maps = paired(
-            {
-                "floor": [py, "-c", FLOOR, str(cloud)],
-                "harp map": [*harp, "map", str(cloud), "-o", out],
-                "harp map --no-ground-filter": [*harp, "map", str(cloud), "-o", out, "--no-ground-filter"],
-                "imports only": [py, "-c", IMPORTS],
-            },
-            args.repeat,
+        maps = (
+            {}
+            if args.plan_only
+            else paired(
+                {
+                    "floor": [py, "-c", FLOOR, str(cloud)],
+                    "harp map": [*harp, "map", str(cloud), "-o", out],
+                    "harp map --no-ground-filter": [*harp, "map", str(cloud), "-o", out, "--no-ground-filter"],
+                    "imports only": [py, "-c", IMPORTS],
+                },
+                args.repeat,
+            )
         )
         plans = paired(
             {
@@ -103,9 +112,18 @@ def main() -> None:
             },
             args.repeat,
         )
-    n = args.points
+    if maps:
+        print_maps(maps, args.points, args.repeat)
+    plan_floor = plans["scipy floor"][0]
+    kernels = "compiled ahead of time" if compiled.load() is not None else "numba's JIT (run harp compile)"
+    print(f"harp plan, 500 x 500 map, one start (median of {args.repeat}); search: {kernels}")
+    for name, (seconds, mib) in plans.items():
+        print(f"  {name:<30} {seconds:6.2f} s  {seconds / plan_floor:5.2f}x floor  peak {mib:7.0f} MiB")
+
+
+def print_maps(maps: dict[str, tuple[float, float]], n: int, repeat: int) -> None:
     floor_s = maps["floor"][0]
-    print(f"harp map, {n:,} unclassified points at 0.1 m, file in to .npz out (median of {args.repeat})")
+    print(f"harp map, {n:,} unclassified points at 0.1 m, file in to .npz out (median of {repeat})")
     for name, (seconds, mib) in maps.items():
         print(f"  {name:<30} {seconds:6.2f} s  {seconds / floor_s:5.2f}x floor  peak {mib:7.0f} MiB")
     filter_share = maps["harp map"][0] / maps["harp map --no-ground-filter"][0] - 1
@@ -113,10 +131,6 @@ def main() -> None:
     side_cells = int(np.ceil(np.sqrt(n / 592.0) / 0.1)) + 1
     budget = 3 * n * 24 / 2**20 + side_cells**2 * 40 / 2**20 + maps["imports only"][1]
     print(f"  memory budget (3x cloud + layers + imports): {budget:.0f} MiB; harp map peak {maps['harp map'][1]:.0f}")
-    plan_floor = plans["scipy floor"][0]
-    print(f"harp plan, 500 x 500 map, one start (median of {args.repeat})")
-    for name, (seconds, mib) in plans.items():
-        print(f"  {name:<30} {seconds:6.2f} s  {seconds / plan_floor:5.2f}x floor  peak {mib:7.0f} MiB")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -99,33 +98,20 @@ class Grid:
         return xs, ys
 
 
-@numba.njit(cache=True, nogil=True)
-def point_bounds(points: FloatArray) -> FloatArray:
-    """``[x_min, y_min, z_min, x_max, y_max, z_max]`` of ``points`` ``(N, 3)``, in one pass and no copy."""
-    out = np.empty(6)
-    for a in range(3):
-        out[a], out[a + 3] = points[0, a], points[0, a]
-    for k in range(points.shape[0]):
-        for a in range(3):
-            v = points[k, a]
-            if v < out[a]:
-                out[a] = v
-            elif v > out[a + 3]:
-                out[a + 3] = v
-    return out
-
-
 def grid_for_points(
     points: FloatArray, resolution_m: float, max_cells: int, *, bounds: FloatArray | None = None
 ) -> Grid:
     """Smallest grid aligned to multiples of the resolution that holds every point of ``points`` ``(N, 2+)``.
 
-    ``bounds``: the points' :func:`point_bounds`, when the caller has them already.
+    ``bounds``: the points' :func:`~planner.cloud_bounds.point_bounds`, when the caller has them already.
     """
     if not (np.isfinite(resolution_m) and resolution_m > 0):
         raise InputError(f"resolution must be a positive number of metres, got {resolution_m}")
     if bounds is not None or points.shape[1] == 3:
-        bounds = point_bounds(points) if bounds is None else bounds
+        if bounds is None:
+            from planner.cloud_bounds import point_bounds  # numba starts only where clouds are handled
+
+            bounds = point_bounds(points)
         xy_min, xy_max = bounds[:2], bounds[3:5]
     else:
         xy_min, xy_max = points.min(axis=0), points.max(axis=0)

@@ -29,8 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from planner.cloud_bounds import point_bounds
 from planner.errors import InputError
-from planner.grid import grid_for_points, point_bounds
+from planner.grid import grid_for_points
 from planner.terrain import GroundFilterParams
 
 FloatArray = NDArray[np.float64]
@@ -148,7 +149,7 @@ cost stays bounded; the points are still classified one by one against it."""
 
 
 def surface_cell_m(bounds: FloatArray, params: GroundFilterParams) -> float:
-    """SMRF cell side (m) for points within ``bounds`` (:func:`~planner.grid.point_bounds`): ``params.cell_m``,
+    """SMRF cell side (m) for points within ``bounds`` (:func:`~planner.cloud_bounds.point_bounds`): ``params.cell_m``,
     coarser where the cloud is so wide that the minimum surface would exceed :data:`MAX_SURFACE_CELLS`."""
     area = float((bounds[3] - bounds[0] + params.cell_m) * (bounds[4] - bounds[1] + params.cell_m))
     return max(params.cell_m, float(np.sqrt(area / MAX_SURFACE_CELLS)) * 1.01)
@@ -159,7 +160,7 @@ def ground_mask(
 ) -> BoolArray:
     """Which of ``points`` ``(N, 3)`` (m) are ground returns, ``(N,)``, by SMRF (see the module docstring).
 
-    ``bounds``: the points' :func:`~planner.grid.point_bounds`, when the caller has them already.
+    ``bounds``: the points' :func:`~planner.cloud_bounds.point_bounds`, when the caller has them already.
     """
     params = params or GroundFilterParams()
     points = np.asarray(points, dtype=np.float64)

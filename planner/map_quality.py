@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from planner.grid import point_bounds
+from planner.cloud_bounds import point_bounds
 
 RESOLUTION_LADDER_M = (0.05, 0.1, 0.2, 0.25, 0.5, 1.0, 2.0, 2.5, 5.0, 10.0, 20.0, 25.0, 50.0, 100.0)
 """Cell sides an automatic resolution picks from: round numbers that tile a metre or a kilometre."""

@@ -15,8 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from planner.cloud_bounds import point_bounds
 from planner.errors import InputError
-from planner.grid import Grid, grid_for_points, point_bounds
+from planner.grid import Grid, grid_for_points
 from planner.ground import ground_mask, surface_cell_m
 from planner.map_quality import auto_resolution, quality_report
 from planner.terrain import (
@@ -100,7 +101,7 @@ class SortedReturns:
     """
 
     def __init__(self, points: FloatArray, grid: Grid, *, bounds: FloatArray | None = None) -> None:
-        """``bounds``: the points' :func:`~planner.grid.point_bounds`, when the caller has them already."""
+        """``bounds``: the points' :func:`~planner.cloud_bounds.point_bounds`, when the caller has them already."""
         self.grid = grid
         n_cells = grid.rows * grid.cols
         z_bits = 63 - max(1, int(n_cells - 1).bit_length())
@@ -382,7 +383,7 @@ def split_by_class(
 ) -> ClassifiedPoints:
     """Which returns play which part (see :attr:`TerrainParams.use_classes` and ``ground_filter``).
 
-    ``bounds``: the points' :func:`~planner.grid.point_bounds`, when the caller has them already."""
+    ``bounds``: the points' :func:`~planner.cloud_bounds.point_bounds`, when the caller has them already."""
     if classes is not None and classes.shape != (points.shape[0],):
         raise InputError(f"classes must give one code per point: {classes.shape} for {points.shape[0]} points")
     if classes is None or not params.use_classes or not (classes == ASPRS_GROUND).any():

@@ -43,3 +43,9 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   "$VENV/bin/python" -m pip install -q --no-deps -e "$ROOT" >&2
   echo "$want" > "$stamp"
 fi
+
+# The planner's search compiled ahead of time (harp compile), so `harp plan` starts without numba; rebuilt
+# when the search's source changed. Without a C compiler the commands run on numba's JIT, as before.
+if ! "$VENV/bin/python" -c "from planner import compiled; raise SystemExit(compiled.load() is None)" 2>/dev/null; then
+  "$VENV/bin/harp" compile >/dev/null || echo "setup: harp plan will use numba's JIT (slower to start)" >&2
+fi

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import math
 from pathlib import Path
 from typing import Annotated
@@ -25,6 +24,8 @@ def demo_command(
     """Map, plan and fly the field course: ground, undock, formation flight, dock, ground; print a summary
     (state, segments, transitions, docking attempts, autonomy ratio, energy) and where the logs are. With
     --full, the scout first flies its survey of the course and the team plans on the map its scan became."""
+    import asyncio
+
     from backend.demo import run_demo
     from backend.settings import Settings
 

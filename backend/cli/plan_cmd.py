@@ -93,12 +93,18 @@ def plan_command(
     preset: PresetOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Plan minimum-energy routes and mobility modes from each start to the goal on one cost-to-go."""
+    """Plan minimum-energy routes and mobility modes from each start to the goal on one cost-to-go.
+
+    Runs the search compiled ahead of time when `harp compile` has built it for this source (it starts about
+    0.3 s sooner), else numba's JIT.
+    """
+    from planner.compiled import compiled_kernels
     from planner.plan import plan
 
     terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params, preset)
     try:
-        result = plan(terrain, goal_xy, starts, platform=platform, overrides=overrides)
+        with compiled_kernels():
+            result = plan(terrain, goal_xy, starts, platform=platform, overrides=overrides)
     except InputError as exc:
         fail(str(exc))
     if as_json:
@@ -145,12 +151,14 @@ def compare_command(
     as_json: JsonOpt = False,
 ) -> None:
     """Plan the four platforms (harp, monolithic, aerial, ground) on the same map, goal and starts."""
+    from planner.compiled import compiled_kernels
     from planner.plan import compare_platforms
     from planner.report import comparison_report, report_text
 
     terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params, preset)
     try:
-        plans = compare_platforms(terrain, goal_xy, starts, overrides=overrides)
+        with compiled_kernels():
+            plans = compare_platforms(terrain, goal_xy, starts, overrides=overrides)
     except InputError as exc:
         fail(str(exc))
     summary = comparison_report(plans, goal_xy, starts)
@@ -165,6 +173,25 @@ def compare_command(
         )
         return
     typer.echo(report_text(summary, starts) if report else _compare_table(plans, starts))
+
+
+@app.command("compile")
+def compile_command() -> None:
+    """Compile the planner's search ahead of time, so `harp plan` and `harp compare` start without numba.
+
+    Run once after installing or updating (scripts/setup.sh does). The module is kept in planner/__pycache__
+    under a key of the search's source: after an edit, the commands use numba's JIT until it is compiled again.
+    Needs a C compiler; exits 1 with the reason if it cannot compile (planning still works, on the JIT).
+    """
+    from planner import compiled
+
+    typer.echo("harp: compiling the search kernels (a few seconds)", err=True)
+    try:
+        path = compiled.build()
+    except compiled.CompileError as exc:
+        typer.echo(f"harp: error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    typer.echo(str(path))
 
 
 def _compare_table(plans: dict[str, Any], starts: list[XY]) -> str:
