@@ -1,15 +1,15 @@
 """The search kernels compiled ahead of time, so a CLI process plans without starting numba.
 
-numba's disk cache spares a second run the compilation, but loading the cached kernels still starts numba's
-lowering machinery (its array, linear-algebra and random registries, and with them ``scipy.linalg``): about
-0.3 s of a 0.85 s ``harp plan`` on a 500 x 500 map. The same functions compiled by ``numba.pycc`` into an
-extension module import in milliseconds and need no numba to run.
+numba's disk cache spares a second run the compilation, but importing numba and loading the cached kernels
+still starts its lowering machinery (its array, linear-algebra and random registries, and with them
+``scipy.linalg``): half of a 0.96 s ``harp plan`` on a 500 x 500 map. The same functions compiled by
+``numba.pycc`` into an extension module import in milliseconds and need no numba to run.
 
-The module's name carries a key of the search's source (:mod:`planner.search` and
-:mod:`planner.search_kernels`), so an edited kernel never runs stale: the key no longer matches, and the JIT
-runs instead. Compiled kernels hold the GIL (pycc cannot release it), which is why only CLI processes use them
-and a server keeps numba's JIT. pycc is pending deprecation in numba; without it, :func:`build` says so and
-everything runs as before, on the JIT.
+The module's name carries a key of the search's source (:mod:`planner.search`, :mod:`planner.search_kernels`
+and :mod:`planner.lattice`, whose arrays are the kernels' arguments), so an edited kernel never runs stale:
+the key no longer matches, and the JIT runs instead. Compiled kernels hold the GIL (pycc cannot release it),
+which is why only CLI processes use them and a server keeps numba's JIT. pycc is pending deprecation in
+numba; without it, :func:`build` says so and everything runs as before, on the JIT.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from planner import search
 
 KERNELS = ("reverse_dijkstra", "follow")
 _PACKAGE = Path(__file__).resolve().parent
-_SOURCES = ("search.py", "search_kernels.py")
+SOURCES = ("search.py", "search_kernels.py", "lattice.py")
 _PREFIX = "harp_search_"
 
 
@@ -45,7 +45,7 @@ def default_directory() -> Path:
 def module_name() -> str:
     """``harp_search_<key>``: the key is a hash of the search's source files."""
     key = hashlib.sha256()
-    for name in _SOURCES:
+    for name in SOURCES:
         key.update((_PACKAGE / name).read_bytes())
     return _PREFIX + key.hexdigest()[:16]
 

@@ -88,7 +88,7 @@ def test_the_cost_to_go_is_bitwise_the_jits(kernels):
 
 
 def test_the_key_follows_the_search_source(tmp_path, monkeypatch):
-    for name in ("search.py", "search_kernels.py"):
+    for name in compiled.SOURCES:
         shutil.copy(ROOT / "planner" / name, tmp_path / name)
     monkeypatch.setattr(compiled, "_PACKAGE", tmp_path)
     before = compiled.module_name()
