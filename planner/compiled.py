@@ -24,6 +24,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 from planner import search
 
@@ -72,6 +73,15 @@ def load(directory: Path | None = None) -> ModuleType | None:
     return module if all(hasattr(module, k) for k in KERNELS) else None
 
 
+def _signature(dispatcher: Any) -> Any:
+    """The one signature a kernel was compiled for in this process (the tiny plan's)."""
+    signatures = dispatcher.nopython_signatures
+    if len(signatures) != 1:
+        name = dispatcher.py_func.__name__
+        raise CompileError(f"{name} has {len(signatures)} signatures in this process: build in a fresh one")
+    return signatures[0]
+
+
 @contextmanager
 def compiled_kernels(directory: Path | None = None) -> Iterator[bool]:
     """Within the block, search with the compiled kernels if they are current; yields True if so, else the
@@ -103,19 +113,19 @@ def build(directory: Path | None = None) -> Path:
             from numba.pycc.cc import CC
         except ImportError as exc:
             raise CompileError(f"this numba has no ahead-of-time compiler (numba.pycc): {exc}") from exc
-        cc = CC(name)  # type: ignore[no-untyped-call]
-        cc.output_dir = scratch
-        cc.verbose = False
-        for kernel in KERNELS:
-            dispatcher = getattr(search_kernels, kernel)
-            signatures = dispatcher.nopython_signatures
-            if len(signatures) != 1:
-                raise CompileError(f"{kernel} has {len(signatures)} signatures in this process: build in a fresh one")
-            cc.export(kernel, signatures[0])(dispatcher.py_func)  # type: ignore[no-untyped-call]
         try:
+            cc = CC(name)  # type: ignore[no-untyped-call]
+            cc.output_dir = scratch
+            cc.verbose = False
+            for kernel in KERNELS:
+                dispatcher = getattr(search_kernels, kernel)
+                cc.export(kernel, _signature(dispatcher))(dispatcher.py_func)  # type: ignore[no-untyped-call]
             cc.compile()
-        except Exception as exc:  # a missing compiler or header comes as whatever distutils raised
-            raise CompileError(f"could not compile the search kernels: {exc}") from exc
+        except CompileError:
+            raise
+        except Exception as exc:  # no compiler, no headers: pycc and distutils raise whatever they raise
+            reason = str(exc).strip().split(". ")[0].splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise CompileError(f"could not compile the search kernels (is a C compiler installed?): {reason}") from exc
         target = module_path(directory)
         os.replace(next(Path(scratch).glob(f"{name}*")), target)  # atomic: a reader sees the old or the new file
     for old in directory.glob(f"{_PREFIX}*"):

@@ -4,6 +4,7 @@ process that plans without loading numba, and a key that retires the module when
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -18,6 +19,9 @@ from planner.platforms import platform_model
 from planner.synthetic import planner_case, scene_map
 from tests.cli_helpers import HARP, ROOT
 from tests.planner_helpers import random_map
+
+# One worker: two tests read or build the module in planner/__pycache__, and must not race each other there.
+pytestmark = pytest.mark.xdist_group("compiled-search")
 
 
 def _build_in_a_process(directory):
@@ -123,3 +127,15 @@ def test_harp_plan_runs_without_numba_once_compiled(tmp_path):
     assert not {m for m in imported if m.split(".")[0] in ("numba", "scipy", "fastapi")}
     jit = plan(scene_map(scene), scene.goal, list(scene.starts)).to_dict()
     assert json.loads(done.stdout) == json.loads(json.dumps(jit))
+
+
+def test_harp_compile_without_a_compiler_is_one_line_and_exit_1():
+    """The module in place stays (a failed build writes nothing), and the message says what is missing."""
+    before = sorted(compiled.default_directory().glob("harp_search_*"))
+    env = {**os.environ, "CC": "/nonexistent/cc", "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([*HARP, "compile"], capture_output=True, text=True, cwd=ROOT, env=env, timeout=300)
+    assert done.returncode == 1
+    assert "Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines()[-1].startswith("harp: error: could not compile the search kernels")
+    assert "C compiler" in done.stderr and done.stdout == ""
+    assert sorted(compiled.default_directory().glob("harp_search_*")) == before
