@@ -22,6 +22,7 @@ from tests.planner_helpers import random_map
 
 # One worker: two tests read or build the module in planner/__pycache__, and must not race each other there.
 pytestmark = pytest.mark.xdist_group("compiled-search")
+NO_COMPILER = shutil.which("cc") is None and shutil.which("gcc") is None
 
 
 def _build_in_a_process(directory):
@@ -37,6 +38,8 @@ def _build_in_a_process(directory):
 @pytest.fixture(scope="module")
 def kernels(tmp_path_factory):
     """A directory holding the compiled kernels of the current source."""
+    if NO_COMPILER:
+        pytest.skip("harp compile needs a C compiler (cc, gcc)")
     directory = tmp_path_factory.mktemp("kernels")
     _build_in_a_process(directory)
     return directory
@@ -108,6 +111,7 @@ def test_a_stale_or_broken_module_is_not_loaded(tmp_path):
     assert compiled.load(tmp_path) is None
 
 
+@pytest.mark.skipif(NO_COMPILER, reason="harp compile needs a C compiler (cc, gcc)")
 def test_harp_plan_runs_without_numba_once_compiled(tmp_path):
     """The user's `harp compile` then `harp plan`: the plan is the JIT's, and numba is never imported."""
     if compiled.load() is None:
