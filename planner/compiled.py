@@ -104,10 +104,14 @@ def build(directory: Path | None = None) -> Path:
     from planner import search_kernels
     from planner.plan import compile_kernels
 
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        scratch_dir = tempfile.TemporaryDirectory(dir=directory)
+    except OSError as exc:  # an installed package's folder may not be writable
+        raise CompileError(f"cannot write the compiled search to {directory}: {exc.strerror or exc}") from exc
     compile_kernels()
     name = module_name()
-    directory.mkdir(parents=True, exist_ok=True)
-    with warnings.catch_warnings(), tempfile.TemporaryDirectory(dir=directory) as scratch:
+    with warnings.catch_warnings(), scratch_dir as scratch:
         warnings.simplefilter("ignore")  # pycc's pending-deprecation notice, distutils' own
         try:
             from numba.pycc.cc import CC

@@ -106,6 +106,13 @@ def test_the_key_follows_the_search_source(tmp_path, monkeypatch):
     assert compiled.load(tmp_path) is None  # no module for the edited source: the JIT runs
 
 
+def test_a_folder_that_cannot_be_written_is_a_compile_error(tmp_path):
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    with pytest.raises(compiled.CompileError, match="cannot write the compiled search to"):
+        compiled.build(blocked / "kernels")
+
+
 def test_a_stale_or_broken_module_is_not_loaded(tmp_path):
     compiled.module_path(tmp_path).write_bytes(b"not an extension module")
     assert compiled.load(tmp_path) is None
