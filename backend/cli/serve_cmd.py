@@ -24,10 +24,9 @@ def serve_command(
     ] = None,
 ) -> None:
     """Run the mission-control server: REST API under /api/v1, SQLite under the data folder by default, the
-    simulated fleet, and a demo map on first start.
-
-    With --workers N, N processes share the port and a PostgreSQL database: each mission is executed by the
-    worker that started it, and any worker serves reads, streams and operator commands for it."""
+    simulated fleet, and a demo map on first start. With --workers N, N processes share the port and a
+    PostgreSQL database: each mission is executed by the worker that started it, and any worker serves reads,
+    streams and operator commands for it."""
     import os
 
     import uvicorn
