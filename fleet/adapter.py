@@ -300,6 +300,9 @@ class MissionSetup:
     next_index: int
     terrain: TerrainMap | None
     params: PlatformParams
+    battery_soc: dict[str, float] | None = None
+    """A resumed mission's modules' state of charge (0..1) in its last stored telemetry: a simulated team goes
+    on with it (real vehicles report their own). None for a mission that starts afresh."""
 
 
 class FleetAdapter(ABC):

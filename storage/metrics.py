@@ -374,6 +374,21 @@ def _mission_modules(session: Session, mission_id: int) -> list[str]:
     return sorted(session.scalars(stmt))
 
 
+def stored_charge(session: Session, mission_id: int) -> dict[str, float]:
+    """Each module's state of charge (0..1) in the mission's last stored telemetry: where a resumed mission's
+    batteries stand."""
+    last = (
+        select(TelemetrySample.module, func.max(TelemetrySample.t_s).label("t_s"))
+        .where(TelemetrySample.mission_id == mission_id)
+        .group_by(TelemetrySample.module)
+        .subquery()
+    )
+    stmt = select(TelemetrySample.module, TelemetrySample.battery_fraction).join(
+        last, (TelemetrySample.module == last.c.module) & (TelemetrySample.t_s == last.c.t_s)
+    )
+    return {module: float(soc) for module, soc in session.execute(stmt.where(TelemetrySample.mission_id == mission_id))}
+
+
 def stored_replans(session: Session, mission_id: int, *, with_time: bool = False) -> list[dict[str, Any]]:
     """The data of a mission's ``replanned`` events, in order (see :mod:`backend.missions.replan`); with
     ``with_time``, each with its event's ``t_s``."""

@@ -48,6 +48,27 @@ def seed_plan(ctx: Any, route: Route = FIELD_ROUTE) -> int:
         return plan.id
 
 
+FIELD_AREA = [[0.0, 0.0], [18.0, 0.0], [18.0, 8.0], [0.0, 8.0]]
+"""The whole field course (18 x 8 m)."""
+
+
+def field_map_with_scan(ctx: Any) -> int:
+    """The field course as the demo stores it: its map and its scan (the display cloud)."""
+    scene = field_course()
+    with ctx.sessions() as session, session.begin():
+        record = record_map(
+            session, ctx.store, scene_map(scene), scene.points.astype("float32"), name="field", source_filename="f"
+        )
+        return int(record.id)
+
+
+def post_survey(client: Any, map_id: int, **fields: Any) -> Any:
+    """``POST /missions`` of a survey of the whole field course at 3 m, on the simulated team at 1000x."""
+    body = {"kind": "survey", "map_id": map_id, "polygon": FIELD_AREA, "altitude_m": 3.0, "home": [1.0, 1.0],
+            "fleet_options": {"speed": 1000, "seed": 0}, "start": True, **fields}  # fmt: skip
+    return client.post("/api/v1/missions", json=body)
+
+
 def wait_for(
     client: Any, mission_id: int, states: tuple[str, ...] | set[str] | list[str], timeout_s: float = 60.0
 ) -> Any:

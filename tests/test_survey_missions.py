@@ -7,26 +7,7 @@ import pytest
 
 from backend.services.maps import record_map
 from planner.synthetic import field_course, scene_map
-from tests.mission_fixtures import wait_for
-
-FIELD_AREA = [[0.0, 0.0], [18.0, 0.0], [18.0, 8.0], [0.0, 8.0]]
-"""The whole field course (18 x 8 m)."""
-
-
-def _field_map(ctx) -> int:
-    """The field course as the demo stores it: its map and its scan (the display cloud)."""
-    scene = field_course()
-    with ctx.sessions() as session, session.begin():
-        record = record_map(
-            session, ctx.store, scene_map(scene), scene.points.astype("float32"), name="field", source_filename="f"
-        )
-        return record.id
-
-
-def _survey(client, map_id: int, **fields) -> dict:
-    body = {"kind": "survey", "map_id": map_id, "polygon": FIELD_AREA, "altitude_m": 3.0, "home": [1.0, 1.0],
-            "fleet_options": {"speed": 1000, "seed": 0}, "start": True, **fields}  # fmt: skip
-    return client.post("/api/v1/missions", json=body)
+from tests.mission_fixtures import field_map_with_scan, post_survey, wait_for
 
 
 def _plan(client, map_id: int) -> dict:
@@ -43,8 +24,8 @@ def test_a_survey_flies_and_its_scan_becomes_a_map_that_plans_like_the_map_it_su
     """One seed of the scout's noise; benchmarks/bench_survey.py gives the spread over seeds (near-equal routes
     2.4 m apart, 0.15 % of energy, trade places on some)."""
     client, ctx = api
-    map_id = _field_map(ctx)
-    response = _survey(client, map_id)
+    map_id = field_map_with_scan(ctx)
+    response = post_survey(client, map_id)
     assert response.status_code == 201, response.text
     created = response.json()
     assert created["kind"] == "survey" and created["plan_id"] is None and created["map_id"] == map_id
@@ -89,8 +70,8 @@ def test_a_survey_flies_and_its_scan_becomes_a_map_that_plans_like_the_map_it_su
 )
 def test_an_area_the_scout_cannot_fly_gets_422_naming_why_and_no_mission(api, fields, expected):
     client, ctx = api
-    map_id = _field_map(ctx)
-    response = _survey(client, map_id, **fields)
+    map_id = field_map_with_scan(ctx)
+    response = post_survey(client, map_id, **fields)
     assert response.status_code == 422, response.text
     assert expected in response.json()["error"]
     assert client.get("/api/v1/missions").json()["missions"] == []
@@ -98,13 +79,13 @@ def test_an_area_the_scout_cannot_fly_gets_422_naming_why_and_no_mission(api, fi
 
 def test_a_survey_in_wgs84_is_flown_over_the_same_area_in_the_map_frame(api):
     client, ctx = api
-    map_id = _field_map(ctx)
+    map_id = field_map_with_scan(ctx)
     origin = client.get(f"/api/v1/maps/{map_id}").json()["geo_origin"]
     lat, lon = origin["lat_deg"], origin["lon_deg"]
     d_lat, d_lon = 7.0 / 111_000.0, 16.0 / (111_000.0 * 0.809)  # about 7 m north, 16 m east at 36 deg N
     body = {"polygon": None, "polygon_wgs84": [[lat, lon], [lat, lon + d_lon], [lat + d_lat, lon + d_lon],
                                                [lat + d_lat, lon]], "start": False}  # fmt: skip
-    response = _survey(client, map_id, **body)
+    response = post_survey(client, map_id, **body)
     assert response.status_code == 201, response.text
     polygon = response.json()["survey"]["polygon"]
     assert polygon[0] == pytest.approx([0.0, 0.0], abs=1e-6)
@@ -113,12 +94,12 @@ def test_a_survey_in_wgs84_is_flown_over_the_same_area_in_the_map_frame(api):
 
 def test_a_survey_request_must_say_its_area_once(api):
     client, ctx = api
-    map_id = _field_map(ctx)
-    both = _survey(client, map_id, polygon_wgs84=[[36.0, -78.9], [36.0, -78.8], [36.1, -78.8]])
+    map_id = field_map_with_scan(ctx)
+    both = post_survey(client, map_id, polygon_wgs84=[[36.0, -78.9], [36.0, -78.8], [36.1, -78.8]])
     assert both.status_code == 422 and "exactly one" in both.text
-    neither = _survey(client, map_id, polygon=None)
+    neither = post_survey(client, map_id, polygon=None)
     assert neither.status_code == 422 and "exactly one" in neither.text
-    unknown = _survey(client, 9999)
+    unknown = post_survey(client, 9999)
     assert unknown.status_code == 404
 
 
@@ -128,5 +109,5 @@ def test_a_mavlink_survey_over_a_map_without_a_geo_origin_is_refused(api):
     terrain.metadata.pop("geo_origin", None)
     with ctx.sessions() as session, session.begin():
         map_id = record_map(session, ctx.store, terrain, None, name="local", source_filename="f").id
-    response = _survey(client, map_id, fleet="mavlink", fleet_options={}, start=False)
+    response = post_survey(client, map_id, fleet="mavlink", fleet_options={}, start=False)
     assert response.status_code == 422 and "has no geo origin" in response.json()["error"]

@@ -91,9 +91,13 @@ class SegmentPlan:
     length_m: float = 0.0
     team_energy_wh: float = 0.0
     payload_energy_wh: float = 0.0
+    scout_alone: bool = False
+    """A survey: the scout flies it alone, and ``team_energy_wh`` is the scout's."""
 
     def module_energy_wh(self) -> dict[str, float]:
-        """The payload's share and each rover's (a quarter of the rest)."""
+        """The payload's share and each rover's (a quarter of the rest); a survey's is the scout's."""
+        if self.scout_alone:
+            return {"scout": self.team_energy_wh}
         rover = max(0.0, self.team_energy_wh - self.payload_energy_wh) / 4
         return {"payload": self.payload_energy_wh, **{f"rover{k}": rover for k in range(1, 5)}}
 
@@ -112,8 +116,12 @@ class MissionRun:
         params: PlatformParams | None = None,
         replans: list[dict[str, Any]] | None = None,
         survey: FlySurvey | None = None,
+        resumed_charge: dict[str, float] | None = None,
     ) -> None:
         self.terrain = terrain
+        self.resumed_charge = resumed_charge
+        """A resumed mission's modules' state of charge when it was interrupted (None: a fresh start): its
+        simulated team goes on with it, and its batteries are checked against the rest before it flies on."""
         self.params = params or default_platform_params("harp")
         """What the plan was made with: the simulated team flies by the same energy, flight and drive figures."""
         self.services = services
@@ -175,7 +183,7 @@ class MissionRun:
         """What the route priced command ``index`` at: a segment's length and energy, a transition's energy (a
         survey: the scout's flight and energy)."""
         if isinstance(command, FlySurvey):
-            return SegmentPlan(command.flight_length_m, self._survey_energy_wh)
+            return SegmentPlan(command.flight_length_m, self._survey_energy_wh, scout_alone=True)
         route = next(r for start, r in reversed(self.pieces) if start <= index)
         if command.segment_index is not None:
             seg = route.segments[command.segment_index]
@@ -197,7 +205,9 @@ class MissionRun:
         outcome = MissionState.FAILED
         failure: dict[str, Any] | None = None
         try:
-            setup = MissionSetup(self.route, tuple(self.commands), self.next_index, self.terrain, self.params)
+            setup = MissionSetup(
+                self.route, tuple(self.commands), self.next_index, self.terrain, self.params, self.resumed_charge
+            )
             adapter = adapter_class(self.fleet).for_mission(self.fleet_options, setup)
             async with adapter:
                 self.adapter = adapter
@@ -332,31 +342,36 @@ class MissionRun:
         )
 
     async def _reserves_short(self, index: int) -> bool:
-        """Between commands: when the commands this run flew without a hold ran ahead of their plan by more
-        than the margin, and a module would go below its battery reserve on the rest of the route at that
-        rate, ask an operator (once per run) and return True."""
+        """Between commands, ask an operator (once per run) and return True when a module would go below its
+        battery reserve on the rest of the route: at the rate the commands this run flew without a hold ran
+        ahead of their plan, once that passes the margin; or, before a resumed mission flies on, at the plan's
+        own rate (its batteries are where the interruption left them, not full)."""
         if self.adapter is None or self._reserves_asked:
             return False
         planned = sum(p for p, _ in self._flown)
         executed = sum(e for _, e in self._flown)
-        frame = self.adapter.telemetry()
-        if planned <= 0 or executed <= planned * (1.0 + self.services.energy_margin):
+        overrunning = planned > 0 and executed > planned * (1.0 + self.services.energy_margin)
+        resuming = self.resumed_charge is not None and not self._flown
+        if not (overrunning or resuming):
             return False
+        rate = executed / planned if overrunning else 1.0
         remaining: dict[str, float] = {}
         for e in self.expected[index:]:
             for module, wh in e.module_energy_wh().items():
                 remaining[module] = remaining.get(module, 0.0) + wh
-        soc = {m.module: m.battery_soc for m in frame.modules}
-        short = reserve_shortfalls(remaining, soc, executed / planned, self.params.energy)
+        soc = {m.module: m.battery_soc for m in self.adapter.telemetry().modules}
+        remaining = {m: wh for m, wh in remaining.items() if m in soc}  # a module not heard of yet: no figure
+        short = reserve_shortfalls(remaining, soc, rate, self.params.energy)
         if not short:
             return False
         self._reserves_asked = True
         worst = max(short, key=lambda w: w.deficit_wh)
-        message = (
-            f"energy runs {100 * (executed / planned - 1):.0f} % ahead of the plan; at that rate {worst.module} needs "
-            f"{worst.energy_wh:.1f} Wh for the rest of the route and has {worst.budget_wh:.1f} Wh above its reserve"
+        needs = (
+            f"{worst.module} needs {worst.energy_wh:.1f} Wh for the rest of the "
+            f"{'survey' if self.survey is not None else 'route'} and has {worst.budget_wh:.1f} Wh above its reserve"
         )
-        data = {"reason": "battery_reserve", "message": message, "overrun": round(executed / planned, 3),
+        why = f"energy runs {100 * (rate - 1):.0f} % ahead of the plan; at that rate" if overrunning else "resumed:"
+        data = {"reason": "battery_reserve", "message": f"{why} {needs}", "overrun": round(rate, 3),
                 "modules": [w.to_dict() for w in short]}  # fmt: skip
         self._note(self.t_s, "intervention_requested", data)
         await self._ask_operator(None)

@@ -22,7 +22,7 @@ import contextlib
 import dataclasses
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Self
 
 import numpy as np
@@ -59,6 +59,7 @@ class SimFleetAdapter(FleetAdapter):
         geo_origin: GeoOrigin | None = None,
         speed_factor: float = math.inf,
         chunk_s: float = 0.02,
+        battery_soc: Mapping[str, float] | None = None,
     ) -> None:
         super().__init__()
         if not (speed_factor > 0):
@@ -66,7 +67,10 @@ class SimFleetAdapter(FleetAdapter):
         if not (math.isfinite(chunk_s) and chunk_s > 0):
             raise ValueError(f"chunk_s must be a positive number of seconds, got {chunk_s}")
         parsed = [f if isinstance(f, Fault) else Fault.from_dict(f) for f in faults]
-        self.team = SimTeam(params, seed=seed, start=start, faults=parsed, terrain=terrain, geo_origin=geo_origin)
+        self.team = SimTeam(
+            params, seed=seed, start=start, faults=parsed, terrain=terrain, geo_origin=geo_origin,
+            battery_soc=battery_soc,
+        )  # fmt: skip
         self.speed_factor = float(speed_factor)
         self.chunk_steps = max(1, round(chunk_s / self.team.params.dt_s))
         self._handles: dict[int, CommandHandle] = {}
@@ -97,8 +101,8 @@ class SimFleetAdapter(FleetAdapter):
     @classmethod
     def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
         """A mission's simulated team: it flies by the plan's energy, flight and drive parameters, stands where
-        the mission starts (or resumes), on the plan's map. Options: ``speed`` (the speed factor),
-        ``telemetry_hz``, and the constructor's ``seed`` and ``faults``."""
+        the mission starts (or resumes, with the charge its modules had), on the plan's map. Options: ``speed``
+        (the speed factor), ``telemetry_hz``, and the constructor's ``seed`` and ``faults``."""
         options = dict(options)
         speed = options.pop("speed", 1.0)
         telemetry_hz = options.pop("telemetry_hz", None)
@@ -115,6 +119,7 @@ class SimFleetAdapter(FleetAdapter):
             start=resume_pose(setup.route, setup.commands, setup.next_index, terrain),
             terrain=terrain,
             geo_origin=terrain.geo_origin if terrain is not None else None,
+            battery_soc=setup.battery_soc,
         )
 
     # --- contract -----------------------------------------------------------------------------------------

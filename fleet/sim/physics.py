@@ -28,6 +28,7 @@ telemetry (:data:`~fleet.geometry.MODULES`) order and include the scout.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -186,6 +187,17 @@ class TeamPhysics:
         self._used = np.zeros(N_TEAM)
         self._climb_threshold = 0.25 * e.climb_rate_m_s
         self._descent_threshold = 0.25 * e.descent_rate_m_s
+
+    def set_charge(self, soc: Mapping[str, float]) -> None:
+        """Set named modules' state of charge (0..1, of :data:`MODULES`): a resumed mission's team goes on with
+        the charge it had. ``ValueError`` for an unknown module or a charge outside 0..1."""
+        for module, value in soc.items():
+            if module not in MODULES:
+                raise ValueError(f"unknown module {module!r} in a state of charge; modules are {', '.join(MODULES)}")
+            if not 0.0 <= float(value) <= 1.0:
+                raise ValueError(f"{module}'s state of charge must be in [0, 1], got {value}")
+            k = MODULES.index(module)
+            self.remaining_wh[k] = float(value) * self.capacity_wh[k]
 
     # ======================================================================================================
     # one step

@@ -18,7 +18,7 @@ bound ends the running command in its typed failure; afterwards the team holds p
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -91,12 +91,15 @@ class SimTeam:
         faults: Sequence[Fault] = (),
         terrain: TerrainMap | None = None,
         geo_origin: GeoOrigin | None = None,
+        battery_soc: Mapping[str, float] | None = None,
     ) -> None:
         self.params = params or SimParams()
         self.seed = int(seed)
         self.terrain = terrain
         self.geo_origin = geo_origin if geo_origin is not None else (terrain.geo_origin if terrain else None)
         self.physics = TeamPhysics(self.params, seed=self.seed, start=start, terrain=terrain)
+        if battery_soc:
+            self.physics.set_charge(battery_soc)  # a resumed mission: the charge its modules had, not a full one
         self.health = TeamHealth(self.physics, faults)
         self.behaviours = TeamBehaviours(self.physics, self.health, self._report_phase, self._report_attempt)
         self.scout = ScoutBody(self.physics.scout_pos, self.physics.scout_yaw)

@@ -265,7 +265,8 @@ function describeEvent(ev) {
     case "segment_completed": return `completed${what}`;
     case "segment_failed": return `FAILED${what}: ${d.failure ? d.failure.message : ""}`;
     case "fault_raised": return `fault${ev.module ? ` on ${ev.module}` : ""}: ${d.message || d.code || ""}`;
-    case "intervention_requested": return `intervention requested: ${d.reason || ev.reason || ""}`;
+    case "intervention_requested": return `intervention requested: ${d.message || d.reason || ev.reason || ""}`;
+    case "mission_resumed": return `resumed at command ${(d.from_segment || 0) + 1}${chargeText(d.battery_soc)}`;
     case "replanned": return `re-planned (${why(d.reason)}): ${fmt(d.old_remaining_team_wh)} → ${fmt(d.new_remaining_team_wh)} Wh to go, in ${fmt(d.compute_ms, 0)} ms`;
     case "replan_failed": return `no re-plan (${why(d.reason)}): ${d.why}`;
     case "survey_map_ready": return `map #${d.map_id} made from the scout's scan (${(d.points || 0).toLocaleString()} points)`;
@@ -274,6 +275,12 @@ function describeEvent(ev) {
     case "goal_changed": return `goal changed to (${fmt(d.goal[0])}, ${fmt(d.goal[1])}) m: ${fmt(d.team_energy_wh)} Wh from there`;
     default: return ev.kind.replaceAll("_", " ") + (ev.module ? ` (${ev.module})` : "");
   }
+}
+
+/** ", lowest charge rover2 41 %": the module a resumed mission's batteries are lowest on. */
+function chargeText(soc) {
+  const low = Object.entries(soc || {}).sort((a, b) => a[1] - b[1])[0];
+  return low ? `, lowest charge ${low[0]} ${Math.round(100 * low[1])} %` : "";
 }
 
 function addEvent(t, text, cls = "") {
