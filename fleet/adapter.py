@@ -303,6 +303,9 @@ class MissionSetup:
     battery_soc: dict[str, float] | None = None
     """A resumed mission's modules' state of charge (0..1) in its last stored telemetry: a simulated team goes
     on with it (real vehicles report their own). None for a mission that starts afresh."""
+    start_t_s: float = 0.0
+    """The mission time (s) the adapter's clock starts at: a resumed mission's records go on from its first
+    part's instead of starting again at 0."""
 
 
 class FleetAdapter(ABC):

@@ -389,6 +389,18 @@ def stored_charge(session: Session, mission_id: int) -> dict[str, float]:
     return {module: float(soc) for module, soc in session.execute(stmt.where(TelemetrySample.mission_id == mission_id))}
 
 
+def stored_end_t(session: Session, mission_id: int) -> float:
+    """The latest mission time (s) anything of the mission was stored at: where a resumed mission's clock goes
+    on from."""
+    mission = session.get(MissionRecord, mission_id)
+    times = [
+        float(mission.mission_time_s) if mission is not None else 0.0,
+        session.scalar(select(func.max(TelemetrySample.t_s)).where(TelemetrySample.mission_id == mission_id)),
+        session.scalar(select(func.max(EventRecord.t_s)).where(EventRecord.mission_id == mission_id)),
+    ]
+    return max(float(t) for t in times if t is not None)
+
+
 def stored_replans(session: Session, mission_id: int, *, with_time: bool = False) -> list[dict[str, Any]]:
     """The data of a mission's ``replanned`` events, in order (see :mod:`backend.missions.replan`); with
     ``with_time``, each with its event's ``t_s``."""

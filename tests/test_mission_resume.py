@@ -1,5 +1,6 @@
-"""A resumed mission goes on with the charge its batteries had when it was interrupted, not full ones, and
-asks an operator before it flies on when a module cannot cover the rest of the route above its reserve.
+"""A resumed mission goes on with the charge its batteries had when it was interrupted, not full ones, and with
+its clock where the first part's stopped (its records continue theirs); and it asks an operator before it flies
+on when a module cannot cover the rest of the route above its reserve.
 
 The interruption is played in the database, as a server that died mid-mission leaves it (the process-level
 kill and restart is ``test_server_restart.py``): the mission interrupted after its undock, with each module's
@@ -48,14 +49,21 @@ def test_a_resumed_mission_flies_on_with_the_charge_it_had(api):
     assert client.post(f"/api/v1/missions/{mid}/start").status_code == 200
     body = wait_for(client, mid, {"completed", "failed", "paused"})
     assert body["state"] == "completed", body
-    (resumed,) = [e.data for e in _events(ctx, mid) if e.kind == "mission_resumed"]
-    assert resumed["from_segment"] == 2 and resumed["battery_soc"]["payload"] == 0.6
+    (resumed,) = [e for e in _events(ctx, mid) if e.kind == "mission_resumed"]
+    assert resumed.data["from_segment"] == 2 and resumed.data["battery_soc"]["payload"] == 0.6
+    assert resumed.t_s == 2.0  # the last stored frame's time: the clock goes on from there
     with ctx.sessions() as session:
+        after = (TelemetrySample.mission_id == mid) & (TelemetrySample.id > last_row)
         rows = session.execute(
             select(TelemetrySample.module, func.max(TelemetrySample.battery_fraction))
-            .where(TelemetrySample.mission_id == mid, TelemetrySample.id > last_row)
+            .where(after)
             .group_by(TelemetrySample.module)
         ).all()
+        first_t = session.scalar(select(func.min(TelemetrySample.t_s)).where(after))
+        mission = session.get(MissionRecord, mid)
+        segments = session.scalars(select(SegmentExecution).where(SegmentExecution.mission_id == mid)).all()
+    assert first_t >= 2.0 and mission.mission_time_s > 2.0  # the records continue the first part's
+    assert min(s.index for s in segments) == 2 and min(s.started_t_s for s in segments) >= 2.0
     charge = dict(rows)
     assert 0.55 < charge["payload"] <= 0.6 and 0.65 < charge["rover3"] <= 0.7  # drained on from there
     assert 0.85 < charge["rover1"] <= 0.9 and charge["scout"] <= 0.9
@@ -112,3 +120,21 @@ def test_a_charge_for_no_module_or_out_of_range_is_refused():
         SimTeam(battery_soc={"rover9": 0.5})
     with pytest.raises(ValueError, match=r"payload's state of charge must be in \[0, 1\]"):
         SimTeam(battery_soc={"payload": 1.5})
+
+
+def test_the_simulated_clock_starts_where_it_is_told_and_faults_count_from_there():
+    from fleet.sim.faults import Fault
+
+    team = SimTeam(seed=1, start_t_s=100.0, faults=[Fault("low_battery", "payload", after_s=1.0, soc=0.3)])
+    assert team.t == 100.0 and team.telemetry().t_s == 100.0
+    while team.t < 100.5:
+        team.step()
+    payload = next(m for m in team.telemetry().modules if m.module == "payload")
+    assert payload.battery_soc > 0.99 and payload.link == "ok"  # no watchdog counted from 0
+    while team.t < 101.5:
+        team.step()
+    team.step()
+    payload = next(m for m in team.telemetry().modules if m.module == "payload")
+    assert payload.battery_soc == pytest.approx(0.3, abs=1e-3)
+    with pytest.raises(ValueError, match="start_t_s"):
+        SimTeam(start_t_s=-1.0)

@@ -27,7 +27,7 @@ from fleet.commands import FlySurvey, commands_from_route
 from fleet.telemetry import TeamTelemetry
 from planner.platforms import default_platform_params, recorded_params
 from planner.route import Route
-from storage.metrics import stored_charge, stored_replans
+from storage.metrics import stored_charge, stored_end_t, stored_replans
 from storage.models import MapRecord, MissionRecord, PlanRecord, utcnow
 
 log = logging.getLogger("harp.executor")
@@ -73,6 +73,7 @@ class MissionManager:
             start_at = record.last_completed_segment + 1
             resumed = record.state == MissionState.INTERRUPTED
             charge = stored_charge(session, mission_id) if resumed else None
+            start_t_s = stored_end_t(session, mission_id) if resumed else 0.0  # the clock goes on, not from 0
             survey, route, params, replans = None, None, default_platform_params("harp"), []
             if record.kind == "survey":  # one command: flown again from its start after an interruption
                 survey, start_at = FlySurvey.from_dict((record.survey or {})["command"]), 0
@@ -105,13 +106,13 @@ class MissionManager:
                 raise Conflict(f"mission {mission_id} was started by another process")
         run = MissionRun(
             self.services, record, route, start_at=start_at, terrain=terrain, params=params, replans=replans,
-            survey=survey, resumed_charge=charge,
+            survey=survey, resumed_charge=charge, start_t_s=start_t_s,
         )  # fmt: skip
         self.runs[mission_id] = run
         data: dict[str, Any] = {"from_segment": start_at, "owner": self.owner}
         if resumed:
             data["battery_soc"] = {m: round(soc, 4) for m, soc in sorted((charge or {}).items())}
-        run.recorder.note(0.0 if start_at == 0 else -1.0, "mission_resumed" if resumed else "mission_started", data)
+        run.recorder.note(start_t_s, "mission_resumed" if resumed else "mission_started", data)
         run.task = asyncio.create_task(run.run(), name=f"mission-{mission_id}")
         return run
 

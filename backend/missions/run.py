@@ -117,8 +117,11 @@ class MissionRun:
         replans: list[dict[str, Any]] | None = None,
         survey: FlySurvey | None = None,
         resumed_charge: dict[str, float] | None = None,
+        start_t_s: float = 0.0,
     ) -> None:
         self.terrain = terrain
+        self.start_t_s = start_t_s
+        """The mission time (s) this run's clock starts at: a resumed mission's goes on from its first part's."""
         self.resumed_charge = resumed_charge
         """A resumed mission's modules' state of charge when it was interrupted (None: a fresh start): its
         simulated team goes on with it, and its batteries are checked against the rest before it flies on."""
@@ -197,7 +200,7 @@ class MissionRun:
     def t_s(self) -> float:
         if self.adapter is not None:
             return float(self.adapter.telemetry().t_s)
-        return self.latest.t_s if self.latest else 0.0
+        return self.latest.t_s if self.latest else self.start_t_s
 
     # -- the run -------------------------------------------------------------------------------------------
 
@@ -206,8 +209,9 @@ class MissionRun:
         failure: dict[str, Any] | None = None
         try:
             setup = MissionSetup(
-                self.route, tuple(self.commands), self.next_index, self.terrain, self.params, self.resumed_charge
-            )
+                self.route, tuple(self.commands), self.next_index, self.terrain, self.params, self.resumed_charge,
+                self.start_t_s,
+            )  # fmt: skip
             adapter = adapter_class(self.fleet).for_mission(self.fleet_options, setup)
             async with adapter:
                 self.adapter = adapter

@@ -130,13 +130,13 @@ class MavlinkFleetAdapter(FleetAdapter):
 
     name = "mavlink"
 
-    FROM_SETUP = ("terrain", "energy")
+    FROM_SETUP = ("terrain", "energy", "start_t_s")
 
     @classmethod
     def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
         """A mission's MAVLink team: its geo origin from the plan's map (unless the options name one), the
         plan's energy parameters (its batteries and reserves), and the options as the constructor takes them."""
-        return cls(**{"terrain": setup.terrain, "energy": setup.params.energy, **options})
+        return cls(**{"terrain": setup.terrain, "energy": setup.params.energy, "start_t_s": setup.start_t_s, **options})
 
     def __init__(
         self,
@@ -163,8 +163,13 @@ class MavlinkFleetAdapter(FleetAdapter):
         source_component: int = MAV.MAV_COMP_ID_MISSIONPLANNER,
         energy: EnergyParams | None = None,
         parameters: Mapping[str, float] | None = None,
+        start_t_s: float = 0.0,
     ) -> None:
         super().__init__()
+        if not (isinstance(start_t_s, (int, float)) and math.isfinite(start_t_s) and start_t_s >= 0):
+            raise ValueError(f"start_t_s must be a finite number of seconds >= 0, got {start_t_s!r}")
+        self.start_t_s = float(start_t_s)
+        """Where the adapter's clock starts (s): a resumed mission's time goes on from its first part's."""
         for label, value in (("time_scale", time_scale), ("setpoint_hz", setpoint_hz), ("telemetry_hz", telemetry_hz)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{label} must be a positive number, got {value!r}")
@@ -331,8 +336,8 @@ class MavlinkFleetAdapter(FleetAdapter):
 
     @property
     def t_s(self) -> float:
-        """The adapter's clock: vehicle seconds since start (``time_scale`` per wall second)."""
-        return (time.monotonic() - self._t0) * self.time_scale
+        """The adapter's clock: vehicle seconds since start (``time_scale`` per wall second), from ``start_t_s``."""
+        return self.start_t_s + (time.monotonic() - self._t0) * self.time_scale
 
     def link_stats(self) -> dict[str, dict[str, Any]]:
         """Per module: what its link received, sent and dropped (see :class:`LinkStats`)."""

@@ -60,6 +60,7 @@ class SimFleetAdapter(FleetAdapter):
         speed_factor: float = math.inf,
         chunk_s: float = 0.02,
         battery_soc: Mapping[str, float] | None = None,
+        start_t_s: float = 0.0,
     ) -> None:
         super().__init__()
         if not (speed_factor > 0):
@@ -69,7 +70,7 @@ class SimFleetAdapter(FleetAdapter):
         parsed = [f if isinstance(f, Fault) else Fault.from_dict(f) for f in faults]
         self.team = SimTeam(
             params, seed=seed, start=start, faults=parsed, terrain=terrain, geo_origin=geo_origin,
-            battery_soc=battery_soc,
+            battery_soc=battery_soc, start_t_s=start_t_s,
         )  # fmt: skip
         self.speed_factor = float(speed_factor)
         self.chunk_steps = max(1, round(chunk_s / self.team.params.dt_s))
@@ -101,7 +102,8 @@ class SimFleetAdapter(FleetAdapter):
     @classmethod
     def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
         """A mission's simulated team: it flies by the plan's energy, flight and drive parameters, stands where
-        the mission starts (or resumes, with the charge its modules had), on the plan's map. Options: ``speed``
+        the mission starts (or resumes, with the charge its modules had and its clock going on from the mission
+        time), on the plan's map. Options: ``speed``
         (the speed factor), ``telemetry_hz``, and the constructor's ``seed`` and ``faults``."""
         options = dict(options)
         speed = options.pop("speed", 1.0)
@@ -120,6 +122,7 @@ class SimFleetAdapter(FleetAdapter):
             terrain=terrain,
             geo_origin=terrain.geo_origin if terrain is not None else None,
             battery_soc=setup.battery_soc,
+            start_t_s=setup.start_t_s,
         )
 
     # --- contract -----------------------------------------------------------------------------------------

@@ -47,8 +47,8 @@ class TeamHealth:
         self.physics = physics
         self.link_up = np.ones(len(MODULES), dtype=bool)
         self.responsive = np.ones(len(MODULES), dtype=bool)
-        self.last_heartbeat = np.zeros(len(MODULES))
-        self.last_ack = np.zeros(len(MODULES))
+        self.last_heartbeat = np.full(len(MODULES), physics.t)
+        self.last_ack = np.full(len(MODULES), physics.t)
         self.freeze_p = physics.pos.copy()
         """Where each team module holds while it has no link or ignores setpoints (m)."""
         self._faults = [_FaultState(f) for f in faults]
@@ -63,7 +63,7 @@ class TeamHealth:
             if st.ended:
                 continue
             if st.start_s is None:
-                origin = 0.0 if f.during is None else command_starts.get(f.during)
+                origin = self.physics.start_t_s if f.during is None else command_starts.get(f.during)
                 if origin is None or t + 1e-9 < origin + f.after_s:
                     continue
                 st.start_s = t

@@ -90,12 +90,22 @@ class TeamPhysics:
     """The team's physical state and one step of its dynamics; see the module docstring."""
 
     def __init__(
-        self, params: SimParams, *, seed: int = 0, start: StartPose | None = None, terrain: TerrainMap | None = None
+        self,
+        params: SimParams,
+        *,
+        seed: int = 0,
+        start: StartPose | None = None,
+        terrain: TerrainMap | None = None,
+        start_t_s: float = 0.0,
     ) -> None:
         self.params = p = params
         self.terrain = terrain
         start = start or StartPose(0.0, 0.0)
-        self.t = 0.0
+        if not (math.isfinite(start_t_s) and start_t_s >= 0):
+            raise ValueError(f"start_t_s must be a finite number of seconds >= 0, got {start_t_s}")
+        self.start_t_s = float(start_t_s)
+        """Where the clock starts (s): 0, or the mission time a resumed mission goes on from."""
+        self.t = self.start_t_s
         """Simulated time (s)."""
         self.steps = 0
         self.dt = p.dt_s
@@ -252,7 +262,7 @@ class TeamPhysics:
 
     def tick(self) -> None:
         """The step is done: advance the clock."""
-        self.t = (self.steps + 1) * self.dt
+        self.t = self.start_t_s + (self.steps + 1) * self.dt
         self.steps += 1
 
     def _drive_step(self) -> None:

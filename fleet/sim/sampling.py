@@ -27,8 +27,8 @@ class TelemetrySampler:
         self.health = health
         self.geo_origin = geo_origin
         n = len(MODULES)
-        self.t_s = 0.0
-        self._t = np.zeros(n)
+        self.t_s = physics.t
+        self._t = np.full(n, physics.t)
         self._pos = np.zeros((n, 3))
         self._vel = np.zeros((n, 3))
         self._yaw = np.zeros(n)

@@ -92,12 +92,13 @@ class SimTeam:
         terrain: TerrainMap | None = None,
         geo_origin: GeoOrigin | None = None,
         battery_soc: Mapping[str, float] | None = None,
+        start_t_s: float = 0.0,
     ) -> None:
         self.params = params or SimParams()
         self.seed = int(seed)
         self.terrain = terrain
         self.geo_origin = geo_origin if geo_origin is not None else (terrain.geo_origin if terrain else None)
-        self.physics = TeamPhysics(self.params, seed=self.seed, start=start, terrain=terrain)
+        self.physics = TeamPhysics(self.params, seed=self.seed, start=start, terrain=terrain, start_t_s=start_t_s)
         if battery_soc:
             self.physics.set_charge(battery_soc)  # a resumed mission: the charge its modules had, not a full one
         self.health = TeamHealth(self.physics, faults)
