@@ -135,8 +135,9 @@ HELD_FOR_OPERATOR = frozenset({"intervention_requested", "paused_by_operator"})
 """Events after which the team holds until a person acts: it asked for help, or an operator paused it."""
 OPERATOR_ACTED = frozenset({"intervention_begin", "resumed_by_operator", "abort_requested"})
 """Events that end such a hold (a take-over then counts as its own intervention)."""
-HOLD_ENDED = OPERATOR_ACTED | {REPLANNED}
-"""...or the executor found its own way on (a docking site that failed, left out by a re-plan)."""
+HOLD_ENDED = OPERATOR_ACTED | {REPLANNED, "mission_resumed"}
+"""...or the executor found its own way on (a docking site that failed, left out by a re-plan), or a mission
+interrupted while it held was resumed (a resumed run starts afresh; it asks again if it must)."""
 
 
 def held_for_operator(events: Iterable[tuple[float, str]]) -> list[Interval]:
@@ -151,8 +152,13 @@ def held_for_operator(events: Iterable[tuple[float, str]]) -> list[Interval]:
     """
     spans: list[Interval] = []
     since: float | None = None
-    # a request and an action at the same time: the request first, so the action ends it
-    for t_s, kind in sorted(events, key=lambda e: (e[0], e[1] not in HELD_FOR_OPERATOR)):
+
+    # a request and an action at the same time: the request first, so the action ends it; a resume first of
+    # all (it ends the first part's hold, and the resumed run's own request comes after it)
+    def order(event: tuple[float, str]) -> tuple[float, int]:
+        return event[0], 0 if event[1] == "mission_resumed" else 1 if event[1] in HELD_FOR_OPERATOR else 2
+
+    for t_s, kind in sorted(events, key=order):
         if kind in HELD_FOR_OPERATOR and since is None:
             since = float(t_s)
         elif kind in HOLD_ENDED and since is not None:

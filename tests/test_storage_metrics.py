@@ -387,6 +387,9 @@ def test_held_for_operator_spans_run_from_the_request_or_pause_to_the_operator_a
     ]  # fmt: skip
     assert held_for_operator(events) == [(40.0, 50.0), (60.0, 61.0), (80.0, None)]
     assert held_for_operator([]) == []
+    # interrupted while it held: the resumed run goes on by itself, and asks again if it must
+    resumed = [(80.0, "intervention_requested"), (90.0, "mission_resumed"), (90.0, "intervention_requested")]
+    assert held_for_operator(resumed) == [(80.0, 90.0), (90.0, None)]
 
 
 def test_waiting_for_an_operator_is_not_autonomy(db_session_factory, add_mission):
