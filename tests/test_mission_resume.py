@@ -138,3 +138,14 @@ def test_the_simulated_clock_starts_where_it_is_told_and_faults_count_from_there
     assert payload.battery_soc == pytest.approx(0.3, abs=1e-3)
     with pytest.raises(ValueError, match="start_t_s"):
         SimTeam(start_t_s=-1.0)
+
+
+def test_the_mavlink_adapters_clock_goes_on_from_the_resumed_time():
+    from fleet.mavlink import MavlinkFleetAdapter
+    from planner.geo import GeoOrigin
+
+    scout = {"connections": {"scout": "udpin:127.0.0.1:14999"}, "team": False, "geo_origin": GeoOrigin(47.0, 8.0)}
+    fresh, resumed = MavlinkFleetAdapter(**scout), MavlinkFleetAdapter(**scout, start_t_s=50.0)
+    assert resumed.t_s >= 50.0 > fresh.t_s
+    with pytest.raises(ValueError, match="start_t_s must be a finite number of seconds >= 0"):
+        MavlinkFleetAdapter(**scout, start_t_s=-1.0)
