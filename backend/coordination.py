@@ -33,6 +33,7 @@ from backend.heavy import blocking
 from backend.missions.manager import MissionManager
 from backend.missions.run import MissionRun
 from backend.missions.state import ACTIVE, MissionState
+from storage.metrics import stored_end_t
 from storage.models import EventRecord, Intervention, MissionCommand, MissionRecord, utcnow
 
 log = logging.getLogger("harp.coordination")
@@ -179,10 +180,7 @@ class Coordinator:
             ).rowcount  # type: ignore[attr-defined]
             if not taken:
                 return False  # another process got there first, or the owner renewed in between
-            last_t = session.scalar(
-                select(EventRecord.t_s).where(EventRecord.mission_id == mission_id).order_by(EventRecord.id.desc())
-            )
-            t = last_t or 0.0
+            t = stored_end_t(session, mission_id)  # where a resume's clock goes on from, too
             session.add(
                 EventRecord(
                     mission_id=mission_id,

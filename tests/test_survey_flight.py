@@ -98,6 +98,7 @@ def test_self_intersection_names_the_first_two_edges_that_meet(polygon, expected
 def test_a_survey_is_priced_by_climb_cruise_and_descent_power_against_the_scouts_usable_charge():
     e = EnergyParams()  # climb 1 m/s at 290 W, cruise at 230 W, descend 0.5 m/s at 210 W (the scout's own mass)
     cost = survey_cost(100.0, 4.0, 2.0, e)
+    assert cost.duration_s == pytest.approx(4.0 + 50.0 + 8.0)  # the model's flight time, not a measured one
     assert cost.energy_wh == pytest.approx((290 * 4 + 230 * 50 + 210 * 8) / 3600)
     assert cost.budget_wh == pytest.approx(battery_budget_wh(e, "scout")) and cost.fits
     assert not survey_cost(1e6, 4.0, 2.0, e).fits
@@ -122,4 +123,5 @@ def test_a_waypoint_adds_the_time_of_slowing_to_the_turn_speed_and_back():
     assert turn_time_s(2.0) == pytest.approx(3.4 - 3.91 / 2.0)
     assert turn_time_s(0.3) == 0.0
     turned = survey_cost(100.0, 4.0, 2.0, EnergyParams(), turns=2)  # each turn flown at cruise power
+    assert turned.duration_s == pytest.approx(62.0 + 2 * 1.445)
     assert turned.energy_wh == pytest.approx((290 * 4 + 230 * (50 + 2 * 1.445) + 210 * 8) / 3600)

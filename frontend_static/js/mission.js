@@ -247,10 +247,13 @@ function onAwaiting(awaiting, wasAwaiting) {
 
 const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back: "handed back", goal_changed: "new goal" })[reason] || reason;
 
+/** Timeline entries, not yet run, for route steps (``routeSteps``). */
+export const pendingCommands = (steps) => steps.map((s) => ({ label: s.label, mode: s.mode, planned_team_wh: s.team_wh, status: "pending" }));
+
 /** The executor re-planned: the commands from its first one on are the new route's. */
 function onReplanned(t, data) {
   const steps = routeSteps(data.route, data.from_state.mode);
-  state.commands.splice(data.from_command, Infinity, ...steps.map((s) => ({ label: s.label, mode: s.mode, planned_team_wh: s.team_wh, status: "pending" })));
+  state.commands.splice(data.from_command, Infinity, ...pendingCommands(steps));
   renderTimeline();
   const text = `Re-planned (${why(data.reason)}) from ${data.from_state.mode === "air" ? "the air" : "the ground"} at (${fmt(data.from_state.x_m)}, ${fmt(data.from_state.y_m)}) m: ` +
     `${fmt(data.old_remaining_team_wh)} → ${fmt(data.new_remaining_team_wh)} Wh to go`;

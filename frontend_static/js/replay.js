@@ -5,7 +5,7 @@ import { $, el, fmt, pct, svgCanvas } from "./dom.js";
 import { Auth, api } from "./api.js";
 import { ENDED } from "./config.js";
 import { renderFleet } from "./fleet.js";
-import { renderTimeline } from "./mission.js";
+import { pendingCommands, renderTimeline } from "./mission.js";
 import { routeSteps } from "./plan.js";
 import { state } from "./state.js";
 
@@ -145,7 +145,7 @@ function markCommands(t) {
   const runs = new Map();
   for (const s of replay.data.segments) if (s.started_t_s <= t) runs.set(s.index, s);
   const stage = replay.stages[(replay.data.replans || []).filter((r) => r.t_s <= t).length];
-  if (stage) state.commands = stage.map((step) => ({ label: step.label, mode: step.mode, planned_team_wh: step.team_wh, status: "pending" }));
+  if (stage) state.commands = pendingCommands(stage);
   state.commands.forEach((c, k) => {
     const s = runs.get(k);
     c.status = !s ? "pending" : s.ended_t_s !== null && s.ended_t_s <= t ? (s.state === "succeeded" ? "done" : "failed") : "running";
