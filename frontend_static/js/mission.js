@@ -48,12 +48,8 @@ export async function followMission(mission, { switchTab = true } = {}) {
   Banners.clear("awaiting");
   $("#events").replaceChildren();
   state.missionRoute = null;
-  if (mission.plan_id !== null) {
-    try {
-      const plan = state.plan && state.plan.id === mission.plan_id ? state.plan : await api(`/plans/${mission.plan_id}`);
-      state.missionRoute = plan.routes[mission.route_index];
-    } catch { state.missionRoute = null; }
-  }
+  state.missionRouteLoaded = loadMissionRoute(mission);
+  await state.missionRouteLoaded;
   const steps = mission.kind === "survey" ? [surveyStep(mission.survey)] : routeSteps(state.missionRoute);
   for (const r of mission.replans || []) steps.splice(r.from_command, Infinity, ...routeSteps(r.route, r.from_state.mode));
   state.commands = Array.from({ length: mission.segments }, (_, k) => ({
@@ -72,6 +68,15 @@ export async function followMission(mission, { switchTab = true } = {}) {
   if (Auth.can("operator")) api("/viewer", { method: "PUT", json: { mission_id: mission.id } }).catch(() => {});
   if (switchTab) showTab("mission");
   announce();
+}
+
+/** The route the mission executes, into state.missionRoute (null for a survey, or a plan that cannot be read). */
+async function loadMissionRoute(mission) {
+  if (mission.plan_id === null) return;
+  try {
+    const plan = state.plan && state.plan.id === mission.plan_id ? state.plan : await api(`/plans/${mission.plan_id}`);
+    if (state.mission === mission) state.missionRoute = plan.routes[mission.route_index];
+  } catch { /* the timeline lists the commands by number */ }
 }
 
 const surveyStep = (s) => ({ label: `survey: ${s.lines} line(s) at ${fmt(s.altitude_m, 1)} m, ${fmt(s.flight_length_m, 0)} m`, mode: "air", team_wh: 0 });

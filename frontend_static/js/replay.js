@@ -28,7 +28,10 @@ async function follow(mission) {
   if ((replay.data && replay.data.mission_id === mission.id) || replay.loading === mission.id) return;
   replay.loading = mission.id;
   let data;
-  try { data = await api(`/missions/${mission.id}/replay`); } catch { card.hidden = true; return; }
+  try {
+    data = await api(`/missions/${mission.id}/replay`);
+    await state.missionRouteLoaded; // the route the stages of its timeline come from (announced before it is read)
+  } catch { card.hidden = true; return; }
   finally { replay.loading = null; }
   if (!state.mission || state.mission.id !== mission.id) return;
   replay.data = data;

@@ -10,6 +10,7 @@ export const state = {
   picking: null, // "goal" | "start" while the next click in the 3-D view sets it
   mission: null, // MissionRead
   missionRoute: null, // the route dict the mission executes
+  missionRouteLoaded: Promise.resolve(), // settles once missionRoute is known for the mission followed
   stream: null,
   streamWanted: false,
   commands: [], // {label, mode, status, planned_team_wh}
