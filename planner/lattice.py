@@ -10,8 +10,11 @@ States, per flight-leg layer (one layer, or ``max_flight_legs + 1`` when legs ar
   axis, and its rectangle is symmetric); the aerial platform's parked payload has ``H = 1``.
   A ground state exists where the footprint at that heading lies on observed, non-obstacle cells inside
   the map and the pitch and roll on its four support points (the rovers) are within limits.
-- ``air(i, j)``: the team flies over cell ``(i, j)`` at ``flight_clearance_m`` above the terrain. Aerial
-  edges join all 8 neighbours anywhere on the map: flying over unobserved cells is allowed.
+- ``air(i, j)``: the team flies over cell ``(i, j)`` at its flight altitude: ``flight_clearance_m`` above the
+  highest surface (ground, walls, crowns) within the formation's reach (:mod:`planner.flight`). Aerial
+  edges join all 8 neighbours wherever that altitude is under the ceiling: flying over unobserved cells is
+  allowed. The altitude is a property of the cell, not a state: an air step costs its cruise plus the climb
+  or descent between its cells' altitudes.
 - ``takeoff(i, j)``: a bookkeeping state between undocking at ``(i, j)`` and free flight (see below).
 
 Edges (costs in Wh of the whole team, from :class:`~planner.platforms.PlatformModel`):
@@ -22,7 +25,10 @@ Edges (costs in Wh of the whole team, from :class:`~planner.platforms.PlatformMo
 - turns in place between neighbouring heading classes (45 degrees), feasible when the footprint swept
   by the rotation stays free; their cost is the turn energy;
 - dock (air to ground) and undock (ground to takeoff): only where the assembled footprint, grown by the
-  landing tolerance, lies outside the unsafe-landing set ``L`` (and the ground state exists). For the
+  landing tolerance, lies outside the unsafe-landing set ``L`` (and the ground state exists) and the cell's
+  flight altitude is under the ceiling. Next to something tall the team climbs straight up from the site,
+  gathered in its docking geometry, to the cell's flight altitude before it spreads (and gathers there
+  before it descends to dock): that climb or descent beyond the plain cruise height is priced on the edge. For the
   monolithic vehicle they are a plain landing and takeoff; the aerial platform's payload takes off where
   it stands and lands only at the goal, on its own footprint (the search masks ``dock_ok`` to the goal);
 - minimum flight leg: after takeoff at ``x`` the team climbs out straight, ``K = ceil(min_flight_leg_m /
@@ -45,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.flight import FlightHeights, flight_heights
 from planner.grid import Grid
 from planner.platforms import PlatformModel
 from planner.terrain import TerrainMap
@@ -334,6 +341,28 @@ class Lattice:
     (:meth:`PlatformModel.departure`; the undock energy is ``undock_cost``)."""
     layers: int
     """Flight-leg layers: 1, or ``max_flight_legs + 1`` (layer = legs still allowed)."""
+    heights: FlightHeights
+    """Flight altitude over every cell (m, map frame; inf above the ceiling) and its rise over open cruise."""
+    profile: tuple[float, float, float, float]
+    """:meth:`PlatformModel.profile_coefficients`: an air step of cruise energy ``E0`` whose altitude changes
+    by ``dz`` costs ``max(E0 + a |dz|, b |dz|)``, ``(a, b)`` the first pair going up, the second going down."""
+    dock_extra: FloatArray
+    """``(rows, cols)`` team energy of descending from the cell's flight altitude to the plain cruise height
+    before a dock there."""
+    departure_extra: FloatArray
+    """``(rows, cols, M)`` team energy of a climb-out's climbs and descents: up from the plain cruise height
+    to the takeoff cell's altitude, then along its ``K`` steps; inf where it would cross the ceiling."""
+
+    @property
+    def air_altitude(self) -> FloatArray:
+        return self.heights.altitude
+
+    def air_step_costs(self, i: IntArray, j: IntArray, d: IntArray) -> FloatArray:
+        """Team energy (Wh) of air steps from cells ``(i, j)`` in directions ``d``: cruise plus climb or descent."""
+        di, dj = DIRECTIONS[d, 0], DIRECTIONS[d, 1]
+        dz = self.air_altitude[i + di, j + dj] - self.air_altitude[i, j]
+        cruise = np.where(np.asarray(d) % 2 == 1, self.air_step_cost[1], self.air_step_cost[0])
+        return profile_cost(cruise, dz, self.profile)
 
     @property
     def capped(self) -> bool:
@@ -403,8 +432,20 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
     air_diag = float(model.air(res * math.sqrt(2.0)).team_wh)
     k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
     departure, diagonal = departure_offsets(k)
+    e = model.energy
+    heights = flight_heights(
+        terrain,
+        clearance_m=e.flight_clearance_m,
+        reach_m=model.flight_reach_m,
+        ceiling_m=lat.ceiling_m,
+        slope=max(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s,
+    )
+    climb_wh_m, descent_wh_m = float(model.climb(1.0).team_wh), float(model.descend(1.0).team_wh)
+    profile = model.profile_coefficients()
+    clear_site = heights.flyable
     # the aerial platform's parked payload may take off wherever it stands
-    undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies
+    undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & clear_site[:, :, None]
+    rise = np.nan_to_num(heights.rise)
     return Lattice(
         grid=grid,
         model=model,
@@ -415,7 +456,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         # a free turn (the paper preset prices none) would tie with the moves: the route could not follow V
         turn_cost=max(float(model.turn(TURN_STEP_RAD).team_wh), MIN_TURN_WH),
         undock_ok=undock_ok,
-        dock_ok=transition_safe & flies,
+        dock_ok=transition_safe & flies & clear_site[:, :, None],
         flies=flies,
         air_step_cost=(air_axial, air_diag),
         undock_cost=float(model.undock().team_wh + model.stop().team_wh),
@@ -424,7 +465,72 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         departure=departure,
         departure_cost=np.asarray(model.departure(k * res * np.where(diagonal == 1, math.sqrt(2.0), 1.0)).team_wh),
         layers=(lat.max_flight_legs + 1) if lat.max_flight_legs is not None else 1,
+        heights=heights,
+        profile=profile,
+        dock_extra=descent_wh_m * rise,
+        departure_extra=_departure_extra(heights.altitude, climb_wh_m * rise, departure, (air_axial, air_diag), profile),
     )
+
+
+def profile_cost(cruise_wh: FloatArray | float, dz_m: FloatArray, profile: tuple[float, float, float, float]) -> FloatArray:
+    """Team energy (Wh) of air steps of cruise energy ``cruise_wh`` whose altitude changes by ``dz_m``."""
+    up_a, up_b, down_a, down_b = profile
+    rise = np.abs(dz_m)
+    return np.where(
+        dz_m > 0, np.maximum(cruise_wh + up_a * rise, up_b * rise), np.maximum(cruise_wh + down_a * rise, down_b * rise)
+    )
+
+
+def _departure_extra(
+    altitude: FloatArray,
+    climb_at_site: FloatArray,
+    departure: IntArray,
+    cruise_wh: tuple[float, float],
+    profile: tuple[float, float, float, float],
+) -> FloatArray:
+    """``(rows, cols, M)``: climbs and descents (Wh) of the climb-out ``m`` from every takeoff cell.
+
+    The climb up to the takeoff cell's own altitude (``climb_at_site``), plus the altitude changes of the
+    ``K`` straight steps; each direction's ``K``-step sums come from ``O(log K)`` shifted sums (doubling).
+    """
+    rows, cols = altitude.shape
+    out = np.empty((rows, cols, departure.shape[0]))
+    for m, (oi, oj) in enumerate(departure):
+        steps = max(abs(int(oi)), abs(int(oj)))
+        if steps == 0:
+            out[:, :, m] = climb_at_site
+            continue
+        di, dj = int(np.sign(oi)), int(np.sign(oj))
+        step = _step_profile_extra(altitude, di, dj, cruise_wh[int(m) % 2], profile)
+        out[:, :, m] = climb_at_site + _run_sum(step, di, dj, steps)
+    return out
+
+
+def _step_profile_extra(
+    altitude: FloatArray, di: int, dj: int, cruise_wh: float, profile: tuple[float, float, float, float]
+) -> FloatArray:
+    """``(rows, cols)`` what one air step from each cell by ``(di, dj)`` costs beyond its level cruise
+    ``cruise_wh`` (below 0 for a gentle descent); inf off the grid or where either end is above the ceiling."""
+    there = _shifted(np.where(np.isfinite(altitude), altitude, np.nan), di, dj)
+    with np.errstate(invalid="ignore"):
+        cost = profile_cost(cruise_wh, there - altitude, profile) - cruise_wh
+    return np.where(np.isfinite(cost), cost, np.inf)
+
+
+def _run_sum(step: FloatArray, di: int, dj: int, n: int) -> FloatArray:
+    """``sum_{k < n} step[i + k di, j + k dj]`` for every cell (inf where the run leaves the grid)."""
+    total = np.zeros_like(step)
+    offset = 0
+    block, span = step, 1  # block[i, j] = sum of ``span`` steps from (i, j)
+    while n:
+        if n & 1:
+            total = total + np.nan_to_num(_shifted(block, offset * di, offset * dj), nan=np.inf)
+            offset += span
+        n >>= 1
+        if n:
+            block = block + np.nan_to_num(_shifted(block, span * di, span * dj), nan=np.inf)
+            span *= 2
+    return total
 
 
 def _ground_states(terrain: TerrainMap, model: PlatformModel, headings: int) -> tuple[BoolArray, BoolArray]:

@@ -86,10 +86,6 @@ class Planner:
         # observed layers (NaN elsewhere), shared by every route read from this cost-to-go
         self._elevation = np.where(terrain.observed, terrain.elevation, np.nan)
         self._roughness = np.where(terrain.observed, np.nan_to_num(terrain.roughness), np.nan)
-        self._observed_top = float(np.nanmax(self._elevation))
-        length, width = self.model.footprint_m
-        self._reach = math.ceil(math.hypot(length, width) / 2 / terrain.resolution)
-        self._padded_elevation = np.pad(self._elevation, self._reach, constant_values=np.nan)
 
     @property
     def platform(self) -> str:
@@ -234,7 +230,10 @@ class Planner:
         climbs = edges.kind == CLIMB
         if climbs.any():
             m = edges.direction[climbs]
-            out.put(climbs, lat.departure_cost[m], model.departure(lat.departure_steps * _step_lengths(lat, m)))
+            x_i, x_j = ci[:-1][climbs], cj[:-1][climbs]
+            vertical = self._climb_out_vertical(x_i, x_j, m)
+            departure = _plus(model.departure(lat.departure_steps * _step_lengths(lat, m)), vertical)
+            out.put(climbs, lat.departure_cost[m] + lat.departure_extra[x_i, x_j, m], departure)
             undock = model.undock()
             out.put(climbs, undock.team_wh, undock, transition=True)
         undocks = edges.kind == UNDOCK
@@ -244,20 +243,35 @@ class Planner:
         flights = edges.kind == FLY
         if flights.any():
             d = edges.direction[flights]
-            out.put(flights, np.asarray(lat.air_step_cost)[d % 2], model.air(_step_lengths(lat, d)))
-        out.put(edges.kind == DOCK, lat.dock_cost, model.dock(), transition=True)
+            i, j = ci[:-1][flights], cj[:-1][flights]
+            dz = lat.air_altitude[ci[1:][flights], cj[1:][flights]] - lat.air_altitude[i, j]
+            out.put(flights, lat.air_step_costs(i, j, d), model.air_profile(_step_lengths(lat, d), dz))
+        docks = edges.kind == DOCK
+        if docks.any():
+            site_i, site_j = ci[1:][docks], cj[1:][docks]
+            descent = model.descend(np.nan_to_num(lat.heights.rise[site_i, site_j]))
+            out.put(docks, lat.dock_cost + lat.dock_extra[site_i, site_j], _plus(model.dock(), descent), transition=True)
         return out
 
+    def _climb_out_vertical(self, i: IntArray, j: IntArray, m: IntArray) -> EdgeEnergy:
+        """Per-module climbs and descents of climb-outs ``m`` from takeoff cells ``(i, j)``, as
+        :attr:`Lattice.departure_extra` prices them for the team."""
+        lat = self.lattice
+        model = self.model
+        total = model.climb(np.nan_to_num(lat.heights.rise[i, j]))
+        length = _step_lengths(lat, m)
+        level = model.air(length)
+        for step in range(lat.departure_steps):
+            oi, oj = np.sign(lat.departure[m, 0]), np.sign(lat.departure[m, 1])
+            a = lat.air_altitude[i + step * oi, j + step * oj]
+            b = lat.air_altitude[i + (step + 1) * oi, j + (step + 1) * oj]
+            total = _plus(total, _minus(model.air_profile(length, b - a), level))
+        return total
+
     def flight_altitude(self, i: IntArray, j: IntArray) -> FloatArray:
-        """Cruise altitude (m) over cells ``(i, j)``: the highest observed terrain within the formation's
-        reach (half the footprint's diagonal, a square window) plus ``flight_clearance_m``; where the window
-        holds no observed cell, the highest observed terrain of the map."""
-        side = 2 * self._reach + 1
-        windows = np.lib.stride_tricks.sliding_window_view(self._padded_elevation, (side, side))[i, j]
-        seen = np.isfinite(windows).any(axis=(1, 2))
-        top = np.full(i.size, self._observed_top)
-        top[seen] = np.nanmax(windows[seen], axis=(1, 2))
-        return top + self.model.energy.flight_clearance_m
+        """Flight altitude (m, map frame) over cells ``(i, j)``: ``flight_clearance_m`` above the highest
+        surface within the formation's reach (:mod:`planner.flight`)."""
+        return self.lattice.air_altitude[i, j]
 
     def _geometry(self, cells: IntArray, d: IntArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """:func:`ground_edge_geometry` of route steps from flat ``cells`` in per-step directions ``d``."""
@@ -268,6 +282,15 @@ class Planner:
                 self._elevation, self._roughness, self.terrain.resolution, cells[sel], int(direction)
             )
         return length, rough, grade
+
+
+def _plus(a: EdgeEnergy, b: EdgeEnergy) -> EdgeEnergy:
+    """The energies of two parts of one edge, summed (team and per module)."""
+    return EdgeEnergy(a.team_wh + b.team_wh, {k: a.modules[k] + b.modules[k] for k in a.modules}, a.payload_key)
+
+
+def _minus(a: EdgeEnergy, b: EdgeEnergy) -> EdgeEnergy:
+    return EdgeEnergy(a.team_wh - b.team_wh, {k: a.modules[k] - b.modules[k] for k in a.modules}, a.payload_key)
 
 
 def _step_lengths(lat: Lattice, d: IntArray) -> FloatArray:

@@ -55,6 +55,7 @@ LATTICE_BOUNDS = {
     "payload_size_m": 10.0,
     "landing_tolerance_m": 5.0,
     "min_flight_leg_m": 1000.0,
+    "ceiling_m": 10_000.0,
 }
 """Largest geometry accepted (m): a footprint's cells grow with its area, and these are far beyond any team."""
 
@@ -83,6 +84,8 @@ class LatticeParams:
     """Optional cap on the number of flight legs of a route (None: no cap)."""
     allowed_modes: tuple[str, ...] = MODES
     """Modes the platform may use: ``ground`` (assembled travel), ``air`` (flight)."""
+    ceiling_m: float = 120.0
+    """Highest flight above ground (m): 120 m (400 ft), the common legal limit; cells needing more are no-fly."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -140,6 +143,9 @@ class CostTerms:
     """Each flight leg's acceleration and braking at cruise power (the appendix prices cruise only)."""
     drive_stops: bool = True
     """The path follower's slow-down at the end of a drive before an undock."""
+    climbs: bool = True
+    """A leg's climbs and descents over what stands below it, at takeoff and landing power, and the climb or
+    descent at a transition site near something tall (the appendix prices level cruise)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -343,6 +349,20 @@ class PlatformModel:
         return (self.lattice.vehicle_length_m, self.lattice.vehicle_width_m)
 
     @property
+    def flight_reach_m(self) -> float:
+        """How far (m) the flying platform's bodies reach from its centre: for the team, a rover's far corner in
+        the flight formation (the docking geometry scaled by ``formation_spread``); the payload's or the
+        monolithic's own half-diagonal otherwise."""
+        lat = self.lattice
+        if self.name == "aerial":
+            return lat.payload_size_m * math.sqrt(0.5)
+        if self.name == "monolithic":
+            return math.hypot(lat.vehicle_length_m, lat.vehicle_width_m) / 2
+        offset = math.hypot(lat.vehicle_length_m - lat.rover_size_m, lat.vehicle_width_m - lat.rover_size_m) / 2
+        rover_far = self.params.flight.formation_spread * offset + lat.rover_size_m * math.sqrt(0.5)
+        return max(rover_far, lat.payload_size_m * math.sqrt(0.5))
+
+    @property
     def drives(self) -> bool:
         return "ground" in self.lattice.allowed_modes
 
@@ -416,6 +436,55 @@ class PlatformModel:
             return self._edge(payload, {"payload": payload})
         rover = en.flight_energy_wh(length_m, p, "rover")
         return self._edge(en.aerial_edge_energy_wh(length_m, p), {"rover": rover, "payload": payload})
+
+    def _vertical(self, height_m: ArrayLike, phase: str, rate_m_s: float) -> EdgeEnergy:
+        """Every flying module in ``phase`` for ``height_m / rate_m_s`` seconds (0 with the climbs term off)."""
+        hours = np.asarray(height_m, np.float64) / rate_m_s / en.SECONDS_PER_HOUR * self.params.terms.climbs
+        modules = {name: en.flight_power_w(self.energy, name, phase) * hours for name in self.modules}
+        return self._edge(sum(n * modules[name] for name, n in self.modules.items()), modules)
+
+    def climb(self, height_m: ArrayLike) -> EdgeEnergy:
+        """Climbing ``height_m`` (m, >= 0) in flight: takeoff power at ``climb_rate_m_s``, every module."""
+        return self._vertical(height_m, "takeoff", self.energy.climb_rate_m_s)
+
+    def descend(self, height_m: ArrayLike) -> EdgeEnergy:
+        """Descending ``height_m`` (m, >= 0) in flight: landing power at ``descent_rate_m_s``, every module."""
+        return self._vertical(height_m, "landing", self.energy.descent_rate_m_s)
+
+    def air_profile(self, length_m: ArrayLike, rise_m: ArrayLike) -> EdgeEnergy:
+        """Flying ``length_m`` while the altitude changes by ``rise_m`` (m, up > 0), every module together.
+
+        The modules climb at ``climb_rate_m_s`` (takeoff power) or descend at ``descent_rate_m_s`` (landing
+        power) while they cruise at ``v_a``; the edge lasts the longer of the two (over a wall the climb is
+        the leg). A module's energy is ``P_cr (t - t_v) + P_v t_v`` with ``t = max(length / v_a, t_v)``; with
+        the climbs term off, or a level step, it is :meth:`air`.
+        """
+        p = self.energy
+        length = np.asarray(length_m, np.float64)
+        rise = np.asarray(rise_m, np.float64) * self.params.terms.climbs
+        t_h = length / p.air_speed_m_s
+        up = rise > 0
+        t_v = np.where(up, rise / p.climb_rate_m_s, -rise / p.descent_rate_m_s)
+        modules = {}
+        for name in self.modules:
+            cruise = en.flight_power_w(p, name, "cruise")
+            vertical = np.where(up, en.flight_power_w(p, name, "takeoff"), en.flight_power_w(p, name, "landing"))
+            joules = np.maximum(cruise * t_h + (vertical - cruise) * t_v, vertical * t_v)
+            modules[name] = joules / en.SECONDS_PER_HOUR
+        return self._edge(sum(n * modules[name] for name, n in self.modules.items()), modules)
+
+    def profile_coefficients(self) -> tuple[float, float, float, float]:
+        """Team Wh per metre ``(up_a, up_b, down_a, down_b)`` of :meth:`air_profile`: a step of cruise energy
+        ``E0`` changing altitude by ``dz`` costs ``max(E0 + a |dz|, b |dz|)`` with the pair of its sign."""
+        p = self.energy
+        hours = 1.0 / en.SECONDS_PER_HOUR * self.params.terms.climbs
+
+        def team(phase: str) -> float:
+            return float(sum(n * en.flight_power_w(p, name, phase) for name, n in self.modules.items()))
+
+        cruise, takeoff, landing = team("cruise"), team("takeoff"), team("landing")
+        up, down = hours / p.climb_rate_m_s, hours / p.descent_rate_m_s
+        return (takeoff - cruise) * up, takeoff * up, (landing - cruise) * down, landing * down
 
     def departure(self, length_m: ArrayLike) -> EdgeEnergy:
         """The first ``length_m`` of a flight leg: :meth:`air` plus the leg's acceleration and braking

@@ -137,6 +137,29 @@ class SortedReturns:
         high = np.ascontiguousarray(high_m, dtype=np.float64).ravel()
         return _count_between(self.z, self.start, self.count, low, high).reshape(self.grid.shape)
 
+    def top_surface(self, spike_m: float) -> FloatArray:
+        """``(rows, cols)`` top of each cell's returns (m), NaN where it has none.
+
+        A cell's highest return counts only when another return of the cell or of its 8 neighbours lies
+        within ``spike_m`` below it; else the cell's next highest does (a lone spike is noise: a bird,
+        multipath). A cell of one return keeps it when a neighbour's top is that high.
+        """
+        has = self.count > 0
+        last = self.start + self.count - 1
+        top = np.full(self.count.size, np.nan)
+        top[has] = self.z[last[has]]
+        second = np.full(self.count.size, np.nan)
+        two = self.count > 1
+        second[two] = self.z[last[two] - 1]
+        shape = self.grid.shape
+        top2, second2 = top.reshape(shape), second.reshape(shape)
+        # the highest other return around each cell: its own second, or a neighbour's top
+        neighbours = _neighbour_max_excluding_self(np.nan_to_num(top2, nan=-np.inf))
+        support = np.fmax(np.nan_to_num(second2, nan=-np.inf), neighbours)
+        with np.errstate(invalid="ignore"):
+            spike = top2 - support > spike_m
+        return np.where(spike, second2, top2)
+
     def statistics(self, min_returns: int = 1) -> CellStats:
         """The 10th percentile where a cell has ``min_returns``; the quartiles where it has enough for an IQR."""
         quartile_returns = max(min_returns, ROUGHNESS_MIN_RETURNS)
@@ -147,6 +170,13 @@ class SortedReturns:
             q25=self.quantile(0.25, quartile_returns),
             q75=self.quantile(0.75, quartile_returns),
         )
+
+
+def _neighbour_max_excluding_self(values: FloatArray) -> FloatArray:
+    """Max of the 8 neighbours of each cell (``-inf`` off the grid), the cell itself left out."""
+    footprint = np.ones((3, 3), dtype=bool)
+    footprint[1, 1] = False
+    return ndimage.maximum_filter(values, footprint=footprint, mode="constant", cval=-np.inf)
 
 
 def cell_statistics(points: FloatArray, *, grid: Grid, min_returns: int = 1) -> CellStats:
@@ -462,10 +492,14 @@ def build_terrain_map(
         solid_bounds = bounds if split.solid is points else None
         returns = SortedReturns(split.solid, grid, bounds=solid_bounds)  # vegetation, buildings: objects
     body = returns.count_between(low, high)
+    top = returns.top_surface(params.surface_spike_m)
     overhead = returns.count_between(high, np.full(high.shape, np.inf)) >= params.min_obstacle_returns
     scanned = returns.count > 0
     del returns
     terrain = classify(stats, params, surface, body)
+    # the ground model stands on the surface: a cell's top is never below its ground (the 10th percentile
+    # of ground returns, smoothed, may lie above a lone low solid return)
+    terrain.surface = np.fmax(top, np.where(terrain.observed, terrain.elevation, np.nan))
     terrain.unsafe_landing |= overhead  # canopy or wires above: the payload cannot come down through them
     water = water_cells(split.water, stats.count, grid, params.min_returns)
     terrain.obstacle |= water & terrain.observed  # unobserved cells stay apart from obstacles
@@ -493,4 +527,5 @@ def build_terrain_map(
         suggested_resolution_m=suggested,
         auto=requested is None,
     )
+    terrain.metadata["quality"]["tallest_objects"] = terrain.tallest_objects()
     return terrain

@@ -85,7 +85,7 @@ class CostToGo:
             lat.move_cost, lat.turn_ok, lat.turn_cost, lat.undock_ok, self.dock_ok, lat.flies,
             lat.air_step_cost[0], lat.air_step_cost[1], lat.undock_cost, lat.dock_cost,
             np.ascontiguousarray(lat.departure[:, 0]), np.ascontiguousarray(lat.departure[:, 1]),
-            lat.departure_cost, DIRECTIONS, lat.slots.bit_length() - 1,
+            lat.departure_cost, DIRECTIONS, lat.slots.bit_length() - 1, *_height_arguments(lat),
         )  # fmt: skip
 
 
@@ -129,14 +129,28 @@ def cost_to_go(lattice: Lattice, goal: tuple[int, int]) -> CostToGo:
         (BUCKETS - 2) / _max_edge_cost(lat),
         BUCKETS,
         lat.slots.bit_length() - 1,
+        *_height_arguments(lat),
     )
     return CostToGo(lattice, (int(gi), int(gj)), value, dock_ok)
+
+
+def _height_arguments(lat: Lattice) -> tuple[FloatArray, float, float, float, float, FloatArray, FloatArray]:
+    """The kernels' flight-height arguments: altitude, the profile's prices, dock and climb-out extras."""
+    return (lat.air_altitude, *lat.profile, lat.dock_extra, lat.departure_extra)
 
 
 def _max_edge_cost(lat: Lattice) -> float:
     """The dearest single edge of the lattice (Wh): sets the bucket width of the queue."""
     finite = lat.move_cost[np.isfinite(lat.move_cost)]
-    costs = [lat.turn_cost, *lat.air_step_cost, lat.dock_cost, lat.undock_cost + float(lat.departure_cost.max())]
+    altitude = lat.air_altitude[np.isfinite(lat.air_altitude)]
+    relief = float(altitude.max() - altitude.min()) if altitude.size else 0.0
+    extra = lat.departure_extra[np.isfinite(lat.departure_extra)]
+    costs = [
+        lat.turn_cost,
+        max(lat.air_step_cost) + relief * max(lat.profile),
+        lat.dock_cost + float(lat.dock_extra.max(initial=0.0)),
+        lat.undock_cost + float(lat.departure_cost.max()) + float(extra.max(initial=0.0)),
+    ]
     if finite.size:
         costs.append(float(finite.max()))
     return max(max(costs), 1e-12)

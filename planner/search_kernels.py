@@ -37,11 +37,17 @@ def reverse_dijkstra(
     flies: bool, air_axial: float, air_diag: float, undock_cost: float, dock_cost: float,
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, goal_states: IntArray, dirs: IntArray,
     inv_width: float, buckets: int, shift: int,
+    air_alt: FloatArray, up_a: float, up_b: float, down_a: float, down_b: float,
+    dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> FloatArray:  # fmt: skip
     """Allocate, seed the goal states, and run :func:`_expand` until the queue is empty.
 
     ``buckets`` (a power of two) and ``inv_width`` (1 / Wh) set the queue's ring; ``shift`` is log2 of the
-    lattice's state slots per cell.
+    lattice's state slots per cell. ``air_alt`` ``(rows, cols)`` is each cell's flight altitude (m, inf: no
+    flight); an air step of cruise energy ``E0`` between cells ``dz`` apart in altitude costs
+    ``max(E0 + a |dz|, b |dz|)``, ``(a, b)`` = ``(up_a, up_b)`` climbing, ``(down_a, down_b)`` descending
+    (:meth:`planner.platforms.PlatformModel.profile_coefficients`). ``dock_extra`` ``(rows, cols)`` and ``dep_extra`` ``(rows, cols, M)`` add the descent
+    before a dock and the climbs of a climb-out.
     """
     n = layers * rows * cols * (1 << shift)
     value = np.full(n, np.inf)
@@ -62,11 +68,21 @@ def reverse_dijkstra(
         rows, cols, headings, layers, capped, move_cost, turn_ok, turn_cost, undock_ok, undock_any, dock_ok,
         flies, air_axial, air_diag, undock_cost, dock_cost, dep_di, dep_dj, dep_cost, dirs, inv_width, shift,
         value, meta, hkeys, hitems, pkeys, pitems, pnext, heads,
+        air_alt, up_a, up_b, down_a, down_b, dock_extra, dep_extra,
     ):  # fmt: skip
         # out of room in the heap or the node pool: double them and go on
         hkeys, hitems = _doubled(hkeys), _doubled(hitems)
         pkeys, pitems, pnext = _doubled(pkeys), _doubled(pitems), _doubled(pnext)
     return value
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _profile(cruise: float, dz: float, up_a: float, up_b: float, down_a: float, down_b: float) -> float:
+    """An air step's team energy: cruise ``cruise`` while the altitude changes by ``dz`` (the numpy twin is
+    :func:`planner.lattice.profile_cost`)."""
+    if dz > 0:
+        return max(cruise + up_a * dz, up_b * dz)
+    return max(cruise - down_a * dz, -down_b * dz)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -85,6 +101,8 @@ def _expand(
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, inv_width: float, shift: int,
     value: FloatArray, meta: IntArray, hkeys: FloatArray, hitems: IntArray,
     pkeys: FloatArray, pitems: IntArray, pnext: IntArray, heads: IntArray,
+    air_alt: FloatArray, up_a: float, up_b: float, down_a: float, down_b: float,
+    dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> bool:  # fmt: skip
     """Settle states in key order and relax their reversed edges; True if the queue needs more room."""
     cells = rows * cols
@@ -180,16 +198,17 @@ def _expand(
                     nc += 1
             if flies and dock_ok[i, j, h]:
                 cand_t[nc] = s - h + air
-                cand_v[nc] = v + dock_cost
+                cand_v[nc] = v + dock_cost + dock_extra[i, j]
                 nc += 1
         elif kind == air:
-            # air steps arriving at (i, j)
+            # air steps arriving at (i, j), priced with the climb or descent between the cells' altitudes
+            here = air_alt[i, j]
             for d in range(8):
                 pi = i - dirs[d, 0]
                 pj = j - dirs[d, 1]
-                if 0 <= pi < rows and 0 <= pj < cols:
+                if 0 <= pi < rows and 0 <= pj < cols and air_alt[pi, pj] < np.inf:
                     cand_t[nc] = ((base + pi * cols + pj) << shift) + air
-                    cand_v[nc] = v + (air_diag if d % 2 else air_axial)
+                    cand_v[nc] = v + _profile(air_diag if d % 2 else air_axial, here - air_alt[pi, pj], up_a, up_b, down_a, down_b)
                     nc += 1
             # climb-outs: takeoff(x) -> air(x + K e_d) arrives here
             tl = layer + 1 if capped else layer
@@ -197,9 +216,9 @@ def _expand(
                 for m in range(dep_di.shape[0]):
                     xi = i - dep_di[m]
                     xj = j - dep_dj[m]
-                    if 0 <= xi < rows and 0 <= xj < cols and undock_any[xi, xj]:
+                    if 0 <= xi < rows and 0 <= xj < cols and undock_any[xi, xj] and dep_extra[xi, xj, m] < np.inf:
                         cand_t[nc] = ((tl * cells + xi * cols + xj) << shift) + takeoff
-                        cand_v[nc] = v + undock_cost + dep_cost[m]
+                        cand_v[nc] = v + undock_cost + dep_cost[m] + dep_extra[xi, xj, m]
                         nc += 1
         else:
             # takeoff(i, j) is entered from the ground states that may undock there, at no cost
@@ -247,6 +266,8 @@ def follow(
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float, undock_ok: NDArray[np.bool_],
     dock_ok: NDArray[np.bool_], flies: bool, air_axial: float, air_diag: float, undock_cost: float,
     dock_cost: float, dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, shift: int,
+    air_alt: FloatArray, up_a: float, up_b: float, down_a: float, down_b: float,
+    dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> IntArray:  # fmt: skip
     """States from ``state`` to a goal state (V = 0), each the minimizing successor of the one before.
 
@@ -302,16 +323,17 @@ def follow(
             for d in range(8):
                 ti = i + dirs[d, 0]
                 tj = j + dirs[d, 1]
-                if 0 <= ti < rows and 0 <= tj < cols:
+                if 0 <= ti < rows and 0 <= tj < cols and air_alt[ti, tj] < np.inf:
                     t = ((base + ti * cols + tj) << shift) + air
-                    step = air_diag if d % 2 else air_axial
+                    dz = air_alt[ti, tj] - air_alt[i, j]
+                    step = _profile(air_diag if d % 2 else air_axial, dz, up_a, up_b, down_a, down_b)
                     if step + value[t] < best:
                         best = step + value[t]
                         nxt = t
             for h in range(headings):
                 t = s - air + h
-                if dock_ok[i, j, h] and dock_cost + value[t] < best:
-                    best = dock_cost + value[t]
+                if dock_ok[i, j, h] and dock_cost + dock_extra[i, j] + value[t] < best:
+                    best = dock_cost + dock_extra[i, j] + value[t]
                     nxt = t
         else:
             tl = layer - 1 if capped else layer
@@ -320,8 +342,9 @@ def follow(
                 tj = j + dep_dj[m]
                 if tl >= 0 and 0 <= ti < rows and 0 <= tj < cols:
                     t = ((tl * cells + ti * cols + tj) << shift) + air
-                    if undock_cost + dep_cost[m] + value[t] < best:
-                        best = undock_cost + dep_cost[m] + value[t]
+                    price = undock_cost + dep_cost[m] + dep_extra[i, j, m]
+                    if price + value[t] < best:
+                        best = price + value[t]
                         nxt = t
         if nxt < 0:
             break

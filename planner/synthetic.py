@@ -13,6 +13,11 @@ Scenes (map frame: x east, y north, metres):
 - ``planner_case(1)``: the goal lies on a plateau behind a 1.5 m cliff: an elevation discontinuity cuts
   the ground layer.
 - ``planner_case(3)``: a 1 m deep ravine and a boulder field cut the ground layer between starts and goal.
+- ``wall_field``: a 24 x 10 m field cut wall to wall by a 4 m high wall: the team must fly over it.
+- ``conifer_band``: a 30 x 12 m field crossed by a band of 9-12 m conifers with a 0.8 m wall hidden in it.
+
+Each scene also keeps its ``surface``: the world itself, which the simulated team flies and drives against
+(:func:`world_points`); the scan, with its occlusion holes and noise, is only what the scout saw of it.
 """
 
 from __future__ import annotations
@@ -47,6 +52,8 @@ class SyntheticScene:
     extent: tuple[float, float, float, float]
     """``(x_min, x_max, y_min, y_max)`` of the scanned area (m)."""
     geo_origin: GeoOrigin | None = field(default=DEMO_GEO_ORIGIN)
+    surface: Surface | None = field(default=None, compare=False)
+    """The world: ``z = surface(x, y)`` (m) of everything that stands on the ground, solid down to it."""
 
 
 @dataclass(frozen=True)
@@ -147,6 +154,35 @@ def _ravine_surface(x: FloatArray, y: FloatArray) -> FloatArray:
     return base + ravine + _boxes(x, y, boulders)
 
 
+def _wall_surface(x: FloatArray, y: FloatArray) -> FloatArray:
+    ground = 0.02 * np.sin(0.5 * x) * np.cos(0.6 * y)
+    return ground + _boxes(x, y, [(11.85, -1.0, 12.15, 11.0, 4.0)])  # 0.3 m thick, 4 m tall, wall to wall
+
+
+def conifers(seed: int = 7) -> FloatArray:
+    """The conifer band's trees: ``(n, 5)`` rows of ``x, y, crown radius, crown base, top`` (m)."""
+    rng = np.random.default_rng(seed)
+    xs, ys = np.meshgrid(np.arange(12.0, 19.0, 2.4), np.arange(0.6, 12.0, 2.4))
+    centres = np.column_stack([xs.ravel(), ys.ravel()]) + rng.uniform(-0.5, 0.5, (xs.size, 2))
+    n = len(centres)
+    return np.column_stack([centres, rng.uniform(1.3, 1.8, n), rng.uniform(0.8, 1.5, n), rng.uniform(9.0, 12.0, n)])
+
+
+_CONIFERS = conifers()
+
+
+def _conifer_surface(x: FloatArray, y: FloatArray) -> FloatArray:
+    """Cone crowns from their base up to their top; a 0.25 m trunk under each; a 0.8 m wall at x = 15."""
+    ground = 0.03 * np.sin(0.4 * x) * np.cos(0.5 * y) + 0.01 * x
+    stands = _boxes(x, y, [(14.9, -1.0, 15.1, 13.0, 0.8)])
+    for tx, ty, radius, base, top in _CONIFERS:
+        r = np.hypot(x - tx, y - ty)
+        crown = np.where(r < radius, top - (top - base) * r / radius, 0.0)
+        trunk = np.where(r < 0.125, top, 0.0)
+        stands = np.maximum(stands, np.maximum(crown, trunk))
+    return ground + stands
+
+
 _FIELD = _ScanSpec(
     extent=(0.0, 18.0, 0.0, 8.0),
     density_per_m2=2500.0,
@@ -158,6 +194,20 @@ _CASE_SPEC = _ScanSpec(
     density_per_m2=400.0,
     viewpoints=((5.0, 5.0), (5.0, 25.0), (15.0, 15.0), (25.0, 5.0), (25.0, 25.0), (5, 15), (25, 15)),
     altitude_m=4.0,
+    full_density_range_m=10.0,
+)
+_WALL_SPEC = _ScanSpec(
+    extent=(0.0, 24.0, 0.0, 10.0),
+    density_per_m2=1500.0,
+    viewpoints=((3.0, 3.0), (3.0, 7.0), (12.0, 5.0), (21.0, 3.0), (21.0, 7.0)),
+    altitude_m=8.0,
+    full_density_range_m=8.0,
+)
+_CONIFER_SPEC = _ScanSpec(
+    extent=(0.0, 30.0, 0.0, 12.0),
+    density_per_m2=1200.0,
+    viewpoints=((3.0, 6.0), (10.0, 3.0), (15.0, 6.0), (20.0, 9.0), (27.0, 6.0)),
+    altitude_m=16.0,
     full_density_range_m=10.0,
 )
 _CASES: dict[int, tuple[Surface, str, list[XY], XY]] = {
@@ -194,6 +244,37 @@ def field_course(seed: int = 0) -> SyntheticScene:
         resolution_m=0.1,
         description="8 x 18 m course; boxes 0.4 m tall with 0.7 m gaps block ground travel for x in 4.5..11.6 m",
         extent=_FIELD.extent,
+        surface=_field_course_surface,
+    )
+
+
+@lru_cache(maxsize=8)
+def wall_field(seed: int = 0) -> SyntheticScene:
+    """A 24 x 10 m field cut wall to wall by a 4 m wall at x = 12: no way round on the ground."""
+    return SyntheticScene(
+        name="wall",
+        points=_scan(_wall_surface, _WALL_SPEC, np.random.default_rng(4000 + seed)),
+        starts=[(2.0, 5.0)],
+        goal=(22.0, 5.0),
+        resolution_m=0.1,
+        description="24 x 10 m field; a 4 m wall, 0.3 m thick, cuts it wall to wall at x = 12 m",
+        extent=_WALL_SPEC.extent,
+        surface=_wall_surface,
+    )
+
+
+@lru_cache(maxsize=8)
+def conifer_band(seed: int = 0) -> SyntheticScene:
+    """A 30 x 12 m field crossed by a band of 9-12 m conifers (x 11-20) with a 0.8 m wall hidden at x = 15."""
+    return SyntheticScene(
+        name="forest",
+        points=_scan(_conifer_surface, _CONIFER_SPEC, np.random.default_rng(5000 + seed)),
+        starts=[(2.0, 6.0)],
+        goal=(28.0, 6.0),
+        resolution_m=0.1,
+        description="30 x 12 m field; conifers 9-12 m tall for x in 11..20 m, a 0.8 m wall inside at x = 15 m",
+        extent=_CONIFER_SPEC.extent,
+        surface=_conifer_surface,
     )
 
 
@@ -213,6 +294,7 @@ def planner_case(case: int, seed: int = 0) -> SyntheticScene:
         resolution_m=0.25,
         description=description,
         extent=spec.extent,
+        surface=surface,
     )
 
 
@@ -267,7 +349,21 @@ SCENES: dict[str, Callable[[int], SyntheticScene]] = {
     "case1": lambda seed: planner_case(1, seed),
     "case2": lambda seed: planner_case(2, seed),
     "case3": lambda seed: planner_case(3, seed),
+    "wall": wall_field,
+    "forest": conifer_band,
 }
+
+
+def world_points(scene: SyntheticScene, spacing_m: float = 0.05) -> FloatArray:
+    """The scene's world as points ``(N, 3)`` (m): its surface sampled every ``spacing_m`` over its extent
+    and a metre beyond, each a column solid down to the ground. What the simulated team can hit."""
+    if scene.surface is None:
+        raise ValueError(f"scene {scene.name} keeps no surface")
+    x0, x1, y0, y1 = scene.extent
+    xs = np.arange(x0 - 1.0, x1 + 1.0 + 1e-9, spacing_m)
+    ys = np.arange(y0 - 1.0, y1 + 1.0 + 1e-9, spacing_m)
+    gx, gy = np.meshgrid(xs, ys)
+    return np.column_stack([gx.ravel(), gy.ravel(), scene.surface(gx, gy).ravel()])
 
 
 def scene_map(scene: SyntheticScene, params: TerrainParams | None = None) -> TerrainMap:

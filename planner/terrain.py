@@ -20,6 +20,10 @@ Per grid cell (see :mod:`planner.grid` for the convention):
   across the cell and ``overhead_clearance_m`` above the cell's ground).
 - ``unsafe_landing`` ``L``: ``O``, plus roughness above ``max_landing_roughness_m`` or unknown, plus inferred
   and unobserved cells.
+- ``surface`` (m): the top of what stands in the cell (ground, a wall, a crown), from every return of every
+  class but noise and water; a lone return more than ``surface_spike_m`` above every other return of its cell
+  and its 8 neighbours is noise too (a bird, multipath). NaN where a cell holds no return. Flight clears it
+  (:mod:`planner.flight`), not the ground.
 
 Ground returns are the cloud's ground class (ASPRS 2) where it has one, else those a ground filter
 (:mod:`planner.ground`, SMRF) picks; every return still counts in the body band.
@@ -30,6 +34,7 @@ Percentiles use linear interpolation between order statistics (numpy's default `
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from collections.abc import Callable
@@ -48,11 +53,16 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 Progress = Callable[[str], None]
 
-MAP_FORMAT_VERSION = 2
-"""2 adds the ``inferred`` layer and stores the layers uncompressed; version 1 maps still load."""
+MAP_FORMAT_VERSION = 3
+"""2 adds the ``inferred`` layer and stores the layers uncompressed; 3 adds the ``surface`` layer. Older maps
+still load: without a surface their flight clears the ground model only (``metadata["surface"]`` says so)."""
 MAX_RESOLUTION_M = 100.0
 """Coarsest cell accepted: beyond it a cell is larger than any site the team works on."""
-ARRAY_NAMES = ("elevation", "roughness", "count", "observed", "inferred", "obstacle", "unsafe_landing", "slope")
+ARRAY_NAMES = (
+    "elevation", "roughness", "count", "observed", "inferred", "obstacle", "unsafe_landing", "slope", "surface",
+)  # fmt: skip
+OPTIONAL_ARRAYS = ("inferred", "surface")
+"""Layers older maps lack: version 1 has no ``inferred``, versions 1 and 2 no ``surface``."""
 ROUGHNESS_MIN_RETURNS = 3
 """Returns a cell needs for its own interquartile range."""
 MAX_WINDOW_CELLS = 200
@@ -158,6 +168,9 @@ class TerrainParams:
     """SMRF widening of the band per unit grade."""
     target_returns_per_cell: float = 4.0
     """Ground returns per cell that an automatic resolution aims for (median over the scanned area)."""
+    surface_spike_m: float = 1.0
+    """A cell's highest return standing more than this above every other return of the cell and its 8
+    neighbours is noise, not the top of an object: a wire or a pole leaves several returns down its height."""
 
     def __post_init__(self) -> None:
         if self.resolution_m is not None:
@@ -165,7 +178,7 @@ class TerrainParams:
                 raise InputError(f"resolution_m must be at most {MAX_RESOLUTION_M} m, got {self.resolution_m}")
             if not (np.isfinite(self.resolution_m) and self.resolution_m > 0):
                 raise InputError(f"resolution_m must be a positive number, got {self.resolution_m}")
-        for name in ("max_step_m", "max_slope_deg", "obstacle_height_m", "target_returns_per_cell"):
+        for name in ("max_step_m", "max_slope_deg", "obstacle_height_m", "target_returns_per_cell", "surface_spike_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise InputError(f"{name} must be a positive number, got {value}")
@@ -230,10 +243,43 @@ class TerrainMap:
     metadata: dict[str, Any] = field(default_factory=dict)
     inferred: BoolArray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
     """Observed cells whose ground is filled from a small hole's rim, not measured (none if not given)."""
+    surface: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    """Top of what stands in each cell (m, NaN without returns); the ground where not given (an old map)."""
 
     def __post_init__(self) -> None:
         if self.inferred.shape != self.observed.shape:  # not given (or a version-1 map): no cell is inferred
             self.inferred = np.zeros(self.observed.shape, dtype=bool)
+        if self.surface.shape != self.observed.shape:  # not given (a version-1 or 2 map): the ground alone
+            self.surface = np.where(self.observed, self.elevation, np.nan)
+            self.metadata.setdefault("surface", "ground only: the map was made without a surface model")
+
+    def tallest_objects(self, count: int = 3, min_height_m: float = 1.0) -> list[dict[str, float]]:
+        """The ``count`` tallest things standing on the ground, tallest first: ``x, y`` (m, map frame) of each
+        one's top, ``top_m`` its height and ``height_m`` how far it stands above the ground there.
+
+        An object is a cell whose surface stands ``min_height_m`` or more above the ground; one object per
+        8-connected patch of such cells (a wall, a crown), named by its highest cell.
+        """
+        from scipy import ndimage  # only the quality report needs it; harp plan never loads scipy
+
+        ground = _ground_under(self.elevation, self.observed, self.resolution)
+        with np.errstate(invalid="ignore"):
+            above = self.surface - ground
+            tall = above >= min_height_m
+        labels, n = ndimage.label(tall, structure=np.ones((3, 3)))
+        if n == 0:
+            return []
+        index = np.arange(1, n + 1)
+        peaks = ndimage.maximum_position(np.where(tall, above, -np.inf), labels, index)
+        best = sorted(peaks, key=lambda ij: -float(above[ij]))[:count]
+        out = []
+        for i, j in best:
+            (x,), (y,) = self.grid.cell_centers(np.array([i]), np.array([j]))
+            out.append({
+                "x": round(float(x), 2), "y": round(float(y), 2),
+                "top_m": round(float(self.surface[i, j]), 2), "height_m": round(float(above[i, j]), 2),
+            })  # fmt: skip
+        return out
 
     @property
     def grid(self) -> Grid:
@@ -319,7 +365,7 @@ class TerrainMap:
             raise MapFormatError(f"terrain map {path} does not exist")
         try:
             with np.load(path, allow_pickle=False) as npz:
-                required = [n for n in ARRAY_NAMES if n != "inferred"]  # version 1 maps have no inferred layer
+                required = [n for n in ARRAY_NAMES if n not in OPTIONAL_ARRAYS]
                 missing = [n for n in (*required, "resolution", "origin", "metadata") if n not in npz.files]
                 if missing:
                     raise MapFormatError(f"{path} is not a HARP terrain map: missing {', '.join(missing)}")
@@ -346,4 +392,17 @@ class TerrainMap:
             origin=(origin[0], origin[1]),
             metadata=metadata,
             inferred=arrays["inferred"].astype(bool) if "inferred" in arrays else np.zeros((0, 0), dtype=bool),
+            surface=arrays["surface"].astype(np.float64) if "surface" in arrays else np.zeros((0, 0)),
         )
+
+
+def _ground_under(elevation: FloatArray, observed: BoolArray, resolution_m: float) -> FloatArray:
+    """The ground (m) under every cell: the elevation where observed, else the lowest observed ground within
+    5 m (a crown's cells often hold no ground return), else NaN."""
+    from scipy import ndimage
+
+    k = min(50, math.ceil(5.0 / resolution_m))
+    known = np.where(observed, elevation, np.inf)
+    near = ndimage.minimum_filter(known, size=2 * k + 1, mode="constant", cval=np.inf)
+    ground = np.where(observed, elevation, near)
+    return np.where(np.isfinite(ground), ground, np.nan)

@@ -23,8 +23,11 @@ from planner.terrain import TerrainMap
 DIRS = [(0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0), (-1, 1)]
 
 
-def make_map(elevation, *, res=1.0, obstacle=None, unobserved=None, unsafe=None, roughness=0.01) -> TerrainMap:
-    """A terrain map from an elevation grid (m) and masks; ``unsafe_landing`` includes obstacles and holes."""
+def make_map(
+    elevation, *, res=1.0, obstacle=None, unobserved=None, unsafe=None, roughness=0.01, surface=None
+) -> TerrainMap:
+    """A terrain map from an elevation grid (m) and masks; ``unsafe_landing`` includes obstacles and holes.
+    ``surface`` (m): the top of what stands on each cell (default: the ground itself)."""
     z = np.asarray(elevation, dtype=np.float64)
     shape = z.shape
     obstacle = np.zeros(shape, bool) if obstacle is None else np.asarray(obstacle, bool)
@@ -43,6 +46,7 @@ def make_map(elevation, *, res=1.0, obstacle=None, unobserved=None, unsafe=None,
         slope=np.zeros(shape),
         resolution=float(res),
         origin=(0.0, 0.0),
+        surface=np.zeros((0, 0)) if surface is None else np.asarray(surface, np.float64),
     )
 
 
@@ -54,7 +58,13 @@ def random_map(seed: int, rows: int = 18, cols: int = 22, res: float = 0.25) -> 
     unobserved = rng.random((rows, cols)) < 0.008
     unsafe = ndimage.binary_dilation(rng.random((rows, cols)) < 0.006)
     roughness = rng.uniform(0.0, 0.03, (rows, cols))
-    return make_map(z, res=res, obstacle=obstacle, unobserved=unobserved, unsafe=unsafe, roughness=roughness)
+    # a few tall things (trees, a mast) the team must fly over: 2-8 m above the ground
+    tall = ndimage.binary_dilation(rng.random((rows, cols)) < 0.004)
+    surface = np.where(tall, z + rng.uniform(2.0, 8.0, (rows, cols)), z)
+    surface = np.where(unobserved, np.nan, surface)
+    return make_map(
+        z, res=res, obstacle=obstacle | tall, unobserved=unobserved, unsafe=unsafe, roughness=roughness, surface=surface
+    )
 
 
 # --- the reference ---------------------------------------------------------------------------------------
@@ -105,6 +115,7 @@ class Reference:
         self.free = terrain.observed & ~terrain.obstacle
         self.safe = terrain.observed & ~terrain.unsafe_landing
         self.goal = goal
+        self._flight_heights()
         self.valid = {}
         self.transition = {}
         for h in range(self.H):
@@ -112,10 +123,55 @@ class Reference:
                 for j in range(self.cols):
                     self.valid[h, i, j] = self._fits(h, i, j, self.free) and self._attitude_ok(h, i, j)
                     grow = 2 * lat.landing_tolerance_m
-                    self.transition[h, i, j] = self.valid[h, i, j] and self._fits(h, i, j, self.safe, grow)
+                    self.transition[h, i, j] = (
+                        self.valid[h, i, j] and self._fits(h, i, j, self.safe, grow) and self._clear_site(i, j)
+                    )
         self.edges = defaultdict(list)  # state -> [(successor, cost)]
         self._build()
         self.value = self._dijkstra()
+
+    def _flight_heights(self):
+        """Altitude per cell: clearance over the highest surface (or known ground) in the square window that
+        holds the formation's reach plus a diagonal step; the map's top where the window knows nothing;
+        None above the ceiling. ``rise``: altitude over ground + clearance where the ground is known."""
+        t, m = self.t, self.m
+        clearance = m.energy.flight_clearance_m
+        k = math.ceil((m.flight_reach_m + self.res * math.sqrt(2)) / self.res - 1e-9)
+        top = {}
+        for i in range(self.rows):
+            for j in range(self.cols):
+                values = [self._top(a, b) for a in range(i - k, i + k + 1) for b in range(j - k, j + k + 1)]
+                top[i, j] = max((v for v in values if v is not None), default=None)
+        highest = max(v for v in (self._top(i, j) for i in range(self.rows) for j in range(self.cols)) if v is not None)
+        raw = {ij: (highest if v is None else v) + clearance for ij, v in top.items()}
+        e = m.energy
+        slope = max(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s
+        self.altitude, self.rise = {}, {}
+        for (i, j), v in top.items():
+            # no climb or descent steeper than the slope: the highest of every cell's raw altitude less the
+            # slope over the octile distance to it
+            altitude = max(
+                value - slope * self.res * (max(abs(i - a), abs(j - b)) + (math.sqrt(2) - 1) * min(abs(i - a), abs(j - b)))
+                for (a, b), value in raw.items()
+            )
+            ground = t.elevation[i, j] if t.observed[i, j] else None
+            if ground is None:  # the lowest known ground of the window
+                near = [t.elevation[a, b] for a in range(i - k, i + k + 1) for b in range(j - k, j + k + 1)
+                        if self._inside(a, b) and t.observed[a, b]]  # fmt: skip
+                ground = min(near) if near else altitude - clearance
+            self.altitude[i, j] = None if altitude - ground > m.lattice.ceiling_m else altitude
+            if t.observed[i, j]:
+                self.rise[i, j] = max(0.0, altitude - (t.elevation[i, j] + clearance))
+
+    def _top(self, i, j):
+        if not self._inside(i, j):
+            return None
+        values = [v for v in (self.t.surface[i, j], self.t.elevation[i, j] if self.t.observed[i, j] else np.nan)
+                  if np.isfinite(v)]  # fmt: skip
+        return max(values) if values else None
+
+    def _clear_site(self, i, j):
+        return self.altitude[i, j] is not None
 
     def _inside(self, i, j):
         return 0 <= i < self.rows and 0 <= j < self.cols
@@ -161,8 +217,13 @@ class Reference:
         length = math.sqrt(run * run + rise * rise)
         return float(self.m.ground_move(length, rough, math.atan(rise / run)).team_wh)
 
-    def _air_step(self, d):
-        return float(self.m.air(self.res * (math.sqrt(2) if d % 2 else 1.0)).team_wh)
+    def _air_step(self, i, j, d):
+        """Cruise plus the climb or descent from cell (i, j) to its neighbour in direction d (None: no flight)."""
+        a, b = i + DIRS[d][0], j + DIRS[d][1]
+        if self.altitude[i, j] is None or self.altitude[a, b] is None:
+            return None
+        length = self.res * (math.sqrt(2) if d % 2 else 1.0)
+        return float(self.m.air_profile(length, self.altitude[a, b] - self.altitude[i, j]).team_wh)
 
     def _build(self):
         m, H = self.m, self.H
@@ -179,18 +240,19 @@ class Reference:
                     for h in range(H):
                         can_dock = self.transition[h, i, j] and (not m.lands_only_at_goal or (i, j) == self.goal)
                         if can_dock:
-                            self.edges["a", layer, i, j].append((("g", layer, h, i, j), dock))
+                            descent = float(self.m.descend(self.rise[i, j]).team_wh)
+                            self.edges["a", layer, i, j].append((("g", layer, h, i, j), dock + descent))
                         if self._can_undock(h, i, j):
                             self.edges["g", layer, h, i, j].append((("t", layer, i, j), 0.0))
                     for d in range(8):
                         a, b = i + DIRS[d][0], j + DIRS[d][1]
-                        if self._inside(a, b):
-                            self.edges["a", layer, i, j].append((("a", layer, a, b), self._air_step(d)))
+                        if self._inside(a, b) and self._air_step(i, j, d) is not None:
+                            self.edges["a", layer, i, j].append((("a", layer, a, b), self._air_step(i, j, d)))
                     if any(self._can_undock(h, i, j) for h in range(H)):
                         self._climb_edges(layer, i, j, undock)
 
     def _can_undock(self, h, i, j):
-        return self.valid[h, i, j] if self.m.lands_only_at_goal else self.transition[h, i, j]
+        return self.valid[h, i, j] and self._clear_site(i, j) if self.m.lands_only_at_goal else self.transition[h, i, j]
 
     def _ground_edges(self, layer, i, j, turn):
         if not self.m.drives:
@@ -217,6 +279,7 @@ class Reference:
         target = layer - 1 if self.layers > 1 else layer
         if target < 0:
             return
+        undock += float(self.m.climb(self.rise[i, j]).team_wh)  # up to the site's own flight altitude
         if self.K == 0:
             self.edges["t", layer, i, j].append((("a", target, i, j), undock))
             return
@@ -226,8 +289,11 @@ class Reference:
                 a, b = i + n * DIRS[d][0], j + n * DIRS[d][1]
                 if not self._inside(a, b):
                     break
+                step = self._air_step(a - DIRS[d][0], b - DIRS[d][1], d)
+                if step is None:
+                    break
                 state = ("a", target, a, b) if n == self.K else ("c", target, i, j, d, n)
-                self.edges[prev].append((state, cost + self._air_step(d)))
+                self.edges[prev].append((state, cost + step))
                 prev, cost = state, 0.0
 
     def _dijkstra(self):

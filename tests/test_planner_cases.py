@@ -99,8 +99,12 @@ def test_field_course_flies_over_the_obstacle_band():
 
 
 def test_case_1_reproduces_the_papers_comparison():
-    """Paper: 4.18 < 5.73 < 6.10 Wh, reductions of 27.1 % and 31.5 %, ground-only infeasible."""
-    _, scene, _, plans = planned(1)
+    """Paper: 4.18 < 5.73 < 6.10 Wh, reductions of 27.1 % and 31.5 %, ground-only infeasible.
+
+    The paper prices level cruise: its comparison is reproduced with the climbs over the cliff left out
+    (the default prices them; see the next test)."""
+    _, scene, terrain, _ = planned(1)
+    plans = compare_platforms(terrain, scene.goal, scene.starts, overrides={"terms": {"climbs": False}})
     report = comparison_report(plans, scene.goal, list(scene.starts))
     means = {name: row["mean_payload_wh"] for name, row in report["platforms"].items()}
     assert means["harp"] < means["monolithic"] < means["aerial"] and means["ground"] is None
@@ -108,6 +112,20 @@ def test_case_1_reproduces_the_papers_comparison():
     assert report["reductions_pct"]["monolithic"] == pytest.approx(27.1, abs=3.0)
     assert report["reductions_pct"]["aerial"] == pytest.approx(31.5, abs=3.0)
     assert report["paper"]["payload_wh"]["harp"] == 4.18 and report["preset"] == "default"
+
+
+def test_pricing_the_climb_onto_the_plateau_keeps_harp_ahead_on_case_1():
+    """Every platform climbs the 1.5 m cliff; the heavy monolithic pays most for it, the aerial-only payload
+    least (it climbs while it cruises), and HARP still spends the least payload energy."""
+    _, scene, terrain, plans = planned(1)
+    level = compare_platforms(terrain, scene.goal, scene.starts, overrides={"terms": {"climbs": False}})
+    means = {name: plans[name].mean_energy("payload_energy_wh") for name in ("harp", "monolithic", "aerial")}
+    level_means = {name: level[name].mean_energy("payload_energy_wh") for name in means}
+    assert means["harp"] < min(means["monolithic"], means["aerial"])
+    assert all(means[name] > level_means[name] for name in means)
+    for route in plans["harp"].routes:  # onto the plateau: its air leg ends 1.5 m above where it began
+        (air,) = [s for s in route.segments if s.mode == "air"]
+        assert air.points[:, 2].max() > 1.5 + 1.5 - 0.3
 
 
 def test_the_paper_preset_keeps_harp_ahead_on_case_1():

@@ -305,6 +305,7 @@ def test_adding_obstacles_never_lowers_v(case, seed):
         unobserved=~terrain.observed,
         unsafe=terrain.unsafe_landing & terrain.observed,
         roughness=np.nan_to_num(terrain.roughness),
+        surface=terrain.surface,
     )
     after = cost_to_go(build_lattice(blocked, model), goal).value
     reachable = np.isfinite(before)

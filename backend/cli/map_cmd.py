@@ -166,7 +166,9 @@ def map_command(
 @app.command("demo-cloud")
 def demo_cloud_command(
     output: Annotated[Path, typer.Argument(help="Cloud to write: .ply or .pcd (binary) or .xyz (text).")],
-    scene: Annotated[str, typer.Option(help="field-course, case1, case2 or case3.")] = "field-course",
+    scene: Annotated[
+        str, typer.Option(help="field-course, case1, case2, case3, wall (a 4 m wall) or forest (9-12 m conifers).")
+    ] = "field-course",
     seed: Annotated[int, typer.Option(help="Random seed of the simulated scan.")] = 0,
 ) -> None:
     """Write a synthetic scout scan: the paper's field course or one of its three planner cases."""
