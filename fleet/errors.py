@@ -118,6 +118,12 @@ class NotArmable(CommandFailure):
     code = "not_armable"
 
 
+class Collision(CommandFailure):
+    """A module's body met something standing in the world: that module is lost, the mission ends."""
+
+    code = "collision"
+
+
 class CommandTimeout(CommandFailure):
     """The command did not finish within its time bound (given, or derived from its length and speeds)."""
 
@@ -142,6 +148,7 @@ FAILURE_TYPES: dict[str, type[CommandFailure]] = {
         ModuleUnresponsive,
         CommandTimeout,
         CommandAborted,
+        Collision,
     )
 }
 """Failure class by ``code``: lets a stored failure be turned back into its type."""

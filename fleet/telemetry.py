@@ -24,6 +24,7 @@ EventKind = Literal[
     "hold",
     "resumed",
     "aborted",
+    "collision",
 ]
 EVENT_KINDS: tuple[str, ...] = get_args(EventKind)
 

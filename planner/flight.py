@@ -87,7 +87,9 @@ def slope_envelope(values: FloatArray, drop_per_cell: float) -> FloatArray:
                 row[1:] = np.maximum(row[1:], previous[:-1] - diagonal)
                 row[:-1] = np.maximum(row[:-1], previous[1:] - diagonal)
             # along the row: max over j' of row[j'] - drop |j - j'|, by running maxima both ways
-            row = np.maximum(np.maximum.accumulate(row + ramp) - ramp, (np.maximum.accumulate((row - ramp)[::-1]))[::-1] + ramp)
+            row = np.maximum(
+                np.maximum.accumulate(row + ramp) - ramp, (np.maximum.accumulate((row - ramp)[::-1]))[::-1] + ramp
+            )
             out[i] = row
             previous = row
     return out

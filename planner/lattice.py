@@ -468,11 +468,15 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         heights=heights,
         profile=profile,
         dock_extra=descent_wh_m * rise,
-        departure_extra=_departure_extra(heights.altitude, climb_wh_m * rise, departure, (air_axial, air_diag), profile),
+        departure_extra=_departure_extra(
+            heights.altitude, climb_wh_m * rise, departure, (air_axial, air_diag), profile
+        ),
     )
 
 
-def profile_cost(cruise_wh: FloatArray | float, dz_m: FloatArray, profile: tuple[float, float, float, float]) -> FloatArray:
+def profile_cost(
+    cruise_wh: FloatArray | float, dz_m: FloatArray, profile: tuple[float, float, float, float]
+) -> FloatArray:
     """Team energy (Wh) of air steps of cruise energy ``cruise_wh`` whose altitude changes by ``dz_m``."""
     up_a, up_b, down_a, down_b = profile
     rise = np.abs(dz_m)

@@ -250,7 +250,9 @@ class Planner:
         if docks.any():
             site_i, site_j = ci[1:][docks], cj[1:][docks]
             descent = model.descend(np.nan_to_num(lat.heights.rise[site_i, site_j]))
-            out.put(docks, lat.dock_cost + lat.dock_extra[site_i, site_j], _plus(model.dock(), descent), transition=True)
+            out.put(
+                docks, lat.dock_cost + lat.dock_extra[site_i, site_j], _plus(model.dock(), descent), transition=True
+            )
         return out
 
     def _climb_out_vertical(self, i: IntArray, j: IntArray, m: IntArray) -> EdgeEnergy:

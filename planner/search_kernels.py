@@ -46,8 +46,8 @@ def reverse_dijkstra(
     lattice's state slots per cell. ``air_alt`` ``(rows, cols)`` is each cell's flight altitude (m, inf: no
     flight); an air step of cruise energy ``E0`` between cells ``dz`` apart in altitude costs
     ``max(E0 + a |dz|, b |dz|)``, ``(a, b)`` = ``(up_a, up_b)`` climbing, ``(down_a, down_b)`` descending
-    (:meth:`planner.platforms.PlatformModel.profile_coefficients`). ``dock_extra`` ``(rows, cols)`` and ``dep_extra`` ``(rows, cols, M)`` add the descent
-    before a dock and the climbs of a climb-out.
+    (:meth:`planner.platforms.PlatformModel.profile_coefficients`). ``dock_extra`` ``(rows, cols)`` and
+    ``dep_extra`` ``(rows, cols, M)`` add the descent before a dock and the climbs of a climb-out.
     """
     n = layers * rows * cols * (1 << shift)
     value = np.full(n, np.inf)
@@ -208,7 +208,9 @@ def _expand(
                 pj = j - dirs[d, 1]
                 if 0 <= pi < rows and 0 <= pj < cols and air_alt[pi, pj] < np.inf:
                     cand_t[nc] = ((base + pi * cols + pj) << shift) + air
-                    cand_v[nc] = v + _profile(air_diag if d % 2 else air_axial, here - air_alt[pi, pj], up_a, up_b, down_a, down_b)
+                    cand_v[nc] = v + _profile(
+                        air_diag if d % 2 else air_axial, here - air_alt[pi, pj], up_a, up_b, down_a, down_b
+                    )
                     nc += 1
             # climb-outs: takeoff(x) -> air(x + K e_d) arrives here
             tl = layer + 1 if capped else layer

@@ -70,6 +70,11 @@ def random_map(seed: int, rows: int = 18, cols: int = 22, res: float = 0.25) -> 
 # --- the reference ---------------------------------------------------------------------------------------
 
 
+def _octile(di, dj):
+    di, dj = abs(di), abs(dj)
+    return max(di, dj) + (math.sqrt(2) - 1) * min(di, dj)
+
+
 @functools.cache
 def _rect_cells(length, width, theta, res, grow=0.0):
     reach = math.ceil(math.hypot(length + grow, width + grow) / 2 / res) + 1
@@ -147,11 +152,12 @@ class Reference:
         e = m.energy
         slope = max(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s
         self.altitude, self.rise = {}, {}
-        for (i, j), v in top.items():
+        for i, j in top:
             # no climb or descent steeper than the slope: the highest of every cell's raw altitude less the
             # slope over the octile distance to it
             altitude = max(
-                value - slope * self.res * (max(abs(i - a), abs(j - b)) + (math.sqrt(2) - 1) * min(abs(i - a), abs(j - b)))
+                value
+                - slope * self.res * (max(abs(i - a), abs(j - b)) + (math.sqrt(2) - 1) * min(abs(i - a), abs(j - b)))
                 for (a, b), value in raw.items()
             )
             ground = t.elevation[i, j] if t.observed[i, j] else None

@@ -36,7 +36,7 @@ from backend.missions.replan import REPLAN_FAILED, REPLANNED, TeamState, replan_
 from backend.missions.state import MissionState, checked
 from fleet.adapter import Broadcast, CommandHandle, FleetAdapter, MissionSetup, Subscription, adapter_class
 from fleet.commands import Command, Dock, FlySurvey, commands_with_replans
-from fleet.errors import CommandAborted, CommandFailure, CommandRejected, DockingFailed
+from fleet.errors import Collision, CommandAborted, CommandFailure, CommandRejected, DockingFailed
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.energy import reserve_shortfalls
 from planner.errors import InputError
@@ -289,6 +289,8 @@ class MissionRun:
                 continue
             if isinstance(result.failure, CommandAborted) or self.abort_requested:
                 return MissionState.ABORTED, fail
+            if isinstance(result.failure, Collision):  # a module is lost: no operator brings it back
+                return MissionState.FAILED, fail
             if isinstance(result.failure, DockingFailed) and await self._replan_around(command, index, result.failure):
                 self._requests.clear()  # answered by the re-plan: no person is needed
                 continue

@@ -34,6 +34,9 @@ from fleet.sim.health import TeamHealth
 from fleet.sim.physics import N_TEAM, PAYLOAD, ROVER_IDX, TeamPhysics
 from planner.manoeuvres import BELOW_FLOOR_M
 
+RISE_TOLERANCE_M = 0.05
+"""A flight altitude this far above the plain cruise height means something tall stands within the spread."""
+
 FloatArray = NDArray[np.float64]
 Behaviour = Generator[None, None, dict[str, Any]]
 PhaseReport = Callable[[str, float], None]
@@ -169,6 +172,26 @@ class TeamBehaviours:
                 break
             yield
 
+        # next to something tall (the flight altitude above the plain cruise height) the team climbs to it
+        # gathered, straight up over the site, before it spreads: low, the spread rovers would meet it
+        if altitude > zg + e.flight_clearance_m + RISE_TOLERANCE_M:
+            self._phase("gathered_climb", 0.6)
+            lift = payload_z - rover_z
+            while True:
+                z_ref, vz = self._ramp(z_ref, altitude + lift, e.climb_rate_m_s)
+                self.ph.u = self.ph.pd(hold)
+                self.ph.u[PAYLOAD] = self.ph.pd_one(PAYLOAD, np.array([site[0], site[1], z_ref]), np.array([0, 0, vz]))
+                done = abs(self.ph.est_pos[PAYLOAD, 2] - (altitude + lift)) < 0.1
+                for k in ROVER_IDX:
+                    refs[k], vz = self._ramp(refs[k], altitude, e.climb_rate_m_s)
+                    target = np.array([hold[k, 0], hold[k, 1], refs[k]])
+                    self.ph.u[k] = self.ph.pd_one(int(k), target, np.array([0, 0, vz]))
+                    done &= abs(self.ph.est_pos[k, 2] - altitude) < 0.1
+                self.ph.yaw_ref[:] = psi
+                if done:
+                    break
+                yield
+
         # spread into the flight formation and climb to the flight altitude
         self._phase("formation", 0.7)
         ctrl = self._flight_formation(psi)
@@ -268,6 +291,10 @@ class TeamBehaviours:
         )
         if not rovers_in_place:
             yield from self._takeoff_landed(fp.rover_hover_agl_m)
+            flying_z = float(self.ph.est_pos[1:, 2].min())
+            if flying_z > zg + e.flight_clearance_m + RISE_TOLERANCE_M:
+                # next to something tall: gather over the site at the flight altitude, then come down gathered
+                yield from self._rover_alignment(site, targets, psi, flying_z, flying_z + payload_wait_z - rover_z)
             yield from self._rover_alignment(site, targets, psi, rover_z, payload_wait_z)
             yield from self._rover_landing(targets, psi, zg, payload_wait_z, site)
         elif self.ph.mode[PAYLOAD] == "landed":

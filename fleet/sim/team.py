@@ -27,7 +27,7 @@ import numpy as np
 from fleet.adapter import CommandProgress, CommandResult, CommandStatus
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, FlySurvey, Hold, Resume, Undock
 from fleet.docking import DockingAttempt
-from fleet.errors import CommandAborted, CommandFailure, CommandRejected
+from fleet.errors import Collision, CommandAborted, CommandFailure, CommandRejected
 from fleet.geometry import TEAM
 from fleet.runs import CommandLifecycle, CommandRun, check_mode, time_bound_s
 from fleet.sim.behaviours import Behaviour, TeamBehaviours
@@ -37,6 +37,7 @@ from fleet.sim.params import SimParams
 from fleet.sim.physics import StartPose, TeamPhysics
 from fleet.sim.sampling import TelemetrySampler
 from fleet.sim.scout import ScoutBody, fly_scout, scout_landing, survey_flight, together
+from fleet.sim.world import PAYLOAD_RADIUS_M, ROVER_RADIUS_M, Hit, SimWorld
 from fleet.telemetry import EventKind, FleetEvent, TeamTelemetry
 from planner.geo import GeoOrigin
 from planner.route import Route
@@ -80,6 +81,9 @@ class SimTeam:
     Callbacks ``on_event``, ``on_telemetry``, ``on_progress`` (``(id, CommandProgress)``), ``on_finish``
     (``CommandResult``) and ``on_phase`` (``(phase, fraction)`` of the running command, every step) are called
     synchronously from :meth:`step` and :meth:`start`. The state is in :attr:`physics` and :attr:`health`.
+    ``world`` (optional) is what stands there (:mod:`fleet.sim.world`): a module whose body meets it is a
+    ``collision`` event, that module is lost (:attr:`lost`), the running command fails with
+    :class:`~fleet.errors.Collision` and the rest of the team holds where it is.
     """
 
     def __init__(
@@ -93,8 +97,12 @@ class SimTeam:
         geo_origin: GeoOrigin | None = None,
         battery_soc: Mapping[str, float] | None = None,
         start_t_s: float = 0.0,
+        world: SimWorld | None = None,
     ) -> None:
         self.params = params or SimParams()
+        self.world = world
+        self.lost: list[str] = []
+        """Modules that hit the world (in order); they take no further part."""
         self.seed = int(seed)
         self.terrain = terrain
         self.geo_origin = geo_origin if geo_origin is not None else (terrain.geo_origin if terrain else None)
@@ -207,6 +215,7 @@ class SimTeam:
             if overdue is not None:
                 self._finish(run, overdue)
         if ph.steps % self._telemetry_every == 0:
+            self._check_world()
             self._watchdogs()
             self._sample()
             if self.on_telemetry is not None:
@@ -333,6 +342,37 @@ class SimTeam:
             run = self._run
             if run is not None and not isinstance(run.command, Abort) and finding.module in run.modules:
                 self._finish(run, finding.failure)
+
+    def _check_world(self) -> None:
+        """Judge every moving body against the world (at the telemetry rate: a 0.1 m margin at 1 m/s)."""
+        if self.world is None or self.lost:
+            return
+        hit = self._first_hit(self.world)
+        if hit is None:
+            return
+        self.lost.append(hit.module)
+        k = TEAM.index(hit.module)
+        self.physics.vel[k] = 0.0
+        self._emit("collision", self.active, hit.module, hit.to_dict())
+        run = self._run
+        message = f"{hit.module} hit something standing at {hit.return_xyz[0]:.2f}, {hit.return_xyz[1]:.2f} m"
+        if run is not None:
+            self._finish(run, Collision(message, module=hit.module, t_s=self.t, detail=hit.to_dict()))
+
+    def _first_hit(self, world: SimWorld) -> Hit | None:
+        ph = self.physics
+        for k, name in enumerate(TEAM):
+            if ph.mode[k] != "flying":
+                continue
+            radius = PAYLOAD_RADIUS_M if name == "payload" else ROVER_RADIUS_M
+            ground = ph.ground_z(float(ph.pos[k, 0]), float(ph.pos[k, 1]))
+            hit = world.flying_hit(name, ph.pos[k], radius, ground)
+            if hit is not None:
+                return hit
+        driving = all(m == "assembled" for m in ph.mode) and bool(np.any(ph.last_twist != 0.0))
+        if driving:
+            return world.driving_hit(float(ph.pose[0]), float(ph.pose[1]), float(ph.pose[2]), ph.drive_z)
+        return None
 
     def _report_phase(self, phase: str, fraction: float) -> None:
         run = self._run
