@@ -18,6 +18,7 @@ LayerName = Literal[
     "inferred",
     "obstacle",
     "unsafe_landing",
+    "surface",
     "cost_to_go_ground",
     "cost_to_go_air",
 ]
@@ -53,6 +54,13 @@ class ReturnsPerCell(Model):
     p5: float = Field(examples=[1.0], description="5th percentile")
 
 
+class TallObject(Model):
+    x: float = Field(description="x of its top (m, map frame)")
+    y: float = Field(description="y of its top (m, map frame)")
+    top_m: float = Field(description="height of its top (m, map frame)")
+    height_m: float = Field(description="how far it stands above the ground (m)")
+
+
 class MapQuality(Model):
     """How far a map can be trusted; shares are of the scanned area (cells that hold any return)."""
 
@@ -69,6 +77,9 @@ class MapQuality(Model):
     ground_points: int = Field(examples=[180000])
     resolution_auto: bool = Field(description="the resolution was chosen from the ground returns' density")
     suggested_resolution_m: float = Field(examples=[0.1], description="the resolution 'auto' would pick")
+    tallest_objects: list[TallObject] = Field(
+        default_factory=list, description="the tallest things standing on the ground (1 m or more), tallest first"
+    )
     warnings: list[str] = Field(examples=[["0.6 ground returns per cell at 0.1 m: use --resolution 0.25 or coarser"]])
 
 
