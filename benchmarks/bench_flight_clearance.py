@@ -1,9 +1,11 @@
 """Flight clearance over tall things, judged on the raw cloud, and what the height profile costs the planner.
 
 For the wall and conifer scenes: the worst margin between every air point of HARP's route (and points
-between them) and the highest return within the formation's reach; the same for heights over the ground
-model alone (what the planner flew before). Then the plan time on a 1000 x 1000 map with tall blobs, with
-the climbs priced against the same plan with the climbs term off (the baseline, in this process).
+between them) and the highest return within the formation's reach, over the raw scan and over the scene
+itself; the same for heights over the ground model alone (what the planner flew before). Then 20 seeds of
+the conifer mission flown by the simulated team against the scene, counting collisions. Then the plan time
+on a 1000 x 1000 map with tall blobs, the climbs priced, against the same plan with the climbs term off (in
+this process; the height computation itself is in both: compare against an older checkout for that).
 
     .venv/bin/python benchmarks/bench_flight_clearance.py
 """
@@ -14,26 +16,14 @@ import dataclasses
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from fleet.commands import commands_from_route
+from fleet.sim.team import SimTeam, start_pose_for_route
+from fleet.sim.world import SimWorld
+from planner.flight import air_clearance_m
 from planner.plan import Planner, plan
-from planner.synthetic import conifer_band, scene_map, wall_field
+from planner.synthetic import conifer_band, scene_map, wall_field, world_points
 from planner.terrain import TerrainMap
-
-
-def worst_margin(route, points, reach_m):
-    tree = cKDTree(points[:, :2])
-    worst = np.inf
-    for segment in route.segments:
-        if segment.mode != "air":
-            continue
-        a, b = segment.points[:-1], segment.points[1:]
-        for f in np.linspace(0.0, 1.0, 5):
-            for q in a + (b - a) * f:
-                near = tree.query_ball_point(q[:2], reach_m)
-                if near:
-                    worst = min(worst, q[2] - points[near, 2].max())
-    return worst
 
 
 def big_map(n=1000, res=0.1, seed=0):
@@ -51,18 +41,40 @@ def big_map(n=1000, res=0.1, seed=0):
     )  # fmt: skip
 
 
-def main() -> None:
+def clearances() -> None:
     for make in (wall_field, conifer_band):
         scene = make()
         terrain = scene_map(scene)
         result = plan(terrain, scene.goal, scene.starts)
         reach = result.planner.model.flight_reach_m
-        margin = worst_margin(result.routes[0], scene.points, reach)
-        ground_only = dataclasses.replace(terrain, surface=np.zeros((0, 0)))
-        before = worst_margin(plan(ground_only, scene.goal, scene.starts).routes[0], scene.points, reach)
+        world = world_points(scene)
+        route = result.routes[0]
+        ground_only = plan(dataclasses.replace(terrain, surface=np.zeros((0, 0))), scene.goal, scene.starts).routes[0]
         print(
-            f"{scene.name:7s} worst margin over the raw cloud: {margin:6.2f} m (ground-only heights: {before:6.2f} m)"
+            f"{scene.name:7s} worst margin: raw scan {air_clearance_m(route, scene.points, reach):5.2f} m, "
+            f"scene {air_clearance_m(route, world, reach):5.2f} m; "
+            f"ground-only heights: scene {air_clearance_m(ground_only, world, reach):5.2f} m"
         )
+
+
+def forest_missions(seeds: int) -> None:
+    """Each seed: a new scan of the conifer band, its map and plan, flown by a simulated team in the scene."""
+    hits = 0
+    for seed in range(seeds):
+        scene = conifer_band(seed)
+        terrain = scene_map(scene)
+        (route,) = plan(terrain, scene.goal, scene.starts).routes
+        team = SimTeam(
+            terrain=terrain, start=start_pose_for_route(route), world=SimWorld(world_points(scene)), seed=seed
+        )
+        for command in commands_from_route(route):
+            if not team.execute(command).ok:
+                break
+        hits += len(team.lost)
+    print(f"forest missions: {seeds} seeds, {hits} collision(s)")
+
+
+def plan_time() -> None:
     terrain = big_map()
     goal = (95.0, 50.0)
     medians = {}
@@ -75,6 +87,12 @@ def main() -> None:
         medians[label] = float(np.median(times))
         print(f"1000 x 1000 plan, {label:16s}: median {medians[label]:.2f} s")
     print(f"  ratio against the baseline: {medians['height profile'] / medians['level (baseline)']:.2f}x")
+
+
+def main() -> None:
+    clearances()
+    forest_missions(20)
+    plan_time()
 
 
 if __name__ == "__main__":

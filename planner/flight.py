@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.route import Route
 from planner.terrain import TerrainMap
 
 FloatArray = NDArray[np.float64]
@@ -147,3 +148,27 @@ def _ground_for_ceiling(known_ground: FloatArray, surface: FloatArray, k: int) -
     low = -max_filter_square(-known_ground, k)
     low = np.where(np.isfinite(low), low, -max_filter_square(-surface, k))
     return np.where(np.isfinite(known_ground), known_ground, low)
+
+
+def air_clearance_m(route: Route, points: FloatArray, reach_m: float, samples_per_step: int = 4) -> float:
+    """The least height (m) of ``route``'s air segments above the highest of ``points`` ``(N, 3)`` (m, map
+    frame) within ``reach_m`` horizontally: at every route point and ``samples_per_step - 1`` points between
+    neighbours. How a flight is judged against the world (the raw cloud, a scene), never against the map;
+    inf when no air point has a return within reach.
+    """
+    from scipy.spatial import cKDTree  # a judge of flights, not part of planning: harp plan never loads it
+
+    tree = cKDTree(points[:, :2])
+    worst = math.inf
+    for segment in route.segments:
+        if segment.mode != "air":
+            continue
+        a, b = segment.points[:-1], segment.points[1:]
+        fractions = np.linspace(0.0, 1.0, samples_per_step + 1)
+        samples = (a[None, :, :] + (b - a)[None, :, :] * fractions[:, None, None]).reshape(-1, 3)
+        if samples.size == 0:
+            samples = segment.points
+        for q, near in zip(samples, tree.query_ball_point(samples[:, :2], reach_m), strict=True):
+            if near:
+                worst = min(worst, float(q[2] - points[near, 2].max()))
+    return worst

@@ -432,19 +432,12 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
     air_diag = float(model.air(res * math.sqrt(2.0)).team_wh)
     k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
     departure, diagonal = departure_offsets(k)
-    e = model.energy
-    heights = flight_heights(
-        terrain,
-        clearance_m=e.flight_clearance_m,
-        reach_m=model.flight_reach_m,
-        ceiling_m=lat.ceiling_m,
-        slope=max(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s,
-    )
+    heights = _flight_heights(terrain, model)
     climb_wh_m, descent_wh_m = float(model.climb(1.0).team_wh), float(model.descend(1.0).team_wh)
     profile = model.profile_coefficients()
-    clear_site = heights.flyable
+    flyable = heights.flyable[:, :, None]
     # the aerial platform's parked payload may take off wherever it stands
-    undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & clear_site[:, :, None]
+    undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & flyable
     rise = np.nan_to_num(heights.rise)
     return Lattice(
         grid=grid,
@@ -456,7 +449,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         # a free turn (the paper preset prices none) would tie with the moves: the route could not follow V
         turn_cost=max(float(model.turn(TURN_STEP_RAD).team_wh), MIN_TURN_WH),
         undock_ok=undock_ok,
-        dock_ok=transition_safe & flies & clear_site[:, :, None],
+        dock_ok=transition_safe & flies & flyable,
         flies=flies,
         air_step_cost=(air_axial, air_diag),
         undock_cost=float(model.undock().team_wh + model.stop().team_wh),
@@ -471,6 +464,21 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         departure_extra=_departure_extra(
             heights.altitude, climb_wh_m * rise, departure, (air_axial, air_diag), profile
         ),
+    )
+
+
+def _flight_heights(terrain: TerrainMap, model: PlatformModel) -> FlightHeights:
+    """The platform's flight altitude over every cell; none (inf) for a platform that never flies."""
+    if not model.flies:
+        nowhere = np.full(terrain.shape, np.inf)
+        return FlightHeights(nowhere, np.where(terrain.observed, 0.0, np.nan), 0)
+    e = model.energy
+    return flight_heights(
+        terrain,
+        clearance_m=e.flight_clearance_m,
+        reach_m=model.flight_reach_m,
+        ceiling_m=model.lattice.ceiling_m,
+        slope=max(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s,
     )
 
 
@@ -528,11 +536,11 @@ def _run_sum(step: FloatArray, di: int, dj: int, n: int) -> FloatArray:
     block, span = step, 1  # block[i, j] = sum of ``span`` steps from (i, j)
     while n:
         if n & 1:
-            total = total + np.nan_to_num(_shifted(block, offset * di, offset * dj), nan=np.inf)
+            total = total + np.nan_to_num(_shifted(block, offset * di, offset * dj), nan=np.inf, posinf=np.inf)
             offset += span
         n >>= 1
         if n:
-            block = block + np.nan_to_num(_shifted(block, span * di, span * dj), nan=np.inf)
+            block = block + np.nan_to_num(_shifted(block, span * di, span * dj), nan=np.inf, posinf=np.inf)
             span *= 2
     return total
 

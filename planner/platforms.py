@@ -477,14 +477,10 @@ class PlatformModel:
         """Team Wh per metre ``(up_a, up_b, down_a, down_b)`` of :meth:`air_profile`: a step of cruise energy
         ``E0`` changing altitude by ``dz`` costs ``max(E0 + a |dz|, b |dz|)`` with the pair of its sign."""
         p = self.energy
-        hours = 1.0 / en.SECONDS_PER_HOUR * self.params.terms.climbs
-
-        def team(phase: str) -> float:
-            return float(sum(n * en.flight_power_w(p, name, phase) for name, n in self.modules.items()))
-
-        cruise, takeoff, landing = team("cruise"), team("takeoff"), team("landing")
-        up, down = hours / p.climb_rate_m_s, hours / p.descent_rate_m_s
-        return (takeoff - cruise) * up, takeoff * up, (landing - cruise) * down, landing * down
+        up, down = float(self.climb(1.0).team_wh), float(self.descend(1.0).team_wh)
+        # the cruise the vertical metre's seconds replace (nothing with the climbs term off)
+        cruise_per_s = float(self.air(p.air_speed_m_s).team_wh) * self.params.terms.climbs
+        return up - cruise_per_s / p.climb_rate_m_s, up, down - cruise_per_s / p.descent_rate_m_s, down
 
     def departure(self, length_m: ArrayLike) -> EdgeEnergy:
         """The first ``length_m`` of a flight leg: :meth:`air` plus the leg's acceleration and braking

@@ -248,34 +248,42 @@ def field_course(seed: int = 0) -> SyntheticScene:
     )
 
 
+_TALL: dict[str, tuple[Surface, _ScanSpec, int, XY, XY, str]] = {
+    "wall": (
+        _wall_surface, _WALL_SPEC, 4000, (2.0, 5.0), (22.0, 5.0),
+        "24 x 10 m field; a 4 m wall, 0.3 m thick, cuts it wall to wall at x = 12 m",
+    ),
+    "forest": (
+        _conifer_surface, _CONIFER_SPEC, 5000, (2.0, 6.0), (28.0, 6.0),
+        "30 x 12 m field; conifers 9-12 m tall for x in 11..20 m, a 0.8 m wall inside at x = 15 m",
+    ),
+}  # fmt: skip
+"""Scenes with tall things: surface, scan, seed base, start, goal, description."""
+
+
 @lru_cache(maxsize=8)
+def _tall_scene(name: str, seed: int) -> SyntheticScene:
+    surface, spec, seed_base, start, goal, description = _TALL[name]
+    return SyntheticScene(
+        name=name,
+        points=_scan(surface, spec, np.random.default_rng(seed_base + seed)),
+        starts=[start],
+        goal=goal,
+        resolution_m=0.1,
+        description=description,
+        extent=spec.extent,
+        surface=surface,
+    )
+
+
 def wall_field(seed: int = 0) -> SyntheticScene:
     """A 24 x 10 m field cut wall to wall by a 4 m wall at x = 12: no way round on the ground."""
-    return SyntheticScene(
-        name="wall",
-        points=_scan(_wall_surface, _WALL_SPEC, np.random.default_rng(4000 + seed)),
-        starts=[(2.0, 5.0)],
-        goal=(22.0, 5.0),
-        resolution_m=0.1,
-        description="24 x 10 m field; a 4 m wall, 0.3 m thick, cuts it wall to wall at x = 12 m",
-        extent=_WALL_SPEC.extent,
-        surface=_wall_surface,
-    )
+    return _tall_scene("wall", seed)
 
 
-@lru_cache(maxsize=8)
 def conifer_band(seed: int = 0) -> SyntheticScene:
     """A 30 x 12 m field crossed by a band of 9-12 m conifers (x 11-20) with a 0.8 m wall hidden at x = 15."""
-    return SyntheticScene(
-        name="forest",
-        points=_scan(_conifer_surface, _CONIFER_SPEC, np.random.default_rng(5000 + seed)),
-        starts=[(2.0, 6.0)],
-        goal=(28.0, 6.0),
-        resolution_m=0.1,
-        description="30 x 12 m field; conifers 9-12 m tall for x in 11..20 m, a 0.8 m wall inside at x = 15 m",
-        extent=_CONIFER_SPEC.extent,
-        surface=_conifer_surface,
-    )
+    return _tall_scene("forest", seed)
 
 
 @lru_cache(maxsize=8)

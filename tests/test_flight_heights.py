@@ -6,13 +6,13 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from fleet.commands import commands_from_route
 from fleet.sim.team import SimTeam, start_pose_for_route
 from fleet.sim.world import SimWorld
-from planner.flight import flight_heights, max_filter_square, slope_envelope
+from planner.flight import air_clearance_m, flight_heights, max_filter_square, slope_envelope
 from planner.plan import plan
+from planner.route import Route, Segment
 from planner.synthetic import conifer_band, scene_map, wall_field, world_points
 from tests.planner_helpers import make_map
 
@@ -48,6 +48,16 @@ def test_slope_envelope_falls_by_the_slope_per_step():
     assert diag[0, 0] == pytest.approx(2.0 - np.sqrt(2.0))
 
 
+def test_air_clearance_judges_points_between_route_points():
+    """A 2 m post under the middle of a 2 m leg at 3 m: 1 m clear there; a 1 m reach misses a post 1.5 m off."""
+    leg = Segment("air", np.array([[0.0, 0.0, 3.0], [2.0, 0.0, 3.0]]), 2.0, 0.0, 0.0)
+    route = Route(start=(0.0, 0.0), feasible=True, segments=[leg])
+    post = np.array([[1.0, 0.0, 2.0], [1.0, 1.5, 2.9]])
+    assert air_clearance_m(route, post, 0.5) == pytest.approx(1.0)
+    assert air_clearance_m(route, post, 1.6) == pytest.approx(0.1)
+    assert air_clearance_m(route, post[:1] + np.array([5.0, 0.0, 0.0]), 0.5) == np.inf
+
+
 def test_max_filter_square_matches_a_plain_window():
     rng = np.random.default_rng(3)
     a = rng.normal(size=(9, 11))
@@ -65,18 +75,8 @@ def test_every_air_point_clears_every_return_under_the_formation_by_a_metre(scen
     (route,) = result.routes
     assert route.feasible and [s.mode for s in route.segments] == ["ground", "air", "ground"]
     reach = result.planner.model.flight_reach_m
-    tree = cKDTree(made.points[:, :2])
-    worst = np.inf
-    for segment in route.segments:
-        if segment.mode != "air":
-            continue
-        a, b = segment.points[:-1], segment.points[1:]
-        for f in np.linspace(0.0, 1.0, 5):
-            for q in a + (b - a) * f:
-                near = tree.query_ball_point(q[:2], reach)
-                if near:
-                    worst = min(worst, q[2] - made.points[near, 2].max())
-    assert worst >= 1.0
+    assert air_clearance_m(route, made.points, reach) >= 1.0  # the scout's raw scan
+    assert air_clearance_m(route, world_points(made), reach) >= 1.0  # the scene itself, what the scan missed too
 
 
 def test_the_map_names_the_tallest_object():
@@ -89,21 +89,24 @@ def test_the_map_names_the_tallest_object():
 def _fly(terrain, scene, seed=0):
     (route,) = plan(terrain, scene.goal, scene.starts).routes
     team = SimTeam(terrain=terrain, start=start_pose_for_route(route), world=SimWorld(world_points(scene)), seed=seed)
+    commands = commands_from_route(route)
     results = []
-    for command in commands_from_route(route):
+    for command in commands:
         results.append(team.execute(command))
         if not results[-1].ok:
             break
-    return team, results
+    return team, results, commands
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_a_mission_across_the_conifers_flies_clear(seed):
     scene = conifer_band(seed)
-    team, results = _fly(scene_map(scene), scene, seed)
-    assert all(r.ok for r in results) and team.lost == []
+    team, results, commands = _fly(scene_map(scene), scene, seed)
+    assert len(results) == len(commands) >= 5 and all(r.ok for r in results) and team.lost == []
     assert not [e for e in team.events if e.kind == "collision"]
+    x, y, _ = team.telemetry().module("payload").position_m
+    assert np.hypot(x - scene.goal[0], y - scene.goal[1]) < 0.5  # the whole route, to the goal
 
 
 @pytest.mark.slow
@@ -112,7 +115,22 @@ def test_flight_over_the_ground_alone_hits_what_stands_there(scene):
     """Today's heights (clearance above the ground model only): the simulated world is hit."""
     made = scene()
     ground_only = dataclasses.replace(scene_map(made), surface=np.zeros((0, 0)))
-    team, results = _fly(ground_only, made)
+    team, results, _ = _fly(ground_only, made)
     assert not results[-1].ok and results[-1].failure.code == "collision"
     (event,) = [e for e in team.events if e.kind == "collision"]
     assert event.module == team.lost[0]
+
+
+def test_climb_out_prices_are_energies_or_infeasible():
+    """Off the grid or over the ceiling a climb-out is inf, never a huge finite number: the search's bucket
+    queue is sized by the dearest finite edge, and a 1e308 Wh edge would put every state in one bucket."""
+    from planner.lattice import build_lattice
+    from planner.platforms import platform_model
+    from planner.search import _max_edge_cost
+
+    terrain = scene_map(wall_field())
+    for platform in ("harp", "ground"):
+        lattice = build_lattice(terrain, platform_model(platform))
+        extra = lattice.departure_extra
+        assert np.isinf(extra).any() and np.abs(extra[np.isfinite(extra)]).max(initial=0.0) < 100.0
+        assert _max_edge_cost(lattice) < 100.0

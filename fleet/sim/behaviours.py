@@ -156,41 +156,19 @@ class TeamBehaviours:
         # rovers climb clear of the ground while the payload goes on climbing
         self._phase("rover_takeoff", 0.45)
         rover_z = zg + fp.rover_hover_agl_m
-        refs = {k: float(self.ph.est_pos[k, 2]) for k in ROVER_IDX}
+        refs = {int(k): float(self.ph.est_pos[k, 2]) for k in ROVER_IDX}
         for k in ROVER_IDX:
             self.ph.take_off(int(k))
-        while True:
-            z_ref, vz = self._ramp(z_ref, payload_z, e.climb_rate_m_s)
-            self.ph.u = self.ph.pd(hold)
-            self.ph.u[PAYLOAD] = self.ph.pd_one(PAYLOAD, np.array([site[0], site[1], z_ref]), np.array([0, 0, vz]))
-            done = True
-            for k in ROVER_IDX:
-                refs[k], vz = self._ramp(refs[k], rover_z, e.climb_rate_m_s)
-                self.ph.u[k] = self.ph.pd_one(int(k), np.array([hold[k, 0], hold[k, 1], refs[k]]), np.array([0, 0, vz]))
-                done &= abs(self.ph.est_pos[k, 2] - rover_z) < 0.1
-            if done:
-                break
-            yield
+        z_ref = yield from self._climb_gathered(site, hold, z_ref, refs, payload_z, rover_z, psi)
 
         # next to something tall (the flight altitude above the plain cruise height) the team climbs to it
         # gathered, straight up over the site, before it spreads: low, the spread rovers would meet it
         if altitude > zg + e.flight_clearance_m + RISE_TOLERANCE_M:
             self._phase("gathered_climb", 0.6)
             lift = payload_z - rover_z
-            while True:
-                z_ref, vz = self._ramp(z_ref, altitude + lift, e.climb_rate_m_s)
-                self.ph.u = self.ph.pd(hold)
-                self.ph.u[PAYLOAD] = self.ph.pd_one(PAYLOAD, np.array([site[0], site[1], z_ref]), np.array([0, 0, vz]))
-                done = abs(self.ph.est_pos[PAYLOAD, 2] - (altitude + lift)) < 0.1
-                for k in ROVER_IDX:
-                    refs[k], vz = self._ramp(refs[k], altitude, e.climb_rate_m_s)
-                    target = np.array([hold[k, 0], hold[k, 1], refs[k]])
-                    self.ph.u[k] = self.ph.pd_one(int(k), target, np.array([0, 0, vz]))
-                    done &= abs(self.ph.est_pos[k, 2] - altitude) < 0.1
-                self.ph.yaw_ref[:] = psi
-                if done:
-                    break
-                yield
+            z_ref = yield from self._climb_gathered(
+                site, hold, z_ref, refs, altitude + lift, altitude, psi, payload_arrives=True
+            )
 
         # spread into the flight formation and climb to the flight altitude
         self._phase("formation", 0.7)
@@ -211,6 +189,36 @@ class TeamBehaviours:
             timer = self._settled(ok, timer)
             yield
         return {"altitude_m": round(float(altitude), 3)}
+
+    def _climb_gathered(
+        self,
+        site: FloatArray,
+        hold: FloatArray,
+        z_ref: float,
+        refs: dict[int, float],
+        payload_z: float,
+        rover_z: float,
+        psi: float,
+        *,
+        payload_arrives: bool = False,
+    ) -> Generator[None, None, float]:
+        """Climb straight up in the docking geometry: the payload over ``site`` to ``payload_z``, each rover over
+        its ``hold`` place to ``rover_z`` (references ``z_ref`` and ``refs`` ramp at the climb rate). Ends when
+        the rovers are there (and the payload too, with ``payload_arrives``); returns the payload's reference."""
+        rate = self.params.energy.climb_rate_m_s
+        while True:
+            z_ref, vz = self._ramp(z_ref, payload_z, rate)
+            self.ph.u = self.ph.pd(hold)
+            self.ph.u[PAYLOAD] = self.ph.pd_one(PAYLOAD, np.array([site[0], site[1], z_ref]), np.array([0, 0, vz]))
+            done = not payload_arrives or abs(self.ph.est_pos[PAYLOAD, 2] - payload_z) < 0.1
+            for k in refs:
+                refs[k], vz = self._ramp(refs[k], rover_z, rate)
+                self.ph.u[k] = self.ph.pd_one(k, np.array([hold[k, 0], hold[k, 1], refs[k]]), np.array([0, 0, vz]))
+                done &= abs(self.ph.est_pos[k, 2] - rover_z) < 0.1
+            self.ph.yaw_ref[:] = psi
+            if done:
+                return z_ref
+            yield
 
     def _flight_formation(self, psi: float) -> FormationController:
         fp = self.params.flight

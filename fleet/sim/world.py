@@ -7,12 +7,15 @@ How a module hits it (the bodies are the paper's: 50 cm rovers, a 90 cm payload,
 assembled vehicle):
 
 - a flying module is a disc of its body's half-side plus ``margin_m`` (0.1 m brings a rover's disc out to
-  its square's corners) around its position; every
-  return within that radius is a column down to the ground, as the planner's surface model takes it: the
-  module hits one reaching higher than its underside (its position less ``underside_m``). A module within
-  ``near_ground_m`` of its own ground is taking off or landing and is not judged (its legs meet the ground);
+  its square's corners) around its position; every return within that radius is a column down to the
+  ground, as the planner's surface model takes it: the module hits one reaching higher than its underside
+  (its position less ``underside_m``). A module within ``near_ground_m`` of the ground it lands on (the
+  map's: where the team believes the ground is) is touching down or lifting off and is not judged: its legs
+  meet the ground. What it hits is still the world's: an object the map missed stands higher than that, so
+  a module coming down onto it is judged, and hits it;
 - the assembled vehicle, driving, hits any return inside its footprint between ``ground_gap_m`` and its
-  0.49 m height above its own ground: the belly and the sides meet what the map missed; canopy above passes.
+  0.49 m height above the ground its body rides on (the simulated body follows the map's ground): the belly
+  and the sides meet what the map missed; canopy above passes.
 """
 
 from __future__ import annotations
