@@ -49,6 +49,9 @@ FlightPhase = Literal["takeoff", "cruise", "landing"]
 MODULES: tuple[str, ...] = ("rover", "payload", "scout", "monolithic")
 FLIGHT_PHASES: tuple[str, ...] = ("takeoff", "cruise", "landing")
 SECONDS_PER_HOUR = 3600.0
+PHASE_SPEED_FRACTION = 0.25
+"""A flying module climbing (descending) faster than this share of its climb (descent) rate draws its takeoff
+(landing) power, else its cruise power: the simulated team's test, which the plan prices by too."""
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from planner.flight import FlightHeights, flight_heights
 from planner.grid import Grid
-from planner.platforms import PlatformModel
+from planner.platforms import PlatformModel, profile_time_and_phase
 from planner.terrain import TerrainMap
 
 FloatArray = NDArray[np.float64]
@@ -343,15 +343,15 @@ class Lattice:
     """Flight-leg layers: 1, or ``max_flight_legs + 1`` (layer = legs still allowed)."""
     heights: FlightHeights
     """Flight altitude over every cell (m, map frame; inf above the ceiling) and its rise over open cruise."""
-    profile: tuple[float, float, float, float]
-    """:meth:`PlatformModel.profile_coefficients`: an air step of cruise energy ``E0`` whose altitude changes
-    by ``dz`` costs ``max(E0 + a |dz|, b |dz|)``, ``(a, b)`` the first pair going up, the second going down."""
+    profile: tuple[float, float, float, float, float, float]
+    """:meth:`PlatformModel.profile_parameters`: how an air step whose altitude changes is priced."""
     dock_extra: FloatArray
-    """``(rows, cols)`` team energy of descending from the cell's flight altitude to the plain cruise height
-    before a dock there."""
+    """``(rows, cols)`` team energy a dock there costs beyond one from the plain cruise height: it comes down
+    from the cell's flight altitude (:meth:`PlatformModel.transition_rise`)."""
     departure_extra: FloatArray
-    """``(rows, cols, M)`` team energy of a climb-out's climbs and descents: up from the plain cruise height
-    to the takeoff cell's altitude, then along its ``K`` steps; inf where it would cross the ceiling."""
+    """``(rows, cols, M)`` team energy of a climb-out beyond its level cruise: the undock up to the takeoff
+    cell's flight altitude (:meth:`PlatformModel.transition_rise`), then the climbs and descents of its ``K``
+    steps; inf where it would cross the ceiling or leave the grid."""
 
     @property
     def air_altitude(self) -> FloatArray:
@@ -433,8 +433,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
     k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
     departure, diagonal = departure_offsets(k)
     heights = _flight_heights(terrain, model)
-    climb_wh_m, descent_wh_m = float(model.climb(1.0).team_wh), float(model.descend(1.0).team_wh)
-    profile = model.profile_coefficients()
+    profile = model.profile_parameters()
     flyable = heights.flyable[:, :, None]
     # the aerial platform's parked payload may take off wherever it stands
     undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & flyable
@@ -460,9 +459,13 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         layers=(lat.max_flight_legs + 1) if lat.max_flight_legs is not None else 1,
         heights=heights,
         profile=profile,
-        dock_extra=descent_wh_m * rise,
+        dock_extra=np.asarray(model.transition_rise("dock", rise).team_wh),
         departure_extra=_departure_extra(
-            heights.altitude, climb_wh_m * rise, departure, (air_axial, air_diag), profile
+            heights.altitude,
+            np.asarray(model.transition_rise("undock", rise).team_wh),
+            departure,
+            (air_axial, air_diag),
+            profile,
         ),
     )
 
@@ -478,31 +481,30 @@ def _flight_heights(terrain: TerrainMap, model: PlatformModel) -> FlightHeights:
         clearance_m=e.flight_clearance_m,
         reach_m=model.flight_reach_m,
         ceiling_m=model.lattice.ceiling_m,
-        slope=max(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s,
+        slope=min(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s,
     )
 
 
 def profile_cost(
-    cruise_wh: FloatArray | float, dz_m: FloatArray, profile: tuple[float, float, float, float]
+    cruise_wh: FloatArray | float, dz_m: FloatArray, profile: tuple[float, float, float, float, float, float]
 ) -> FloatArray:
-    """Team energy (Wh) of air steps of cruise energy ``cruise_wh`` whose altitude changes by ``dz_m``."""
-    up_a, up_b, down_a, down_b = profile
-    rise = np.abs(dz_m)
-    return np.where(
-        dz_m > 0, np.maximum(cruise_wh + up_a * rise, up_b * rise), np.maximum(cruise_wh + down_a * rise, down_b * rise)
-    )
+    """Team energy (Wh) of air steps of level cruise energy ``cruise_wh`` whose altitude changes by ``dz_m``:
+    :meth:`PlatformModel.air_profile` for the team, from the lattice's ``profile``."""
+    cruise_w, takeoff_w, landing_w, climb, descent, fraction = profile
+    seconds, phase = profile_time_and_phase(np.asarray(cruise_wh) / cruise_w, dz_m, 1.0, climb, descent, fraction)
+    return np.asarray(np.choose(phase, [cruise_w, takeoff_w, landing_w]) * seconds, np.float64)
 
 
 def _departure_extra(
     altitude: FloatArray,
-    climb_at_site: FloatArray,
+    undock_rise: FloatArray,
     departure: IntArray,
     cruise_wh: tuple[float, float],
-    profile: tuple[float, float, float, float],
+    profile: tuple[float, float, float, float, float, float],
 ) -> FloatArray:
     """``(rows, cols, M)``: climbs and descents (Wh) of the climb-out ``m`` from every takeoff cell.
 
-    The climb up to the takeoff cell's own altitude (``climb_at_site``), plus the altitude changes of the
+    The undock up to the takeoff cell's own altitude (``undock_rise``), plus the altitude changes of the
     ``K`` straight steps; each direction's ``K``-step sums come from ``O(log K)`` shifted sums (doubling).
     """
     rows, cols = altitude.shape
@@ -510,16 +512,16 @@ def _departure_extra(
     for m, (oi, oj) in enumerate(departure):
         steps = max(abs(int(oi)), abs(int(oj)))
         if steps == 0:
-            out[:, :, m] = climb_at_site
+            out[:, :, m] = undock_rise
             continue
         di, dj = int(np.sign(oi)), int(np.sign(oj))
         step = _step_profile_extra(altitude, di, dj, cruise_wh[int(m) % 2], profile)
-        out[:, :, m] = climb_at_site + _run_sum(step, di, dj, steps)
+        out[:, :, m] = undock_rise + _run_sum(step, di, dj, steps)
     return out
 
 
 def _step_profile_extra(
-    altitude: FloatArray, di: int, dj: int, cruise_wh: float, profile: tuple[float, float, float, float]
+    altitude: FloatArray, di: int, dj: int, cruise_wh: float, profile: tuple[float, float, float, float, float, float]
 ) -> FloatArray:
     """``(rows, cols)`` what one air step from each cell by ``(di, dj)`` costs beyond its level cruise
     ``cruise_wh`` (below 0 for a gentle descent); inf off the grid or where either end is above the ceiling."""

@@ -92,6 +92,8 @@ class FlightParams:
     """Convergence must hold this long."""
     arrive_position_m: float = 0.3
     """A flight leg ends once the payload is this close to the path's end (the dock then converges)."""
+    spread_clearance_m: float = 0.25
+    """What stands within the spread must stay this far below the rovers' hover height for them to spread low."""
 
     def __post_init__(self) -> None:
         check_numbers(self, "flight", may_be_zero=frozenset({"settle_s", "drag_per_s"}))
@@ -215,7 +217,7 @@ def _split(duration_s: float, move: Move) -> dict[str, float]:
 
 
 def _thresholds(energy: EnergyParams) -> tuple[float, float]:
-    return (0.25 * energy.climb_rate_m_s, 0.25 * energy.descent_rate_m_s)
+    return (en.PHASE_SPEED_FRACTION * energy.climb_rate_m_s, en.PHASE_SPEED_FRACTION * energy.descent_rate_m_s)
 
 
 def _convergence_distance_m(energy: EnergyParams, flight: FlightParams, *, across: bool) -> float:
@@ -404,6 +406,39 @@ def undock_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEn
 def dock_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEnergy:
     """Landing plus docking of the HARP team (Wh) at the expected number of attempts (:func:`dock_timeline`)."""
     return timeline_energy(energy, dock_timeline(energy, flight))
+
+
+def gathers(flight: FlightParams, rise_m: float) -> bool:
+    """Whether a site whose flight altitude stands ``rise_m`` (m) above the plain cruise height makes the team
+    climb or descend gathered: something within the spread stands higher than ``spread_clearance_m`` (a
+    body's underside and margin) below the rovers' hover height, so rovers spreading low would meet it."""
+    return rise_m > flight.rover_hover_agl_m - flight.spread_clearance_m
+
+
+@lru_cache(maxsize=256)
+def gathered_timeline(energy: EnergyParams, flight: FlightParams, rise_m: float, kind: str) -> tuple[PhaseTime, ...]:
+    """The straight climb (``undock``) or descent (``dock``) of the whole team, gathered in the docking geometry
+    over its site, by ``rise_m`` (m) between the plain cruise height and the site's flight altitude, as the sim
+    flies it: climbing, every module's reference ramps at the climb rate; descending, the rovers' alignment
+    drops them to their hover height and settles. None (an empty timeline) where the team need not gather."""
+    if not gathers(flight, rise_m):
+        return ()
+    thresholds = _thresholds(energy)
+    if kind == "undock":
+        move = vertical_move(
+            0.0, rise_m, energy.climb_rate_m_s, lambda x, v: abs(x - rise_m) < 0.1, flight,
+            power_threshold_mps=thresholds,
+        )  # fmt: skip
+        return (
+            PhaseTime("gathered_climb", move.duration_s, _split(move.duration_s, move), _split(move.duration_s, move)),
+        )
+    move = vertical_move(
+        rise_m, 0.0, None, lambda x, v: abs(x) < 0.1 and abs(v) < flight.converge_speed_mps, flight,
+        power_threshold_mps=thresholds, gains=(flight.formation_kp, flight.formation_kd),
+    )  # fmt: skip
+    seconds = move.duration_s + flight.settle_s
+    split = _split(seconds, move)
+    return (PhaseTime("gathered_descent", seconds, split, split),)
 
 
 @lru_cache(maxsize=64)

@@ -231,11 +231,14 @@ class Planner:
         if climbs.any():
             m = edges.direction[climbs]
             x_i, x_j = ci[:-1][climbs], cj[:-1][climbs]
-            vertical = self._climb_out_vertical(x_i, x_j, m)
-            departure = _plus(model.departure(lat.departure_steps * _step_lengths(lat, m)), vertical)
-            out.put(climbs, lat.departure_cost[m] + lat.departure_extra[x_i, x_j, m], departure)
-            undock = model.undock()
-            out.put(climbs, undock.team_wh, undock, transition=True)
+            # the climb-out edge prices the undock up to the site's altitude with its steps (departure_extra):
+            # that part is the undock's, as the team flies it, and the rest the leg's
+            rise = model.transition_rise("undock", np.nan_to_num(lat.heights.rise[x_i, x_j]))
+            departure = _plus(
+                model.departure(lat.departure_steps * _step_lengths(lat, m)), self._climb_out_steps(x_i, x_j, m)
+            )
+            out.put(climbs, lat.departure_cost[m] + lat.departure_extra[x_i, x_j, m] - rise.team_wh, departure)
+            out.put(climbs, model.undock().team_wh + rise.team_wh, _plus(model.undock(), rise), transition=True)
         undocks = edges.kind == UNDOCK
         if undocks.any():
             stop = model.stop()
@@ -249,18 +252,18 @@ class Planner:
         docks = edges.kind == DOCK
         if docks.any():
             site_i, site_j = ci[1:][docks], cj[1:][docks]
-            descent = model.descend(np.nan_to_num(lat.heights.rise[site_i, site_j]))
+            descent = model.transition_rise("dock", np.nan_to_num(lat.heights.rise[site_i, site_j]))
             out.put(
                 docks, lat.dock_cost + lat.dock_extra[site_i, site_j], _plus(model.dock(), descent), transition=True
             )
         return out
 
-    def _climb_out_vertical(self, i: IntArray, j: IntArray, m: IntArray) -> EdgeEnergy:
-        """Per-module climbs and descents of climb-outs ``m`` from takeoff cells ``(i, j)``, as
-        :attr:`Lattice.departure_extra` prices them for the team."""
+    def _climb_out_steps(self, i: IntArray, j: IntArray, m: IntArray) -> EdgeEnergy:
+        """Per-module climbs and descents of the ``K`` steps of climb-outs ``m`` from takeoff cells ``(i, j)``
+        beyond their level cruise, as :attr:`Lattice.departure_extra` prices them for the team."""
         lat = self.lattice
         model = self.model
-        total = model.climb(np.nan_to_num(lat.heights.rise[i, j]))
+        total = model.transition_rise("undock", np.zeros(i.size))
         length = _step_lengths(lat, m)
         level = model.air(length)
         for step in range(lat.departure_steps):

@@ -46,6 +46,9 @@ SECTIONS: tuple[str, ...] = ("energy", "lattice", "flight", "drive", "terms")
 """Sections of a parameter-override object."""
 
 
+RISE_KNOTS_M = (0.5, 0.6, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0, 32.0, 64.0, 128.0)
+"""Rises (m) of a site's flight altitude over the plain cruise height at which the team's gathered climb and
+descent are priced as flown (those where it gathers); linear between, and on beyond the last."""
 MAX_LEGS = 16
 """Largest cap on flight legs: each allowed leg adds a copy of the whole lattice to the search."""
 LATTICE_BOUNDS = {
@@ -454,33 +457,39 @@ class PlatformModel:
     def air_profile(self, length_m: ArrayLike, rise_m: ArrayLike) -> EdgeEnergy:
         """Flying ``length_m`` while the altitude changes by ``rise_m`` (m, up > 0), every module together.
 
-        The modules climb at ``climb_rate_m_s`` (takeoff power) or descend at ``descent_rate_m_s`` (landing
-        power) while they cruise at ``v_a``; the edge lasts the longer of the two (over a wall the climb is
-        the leg). A module's energy is ``P_cr (t - t_v) + P_v t_v`` with ``t = max(length / v_a, t_v)``; with
-        the climbs term off, or a level step, it is :meth:`air`.
+        As the simulated team flies a leg: it cruises at ``v_a`` and climbs or descends meanwhile, no faster
+        than ``climb_rate_m_s`` or ``descent_rate_m_s``, so the step lasts ``t = max(length / v_a, t_v)``; a
+        module draws its takeoff (landing) power over the step when its vertical speed exceeds
+        :data:`~planner.energy.PHASE_SPEED_FRACTION` of that rate, else cruise power. With the climbs term
+        off, or a level step, it is :meth:`air`.
         """
-        p = self.energy
-        length = np.asarray(length_m, np.float64)
-        rise = np.asarray(rise_m, np.float64) * self.params.terms.climbs
-        t_h = length / p.air_speed_m_s
-        up = rise > 0
-        t_v = np.where(up, rise / p.climb_rate_m_s, -rise / p.descent_rate_m_s)
+        *_, climb, descent, fraction = self.profile_parameters()
+        seconds, phase = profile_time_and_phase(length_m, rise_m, self.energy.air_speed_m_s, climb, descent, fraction)
         modules = {}
         for name in self.modules:
-            cruise = en.flight_power_w(p, name, "cruise")
-            vertical = np.where(up, en.flight_power_w(p, name, "takeoff"), en.flight_power_w(p, name, "landing"))
-            joules = np.maximum(cruise * t_h + (vertical - cruise) * t_v, vertical * t_v)
-            modules[name] = joules / en.SECONDS_PER_HOUR
+            powers = [en.flight_power_w(self.energy, name, k) for k in ("cruise", "takeoff", "landing")]
+            if not self.params.terms.climbs:
+                powers = [powers[0]] * 3
+            modules[name] = np.choose(phase, powers) * seconds / en.SECONDS_PER_HOUR
         return self._edge(sum(n * modules[name] for name, n in self.modules.items()), modules)
 
-    def profile_coefficients(self) -> tuple[float, float, float, float]:
-        """Team Wh per metre ``(up_a, up_b, down_a, down_b)`` of :meth:`air_profile`: a step of cruise energy
-        ``E0`` changing altitude by ``dz`` costs ``max(E0 + a |dz|, b |dz|)`` with the pair of its sign."""
+    def profile_parameters(self) -> tuple[float, float, float, float, float, float]:
+        """What the search needs to price :meth:`air_profile` per step: the team's cruise, takeoff and landing
+        power (Wh per s), the climb and descent rates (m/s; inf with the climbs term off) and
+        :data:`~planner.energy.PHASE_SPEED_FRACTION`."""
         p = self.energy
-        up, down = float(self.climb(1.0).team_wh), float(self.descend(1.0).team_wh)
-        # the cruise the vertical metre's seconds replace (nothing with the climbs term off)
-        cruise_per_s = float(self.air(p.air_speed_m_s).team_wh) * self.params.terms.climbs
-        return up - cruise_per_s / p.climb_rate_m_s, up, down - cruise_per_s / p.descent_rate_m_s, down
+
+        def team_wh_per_s(phase: str) -> float:
+            watts = sum(n * en.flight_power_w(p, name, phase) for name, n in self.modules.items())
+            return float(watts) / en.SECONDS_PER_HOUR
+
+        cruise = team_wh_per_s("cruise")
+        if not self.params.terms.climbs:
+            return cruise, cruise, cruise, math.inf, math.inf, en.PHASE_SPEED_FRACTION
+        return (
+            cruise, team_wh_per_s("takeoff"), team_wh_per_s("landing"),
+            p.climb_rate_m_s, p.descent_rate_m_s, en.PHASE_SPEED_FRACTION,
+        )  # fmt: skip
 
     def departure(self, length_m: ArrayLike) -> EdgeEnergy:
         """The first ``length_m`` of a flight leg: :meth:`air` plus the leg's acceleration and braking
@@ -514,6 +523,37 @@ class PlatformModel:
         t = manoeuvres.dock_energy(p, self.params.flight)
         return self._edge(t.team_wh, {"rover": t.rover_wh, "payload": t.payload_wh})
 
+    def transition_rise(self, kind: str, rise_m: ArrayLike) -> EdgeEnergy:
+        """What an ``undock`` or a ``dock`` costs beyond :meth:`undock` or :meth:`dock` at a site whose flight
+        altitude stands ``rise_m`` (m) above the plain cruise height (something tall within the formation's
+        reach); 0 with the climbs term off.
+
+        A single body (monolithic, aerial) takes off to or lands from that altitude: :meth:`climb` or
+        :meth:`descend` of the rise. The team spreads as it climbs, as on open ground, while the rise is
+        small (its undock ends as the payload reaches the altitude; a dock's rovers come down as they
+        align); above :func:`~planner.manoeuvres.gathers` it climbs or descends gathered over the site first
+        (:func:`~planner.manoeuvres.gathered_timeline`), priced at :data:`RISE_KNOTS_M` and linear between.
+        """
+        if kind not in ("undock", "dock"):
+            raise InputError(f"unknown transition {kind!r}; choose undock or dock")
+        rise = np.asarray(rise_m, np.float64) * self.params.terms.climbs
+        if self.name != "harp":
+            return self.climb(rise) if kind == "undock" else self.descend(rise)
+        flight = self.params.flight
+        knots = [k for k in RISE_KNOTS_M if manoeuvres.gathers(flight, k)]
+        timelines = [manoeuvres.gathered_timeline(self.energy, flight, k, kind) for k in knots]
+        priced = [manoeuvres.timeline_energy(self.energy, t) for t in timelines]
+        gathered = np.vectorize(lambda r: manoeuvres.gathers(flight, float(r)), otypes=[bool])(rise)
+        last = 1.0 / (knots[-1] - knots[-2])
+
+        def extra(values: list[float]) -> FloatArray:
+            inside = np.interp(rise, knots, values)
+            beyond = np.maximum(rise - knots[-1], 0.0) * (values[-1] - values[-2]) * last
+            return np.asarray(np.where(gathered, inside + beyond, 0.0), np.float64)
+
+        rover, payload = extra([p.rover_wh for p in priced]), extra([p.payload_wh for p in priced])
+        return self._edge(self.energy.n_rovers * rover + payload, {"rover": rover, "payload": payload})
+
     def dock_retry(self) -> tuple[float, float, float]:
         """``(expected retries, team Wh, payload Wh)`` of one docking retry: what :meth:`dock` prices on top of
         one attempt (zeros for platforms that land instead of docking)."""
@@ -521,6 +561,22 @@ class PlatformModel:
             return 0.0, 0.0, 0.0
         t = manoeuvres.dock_retry_energy(self.energy, self.params.flight)
         return manoeuvres.expected_dock_retries(self.energy), t.team_wh, t.payload_wh
+
+
+def profile_time_and_phase(
+    length_m: ArrayLike, rise_m: ArrayLike, speed_m_s: float, climb_m_s: float, descent_m_s: float, fraction: float
+) -> tuple[FloatArray, NDArray[np.intp]]:
+    """Seconds of air steps and their phase (0 cruise, 1 takeoff, 2 landing) for :meth:`PlatformModel.air_profile`
+    (the search's compiled twin is :func:`planner.search_kernels._profile`)."""
+    length = np.asarray(length_m, np.float64)
+    rise = np.asarray(rise_m, np.float64)
+    up = rise > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_v = np.where(up, rise / climb_m_s, -rise / descent_m_s)
+        seconds = np.maximum(length / speed_m_s, t_v)
+        vz = np.where(seconds > 0, np.abs(rise) / seconds, 0.0)
+    phase = np.where(up & (vz > fraction * climb_m_s), 1, np.where(~up & (vz > fraction * descent_m_s), 2, 0))
+    return seconds, phase.astype(np.intp)
 
 
 def platform_model(platform: str, overrides: dict[str, Any] | None = None) -> PlatformModel:

@@ -500,7 +500,14 @@ def build_terrain_map(
     # the ground model stands on the surface: a cell's top is never below its ground (the 10th percentile
     # of ground returns, smoothed, may lie above a lone low solid return)
     terrain.surface = np.fmax(top, np.where(terrain.observed, terrain.elevation, np.nan))
-    terrain.unsafe_landing |= overhead  # canopy or wires above: the payload cannot come down through them
+    # canopy or wires above: the payload cannot come down through them; the surface's top counts one return
+    # too (the edge of a crown leaves few), a lone spike excepted
+    with np.errstate(invalid="ignore"):
+        overhead |= terrain.surface > terrain.elevation + params.overhead_clearance_m
+    margin = round(params.overhead_margin_m / grid.resolution)
+    if margin > 0 and overhead.any():
+        overhead = ndimage.binary_dilation(overhead, np.ones((2 * margin + 1, 2 * margin + 1), bool))
+    terrain.unsafe_landing |= overhead
     water = water_cells(split.water, stats.count, grid, params.min_returns)
     terrain.obstacle |= water & terrain.observed  # unobserved cells stay apart from obstacles
     terrain.unsafe_landing |= water

@@ -134,9 +134,19 @@ def cost_to_go(lattice: Lattice, goal: tuple[int, int]) -> CostToGo:
     return CostToGo(lattice, (int(gi), int(gj)), value, dock_ok)
 
 
-def _height_arguments(lat: Lattice) -> tuple[FloatArray, float, float, float, float, FloatArray, FloatArray]:
+def _height_arguments(
+    lat: Lattice,
+) -> tuple[FloatArray, float, float, float, float, float, float, FloatArray, FloatArray]:
     """The kernels' flight-height arguments: altitude, the profile's prices, dock and climb-out extras."""
     return (lat.air_altitude, *lat.profile, lat.dock_extra, lat.departure_extra)
+
+
+def _dearest_air_step(lat: Lattice, relief_m: float) -> float:
+    """An upper bound (Wh) of an air step's price: the highest team power over the longest step, which lasts
+    the diagonal's cruise or the climb or descent of the whole relief."""
+    cruise_w, takeoff_w, landing_w, climb, descent = lat.profile[:5]
+    seconds = max(lat.air_step_cost[1] / cruise_w, relief_m / min(climb, descent))
+    return max(cruise_w, takeoff_w, landing_w) * seconds
 
 
 def _max_edge_cost(lat: Lattice) -> float:
@@ -147,7 +157,7 @@ def _max_edge_cost(lat: Lattice) -> float:
     extra = lat.departure_extra[np.isfinite(lat.departure_extra)]
     costs = [
         lat.turn_cost,
-        max(lat.air_step_cost) + relief * max(lat.profile),
+        _dearest_air_step(lat, relief),
         lat.dock_cost + float(lat.dock_extra.max(initial=0.0)),
         lat.undock_cost + float(lat.departure_cost.max()) + float(extra.max(initial=0.0)),
     ]

@@ -37,17 +37,18 @@ def reverse_dijkstra(
     flies: bool, air_axial: float, air_diag: float, undock_cost: float, dock_cost: float,
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, goal_states: IntArray, dirs: IntArray,
     inv_width: float, buckets: int, shift: int,
-    air_alt: FloatArray, up_a: float, up_b: float, down_a: float, down_b: float,
+    air_alt: FloatArray, cruise_w: float, takeoff_w: float, landing_w: float, climb: float, descent: float,
+    fraction: float,
     dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> FloatArray:  # fmt: skip
     """Allocate, seed the goal states, and run :func:`_expand` until the queue is empty.
 
     ``buckets`` (a power of two) and ``inv_width`` (1 / Wh) set the queue's ring; ``shift`` is log2 of the
     lattice's state slots per cell. ``air_alt`` ``(rows, cols)`` is each cell's flight altitude (m, inf: no
-    flight); an air step of cruise energy ``E0`` between cells ``dz`` apart in altitude costs
-    ``max(E0 + a |dz|, b |dz|)``, ``(a, b)`` = ``(up_a, up_b)`` climbing, ``(down_a, down_b)`` descending
-    (:meth:`planner.platforms.PlatformModel.profile_coefficients`). ``dock_extra`` ``(rows, cols)`` and
-    ``dep_extra`` ``(rows, cols, M)`` add the descent before a dock and the climbs of a climb-out.
+    flight); an air step between cells ``dz`` apart in altitude is priced by :func:`_profile` from the team's
+    powers (Wh/s), rates (m/s) and phase threshold (:meth:`planner.platforms.PlatformModel.profile_parameters`).
+    ``dock_extra`` ``(rows, cols)`` and ``dep_extra`` ``(rows, cols, M)`` add the descent before a dock and the
+    climbs of a climb-out.
     """
     n = layers * rows * cols * (1 << shift)
     value = np.full(n, np.inf)
@@ -68,7 +69,7 @@ def reverse_dijkstra(
         rows, cols, headings, layers, capped, move_cost, turn_ok, turn_cost, undock_ok, undock_any, dock_ok,
         flies, air_axial, air_diag, undock_cost, dock_cost, dep_di, dep_dj, dep_cost, dirs, inv_width, shift,
         value, meta, hkeys, hitems, pkeys, pitems, pnext, heads,
-        air_alt, up_a, up_b, down_a, down_b, dock_extra, dep_extra,
+        air_alt, cruise_w, takeoff_w, landing_w, climb, descent, fraction, dock_extra, dep_extra,
     ):  # fmt: skip
         # out of room in the heap or the node pool: double them and go on
         hkeys, hitems = _doubled(hkeys), _doubled(hitems)
@@ -77,12 +78,22 @@ def reverse_dijkstra(
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _profile(cruise: float, dz: float, up_a: float, up_b: float, down_a: float, down_b: float) -> float:
-    """An air step's team energy: cruise ``cruise`` while the altitude changes by ``dz`` (the numpy twin is
-    :func:`planner.lattice.profile_cost`)."""
+def _profile(
+    cruise: float, dz: float, cruise_w: float, takeoff_w: float, landing_w: float,
+    climb: float, descent: float, fraction: float,
+) -> float:  # fmt: skip
+    """An air step's team energy (Wh): level cruise energy ``cruise`` while the altitude changes by ``dz`` (m),
+    as :func:`planner.platforms.profile_time_and_phase` times it and picks its power."""
+    seconds = cruise / cruise_w
     if dz > 0:
-        return max(cruise + up_a * dz, up_b * dz)
-    return max(cruise - down_a * dz, -down_b * dz)
+        seconds = max(seconds, dz / climb)
+        if seconds > 0 and dz / seconds > fraction * climb:
+            return takeoff_w * seconds
+        return cruise_w * seconds
+    seconds = max(seconds, -dz / descent)
+    if seconds > 0 and -dz / seconds > fraction * descent:
+        return landing_w * seconds
+    return cruise_w * seconds
 
 
 @numba.njit(cache=True, nogil=True)
@@ -101,7 +112,8 @@ def _expand(
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, inv_width: float, shift: int,
     value: FloatArray, meta: IntArray, hkeys: FloatArray, hitems: IntArray,
     pkeys: FloatArray, pitems: IntArray, pnext: IntArray, heads: IntArray,
-    air_alt: FloatArray, up_a: float, up_b: float, down_a: float, down_b: float,
+    air_alt: FloatArray, cruise_w: float, takeoff_w: float, landing_w: float, climb: float, descent: float,
+    fraction: float,
     dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> bool:  # fmt: skip
     """Settle states in key order and relax their reversed edges; True if the queue needs more room."""
@@ -208,9 +220,9 @@ def _expand(
                 pj = j - dirs[d, 1]
                 if 0 <= pi < rows and 0 <= pj < cols and air_alt[pi, pj] < np.inf:
                     cand_t[nc] = ((base + pi * cols + pj) << shift) + air
-                    cand_v[nc] = v + _profile(
-                        air_diag if d % 2 else air_axial, here - air_alt[pi, pj], up_a, up_b, down_a, down_b
-                    )
+                    cruise = air_diag if d % 2 else air_axial
+                    dz = here - air_alt[pi, pj]
+                    cand_v[nc] = v + _profile(cruise, dz, cruise_w, takeoff_w, landing_w, climb, descent, fraction)
                     nc += 1
             # climb-outs: takeoff(x) -> air(x + K e_d) arrives here
             tl = layer + 1 if capped else layer
@@ -268,7 +280,8 @@ def follow(
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float, undock_ok: NDArray[np.bool_],
     dock_ok: NDArray[np.bool_], flies: bool, air_axial: float, air_diag: float, undock_cost: float,
     dock_cost: float, dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, shift: int,
-    air_alt: FloatArray, up_a: float, up_b: float, down_a: float, down_b: float,
+    air_alt: FloatArray, cruise_w: float, takeoff_w: float, landing_w: float, climb: float, descent: float,
+    fraction: float,
     dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> IntArray:  # fmt: skip
     """States from ``state`` to a goal state (V = 0), each the minimizing successor of the one before.
@@ -328,7 +341,8 @@ def follow(
                 if 0 <= ti < rows and 0 <= tj < cols and air_alt[ti, tj] < np.inf:
                     t = ((base + ti * cols + tj) << shift) + air
                     dz = air_alt[ti, tj] - air_alt[i, j]
-                    step = _profile(air_diag if d % 2 else air_axial, dz, up_a, up_b, down_a, down_b)
+                    cruise = air_diag if d % 2 else air_axial
+                    step = _profile(cruise, dz, cruise_w, takeoff_w, landing_w, climb, descent, fraction)
                     if step + value[t] < best:
                         best = step + value[t]
                         nxt = t

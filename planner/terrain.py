@@ -138,6 +138,9 @@ class TerrainParams:
     """Returns higher than the ground clearance above a cell's ground are objects the belly would hit."""
     overhead_clearance_m: float = 0.60
     """Returns higher than this above ground are overhead (canopy, wires): the 0.49 m vehicle passes under."""
+    overhead_margin_m: float = 0.2
+    """Room (m) kept between a landing site and what hangs over its edge: the rovers come down beside it, and
+    their bodies, alignment error and a crown's edge the scan saw only in part need it."""
     min_obstacle_returns: int = 2
     """Returns in the body band needed to call a cell an obstacle: one stray return is noise."""
     max_landing_roughness_m: float = 0.05
@@ -187,7 +190,7 @@ class TerrainParams:
                 f"overhead_clearance_m must exceed obstacle_height_m ({self.obstacle_height_m}), "
                 f"got {self.overhead_clearance_m}"
             )
-        for name in ("max_landing_roughness_m", "smoothing_radius_m"):
+        for name in ("max_landing_roughness_m", "smoothing_radius_m", "overhead_margin_m"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be >= 0, got {value}")

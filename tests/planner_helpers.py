@@ -150,7 +150,7 @@ class Reference:
         highest = max(v for v in (self._top(i, j) for i in range(self.rows) for j in range(self.cols)) if v is not None)
         raw = {ij: (highest if v is None else v) + clearance for ij, v in top.items()}
         e = m.energy
-        slope = max(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s
+        slope = min(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s
         self.altitude, self.rise = {}, {}
         for i, j in top:
             # no climb or descent steeper than the slope: the highest of every cell's raw altitude less the
@@ -246,7 +246,7 @@ class Reference:
                     for h in range(H):
                         can_dock = self.transition[h, i, j] and (not m.lands_only_at_goal or (i, j) == self.goal)
                         if can_dock:
-                            descent = float(self.m.descend(self.rise[i, j]).team_wh)
+                            descent = float(self.m.transition_rise("dock", self.rise[i, j]).team_wh)
                             self.edges["a", layer, i, j].append((("g", layer, h, i, j), dock + descent))
                         if self._can_undock(h, i, j):
                             self.edges["g", layer, h, i, j].append((("t", layer, i, j), 0.0))
@@ -285,7 +285,7 @@ class Reference:
         target = layer - 1 if self.layers > 1 else layer
         if target < 0:
             return
-        undock += float(self.m.climb(self.rise[i, j]).team_wh)  # up to the site's own flight altitude
+        undock += float(self.m.transition_rise("undock", self.rise[i, j]).team_wh)  # from the site's altitude
         if self.K == 0:
             self.edges["t", layer, i, j].append((("a", target, i, j), undock))
             return

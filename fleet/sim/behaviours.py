@@ -32,10 +32,7 @@ from fleet.geometry import TEAM, rotation, wrap_angle
 from fleet.ground import path_follower
 from fleet.sim.health import TeamHealth
 from fleet.sim.physics import N_TEAM, PAYLOAD, ROVER_IDX, TeamPhysics
-from planner.manoeuvres import BELOW_FLOOR_M
-
-RISE_TOLERANCE_M = 0.05
-"""A flight altitude this far above the plain cruise height means something tall stands within the spread."""
+from planner.manoeuvres import BELOW_FLOOR_M, gathers
 
 FloatArray = NDArray[np.float64]
 Behaviour = Generator[None, None, dict[str, Any]]
@@ -163,7 +160,7 @@ class TeamBehaviours:
 
         # next to something tall (the flight altitude above the plain cruise height) the team climbs to it
         # gathered, straight up over the site, before it spreads: low, the spread rovers would meet it
-        if altitude > zg + e.flight_clearance_m + RISE_TOLERANCE_M:
+        if self._tall_near(altitude, zg):
             self._phase("gathered_climb", 0.6)
             lift = payload_z - rover_z
             z_ref = yield from self._climb_gathered(
@@ -189,6 +186,13 @@ class TeamBehaviours:
             timer = self._settled(ok, timer)
             yield
         return {"altitude_m": round(float(altitude), 3)}
+
+    def _tall_near(self, altitude: float, ground_z: float) -> bool:
+        """Whether a flight altitude over a site says something within the spread stands too high for rovers
+        spreading from (or gathering down to) their hover height: the altitude's rise over the plain cruise
+        height is the tallest thing within the formation's reach (:mod:`planner.flight`). The plan prices the
+        same test (:func:`planner.manoeuvres.gathers`)."""
+        return gathers(self.params.flight, altitude - (ground_z + self.params.energy.flight_clearance_m))
 
     def _climb_gathered(
         self,
@@ -247,13 +251,19 @@ class TeamBehaviours:
         ctrl = self._flight_formation(psi)
         path = cmd.path
         seg = np.diff(path, axis=0)
-        seg_len = np.linalg.norm(seg, axis=1)
+        v_max = cmd.speed_mps or e.air_speed_m_s
+        # the reference cruises at v_max and climbs or descends meanwhile, no faster than the climb or descent
+        # rate: a segment takes the longer of the two, as the plan times it (PlatformModel.air_profile); the
+        # reference's progress is in metres of that cruise
+        rise = seg[:, 2]
+        vertical_s = np.where(rise > 0, rise / e.climb_rate_m_s, -rise / e.descent_rate_m_s)
+        seg_len = np.maximum(np.hypot(seg[:, 0], seg[:, 1]), v_max * vertical_s)
         keep = seg_len > 1e-9
         seg, seg_len = seg[keep], seg_len[keep]
         starts = path[:-1][keep]
         s_cum = np.concatenate([[0.0], np.cumsum(seg_len)])
         length = float(s_cum[-1])
-        v_max = cmd.speed_mps or e.air_speed_m_s
+        flown_m = float(np.linalg.norm(seg, axis=1).sum())
         s_ref, v_ref = 0.0, 0.0
         end = path[-1]
         self._phase("flying", 0.0)
@@ -279,7 +289,7 @@ class TeamBehaviours:
             if arrived:
                 break
             yield
-        return {"length_m": round(length, 3)}
+        return {"length_m": round(flown_m, 3)}
 
     def dock(self, cmd: Dock) -> Behaviour:
         e, fp, geom = self.params.energy, self.params.flight, self.ph.geom
@@ -300,7 +310,7 @@ class TeamBehaviours:
         if not rovers_in_place:
             yield from self._takeoff_landed(fp.rover_hover_agl_m)
             flying_z = float(self.ph.est_pos[1:, 2].min())
-            if flying_z > zg + e.flight_clearance_m + RISE_TOLERANCE_M:
+            if self._tall_near(flying_z, zg):
                 # next to something tall: gather over the site at the flight altitude, then come down gathered
                 yield from self._rover_alignment(site, targets, psi, flying_z, flying_z + payload_wait_z - rover_z)
             yield from self._rover_alignment(site, targets, psi, rover_z, payload_wait_z)

@@ -46,7 +46,7 @@ from fleet.sim.kernels import (
 )
 from fleet.sim.params import SimParams
 from fleet.telemetry import ModuleMode
-from planner.energy import flight_power_w, ground_energy_wh, turn_energy_wh
+from planner.energy import PHASE_SPEED_FRACTION, flight_power_w, ground_energy_wh, turn_energy_wh
 from planner.terrain import TerrainMap
 
 FloatArray = NDArray[np.float64]
@@ -195,8 +195,8 @@ class TeamPhysics:
         self.remaining_wh = self.capacity_wh * p.initial_soc
         self.energy_used_wh = np.zeros(len(MODULES))
         self._used = np.zeros(N_TEAM)
-        self._climb_threshold = 0.25 * e.climb_rate_m_s
-        self._descent_threshold = 0.25 * e.descent_rate_m_s
+        self._climb_threshold = PHASE_SPEED_FRACTION * e.climb_rate_m_s
+        self._descent_threshold = PHASE_SPEED_FRACTION * e.descent_rate_m_s
 
     def set_charge(self, soc: Mapping[str, float]) -> None:
         """Set named modules' state of charge (0..1, of :data:`MODULES`): a resumed mission's team goes on with

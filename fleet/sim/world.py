@@ -31,6 +31,10 @@ FloatArray = NDArray[np.float64]
 ROVER_RADIUS_M = 0.25
 PAYLOAD_RADIUS_M = 0.45
 VEHICLE_LENGTH_M, VEHICLE_WIDTH_M, VEHICLE_HEIGHT_M = 1.41, 1.37, 0.49
+UNDERSIDE_M = 0.15
+"""A flying module's underside below its position (m)."""
+MARGIN_M = 0.1
+"""How close (m) a body may come to a return before it counts as a hit."""
 
 
 @dataclass(frozen=True)
@@ -55,8 +59,8 @@ class SimWorld:
     """Points ``(N, 3)`` (m, map frame) the team can hit; see the module docstring for the rules."""
 
     points: FloatArray
-    margin_m: float = 0.1
-    underside_m: float = 0.15
+    margin_m: float = MARGIN_M
+    underside_m: float = UNDERSIDE_M
     near_ground_m: float = 0.3
     ground_gap_m: float = 0.25
     _tree: object = field(init=False, repr=False)
