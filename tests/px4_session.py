@@ -164,7 +164,7 @@ async def formation() -> dict[str, Any]:
         fleet = MavlinkFleetAdapter(geo_origin=HOME, assembled=False, control=loose, connect_timeout_s=40.0)
         async with fleet:
             payload = fleet.client("payload")
-            await _until(lambda: payload.home is not None and fleet.client("rover1").home is not None, 40.0, "homes")
+            await _until(lambda: payload.home is not None and fleet.client("rover1").home is not None, 120.0, "homes")
             start = fleet.estimate("payload")[0]
             out["rover1_offset_start"] = (fleet.estimate("rover1")[0] - start).tolist()
             path = start + np.array([[0.0, 0.0, 1.5], [8.0, 0.0, 1.5]])
