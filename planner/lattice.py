@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 
 from planner.flight import FlightHeights, flight_heights
 from planner.grid import Grid
-from planner.platforms import PlatformModel, profile_time_and_phase
+from planner.platforms import PlatformModel
 from planner.terrain import TerrainMap
 
 FloatArray = NDArray[np.float64]
@@ -201,11 +201,11 @@ def support_steps(heading_class: int, length: float, width: float, rover: float,
     return n_along, n_across
 
 
-def _shifted(values: FloatArray, di: int, dj: int) -> FloatArray:
-    """``out[i, j] = values[i + di, j + dj]``, NaN outside the grid (a view into a padded copy)."""
+def _shifted(values: FloatArray, di: int, dj: int, outside: float = np.nan) -> FloatArray:
+    """``out[i, j] = values[i + di, j + dj]``, ``outside`` (NaN) beyond the grid (a view into a padded copy)."""
     rows, cols = values.shape
     p = max(abs(di), abs(dj))
-    padded = np.pad(values.astype(np.float64, copy=False), p, constant_values=np.nan) if p else values
+    padded = np.pad(values.astype(np.float64, copy=False), p, constant_values=outside) if p else values
     return padded[p + di : p + di + rows, p + dj : p + dj + cols]
 
 
@@ -327,8 +327,9 @@ class Lattice:
     """``(rows, cols, H)``: the team may land and dock into ground state ``(i, j, h)`` (a safe transition
     site; platforms that land only at the goal are further restricted by the search)."""
     flies: bool
-    air_step_cost: tuple[float, float]
-    """Team energy of one axial and one diagonal air step."""
+    air_cost: FloatArray
+    """``(rows, cols, 8)``: team energy of the air step from ``(i, j)`` in direction ``d``, with its climb or
+    descent between the cells' flight altitudes; inf where it cannot be flown."""
     undock_cost: float
     """Team energy of an undock and takeoff, with the stop of the drive before it (:meth:`PlatformModel.stop`)."""
     dock_cost: float
@@ -343,8 +344,6 @@ class Lattice:
     """Flight-leg layers: 1, or ``max_flight_legs + 1`` (layer = legs still allowed)."""
     heights: FlightHeights
     """Flight altitude over every cell (m, map frame; inf above the ceiling) and its rise over open cruise."""
-    profile: tuple[float, float, float, float, float, float]
-    """:meth:`PlatformModel.profile_parameters`: how an air step whose altitude changes is priced."""
     dock_extra: FloatArray
     """``(rows, cols)`` team energy a dock there costs beyond one from the plain cruise height: it comes down
     from the cell's flight altitude (:meth:`PlatformModel.transition_rise`)."""
@@ -356,13 +355,6 @@ class Lattice:
     @property
     def air_altitude(self) -> FloatArray:
         return self.heights.altitude
-
-    def air_step_costs(self, i: IntArray, j: IntArray, d: IntArray) -> FloatArray:
-        """Team energy (Wh) of air steps from cells ``(i, j)`` in directions ``d``: cruise plus climb or descent."""
-        di, dj = DIRECTIONS[d, 0], DIRECTIONS[d, 1]
-        dz = self.air_altitude[i + di, j + dj] - self.air_altitude[i, j]
-        cruise = np.where(np.asarray(d) % 2 == 1, self.air_step_cost[1], self.air_step_cost[0])
-        return profile_cost(cruise, dz, self.profile)
 
     @property
     def capped(self) -> bool:
@@ -428,12 +420,10 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
     ground_valid, transition_safe = _ground_states(terrain, model, headings)
     turn_ok = _turns(terrain, model, ground_valid)
     flies = model.flies
-    air_axial = float(model.air(res).team_wh)
-    air_diag = float(model.air(res * math.sqrt(2.0)).team_wh)
     k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
     departure, diagonal = departure_offsets(k)
     heights = _flight_heights(terrain, model)
-    profile = model.profile_parameters()
+    air_cost = _air_costs(heights.altitude, model, res)
     flyable = heights.flyable[:, :, None]
     # the aerial platform's parked payload may take off wherever it stands
     undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & flyable
@@ -450,7 +440,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         undock_ok=undock_ok,
         dock_ok=transition_safe & flies & flyable,
         flies=flies,
-        air_step_cost=(air_axial, air_diag),
+        air_cost=air_cost,
         undock_cost=float(model.undock().team_wh + model.stop().team_wh),
         dock_cost=float(model.dock().team_wh),
         departure_steps=k,
@@ -458,14 +448,9 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
         departure_cost=np.asarray(model.departure(k * res * np.where(diagonal == 1, math.sqrt(2.0), 1.0)).team_wh),
         layers=(lat.max_flight_legs + 1) if lat.max_flight_legs is not None else 1,
         heights=heights,
-        profile=profile,
         dock_extra=np.asarray(model.transition_rise("dock", rise).team_wh),
         departure_extra=_departure_extra(
-            heights.altitude,
-            np.asarray(model.transition_rise("undock", rise).team_wh),
-            departure,
-            (air_axial, air_diag),
-            profile,
+            air_cost, np.asarray(model.transition_rise("undock", rise).team_wh), departure, model, res
         ),
     )
 
@@ -485,29 +470,32 @@ def _flight_heights(terrain: TerrainMap, model: PlatformModel) -> FlightHeights:
     )
 
 
-def profile_cost(
-    cruise_wh: FloatArray | float, dz_m: FloatArray, profile: tuple[float, float, float, float, float, float]
-) -> FloatArray:
-    """Team energy (Wh) of air steps of level cruise energy ``cruise_wh`` whose altitude changes by ``dz_m``:
-    :meth:`PlatformModel.air_profile` for the team, from the lattice's ``profile``."""
-    cruise_w, takeoff_w, landing_w, climb, descent, fraction = profile
-    seconds, phase = profile_time_and_phase(np.asarray(cruise_wh) / cruise_w, dz_m, 1.0, climb, descent, fraction)
-    return np.asarray(np.choose(phase, [cruise_w, takeoff_w, landing_w]) * seconds, np.float64)
+def _air_costs(altitude: FloatArray, model: PlatformModel, resolution_m: float) -> FloatArray:
+    """``(rows, cols, 8)`` team energy (Wh) of the air step from each cell in each direction, its climb or
+    descent between the cells' altitudes included (:meth:`PlatformModel.air_profile`); inf off the grid or
+    where either end is above the ceiling (or the platform never flies)."""
+    rows, cols = altitude.shape
+    cost = np.full((rows, cols, 8), np.inf)
+    if not np.isfinite(altitude).any():
+        return cost
+    known = np.where(np.isfinite(altitude), altitude, np.nan)
+    for d in range(8):
+        di, dj = (int(v) for v in DIRECTIONS[d])
+        with np.errstate(invalid="ignore"):
+            rise = _shifted(known, di, dj) - known
+        ok = np.isfinite(rise)
+        cost[:, :, d][ok] = model.air_profile(direction_length(d, resolution_m), rise[ok]).team_wh
+    return cost
 
 
 def _departure_extra(
-    altitude: FloatArray,
-    undock_rise: FloatArray,
-    departure: IntArray,
-    cruise_wh: tuple[float, float],
-    profile: tuple[float, float, float, float, float, float],
+    air_cost: FloatArray, undock_rise: FloatArray, departure: IntArray, model: PlatformModel, resolution_m: float
 ) -> FloatArray:
-    """``(rows, cols, M)``: climbs and descents (Wh) of the climb-out ``m`` from every takeoff cell.
-
-    The undock up to the takeoff cell's own altitude (``undock_rise``), plus the altitude changes of the
-    ``K`` straight steps; each direction's ``K``-step sums come from ``O(log K)`` shifted sums (doubling).
-    """
-    rows, cols = altitude.shape
+    """``(rows, cols, M)`` team energy (Wh) a climb-out ``m`` from every takeoff cell costs beyond its level
+    cruise: the undock up to the takeoff cell's own altitude (``undock_rise``), plus what its ``K`` straight
+    steps cost beyond level flight (``air_cost`` less the cruise); the ``K``-step sums come from
+    ``O(log K)`` shifted sums (doubling)."""
+    rows, cols = air_cost.shape[:2]
     out = np.empty((rows, cols, departure.shape[0]))
     for m, (oi, oj) in enumerate(departure):
         steps = max(abs(int(oi)), abs(int(oj)))
@@ -515,20 +503,10 @@ def _departure_extra(
             out[:, :, m] = undock_rise
             continue
         di, dj = int(np.sign(oi)), int(np.sign(oj))
-        step = _step_profile_extra(altitude, di, dj, cruise_wh[int(m) % 2], profile)
-        out[:, :, m] = undock_rise + _run_sum(step, di, dj, steps)
+        d = int(m)  # a climb-out's index is its direction (departure_offsets)
+        level = float(model.air(direction_length(d, resolution_m)).team_wh)
+        out[:, :, m] = undock_rise + _run_sum(air_cost[:, :, d] - level, di, dj, steps)
     return out
-
-
-def _step_profile_extra(
-    altitude: FloatArray, di: int, dj: int, cruise_wh: float, profile: tuple[float, float, float, float, float, float]
-) -> FloatArray:
-    """``(rows, cols)`` what one air step from each cell by ``(di, dj)`` costs beyond its level cruise
-    ``cruise_wh`` (below 0 for a gentle descent); inf off the grid or where either end is above the ceiling."""
-    there = _shifted(np.where(np.isfinite(altitude), altitude, np.nan), di, dj)
-    with np.errstate(invalid="ignore"):
-        cost = profile_cost(cruise_wh, there - altitude, profile) - cruise_wh
-    return np.where(np.isfinite(cost), cost, np.inf)
 
 
 def _run_sum(step: FloatArray, di: int, dj: int, n: int) -> FloatArray:
@@ -538,11 +516,11 @@ def _run_sum(step: FloatArray, di: int, dj: int, n: int) -> FloatArray:
     block, span = step, 1  # block[i, j] = sum of ``span`` steps from (i, j)
     while n:
         if n & 1:
-            total = total + np.nan_to_num(_shifted(block, offset * di, offset * dj), nan=np.inf, posinf=np.inf)
+            total = total + _shifted(block, offset * di, offset * dj, outside=np.inf)
             offset += span
         n >>= 1
         if n:
-            block = block + np.nan_to_num(_shifted(block, span * di, span * dj), nan=np.inf, posinf=np.inf)
+            block = block + _shifted(block, span * di, span * dj, outside=np.inf)
             span *= 2
     return total
 

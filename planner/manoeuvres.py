@@ -408,11 +408,17 @@ def dock_energy(energy: EnergyParams, flight: FlightParams) -> en.TransitionEner
     return timeline_energy(energy, dock_timeline(energy, flight))
 
 
+def gather_above_m(flight: FlightParams) -> float:
+    """The rise (m) of a site's flight altitude above the plain cruise height beyond which the team climbs or
+    descends gathered: something within the spread stands higher than ``spread_clearance_m`` (a body's
+    underside and margin) below the rovers' hover height, so rovers spreading low would meet it."""
+    return flight.rover_hover_agl_m - flight.spread_clearance_m
+
+
 def gathers(flight: FlightParams, rise_m: float) -> bool:
     """Whether a site whose flight altitude stands ``rise_m`` (m) above the plain cruise height makes the team
-    climb or descend gathered: something within the spread stands higher than ``spread_clearance_m`` (a
-    body's underside and margin) below the rovers' hover height, so rovers spreading low would meet it."""
-    return rise_m > flight.rover_hover_agl_m - flight.spread_clearance_m
+    climb or descend gathered (:func:`gather_above_m`)."""
+    return rise_m > gather_above_m(flight)
 
 
 @lru_cache(maxsize=256)

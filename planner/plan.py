@@ -248,7 +248,7 @@ class Planner:
             d = edges.direction[flights]
             i, j = ci[:-1][flights], cj[:-1][flights]
             dz = lat.air_altitude[ci[1:][flights], cj[1:][flights]] - lat.air_altitude[i, j]
-            out.put(flights, lat.air_step_costs(i, j, d), model.air_profile(_step_lengths(lat, d), dz))
+            out.put(flights, lat.air_cost[i, j, d], model.air_profile(_step_lengths(lat, d), dz))
         docks = edges.kind == DOCK
         if docks.any():
             site_i, site_j = ci[1:][docks], cj[1:][docks]

@@ -463,33 +463,21 @@ class PlatformModel:
         :data:`~planner.energy.PHASE_SPEED_FRACTION` of that rate, else cruise power. With the climbs term
         off, or a level step, it is :meth:`air`.
         """
-        *_, climb, descent, fraction = self.profile_parameters()
-        seconds, phase = profile_time_and_phase(length_m, rise_m, self.energy.air_speed_m_s, climb, descent, fraction)
+        p = self.energy
+        length = np.asarray(length_m, np.float64)
+        rise = np.asarray(rise_m, np.float64) * self.params.terms.climbs
+        up = rise > 0
+        t_v = np.where(up, rise / p.climb_rate_m_s, -rise / p.descent_rate_m_s)
+        seconds = np.maximum(length / p.air_speed_m_s, t_v)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            vz = np.where(seconds > 0, np.abs(rise) / seconds, 0.0)
+        f = en.PHASE_SPEED_FRACTION
+        phase = np.where(up & (vz > f * p.climb_rate_m_s), 1, np.where(~up & (vz > f * p.descent_rate_m_s), 2, 0))
         modules = {}
         for name in self.modules:
-            powers = [en.flight_power_w(self.energy, name, k) for k in ("cruise", "takeoff", "landing")]
-            if not self.params.terms.climbs:
-                powers = [powers[0]] * 3
+            powers = [en.flight_power_w(p, name, k) for k in ("cruise", "takeoff", "landing")]
             modules[name] = np.choose(phase, powers) * seconds / en.SECONDS_PER_HOUR
         return self._edge(sum(n * modules[name] for name, n in self.modules.items()), modules)
-
-    def profile_parameters(self) -> tuple[float, float, float, float, float, float]:
-        """What the search needs to price :meth:`air_profile` per step: the team's cruise, takeoff and landing
-        power (Wh per s), the climb and descent rates (m/s; inf with the climbs term off) and
-        :data:`~planner.energy.PHASE_SPEED_FRACTION`."""
-        p = self.energy
-
-        def team_wh_per_s(phase: str) -> float:
-            watts = sum(n * en.flight_power_w(p, name, phase) for name, n in self.modules.items())
-            return float(watts) / en.SECONDS_PER_HOUR
-
-        cruise = team_wh_per_s("cruise")
-        if not self.params.terms.climbs:
-            return cruise, cruise, cruise, math.inf, math.inf, en.PHASE_SPEED_FRACTION
-        return (
-            cruise, team_wh_per_s("takeoff"), team_wh_per_s("landing"),
-            p.climb_rate_m_s, p.descent_rate_m_s, en.PHASE_SPEED_FRACTION,
-        )  # fmt: skip
 
     def departure(self, length_m: ArrayLike) -> EdgeEnergy:
         """The first ``length_m`` of a flight leg: :meth:`air` plus the leg's acceleration and braking
@@ -543,7 +531,7 @@ class PlatformModel:
         knots = [k for k in RISE_KNOTS_M if manoeuvres.gathers(flight, k)]
         timelines = [manoeuvres.gathered_timeline(self.energy, flight, k, kind) for k in knots]
         priced = [manoeuvres.timeline_energy(self.energy, t) for t in timelines]
-        gathered = np.vectorize(lambda r: manoeuvres.gathers(flight, float(r)), otypes=[bool])(rise)
+        gathered = rise > manoeuvres.gather_above_m(flight)
         last = 1.0 / (knots[-1] - knots[-2])
 
         def extra(values: list[float]) -> FloatArray:
@@ -561,22 +549,6 @@ class PlatformModel:
             return 0.0, 0.0, 0.0
         t = manoeuvres.dock_retry_energy(self.energy, self.params.flight)
         return manoeuvres.expected_dock_retries(self.energy), t.team_wh, t.payload_wh
-
-
-def profile_time_and_phase(
-    length_m: ArrayLike, rise_m: ArrayLike, speed_m_s: float, climb_m_s: float, descent_m_s: float, fraction: float
-) -> tuple[FloatArray, NDArray[np.intp]]:
-    """Seconds of air steps and their phase (0 cruise, 1 takeoff, 2 landing) for :meth:`PlatformModel.air_profile`
-    (the search's compiled twin is :func:`planner.search_kernels._profile`)."""
-    length = np.asarray(length_m, np.float64)
-    rise = np.asarray(rise_m, np.float64)
-    up = rise > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_v = np.where(up, rise / climb_m_s, -rise / descent_m_s)
-        seconds = np.maximum(length / speed_m_s, t_v)
-        vz = np.where(seconds > 0, np.abs(rise) / seconds, 0.0)
-    phase = np.where(up & (vz > fraction * climb_m_s), 1, np.where(~up & (vz > fraction * descent_m_s), 2, 0))
-    return seconds, phase.astype(np.intp)
 
 
 def platform_model(platform: str, overrides: dict[str, Any] | None = None) -> PlatformModel:

@@ -22,7 +22,7 @@ from planner.lattice import DIRECTIONS, Lattice
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-BUCKETS = 4096  # the queue's ring of buckets (a power of two): see planner.search_kernels
+BUCKETS = 16384  # the queue's ring of buckets (a power of two): see planner.search_kernels
 # The module whose kernels run instead of numba's JIT: planner.compiled.compiled_kernels() sets it for a CLI
 # command. A context variable, not a global: a thread (a server's plan) never inherits it, so it keeps the
 # JIT's kernels, which release the GIL.
@@ -83,9 +83,9 @@ class CostToGo:
         return _kernels().follow(
             np.int64(state), self.value, lat.grid.rows, lat.grid.cols, lat.headings, lat.layers, lat.capped,
             lat.move_cost, lat.turn_ok, lat.turn_cost, lat.undock_ok, self.dock_ok, lat.flies,
-            lat.air_step_cost[0], lat.air_step_cost[1], lat.undock_cost, lat.dock_cost,
+            lat.air_cost, lat.undock_cost, lat.dock_cost,
             np.ascontiguousarray(lat.departure[:, 0]), np.ascontiguousarray(lat.departure[:, 1]),
-            lat.departure_cost, DIRECTIONS, lat.slots.bit_length() - 1, *_height_arguments(lat),
+            lat.departure_cost, DIRECTIONS, lat.slots.bit_length() - 1, lat.dock_extra, lat.departure_extra,
         )  # fmt: skip
 
 
@@ -117,8 +117,7 @@ def cost_to_go(lattice: Lattice, goal: tuple[int, int]) -> CostToGo:
         np.asarray(lat.undock_ok.any(axis=2)),
         dock_ok,
         lat.flies,
-        lat.air_step_cost[0],
-        lat.air_step_cost[1],
+        lat.air_cost,
         lat.undock_cost,
         lat.dock_cost,
         np.ascontiguousarray(lat.departure[:, 0]),
@@ -129,35 +128,20 @@ def cost_to_go(lattice: Lattice, goal: tuple[int, int]) -> CostToGo:
         (BUCKETS - 2) / _max_edge_cost(lat),
         BUCKETS,
         lat.slots.bit_length() - 1,
-        *_height_arguments(lat),
+        lat.dock_extra,
+        lat.departure_extra,
     )
     return CostToGo(lattice, (int(gi), int(gj)), value, dock_ok)
-
-
-def _height_arguments(
-    lat: Lattice,
-) -> tuple[FloatArray, float, float, float, float, float, float, FloatArray, FloatArray]:
-    """The kernels' flight-height arguments: altitude, the profile's prices, dock and climb-out extras."""
-    return (lat.air_altitude, *lat.profile, lat.dock_extra, lat.departure_extra)
-
-
-def _dearest_air_step(lat: Lattice, relief_m: float) -> float:
-    """An upper bound (Wh) of an air step's price: the highest team power over the longest step, which lasts
-    the diagonal's cruise or the climb or descent of the whole relief."""
-    cruise_w, takeoff_w, landing_w, climb, descent = lat.profile[:5]
-    seconds = max(lat.air_step_cost[1] / cruise_w, relief_m / min(climb, descent))
-    return max(cruise_w, takeoff_w, landing_w) * seconds
 
 
 def _max_edge_cost(lat: Lattice) -> float:
     """The dearest single edge of the lattice (Wh): sets the bucket width of the queue."""
     finite = lat.move_cost[np.isfinite(lat.move_cost)]
-    altitude = lat.air_altitude[np.isfinite(lat.air_altitude)]
-    relief = float(altitude.max() - altitude.min()) if altitude.size else 0.0
+    air = lat.air_cost[np.isfinite(lat.air_cost)]
     extra = lat.departure_extra[np.isfinite(lat.departure_extra)]
     costs = [
         lat.turn_cost,
-        _dearest_air_step(lat, relief),
+        float(air.max(initial=0.0)),
         lat.dock_cost + float(lat.dock_extra.max(initial=0.0)),
         lat.undock_cost + float(lat.departure_cost.max()) + float(extra.max(initial=0.0)),
     ]

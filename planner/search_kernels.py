@@ -34,21 +34,17 @@ def reverse_dijkstra(
     rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float,
     undock_ok: NDArray[np.bool_], undock_any: NDArray[np.bool_], dock_ok: NDArray[np.bool_],
-    flies: bool, air_axial: float, air_diag: float, undock_cost: float, dock_cost: float,
+    flies: bool, air_cost: FloatArray, undock_cost: float, dock_cost: float,
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, goal_states: IntArray, dirs: IntArray,
     inv_width: float, buckets: int, shift: int,
-    air_alt: FloatArray, cruise_w: float, takeoff_w: float, landing_w: float, climb: float, descent: float,
-    fraction: float,
     dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> FloatArray:  # fmt: skip
     """Allocate, seed the goal states, and run :func:`_expand` until the queue is empty.
 
     ``buckets`` (a power of two) and ``inv_width`` (1 / Wh) set the queue's ring; ``shift`` is log2 of the
-    lattice's state slots per cell. ``air_alt`` ``(rows, cols)`` is each cell's flight altitude (m, inf: no
-    flight); an air step between cells ``dz`` apart in altitude is priced by :func:`_profile` from the team's
-    powers (Wh/s), rates (m/s) and phase threshold (:meth:`planner.platforms.PlatformModel.profile_parameters`).
-    ``dock_extra`` ``(rows, cols)`` and ``dep_extra`` ``(rows, cols, M)`` add the descent before a dock and the
-    climbs of a climb-out.
+    lattice's state slots per cell. ``air_cost`` ``(rows, cols, 8)`` prices each air step from a cell (inf:
+    no flight), its climb or descent included; ``dock_extra`` ``(rows, cols)`` and ``dep_extra``
+    ``(rows, cols, M)`` add what a dock and a climb-out cost next to something tall.
     """
     n = layers * rows * cols * (1 << shift)
     value = np.full(n, np.inf)
@@ -67,33 +63,14 @@ def reverse_dijkstra(
         meta[0] += 1
     while _expand(
         rows, cols, headings, layers, capped, move_cost, turn_ok, turn_cost, undock_ok, undock_any, dock_ok,
-        flies, air_axial, air_diag, undock_cost, dock_cost, dep_di, dep_dj, dep_cost, dirs, inv_width, shift,
+        flies, air_cost, undock_cost, dock_cost, dep_di, dep_dj, dep_cost, dirs, inv_width, shift,
         value, meta, hkeys, hitems, pkeys, pitems, pnext, heads,
-        air_alt, cruise_w, takeoff_w, landing_w, climb, descent, fraction, dock_extra, dep_extra,
+        dock_extra, dep_extra,
     ):  # fmt: skip
         # out of room in the heap or the node pool: double them and go on
         hkeys, hitems = _doubled(hkeys), _doubled(hitems)
         pkeys, pitems, pnext = _doubled(pkeys), _doubled(pitems), _doubled(pnext)
     return value
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _profile(
-    cruise: float, dz: float, cruise_w: float, takeoff_w: float, landing_w: float,
-    climb: float, descent: float, fraction: float,
-) -> float:  # fmt: skip
-    """An air step's team energy (Wh): level cruise energy ``cruise`` while the altitude changes by ``dz`` (m),
-    as :func:`planner.platforms.profile_time_and_phase` times it and picks its power."""
-    seconds = cruise / cruise_w
-    if dz > 0:
-        seconds = max(seconds, dz / climb)
-        if seconds > 0 and dz / seconds > fraction * climb:
-            return takeoff_w * seconds
-        return cruise_w * seconds
-    seconds = max(seconds, -dz / descent)
-    if seconds > 0 and -dz / seconds > fraction * descent:
-        return landing_w * seconds
-    return cruise_w * seconds
 
 
 @numba.njit(cache=True, nogil=True)
@@ -108,12 +85,10 @@ def _expand(
     rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float,
     undock_ok: NDArray[np.bool_], undock_any: NDArray[np.bool_], dock_ok: NDArray[np.bool_],
-    flies: bool, air_axial: float, air_diag: float, undock_cost: float, dock_cost: float,
+    flies: bool, air_cost: FloatArray, undock_cost: float, dock_cost: float,
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, inv_width: float, shift: int,
     value: FloatArray, meta: IntArray, hkeys: FloatArray, hitems: IntArray,
     pkeys: FloatArray, pitems: IntArray, pnext: IntArray, heads: IntArray,
-    air_alt: FloatArray, cruise_w: float, takeoff_w: float, landing_w: float, climb: float, descent: float,
-    fraction: float,
     dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> bool:  # fmt: skip
     """Settle states in key order and relax their reversed edges; True if the queue needs more room."""
@@ -213,16 +188,13 @@ def _expand(
                 cand_v[nc] = v + dock_cost + dock_extra[i, j]
                 nc += 1
         elif kind == air:
-            # air steps arriving at (i, j), priced with the climb or descent between the cells' altitudes
-            here = air_alt[i, j]
+            # air steps arriving at (i, j)
             for d in range(8):
                 pi = i - dirs[d, 0]
                 pj = j - dirs[d, 1]
-                if 0 <= pi < rows and 0 <= pj < cols and air_alt[pi, pj] < np.inf:
+                if 0 <= pi < rows and 0 <= pj < cols and air_cost[pi, pj, d] < np.inf:
                     cand_t[nc] = ((base + pi * cols + pj) << shift) + air
-                    cruise = air_diag if d % 2 else air_axial
-                    dz = here - air_alt[pi, pj]
-                    cand_v[nc] = v + _profile(cruise, dz, cruise_w, takeoff_w, landing_w, climb, descent, fraction)
+                    cand_v[nc] = v + air_cost[pi, pj, d]
                     nc += 1
             # climb-outs: takeoff(x) -> air(x + K e_d) arrives here
             tl = layer + 1 if capped else layer
@@ -278,10 +250,8 @@ def _expand(
 def follow(
     state: np.int64, value: FloatArray, rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float, undock_ok: NDArray[np.bool_],
-    dock_ok: NDArray[np.bool_], flies: bool, air_axial: float, air_diag: float, undock_cost: float,
+    dock_ok: NDArray[np.bool_], flies: bool, air_cost: FloatArray, undock_cost: float,
     dock_cost: float, dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, shift: int,
-    air_alt: FloatArray, cruise_w: float, takeoff_w: float, landing_w: float, climb: float, descent: float,
-    fraction: float,
     dock_extra: FloatArray, dep_extra: FloatArray,
 ) -> IntArray:  # fmt: skip
     """States from ``state`` to a goal state (V = 0), each the minimizing successor of the one before.
@@ -338,11 +308,9 @@ def follow(
             for d in range(8):
                 ti = i + dirs[d, 0]
                 tj = j + dirs[d, 1]
-                if 0 <= ti < rows and 0 <= tj < cols and air_alt[ti, tj] < np.inf:
+                if 0 <= ti < rows and 0 <= tj < cols and air_cost[i, j, d] < np.inf:
                     t = ((base + ti * cols + tj) << shift) + air
-                    dz = air_alt[ti, tj] - air_alt[i, j]
-                    cruise = air_diag if d % 2 else air_axial
-                    step = _profile(cruise, dz, cruise_w, takeoff_w, landing_w, climb, descent, fraction)
+                    step = air_cost[i, j, d]
                     if step + value[t] < best:
                         best = step + value[t]
                         nxt = t
