@@ -484,7 +484,7 @@ def _air_costs(altitude: FloatArray, model: PlatformModel, resolution_m: float) 
         with np.errstate(invalid="ignore"):
             rise = _shifted(known, di, dj) - known
         ok = np.isfinite(rise)
-        cost[:, :, d][ok] = model.air_profile(direction_length(d, resolution_m), rise[ok]).team_wh
+        cost[:, :, d][ok] = model.air_profile_team_wh(direction_length(d, resolution_m), rise[ok])
     return cost
 
 

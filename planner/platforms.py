@@ -463,6 +463,24 @@ class PlatformModel:
         :data:`~planner.energy.PHASE_SPEED_FRACTION` of that rate, else cruise power. With the climbs term
         off, or a level step, it is :meth:`air`.
         """
+        seconds, phase = self._profile_timing(length_m, rise_m)
+        modules = {name: np.take(self._phase_powers_w(name), phase) * seconds / en.SECONDS_PER_HOUR
+                   for name in self.modules}  # fmt: skip
+        return self._edge(sum(n * modules[name] for name, n in self.modules.items()), modules)
+
+    def air_profile_team_wh(self, length_m: ArrayLike, rise_m: ArrayLike) -> FloatArray:
+        """The team's energy (Wh) of :meth:`air_profile`, without the per-module arrays (the lattice prices every
+        air step of a map with it)."""
+        seconds, phase = self._profile_timing(length_m, rise_m)
+        team_w = sum(n * self._phase_powers_w(name) for name, n in self.modules.items())
+        return np.asarray(np.take(team_w, phase) * seconds / en.SECONDS_PER_HOUR, np.float64)
+
+    def _phase_powers_w(self, module: str) -> FloatArray:
+        """A module's cruise, takeoff and landing power (W), in the phase order of :meth:`_profile_timing`."""
+        return np.array([float(en.flight_power_w(self.energy, module, k)) for k in ("cruise", "takeoff", "landing")])
+
+    def _profile_timing(self, length_m: ArrayLike, rise_m: ArrayLike) -> tuple[FloatArray, NDArray[np.intp]]:
+        """Seconds of air steps and their phase (0 cruise, 1 takeoff, 2 landing): see :meth:`air_profile`."""
         p = self.energy
         length = np.asarray(length_m, np.float64)
         rise = np.asarray(rise_m, np.float64) * self.params.terms.climbs
@@ -473,11 +491,7 @@ class PlatformModel:
             vz = np.where(seconds > 0, np.abs(rise) / seconds, 0.0)
         f = en.PHASE_SPEED_FRACTION
         phase = np.where(up & (vz > f * p.climb_rate_m_s), 1, np.where(~up & (vz > f * p.descent_rate_m_s), 2, 0))
-        modules = {}
-        for name in self.modules:
-            powers = [en.flight_power_w(p, name, k) for k in ("cruise", "takeoff", "landing")]
-            modules[name] = np.choose(phase, powers) * seconds / en.SECONDS_PER_HOUR
-        return self._edge(sum(n * modules[name] for name, n in self.modules.items()), modules)
+        return seconds, phase.astype(np.intp)
 
     def departure(self, length_m: ArrayLike) -> EdgeEnergy:
         """The first ``length_m`` of a flight leg: :meth:`air` plus the leg's acceleration and braking
