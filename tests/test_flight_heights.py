@@ -134,3 +134,21 @@ def test_climb_out_prices_are_energies_or_infeasible():
         extra = lattice.departure_extra
         assert np.isinf(extra).any() and np.abs(extra[np.isfinite(extra)]).max(initial=0.0) < 100.0
         assert _max_edge_cost(lattice) < 100.0
+
+
+@pytest.mark.parametrize("scene", [wall_field, conifer_band], ids=["wall", "forest"])
+def test_every_module_s_exported_mission_clears_the_raw_cloud(scene):
+    """The QGC .plan and WPL files fly each module's leg as the mission waypoints of :func:`leg_mission`: the
+    route's altitudes, shifted by the module's formation offset, simplified. Every rover's and the payload's
+    waypoints (and the lines between them) stand 1 m above every return within its body's reach."""
+    from fleet.mavlink.missions import aerial_legs, simplify_path
+
+    made = scene()
+    (route,) = plan(scene_map(made), made.goal, made.starts).routes
+    legs = aerial_legs(route)
+    assert {leg.module for leg in legs} == {"payload", "rover1", "rover2", "rover3", "rover4"}
+    for leg in legs:
+        waypoints = simplify_path(leg.path_m)
+        flown = Route(start=(0.0, 0.0), feasible=True, segments=[Segment("air", waypoints, 0.0, 0.0, 0.0)])
+        body = 0.45 if leg.module == "payload" else 0.25
+        assert air_clearance_m(flown, made.points, body * np.sqrt(2.0)) >= 1.0, leg.module
