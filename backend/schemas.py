@@ -407,6 +407,77 @@ class GoalChanged(Model):
     applies_from_command: int = Field(description="the command from which the route to the new goal is flown")
 
 
+Position = Annotated[
+    list[float], Field(min_length=2, max_length=3, description="[lon, lat] (deg, WGS84) or [x, y] (m, map frame)")
+]
+Ring = Annotated[list[Position], Field(min_length=4, max_length=2001, description="a closed ring")]
+
+
+class FenceZoneProperties(Model):
+    zone: Literal["keep_in", "keep_out"] = Field(
+        description="keep_in: the team never leaves it; keep_out: the team never enters it (below its ceiling)"
+    )
+    ceiling_m: float | None = Field(
+        None,
+        gt=0,
+        le=10_000,
+        description="m above the ground: a keep-in's highest flight; a keep-out's top, which the team may fly "
+        "over with its flight clearance. null: unbounded (no flight over a keep-out)",
+    )
+    name: str | None = Field(None, max_length=100)
+
+
+class FencePolygon(Model):
+    type: Literal["Polygon"]
+    coordinates: list[Ring] = Field(min_length=1, max_length=50, description="outer ring, then holes")
+
+
+class FenceMultiPolygon(Model):
+    type: Literal["MultiPolygon"]
+    coordinates: list[Annotated[list[Ring], Field(min_length=1, max_length=50)]] = Field(min_length=1, max_length=50)
+
+
+class FenceFeature(Model):
+    model_config = ConfigDict(allow_inf_nan=False, extra="ignore")  # GeoJSON allows foreign members
+    type: Literal["Feature"]
+    properties: FenceZoneProperties
+    geometry: Annotated[FencePolygon | FenceMultiPolygon, Field(discriminator="type")]
+
+
+class FenceBody(Model):
+    """A site's geofence as a GeoJSON FeatureCollection (RFC 7946)."""
+
+    model_config = ConfigDict(
+        allow_inf_nan=False,
+        extra="ignore",
+        json_schema_extra={
+            "examples": [
+                {
+                    "type": "FeatureCollection",
+                    "frame": "map",
+                    "features": [
+                        {"type": "Feature", "properties": {"zone": "keep_in", "ceiling_m": 30},
+                         "geometry": {"type": "Polygon",
+                                      "coordinates": [[[0, 0], [30, 0], [30, 12], [0, 12], [0, 0]]]}},
+                        {"type": "Feature", "properties": {"zone": "keep_out", "ceiling_m": None, "name": "crane"},
+                         "geometry": {"type": "Polygon",
+                                      "coordinates": [[[12, 4], [15, 4], [15, 8], [12, 8], [12, 4]]]}},
+                    ],
+                }
+            ]
+        },
+    )  # fmt: skip
+    type: Literal["FeatureCollection"]
+    frame: Literal["map", "wgs84"] = Field(
+        "wgs84", description="wgs84: [lon, lat] positions (the map needs a geo origin); map: [x, y] metres"
+    )
+    features: list[FenceFeature] = Field(max_length=200, description="at most one keep_in; any keep_out")
+
+
+class FenceRead(FenceBody):
+    map_id: int
+
+
 class PlanCreate(Model):
     model_config = ConfigDict(
         allow_inf_nan=False,
@@ -507,6 +578,7 @@ class PlanRead(Model):
     goal: list[float]
     starts: list[list[float]]
     params: dict[str, Any] = Field(description="every parameter the plan used")
+    fence: FenceBody | None = Field(None, description="the map's geofence the plan was made inside (map frame)")
     routes: list[RouteBody]
     mean_payload_energy_wh: float | None
     mean_team_energy_wh: float | None

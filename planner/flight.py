@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.fence import FenceRaster
 from planner.route import Route
 from planner.terrain import TerrainMap
 
@@ -113,12 +114,20 @@ class FlightHeights:
 
 
 def flight_heights(
-    terrain: TerrainMap, *, clearance_m: float, reach_m: float, ceiling_m: float, slope: float = np.inf
+    terrain: TerrainMap,
+    *,
+    clearance_m: float,
+    reach_m: float,
+    ceiling_m: float,
+    slope: float = np.inf,
+    fence: FenceRaster | None = None,
 ) -> FlightHeights:
     """Flight altitude over every cell of ``terrain`` for a formation reaching ``reach_m`` (m) from its centre.
 
     ``clearance_m``: height above the surface; ``ceiling_m``: the highest flight above the ground (m);
     ``slope``: the steepest climb or descent between neighbouring cells (m per m flown; inf: no limit).
+    ``fence`` (:func:`planner.fence.rasterize`): a keep-out's ceiling is cleared as a roof is, the keep-in's
+    ceiling lowers ``ceiling_m``, and no cell within the reach of a cell closed to flight is flown over.
     """
     if not slope > 0:
         raise ValueError(f"slope must be > 0, got {slope}")
@@ -129,15 +138,21 @@ def flight_heights(
     known_ground = np.where(terrain.observed, terrain.elevation, np.nan)
     surface = np.fmax(terrain.surface, known_ground)
     k = math.ceil((reach_m + res * math.sqrt(2.0)) / res - 1e-9)
+    ground = _ground_for_ceiling(known_ground, surface, k)
+    if fence is not None:
+        surface = np.fmax(surface, np.where(np.isfinite(ground), ground + fence.top_agl_m, np.nan))
     top = max_filter_square(surface, k)
     highest = float(np.nanmax(surface)) if np.isfinite(surface).any() else 0.0
     top = np.where(np.isfinite(top), top, highest)
     altitude = top + clearance_m
     if np.isfinite(slope):
         altitude = slope_envelope(altitude, slope * res)
-    ground = _ground_for_ceiling(known_ground, surface, k)
+    ceiling = ceiling_m if fence is None else np.minimum(ceiling_m, fence.ceiling_agl_m)
     with np.errstate(invalid="ignore"):
-        altitude = np.where(altitude - ground > ceiling_m, np.inf, altitude)
+        altitude = np.where(altitude - ground > ceiling, np.inf, altitude)
+    if fence is not None and fence.air_closed.any():  # the whole formation stays out of closed air
+        altitude = np.where(max_filter_square(fence.air_closed.astype(np.float64), k) > 0, np.inf, altitude)
+    with np.errstate(invalid="ignore"):
         rise = np.maximum(altitude - (known_ground + clearance_m), 0.0)
     return FlightHeights(altitude, np.where(terrain.observed, rise, np.nan), k)
 

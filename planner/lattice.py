@@ -44,6 +44,7 @@ Modes a platform may not use (``LatticeParams.allowed_modes``) get no edges: the
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -51,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from planner.fence import Fence, FenceRaster, rasterize
 from planner.flight import FlightHeights, flight_heights
 from planner.grid import Grid
 from planner.platforms import PlatformModel
@@ -411,8 +413,16 @@ MIN_TURN_WH = 1e-9
 """Least price of a turn in the search: a tie-breaker, a million times below any priced turn."""
 
 
-def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
-    """Build the lattice of ``model``'s platform on ``terrain`` (see the module docstring for the rules)."""
+def build_lattice(terrain: TerrainMap, model: PlatformModel, fence: Fence | None = None) -> Lattice:
+    """Build the lattice of ``model``'s platform on ``terrain`` (see the module docstring for the rules),
+    inside ``fence`` if given (:mod:`planner.fence`: its closed cells are obstacles to the footprint, and
+    :func:`~planner.flight.flight_heights` keeps the formation out of its air)."""
+    raster = rasterize(fence, terrain.grid) if fence else None
+    if raster is not None:
+        closed = raster.ground_closed
+        terrain = dataclasses.replace(
+            terrain, obstacle=terrain.obstacle | closed, unsafe_landing=terrain.unsafe_landing | closed
+        )
     grid = terrain.grid
     res = grid.resolution
     lat = model.lattice
@@ -422,12 +432,13 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
     flies = model.flies
     k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
     departure, diagonal = departure_offsets(k)
-    heights = _flight_heights(terrain, model)
+    heights = _flight_heights(terrain, model, raster)
     air_cost = _air_costs(heights.altitude, model, res)
     flyable = heights.flyable[:, :, None]
     # the aerial platform's parked payload may take off wherever it stands
     undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & flyable
-    rise = np.nan_to_num(heights.rise)
+    # no transition happens where flight is closed (dock_ok and undock_ok need flyable cells): price none there
+    rise = np.where(np.isfinite(heights.rise), heights.rise, 0.0)
     return Lattice(
         grid=grid,
         model=model,
@@ -455,7 +466,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel) -> Lattice:
     )
 
 
-def _flight_heights(terrain: TerrainMap, model: PlatformModel) -> FlightHeights:
+def _flight_heights(terrain: TerrainMap, model: PlatformModel, fence: FenceRaster | None) -> FlightHeights:
     """The platform's flight altitude over every cell; none (inf) for a platform that never flies."""
     if not model.flies:
         nowhere = np.full(terrain.shape, np.inf)
@@ -467,6 +478,7 @@ def _flight_heights(terrain: TerrainMap, model: PlatformModel) -> FlightHeights:
         reach_m=model.flight_reach_m,
         ceiling_m=model.lattice.ceiling_m,
         slope=min(e.climb_rate_m_s, e.descent_rate_m_s) / e.air_speed_m_s,
+        fence=fence,
     )
 
 

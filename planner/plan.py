@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from planner.energy import battery_warnings
 from planner.errors import InputError
+from planner.fence import Fence, rasterize
 from planner.lattice import (
     DIRECTIONS,
     TURN_STEP_RAD,
@@ -75,13 +76,20 @@ class Planner:
     """
 
     def __init__(
-        self, terrain: TerrainMap, goal: XY, *, platform: str = "harp", overrides: dict[str, Any] | None = None
+        self,
+        terrain: TerrainMap,
+        goal: XY,
+        *,
+        platform: str = "harp",
+        overrides: dict[str, Any] | None = None,
+        fence: Fence | None = None,
     ) -> None:
         self.terrain = terrain
+        self.fence = fence or None
         self.goal = (float(goal[0]), float(goal[1]))
-        self.goal_cell = locate(terrain, goal, "goal")
         self.model: PlatformModel = platform_model(platform, overrides)
-        self.lattice: Lattice = build_lattice(terrain, self.model)
+        self.goal_cell = self.check_position(self.goal, "goal")
+        self.lattice: Lattice = build_lattice(terrain, self.model, self.fence)
         self.cost_to_go: CostToGo = cost_to_go(self.lattice, self.goal_cell)
         # observed layers (NaN elsewhere), shared by every route read from this cost-to-go
         self._elevation = np.where(terrain.observed, terrain.elevation, np.nan)
@@ -103,10 +111,26 @@ class Planner:
         """``(rows, cols)`` cost-to-go (Wh) in the air; inf where flight cannot reach the goal."""
         return self.cost_to_go.air_layer()
 
+    def check_position(self, xy: XY, what: str) -> tuple[int, int]:
+        """The cell of a start or goal ``xy`` (m); :class:`InputError` naming ``what`` if it is off the map,
+        unobserved, on an obstacle, outside the fence, or under a ceiling lower than what stands there."""
+        i, j = locate(self.terrain, xy, what)
+        if self.fence is not None:
+            self.fence.check_position(xy, what)
+        if self.model.flies:
+            ceiling = min(self.model.lattice.ceiling_m, self.fence.ceiling_at(*xy) if self.fence else math.inf)
+            standing = float(self.terrain.surface[i, j] - self.terrain.elevation[i, j])
+            if standing > ceiling:
+                raise InputError(
+                    f"the ceiling at the {what} ({ceiling:g} m above ground) is below what stands there, "
+                    f"{standing:.1f} m above ground: raise the ceiling or move the {what}"
+                )
+        return i, j
+
     def route(self, start: XY, what: str = "start") -> Route:
         """The minimum-energy route from ``start`` (m), or an infeasible :class:`Route` with the reason."""
         start = (float(start[0]), float(start[1]))
-        i, j = locate(self.terrain, start, what)
+        i, j = self.check_position(start, what)
         if self.lattice.ground_valid[i, j].any():
             state = self.cost_to_go.start_state(i, j)
             if np.isfinite(self.cost_to_go.value[state]):
@@ -141,7 +165,7 @@ class Planner:
         unobserved, on an obstacle, or the platform does not fit or cannot land there."""
         other = copy.copy(self)
         other.goal = (float(goal[0]), float(goal[1]))
-        other.goal_cell = locate(self.terrain, other.goal, "goal")
+        other.goal_cell = other.check_position(other.goal, "goal")
         problem = other._goal_problem()
         if problem is not None:
             raise InputError(problem)
@@ -492,6 +516,7 @@ class Plan:
             "goal": [self.goal[0], self.goal[1]],
             "params": self.params.to_dict(),
             "routes": [r.to_dict() for r in self.routes],
+            "fence": None if self.planner.fence is None else self.planner.fence.to_geojson(),
             "mean_payload_energy_wh": self.mean_energy("payload_energy_wh"),
             "mean_team_energy_wh": self.mean_energy("team_energy_wh"),
             "lattice": {
@@ -530,21 +555,32 @@ def plan(
     *,
     platform: str = "harp",
     overrides: dict[str, Any] | None = None,
+    fence: Fence | None = None,
 ) -> Plan:
-    """Plan ``platform``'s minimum-energy routes from every start to ``goal`` on one cost-to-go."""
+    """Plan ``platform``'s minimum-energy routes from every start to ``goal`` on one cost-to-go, inside
+    ``fence`` if given."""
     if not starts:
         raise InputError("give at least one start")
     names = [f"start {k}" if len(starts) > 1 else "start" for k in range(1, len(starts) + 1)]
+    if fence:
+        rasterize(fence, terrain.grid)  # a fence that leaves nothing open says so before any start is judged
     locate(terrain, goal, "goal")
     for name, start in zip(names, starts, strict=True):
         locate(terrain, start, name)  # fail on a bad start before the search, not after
-    planner = Planner(terrain, goal, platform=platform, overrides=overrides)
+        if fence:
+            fence.check_position((float(start[0]), float(start[1])), name)
+    planner = Planner(terrain, goal, platform=platform, overrides=overrides, fence=fence)
     routes = [planner.route(s, name) for name, s in zip(names, starts, strict=True)]
     return Plan(planner.platform, planner.goal, planner.params, routes, planner)
 
 
 def compare_platforms(
-    terrain: TerrainMap, goal: XY, starts: list[XY], *, overrides: dict[str, Any] | None = None
+    terrain: TerrainMap,
+    goal: XY,
+    starts: list[XY],
+    *,
+    overrides: dict[str, Any] | None = None,
+    fence: Fence | None = None,
 ) -> dict[str, Plan]:
     """:func:`plan` for every platform (``harp``, ``monolithic``, ``aerial``, ``ground``) on the same inputs."""
-    return {name: plan(terrain, goal, starts, platform=name, overrides=overrides) for name in PLATFORMS}
+    return {name: plan(terrain, goal, starts, platform=name, overrides=overrides, fence=fence) for name in PLATFORMS}

@@ -59,6 +59,8 @@ class MapRecord(Base):
     geo_origin: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     summary: Mapped[dict[str, Any]] = mapped_column(JSON)
     meta: Mapped[dict[str, Any]] = mapped_column(JSON)
+    fence: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    """The site's geofence as GeoJSON in the map frame (:meth:`planner.fence.Fence.to_geojson`), if set."""
 
     plans: Mapped[list[PlanRecord]] = relationship(back_populates="map", cascade="all, delete-orphan")
 
@@ -76,6 +78,8 @@ class PlanRecord(Base):
     starts: Mapped[list[Any]] = mapped_column(JSON)
     """The starts the plan was made with; starts added later are in :attr:`route_rows` only."""
     params: Mapped[dict[str, Any]] = mapped_column(JSON)
+    fence: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    """The map's fence when the plan was made (GeoJSON, map frame): a later change of it makes a new plan."""
     cost_to_go_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
     """Content hash of ``cost_to_go/<hash>.npz`` (ground and air layers of V), if kept."""
 

@@ -33,8 +33,13 @@ def _point(text: str, option: str) -> XY:
 
 
 def _inputs(
-    map_path: Path, goal: str | None, starts: list[str] | None, params: Path | None, preset: str | None = None
-) -> tuple[Any, XY, list[XY], Any]:
+    map_path: Path,
+    goal: str | None,
+    starts: list[str] | None,
+    params: Path | None,
+    preset: str | None = None,
+    fence_path: Path | None = None,
+) -> tuple[Any, XY, list[XY], Any, Any]:
     from planner.platforms import load_overrides
     from planner.terrain import TerrainMap
 
@@ -47,11 +52,30 @@ def _inputs(
     try:
         terrain = TerrainMap.load(map_path)
         overrides = load_overrides(params) if params is not None else None
+        fence = _load_fence(fence_path, terrain) if fence_path is not None else None
     except InputError as exc:
         fail(str(exc))
     if preset is not None:
         overrides = {**(overrides or {}), "preset": preset}
-    return terrain, goal_xy, start_xy, overrides
+    return terrain, goal_xy, start_xy, overrides, fence
+
+
+def _load_fence(path: Path, terrain: Any) -> Any:
+    """The GeoJSON fence at ``path`` (:func:`planner.fence.fence_from_geojson`) placed on ``terrain``."""
+    import json
+
+    from planner.fence import fence_from_geojson
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read the fence {path}: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"the fence {path} is not JSON: {exc}") from None
+    try:
+        return fence_from_geojson(data, terrain.geo_origin)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
 
 
 MapArg = Annotated[Path, typer.Argument(metavar="MAP.npz", help="Terrain map written by `harp map`.")]
@@ -79,6 +103,16 @@ PresetOpt = Annotated[
     ),
 ]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the plan as JSON on stdout.")]
+FenceOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--fence",
+        metavar="FILE",
+        help='GeoJSON geofence: Polygon features with properties {"zone": "keep_in"|"keep_out", "ceiling_m": '
+        "metres above ground or null}; WGS84 [lon, lat] on a geo-referenced map, or map-frame metres with "
+        '"frame": "map" at the top. The routes never leave the keep-in nor enter a keep-out.',
+    ),
+]
 
 
 @app.command("plan")
@@ -91,6 +125,7 @@ def plan_command(
     ] = "harp",
     params: ParamsOpt = None,
     preset: PresetOpt = None,
+    fence: FenceOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Plan minimum-energy routes and mobility modes from each start to the goal on one cost-to-go. The search
@@ -99,10 +134,10 @@ def plan_command(
     from planner.compiled import compiled_kernels
     from planner.plan import plan
 
-    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params, preset)
+    terrain, goal_xy, starts, overrides, site_fence = _inputs(map_path, goal, start, params, preset, fence)
     try:
         with compiled_kernels():
-            result = plan(terrain, goal_xy, starts, platform=platform, overrides=overrides)
+            result = plan(terrain, goal_xy, starts, platform=platform, overrides=overrides, fence=site_fence)
     except InputError as exc:
         fail(str(exc))
     if as_json:
@@ -146,6 +181,7 @@ def compare_command(
             "with the paper's figures where the goal and starts are the paper's case 1.",
         ),
     ] = False,
+    fence: FenceOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Plan the four platforms (harp, monolithic, aerial, ground) on the same map, goal and starts."""
@@ -153,10 +189,10 @@ def compare_command(
     from planner.plan import compare_platforms
     from planner.report import comparison_report, report_text
 
-    terrain, goal_xy, starts, overrides = _inputs(map_path, goal, start, params, preset)
+    terrain, goal_xy, starts, overrides, site_fence = _inputs(map_path, goal, start, params, preset, fence)
     try:
         with compiled_kernels():
-            plans = compare_platforms(terrain, goal_xy, starts, overrides=overrides)
+            plans = compare_platforms(terrain, goal_xy, starts, overrides=overrides, fence=site_fence)
     except InputError as exc:
         fail(str(exc))
     summary = comparison_report(plans, goal_xy, starts)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from fastapi import APIRouter, File, Form, Query, UploadFile, status
@@ -11,7 +11,7 @@ from fastapi.concurrency import run_in_threadpool
 from backend.auth import access
 from backend.deps import MAX_ID, ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
-from backend.schemas import ErrorBody, LayerName, LayerRead, MapList, MapRead
+from backend.schemas import ErrorBody, FenceBody, FenceRead, LayerName, LayerRead, MapList, MapRead
 from backend.services import maps as service
 from backend.services import surveys
 from planner.errors import InputError
@@ -171,6 +171,55 @@ def get_layer(
         origin=[record.origin_x, record.origin_y],
         values=cleaned,
     )
+
+
+FenceFrame = Annotated[
+    Literal["map", "wgs84"] | None,
+    Query(
+        description="positions as [lon, lat] (wgs84) or map-frame metres (map); default wgs84 on a geo-referenced map"
+    ),
+]
+
+
+@router.get(
+    "/{map_id}/fence",
+    response_model=FenceRead,
+    responses=ERRORS,
+    summary="The site's geofence as GeoJSON: one keep-in and any keep-outs, with their ceilings",
+)
+def get_fence(map_id: PathId, session: SessionDep, frame: FenceFrame = None) -> FenceRead:
+    record = service.get_map_record(session, map_id)
+    fence = service.map_fence(record)
+    if fence is None:
+        raise service.NotFound(f"map {map_id} has no fence")
+    return FenceRead.model_validate(service.fence_geojson(record, fence, frame))
+
+
+@router.put(
+    "/{map_id}/fence",
+    response_model=FenceRead,
+    responses=ERRORS,
+    summary="Set the site's geofence (GeoJSON); plans made from now on stay inside it",
+)
+def put_fence(map_id: PathId, body: FenceBody, ctx: ContextDep) -> FenceRead:
+    with ctx.sessions() as session, session.begin():
+        record = service.get_map_record(session, map_id)
+        fence = service.set_fence(session, record, body.model_dump(mode="json", exclude_none=False))
+        return FenceRead.model_validate(service.fence_geojson(record, fence, body.frame))
+
+
+@router.delete(
+    "/{map_id}/fence",
+    status_code=status.HTTP_204_NO_CONTENT,
+    responses=ERRORS,
+    summary="Remove the site's geofence (plans made inside it keep it)",
+)
+def delete_fence(map_id: PathId, ctx: ContextDep) -> None:
+    with ctx.sessions() as session, session.begin():
+        record = service.get_map_record(session, map_id)
+        if record.fence is None:
+            raise service.NotFound(f"map {map_id} has no fence")
+        record.fence = None
 
 
 @router.delete(

@@ -38,8 +38,8 @@ async def create_plan(body: PlanCreate, ctx: ContextDep) -> PlanRead:
 def _create_plan(body: PlanCreate, ctx: AppContext) -> PlanRead:
     """Load the map, search, store the plan and its cost-to-go: all of it off the event loop."""
     with ctx.sessions() as session:
-        _, terrain = service.load_map_terrain(session, ctx.store, body.map_id)
-    result = service.compute_plan(terrain, body.goal, body.starts, body.platform, body.params)
+        _, terrain, fence = service.load_map_terrain(session, ctx.store, body.map_id)
+    result = service.compute_plan(terrain, body.goal, body.starts, body.platform, body.params, fence)
     with ctx.sessions() as session, session.begin():
         record = service.record_plan(session, ctx.store, body.map_id, result)
         ctx.planners.put(record.id, result.planner)
@@ -59,8 +59,8 @@ async def compare(body: PlanCompare, ctx: ContextDep) -> CompareRead:
 
 def _compare(body: PlanCompare, ctx: AppContext) -> CompareRead:
     with ctx.sessions() as session:
-        _, terrain = service.load_map_terrain(session, ctx.store, body.map_id)
-    results = service.compute_comparison(terrain, body.goal, body.starts, body.params)
+        _, terrain, fence = service.load_map_terrain(session, ctx.store, body.map_id)
+    results = service.compute_comparison(terrain, body.goal, body.starts, body.params, fence)
     plans = []
     with ctx.sessions() as session, session.begin():
         for result in results.values():

@@ -16,7 +16,9 @@ from backend.errors import InvalidInput, NotFound, TooLarge
 __all__ = ["NotFound"]
 from backend.services.files import ContentStore
 from planner.errors import CloudTooLargeError, InputError
+from planner.fence import Fence, fence_from_geojson, rasterize
 from planner.geo import GeoOrigin
+from planner.grid import Grid
 from planner.ingest import SUPPORTED, CloudFilters, prepare_points
 from planner.rasterize import build_terrain_map
 from planner.terrain import TerrainMap, TerrainParams
@@ -189,3 +191,39 @@ def load_demo_map(sessions: sessionmaker[Session], store: ContentStore, *, force
             name="demo: field course (synthetic)",
             source_filename="synthetic:field-course",
         )
+
+
+# --- the site's geofence ------------------------------------------------------------------------------
+
+
+def map_fence(record: MapRecord) -> Fence | None:
+    """The map's stored fence (kept in the map frame), or None."""
+    return fence_from_geojson(record.fence) if record.fence else None
+
+
+def _geo_origin(record: MapRecord) -> GeoOrigin | None:
+    return GeoOrigin.from_dict(record.geo_origin) if record.geo_origin else None
+
+
+def set_fence(session: Session, record: MapRecord, geojson: dict[str, Any]) -> Fence:
+    """Check ``geojson`` against the map (simple polygons, somewhere left open) and store it in the map frame;
+    :class:`InvalidInput` naming the cause, and nothing stored, if it is bad. Plans made before keep theirs."""
+    grid = Grid(record.rows, record.cols, record.resolution_m, record.origin_x, record.origin_y)
+    try:
+        fence = fence_from_geojson(geojson, _geo_origin(record))
+        if not fence:
+            raise InputError("the fence has no zone: give a keep_in or keep_out polygon (DELETE removes a fence)")
+        rasterize(fence, grid)
+    except InputError as exc:
+        raise InvalidInput(str(exc)) from None
+    record.fence = fence.to_geojson()
+    session.flush()
+    return fence
+
+
+def fence_geojson(record: MapRecord, fence: Fence, frame: str | None) -> dict[str, Any]:
+    """``fence`` as GeoJSON in ``frame`` (default: WGS84 where the map has a geo origin, else the map frame)."""
+    origin = _geo_origin(record)
+    if frame == "wgs84" and origin is None:
+        raise InvalidInput(f"map {record.id} has no geo origin: its fence is in the map frame only (frame=map)")
+    return {"map_id": record.id, **fence.to_geojson(origin if frame != "map" else None)}

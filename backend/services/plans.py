@@ -12,10 +12,11 @@ from sqlalchemy.orm import Session
 
 from backend.errors import InvalidInput, NotFound
 from backend.services.files import ContentStore
-from backend.services.maps import get_map_record, load_terrain
+from backend.services.maps import get_map_record, load_terrain, map_fence
 
 __all__ = ["get_map_record"]
 from planner.errors import InputError
+from planner.fence import Fence, fence_from_geojson
 from planner.plan import Plan, Planner, compare_platforms, compile_kernels, plan
 from planner.route import Route
 from storage.models import MapRecord, PlanRecord, PlanRoute
@@ -59,17 +60,23 @@ class PlannerCache:
                 self._items.popitem(last=False)
 
 
-def compute_plan(terrain: Any, goal: list[float], starts: list[list[float]], platform: str, params: dict) -> Plan:
-    """Blocking: the search (run it in a worker thread)."""
+def compute_plan(
+    terrain: Any, goal: list[float], starts: list[list[float]], platform: str, params: dict, fence: Fence | None
+) -> Plan:
+    """Blocking: the search (run it in a worker thread), inside the map's ``fence``."""
+    xy = [(s[0], s[1]) for s in starts]
     try:
-        return plan(terrain, (goal[0], goal[1]), [(s[0], s[1]) for s in starts], platform=platform, overrides=params)
+        return plan(terrain, (goal[0], goal[1]), xy, platform=platform, overrides=params, fence=fence)
     except InputError as exc:
         raise InvalidInput(str(exc)) from None
 
 
-def compute_comparison(terrain: Any, goal: list[float], starts: list[list[float]], params: dict) -> dict[str, Plan]:
+def compute_comparison(
+    terrain: Any, goal: list[float], starts: list[list[float]], params: dict, fence: Fence | None
+) -> dict[str, Plan]:
+    xy = [(s[0], s[1]) for s in starts]
     try:
-        return compare_platforms(terrain, (goal[0], goal[1]), [(s[0], s[1]) for s in starts], overrides=params)
+        return compare_platforms(terrain, (goal[0], goal[1]), xy, overrides=params, fence=fence)
     except InputError as exc:
         raise InvalidInput(str(exc)) from None
 
@@ -85,6 +92,7 @@ def record_plan(session: Session, store: ContentStore, map_id: int, result: Plan
         goal=[result.goal[0], result.goal[1]],
         starts=[[r.start[0], r.start[1]] for r in result.routes],
         params=result.params.to_dict(),
+        fence=None if result.planner.fence is None else result.planner.fence.to_geojson(),
         routes=[r.to_dict() for r in result.routes],
         cost_to_go_hash=store.put_arrays("cost_to_go", layers),
     )
@@ -114,6 +122,7 @@ def plan_read(record: PlanRecord) -> dict[str, Any]:
         "goal": record.goal,
         "starts": [r["start"] for r in record.routes],  # those the plan was made with, then those added
         "params": record.params,
+        "fence": record.fence,
         "routes": record.routes,
         "mean_payload_energy_wh": mean("payload_energy_wh"),
         "mean_team_energy_wh": mean("team_energy_wh"),
@@ -122,7 +131,9 @@ def plan_read(record: PlanRecord) -> dict[str, Any]:
 
 def plan_inputs(session: Session, plan_id: int) -> Row[Any]:
     """What a plan was made from (map, goal, platform, parameters), without loading its routes."""
-    query = select(PlanRecord.id, PlanRecord.map_id, PlanRecord.goal, PlanRecord.platform, PlanRecord.params)
+    query = select(
+        PlanRecord.id, PlanRecord.map_id, PlanRecord.goal, PlanRecord.platform, PlanRecord.params, PlanRecord.fence
+    )
     inputs = session.execute(query.where(PlanRecord.id == plan_id)).one_or_none()
     if inputs is None:
         raise NotFound(f"plan {plan_id} not found")
@@ -133,7 +144,9 @@ def rebuild_planner(inputs: Row[Any], map_record: MapRecord, store: ContentStore
     """Plan again from a plan's stored inputs (blocking), and cache it."""
     terrain = load_terrain(store, map_record)
     used = {k: v for k, v in inputs.params.items() if k != "platform"}  # the full set the plan recorded
-    planner = Planner(terrain, (inputs.goal[0], inputs.goal[1]), platform=inputs.platform, overrides=used)
+    fence = fence_from_geojson(inputs.fence) if inputs.fence else None
+    goal = (inputs.goal[0], inputs.goal[1])
+    planner = Planner(terrain, goal, platform=inputs.platform, overrides=used, fence=fence)
     cache.put(inputs.id, planner)
     return planner
 
@@ -165,6 +178,7 @@ def route_for_start(planner: Planner, start: list[float]) -> Route:
         raise InvalidInput(str(exc)) from None
 
 
-def load_map_terrain(session: Session, store: ContentStore, map_id: int) -> tuple[MapRecord, Any]:
+def load_map_terrain(session: Session, store: ContentStore, map_id: int) -> tuple[MapRecord, Any, Fence | None]:
+    """A map's record, its terrain and its site fence (the fence plans on it stay inside)."""
     record = get_map_record(session, map_id)
-    return record, load_terrain(store, record)
+    return record, load_terrain(store, record), map_fence(record)
