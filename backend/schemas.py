@@ -199,6 +199,11 @@ class SurveyCreate(Model):
     altitude_m: float | None = Field(None, gt=0, le=120, examples=[4.0])
     line_spacing_m: float | None = Field(None, gt=0, le=1000)
     overlap: float = Field(0.3, ge=0, lt=1, description="share of a swath its neighbour covers again")
+    raise_altitude: bool = Field(
+        False,
+        description="when the altitude is too low for what stands under the lines (the map's surface), fly the "
+        "same lines higher instead of refusing the survey (422)",
+    )
     angle_deg: float | None = Field(None, ge=-360, le=360, description="line direction (default: the longest edge)")
     speed_mps: float = Field(2.0, gt=0, le=15)
     home: XYPair | None = Field(
@@ -234,6 +239,9 @@ class SurveyRead(Model):
 
     polygon: list[list[float]] = Field(description="the area, map frame (m)")
     altitude_m: float = Field(examples=[4.0])
+    altitude_raised_from_m: float | None = Field(
+        None, description="the altitude asked for, where raise_altitude raised it over what stands under the lines"
+    )
     line_spacing_m: float = Field(examples=[4.8])
     swath_m: float = Field(examples=[6.9])
     overlap: float = Field(examples=[0.3])
@@ -665,6 +673,11 @@ class SurveyRequest(BaseModel):
     )
     speed_mps: float = Field(2.0, gt=0, le=20, description="Survey speed (m/s).")
     home_m: tuple[float, float, float] | None = Field(None, description="Takeoff and landing point (map frame, m).")
+    raise_altitude: bool = Field(
+        False,
+        description="with map_id: when the altitude is too low for what stands under the lines, fly the same "
+        "lines higher instead of refusing (422)",
+    )
 
     @model_validator(mode="after")
     def _one_polygon(self) -> SurveyRequest:

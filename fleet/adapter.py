@@ -43,6 +43,7 @@ from typing import Any, Generic, Literal, Self, TypeVar
 from fleet.commands import Abort, Command, Hold, Resume
 from fleet.errors import CommandFailure, CommandRejected
 from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.fence import Fence
 from planner.platforms import PlatformParams
 from planner.route import Route
 from planner.terrain import TerrainMap
@@ -306,6 +307,8 @@ class MissionSetup:
     start_t_s: float = 0.0
     """The mission time (s) the adapter's clock starts at: a resumed mission's records go on from its first
     part's instead of starting again at 0."""
+    fence: Fence | None = None
+    """The site's geofence the fleet watches: a module outside it is a ``fence_breach``, and the team holds."""
 
 
 class FleetAdapter(ABC):

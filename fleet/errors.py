@@ -99,6 +99,12 @@ class LeftOffboard(CommandFailure):
     code = "left_offboard"
 
 
+class FenceNotSet(CommandFailure):
+    """A vehicle did not take the site's geofence, or read back another one: the team does not start."""
+
+    code = "fence_not_set"
+
+
 class LocksNotReady(CommandFailure):
     """A lock host's parameters do not enable the docking locks as they are wired (PX4's gripper is off by
     default): docking would fail, so the team does not start."""
@@ -122,6 +128,13 @@ class Collision(CommandFailure):
     """A module's body met something standing in the world: that module is lost, the mission ends."""
 
     code = "collision"
+
+
+class FenceBreach(CommandFailure):
+    """A module left the site's fence (out of the keep-in, into a keep-out, over a ceiling): the team holds and
+    an operator decides."""
+
+    code = "fence_breach"
 
 
 class CommandTimeout(CommandFailure):

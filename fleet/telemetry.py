@@ -25,6 +25,7 @@ EventKind = Literal[
     "resumed",
     "aborted",
     "collision",
+    "fence_breach",
 ]
 EVENT_KINDS: tuple[str, ...] = get_args(EventKind)
 

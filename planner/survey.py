@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planner.energy import EnergyParams, battery_budget_wh, flight_power_w
+from planner.flight import max_filter_square
 from planner.terrain import TerrainMap
 
 FloatArray = NDArray[np.float64]
@@ -392,3 +393,59 @@ def simulated_world(terrain: TerrainMap, cloud: ArrayLike | None) -> FloatArray:
     empty = np.ones(terrain.shape, dtype=bool)
     empty[i[inside], j[inside]] = False
     return np.vstack([pts, surface_points(terrain, empty)])
+
+
+SCOUT_REACH_M = 1.0
+"""How far from its track the scout's body may be (m): its half-span and its tracking error, rounded up."""
+
+
+@dataclass(frozen=True)
+class SurveyClearance:
+    """How a level survey flight clears what stands under its track (see :func:`survey_clearance`)."""
+
+    margin_m: float
+    """Least height (m) of the flight above the highest surface within the scout's reach of its track."""
+    worst_xy: tuple[float, float]
+    """Where that is (m, map frame)."""
+    top_m: float
+    """The surface there (m, map frame)."""
+    top_above_home_m: float
+    """That top above the home's ground (m)."""
+    needed_altitude_m: float
+    """The least altitude above home that clears every top by the clearance (m)."""
+
+
+def survey_clearance(
+    terrain: TerrainMap,
+    waypoints_m: ArrayLike,
+    home_xy_m: tuple[float, float],
+    altitude_m: float,
+    *,
+    clearance_m: float,
+    reach_m: float = SCOUT_REACH_M,
+) -> SurveyClearance:
+    """The survey's margin over the map's surface: the scout flies level at ``altitude_m`` above the ground at
+    home, out to the first waypoint, along the pattern and back home (its mission's altitudes are relative to
+    home). Samples every half cell; the surface is the highest within ``reach_m`` (a square window)."""
+    res = terrain.resolution
+    home = np.asarray(home_xy_m, dtype=np.float64)
+    track = np.vstack([home, np.asarray(waypoints_m, dtype=np.float64).reshape(-1, 2), home])
+    seg = np.diff(track, axis=0)
+    steps = np.maximum(1, np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / (0.5 * res))).astype(int)
+    samples = np.vstack([track[k] + seg[k] * (np.arange(n)[:, None] / n) for k, n in enumerate(steps)] + [track[-1:]])
+    surface = np.fmax(terrain.surface, np.where(terrain.observed, terrain.elevation, np.nan))
+    tops = max_filter_square(surface, math.ceil(reach_m / res - 1e-9))
+    i, j = terrain.grid.cell_of(samples[:, 0], samples[:, 1])
+    on = (i >= 0) & (i < terrain.grid.rows) & (j >= 0) & (j < terrain.grid.cols)
+    top = np.full(len(samples), -np.inf)
+    top[on] = tops[i[on], j[on]]
+    home_ground = terrain.ground_height_m(float(home[0]), float(home[1]), 0.0)
+    worst = int(np.argmax(top))
+    highest = float(top[worst]) if np.isfinite(top[worst]) else home_ground
+    return SurveyClearance(
+        margin_m=home_ground + altitude_m - highest,
+        worst_xy=(float(samples[worst, 0]), float(samples[worst, 1])),
+        top_m=highest,
+        top_above_home_m=highest - home_ground,
+        needed_altitude_m=highest + clearance_m - home_ground,
+    )

@@ -3,8 +3,8 @@ namespace by ``tests/test_px4_sitl.py`` (``px4-sitl exec python -m tests.px4_ses
 object of what it saw, which the test judges.
 
 ``single``: instance 0 as the scout. Telemetry and energy from real battery messages, the home position,
-the events metadata, a mission round trip, an arming refusal with PX4's reason, arming from the mode PX4 left
-it in, a takeoff confirmed by its climb, an offboard
+the events metadata, the site's geofence uploaded at connect and read back, a mission round trip, an arming
+refusal with PX4's reason, arming from the mode PX4 left it in, a takeoff confirmed by its climb, an offboard
 move, landing. ``survey``: instance 0 flies a scout survey mission to its own landing. ``formation``: PX4
 instances 1 and 5 are rover 1 and the payload of a team whose other modules are simulated; the team flies
 one formation leg. ``homes`` prints where the formation's PX4 instances start.
@@ -24,6 +24,7 @@ from fleet.errors import CommandFailure
 from fleet.mavlink import MavlinkFleetAdapter
 from fleet.mavlink.client import FlightTarget
 from fleet.mavlink.protocol import MAV, MissionItem
+from planner.fence import Fence, Zone
 from planner.geo import GeoOrigin
 
 HOME = GeoOrigin(47.397742, 8.545594, 489.4)
@@ -39,8 +40,17 @@ async def _until(condition, timeout_s: float, what: str) -> float:
     return time.monotonic() - start
 
 
-def _adapter() -> MavlinkFleetAdapter:
+def _box(x0: float, y0: float, x1: float, y1: float) -> np.ndarray:
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+
+SITE_FENCE = Fence(Zone("keep_in", _box(-60, -60, 60, 60), 40.0), (Zone("keep_out", _box(20, 20, 30, 30)),))
+"""A site fence around the home (map frame, metres from it): a keep-in and a keep-out clear of the flight."""
+
+
+def _adapter(fence: Fence | None = None) -> MavlinkFleetAdapter:
     return MavlinkFleetAdapter(
+        fence=fence,
         connections={"scout": "udpin:127.0.0.1:14540"},
         systems={"scout": 1},
         geo_origin=HOME,
@@ -53,8 +63,10 @@ def _adapter() -> MavlinkFleetAdapter:
 
 async def single() -> dict[str, Any]:
     out: dict[str, Any] = {}
-    async with _adapter() as fleet:
+    async with _adapter(SITE_FENCE) as fleet:  # the fence is uploaded and read back as the adapter starts
         scout = fleet.client("scout")
+        fence = await scout.download_mission(mission_type=MAV.MAV_MISSION_TYPE_FENCE)
+        out["fence_commands"] = [item.command for item in fence]
         await _until(lambda: scout.prearm_ok is not False and scout.home is not None, 40.0, "pre-arm checks and home")
         out["mode_at_connect"] = scout.mode
         out["events_known"] = 0 if scout.events is None else len(scout.events)  # read over MAVLink FTP
@@ -111,8 +123,10 @@ async def survey() -> dict[str, Any]:
     from planner.survey import survey_pattern
 
     out: dict[str, Any] = {}
-    async with _adapter() as fleet:
+    async with _adapter(SITE_FENCE) as fleet:  # the fence is uploaded and read back as the adapter starts
         scout = fleet.client("scout")
+        fence = await scout.download_mission(mission_type=MAV.MAV_MISSION_TYPE_FENCE)
+        out["fence_commands"] = [item.command for item in fence]
         await _until(lambda: scout.prearm_ok is not False and scout.home is not None, 40.0, "pre-arm checks and home")
         home = fleet.estimate("scout")[0]
         x, y = float(home[0]), float(home[1])

@@ -103,3 +103,27 @@ def test_geojson_schema_refuses_what_is_not_a_fence(demo):
     huge = _polygon("keep_out", [[float(k), float(k % 2)] for k in range(3000)])
     assert client.put(f"/api/v1/maps/{map_id}/fence", json=_fence(huge)).status_code == 422
     assert client.get(f"/api/v1/maps/{map_id}/fence").status_code == 404
+
+
+def test_a_mission_that_leaves_the_site_s_fence_holds_and_asks_for_an_operator(demo):
+    from sqlalchemy import select
+
+    from storage.models import EventRecord
+    from tests.mission_fixtures import create, wait_for
+
+    client, ctx, map_id = demo
+    plan = client.post("/api/v1/plans", json={"map_id": map_id, "goal": GOAL, "starts": [START]}).json()
+    air = _air_points(plan["routes"][0])
+    x_mid = float(np.median(air[:, 0]))
+    # the site's fence is drawn after the plan: a keep-out across the course where the route flies
+    band = [[x_mid - 0.5, -1.0], [x_mid + 0.5, -1.0], [x_mid + 0.5, 9.0], [x_mid - 0.5, 9.0]]
+    assert client.put(f"/api/v1/maps/{map_id}/fence", json=_fence(_polygon("keep_out", band, 10.0, "tower"))).is_success
+    mission = create(client, plan["id"])
+    body = wait_for(client, mission["id"], {"paused", "completed", "failed"})
+    assert body["state"] == "paused" and body["awaiting_operator"], body
+    with ctx.sessions() as session:
+        events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mission["id"])).all()
+    kinds = [e.kind for e in events]
+    assert "fence_breach" in kinds and kinds.count("intervention_requested") == 1
+    breach = next(e for e in events if e.kind == "fence_breach")
+    assert "keep-out 'tower'" in breach.data["reason"]

@@ -71,10 +71,22 @@ def test_survey_command(tmp_path, map_file):
         cli, ["survey", "0,0;18,0;18,8;0,8", "--map", str(map_file), "--overlap", "0.5", "--spacing", "3", "--json",
               "-o", str(tmp_path / "survey.plan")],
     )  # fmt: skip
-    assert out.exit_code == 0, out.output
-    figures = json.loads(out.stdout)
-    assert figures["line_spacing_m"] == 3.0 and figures["swath_m"] == 6.0 and figures["lines"] == 2
-    assert plan_problems(json.loads((tmp_path / "survey.plan").read_text())) == []
+    # 3 m lines at 50 % overlap fly at 1.73 m: too low over the course's 0.55 m boxes, with 1.5 m to keep
+    assert (
+        out.exit_code == 2 and "too low for what stands at" in out.output and "at 1.73 m above its home" in out.output
+    )
+    raised = runner.invoke(
+        cli, ["survey", "0,0;18,0;18,8;0,8", "--map", str(map_file), "--overlap", "0.5", "--spacing", "3", "--json",
+              "--raise-altitude", "-o", str(tmp_path / "survey.plan")],
+    )  # fmt: skip
+    assert raised.exit_code == 0, raised.output
+    figures = json.loads(raised.stdout)
+    assert figures["line_spacing_m"] == 3.0 and figures["lines"] == 2  # the same lines, higher
+    assert figures["altitude_raised_from_m"] == pytest.approx(1.732, abs=1e-3) and figures["altitude_m"] == 2.2
+    plan = json.loads((tmp_path / "survey.plan").read_text())
+    assert plan_problems(plan) == []
+    waypoints = [i for i in plan["mission"]["items"] if i["command"] == 16]  # MAV_CMD_NAV_WAYPOINT
+    assert waypoints and {i["params"][6] for i in waypoints} == {2.2}
 
 
 def test_survey_command_flies_the_simulated_scout_and_its_scan_maps_and_plans_on_the_ground(tmp_path, map_file):
@@ -142,6 +154,12 @@ def test_stored_plan_exports_over_rest_and_cli(api, tmp_path, monkeypatch):
     assert (
         r.status_code == 200 and plan_problems(r.json()) == [] and json.loads(r.headers["x-harp-survey"])["lines"] >= 1
     )
+    low = {"map_id": map_id, "polygon_m": [[0, 0], [18, 0], [18, 8]], "altitude_m": 1.5}  # the boxes need 2.1 m
+    r = client.post("/api/v1/exports/survey", json=low)
+    assert r.status_code == 422 and "too low for what stands at" in r.json()["error"], r.text
+    r = client.post("/api/v1/exports/survey", json={**low, "raise_altitude": True})
+    figures = json.loads(r.headers["x-harp-survey"])
+    assert r.status_code == 200 and figures["altitude_raised_from_m"] == 1.5 and figures["altitude_m"] >= 2.0
     assert client.get("/api/v1/exports/plans/999/qgc").status_code == 404
     assert client.get(f"/api/v1/exports/plans/{plan_id}/qgc", params={"leg": 2}).status_code == 422
     assert client.post("/api/v1/exports/survey", json={"polygon_m": [[0, 0], [1, 0], [1, 1]]}).status_code == 422

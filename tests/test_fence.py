@@ -171,3 +171,30 @@ def test_a_ceiling_below_what_stands_at_the_goal_is_refused():
         plan(terrain, (8.25, 8.25), [(1.0, 1.0)], fence=fence)
     with pytest.raises(InputError, match="ceiling at the goal"):
         plan(terrain, (8.25, 8.25), [(1.0, 1.0)], overrides={"lattice": {"ceiling_m": 4.0}})
+
+
+def test_the_simulated_team_holds_and_asks_when_a_module_leaves_the_fence(wall):
+    """A fence drawn after the plan, across its flight: the sim watches it as an autopilot's geofence does."""
+    from fleet.commands import commands_from_route
+    from fleet.sim.team import SimTeam, start_pose_for_route
+
+    made, terrain = wall
+    (route,) = plan(terrain, made.goal, made.starts).routes
+    fence = Fence(keep_out=(Zone("keep_out", _box(10.0, -1.0, 14.0, 11.0), None, "new crane"),))
+    team = SimTeam(terrain=terrain, start=start_pose_for_route(route), fence=fence)
+    results = []
+    for command in commands_from_route(route):
+        results.append(team.execute(command))
+        if not results[-1].ok:
+            break
+    failed = results[-1]
+    assert failed.failure.code == "fence_breach" and "keep-out 'new crane'" in failed.failure.message
+    kinds = [e.kind for e in team.events]
+    assert kinds.count("fence_breach") == 1 and "collision" not in kinds
+    assert kinds.index("fence_breach") < kinds.index("intervention_requested")
+    breach = next(e for e in team.events if e.kind == "fence_breach")
+    x = breach.data["position_m"][0]
+    assert 10.0 <= x <= 14.0 and breach.module in ("payload", "rover1", "rover2", "rover3", "rover4")
+    team.advance(3.0)  # the team holds where it stopped: no module drifts on into the zone
+    speeds = [np.linalg.norm(m.velocity_mps) for m in team.telemetry().modules if m.module != "scout"]
+    assert max(speeds) < 0.2

@@ -216,3 +216,34 @@ def test_a_lock_that_answers_in_progress_is_waited_for_not_commanded_again():
     released, engaged, commands = asyncio.run(scenario())
     assert released == (False,) * 4 and engaged == (True,) * 4
     assert commands == 8  # one command per lock and way: no resend while the gripper works
+
+
+def test_the_site_fence_is_uploaded_read_back_and_watched():
+    """The adapter gives every vehicle the site's fence at connect (MAV_MISSION_TYPE_FENCE, read back), and a
+    module that leaves it fails the leg as a fence breach: the team holds and an operator decides."""
+    from planner.fence import Fence, Zone
+
+    start = StartPose(4.0, 2.0, 0.0, 15.0, flying_altitude_m=2.0)
+    path = np.array([[4.0, 2.0, 2.0], [12.0, 4.0, 2.0]])
+    box = np.array([[8.0, -5.0], [9.0, -5.0], [9.0, 10.0], [8.0, 10.0]])
+    fence = Fence(keep_out=(Zone("keep_out", box, None, "crane"),))
+
+    async def scenario():
+        with sim_vehicles(start=start) as (vehicles, base):
+            async with adapter_for(base, fence=fence) as fleet:
+                stored = vehicles.call(
+                    lambda t: {
+                        m: len(v.stored.get(MAV.MAV_MISSION_TYPE_FENCE, [])) for m, v in vehicles.vehicles.items()
+                    }
+                )
+                events = fleet.subscribe_events()
+                result = await fleet.run(FlyFormation(path=path, heading_deg=15.0))
+                await asyncio.sleep(0.2)
+                kinds = [e.kind for e in events.pending()]
+        return stored, result, kinds
+
+    stored, result, kinds = asyncio.run(scenario())
+    assert set(stored.values()) == {4}, stored  # every module, the keep-out's four vertices
+    assert result.failure is not None and result.failure.code == "fence_breach", result.failure
+    assert "keep-out 'crane'" in result.failure.message
+    assert kinds.count("fence_breach") == 1 and "intervention_requested" in kinds

@@ -31,6 +31,9 @@ pytestmark = [
 ]
 
 
+MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5001, 5002
+
+
 def _px4(*args: str, timeout_s: float = 60.0, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     run_env = {**os.environ, **(env or {})}
     return subprocess.run(
@@ -70,6 +73,11 @@ def _session(name: str, timeout_s: float) -> dict:
 def test_the_adapter_flies_one_px4_vehicle(px4_instance):
     out = _session("single", timeout_s=300.0)
     assert out["home"] is not None  # HOME_POSITION read
+    # PX4 took the site's fence (an inclusion square and an exclusion square, four vertices each) and kept it
+    assert (
+        out["fence_commands"]
+        == [MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION] * 4 + [MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION] * 4
+    )
     assert out["mission_round_trip"]
     assert out["climbed"]  # a takeoff confirmed by its climb, not by its acknowledgement
     # PX4 reports energy_consumed -1, and SITL counts no charge either (current_consumed stays 0): the energy

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from backend.services.maps import record_map
+from planner.survey import survey_pattern
 from planner.synthetic import field_course, scene_map
 from tests.mission_fixtures import field_map_with_scan, post_survey, wait_for
 
@@ -65,7 +66,7 @@ def test_a_survey_flies_and_its_scan_becomes_a_map_that_plans_like_the_map_it_su
         ({"polygon": [[1, 1], [9, 7], [9, 1], [1, 7]]}, "crosses itself: edges 0 and 2"),
         ({"polygon": [[1, 1], [30, 1], [30, 7], [1, 7]]}, "vertex 1 (30.00, 1.00) m lies outside the map"),
         ({"home": [40.0, 1.0]}, "home (40.00, 1.00) m lies outside the map"),
-        ({"speed_mps": 0.05, "altitude_m": 1.0, "overlap": 0.9}, "too large for the scout's battery"),
+        ({"speed_mps": 0.02, "altitude_m": 2.5, "overlap": 0.9}, "too large for the scout's battery"),
     ],
 )
 def test_an_area_the_scout_cannot_fly_gets_422_naming_why_and_no_mission(api, fields, expected):
@@ -111,3 +112,39 @@ def test_a_mavlink_survey_over_a_map_without_a_geo_origin_is_refused(api):
         map_id = record_map(session, ctx.store, terrain, None, name="local", source_filename="f").id
     response = post_survey(client, map_id, fleet="mavlink", fleet_options={}, start=False)
     assert response.status_code == 422 and "has no geo origin" in response.json()["error"]
+
+
+def _forest_map(ctx) -> int:  # the conifer band as the demo would store it
+    from backend.services.maps import record_map
+    from planner.synthetic import conifer_band, scene_map
+
+    scene = conifer_band()
+    with ctx.sessions() as session, session.begin():
+        record = record_map(
+            session, ctx.store, scene_map(scene), scene.points.astype("float32"), name="forest", source_filename="f"
+        )
+        return int(record.id)
+
+
+FOREST_AREA = [[1.0, 1.0], [29.0, 1.0], [29.0, 11.0], [1.0, 11.0]]
+
+
+def test_a_survey_below_the_canopy_is_refused_naming_the_tallest_tree_or_flown_higher_on_request(api):
+    client, ctx = api
+    map_id = _forest_map(ctx)
+    body = {"kind": "survey", "map_id": map_id, "polygon": FOREST_AREA, "altitude_m": 4.0, "home": [2.0, 6.0]}
+    low = client.post("/api/v1/missions", json=body)
+    assert low.status_code == 422, low.text
+    message = low.json()["error"]
+    assert "the survey at 4 m above its home is too low for what stands at" in message and "raise_altitude" in message
+    top = float(message.split("m above the home's ground")[0].rsplit(", ", 1)[1])
+    assert 9.0 < top <= 12.5  # the conifers, 9 to 12 m
+    assert client.get("/api/v1/missions").json()["missions"] == []  # nothing stored
+    raised = client.post("/api/v1/missions", json={**body, "raise_altitude": True})
+    assert raised.status_code == 201, raised.text
+    survey = raised.json()["survey"]
+    assert survey["altitude_raised_from_m"] == 4.0 and survey["altitude_m"] >= top + 1.5
+    # the same lines as asked for, flown higher: the wider swath overlaps more
+    asked = survey_pattern(FOREST_AREA, overlap=0.3, altitude_m=4.0)
+    assert survey["lines"] == asked.lines and survey["line_spacing_m"] == pytest.approx(asked.line_spacing_m, abs=1e-3)
+    assert survey["overlap"] > 0.3

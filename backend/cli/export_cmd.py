@@ -158,10 +158,19 @@ def survey_command(
         ),
     ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the simulated scout (--fly-sim).")] = 0,
+    raise_altitude: Annotated[
+        bool,
+        typer.Option(
+            "--raise-altitude",
+            help="With --map: when the altitude is too low for what stands under the lines (the map's surface, "
+            "clear by the flight clearance), fly the same lines higher instead of refusing.",
+        ),
+    ] = False,
 ) -> None:
     """The scout's lawn-mower survey over a polygon, altitude and line spacing from the LiDAR swath overlap
     (Livox Mid-360), as a QGroundControl .plan; with --map, checked against the map and the scout's battery
-    as a survey mission is, and with --fly-sim flown on the simulated scout."""
+    as a survey mission is (its battery, and its altitude against what stands under the lines), and with
+    --fly-sim flown on the simulated scout."""
     import numpy as np
 
     from backend.errors import DomainError
@@ -184,7 +193,7 @@ def survey_command(
         if terrain is not None:  # the checks a survey mission gets: crossing edges, off the map, the battery
             request = {"polygon": vertices.tolist(), "overlap": overlap, "altitude_m": altitude,
                        "line_spacing_m": spacing, "angle_deg": angle, "speed_mps": speed,
-                       "home": list(home_m[:2]) if home_m else None}  # fmt: skip
+                       "home": list(home_m[:2]) if home_m else None, "raise_altitude": raise_altitude}  # fmt: skip
             checked = survey_request(terrain, request, default_platform_params("harp").energy)
         if origin is None and terrain is not None:
             origin = terrain.geo_origin
@@ -199,7 +208,10 @@ def survey_command(
             angle_deg=angle,
             home_m=home_m,  # type: ignore[arg-type]
             speed_mps=speed,
+            fly_at_m=None if checked is None else checked["altitude_m"],
         )
+        if checked is not None and "altitude_raised_from_m" in checked:
+            figures["altitude_raised_from_m"] = checked["altitude_raised_from_m"]
     except (DomainError, InputError, ValueError) as exc:
         fail(str(getattr(exc, "message", exc)))
     _write([export], output, folder=False)

@@ -25,6 +25,7 @@ from backend.missions.run import MissionRun, RunServices
 from backend.missions.state import STARTABLE, MissionState
 from fleet.commands import FlySurvey, commands_from_route
 from fleet.telemetry import TeamTelemetry
+from planner.fence import Fence, fence_from_geojson
 from planner.platforms import default_platform_params, recorded_params
 from planner.route import Route
 from storage.metrics import stored_charge, stored_end_t, stored_replans
@@ -79,6 +80,7 @@ class MissionManager:
                 survey, start_at = FlySurvey.from_dict((record.survey or {})["command"]), 0
                 reference = session.get(MapRecord, record.map_id)
                 terrain = self.load_terrain(reference) if self.load_terrain is not None and reference else None
+                fence = _stored_fence(reference.fence) if reference is not None else None
             else:
                 plan = session.get(PlanRecord, record.plan_id)
                 assert plan is not None
@@ -90,6 +92,8 @@ class MissionManager:
                 replans = stored_replans(session, mission_id)
                 terrain = self.load_terrain(plan.map) if self.load_terrain is not None else None
                 params = recorded_params(plan.params)
+                # the site's fence as it is now (an operator may have drawn it since the plan), else the plan's
+                fence = _stored_fence(plan.map.fence) or _stored_fence(plan.fence)
             claimed = session.execute(
                 update(MissionRecord)
                 .where(MissionRecord.id == mission_id, MissionRecord.state == record.state)
@@ -106,7 +110,7 @@ class MissionManager:
                 raise Conflict(f"mission {mission_id} was started by another process")
         run = MissionRun(
             self.services, record, route, start_at=start_at, terrain=terrain, params=params, replans=replans,
-            survey=survey, resumed_charge=charge, start_t_s=start_t_s,
+            survey=survey, resumed_charge=charge, start_t_s=start_t_s, fence=fence,
         )  # fmt: skip
         self.runs[mission_id] = run
         data: dict[str, Any] = {"from_segment": start_at, "owner": self.owner}
@@ -151,3 +155,8 @@ class MissionManager:
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await run.task
         self.runs.clear()
+
+
+def _stored_fence(geojson: dict[str, Any] | None) -> Fence | None:
+    """A fence as the database keeps it (GeoJSON, map frame), or None."""
+    return fence_from_geojson(geojson) if geojson else None

@@ -40,6 +40,7 @@ from fleet.errors import Collision, CommandAborted, CommandFailure, CommandRejec
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.energy import reserve_shortfalls
 from planner.errors import InputError
+from planner.fence import Fence
 from planner.plan import Planner
 from planner.platforms import PlatformParams, default_platform_params
 from planner.route import Route
@@ -118,8 +119,11 @@ class MissionRun:
         survey: FlySurvey | None = None,
         resumed_charge: dict[str, float] | None = None,
         start_t_s: float = 0.0,
+        fence: Fence | None = None,
     ) -> None:
         self.terrain = terrain
+        self.fence = fence
+        """The site's fence the fleet watches (the map's as the mission starts, else the plan's)."""
         self.start_t_s = start_t_s
         """The mission time (s) this run's clock starts at: a resumed mission's goes on from its first part's."""
         self.resumed_charge = resumed_charge
@@ -210,7 +214,7 @@ class MissionRun:
         try:
             setup = MissionSetup(
                 self.route, tuple(self.commands), self.next_index, self.terrain, self.params, self.resumed_charge,
-                self.start_t_s,
+                self.start_t_s, self.fence,
             )  # fmt: skip
             adapter = adapter_class(self.fleet).for_mission(self.fleet_options, setup)
             async with adapter:

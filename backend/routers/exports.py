@@ -18,7 +18,9 @@ from backend.errors import InvalidInput
 from backend.schemas import STREAM_DOC, ErrorBody, MissionState, SurveyRequest, TableName
 from backend.services import field_files as service
 from backend.services.maps import get_map_record, load_terrain
+from backend.services.surveys import survey_request
 from planner.geo import GeoOrigin, geodetic_to_local
+from planner.platforms import default_platform_params
 from storage import log_exports
 
 router = APIRouter(prefix="/exports", tags=["exports"], dependencies=[access("analyst", "analyst")])
@@ -128,6 +130,15 @@ async def export_survey(ctx: ContextDep, session: SessionDep, body: SurveyReques
         polygon = np.column_stack([x, y])
     else:
         polygon = np.asarray(body.polygon_m, dtype=np.float64)
+    checked = None
+    if body.map_id is not None:  # the checks a survey mission gets: off the map, the battery, what stands there
+        request = {
+            **body.model_dump(include={"overlap", "altitude_m", "line_spacing_m", "angle_deg", "speed_mps"}),
+            "polygon": polygon.tolist(),
+            "home": list(body.home_m[:2]) if body.home_m else None,
+            "raise_altitude": body.raise_altitude,
+        }
+        checked = await ctx.heavy.run(survey_request, terrain, request, default_platform_params("harp").energy)
     export, figures = await ctx.heavy.run(  # off the event loop: other requests go on meanwhile
         service.survey_file,
         polygon,
@@ -138,7 +149,10 @@ async def export_survey(ctx: ContextDep, session: SessionDep, body: SurveyReques
         angle_deg=body.angle_deg,
         home_m=body.home_m,
         speed_mps=body.speed_mps,
+        fly_at_m=None if checked is None else checked["altitude_m"],
     )
+    if checked is not None and "altitude_raised_from_m" in checked:
+        figures["altitude_raised_from_m"] = checked["altitude_raised_from_m"]
     response = _file(export)
     summary = {k: v for k, v in figures.items() if k != "waypoints"}
     response.headers["X-HARP-Survey"] = json.dumps(summary, separators=(",", ":"))

@@ -12,6 +12,7 @@ Formats:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tempfile
 from collections.abc import Sequence
@@ -168,8 +169,10 @@ def survey_file(
     home_m: tuple[float, float, float] | None = None,
     speed_mps: float = 2.0,
     lidar: LidarFootprint | None = None,
+    fly_at_m: float | None = None,
 ) -> tuple[ExportFile, dict[str, Any]]:
-    """The scout's lawn-mower survey over ``polygon_m`` (map frame) as a ``.plan`` and the pattern's figures."""
+    """The scout's lawn-mower survey over ``polygon_m`` (map frame) as a ``.plan`` and the pattern's figures;
+    ``fly_at_m``: the same lines flown at this altitude instead (a survey raised over what stands there)."""
     try:
         pattern = survey_pattern(
             polygon_m,
@@ -181,6 +184,10 @@ def survey_file(
         )
     except ValueError as exc:
         raise InvalidInput(str(exc)) from None
+    if fly_at_m is not None and fly_at_m != pattern.altitude_m:
+        swath = (lidar or LidarFootprint()).swath_width_m(fly_at_m)
+        overlap = 1.0 - pattern.line_spacing_m / swath
+        pattern = dataclasses.replace(pattern, altitude_m=fly_at_m, swath_m=swath, overlap=overlap)
     frame = MapFrame(origin)
     home = np.asarray(home_m if home_m is not None else (*pattern.waypoints[0], 0.0), dtype=np.float64)
     items = survey_mission(pattern.waypoints, pattern.altitude_m, frame, home_m=home, speed_mps=speed_mps)

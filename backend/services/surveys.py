@@ -10,6 +10,7 @@ cloud on board: it is uploaded afterwards (``POST /maps`` with ``survey_mission_
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tempfile
 from pathlib import Path
@@ -27,10 +28,13 @@ from planner.errors import InputError
 from planner.geo import geodetic_to_local
 from planner.ingest import CloudFilters, write_point_cloud
 from planner.survey import (
+    LidarFootprint,
+    SurveyPattern,
     polygon_area,
     scan_from_poses,
     self_intersection,
     simulated_world,
+    survey_clearance,
     survey_cost,
     survey_coverage,
     survey_pattern,
@@ -70,6 +74,7 @@ def survey_request(terrain: TerrainMap, request: dict[str, Any], energy: EnergyP
         raise InvalidInput("the survey area gives no line to fly: widen it or lower the line spacing")
     home = np.asarray(request.get("home") or pattern.waypoints[0], dtype=np.float64)
     _inside(home[None, :], (x0, x1, y0, y1), "the survey's home")
+    pattern, raised_from = _above_the_surface(terrain, pattern, home, energy, bool(request.get("raise_altitude")))
     speed = float(request.get("speed_mps", 2.0))
     command = FlySurvey(
         waypoints=pattern.waypoints, altitude_m=pattern.altitude_m, speed_mps=speed,
@@ -86,6 +91,7 @@ def survey_request(terrain: TerrainMap, request: dict[str, Any], energy: EnergyP
     resolution = float(request.get("resolution") or terrain.resolution)
     figures = pattern.to_dict()
     return {
+        **({"altitude_raised_from_m": raised_from} if raised_from is not None else {}),
         **{k: figures[k] for k in ("altitude_m", "line_spacing_m", "swath_m", "overlap", "angle_deg", "lines")},
         "length_m": figures["length_m"],
         "flight_length_m": round(command.flight_length_m, 3),
@@ -98,6 +104,45 @@ def survey_request(terrain: TerrainMap, request: dict[str, Any], energy: EnergyP
         "waypoints": figures["waypoints"],
         "command": command.to_dict(),
     }
+
+
+MAX_SURVEY_ALTITUDE_M = 120.0
+"""The highest a survey is raised to (m above home): the common legal limit, as the lattice's ceiling."""
+
+
+def _above_the_surface(
+    terrain: TerrainMap, pattern: SurveyPattern, home: np.ndarray, energy: EnergyParams, raise_altitude: bool
+) -> tuple[SurveyPattern, float | None]:
+    """The pattern if it clears what stands under its track by the flight clearance; else, asked to, the same
+    lines flown higher (their overlap grows with the swath), with the altitude it was raised from; else
+    :class:`InvalidInput` naming the highest obstacle and the altitude that clears it."""
+    clearance = energy.flight_clearance_m
+    home_xy = (float(home[0]), float(home[1]))
+    clear = survey_clearance(terrain, pattern.waypoints, home_xy, pattern.altitude_m, clearance_m=clearance)
+    if clear.margin_m >= clearance:
+        return pattern, None
+    needed = math.ceil(clear.needed_altitude_m * 10.0 - 1e-9) / 10.0
+    x, y = clear.worst_xy
+    where = (
+        f"what stands at ({x:.1f}, {y:.1f}) m, {clear.top_above_home_m:.1f} m above the home's ground, and the "
+        f"scout keeps {clearance:g} m above it"
+    )
+    if needed > MAX_SURVEY_ALTITUDE_M:
+        raise InvalidInput(f"no survey altitude up to {MAX_SURVEY_ALTITUDE_M:g} m clears {where}")
+    if not raise_altitude:
+        raise InvalidInput(
+            f"the survey at {_metres(pattern.altitude_m)} m above its home is too low for {where}: fly at "
+            f"{needed:g} m or more, or ask for raise_altitude (harp survey --raise-altitude)"
+        )
+    swath = LidarFootprint().swath_width_m(needed)
+    raised = dataclasses.replace(
+        pattern, altitude_m=needed, swath_m=swath, overlap=1.0 - pattern.line_spacing_m / swath
+    )
+    return raised, pattern.altitude_m
+
+
+def _metres(value: float) -> str:
+    return f"{value:.2f}".rstrip("0").rstrip(".")
 
 
 def _polygon_m(terrain: TerrainMap, request: dict[str, Any]) -> np.ndarray:

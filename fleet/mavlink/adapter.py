@@ -59,22 +59,25 @@ from fleet.errors import (
     CommandAborted,
     CommandFailure,
     CommandRejected,
+    FenceNotSet,
     LeftOffboard,
     LocksNotReady,
     NotArmable,
     ParametersNotSet,
 )
+from fleet.geofence import FenceWatch
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry
 from fleet.mavlink import behaviours
 from fleet.mavlink.client import DriveTarget, FlightTarget, ModuleClient, Target
 from fleet.mavlink.control import TeamControlParams
 from fleet.mavlink.frames import MapFrame
-from fleet.mavlink.missions import FlyMission, mission_length_m, survey_mission
+from fleet.mavlink.missions import FlyMission, fence_items, fence_matches, mission_length_m, survey_mission
 from fleet.mavlink.protocol import MAV, LockWiring, MissionItem, adapter_connections, result_name, system_id
 from fleet.mavlink.transport import Endpoint, MavlinkLink
 from fleet.runs import CommandLifecycle, CommandRun, check_mode, link_lost, low_battery, time_bound_s
 from fleet.telemetry import EventKind, FleetEvent, ModuleMode, ModuleTelemetry, TeamTelemetry
 from planner.energy import EnergyParams
+from planner.fence import Fence
 from planner.geo import GeoOrigin, local_to_geodetic
 from planner.terrain import TerrainMap
 
@@ -130,13 +133,14 @@ class MavlinkFleetAdapter(FleetAdapter):
 
     name = "mavlink"
 
-    FROM_SETUP = ("terrain", "energy", "start_t_s")
+    FROM_SETUP = ("terrain", "energy", "start_t_s", "fence")
 
     @classmethod
     def for_mission(cls, options: dict[str, Any], setup: MissionSetup) -> Self:
         """A mission's MAVLink team: its geo origin from the plan's map (unless the options name one), the
         plan's energy parameters (its batteries and reserves), and the options as the constructor takes them."""
-        return cls(**{"terrain": setup.terrain, "energy": setup.params.energy, "start_t_s": setup.start_t_s, **options})
+        from_setup = {"terrain": setup.terrain, "energy": setup.params.energy, "start_t_s": setup.start_t_s}
+        return cls(**{**from_setup, "fence": setup.fence, **options})
 
     def __init__(
         self,
@@ -164,8 +168,12 @@ class MavlinkFleetAdapter(FleetAdapter):
         energy: EnergyParams | None = None,
         parameters: Mapping[str, float] | None = None,
         start_t_s: float = 0.0,
+        fence: Fence | None = None,
     ) -> None:
         super().__init__()
+        self.fence = fence or None
+        """The site's geofence: uploaded to every module at connect and read back, and watched on telemetry."""
+        self._fence_watch = FenceWatch(fence) if fence else None
         if not (isinstance(start_t_s, (int, float)) and math.isfinite(start_t_s) and start_t_s >= 0):
             raise ValueError(f"start_t_s must be a finite number of seconds >= 0, got {start_t_s!r}")
         self.start_t_s = float(start_t_s)
@@ -274,7 +282,8 @@ class MavlinkFleetAdapter(FleetAdapter):
             self._check_armable()
             await self._set_parameters()
             await self._check_lock_parameters()
-        except (NotArmable, LocksNotReady, ParametersNotSet):
+            await self._upload_fence()
+        except (NotArmable, LocksNotReady, ParametersNotSet, FenceNotSet):
             await self.close()
             raise
         self._read_assembly()
@@ -744,6 +753,26 @@ class MavlinkFleetAdapter(FleetAdapter):
                 detail={"refused": refused, "needed": self.parameters},
             )
 
+    async def _upload_fence(self) -> None:
+        """Upload the site's fence to every module (MAV_MISSION_TYPE_FENCE) and read it back; refuse to start,
+        naming the module, when one refuses it or holds another. Without a site fence the vehicles' own stay."""
+        if self.fence is None:
+            return
+        items = fence_items(self.fence, self.frame)
+        for client in self.clients.values():
+            try:
+                await client.upload_mission(items, mission_type=MAV.MAV_MISSION_TYPE_FENCE)
+                stored = await client.download_mission(mission_type=MAV.MAV_MISSION_TYPE_FENCE)
+            except CommandFailure as exc:
+                message = f"{client.name} did not take the site's geofence: {exc}"
+                raise FenceNotSet(message, module=client.name) from None
+            if not fence_matches(items, stored):
+                raise FenceNotSet(
+                    f"{client.name} read back another geofence ({len(stored)} items for the {len(items)} sent)",
+                    module=client.name,
+                )
+            log.info("%s: geofence uploaded and read back (%d vertices)", client.name, len(items))
+
     async def _check_lock_parameters(self) -> None:
         """Refuse to start when a lock host's parameters disable the locks as wired (a host that has no such
         parameter, not a PX4, is not judged). The adapter sets them, but PX4 reads them when it boots: the
@@ -849,6 +878,7 @@ class MavlinkFleetAdapter(FleetAdapter):
                 client.send_target(target)
 
     def _watchdogs(self, now: float) -> None:
+        self._watch_fence()
         for name, client in self.clients.items():
             failure = self._module_failure(name, client, now)
             if failure is None:
@@ -861,6 +891,25 @@ class MavlinkFleetAdapter(FleetAdapter):
             run = self._run
             if run is not None and not isinstance(run.command, Abort) and name in run.modules:
                 self._fail(run, failure)
+
+    def _watch_fence(self) -> None:
+        """The site's fence against the positions the vehicles report (:mod:`fleet.geofence`): a breach fails
+        the running command, so the team holds and an operator decides (PX4 acts on its own copy as well)."""
+        if self._fence_watch is None:
+            return
+        bodies = []
+        for name, client in self.clients.items():
+            p = client.position
+            if p is not None and client.heartbeat_wall is not None:
+                x, y, z = (float(v) for v in p)
+                bodies.append((name, x, y, z, self.ground_z(x, y)))
+        breach = self._fence_watch.check(bodies)
+        if breach is None:
+            return
+        self.emit("fence_breach", breach.module, breach.to_dict())
+        run = self._run
+        if run is not None and not isinstance(run.command, Abort):
+            self._fail(run, breach.failure(self.t_s))
 
     def _module_failure(self, name: str, client: ModuleClient, now: float) -> CommandFailure | None:
         hb = client.heartbeat_wall

@@ -25,6 +25,7 @@ from fleet.docking import docking_positions
 from fleet.geometry import MODULES, ROVERS, TEAM, AssemblyGeometry, rotation
 from fleet.mavlink.frames import MapFrame
 from fleet.mavlink.protocol import MAV, MissionItem
+from planner.fence import Fence
 from planner.manoeuvres import FlightParams
 from planner.route import Route
 
@@ -210,4 +211,43 @@ def _speed_item(speed_mps: float) -> MissionItem:
     """DO_CHANGE_SPEED: ground speed (param1 = 1) of ``speed_mps``, throttle unchanged (-1)."""
     return MissionItem(
         MAV.MAV_CMD_DO_CHANGE_SPEED, MAV.MAV_FRAME_MISSION, param1=1.0, param2=float(speed_mps), param3=-1.0, param4=0.0
+    )
+
+
+FENCE_VERTEX_TOLERANCE_DEG = 2e-7
+"""How far a fence vertex read back may lie from the one sent (degE7 rounding, both ways)."""
+
+
+def fence_items(fence: Fence, frame: MapFrame) -> list[MissionItem]:
+    """The site's fence as PX4 keeps it (MAV_MISSION_TYPE_FENCE): the keep-in as an inclusion polygon, each
+    keep-out without a ceiling as an exclusion polygon, vertex by vertex (param1: the polygon's vertex count).
+
+    A keep-out with a ceiling is not sent: PX4's exclusion polygons have no top, so it would forbid the
+    overflight the plan makes; the adapter watches it itself. Neither are ceilings: PX4's one vertical limit
+    (GF_MAX_VER_DIST) is measured from home, not from the ground under the vehicle.
+    """
+    zones = [(MAV.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, fence.keep_in)] if fence.keep_in else []
+    zones += [(MAV.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION, z) for z in fence.keep_out if z.ceiling_m is None]
+    items = []
+    for command, zone in zones:
+        assert zone is not None
+        for x, y in zone.vertices:
+            lat, lon, _ = frame.to_global((float(x), float(y), 0.0))
+            items.append(
+                MissionItem(
+                    command, MAV.MAV_FRAME_GLOBAL, param1=float(len(zone.vertices)), x=lat, y=lon,
+                    mission_type=MAV.MAV_MISSION_TYPE_FENCE,
+                )
+            )  # fmt: skip
+    return items
+
+
+def fence_matches(sent: list[MissionItem], stored: list[MissionItem]) -> bool:
+    """The vehicle holds the fence that was sent: the same polygons, vertex for vertex."""
+    return len(sent) == len(stored) and all(
+        a.command == b.command
+        and int(a.param1) == int(b.param1)
+        and abs(a.x - b.x) <= FENCE_VERTEX_TOLERANCE_DEG
+        and abs(a.y - b.y) <= FENCE_VERTEX_TOLERANCE_DEG
+        for a, b in zip(sent, stored, strict=True)
     )

@@ -36,6 +36,7 @@ from fleet.sim.params import SimParams
 from fleet.sim.physics import SCOUT_PARKED_M, StartPose
 from fleet.sim.team import SimTeam, start_pose_for_route
 from fleet.telemetry import FleetEvent, TeamTelemetry
+from planner.fence import Fence
 from planner.geo import GeoOrigin
 from planner.route import Route
 from planner.terrain import TerrainMap
@@ -61,6 +62,7 @@ class SimFleetAdapter(FleetAdapter):
         chunk_s: float = 0.02,
         battery_soc: Mapping[str, float] | None = None,
         start_t_s: float = 0.0,
+        fence: Fence | None = None,
     ) -> None:
         super().__init__()
         if not (speed_factor > 0):
@@ -70,7 +72,7 @@ class SimFleetAdapter(FleetAdapter):
         parsed = [f if isinstance(f, Fault) else Fault.from_dict(f) for f in faults]
         self.team = SimTeam(
             params, seed=seed, start=start, faults=parsed, terrain=terrain, geo_origin=geo_origin,
-            battery_soc=battery_soc, start_t_s=start_t_s,
+            battery_soc=battery_soc, start_t_s=start_t_s, fence=fence,
         )  # fmt: skip
         self.speed_factor = float(speed_factor)
         self.chunk_steps = max(1, round(chunk_s / self.team.params.dt_s))
@@ -123,6 +125,7 @@ class SimFleetAdapter(FleetAdapter):
             geo_origin=terrain.geo_origin if terrain is not None else None,
             battery_soc=setup.battery_soc,
             start_t_s=setup.start_t_s,
+            fence=setup.fence,
         )
 
     # --- contract -----------------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ from fleet.adapter import CommandProgress, CommandResult, CommandStatus
 from fleet.commands import Abort, Command, Dock, DriveAssembled, FlyFormation, FlySurvey, Hold, Resume, Undock
 from fleet.docking import DockingAttempt
 from fleet.errors import Collision, CommandAborted, CommandFailure, CommandRejected
+from fleet.geofence import FenceWatch
 from fleet.geometry import TEAM
 from fleet.runs import CommandLifecycle, CommandRun, check_mode, time_bound_s
 from fleet.sim.behaviours import Behaviour, TeamBehaviours
@@ -39,6 +40,7 @@ from fleet.sim.sampling import TelemetrySampler
 from fleet.sim.scout import ScoutBody, fly_scout, scout_landing, survey_flight, together
 from fleet.sim.world import PAYLOAD_RADIUS_M, ROVER_RADIUS_M, Hit, SimWorld
 from fleet.telemetry import EventKind, FleetEvent, TeamTelemetry
+from planner.fence import Fence
 from planner.geo import GeoOrigin
 from planner.route import Route
 from planner.terrain import TerrainMap
@@ -98,9 +100,11 @@ class SimTeam:
         battery_soc: Mapping[str, float] | None = None,
         start_t_s: float = 0.0,
         world: SimWorld | None = None,
+        fence: Fence | None = None,
     ) -> None:
         self.params = params or SimParams()
         self.world = world
+        self._fence_watch = FenceWatch(fence) if fence else None
         self.lost: list[str] = []
         """Modules that hit the world (in order); they take no further part."""
         self.seed = int(seed)
@@ -216,6 +220,7 @@ class SimTeam:
                 self._finish(run, overdue)
         if ph.steps % self._telemetry_every == 0:
             self._check_world()
+            self._check_fence()
             self._watchdogs()
             self._sample()
             if self.on_telemetry is not None:
@@ -358,6 +363,25 @@ class SimTeam:
         message = f"{hit.module} hit something standing at {hit.return_xyz[0]:.2f}, {hit.return_xyz[1]:.2f} m"
         if run is not None:
             self._finish(run, Collision(message, module=hit.module, t_s=self.t, detail=hit.to_dict()))
+
+    def _check_fence(self) -> None:
+        """Watch every body against the site's fence, as an autopilot's geofence does (:mod:`fleet.geofence`):
+        a breach ends the running command, so the team holds and asks for an operator."""
+        if self._fence_watch is None:
+            return
+        ph = self.physics
+        bodies = [(name, ph.pos[k]) for k, name in enumerate(TEAM) if name not in self.lost]
+        if self.scout.flying:
+            bodies.append(("scout", self.scout.pos))
+        breach = self._fence_watch.check(
+            (name, float(p[0]), float(p[1]), float(p[2]), ph.ground_z(float(p[0]), float(p[1]))) for name, p in bodies
+        )
+        if breach is None:
+            return
+        self._emit("fence_breach", self.active, breach.module, breach.to_dict())
+        run = self._run
+        if run is not None and not isinstance(run.command, Abort):
+            self._finish(run, breach.failure(self.t))
 
     def _first_hit(self, world: SimWorld) -> Hit | None:
         ph = self.physics
