@@ -17,7 +17,7 @@ from sqlalchemy import func, select
 from backend.app import open_context
 from backend.services import missions as mission_service
 from backend.services import plans as plan_service
-from backend.services.maps import get_map_record, load_demo_map, load_terrain
+from backend.services.maps import load_demo_map
 from backend.settings import Settings
 from planner.synthetic import field_course
 from storage import log_exports
@@ -46,9 +46,9 @@ async def run_demo(settings: Settings, *, speed: float, seed: int, full: bool = 
                 return {"survey": survey, "state": "not_started", "message": "the survey made no map to plan on"}
             map_id = survey["map_id"]
         with ctx.sessions() as session:
-            terrain = load_terrain(ctx.store, get_map_record(session, map_id))
+            _, terrain, fence = plan_service.load_map_terrain(session, ctx.store, map_id)
         result = await run_in_threadpool(
-            plan_service.compute_plan, terrain, list(scene.goal), [list(scene.starts[0])], "harp", {}
+            plan_service.compute_plan, terrain, list(scene.goal), [list(scene.starts[0])], "harp", {}, fence
         )
         with ctx.sessions() as session, session.begin():
             plan_id = plan_service.record_plan(session, ctx.store, map_id, result).id

@@ -18,6 +18,7 @@ from tests.test_browser import (
     TREE,
     LiveServer,
     _call,
+    _on_screen,
     _scout_cloud,
     _text,
     _viewer,
@@ -179,3 +180,54 @@ def test_a_replay_lists_the_commands_of_the_replan_in_effect_at_its_moment(live,
     page.evaluate(SCRUB, replan["t_s"] + 1.0)
     assert page.evaluate(labels) == after
     assert page.errors == []
+
+
+def test_an_operator_types_a_keep_in_draws_a_keep_out_on_the_terrain_and_the_view_shows_the_fence(live, page, tmp_path):
+    import time
+
+    _log_in(page, live)
+    _, view = _viewer(page)
+    until(view, "() => window.__viserSceneTree !== undefined", timeout=30_000)
+    if not live.get("/api/v1/maps")["maps"]:  # run on its own: the world the first test uploads
+        page.set_input_files("#upload-file", str(_scout_cloud(tmp_path / "field_course.las")))
+        page.click("#upload-form button[type=submit]")
+        until(page, "() => /map #1 ready/.test(document.querySelector('#upload-text').textContent)", timeout=60_000)
+    page.click("#tabs button[data-tab=map]")
+    page.select_option("#map-select", "1")
+    until(view, f"() => ({TREE})().includes('/map/terrain')", timeout=30_000)
+    page.fill("#fence-keep-in", "0.3,0.3; 17.7,0.3; 17.7,7.7; 0.3,7.7")
+    page.fill("#fence-ceiling", "25")
+    page.fill("#fence-keep-out", "")
+    press(page, "#fence-pick-out")  # then each click on the terrain adds a vertex to the keep-out
+    until(page, "() => document.querySelector('#fence-pick-out').getAttribute('aria-pressed') === 'true'")
+    box = page.locator("#viewer").bounding_box()
+    for corner in [(1.0, 5.0), (3.0, 5.0), (3.0, 7.0), (1.0, 7.0)]:
+        vertices = page.input_value("#fence-keep-out").count(",")
+        u, v = _on_screen(live, corner)
+        deadline = time.monotonic() + 15
+        while page.input_value("#fence-keep-out").count(",") == vertices and time.monotonic() < deadline:
+            if live.get("/api/v1/viewer")["pick_target"] == "fence":  # armed again after the last vertex
+                page.mouse.click(box["x"] + u, box["y"] + v)
+            time.sleep(0.3)
+    press(page, "#fence-pick-out")  # done drawing: clicks on the terrain pick nothing any more
+    until(page, "() => document.querySelector('#fence-pick-out').getAttribute('aria-pressed') === 'false'")
+    deadline = time.monotonic() + 5
+    while live.get("/api/v1/viewer")["pick_target"] is not None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert live.get("/api/v1/viewer")["pick_target"] is None
+    drawn = [[float(c) for c in p.split(",")] for p in page.input_value("#fence-keep-out").split(";")]
+    assert len(drawn) == 4, drawn
+    for (x, y), (ex, ey) in zip(drawn, [(1.0, 5.0), (3.0, 5.0), (3.0, 7.0), (1.0, 7.0)], strict=True):
+        assert abs(x - ex) < 0.3 and abs(y - ey) < 0.3, drawn  # where the operator clicked, to the pixel
+    press(page, "#fence-save")
+    until(page, "() => document.querySelector('#fence-summary').textContent.includes('1 keep-out(s)')")
+    stored = live.get("/api/v1/maps/1/fence?frame=map")
+    assert [f["properties"]["zone"] for f in stored["features"]] == ["keep_in", "keep_out"]
+    assert stored["features"][0]["properties"]["ceiling_m"] == 25.0
+    until(view, f"() => ({TREE})().includes('/map/fence/1')", timeout=20_000)  # the 3-D view draws it
+    page.screenshot(path=str(SHOTS / "3-fence.png"))
+    # a fence that crosses itself is refused with the reason, and the stored one stays
+    page.fill("#fence-keep-out", "1,1; 3,3; 3,1; 1,3")
+    press(page, "#fence-save")
+    page.wait_for_selector("#banner-flash:has-text('crosses itself')")
+    assert live.get("/api/v1/maps/1/fence?frame=map") == stored

@@ -423,3 +423,29 @@ def test_map_names_reach_the_view_as_text_not_markdown():
     assert markdown_text("![x](http://evil/t.png)") == r"\!\[x\]\(http://evil/t\.png\)"
     assert markdown_text("<img src=x>\nfield_1") == r"\<img src=x\> field\_1"
     assert markdown_text("Field course 2") == "Field course 2"
+
+
+def test_what_stands_there_and_the_fence_are_layers_of_their_own(scene):
+    from planner.fence import Fence, Zone
+
+    z = np.full(GRID.shape, 100.0)
+    surface = z.copy()
+    surface[8:12, 18:22] = 104.0  # a 4 m block; the rest is bare ground
+    scene.show_map(name="walled field", grid=GRID, elevation=z, surface=surface)
+    mesh = read_glb(scene.nodes["/map/surface"].glb_data)
+    xyz = scene.frame.to_map(mesh["positions"][np.unique(mesh["faces"])])
+    assert xyz[:, 2].max() == pytest.approx(104.0, abs=1e-3)
+    assert (np.abs(xyz[:, 0] - 360.0) <= 2.5).all() and (np.abs(xyz[:, 1] - 1205.0) <= 2.5).all()  # only there
+    assert "up to 4.0 m over the ground" in scene.status.content
+    box = np.array([[352.0, 1202.0], [356.0, 1202.0], [356.0, 1206.0], [352.0, 1206.0]])
+    site = np.array([[350.5, 1200.5], [369.5, 1200.5], [369.5, 1209.5], [350.5, 1209.5]])
+    scene.show_fence(Fence(Zone("keep_in", site, 30.0), (Zone("keep_out", box, None, "crane"),)))
+    keep_in, keep_out = scene.nodes["/map/fence/0"], scene.nodes["/map/fence/1"]
+    top = scene.frame.to_map(keep_out.points.reshape(-1, 3))[:, 2].max()
+    assert top == pytest.approx(115.0, abs=1e-3)  # no ceiling: drawn 15 m up
+    assert scene.frame.to_map(keep_in.points.reshape(-1, 3))[:, 2].max() == pytest.approx(130.0, abs=1e-3)
+    assert scene.nodes["/map/fence/1/label"].text == "keep-out 'crane': no ceiling"
+    scene.set_visible("fence", False)
+    assert keep_out.visible is False and scene.nodes["/map/surface"].visible is True
+    scene.show_fence(None)
+    assert "/map/fence/0" not in scene.nodes

@@ -9,12 +9,14 @@ from fastapi import APIRouter, File, Form, Query, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 
 from backend.auth import access
+from backend.context import AppContext
 from backend.deps import MAX_ID, ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
 from backend.schemas import ErrorBody, FenceBody, FenceRead, LayerName, LayerRead, MapList, MapRead
 from backend.services import maps as service
 from backend.services import surveys
 from planner.errors import InputError
+from planner.fence import Fence
 from planner.geo import GeoOrigin
 from planner.ingest import CloudFilters
 from planner.terrain import TerrainParams, parse_resolution
@@ -205,7 +207,9 @@ def put_fence(map_id: PathId, body: FenceBody, ctx: ContextDep) -> FenceRead:
     with ctx.sessions() as session, session.begin():
         record = service.get_map_record(session, map_id)
         fence = service.set_fence(session, record, body.model_dump(mode="json", exclude_none=False))
-        return FenceRead.model_validate(service.fence_geojson(record, fence, body.frame))
+        read = FenceRead.model_validate(service.fence_geojson(record, fence, body.frame))
+    _redraw_fence(ctx, map_id, fence)
+    return read
 
 
 @router.delete(
@@ -220,6 +224,14 @@ def delete_fence(map_id: PathId, ctx: ContextDep) -> None:
         if record.fence is None:
             raise service.NotFound(f"map {map_id} has no fence")
         record.fence = None
+    _redraw_fence(ctx, map_id, None)
+
+
+def _redraw_fence(ctx: AppContext, map_id: int, fence: Fence | None) -> None:
+    """The 3-D view draws the fence it shows again (when this worker runs the view and shows that map)."""
+    viewer = ctx.extras.get("viewer")
+    if viewer is not None:
+        viewer.fence_changed(map_id, fence)
 
 
 @router.delete(

@@ -54,16 +54,21 @@ from backend.viewer.geometry import (
 from backend.viewer.glb import mesh_glb
 from backend.viewer.models import PAYLOAD_LOCKS_M, model_for
 from fleet.telemetry import TeamTelemetry
+from planner.fence import Fence
 from planner.grid import Grid
 
 FloatArray = NDArray[np.float64]
-PickTarget = Literal["goal", "start"]
+PickTarget = Literal["goal", "start", "fence"]
+PICK_TARGETS: tuple[str, ...] = ("goal", "start", "fence")
 LAYERS: tuple[str, ...] = (
-    "cloud", "terrain", "basemap", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
+    "cloud", "terrain", "surface", "fence", "basemap", "grid", "cost_to_go_ground", "cost_to_go_air", "routes",
+    "trails", "labels",
 )  # fmt: skip
 LAYER_TITLES = {
     "cloud": "Point cloud",
     "terrain": "Terrain surface",
+    "surface": "What stands there (surface model)",
+    "fence": "Geofence",
     "basemap": "Basemap imagery",
     "grid": "Grid, scale bar, north",
     "cost_to_go_ground": "Cost-to-go: ground layer",
@@ -78,6 +83,13 @@ AIR_LAYER_CLEARANCE_M = 2.0
 TRAIL_STEP_M = 0.05
 TRAIL_CHUNK = 64
 MAX_TRAIL_CHUNKS = 400
+STANDING_M = 0.3
+"""The surface layer draws what stands at least this high over the ground (m): walls, crowns, roofs."""
+SURFACE_RGB: tuple[int, int, int] = (120, 150, 90)
+KEEP_IN_RGB: tuple[int, int, int] = (60, 200, 90)
+KEEP_OUT_RGB: tuple[int, int, int] = (230, 60, 50)
+UNBOUNDED_FENCE_M = 15.0
+"""How high a keep-out without a ceiling is drawn (m above its ground): it has no top."""
 LOCK_ON: tuple[int, int, int] = (40, 220, 70)
 LOCK_OFF: tuple[int, int, int] = (220, 50, 40)
 
@@ -170,7 +182,7 @@ class MissionScene:
                 self.toggles[name] = box
             self.toggles["basemap"].visible = False  # offered once a map has imagery under it
         with gui.add_folder("Pick on the terrain"):
-            self.pick_buttons = gui.add_button_group("Click sets", ("off", "goal", "start"))
+            self.pick_buttons = gui.add_button_group("Click sets", ("off", *PICK_TARGETS))
             self.pick_buttons.on_click(lambda event: self._on_pick_button(event.target.value))
             self.pick_info = gui.add_markdown("Choose *goal* or *start*, then click the terrain.")
         with gui.add_folder("Legend", expand_by_default=False):
@@ -225,9 +237,11 @@ class MissionScene:
         obstacle: NDArray[np.bool_] | None = None,
         cloud: NDArray[np.floating] | None = None,
         geo_referenced: bool = False,
+        surface: FloatArray | None = None,
     ) -> None:
-        """Draw a terrain map (replacing whatever was shown): its cloud, its surface, and the ground context
-        (grid, scale bar, north arrow: ``geo_referenced`` maps have ENU axes, so ``+y`` is north)."""
+        """Draw a terrain map (replacing whatever was shown): its cloud, its ground, what stands on it (the
+        ``surface`` model, where it rises :data:`STANDING_M` over the ground), and the ground context (grid,
+        scale bar, north arrow: ``geo_referenced`` maps have ENU axes, so ``+y`` is north)."""
         elevation = np.asarray(elevation, dtype=np.float64)
         if elevation.shape != grid.shape:
             raise ValueError(f"elevation must be {grid.shape}, got {elevation.shape}")
@@ -273,6 +287,8 @@ class MissionScene:
             terrain_node = self.server.scene.add_glb("/map/terrain", glb, cast_shadow=False)
             self._put("/map/terrain", terrain_node, "terrain")
             legend += self._show_unobserved(x, y, z)
+            if surface is not None and surface.shape == grid.shape:
+                legend += self._show_surface(x, y, z, block_reduce(-np.asarray(surface), stride, how="min"))
             context = self._show_ground_context(grid, elevation, geo_referenced)
             self._map_status = (
                 f"**Map:** {markdown_text(name)}  \n{grid.rows} x {grid.cols} cells of {grid.resolution:g} m"
@@ -292,6 +308,48 @@ class MissionScene:
         glb = mesh_glb(self.frame.to_scene(vertices), faces, rgb)
         self._put("/map/unobserved", self.server.scene.add_glb("/map/unobserved", glb, cast_shadow=False), "terrain")
         return f"  \n**Dark slate:** not observed ({100 * (1 - seen.mean()):.0f} %), drawn at the nearest seen height"
+
+    def _show_surface(self, x: FloatArray, y: FloatArray, ground: FloatArray, negated_top: FloatArray) -> str:
+        """The surface model where it stands over the ground (block maxima: a thin wall is not averaged away)."""
+        top = np.where(np.isfinite(negated_top), -negated_top, np.nan)
+        with np.errstate(invalid="ignore"):
+            standing = top - ground >= STANDING_M
+        quads = standing[:-1, :-1] | standing[:-1, 1:] | standing[1:, :-1] | standing[1:, 1:]
+        quads &= observed_quads(np.where(np.isfinite(top), top, ground))
+        if not quads.any():
+            return ""
+        vertices, faces, _ = heightfield(x, y, np.where(np.isfinite(top), top, ground), quads=quads)
+        rgb = np.tile(np.asarray(SURFACE_RGB, np.uint8), (len(vertices), 1))
+        glb = mesh_glb(self.frame.to_scene(vertices), faces, rgb, opacity=0.7)
+        self._put("/map/surface", self.server.scene.add_glb("/map/surface", glb, cast_shadow=False), "surface")
+        tallest = float(np.nanmax(np.where(standing, top - ground, np.nan)))
+        return f"  \n**Olive:** what stands there, up to {tallest:.1f} m over the ground"
+
+    def show_fence(self, fence: Fence | None) -> None:
+        """Draw the site's geofence (replacing the one shown): the keep-in green, keep-outs red, each polygon
+        at the ground and at its ceiling with posts at its corners (a keep-out without a ceiling is drawn
+        :data:`UNBOUNDED_FENCE_M` high and says so)."""
+        with self._lock:
+            self._remove_prefix("/map/fence")
+            if self.terrain is None or not fence:
+                return
+            for k, zone in enumerate(fence.zones):
+                ground = np.array([self.terrain.ground_z(float(x), float(y)) for x, y in zone.vertices])
+                height = zone.ceiling_m if zone.ceiling_m is not None else UNBOUNDED_FENCE_M
+                ring = np.column_stack([zone.vertices, ground])
+                top = ring + np.array([0.0, 0.0, height])
+                segments = [np.stack([ring, np.roll(ring, -1, axis=0)], axis=1)]
+                segments += [np.stack([top, np.roll(top, -1, axis=0)], axis=1), np.stack([ring, top], axis=1)]
+                rgb = KEEP_IN_RGB if zone.kind == "keep_in" else KEEP_OUT_RGB
+                name = f"/map/fence/{k}"
+                lines = self.server.scene.add_line_segments(
+                    name, self.frame.to_scene(np.concatenate(segments)), rgb, thickness=0.08
+                )
+                self._put(name, lines, "fence")
+                ceiling = f"{zone.ceiling_m:g} m" if zone.ceiling_m is not None else "no ceiling"
+                where = tuple(float(v) for v in self.frame.to_scene(list(top[0])))
+                label = self.server.scene.add_label(f"{name}/label", f"{zone.label}: {ceiling}", position=where)
+                self._put(f"{name}/label", label, "fence")
 
     def _show_ground_context(self, grid: Grid, elevation: FloatArray, geo_referenced: bool) -> str:
         """A grid of 1-2-5 metre cells under the map, a scale bar along its south edge and a north arrow at its
@@ -689,15 +747,17 @@ class MissionScene:
     # -- picking -----------------------------------------------------------------------------------------------
 
     def set_pick_target(self, target: PickTarget | None) -> None:
-        """Make the next click on the terrain set the goal or add a start (``None``: clicks do nothing)."""
-        if target not in (None, "goal", "start"):
-            raise ValueError(f"pick target must be 'goal', 'start' or None, got {target!r}")
+        """Make the next click on the terrain set the goal, add a start or a fence vertex (``None``: clicks do
+        nothing)."""
+        if target is not None and target not in PICK_TARGETS:
+            raise ValueError(f"pick target must be 'goal', 'start', 'fence' or None, got {target!r}")
         with self._lock:
             self.pick_target = target
             self.server.scene.remove_click_callback("all")
             if target is not None:
                 self.server.scene.on_click()(self._on_click)
-                self.pick_info.content = f"Click the terrain to set the **{target}**."
+                what = "a **fence** vertex" if target == "fence" else f"the **{target}**"
+                self.pick_info.content = f"Click the terrain to set {what}."
             self.pick_buttons.value = target or "off"  # runs _on_pick_button, which sees nothing changed
 
     def _on_pick_button(self, value: str) -> None:
@@ -739,7 +799,7 @@ class MissionScene:
 
 
 def _pick_choice(value: str) -> PickTarget | None:
-    return value if value in ("goal", "start") else None  # type: ignore[return-value]
+    return value if value in PICK_TARGETS else None  # type: ignore[return-value]
 
 
 REPLAN = -1

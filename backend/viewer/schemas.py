@@ -7,7 +7,8 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 LayerToggle = Literal[
-    "cloud", "terrain", "basemap", "grid", "cost_to_go_ground", "cost_to_go_air", "routes", "trails", "labels"
+    "cloud", "terrain", "surface", "fence", "basemap", "grid", "cost_to_go_ground", "cost_to_go_air", "routes",
+    "trails", "labels",
 ]  # fmt: skip
 
 
@@ -35,14 +36,14 @@ class ViewerReplay(_Model):
 
 
 class ViewerPick(_Model):
-    target: Literal["goal", "start"] | None = Field(
+    target: Literal["goal", "start", "fence"] | None = Field(
         examples=["start"], description="what the next click on the terrain sets; null turns picking off"
     )
 
 
 class PickRead(_Model):
     type: Literal["pick"] = "pick"
-    target: Literal["goal", "start"]
+    target: Literal["goal", "start", "fence"]
     x: float
     y: float
     z: float
@@ -55,7 +56,7 @@ class ViewerRead(_Model):
     follow_missions: bool
     routes: int = Field(description="routes of the plan drawn")
     layers: dict[str, bool] = Field(examples=[{"cloud": True, "cost_to_go_air": True}])
-    pick_target: Literal["goal", "start"] | None
+    pick_target: Literal["goal", "start", "fence"] | None
     last_pick: PickRead | None
     live_updates: int = Field(description="module-pose updates drawn since start")
     live_rate_hz: float = Field(description="module-pose updates per second over the last 2 s")

@@ -33,7 +33,7 @@ from backend.errors import DomainError, InvalidInput, NotFound
 from backend.heavy import blocking
 from backend.mission_feed import frames_of
 from backend.replay import Replay, load_replay
-from backend.services.maps import get_map_record, load_terrain
+from backend.services.maps import get_map_record, load_terrain, map_fence
 from backend.viewer.basemap import BasemapError, TileSource, basemap_image
 from backend.viewer.gate import BridgeGate, new_secret
 from backend.viewer.scene import LAYERS, REPLAN, MissionScene, Pick, PickTarget
@@ -41,6 +41,7 @@ from backend.viewer.selection import SYNC_S, SelectionStore
 from fleet.adapter import Broadcast
 from fleet.commands import Command, Dock, Undock, commands_with_replans
 from fleet.telemetry import TeamTelemetry
+from planner.fence import Fence
 from planner.geo import GeoOrigin
 from planner.grid import Grid
 from planner.route import Route
@@ -229,7 +230,9 @@ class ViewerService:
                     obstacle=terrain.obstacle,
                     cloud=cloud,
                     geo_referenced=record.geo_origin is not None,
+                    surface=terrain.surface if terrain.surface.shape == terrain.shape else None,
                 )
+                scene.show_fence(map_fence(record))
                 self._start_basemap(scene, terrain.grid, record.geo_origin)
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
             if plan is not None:
@@ -242,6 +245,11 @@ class ViewerService:
                 scene.clear_plan()
                 self.view = ViewState(map_id=map_id, follow_missions=self.view.follow_missions)
             return (mission.id, mission.route_index) if mission is not None else None
+
+    def fence_changed(self, map_id: int, fence: Fence | None) -> None:
+        """The site's fence of ``map_id`` was set or removed: redraw it if that map is shown."""
+        if self.view.map_id == map_id and self.scene is not None:
+            self.scene.show_fence(fence)
 
     def _start_basemap(self, scene: MissionScene, grid: Grid, geo_origin: dict[str, Any] | None) -> None:
         """Fetch basemap tiles for the map just drawn, in a thread of their own (a slow tile server must not hold

@@ -5,6 +5,7 @@ import { Auth, Connection, api } from "./api.js";
 import { Banners, wireAlerts } from "./alerts.js";
 import { loadMissions } from "./analysis.js";
 import { ACTIVE, loadServerConfig } from "./config.js";
+import { wireFence } from "./fence.js";
 import { renderFleet } from "./fleet.js";
 import { SHORTCUTS, wireKeys } from "./keys.js";
 import { chooseMap, loadMaps, uploadMap } from "./maps.js";
@@ -45,6 +46,7 @@ function wire() {
   wireAlerts();
   wireKeys();
   wireSurvey();
+  wireFence();
   wireReplay();
 }
 

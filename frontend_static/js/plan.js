@@ -233,6 +233,7 @@ function setPicking(target) {
 
 async function onPick(pick) {
   setPicking(null);
+  if (pick.target === "fence") { document.dispatchEvent(new CustomEvent("harp:fence-pick", { detail: pick })); return; }
   if (pick.target === "goal") {
     $("#goal-x").value = pick.x.toFixed(2);
     $("#goal-y").value = pick.y.toFixed(2);

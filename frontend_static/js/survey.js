@@ -44,6 +44,7 @@ async function flySurvey(event) {
   const body = {
     kind: "survey", map_id: state.mapId, polygon, ...height,
     overlap: Number($("#survey-overlap").value), speed_mps: Number($("#survey-speed").value), fleet,
+    raise_altitude: $("#survey-raise").checked,
     fleet_options: fleet === "sim" ? { speed: Number($("#survey-sim-speed").value || 1) } : {}, start: true,
   };
   if (!confirm(`Fly the scout's survey of map #${state.mapId} on ${fleet === "sim" ? "the simulated scout" : "the MAVLink scout"}? It takes off as soon as it starts.`)) return;
@@ -58,7 +59,8 @@ async function renderSurveyResult(mission) {
   const box = $("#survey-result");
   if (!mission || mission.kind !== "survey") { box.hidden = true; return; }
   const s = mission.survey;
-  const head = el("h3", { text: `Survey #${mission.id}: ${s.lines} line(s) at ${fmt(s.altitude_m, 1)} m, ${fmt(s.flight_length_m, 0)} m of flight, ${fmt(s.energy_wh)} Wh planned` });
+  const raised = s.altitude_raised_from_m != null ? ` (raised from ${fmt(s.altitude_raised_from_m, 1)} m over what stands there)` : "";
+  const head = el("h3", { text: `Survey #${mission.id}: ${s.lines} line(s) at ${fmt(s.altitude_m, 1)} m${raised}, ${fmt(s.flight_length_m, 0)} m of flight, ${fmt(s.energy_wh)} Wh planned` });
   box.hidden = false;
   if (mission.result_map_id) {
     let made = null;
