@@ -8,6 +8,7 @@ import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import Any
 
 from fastapi import APIRouter, FastAPI
 from fastapi.concurrency import run_in_threadpool
@@ -41,6 +42,17 @@ _CHECKOUT_FRONTEND = Path(__file__).resolve().parents[1] / "frontend_static"
 FRONTEND_DIR = _CHECKOUT_FRONTEND if _CHECKOUT_FRONTEND.is_dir() else Path.cwd() / "frontend_static"
 
 
+def _source_cloud(store: ContentStore, record: Any) -> Any:
+    """A map's kept source cloud (the world a simulated team can hit), or None with a warning if it is gone."""
+    if not record.cloud_hash:
+        return None
+    try:
+        return store.get_array("clouds", record.cloud_hash)
+    except (OSError, ValueError) as exc:
+        log.warning("map %s: its source cloud is missing (%s); the simulated team flies with no world", record.id, exc)
+        return None
+
+
 @asynccontextmanager
 async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
     """Database (migrated), data folder, mission manager; the demo map on a first start. Closed on exit."""
@@ -55,6 +67,7 @@ async def open_context(settings: Settings) -> AsyncIterator[AppContext]:
         docking_retries=settings.docking_retries,
         energy_margin=settings.energy_margin,
         load_terrain=lambda record: load_terrain(store, record),
+        load_world=lambda record: _source_cloud(store, record),
         load_planner=lambda plan_id: planner_of(sessions, store, planners, plan_id),
         make_survey_map=lambda mission_id, scan: make_survey_map(
             sessions, store, mission_id, scan, max_points=settings.max_points, max_cells=settings.max_cells

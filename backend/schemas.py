@@ -394,7 +394,8 @@ class MissionMetricsRead(Model):
         "interventions_requested (the times the team asked for an operator), "
         "interventions_requested_by_system (take-overs answering such a request), mean_time_between_interventions_s, "
         "docking, by_mode, energy (planned vs executed), energy_by_phase (planned vs executed per command and "
-        "per phase: ground, undock, flight, dock; team and payload; a dock also at the attempts it took)"
+        "per phase: ground, undock, flight, dock; team and payload; a dock also at the attempts it took), "
+        "replans, collisions and fence_breaches (each with t_s, module, where, and what it met or why)"
     )
 
 

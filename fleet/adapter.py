@@ -40,6 +40,9 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any, Generic, Literal, Self, TypeVar
 
+import numpy as np
+from numpy.typing import NDArray
+
 from fleet.commands import Abort, Command, Hold, Resume
 from fleet.errors import CommandFailure, CommandRejected
 from fleet.telemetry import FleetEvent, TeamTelemetry
@@ -309,6 +312,9 @@ class MissionSetup:
     part's instead of starting again at 0."""
     fence: Fence | None = None
     """The site's geofence the fleet watches: a module outside it is a ``fence_breach``, and the team holds."""
+    world: NDArray[np.float64] | None = None
+    """``(N, 3)`` points (m, map frame) of what stands there, the stored map's source cloud: a simulated fleet
+    flies and drives against it (:mod:`fleet.sim.world`), not against the map. Real vehicles meet the real one."""
 
 
 class FleetAdapter(ABC):

@@ -8,6 +8,7 @@ one event and one request for an operator, not one per module that follows the f
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -29,22 +30,36 @@ class Breach:
         return FenceBreach(f"{self.module} {self.reason}", module=self.module, t_s=t_s, detail=self.to_dict())
 
 
+REARM_S = 5.0
+"""How long (s) every module must have been back inside before a new excursion is raised: a team holding on
+the fence's edge wanders across it with its position noise, and that is the one breach already raised."""
+
+
 class FenceWatch:
-    """Judge bodies against ``fence``, remembering who is outside."""
+    """Judge bodies against ``fence``, remembering who is outside and since when all are back inside."""
 
-    def __init__(self, fence: Fence) -> None:
+    def __init__(self, fence: Fence, rearm_s: float = REARM_S) -> None:
         self.fence = fence
+        self.rearm_s = rearm_s
         self.outside: set[str] = set()
+        self._inside_since: float | None = -math.inf
+        """Mission time every module has been inside since (None while one is outside)."""
 
-    def check(self, bodies: Iterable[tuple[str, float, float, float, float]]) -> Breach | None:
-        """``bodies``: ``(module, x, y, z, ground_z)`` (m, map frame). The new breach, if one begins now."""
-        breach = None
+    def check(self, t_s: float, bodies: Iterable[tuple[str, float, float, float, float]]) -> Breach | None:
+        """``bodies`` at mission time ``t_s``: ``(module, x, y, z, ground_z)`` (m, map frame). The new breach,
+        if an excursion begins now."""
+        first, outside = None, set()
         for name, x, y, z, ground in bodies:
             why = self.fence.breach(x, y, z - ground)
-            if why is None:
-                self.outside.discard(name)
-            elif name not in self.outside:
-                if not self.outside and breach is None:
-                    breach = Breach(name, why, (x, y, z))
-                self.outside.add(name)
-        return breach
+            if why is not None:
+                if name not in self.outside and first is None:
+                    first = Breach(name, why, (x, y, z))
+                outside.add(name)
+        self.outside = outside  # of the bodies judged now: a module no longer reported is not left outside
+        if not self.outside:
+            if self._inside_since is None:
+                self._inside_since = t_s
+            return None
+        rearmed = self._inside_since is not None and t_s - self._inside_since >= self.rearm_s
+        self._inside_since = None
+        return first if rearmed else None

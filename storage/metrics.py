@@ -450,6 +450,20 @@ def _count_events(session: Session, mission_id: int, kind: str) -> int:
     return int(session.scalar(stmt) or 0)
 
 
+def _world_events(session: Session, mission_id: int, kind: str) -> list[dict[str, Any]]:
+    """A mission's collisions or fence breaches: when, which module, where (and what it met, or why)."""
+    rows = session.execute(
+        select(EventRecord.t_s, EventRecord.module, EventRecord.data)
+        .where(EventRecord.mission_id == mission_id, EventRecord.kind == kind)
+        .order_by(EventRecord.t_s, EventRecord.id)
+    ).all()
+    keep = ("position", "obstacle", "position_m", "reason")
+    return [
+        {"t_s": row.t_s, "module": row.module, **{k: v for k, v in (row.data or {}).items() if k in keep}}
+        for row in rows
+    ]
+
+
 def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]:
     """Every metric of one mission from its stored rows, as a JSON-ready dict (see the module docstring).
 
@@ -460,8 +474,9 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
     ``interventions_requested`` (the times the team asked for an operator, answered or not),
     ``mean_time_between_interventions_s``, ``docking`` (:func:`docking_statistics`), ``by_mode``
     (:func:`mode_totals`), ``energy`` (:func:`energy_totals`, against the route as planned), ``energy_by_phase``
-    (:func:`energy_by_phase`, each command against the route it came from), ``replans`` (re-plans in flight)
-    and ``segments`` (executions per state).
+    (:func:`energy_by_phase`, each command against the route it came from), ``replans`` (re-plans in flight),
+    ``collisions`` and ``fence_breaches`` (each: ``t_s``, ``module``, where, and what it met or why) and
+    ``segments`` (executions per state).
     Raises :class:`MissionNotFound`.
     """
     mission = session.get(MissionRecord, mission_id)
@@ -513,6 +528,8 @@ def compute_mission_metrics(session: Session, mission_id: int) -> dict[str, Any]
             segments, _planned_route(mission), _dock_attempts(session, mission_id), replans
         ),
         "replans": len(replans),
+        "collisions": _world_events(session, mission_id, "collision"),
+        "fence_breaches": _world_events(session, mission_id, "fence_breach"),
         "segments": {"executions": len(segments), "by_state": segment_states},
     }
 

@@ -127,3 +127,6 @@ def test_a_mission_that_leaves_the_site_s_fence_holds_and_asks_for_an_operator(d
     assert "fence_breach" in kinds and kinds.count("intervention_requested") == 1
     breach = next(e for e in events if e.kind == "fence_breach")
     assert "keep-out 'tower'" in breach.data["reason"]
+    counted = client.get(f"/api/v1/missions/{mission['id']}/metrics").json()["metrics"]["fence_breaches"]
+    (counted,) = counted  # one excursion, however the holding team wanders on the edge
+    assert counted["module"] == breach.module and "keep-out 'tower'" in counted["reason"]

@@ -6,6 +6,7 @@ import dataclasses
 import math
 import time
 
+import numpy as np
 import pytest
 from sqlalchemy import func, select
 
@@ -348,3 +349,39 @@ def test_a_new_goal_in_flight_is_taken_and_reached(api):
         ).one()
     assert math.dist((last.x_m, last.y_m), (14.5, 6.5)) < 0.3  # it drove to the new goal, not the old one
     assert client.post(f"/api/v1/missions/{mid}/goal", json={"goal": [14.5, 6.5]}).status_code == 409  # over
+
+
+def test_the_simulated_team_drives_into_what_the_stored_cloud_holds_and_the_map_missed(api):
+    """The world of a mission on the simulated team is the map's source cloud, not the map: a parked vehicle in
+    the cloud that the map does not know of is hit on the drive, and the mission fails with a collision."""
+    from backend.services.maps import record_map
+    from planner.synthetic import field_course, scene_map
+    from storage.models import PlanRecord
+
+    client, ctx = api
+    scene = field_course()
+    xs, ys = np.meshgrid(np.arange(1.8, 2.4, 0.05), np.arange(1.0, 2.0, 0.05))
+    parked = np.column_stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.35)])  # on the drive to the undock
+    cloud = np.vstack([scene.points, parked]).astype("float32")
+    with ctx.sessions() as session, session.begin():
+        record = record_map(session, ctx.store, scene_map(scene), cloud, name="field", source_filename="f")
+        plan = PlanRecord(map_id=record.id, platform="harp", goal=[16.5, 6.0], starts=[[1.0, 1.5]], params={},
+                          routes=[FIELD_ROUTE.to_dict()])  # fmt: skip
+        session.add(plan)
+        session.flush()
+        plan_id = plan.id
+    mission = create(client, plan_id)
+    body = wait_for(client, mission["id"], {"paused", "completed", "failed"})
+    assert body["state"] == "failed" and body["failure"]["code"] == "collision", body
+    with ctx.sessions() as session:
+        events = session.scalars(select(EventRecord).where(EventRecord.mission_id == mission["id"])).all()
+    (hit,) = [e for e in events if e.kind == "collision"]
+    x, y, z = hit.data["obstacle"]
+    assert 1.8 <= x <= 2.4 and 1.0 <= y <= 2.0 and z == pytest.approx(0.35, abs=1e-3)
+    # counted in the metrics, in the analysts' event log and in the replay
+    (counted,) = client.get(f"/api/v1/missions/{mission['id']}/metrics").json()["metrics"]["collisions"]
+    assert counted["module"] == hit.module and counted["obstacle"] == hit.data["obstacle"]
+    log = client.get("/api/v1/exports/events", params={"format": "jsonl", "mission_id": mission["id"]}).text
+    assert '"collision"' in log
+    replay = client.get(f"/api/v1/missions/{mission['id']}/replay").json()
+    assert "collision" in [e["kind"] for e in replay["events"]]

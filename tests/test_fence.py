@@ -198,3 +198,17 @@ def test_the_simulated_team_holds_and_asks_when_a_module_leaves_the_fence(wall):
     team.advance(3.0)  # the team holds where it stopped: no module drifts on into the zone
     speeds = [np.linalg.norm(m.velocity_mps) for m in team.telemetry().modules if m.module != "scout"]
     assert max(speeds) < 0.2
+
+
+def test_the_watch_raises_one_breach_per_excursion_not_per_wander_on_the_edge():
+    from fleet.geofence import REARM_S, FenceWatch
+
+    watch = FenceWatch(Fence(keep_out=(Zone("keep_out", _box(0.0, 0.0, 1.0, 1.0), None, "pit"),)))
+    inside, outside = ("rover1", 2.0, 2.0, 1.0, 0.0), ("rover1", 0.5, 0.5, 1.0, 0.0)
+    inside_2 = ("rover2", 2.5, 2.0, 1.0, 0.0)
+    assert watch.check(0.0, [inside]) is None
+    breach = watch.check(1.0, [outside, ("rover2", 0.6, 0.6, 1.0, 0.0)])
+    assert breach.module == "rover1" and "keep-out 'pit'" in breach.reason  # the first out, once
+    assert watch.check(2.0, [inside, inside_2]) is None and watch.check(3.0, [outside]) is None  # a wander
+    assert watch.check(3.5, [inside]) is None
+    assert watch.check(3.5 + REARM_S, [outside]) is not None  # back inside long enough: a new excursion

@@ -45,12 +45,16 @@ class MissionManager:
         docking_retries: int,
         energy_margin: float = 0.25,
         load_terrain: Any = None,
+        load_world: Any = None,
         load_planner: Any = None,
         make_survey_map: Any = None,
     ) -> None:
         self.sessions = sessions
         self.load_terrain = load_terrain
         """``load_terrain(map_record) -> TerrainMap`` for the fleet's ground heights and geo origin."""
+        self.load_world = load_world
+        """``load_world(map_record) -> (N, 3) points or None``: the map's source cloud, the world a simulated
+        fleet can hit."""
         self.telemetry_rate_hz = telemetry_rate_hz
         self.docking_retries = docking_retries
         self.owner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
@@ -81,6 +85,7 @@ class MissionManager:
                 reference = session.get(MapRecord, record.map_id)
                 terrain = self.load_terrain(reference) if self.load_terrain is not None and reference else None
                 fence = _stored_fence(reference.fence) if reference is not None else None
+                world = self._world(reference, record.fleet)
             else:
                 plan = session.get(PlanRecord, record.plan_id)
                 assert plan is not None
@@ -94,6 +99,7 @@ class MissionManager:
                 params = recorded_params(plan.params)
                 # the site's fence as it is now (an operator may have drawn it since the plan), else the plan's
                 fence = _stored_fence(plan.map.fence) or _stored_fence(plan.fence)
+                world = self._world(plan.map, record.fleet)
             claimed = session.execute(
                 update(MissionRecord)
                 .where(MissionRecord.id == mission_id, MissionRecord.state == record.state)
@@ -110,7 +116,7 @@ class MissionManager:
                 raise Conflict(f"mission {mission_id} was started by another process")
         run = MissionRun(
             self.services, record, route, start_at=start_at, terrain=terrain, params=params, replans=replans,
-            survey=survey, resumed_charge=charge, start_t_s=start_t_s, fence=fence,
+            survey=survey, resumed_charge=charge, start_t_s=start_t_s, fence=fence, world=world,
         )  # fmt: skip
         self.runs[mission_id] = run
         data: dict[str, Any] = {"from_segment": start_at, "owner": self.owner}
@@ -119,6 +125,12 @@ class MissionManager:
         run.recorder.note(start_t_s, "mission_resumed" if resumed else "mission_started", data)
         run.task = asyncio.create_task(run.run(), name=f"mission-{mission_id}")
         return run
+
+    def _world(self, record: MapRecord | None, fleet: str) -> Any:
+        """The world a simulated fleet flies against: the map's source cloud (None for real vehicles)."""
+        if fleet != "sim" or record is None or self.load_world is None:
+            return None
+        return self.load_world(record)
 
     def get(self, mission_id: int) -> MissionRun | None:
         return self.runs.get(mission_id)

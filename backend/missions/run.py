@@ -120,8 +120,11 @@ class MissionRun:
         resumed_charge: dict[str, float] | None = None,
         start_t_s: float = 0.0,
         fence: Fence | None = None,
+        world: Any = None,
     ) -> None:
         self.terrain = terrain
+        self.world = world
+        """``(N, 3)`` points of what stands there (the map's source cloud) for a simulated fleet, or None."""
         self.fence = fence
         """The site's fence the fleet watches (the map's as the mission starts, else the plan's)."""
         self.start_t_s = start_t_s
@@ -214,7 +217,7 @@ class MissionRun:
         try:
             setup = MissionSetup(
                 self.route, tuple(self.commands), self.next_index, self.terrain, self.params, self.resumed_charge,
-                self.start_t_s, self.fence,
+                self.start_t_s, self.fence, self.world,
             )  # fmt: skip
             adapter = adapter_class(self.fleet).for_mission(self.fleet_options, setup)
             async with adapter:

@@ -903,7 +903,7 @@ class MavlinkFleetAdapter(FleetAdapter):
             if p is not None and client.heartbeat_wall is not None:
                 x, y, z = (float(v) for v in p)
                 bodies.append((name, x, y, z, self.ground_z(x, y)))
-        breach = self._fence_watch.check(bodies)
+        breach = self._fence_watch.check(self.t_s, bodies)
         if breach is None:
             return
         self.emit("fence_breach", breach.module, breach.to_dict())

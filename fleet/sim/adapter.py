@@ -35,6 +35,7 @@ from fleet.sim.faults import Fault
 from fleet.sim.params import SimParams
 from fleet.sim.physics import SCOUT_PARKED_M, StartPose
 from fleet.sim.team import SimTeam, start_pose_for_route
+from fleet.sim.world import SimWorld
 from fleet.telemetry import FleetEvent, TeamTelemetry
 from planner.fence import Fence
 from planner.geo import GeoOrigin
@@ -63,6 +64,7 @@ class SimFleetAdapter(FleetAdapter):
         battery_soc: Mapping[str, float] | None = None,
         start_t_s: float = 0.0,
         fence: Fence | None = None,
+        world: SimWorld | None = None,
     ) -> None:
         super().__init__()
         if not (speed_factor > 0):
@@ -72,7 +74,7 @@ class SimFleetAdapter(FleetAdapter):
         parsed = [f if isinstance(f, Fault) else Fault.from_dict(f) for f in faults]
         self.team = SimTeam(
             params, seed=seed, start=start, faults=parsed, terrain=terrain, geo_origin=geo_origin,
-            battery_soc=battery_soc, start_t_s=start_t_s, fence=fence,
+            battery_soc=battery_soc, start_t_s=start_t_s, fence=fence, world=world,
         )  # fmt: skip
         self.speed_factor = float(speed_factor)
         self.chunk_steps = max(1, round(chunk_s / self.team.params.dt_s))
@@ -126,6 +128,7 @@ class SimFleetAdapter(FleetAdapter):
             battery_soc=setup.battery_soc,
             start_t_s=setup.start_t_s,
             fence=setup.fence,
+            world=SimWorld(setup.world) if setup.world is not None and len(setup.world) else None,
         )
 
     # --- contract -----------------------------------------------------------------------------------------

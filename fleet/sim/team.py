@@ -356,8 +356,11 @@ class SimTeam:
         if hit is None:
             return
         self.lost.append(hit.module)
-        k = TEAM.index(hit.module)
-        self.physics.vel[k] = 0.0
+        if hit.module == "scout":
+            self.scout.vel[:] = 0.0
+            self.scout.flying = False  # down where it hit: it takes no further part
+        else:
+            self.physics.vel[TEAM.index(hit.module)] = 0.0
         self._emit("collision", self.active, hit.module, hit.to_dict())
         run = self._run
         message = f"{hit.module} hit something standing at {hit.return_xyz[0]:.2f}, {hit.return_xyz[1]:.2f} m"
@@ -373,9 +376,8 @@ class SimTeam:
         bodies = [(name, ph.pos[k]) for k, name in enumerate(TEAM) if name not in self.lost]
         if self.scout.flying:
             bodies.append(("scout", self.scout.pos))
-        breach = self._fence_watch.check(
-            (name, float(p[0]), float(p[1]), float(p[2]), ph.ground_z(float(p[0]), float(p[1]))) for name, p in bodies
-        )
+        judged = [(n, float(p[0]), float(p[1]), float(p[2]), ph.ground_z(float(p[0]), float(p[1]))) for n, p in bodies]
+        breach = self._fence_watch.check(self.t, judged)
         if breach is None:
             return
         self._emit("fence_breach", self.active, breach.module, breach.to_dict())
@@ -390,13 +392,31 @@ class SimTeam:
                 continue
             radius = PAYLOAD_RADIUS_M if name == "payload" else ROVER_RADIUS_M
             ground = ph.ground_z(float(ph.pos[k, 0]), float(ph.pos[k, 1]))
+            if name == "payload" and self._rovers_under_payload():
+                # coming down to dock: it lands on the rovers' supports, and what lies under a rover is under it
+                ground += self.params.geometry.payload_support_height_m
             hit = world.flying_hit(name, ph.pos[k], radius, ground)
+            if hit is not None:
+                return hit
+        if self.scout.flying:
+            p = self.scout.pos
+            hit = world.flying_hit("scout", p, ROVER_RADIUS_M, ph.ground_z(float(p[0]), float(p[1])))
             if hit is not None:
                 return hit
         driving = all(m == "assembled" for m in ph.mode) and bool(np.any(ph.last_twist != 0.0))
         if driving:
             return world.driving_hit(float(ph.pose[0]), float(ph.pose[1]), float(ph.pose[2]), ph.drive_z)
         return None
+
+    def _rovers_under_payload(self) -> bool:
+        """A landed rover stands under the payload's body: the payload is docking (or hovering over the team)."""
+        ph, reach = self.physics, PAYLOAD_RADIUS_M + ROVER_RADIUS_M
+        p = ph.pos[TEAM.index("payload"), :2]
+        return any(
+            ph.mode[k] == "landed" and float(np.hypot(*(ph.pos[k, :2] - p))) <= reach
+            for k, name in enumerate(TEAM)
+            if name != "payload"
+        )
 
     def _report_phase(self, phase: str, fraction: float) -> None:
         run = self._run

@@ -9,8 +9,10 @@ assembled vehicle):
 - a flying module is a disc of its body's half-side plus ``margin_m`` (0.1 m brings a rover's disc out to
   its square's corners) around its position; every return within that radius is a column down to the
   ground, as the planner's surface model takes it: the module hits one reaching higher than its underside
-  (its position less ``underside_m``). A module within ``near_ground_m`` of the ground it lands on (the
-  map's: where the team believes the ground is) is touching down or lifting off and is not judged: its legs
+  (its position less ``underside_m``) and standing more than ``ground_band_m`` over the ground under the
+  module (returns within that band are the ground itself). A module within ``near_ground_m`` of the ground
+  it lands on (the map's: where the team believes the ground is) is touching down or lifting off and is not
+  judged: its legs
   meet the ground. What it hits is still the world's: an object the map missed stands higher than that, so
   a module coming down onto it is judged, and hits it;
 - the assembled vehicle, driving, hits any return inside its footprint between ``ground_gap_m`` and its
@@ -62,6 +64,9 @@ class SimWorld:
     margin_m: float = MARGIN_M
     underside_m: float = UNDERSIDE_M
     near_ground_m: float = 0.3
+    ground_band_m: float = 0.1
+    """Returns this close over the ground under a flying module are the ground (a scan's texture and noise,
+    not something standing): a module lifting off or coming down passes over them."""
     ground_gap_m: float = 0.25
     _tree: object = field(init=False, repr=False)
 
@@ -92,7 +97,7 @@ class SimWorld:
             return None
         heights = self.points[idx, 2]
         k = int(np.argmax(heights))
-        if heights[k] < z - self.underside_m - self.margin_m:
+        if heights[k] < z - self.underside_m - self.margin_m or heights[k] <= ground_m + self.ground_band_m:
             return None
         return Hit(module, x, y, z, tuple(float(v) for v in self.points[idx[k]]))  # type: ignore[arg-type]
 

@@ -104,7 +104,7 @@ async function showStoredEvents(mission) {
   await loadPastEvents(mission);
 }
 
-const eventClass = (kind) => (kind.includes("fail") || kind === "fault_raised" ? "bad" : kind.startsWith("intervention") ? "op" : "");
+const eventClass = (kind) => (kind.includes("fail") || ["fault_raised", "collision", "fence_breach"].includes(kind) ? "bad" : kind.startsWith("intervention") ? "op" : "");
 
 function openStream() {
   const mission = state.mission;
@@ -219,6 +219,8 @@ function onEvent(ev) {
     renderTimeline();
   }
   if (kind === "segment_failed") Alerts.raise(`failed:${m.id}:${idx}`, "critical", `Command ${Number(idx) + 1} failed: ${data.failure ? data.failure.message : ""}`);
+  if (kind === "collision") Alerts.raise(`collision:${m.id}:${ev.module}`, "critical", `${ev.module} hit something standing at ${fmt(data.obstacle[0])}, ${fmt(data.obstacle[1])} m (${fmt(data.obstacle[2])} m high): it is lost, the team stops`, { module: ev.module });
+  if (kind === "fence_breach") Alerts.raise(`fence:${m.id}:${ev.t_s}`, "critical", `${ev.module} ${data.reason}: the team holds for an operator`, { module: ev.module });
   if (kind === "fault_raised") Alerts.raise(`fault:${m.id}:${ev.module}:${data.code || data.kind || ""}`, "critical", `Fault${ev.module ? ` on ${ev.module}` : ""}: ${data.message || data.code || ""}`, { module: ev.module });
   if (kind === "replanned") onReplanned(ev.t_s, data);
   if (kind === "survey_map_ready") {
@@ -273,6 +275,8 @@ function describeEvent(ev) {
     case "segment_completed": return `completed${what}`;
     case "segment_failed": return `FAILED${what}: ${d.failure ? d.failure.message : ""}`;
     case "fault_raised": return `fault${ev.module ? ` on ${ev.module}` : ""}: ${d.message || d.code || ""}`;
+    case "collision": return `COLLISION: ${ev.module} hit something standing at ${fmt(d.obstacle[0])}, ${fmt(d.obstacle[1])} m`;
+    case "fence_breach": return `FENCE: ${ev.module} ${d.reason}`;
     case "intervention_requested": return `intervention requested: ${d.message || d.reason || ev.reason || ""}`;
     case "mission_resumed": return `resumed at command ${(d.from_segment || 0) + 1}${chargeText(d.battery_soc)}`;
     case "replanned": return `re-planned (${why(d.reason)}): ${fmt(d.old_remaining_team_wh)} → ${fmt(d.new_remaining_team_wh)} Wh to go, in ${fmt(d.compute_ms, 0)} ms`;
