@@ -65,6 +65,9 @@ async def run_command(run: MissionRun, action: str, params: dict[str, Any]) -> d
         return {"intervention_id": await run.end_intervention(params["operator"])}
     elif action == "goal":
         return await run.change_goal((float(params["goal"][0]), float(params["goal"][1])))
+    elif action == "object":
+        x0, y0, x1, y1 = (float(v) for v in params["box"])
+        return await run.report_object((x0, y0, x1, y1), float(params["height_m"]))
     else:
         raise ValueError(f"unknown mission command {action!r}")
     return {}

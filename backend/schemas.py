@@ -132,7 +132,11 @@ class FaultSpec(BaseModel):
     """An injected fault of the simulated team (see fleet.sim.faults)."""
 
     model_config = ConfigDict(allow_inf_nan=False, extra="allow")
-    kind: str = Field(examples=["link_loss"], description="lock_failure, docking_miss, link_loss, low_battery, ...")
+    kind: str = Field(
+        examples=["link_loss"],
+        description="lock_failure, docking_miss, link_loss, low_battery, unresponsive, new_object (a box appears "
+        "in the world after the map was made: box [x0, y0, x1, y1] m, height_m)",
+    )
 
 
 class FleetOptions(BaseModel):
@@ -416,6 +420,36 @@ class GoalChanged(Model):
     applies_from_command: int = Field(description="the command from which the route to the new goal is flown")
 
 
+class ObjectReport(Model):
+    """Something standing where the map has nothing: the team goes round it from the end of its running command."""
+
+    model_config = ConfigDict(
+        allow_inf_nan=False,
+        extra="forbid",
+        json_schema_extra={"examples": [{"box": [14.5, 5.2, 15.1, 5.9], "height_m": 0.8}]},
+    )
+    box: list[Annotated[float, Field(ge=-1e7, le=1e7)]] = Field(
+        min_length=4, max_length=4, description="[x0, y0, x1, y1] (m, map frame)"
+    )
+    height_m: float = Field(gt=0, le=100, description="how high it stands over the ground (m)")
+
+    @model_validator(mode="after")
+    def _a_box(self) -> ObjectReport:
+        x0, y0, x1, y1 = self.box
+        if not (x1 > x0 and y1 > y0):
+            raise ValueError("box is [x0, y0, x1, y1] with x1 > x0 and y1 > y0")
+        if (x1 - x0) * (y1 - y0) > 10_000:
+            raise ValueError("box is at most 10,000 m² (an object, not a site: give a fence for an area)")
+        return self
+
+
+class ObjectReported(Model):
+    box: list[float]
+    height_m: float
+    team_energy_wh: float = Field(description="the new route's team energy from where the team was asked (Wh)")
+    applies_from_command: int = Field(description="the command from which the route round the object is flown")
+
+
 Position = Annotated[
     list[float], Field(min_length=2, max_length=3, description="[lon, lat] (deg, WGS84) or [x, y] (m, map frame)")
 ]
@@ -568,7 +602,7 @@ class ReplanBody(Model):
     """A re-plan in flight (a ``replanned`` event): why, from which command on, and the new route."""
 
     t_s: float = Field(description="mission time (s)")
-    reason: Literal["operator_hand_back", "docking_failed", "goal_changed"]
+    reason: Literal["operator_hand_back", "docking_failed", "goal_changed", "object_reported"]
     from_command: int = Field(description="index of the first command the new route replaces")
     from_state: TeamStateBody
     old_remaining_team_wh: float = Field(description="what the commands it replaced were priced at (Wh)")

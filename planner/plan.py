@@ -184,6 +184,39 @@ class Planner:
         other.cost_to_go = cost_to_go(other.lattice, self.goal_cell)
         return other
 
+    def with_objects(self, boxes: list[tuple[float, float, float, float, float]]) -> Planner:
+        """This planner with objects the map does not hold put onto it (an operator's report of a parked
+        vehicle or a fallen tree), its lattice built and searched again: seconds on a large map, so call it
+        off the event loop. Each box is ``(x0, y0, x1, y1, height_m)`` (m, map frame; height over the highest
+        ground under it): its cells are obstacles to the footprint, no landing site, and stand ``height_m``
+        tall to flight. Docking sites left out before stay out. :class:`InputError` if one covers the goal."""
+        t = self.terrain
+        xs, ys = t.grid.axes()
+        half = t.resolution / 2
+        covered = np.zeros(t.shape, dtype=bool)
+        surface = np.array(t.surface if t.surface.shape == t.shape else np.where(t.observed, t.elevation, np.nan))
+        for x0, y0, x1, y1, height in boxes:
+            inside = ((xs[None, :] + half >= min(x0, x1)) & (xs[None, :] - half <= max(x0, x1))) & (
+                (ys[:, None] + half >= min(y0, y1)) & (ys[:, None] - half <= max(y0, y1))
+            )
+            if not inside.any():
+                raise InputError(f"the object at ({x0:g}, {y0:g}) .. ({x1:g}, {y1:g}) m is off the map")
+            ground = t.elevation[inside]
+            top = (float(np.nanmax(ground)) if np.isfinite(ground).any() else 0.0) + float(height)
+            surface[inside] = np.fmax(surface[inside], top)
+            covered |= inside
+        if covered[self.goal_cell]:
+            raise InputError("the reported object covers the goal: change the goal first")
+        terrain = dataclasses.replace(
+            t, obstacle=t.obstacle | covered, unsafe_landing=t.unsafe_landing | covered, surface=surface
+        )
+        other = copy.copy(self)
+        other.terrain = terrain
+        lattice = build_lattice(terrain, self.model, self.fence)
+        other.lattice = dataclasses.replace(lattice, dock_ok=lattice.dock_ok & self.lattice.dock_ok)
+        other.cost_to_go = cost_to_go(other.lattice, self.goal_cell)
+        return other
+
     # --- reasons ---------------------------------------------------------------------------------------
 
     def _body(self) -> str:

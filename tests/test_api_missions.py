@@ -385,3 +385,37 @@ def test_the_simulated_team_drives_into_what_the_stored_cloud_holds_and_the_map_
     assert '"collision"' in log
     replay = client.get(f"/api/v1/missions/{mission['id']}/replay").json()
     assert "collision" in [e["kind"] for e in replay["events"]]
+
+
+OBJECT = [14.4, 5.0, 15.0, 6.4]
+"""A parked vehicle on the last drive of FIELD_ROUTE ((13, 5) to the goal at (16.5, 6)), 0.45 m high."""
+
+
+@pytest.mark.parametrize("reported", [False, True], ids=["unreported", "reported"])
+def test_an_object_that_appeared_after_the_map_is_hit_unless_reported_and_then_gone_round(api, reported):
+    client, ctx = api
+    fault = {"kind": "new_object", "box": OBJECT, "height_m": 0.45}
+    mission = create(client, seed_plan(ctx), speed=40.0, faults=[fault])
+    mid = mission["id"]
+    if reported:  # an operator sees it on the camera while the team drives its first leg
+        deadline = time.monotonic() + 30
+        while client.get(f"/api/v1/missions/{mid}").json()["current_segment"] is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        answer = client.post(f"/api/v1/missions/{mid}/objects", json={"box": OBJECT, "height_m": 0.45})
+        assert answer.status_code == 200, answer.text
+        assert answer.json()["applies_from_command"] >= 1
+    body = wait_for(client, mid, {"completed", "failed", "paused"}, timeout_s=120.0)
+    with ctx.sessions() as session:
+        kinds = [e.kind for e in session.scalars(select(EventRecord).where(EventRecord.mission_id == mid))]
+    if not reported:
+        assert body["state"] == "failed" and body["failure"]["code"] == "collision", body
+        return
+    assert body["state"] == "completed", body
+    assert "collision" not in kinds and "object_reported" in kinds
+    (replan,) = [r for r in body["replans"] if r["reason"] == "object_reported"]
+    points = np.array([p for s in replan["route"]["segments"] if s["mode"] == "ground" for p in s["points"]])
+    x0, y0, x1, y1 = OBJECT
+    dx = np.maximum(np.maximum(x0 - points[:, 0], points[:, 0] - x1), 0.0)
+    dy = np.maximum(np.maximum(y0 - points[:, 1], points[:, 1] - y1), 0.0)
+    assert np.hypot(dx, dy).min() > 0.6  # the vehicle's centre keeps about half its 1.37 m width from it
+    assert client.post(f"/api/v1/missions/{mid}/objects", json={"box": [1, 1, 0, 2], "height_m": 1}).status_code == 422

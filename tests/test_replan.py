@@ -89,3 +89,21 @@ def test_a_new_goal_is_searched_on_the_same_lattice_and_priced_exactly(planner):
     assert planner.goal == GOAL  # the mission's planner is untouched until the new one is taken
     with pytest.raises(InputError, match=r"goal .* obstacle"):
         planner.with_goal((5.5, 0.5))
+
+
+def test_a_reported_object_closes_its_cells_to_the_ground_and_stands_to_flight(planner):
+    """On the corridor (no wall between column 8 and the goal), an object over column 9: the team at column 7
+    cannot drive through it any more, so it flies over it, at the clearance over the object's top."""
+    ground = planner.route_from((7.5, 0.5), "ground", 0.0)
+    assert [s.mode for s in ground.segments] == ["ground"]
+    other = planner.with_objects([(9.0, 0.0, 10.0, 1.0, 2.0)])  # one cell, 2 m over the ground
+    assert other.terrain.obstacle[0, 9] and not planner.terrain.obstacle[0, 9]  # the original is untouched
+    route = other.route_from((7.5, 0.5), "ground", 0.0)
+    assert route.feasible and "air" in [s.mode for s in route.segments]
+    clearance = other.model.energy.flight_clearance_m
+    over = [p for s in route.segments if s.mode == "air" for p in s.points if 9.0 <= p[0] <= 10.0]
+    assert over and min(p[2] for p in over) >= 2.0 + clearance - 1e-9
+    with pytest.raises(InputError, match="covers the goal"):
+        planner.with_objects([(11.0, 0.0, 12.0, 1.0, 1.0)])
+    with pytest.raises(InputError, match="off the map"):
+        planner.with_objects([(50.0, 50.0, 51.0, 51.0, 1.0)])

@@ -417,6 +417,37 @@ class MissionRun:
         self._note(self.t_s, "goal_changed", data)
         return {**data, "applies_from_command": self.next_index + (self.handle is not None)}
 
+    async def report_object(self, box: tuple[float, float, float, float], height_m: float) -> dict[str, Any]:
+        """An object the map does not hold, reported where the team is (a parked vehicle, a fallen tree): put
+        onto the plan's map and searched again (off the loop), and taken at the end of the running command,
+        from the team's state then, as a new goal is. :class:`InvalidInput`, the route kept, when no route
+        from where the team is goes round it."""
+        if not self.state.active:
+            raise Conflict(f"mission {self.mission_id} is {self.state}; only an active mission takes a report")
+        planner = await self._current_planner()
+        if planner is None or self.adapter is None:
+            raise Conflict(f"mission {self.mission_id} has no plan to re-plan from")
+        loop = asyncio.get_running_loop()
+        state = TeamState.of(self.adapter.telemetry())
+        try:
+            other = await loop.run_in_executor(None, planner.with_objects, [(*box, height_m)])
+            route = await loop.run_in_executor(
+                None, other.route_from, (state.x_m, state.y_m), state.mode, state.heading_deg
+            )
+        except InputError as exc:
+            raise InvalidInput(f"the route is not changed: {exc}") from None
+        if not route.feasible:
+            raise InvalidInput(f"the route is not changed: no way round the object from here ({route.reason})")
+        self.planner = other
+        self._replan_reason = "object_reported"
+        data = {
+            "box": [float(v) for v in box],
+            "height_m": float(height_m),
+            "team_energy_wh": round(route.team_energy_wh, 4),
+        }
+        self._note(self.t_s, "object_reported", data)
+        return {**data, "applies_from_command": self.next_index + (self.handle is not None)}
+
     async def _current_planner(self) -> Planner | None:
         if self.planner is None and self._planner_load is not None:
             self.planner = await self._planner_load  # loading since the mission started

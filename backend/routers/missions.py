@@ -34,6 +34,8 @@ from backend.schemas import (
     MissionRequest,
     MissionState,
     MissionStates,
+    ObjectReport,
+    ObjectReported,
     ReplayRead,
     SurveyCreate,
 )
@@ -179,6 +181,17 @@ async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
 async def change_goal(mission_id: PathId, body: GoalChange, ctx: ContextDep) -> GoalChanged:
     result = await ctx.coordinator.command(mission_id, "goal", {"goal": list(body.goal)})
     return GoalChanged.model_validate(result)
+
+
+@router.post(
+    "/{mission_id}/objects",
+    response_model=ObjectReported,
+    responses=COMMAND_ERRORS,
+    summary="Report an object the map does not hold: the team goes round it from the end of the running command",
+)
+async def report_object(mission_id: PathId, body: ObjectReport, ctx: ContextDep) -> ObjectReported:
+    result = await ctx.coordinator.command(mission_id, "object", {"box": body.box, "height_m": body.height_m})
+    return ObjectReported.model_validate(result)
 
 
 @router.post(

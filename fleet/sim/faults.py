@@ -17,6 +17,9 @@ kind                what the simulation does                                    
                                                                                    the reserve
 ``unresponsive``    ``module`` keeps its heartbeat but ignores setpoints and       ``ModuleUnresponsive``
                     stops acknowledging them; it holds position                    after the ack timeout
+``new_object``      a box appears in the world after the map was made (a parked    ``Collision`` if the
+                    vehicle, a fallen tree): ``box`` [x0, y0, x1, y1] (m, map      team meets it; an
+                    frame), ``height_m`` over the ground there; ``module`` unused  operator may report it
 ==================  ==========================================================  ======================
 """
 
@@ -28,7 +31,7 @@ from typing import Any, Literal, get_args
 
 from fleet.geometry import MODULES, ROVERS
 
-FaultKind = Literal["lock_failure", "docking_miss", "link_loss", "low_battery", "unresponsive"]
+FaultKind = Literal["lock_failure", "docking_miss", "link_loss", "low_battery", "unresponsive", "new_object"]
 FAULT_KINDS: tuple[str, ...] = get_args(FaultKind)
 COMMAND_KINDS = ("drive_assembled", "undock", "fly_formation", "dock")
 
@@ -50,6 +53,10 @@ class Fault:
     """State of charge a ``low_battery`` fault drops the pack to."""
     miss_m: float = 0.3
     """Sideways slide (m) of a ``docking_miss``."""
+    box: tuple[float, float, float, float] | None = None
+    """Where a ``new_object`` stands: ``(x0, y0, x1, y1)`` (m, map frame)."""
+    height_m: float = 0.5
+    """How high a ``new_object`` stands over the ground (m)."""
 
     def __post_init__(self) -> None:
         if self.kind not in FAULT_KINDS:
@@ -70,6 +77,16 @@ class Fault:
             raise ValueError(f"fault soc must be in [0, 1), got {self.soc}")
         if not (math.isfinite(self.miss_m) and self.miss_m > 0):
             raise ValueError(f"fault miss_m must be positive, got {self.miss_m}")
+        if self.kind == "new_object":
+            box = self.box
+            if box is None or len(box) != 4 or not all(isinstance(v, int | float) and math.isfinite(v) for v in box):
+                raise ValueError("a new_object needs box [x0, y0, x1, y1]: four finite numbers (m, map frame)")
+            if not (box[2] > box[0] and box[3] > box[1]):
+                raise ValueError(f"a new_object's box must have x1 > x0 and y1 > y0, got {list(box)}")
+            if (box[2] - box[0]) * (box[3] - box[1]) > 10_000:
+                raise ValueError("a new_object's box is at most 10,000 m² (a vehicle or a tree, not a site)")
+            if not (math.isfinite(self.height_m) and 0 < self.height_m <= 100):
+                raise ValueError(f"a new_object's height_m must be in (0, 100] m, got {self.height_m}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Fault:
@@ -78,7 +95,13 @@ class Fault:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"unknown fault field(s): {', '.join(unknown)}")
+        box = data.get("box")
+        if isinstance(box, list):
+            data = {**data, "box": tuple(box)}
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        if out["box"] is not None:
+            out["box"] = list(out["box"])
+        return out

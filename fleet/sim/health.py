@@ -53,6 +53,8 @@ class TeamHealth:
         """Where each team module holds while it has no link or ignores setpoints (m)."""
         self._faults = [_FaultState(f) for f in faults]
         self._raised: set[tuple[str, str]] = set()
+        self.appeared: list[Fault] = []
+        """``new_object`` faults whose time has come, for the team to put into its world."""
 
     def update_faults(self, command_starts: Mapping[str, float]) -> None:
         """Activate the faults whose time has come and end those that ran their course. ``command_starts``:
@@ -150,6 +152,9 @@ class TeamHealth:
 
     def _activate(self, f: Fault) -> None:
         ph = self.physics
+        if f.kind == "new_object":
+            self.appeared.append(f)  # the team puts it into its world
+            return
         mi = MODULES.index(f.module)
         if f.kind == "link_loss":
             self.link_up[mi] = False

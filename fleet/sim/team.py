@@ -199,6 +199,8 @@ class SimTeam:
         """Advance the simulation by one time step."""
         ph, health = self.physics, self.health
         health.update_faults(self._command_starts)
+        if health.appeared:
+            self._place_objects()
         ph.sense()
         health.heartbeats(commanding=self._run is not None)
         self._control()
@@ -366,6 +368,18 @@ class SimTeam:
         message = f"{hit.module} hit something standing at {hit.return_xyz[0]:.2f}, {hit.return_xyz[1]:.2f} m"
         if run is not None:
             self._finish(run, Collision(message, module=hit.module, t_s=self.t, detail=hit.to_dict()))
+
+    def _place_objects(self) -> None:
+        """Put the objects that appeared (``new_object`` faults) into the world: the map never saw them."""
+        ph = self.physics
+        for fault in self.health.appeared:
+            assert fault.box is not None
+            x0, y0, x1, y1 = fault.box
+            ground = ph.ground_z((x0 + x1) / 2, (y0 + y1) / 2)
+            if self.world is None:
+                self.world = SimWorld(np.empty((0, 3)))
+            self.world.add_box(x0, y0, x1, y1, ground + fault.height_m, bottom_m=ground)
+        self.health.appeared.clear()
 
     def _check_fence(self) -> None:
         """Watch every body against the site's fence, as an autopilot's geofence does (:mod:`fleet.geofence`):

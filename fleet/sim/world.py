@@ -77,14 +77,27 @@ class SimWorld:
         self.points = pts[np.isfinite(pts).all(axis=1)]
         self._tree = cKDTree(self.points[:, :2])
 
-    def add_box(self, x0: float, y0: float, x1: float, y1: float, top_m: float, spacing_m: float = 0.1) -> None:
-        """Put a box (a parked vehicle, a fallen tree) into the world after the map was made: its top surface
-        from ``(x0, y0)`` to ``(x1, y1)`` at ``top_m`` (m, map frame), sampled every ``spacing_m``."""
+    def add_box(
+        self,
+        x0: float,
+        y0: float,
+        x1: float,
+        y1: float,
+        top_m: float,
+        spacing_m: float = 0.1,
+        bottom_m: float | None = None,
+    ) -> None:
+        """Put a box (a parked vehicle, a fallen tree) into the world after the map was made: from ``(x0, y0)``
+        to ``(x1, y1)``, up to ``top_m`` (m, map frame), sampled every ``spacing_m``: its top surface, and with
+        ``bottom_m`` its whole volume down to there (so that a driving body meets its sides)."""
         xs = np.arange(min(x0, x1), max(x0, x1) + 1e-9, spacing_m)
         ys = np.arange(min(y0, y1), max(y0, y1) + 1e-9, spacing_m)
-        gx, gy = np.meshgrid(xs, ys)
-        top = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, float(top_m))])
-        self.points = np.concatenate([self.points, top])
+        levels = [float(top_m)]
+        if bottom_m is not None:
+            levels = list(np.arange(float(top_m), float(bottom_m), -spacing_m))
+        gx, gy, gz = np.meshgrid(xs, ys, levels)
+        box = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+        self.points = np.concatenate([self.points, box])
         self.__post_init__()
 
     def flying_hit(self, module: str, xyz: FloatArray, radius_m: float, ground_m: float) -> Hit | None:

@@ -252,7 +252,7 @@ function onAwaiting(awaiting, wasAwaiting) {
   }
 }
 
-const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back: "handed back", goal_changed: "new goal" })[reason] || reason;
+const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back: "handed back", goal_changed: "new goal", object_reported: "object reported" })[reason] || reason;
 
 /** Timeline entries, not yet run, for route steps (``routeSteps``). */
 export const pendingCommands = (steps) => steps.map((s) => ({ label: s.label, mode: s.mode, planned_team_wh: s.team_wh, status: "pending" }));
@@ -284,6 +284,7 @@ function describeEvent(ev) {
     case "survey_map_ready": return `map #${d.map_id} made from the scout's scan (${(d.points || 0).toLocaleString()} points)`;
     case "survey_map_failed": return `no map from the scan: ${d.message}`;
     case "survey_cloud_awaited": return d.message;
+    case "object_reported": return `object reported at (${fmt(d.box[0])}, ${fmt(d.box[1])}) .. (${fmt(d.box[2])}, ${fmt(d.box[3])}) m, ${fmt(d.height_m)} m high: ${fmt(d.team_energy_wh)} Wh round it`;
     case "goal_changed": return `goal changed to (${fmt(d.goal[0])}, ${fmt(d.goal[1])}) m: ${fmt(d.team_energy_wh)} Wh from there`;
     default: return ev.kind.replaceAll("_", " ") + (ev.module ? ` (${ev.module})` : "");
   }
