@@ -561,6 +561,11 @@ class SegmentBody(Model):
     team_energy_wh: float
     payload_energy_wh: float
     points: list[list[float]] = Field(description="[[x, y, z], ...] (m, map frame)")
+    below: list[list[float | None]] | None = Field(
+        None,
+        description="an air segment's height profile: per point [ground, top of what stands within the "
+        "formation's reach] (m, map frame; null where unknown), which its altitude clears",
+    )
 
 
 class TransitionBody(Model):

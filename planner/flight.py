@@ -107,6 +107,8 @@ class FlightHeights:
     """Altitude above ``ground + clearance`` (m) where the ground is known, else NaN."""
     reach_cells: int
     """Half-width of the square window the surface's maximum is taken over."""
+    top: FloatArray | None = None
+    """The highest surface within that window (m, map frame): what the altitude clears by the clearance."""
 
     @property
     def flyable(self) -> BoolArray:
@@ -154,7 +156,7 @@ def flight_heights(
         altitude = np.where(max_filter_square(fence.air_closed.astype(np.float64), k) > 0, np.inf, altitude)
     with np.errstate(invalid="ignore"):
         rise = np.maximum(altitude - (known_ground + clearance_m), 0.0)
-    return FlightHeights(altitude, np.where(terrain.observed, rise, np.nan), k)
+    return FlightHeights(altitude, np.where(terrain.observed, rise, np.nan), k, top)
 
 
 def _ground_for_ceiling(known_ground: FloatArray, surface: FloatArray, k: int) -> FloatArray:

@@ -450,7 +450,11 @@ def _route_from_edges(
         # nothing, unless it is all there is (the start is the goal)
         if cells.shape[0] > 1 or float(energy.team[inner].sum()) > 0 or (b == kind.size and not segments):
             points = np.stack([x, y, z], axis=1)
-            segments.append(Segment(mode, points, float(lengths[inner].sum()), team, payload))
+            below = None
+            if mode == "air" and lat.heights.top is not None:
+                ground = np.where(planner.terrain.observed, planner.terrain.elevation, np.nan)[cells[:, 0], cells[:, 1]]
+                below = np.stack([ground, lat.heights.top[cells[:, 0], cells[:, 1]]], axis=1)
+            segments.append(Segment(mode, points, float(lengths[inner].sum()), team, payload, below))
         else:
             unspent = (team, payload)
         if b < kind.size:

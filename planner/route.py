@@ -25,25 +25,34 @@ class Segment:
     length_m: float
     team_energy_wh: float
     payload_energy_wh: float
+    below: NDArray[np.float64] | None = None
+    """An air segment's height profile: ``(K, 2)`` per point, the ground under it and the top of what stands
+    within the formation's reach (m, map frame; NaN where unknown), which its altitude clears."""
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Segment:
+        below = data.get("below")
         return cls(
             mode=data["mode"],
             points=np.asarray(data["points"], dtype=np.float64).reshape(-1, 3),
             length_m=float(data["length_m"]),
             team_energy_wh=float(data["team_energy_wh"]),
             payload_energy_wh=float(data["payload_energy_wh"]),
+            below=None if below is None else np.asarray(below, dtype=np.float64).reshape(-1, 2),
         )
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "mode": self.mode,
             "length_m": float(self.length_m),
             "team_energy_wh": float(self.team_energy_wh),
             "payload_energy_wh": float(self.payload_energy_wh),
             "points": np.asarray(self.points, dtype=np.float64).round(4).tolist(),
         }
+        if self.below is not None:
+            b = np.asarray(self.below, dtype=np.float64).round(4)
+            out["below"] = [[None if not np.isfinite(v) else float(v) for v in row] for row in b]
+        return out
 
 
 @dataclass(frozen=True)

@@ -433,6 +433,10 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert sums["undock"] and sums["undock"][0] > 0 and all(np.isfinite(sums["rows"]))
     assert sum(sums["rows"]) == pytest.approx(sums["total"], abs=0.005 * len(sums["rows"]))
     assert "2 of 2 starts reach the goal" in _text(page, "#plan-status")
+    # each flight leg's height profile: its altitude over what stands under the formation, by the clearance
+    assert page.locator("#route-table figure.profile svg polyline.profile-flight").count() >= 1
+    least = page.get_attribute("#route-table [data-least-clearance]", "data-least-clearance")
+    assert least and float(least) >= 1.5 - 1e-3  # flight_clearance_m over the course's 0.55 m boxes
     # a plan whose starts cannot reach the goal (ground-only here) marks each start row with its reason
     page.evaluate(SHOW_PLATFORM, "ground")
     until(page, "() => document.querySelectorAll('.start-row.infeasible').length === 2")

@@ -84,3 +84,41 @@ export function renderEnergyChart(compare) {
   $("#energy-chart").classList.remove("muted");
   $("#energy-chart").replaceChildren(svg, legend);
 }
+
+/** An air leg's height profile: its altitude over the distance flown, above the top of what stands within the
+ * formation's reach (olive) and the ground (brown), from the segment's points and its ``below`` profile. */
+export function heightProfile(segment, n) {
+  const pts = segment.points;
+  const below = segment.below || pts.map(() => [null, null]);
+  const dist = [0];
+  for (let i = 1; i < pts.length; i++) dist.push(dist[i - 1] + Math.hypot(pts[i][0] - pts[i - 1][0], pts[i][1] - pts[i - 1][1]));
+  const heights = [...pts.map((p) => p[2]), ...below.flat().filter((v) => v !== null)];
+  const low = Math.min(...heights), high = Math.max(...heights);
+  const W = 420, H = 150, left = 44, bottom = 26, top = 14;
+  const { svg, add } = svgCanvas(W, H, `Height profile of flight leg ${n}`);
+  const total = Math.max(1e-9, dist[dist.length - 1]);
+  const span = Math.max(0.5, high - low);
+  const x = (d) => left + (W - left - 8) * (d / total);
+  const y = (z) => top + (H - bottom - top) * (1 - (z - low) / span);
+  const line = (values, cls) => {
+    const d = values.map((z, i) => (z === null ? null : `${x(dist[i]).toFixed(1)},${y(z).toFixed(1)}`)).filter(Boolean).join(" ");
+    if (d) add("polyline", { points: d, class: cls, fill: "none" });
+  };
+  const tops = below.map((b) => b[1]);
+  const area = tops.map((z, i) => (z === null ? null : `${x(dist[i]).toFixed(1)},${y(z).toFixed(1)}`)).filter(Boolean);
+  if (area.length > 1) add("polygon", { points: [...area, `${x(total)},${y(low)}`, `${x(0)},${y(low)}`].join(" "), class: "profile-top" });
+  line(below.map((b) => b[0]), "profile-ground");
+  line(pts.map((p) => p[2]), "profile-flight");
+  add("line", { x1: left, y1: H - bottom, x2: W - 8, y2: H - bottom, class: "axis" });
+  add("text", { x: left - 4, y: y(high) + 4, "text-anchor": "end" }, `${fmt(high, 1)} m`);
+  add("text", { x: left - 4, y: y(low) + 4, "text-anchor": "end" }, `${fmt(low, 1)} m`);
+  add("text", { x: W - 8, y: H - 8, "text-anchor": "end" }, `${fmt(total, 1)} m flown`);
+  const clear = pts.map((p, i) => (below[i][1] === null ? Infinity : p[2] - below[i][1]));
+  const least = Math.min(...clear);
+  const legend = el("div", { class: "legend" },
+    el("span", {}, el("span", { class: "chip", style: "background:#3b8eea" }), "flight"),
+    el("span", {}, el("span", { class: "chip", style: "background:#8a9a5b" }), "top of what stands under the formation"),
+    el("span", {}, el("span", { class: "chip", style: "background:#8b5a2b" }), "ground"),
+    el("span", { "data-least-clearance": Number.isFinite(least) ? least.toFixed(3) : "" }, Number.isFinite(least) ? `least clearance ${fmt(least, 2)} m` : ""));
+  return el("figure", { class: "profile", "data-leg": n }, el("figcaption", { text: `Flight leg ${n}: ${fmt(segment.length_m, 1)} m` }), svg, legend);
+}

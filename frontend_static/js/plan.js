@@ -3,7 +3,7 @@
 import { $, el, fmt, wsUrl } from "./dom.js";
 import { API, Auth, api } from "./api.js";
 import { Banners } from "./alerts.js";
-import { PLATFORM_NAMES, renderEnergyChart } from "./charts.js";
+import { PLATFORM_NAMES, heightProfile, renderEnergyChart } from "./charts.js";
 import { routeColor } from "./config.js";
 import { state } from "./state.js";
 
@@ -210,7 +210,9 @@ function renderRouteTable(route, k) {
     el("tfoot", {}, el("tr", {}, el("td", {}), el("td", { text: "total" }),
       el("td", { text: `ground ${fmt(route.ground_length_m)} m · air ${fmt(route.air_length_m)} m · ${route.transitions.length} transitions` }),
       el("td", { class: "num", text: fmt(route.team_energy_wh) }), el("td", { class: "num", text: fmt(route.payload_energy_wh) }))));
-  box.replaceChildren(table);
+  const legs = route.segments.filter((s) => s.mode === "air");
+  const profiles = legs.length ? el("div", { class: "profiles" }, el("h4", { text: "Height profiles of the flight legs" }), ...legs.map((s, n) => heightProfile(s, n + 1))) : "";
+  box.replaceChildren(table, profiles);
 }
 
 /* ---- picking in the 3-D view ------------------------------------------------------------------------------ */
