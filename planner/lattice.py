@@ -329,9 +329,10 @@ class Lattice:
     """``(rows, cols, H)``: the team may land and dock into ground state ``(i, j, h)`` (a safe transition
     site; platforms that land only at the goal are further restricted by the search)."""
     flies: bool
-    air_cost: FloatArray
-    """``(rows, cols, 8)``: team energy of the air step from ``(i, j)`` in direction ``d``, with its climb or
-    descent between the cells' flight altitudes; inf where it cannot be flown."""
+    air_in: FloatArray
+    """``(rows, cols, 8)``: team energy of the air step *arriving* at ``(i, j)`` in direction ``d`` (from
+    ``(i, j) - DIRECTIONS[d]``), with its climb or descent between the cells' flight altitudes; inf where it
+    cannot be flown. Arrivals, as the reverse search reads them (:meth:`air_step` reads a step forward)."""
     undock_cost: float
     """Team energy of an undock and takeoff, with the stop of the drive before it (:meth:`PlatformModel.stop`)."""
     dock_cost: float
@@ -349,14 +350,24 @@ class Lattice:
     dock_extra: FloatArray
     """``(rows, cols)`` team energy a dock there costs beyond one from the plain cruise height: it comes down
     from the cell's flight altitude (:meth:`PlatformModel.transition_rise`)."""
-    departure_extra: FloatArray
-    """``(rows, cols, M)`` team energy of a climb-out beyond its level cruise: the undock up to the takeoff
-    cell's flight altitude (:meth:`PlatformModel.transition_rise`), then the climbs and descents of its ``K``
-    steps; inf where it would cross the ceiling or leave the grid."""
+    climb_in: FloatArray
+    """``(rows, cols, M)`` team energy of climb-out ``m`` *arriving* at ``(i, j)`` (from the takeoff cell
+    ``(i, j) - departure[m]``) beyond its level cruise: the undock up to the takeoff cell's flight altitude
+    (:meth:`PlatformModel.transition_rise`), then the climbs and descents of its ``K`` steps; inf where it
+    would cross the ceiling or leave the grid, or its takeoff cell cannot undock (:meth:`climb_out_extra`
+    reads it from the takeoff cell)."""
 
     @property
     def air_altitude(self) -> FloatArray:
         return self.heights.altitude
+
+    def air_step(self, i: IntArray, j: IntArray, d: IntArray) -> FloatArray:
+        """Team energy of the air steps from cells ``(i, j)`` in directions ``d`` (on the grid)."""
+        return self.air_in[i + DIRECTIONS[d, 0], j + DIRECTIONS[d, 1], d]
+
+    def climb_out_extra(self, i: IntArray, j: IntArray, m: IntArray) -> FloatArray:
+        """:attr:`climb_in` of climb-outs ``m`` from takeoff cells ``(i, j)`` (ending on the grid)."""
+        return self.climb_in[i + self.departure[m, 0], j + self.departure[m, 1], m]
 
     @property
     def capped(self) -> bool:
@@ -433,7 +444,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel, fence: Fence | None
     k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
     departure, diagonal = departure_offsets(k)
     heights = _flight_heights(terrain, model, raster)
-    air_cost = _air_costs(heights.altitude, model, res)
+    air_in = _air_arrivals(heights.altitude, model, res)
     flyable = heights.flyable[:, :, None]
     # the aerial platform's parked payload may take off wherever it stands
     undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & flyable
@@ -451,7 +462,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel, fence: Fence | None
         undock_ok=undock_ok,
         dock_ok=transition_safe & flies & flyable,
         flies=flies,
-        air_cost=air_cost,
+        air_in=air_in,
         undock_cost=float(model.undock().team_wh + model.stop().team_wh),
         dock_cost=float(model.dock().team_wh),
         departure_steps=k,
@@ -460,8 +471,8 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel, fence: Fence | None
         layers=(lat.max_flight_legs + 1) if lat.max_flight_legs is not None else 1,
         heights=heights,
         dock_extra=np.asarray(model.transition_rise("dock", rise).team_wh),
-        departure_extra=_departure_extra(
-            air_cost, np.asarray(model.transition_rise("undock", rise).team_wh), departure, model, res
+        climb_in=_climb_arrivals(
+            air_in, undock_ok, np.asarray(model.transition_rise("undock", rise).team_wh), departure, model, res
         ),
     )
 
@@ -482,10 +493,11 @@ def _flight_heights(terrain: TerrainMap, model: PlatformModel, fence: FenceRaste
     )
 
 
-def _air_costs(altitude: FloatArray, model: PlatformModel, resolution_m: float) -> FloatArray:
-    """``(rows, cols, 8)`` team energy (Wh) of the air step from each cell in each direction, its climb or
-    descent between the cells' altitudes included (:meth:`PlatformModel.air_profile`); inf off the grid or
-    where either end is above the ceiling (or the platform never flies)."""
+def _air_arrivals(altitude: FloatArray, model: PlatformModel, resolution_m: float) -> FloatArray:
+    """:attr:`Lattice.air_in`: ``(rows, cols, 8)`` team energy (Wh) of the air step arriving at each cell in
+    each direction, its climb or descent between the cells' altitudes included
+    (:meth:`PlatformModel.air_profile`); inf from off the grid or where either end is above the ceiling (or
+    the platform never flies)."""
     rows, cols = altitude.shape
     cost = np.full((rows, cols, 8), np.inf)
     if not np.isfinite(altitude).any():
@@ -494,30 +506,38 @@ def _air_costs(altitude: FloatArray, model: PlatformModel, resolution_m: float) 
     for d in range(8):
         di, dj = (int(v) for v in DIRECTIONS[d])
         with np.errstate(invalid="ignore"):
-            rise = _shifted(known, di, dj) - known
+            rise = known - _shifted(known, -di, -dj)  # from the cell one step back
         ok = np.isfinite(rise)
         cost[:, :, d][ok] = model.air_profile_team_wh(direction_length(d, resolution_m), rise[ok])
     return cost
 
 
-def _departure_extra(
-    air_cost: FloatArray, undock_rise: FloatArray, departure: IntArray, model: PlatformModel, resolution_m: float
+def _climb_arrivals(
+    air_in: FloatArray,
+    undock_ok: BoolArray,
+    undock_rise: FloatArray,
+    departure: IntArray,
+    model: PlatformModel,
+    resolution_m: float,
 ) -> FloatArray:
-    """``(rows, cols, M)`` team energy (Wh) a climb-out ``m`` from every takeoff cell costs beyond its level
-    cruise: the undock up to the takeoff cell's own altitude (``undock_rise``), plus what its ``K`` straight
-    steps cost beyond level flight (``air_cost`` less the cruise); the ``K``-step sums come from
-    ``O(log K)`` shifted sums (doubling)."""
-    rows, cols = air_cost.shape[:2]
+    """:attr:`Lattice.climb_in`: ``(rows, cols, M)`` team energy (Wh) climb-out ``m`` arriving at each cell
+    costs beyond its level cruise: the undock up to its takeoff cell's own altitude (``undock_rise``), plus
+    what its ``K`` straight steps cost beyond level flight (the arrivals ``air_in`` of its last ``K`` cells,
+    less the cruise; ``O(log K)`` shifted sums); inf where its takeoff cell cannot undock or is off the grid."""
+    rows, cols = air_in.shape[:2]
     out = np.empty((rows, cols, departure.shape[0]))
+    rise_at_takeoff = np.where(undock_ok.any(axis=2), undock_rise, np.inf)
     for m, (oi, oj) in enumerate(departure):
-        steps = max(abs(int(oi)), abs(int(oj)))
+        oi, oj = int(oi), int(oj)
+        steps = max(abs(oi), abs(oj))
+        takeoff = _shifted(rise_at_takeoff, -oi, -oj, outside=np.inf)
         if steps == 0:
-            out[:, :, m] = undock_rise
+            out[:, :, m] = takeoff
             continue
         di, dj = int(np.sign(oi)), int(np.sign(oj))
         d = int(m)  # a climb-out's index is its direction (departure_offsets)
         level = float(model.air(direction_length(d, resolution_m)).team_wh)
-        out[:, :, m] = undock_rise + _run_sum(air_cost[:, :, d] - level, di, dj, steps)
+        out[:, :, m] = takeoff + _run_sum(air_in[:, :, d] - level, -di, -dj, steps)
     return out
 
 

@@ -294,7 +294,7 @@ class Planner:
             departure = _plus(
                 model.departure(lat.departure_steps * _step_lengths(lat, m)), self._climb_out_steps(x_i, x_j, m)
             )
-            out.put(climbs, lat.departure_cost[m] + lat.departure_extra[x_i, x_j, m] - rise.team_wh, departure)
+            out.put(climbs, lat.departure_cost[m] + lat.climb_out_extra(x_i, x_j, m) - rise.team_wh, departure)
             out.put(climbs, model.undock().team_wh + rise.team_wh, _plus(model.undock(), rise), transition=True)
         undocks = edges.kind == UNDOCK
         if undocks.any():
@@ -305,7 +305,7 @@ class Planner:
             d = edges.direction[flights]
             i, j = ci[:-1][flights], cj[:-1][flights]
             dz = lat.air_altitude[ci[1:][flights], cj[1:][flights]] - lat.air_altitude[i, j]
-            out.put(flights, lat.air_cost[i, j, d], model.air_profile(_step_lengths(lat, d), dz))
+            out.put(flights, lat.air_step(i, j, d), model.air_profile(_step_lengths(lat, d), dz))
         docks = edges.kind == DOCK
         if docks.any():
             site_i, site_j = ci[1:][docks], cj[1:][docks]
@@ -317,7 +317,7 @@ class Planner:
 
     def _climb_out_steps(self, i: IntArray, j: IntArray, m: IntArray) -> EdgeEnergy:
         """Per-module climbs and descents of the ``K`` steps of climb-outs ``m`` from takeoff cells ``(i, j)``
-        beyond their level cruise, as :attr:`Lattice.departure_extra` prices them for the team."""
+        beyond their level cruise, as :attr:`Lattice.climb_in` prices them for the team."""
         lat = self.lattice
         model = self.model
         total = model.transition_rise("undock", np.zeros(i.size))

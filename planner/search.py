@@ -83,9 +83,9 @@ class CostToGo:
         return _kernels().follow(
             np.int64(state), self.value, lat.grid.rows, lat.grid.cols, lat.headings, lat.layers, lat.capped,
             lat.move_cost, lat.turn_ok, lat.turn_cost, lat.undock_ok, self.dock_ok, lat.flies,
-            lat.air_cost, lat.undock_cost, lat.dock_cost,
+            lat.air_in, lat.undock_cost, lat.dock_cost,
             np.ascontiguousarray(lat.departure[:, 0]), np.ascontiguousarray(lat.departure[:, 1]),
-            lat.departure_cost, DIRECTIONS, lat.slots.bit_length() - 1, lat.dock_extra, lat.departure_extra,
+            lat.departure_cost, DIRECTIONS, lat.slots.bit_length() - 1, lat.dock_extra, lat.climb_in,
         )  # fmt: skip
 
 
@@ -114,10 +114,9 @@ def cost_to_go(lattice: Lattice, goal: tuple[int, int]) -> CostToGo:
         lat.turn_ok,
         lat.turn_cost,
         lat.undock_ok,
-        np.asarray(lat.undock_ok.any(axis=2)),
         dock_ok,
         lat.flies,
-        lat.air_cost,
+        lat.air_in,
         lat.undock_cost,
         lat.dock_cost,
         np.ascontiguousarray(lat.departure[:, 0]),
@@ -129,22 +128,22 @@ def cost_to_go(lattice: Lattice, goal: tuple[int, int]) -> CostToGo:
         BUCKETS,
         lat.slots.bit_length() - 1,
         lat.dock_extra,
-        lat.departure_extra,
+        lat.climb_in,
     )
     return CostToGo(lattice, (int(gi), int(gj)), value, dock_ok)
 
 
 def _max_edge_cost(lat: Lattice) -> float:
     """The dearest single edge of the lattice (Wh): sets the bucket width of the queue."""
-    finite = lat.move_cost[np.isfinite(lat.move_cost)]
-    air = lat.air_cost[np.isfinite(lat.air_cost)]
-    extra = lat.departure_extra[np.isfinite(lat.departure_extra)]
+
+    def finite_max(a: FloatArray) -> float:  # without copying the finite values out of a large array
+        return float(np.max(a, where=np.isfinite(a), initial=0.0))
+
     costs = [
         lat.turn_cost,
-        float(air.max(initial=0.0)),
-        lat.dock_cost + float(lat.dock_extra.max(initial=0.0)),
-        lat.undock_cost + float(lat.departure_cost.max()) + float(extra.max(initial=0.0)),
+        finite_max(lat.move_cost),
+        finite_max(lat.air_in),
+        lat.dock_cost + finite_max(lat.dock_extra),
+        lat.undock_cost + float(lat.departure_cost.max()) + finite_max(lat.climb_in),
     ]
-    if finite.size:
-        costs.append(float(finite.max()))
     return max(max(costs), 1e-12)

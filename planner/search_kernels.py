@@ -33,18 +33,20 @@ IntArray = NDArray[np.int64]
 def reverse_dijkstra(
     rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float,
-    undock_ok: NDArray[np.bool_], undock_any: NDArray[np.bool_], dock_ok: NDArray[np.bool_],
-    flies: bool, air_cost: FloatArray, undock_cost: float, dock_cost: float,
+    undock_ok: NDArray[np.bool_], dock_ok: NDArray[np.bool_],
+    flies: bool, air_in: FloatArray, undock_cost: float, dock_cost: float,
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, goal_states: IntArray, dirs: IntArray,
     inv_width: float, buckets: int, shift: int,
-    dock_extra: FloatArray, dep_extra: FloatArray,
+    dock_extra: FloatArray, climb_in: FloatArray,
 ) -> FloatArray:  # fmt: skip
     """Allocate, seed the goal states, and run :func:`_expand` until the queue is empty.
 
     ``buckets`` (a power of two) and ``inv_width`` (1 / Wh) set the queue's ring; ``shift`` is log2 of the
-    lattice's state slots per cell. ``air_cost`` ``(rows, cols, 8)`` prices each air step from a cell (inf:
-    no flight), its climb or descent included; ``dock_extra`` ``(rows, cols)`` and ``dep_extra``
-    ``(rows, cols, M)`` add what a dock and a climb-out cost next to something tall.
+    lattice's state slots per cell. ``air_in`` ``(rows, cols, 8)`` prices each air step *arriving* at a cell
+    (inf: no flight), its climb or descent included; ``climb_in`` ``(rows, cols, M)`` what each climb-out
+    arriving at a cell costs beyond its level cruise (inf: its takeoff cell cannot undock); ``dock_extra``
+    ``(rows, cols)`` what a dock costs next to something tall. Arrivals, because the reverse search reads the
+    edges into a state: the eight steps into a cell share one cache line instead of eight.
     """
     n = layers * rows * cols * (1 << shift)
     value = np.full(n, np.inf)
@@ -62,10 +64,10 @@ def reverse_dijkstra(
         hitems[meta[0]] = g
         meta[0] += 1
     while _expand(
-        rows, cols, headings, layers, capped, move_cost, turn_ok, turn_cost, undock_ok, undock_any, dock_ok,
-        flies, air_cost, undock_cost, dock_cost, dep_di, dep_dj, dep_cost, dirs, inv_width, shift,
+        rows, cols, headings, layers, capped, move_cost, turn_ok, turn_cost, undock_ok, dock_ok,
+        flies, air_in, undock_cost, dock_cost, dep_di, dep_dj, dep_cost, dirs, inv_width, shift,
         value, meta, hkeys, hitems, pkeys, pitems, pnext, heads,
-        dock_extra, dep_extra,
+        dock_extra, climb_in,
     ):  # fmt: skip
         # out of room in the heap or the node pool: double them and go on
         hkeys, hitems = _doubled(hkeys), _doubled(hitems)
@@ -84,12 +86,12 @@ def _doubled(a: NDArray[Any]) -> NDArray[Any]:
 def _expand(
     rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float,
-    undock_ok: NDArray[np.bool_], undock_any: NDArray[np.bool_], dock_ok: NDArray[np.bool_],
-    flies: bool, air_cost: FloatArray, undock_cost: float, dock_cost: float,
+    undock_ok: NDArray[np.bool_], dock_ok: NDArray[np.bool_],
+    flies: bool, air_in: FloatArray, undock_cost: float, dock_cost: float,
     dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, inv_width: float, shift: int,
     value: FloatArray, meta: IntArray, hkeys: FloatArray, hitems: IntArray,
     pkeys: FloatArray, pitems: IntArray, pnext: IntArray, heads: IntArray,
-    dock_extra: FloatArray, dep_extra: FloatArray,
+    dock_extra: FloatArray, climb_in: FloatArray,
 ) -> bool:  # fmt: skip
     """Settle states in key order and relax their reversed edges; True if the queue needs more room."""
     cells = rows * cols
@@ -192,9 +194,9 @@ def _expand(
             for d in range(8):
                 pi = i - dirs[d, 0]
                 pj = j - dirs[d, 1]
-                if 0 <= pi < rows and 0 <= pj < cols and air_cost[pi, pj, d] < np.inf:
+                if 0 <= pi < rows and 0 <= pj < cols and air_in[i, j, d] < np.inf:
                     cand_t[nc] = ((base + pi * cols + pj) << shift) + air
-                    cand_v[nc] = v + air_cost[pi, pj, d]
+                    cand_v[nc] = v + air_in[i, j, d]
                     nc += 1
             # climb-outs: takeoff(x) -> air(x + K e_d) arrives here
             tl = layer + 1 if capped else layer
@@ -202,9 +204,9 @@ def _expand(
                 for m in range(dep_di.shape[0]):
                     xi = i - dep_di[m]
                     xj = j - dep_dj[m]
-                    if 0 <= xi < rows and 0 <= xj < cols and undock_any[xi, xj] and dep_extra[xi, xj, m] < np.inf:
+                    if 0 <= xi < rows and 0 <= xj < cols and climb_in[i, j, m] < np.inf:
                         cand_t[nc] = ((tl * cells + xi * cols + xj) << shift) + takeoff
-                        cand_v[nc] = v + undock_cost + dep_cost[m] + dep_extra[xi, xj, m]
+                        cand_v[nc] = v + undock_cost + dep_cost[m] + climb_in[i, j, m]
                         nc += 1
         else:
             # takeoff(i, j) is entered from the ground states that may undock there, at no cost
@@ -250,9 +252,9 @@ def _expand(
 def follow(
     state: np.int64, value: FloatArray, rows: int, cols: int, headings: int, layers: int, capped: bool,
     move_cost: FloatArray, turn_ok: NDArray[np.bool_], turn_cost: float, undock_ok: NDArray[np.bool_],
-    dock_ok: NDArray[np.bool_], flies: bool, air_cost: FloatArray, undock_cost: float,
+    dock_ok: NDArray[np.bool_], flies: bool, air_in: FloatArray, undock_cost: float,
     dock_cost: float, dep_di: IntArray, dep_dj: IntArray, dep_cost: FloatArray, dirs: IntArray, shift: int,
-    dock_extra: FloatArray, dep_extra: FloatArray,
+    dock_extra: FloatArray, climb_in: FloatArray,
 ) -> IntArray:  # fmt: skip
     """States from ``state`` to a goal state (V = 0), each the minimizing successor of the one before.
 
@@ -308,9 +310,9 @@ def follow(
             for d in range(8):
                 ti = i + dirs[d, 0]
                 tj = j + dirs[d, 1]
-                if 0 <= ti < rows and 0 <= tj < cols and air_cost[i, j, d] < np.inf:
+                if 0 <= ti < rows and 0 <= tj < cols and air_in[ti, tj, d] < np.inf:
                     t = ((base + ti * cols + tj) << shift) + air
-                    step = air_cost[i, j, d]
+                    step = air_in[ti, tj, d]
                     if step + value[t] < best:
                         best = step + value[t]
                         nxt = t
@@ -324,9 +326,9 @@ def follow(
             for m in range(dep_di.shape[0]):
                 ti = i + dep_di[m]
                 tj = j + dep_dj[m]
-                if tl >= 0 and 0 <= ti < rows and 0 <= tj < cols:
+                if tl >= 0 and 0 <= ti < rows and 0 <= tj < cols and climb_in[ti, tj, m] < np.inf:
                     t = ((tl * cells + ti * cols + tj) << shift) + air
-                    price = undock_cost + dep_cost[m] + dep_extra[i, j, m]
+                    price = undock_cost + dep_cost[m] + climb_in[ti, tj, m]
                     if price + value[t] < best:
                         best = price + value[t]
                         nxt = t

@@ -131,7 +131,7 @@ def test_climb_out_prices_are_energies_or_infeasible():
     terrain = scene_map(wall_field())
     for platform in ("harp", "ground"):
         lattice = build_lattice(terrain, platform_model(platform))
-        extra = lattice.departure_extra
+        extra = lattice.climb_in
         assert np.isinf(extra).any() and np.abs(extra[np.isfinite(extra)]).max(initial=0.0) < 100.0
         assert _max_edge_cost(lattice) < 100.0
 
