@@ -14,7 +14,7 @@ import pytest
 
 from fleet.commands import FlyFormation, commands_from_route
 from fleet.errors import CommandRejected, LinkLost
-from fleet.geometry import TEAM
+from fleet.geometry import ROVERS, TEAM
 from fleet.sim.team import StartPose, start_pose_for_route
 from planner.synthetic import field_course, scene_map
 from tests.mavlink_fixtures import adapter_for, mavlink_threads, sim_vehicles
@@ -103,3 +103,48 @@ def test_lost_heartbeat_fails_the_leg_and_the_team_holds():
     # the others hover where the failure found them, still under the adapter's setpoints
     assert max(drift.values()) < 0.3, drift
     assert all(modes[m] == "OFFBOARD" for m in TEAM if m != "rover3"), modes
+
+
+@pytest.mark.slow
+def test_next_to_something_tall_the_mavlink_team_climbs_and_comes_down_gathered(field_map):
+    """An undock to 5.5 m (the site's flight altitude next to something tall) climbs gathered, straight up in the
+    docking geometry, before the rovers spread; a leg that climbs flies no faster upwards than the climb rate;
+    the dock from up there gathers at altitude and comes down gathered, as the simulated team and the plan do."""
+    from fleet.commands import Dock, Undock
+
+    top = 5.5
+    commands = [
+        Undock(x=3.0, y=1.5, heading_deg=0.0, altitude_m=top),
+        FlyFormation(path=np.array([[3.0, 1.5, top], [6.0, 2.5, top + 1.5], [13.0, 5.0, top]]), heading_deg=15.0),
+        Dock(x=13.0, y=5.0, heading_deg=15.0),
+    ]
+
+    async def scenario():
+        with sim_vehicles(start=StartPose(3.0, 1.5, 0.0, 0.0), terrain=field_map) as (_, base):
+            async with adapter_for(base, terrain=field_map) as fleet:
+                frames = fleet.subscribe_telemetry(maxsize=0)
+                results = [await fleet.run(c) for c in commands]
+        return results, frames.pending()
+
+    results, frames = asyncio.run(scenario())
+    assert all(r.ok for r in results), [r.failure for r in results if not r.ok]
+
+    def spread(frame):  # the rovers' largest horizontal distance from the payload (m)
+        p = np.array(frame.module("payload").position_m[:2])
+        return max(float(np.hypot(*(np.array(frame.module(r).position_m[:2]) - p))) for r in ROVERS)
+
+    def payload_z(frame):
+        return frame.module("payload").position_m[2]
+
+    undock = [f for f in frames if f.t_s <= results[0].ended_s]
+    dock = [f for f in frames if f.t_s >= results[1].ended_s]
+    low = [f for f in undock + dock if 1.5 < payload_z(f) < top - 1.0]  # between the hover and the flight
+    assert low and max(spread(f) for f in low) < 0.8  # gathered: the flight formation spreads 1.26 m
+    assert spread(frames_at(undock, results[0].ended_s)) > 1.0  # and spread at the top, to fly
+    climb = [f for f in frames if results[0].ended_s <= f.t_s <= results[1].ended_s]
+    vz = max(f.module("payload").velocity_mps[2] for f in climb)
+    assert vz < 1.0 * 1.3  # the climb rate (1 m/s), with the autopilot's overshoot
+
+
+def frames_at(frames, t_s):
+    return min(frames, key=lambda f: abs(f.t_s - t_s))

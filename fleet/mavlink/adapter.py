@@ -82,6 +82,8 @@ from planner.geo import GeoOrigin, local_to_geodetic
 from planner.terrain import TerrainMap
 
 log = logging.getLogger(__name__)
+METADATA_ATTEMPTS = 3
+"""How many times the events metadata is asked for before the adapter goes on without it."""
 ARM_WAIT_S = 15.0
 """How long (wall s) arming retries while the vehicle answers TEMPORARILY_REJECTED (PX4 before it is ready)."""
 TEAM_PX4_PARAMETERS: dict[str, float] = {"COM_OBL_RC_ACT": 5.0}
@@ -725,11 +727,14 @@ class MavlinkFleetAdapter(FleetAdapter):
         for client in self.clients.values():
             if client.autopilot != MAV.MAV_AUTOPILOT_PX4:
                 continue
-            try:
-                catalog = await client.load_events_metadata()
-                log.info("%s: events metadata read (%d events)", client.name, len(catalog))
-            except CommandFailure as exc:
-                log.info("%s: no events metadata (%s); its refusals quote STATUSTEXT only", client.name, exc)
+            for attempt in range(1, METADATA_ATTEMPTS + 1):  # a busy or lossy link misses an answer now and then
+                try:
+                    catalog = await client.load_events_metadata()
+                    log.info("%s: events metadata read (%d events)", client.name, len(catalog))
+                    break
+                except CommandFailure as exc:
+                    if attempt == METADATA_ATTEMPTS:
+                        log.info("%s: no events metadata (%s); its refusals quote STATUSTEXT only", client.name, exc)
 
     async def _set_parameters(self) -> None:
         """Set :attr:`parameters` on every PX4 module, each read back; refuse to start when one does not take."""

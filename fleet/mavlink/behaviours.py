@@ -161,6 +161,15 @@ async def undock(ctl: TeamControl, cmd: Undock) -> dict[str, Any]:
     ctl.hold_target("payload", np.array([site[0], site[1], payload_z]), psi)
     await lift(ctl, list(ROVERS), dict.fromkeys(ROVERS, rover_z), psi)
 
+    # next to something tall (the flight altitude's rise over the plain cruise height) the team climbs to it
+    # gathered, straight up over the site, before it spreads: low, the spread rovers would meet it
+    if _gathers(cp, altitude - (zg + e.flight_clearance_m)):
+        ctl.set_phase("gathered_climb", 0.6)
+        lift_m = payload_z - rover_z
+        await move_gathered(
+            ctl, {"payload": altitude + lift_m, **dict.fromkeys(ROVERS, altitude)}, psi, e.climb_rate_m_s
+        )
+
     ctl.set_phase("formation", 0.7)
     ctrl = flight_formation(psi, cp)
     target = np.array([site[0], site[1], altitude])
@@ -205,7 +214,12 @@ async def fly_formation(ctl: TeamControl, cmd: FlyFormation) -> dict[str, Any]:
     while True:
         dt = await ctl.tick()
         if length > 0:
-            v_ref = min(v_max, v_ref + cp.path_accel_mps2 * dt)
+            # along a climb or a descent the path speed is capped by the vertical rate, as the plan prices it
+            k = min(int(np.searchsorted(s_cum, s_ref, side="right")) - 1, len(seg_len) - 1)
+            rise = seg[k][2] / seg_len[k]
+            rate = e.climb_rate_m_s if rise > 0 else e.descent_rate_m_s
+            v_cap = v_max if abs(rise) < 1e-9 else min(v_max, rate / abs(rise))
+            v_ref = min(v_cap, v_ref + cp.path_accel_mps2 * dt)
             v_ref = min(v_ref, math.sqrt(max(0.0, 2.0 * cp.path_accel_mps2 * (length - s_ref))))
             s_ref = min(length, s_ref + v_ref * dt)
             k = min(int(np.searchsorted(s_cum, s_ref, side="right")) - 1, len(seg_len) - 1)
@@ -242,6 +256,13 @@ async def dock(ctl: TeamControl, cmd: Dock) -> dict[str, Any]:
         if landed:
             await lift(ctl, landed, {m: float(ctl.estimate(m)[0][2]) + cp.rover_hover_agl_m for m in landed}, psi)
         await take_over(ctl, [m for m in TEAM if m not in landed])
+        high = float(ctl.estimate("payload")[0][2]) - (payload_wait_z - rover_z)  # the rovers' height up there
+        if _gathers(cp, high - (zg + ctl.energy.flight_clearance_m)):
+            # next to something tall: gather over the site at the flight altitude, then come down gathered
+            await align_rovers(ctl, site, targets, psi, high, high + (payload_wait_z - rover_z))
+            ctl.set_phase("gathered_descent", 0.3)
+            heights = {"payload": payload_wait_z, **dict.fromkeys(ROVERS, rover_z)}
+            await move_gathered(ctl, heights, psi, ctl.energy.descent_rate_m_s)
         await align_rovers(ctl, site, targets, psi, rover_z, payload_wait_z)
         await land_rovers(ctl, site, psi, payload_wait_z)
     # the rovers are the supports: where they stand says where the payload touches, whatever the map said
@@ -370,6 +391,28 @@ async def lift(ctl: TeamControl, modules: list[str], heights: dict[str, float], 
             refs[m], vz = ramp(refs[m], heights[m], e.climb_rate_m_s, dt)
             ctl.set_target(m, FlightTarget(np.array([*spots[m], refs[m]]), np.array([0.0, 0.0, vz]), psi))
             done &= abs(float(ctl.estimate(m)[0][2]) - heights[m]) < ctl.control.converge_height_m
+        if done:
+            return
+
+
+def _gathers(cp: TeamControlParams, rise_m: float) -> bool:
+    """Whether a site whose flight altitude rises ``rise_m`` over the plain cruise height makes the team climb
+    or come down gathered (:func:`planner.manoeuvres.gathers`, with this team's hover height)."""
+    return rise_m > cp.rover_hover_agl_m - _FLIGHT.spread_clearance_m
+
+
+async def move_gathered(ctl: TeamControl, heights: dict[str, float], psi: float, rate_mps: float) -> None:
+    """Flying modules straight up or down to their ``heights`` (map z, m) where they are, at ``rate_mps``:
+    the team in the docking geometry, its rovers tucked under the payload, nothing spread to meet."""
+    refs = {m: float(ctl.estimate(m)[0][2]) for m in heights}
+    spots = {m: ctl.estimate(m)[0][:2].copy() for m in heights}
+    while True:
+        dt = await ctl.tick()
+        done = True
+        for m, z in heights.items():
+            refs[m], vz = ramp(refs[m], z, rate_mps, dt)
+            ctl.set_target(m, FlightTarget(np.array([*spots[m], refs[m]]), np.array([0.0, 0.0, vz]), psi))
+            done &= abs(float(ctl.estimate(m)[0][2]) - z) < ctl.control.converge_height_m
         if done:
             return
 
