@@ -7,7 +7,7 @@ the events metadata, the site's geofence uploaded at connect and read back, a mi
 refusal with PX4's reason, arming from the mode PX4 left it in, a takeoff confirmed by its climb, an offboard
 move, landing. ``survey``: instance 0 flies a scout survey mission to its own landing. ``formation``: PX4
 instances 1 and 5 are rover 1 and the payload of a team whose other modules are simulated; the team flies
-one formation leg. ``homes`` prints where the formation's PX4 instances start.
+one formation leg over a wall. ``homes`` prints where the formation's PX4 instances start.
 """
 
 from __future__ import annotations
@@ -181,8 +181,16 @@ async def formation() -> dict[str, Any]:
             await _until(lambda: payload.home is not None and fleet.client("rover1").home is not None, 120.0, "homes")
             start = fleet.estimate("payload")[0]
             out["rover1_offset_start"] = (fleet.estimate("rover1")[0] - start).tolist()
-            path = start + np.array([[0.0, 0.0, 1.5], [8.0, 0.0, 1.5]])
+            # over a 2 m wall at x 4..6 m: the leg climbs to 3.5 m before it, at the climb rate, and comes down after
+            path = start + np.array(
+                [[0.0, 0.0, 1.5], [2.0, 0.0, 1.5], [4.0, 0.0, 3.5], [6.0, 0.0, 3.5], [8.0, 0.0, 1.5]]
+            )
+            frames = fleet.subscribe_telemetry(maxsize=0)
             result = await fleet.run(FlyFormation(path=path, heading_deg=0.0))
+            flown = [f.module("payload") for f in frames.pending()]
+            over = [m.position_m[2] - start[2] for m in flown if 4.0 <= m.position_m[0] - start[0] <= 6.0]
+            out["lowest_over_wall_m"] = min(over) if over else None
+            out["fastest_climb_mps"] = max(m.velocity_mps[2] for m in flown)
             out["ok"] = result.ok
             out["failure"] = None if result.failure is None else result.failure.message
             out["duration_s"] = result.duration_s

@@ -133,3 +133,7 @@ def test_a_formation_leg_with_two_px4_modules_in_the_team(px4_pair):
     # 1.3 m beside a CPU burner), so that is a figure the session prints, not an assertion.
     assert math.dist(out["rover1_offset"][:2], (0.91, 0.87)) < 3.0
     assert out["energy_wh"]["payload"] > 0.0 and out["energy_wh"]["rover1"] > 0.0
+    # the real PX4 payload climbed before the wall (2 m over the leg's 1.5 m) and crossed it high, no faster
+    # upwards than the 1 m/s climb rate (with PX4's own tracking overshoot)
+    assert out["lowest_over_wall_m"] is not None and out["lowest_over_wall_m"] > 3.0
+    assert out["fastest_climb_mps"] < 1.5
