@@ -47,6 +47,14 @@ class RequestGuard:
         self.cors_hosts = {_host_of(o) for o in cors_origins}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "websocket":
+            refusal = self._foreign_origin(scope)
+            if refusal:  # closed before it is accepted: the handshake answers 403
+                await receive()  # websocket.connect
+                await send({"type": "websocket.close", "code": 1008, "reason": refusal[:120]})
+                return
+            await self.app(scope, receive, send)
+            return
         if scope["type"] != "http" or scope["method"] not in BODY_METHODS or not scope["path"].startswith(API_PREFIX):
             await self.app(scope, receive, send)
             return
@@ -67,6 +75,22 @@ class RequestGuard:
             return
         await self.app(scope, _counting(receive, limit), send)
 
+    def _foreign_origin(self, scope: Scope) -> str | None:
+        """Why a request's ``Origin`` is not this server (or a configured CORS origin); None if it is, or absent.
+
+        A browser sends ``Origin`` on every WebSocket upgrade and cross-site request, with the login cookie:
+        SameSite does not stop another port on this host or a sibling subdomain. Clients other than browsers
+        send none, and need none.
+        """
+        connection = HTTPConnection(scope)
+        origin = connection.headers.get("origin")
+        if origin is None:
+            return None
+        own = connection.headers.get("host", "")
+        if origin != "null" and _host_of(origin) in {own, *self.cors_hosts}:
+            return None
+        return f"cross-site request refused: Origin {origin[:100]} is not this server"
+
     def _cross_site(self, scope: Scope) -> str | None:
         """Why a state-changing request may be forged by another site, or None.
 
@@ -75,12 +99,9 @@ class RequestGuard:
         cookie-authenticated one without ``Origin`` (bearer clients are unaffected: no page can forge a header).
         """
         connection = HTTPConnection(scope)
-        origin = connection.headers.get("origin")
-        own = connection.headers.get("host", "")
-        if origin is not None and origin != "null" and _host_of(origin) in {own, *self.cors_hosts}:
-            return None
-        if origin is not None:
-            return f"cross-site request refused: Origin {origin[:100]} is not this server"
+        foreign = self._foreign_origin(scope)
+        if foreign or connection.headers.get("origin") is not None:
+            return foreign
         bearer = connection.headers.get("authorization", "").lower().startswith("bearer ")
         if COOKIE in connection.cookies and not bearer and scope["path"] not in PUBLIC:
             return "a request signed by the login cookie must carry an Origin header (or use Authorization: Bearer)"

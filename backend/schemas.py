@@ -213,7 +213,9 @@ class SurveyCreate(Model):
     home: XYPair | None = Field(
         None, description="where the scout takes off and lands (default: the first line's start)"
     )
-    resolution: float | None = Field(None, gt=0, le=100, description="cell side of the new map (default: the map's)")
+    resolution: float | None = Field(
+        None, ge=0.01, le=100, description="cell side of the new map (m; default: the map's)"
+    )
     fleet: Literal["sim", "mavlink"] = Field("sim", examples=["sim"])
     fleet_options: FleetOptions = Field(default_factory=FleetOptions)
     start: bool = Field(False, description="start at once")

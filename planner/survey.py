@@ -186,12 +186,14 @@ def _lines(poly: FloatArray, angle: float, spacing: float, swath: float, run_in_
     q = poly @ to_line.T
     lo, hi = float(q[:, 1].min()), float(q[:, 1].max())
     width = hi - lo
-    n = 1 if width <= swath else math.ceil((width - swath) / spacing - 1e-9) + 1
-    if n > MAX_SURVEY_LINES:
+    gaps = 0.0 if width <= swath else (width - swath) / spacing  # inf for a subnormal spacing
+    if not gaps < MAX_SURVEY_LINES:
+        count = f"{math.ceil(gaps) + 1:,}" if math.isfinite(gaps) else "countless"
         raise ValueError(
-            f"a line spacing of {spacing:.3g} m gives {n:,} lines across the polygon's {width:.0f} m; at most "
+            f"a line spacing of {spacing:.3g} m gives {count} lines across the polygon's {width:.0f} m; at most "
             f"{MAX_SURVEY_LINES:,}: use a spacing of at least {width / MAX_SURVEY_LINES:.3g} m or a higher altitude"
         )
+    n = 1 if width <= swath else math.ceil(gaps - 1e-9) + 1
     first = lo + 0.5 * (width - (n - 1) * spacing)
     points: list[tuple[float, float]] = []
     for k in range(n):

@@ -241,3 +241,21 @@ def test_a_write_is_committed_before_its_response_starts(api):
 
     asyncio.run(call())
     assert seen == {"status": 201, "stored": True}
+
+
+def test_a_websocket_from_another_origin_is_refused_even_with_the_login_cookie(api):
+    """Cross-site WebSocket hijacking: the page of another origin (another port on this host, a sibling
+    subdomain: SameSite does not stop those) opens the mission stream, the view's events or viser with the
+    operator's cookie; every upgrade is closed before it is accepted. The page's own origin is let in."""
+    client, _ = api
+    login = client.post("/api/v1/auth/login", json={"token": ADMIN_TOKEN}, headers={"Origin": "http://testserver"})
+    assert login.status_code == 200, login.text
+    for socket in ("/api/v1/viewer/events", "/api/v1/missions/1/stream", "/viser"):
+        with (
+            pytest.raises(WebSocketDisconnect) as closed,
+            client.websocket_connect(socket, headers={"Origin": "http://evil.example"}),
+        ):
+            pass
+        assert closed.value.code == 1008 and "cross-site" in closed.value.reason, socket
+    with client.websocket_connect("/api/v1/viewer/events", headers={"Origin": "http://testserver"}) as ws:
+        assert ws.receive_json()["type"] == "view"  # the page's own origin, with the same cookie

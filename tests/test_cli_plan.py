@@ -197,3 +197,41 @@ def test_infeasible_route_is_reported_not_an_error(small_map):
     assert result.returncode == 0, result.stderr
     (route,) = json.loads(result.stdout)["routes"]
     assert route["feasible"] is False and "ground layer is cut" in route["reason"]
+
+
+def test_plan_stays_inside_a_geojson_fence_and_a_bad_fence_exits_2(small_map, tmp_path):
+    """The 3 x 12 m map with its wall at x = 5..6: a keep-out with no ceiling over the wall's crossing leaves
+    no way to the goal; one with a 4 m ceiling is flown over, and the plan records the fence it used."""
+
+    def fence_file(ceiling, ring=((4.0, -1.0), (7.0, -1.0), (7.0, 4.0), (4.0, 4.0))):
+        coords = [[x, y] for x, y in ring] + [list(ring[0])]
+        data = {"type": "FeatureCollection", "frame": "map", "features": [{"type": "Feature",
+                "properties": {"zone": "keep_out", "ceiling_m": ceiling, "name": "mast"},
+                "geometry": {"type": "Polygon", "coordinates": [coords]}}]}  # fmt: skip
+        path = tmp_path / f"fence-{ceiling}.geojson"
+        path.write_text(json.dumps(data))
+        return path
+
+    args = ["plan", str(small_map), "--goal", "11.5,1.5", "--start", "1.5,1.5", "--json"]
+    over = harp_here(*args, "--params", str(_tiny(tmp_path)), "--fence", str(fence_file(4.0)))
+    assert over.returncode == 0, over.stderr
+    data = json.loads(over.stdout)
+    (route,) = data["routes"]
+    assert data["fence"]["features"][0]["properties"]["name"] == "mast"
+    air = [p for s in route["segments"] if s["mode"] == "air" for p in s["points"] if 4.0 <= p[0] <= 7.0]
+    assert route["feasible"] and air and min(p[2] for p in air) >= 4.0 + 1.5 - 1e-9
+    shut = harp_here(*args, "--params", str(_tiny(tmp_path)), "--fence", str(fence_file(None)))
+    assert shut.returncode == 0 and not json.loads(shut.stdout)["routes"][0]["feasible"]
+    bowtie = fence_file(None, ((1.0, 0.0), (3.0, 2.0), (3.0, 0.0), (1.0, 2.0)))
+    bad = harp_here(*args, "--fence", str(bowtie))
+    assert bad.returncode == 2 and "crosses itself" in bad.stderr and "harp: error:" in bad.stderr
+    missing = harp_here(*args, "--fence", str(tmp_path / "nope.geojson"))
+    assert missing.returncode == 2 and "cannot read the fence" in missing.stderr
+
+
+def _tiny(tmp_path):
+    """A platform small enough for the 3 m wide map (legs of any length)."""
+    path = tmp_path / "tiny.json"
+    path.write_text(json.dumps({"lattice": {"vehicle_length_m": 0.5, "vehicle_width_m": 0.5, "rover_size_m": 0.25,
+                                            "min_flight_leg_m": 0.0}}))  # fmt: skip
+    return path

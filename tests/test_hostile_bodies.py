@@ -97,3 +97,30 @@ def test_responses_carry_security_headers_and_the_database_is_private(server, tm
         assert headers["content-security-policy"] == "frame-ancestors 'self'" and headers["referrer-policy"]
     database = next(tmp_path_factory.getbasetemp().glob("hostile*/data/harp.db"))
     assert database.stat().st_mode & 0o077 == 0  # neither group nor others may read it
+
+
+@pytest.mark.parametrize(
+    ("path", "body", "message"),
+    [
+        ("/api/v1/exports/survey", {"polygon_lonlat": [[0, 0], [0.001, 0], [0.001, 0.001]], "line_spacing_m": 5e-324},
+         "countless lines"),
+        ("/api/v1/exports/survey", {"polygon_lonlat": [[0, 0], [0.001, 0], [0.001, 0.001]], "altitude_m": 5e-324},
+         "lines"),
+        ("/api/v1/missions", {"kind": "survey", "map_id": 1, "polygon": [[1, 1], [17, 1], [17, 7]],
+                              "altitude_m": 5e-324}, "lines"),
+        ("/api/v1/missions", {"kind": "survey", "map_id": 1, "polygon": [[1, 1], [17, 1], [17, 7]],
+                              "altitude_m": 3, "resolution": 5e-324}, "greater than or equal to 0.01"),
+    ],
+)  # fmt: skip
+def test_subnormal_survey_figures_get_422_not_500(api_factory, path, body, message):
+    client, _ = api_factory(demo_map=True)
+    response = client.post(path, json=body)
+    assert response.status_code == 422 and message in response.text, response.text
+    assert client.get("/api/v1/missions").json()["missions"] == []
+
+
+def test_ids_beyond_a_database_integer_in_the_viewer_get_422(api_factory):
+    client, _ = api_factory(demo_map=True)
+    for field in ("map_id", "plan_id", "mission_id"):
+        response = client.put("/api/v1/viewer", json={field: 2**63})
+        assert response.status_code == 422, (field, response.text)

@@ -89,6 +89,14 @@ def survey_request(terrain: TerrainMap, request: dict[str, Any], energy: EnergyP
             "its reserve: split the area, fly higher or widen the line spacing"
         )
     resolution = float(request.get("resolution") or terrain.resolution)
+    span = polygon.max(axis=0) - polygon.min(axis=0) + pattern.swath_m  # half a swath beyond either side
+    cells = float(np.prod(np.ceil(span / resolution)))
+    limit = TerrainParams().max_cells
+    if cells > limit:  # refused before the flight, not when its scan is mapped
+        raise InvalidInput(
+            f"the survey's map at {resolution:g} m cells would have {cells:,.0f} cells, more than {limit:,}: "
+            "give a coarser resolution or a smaller area"
+        )
     figures = pattern.to_dict()
     return {
         **({"altitude_raised_from_m": raised_from} if raised_from is not None else {}),

@@ -19,9 +19,9 @@ class _Model(BaseModel):
 class ViewerShow(_Model):
     """What to show: a mission (with its plan and map), else a plan (with its map), else a map."""
 
-    map_id: int | None = Field(None, examples=[1])
-    plan_id: int | None = Field(None, examples=[3])
-    mission_id: int | None = Field(None, examples=[None])
+    map_id: int | None = Field(None, ge=1, le=2**31 - 1, examples=[1])
+    plan_id: int | None = Field(None, ge=1, le=2**31 - 1, examples=[3])
+    mission_id: int | None = Field(None, ge=1, le=2**31 - 1, examples=[None])
     follow_missions: bool | None = Field(
         None, description="switch to any mission that starts sending telemetry (default: on unless a mission is named)"
     )
