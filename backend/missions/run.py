@@ -395,57 +395,45 @@ class MissionRun:
         team's state then. The running command goes on meanwhile: the fleet has no way to end a command
         in place short of an abort's safe stop. :class:`InvalidInput`, the old route kept, when the goal is
         unusable or cannot be reached from where the team is."""
-        if not self.state.active:
-            raise Conflict(f"mission {self.mission_id} is {self.state}; only an active mission changes its goal")
-        planner = await self._current_planner()
-        if planner is None or self.adapter is None:
-            raise Conflict(f"mission {self.mission_id} has no plan to re-plan from")
-        loop = asyncio.get_running_loop()
-        state = TeamState.of(self.adapter.telemetry())
-        try:
-            other = await loop.run_in_executor(None, planner.with_goal, goal)
-            route = await loop.run_in_executor(
-                None, other.route_from, (state.x_m, state.y_m), state.mode, state.heading_deg
-            )
-        except InputError as exc:
-            raise InvalidInput(f"the goal is not changed: {exc}") from None
-        if not route.feasible:
-            raise InvalidInput(f"the goal is not changed: {route.reason}")
-        self.planner = other
-        self._replan_reason = "goal_changed"
-        data = {"goal": [float(goal[0]), float(goal[1])], "team_energy_wh": round(route.team_energy_wh, 4)}
-        self._note(self.t_s, "goal_changed", data)
-        return {**data, "applies_from_command": self.next_index + (self.handle is not None)}
+        data = {"goal": [float(goal[0]), float(goal[1])]}
+        return await self._search_again(lambda p: p.with_goal(goal), "goal_changed", data, "the goal is not changed")
 
     async def report_object(self, box: tuple[float, float, float, float], height_m: float) -> dict[str, Any]:
         """An object the map does not hold, reported where the team is (a parked vehicle, a fallen tree): put
         onto the plan's map and searched again (off the loop), and taken at the end of the running command,
         from the team's state then, as a new goal is. :class:`InvalidInput`, the route kept, when no route
         from where the team is goes round it."""
+        data = {"box": [float(v) for v in box], "height_m": float(height_m)}
+        return await self._search_again(
+            lambda p: p.with_objects([(*box, height_m)]), "object_reported", data, "the route is not changed"
+        )
+
+    async def _search_again(
+        self, search: Callable[[Planner], Planner], reason: str, data: dict[str, Any], refused: str
+    ) -> dict[str, Any]:
+        """The plan's planner changed by ``search`` (off the loop), its route read from where the team is and
+        taken from the end of the running command; noted as ``reason``. :class:`InvalidInput` starting with
+        ``refused``, the route kept, when there is no such route."""
         if not self.state.active:
-            raise Conflict(f"mission {self.mission_id} is {self.state}; only an active mission takes a report")
+            raise Conflict(f"mission {self.mission_id} is {self.state}; only an active mission is re-planned")
         planner = await self._current_planner()
         if planner is None or self.adapter is None:
             raise Conflict(f"mission {self.mission_id} has no plan to re-plan from")
         loop = asyncio.get_running_loop()
         state = TeamState.of(self.adapter.telemetry())
         try:
-            other = await loop.run_in_executor(None, planner.with_objects, [(*box, height_m)])
+            other = await loop.run_in_executor(None, search, planner)
             route = await loop.run_in_executor(
                 None, other.route_from, (state.x_m, state.y_m), state.mode, state.heading_deg
             )
         except InputError as exc:
-            raise InvalidInput(f"the route is not changed: {exc}") from None
+            raise InvalidInput(f"{refused}: {exc}") from None
         if not route.feasible:
-            raise InvalidInput(f"the route is not changed: no way round the object from here ({route.reason})")
+            raise InvalidInput(f"{refused}: {route.reason}")
         self.planner = other
-        self._replan_reason = "object_reported"
-        data = {
-            "box": [float(v) for v in box],
-            "height_m": float(height_m),
-            "team_energy_wh": round(route.team_energy_wh, 4),
-        }
-        self._note(self.t_s, "object_reported", data)
+        self._replan_reason = reason
+        data = {**data, "team_energy_wh": round(route.team_energy_wh, 4)}
+        self._note(self.t_s, reason, data)
         return {**data, "applies_from_command": self.next_index + (self.handle is not None)}
 
     async def _current_planner(self) -> Planner | None:
