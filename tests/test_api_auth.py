@@ -259,3 +259,9 @@ def test_a_websocket_from_another_origin_is_refused_even_with_the_login_cookie(a
         assert closed.value.code == 1008 and "cross-site" in closed.value.reason, socket
     with client.websocket_connect("/api/v1/viewer/events", headers={"Origin": "http://testserver"}) as ws:
         assert ws.receive_json()["type"] == "view"  # the page's own origin, with the same cookie
+
+
+def test_a_new_token_is_not_kept_by_any_cache(api):
+    client, _ = api
+    made = client.post("/api/v1/tokens", json={"name": "ground station", "role": "operator"})
+    assert made.status_code == 201 and made.headers["cache-control"] == "no-store"

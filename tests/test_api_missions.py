@@ -419,3 +419,17 @@ def test_an_object_that_appeared_after_the_map_is_hit_unless_reported_and_then_g
     dy = np.maximum(np.maximum(y0 - points[:, 1], points[:, 1] - y1), 0.0)
     assert np.hypot(dx, dy).min() > 0.6  # the vehicle's centre keeps about half its 1.37 m width from it
     assert client.post(f"/api/v1/missions/{mid}/objects", json={"box": [1, 1, 0, 2], "height_m": 1}).status_code == 422
+
+
+def test_a_map_in_use_by_a_mission_is_not_deleted(api):
+    """Deleting the map a mission flies on answers 409 and keeps everything; once the mission ended, 204."""
+    client, ctx = api
+    mission = create(client, seed_plan(ctx), speed=5.0)
+    mid, map_id = mission["id"], mission["map_id"]
+    refused = client.delete(f"/api/v1/maps/{map_id}")
+    assert refused.status_code == 409 and f"#{mid}" in refused.json()["error"], refused.text
+    assert client.get(f"/api/v1/missions/{mid}").status_code == 200
+    client.post(f"/api/v1/missions/{mid}/abort")
+    wait_for(client, mid, {"aborted"})
+    assert client.delete(f"/api/v1/maps/{map_id}").status_code == 204
+    assert client.get(f"/api/v1/missions/{mid}").status_code == 404

@@ -125,8 +125,9 @@ def list_tokens(session: SessionDep) -> list[TokenRead]:
     dependencies=[require("admin")],
     summary="Make a token with a role; the response shows it once",
 )
-def create_token(body: TokenCreate, session: SessionDep) -> TokenCreated:
+def create_token(body: TokenCreate, session: SessionDep, response: Response) -> TokenCreated:
     row, token = add_token(session, body.name, body.role)
+    response.headers["Cache-Control"] = "no-store"  # the secret is shown once: no cache keeps a copy
     return TokenCreated(**TokenRead.model_validate(row, from_attributes=True).model_dump(), token=token)
 
 

@@ -23,7 +23,7 @@ from planner.terrain import TerrainParams, parse_resolution
 from storage.models import PlanRecord
 
 router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer", "operator")])
-ERRORS = {code: {"model": ErrorBody} for code in (404, 413, 422, 503)}
+ERRORS = {code: {"model": ErrorBody} for code in (404, 409, 413, 422, 503)}
 _T = TerrainParams()
 """The form's defaults."""
 

@@ -11,7 +11,8 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
-from backend.errors import InvalidInput, NotFound, TooLarge
+from backend.errors import Conflict, InvalidInput, NotFound, TooLarge
+from backend.missions.state import ACTIVE, MissionState
 
 __all__ = ["NotFound"]
 from backend.services.files import ContentStore
@@ -22,7 +23,7 @@ from planner.grid import Grid
 from planner.ingest import SUPPORTED, CloudFilters, prepare_points
 from planner.rasterize import build_terrain_map
 from planner.terrain import TerrainMap, TerrainParams
-from storage.models import MapRecord, PlanRecord
+from storage.models import MapRecord, MissionRecord, PlanRecord
 
 DISPLAY_CLOUD_POINTS = 300_000
 """Points kept (a fixed-seed random subset) for the 3-D view."""
@@ -140,7 +141,17 @@ def list_map_records(session: Session) -> list[MapRecord]:
 
 
 def delete_map(session: Session, map_id: int) -> None:
+    """Delete a map with its plans and missions; :class:`Conflict` while one of its missions flies (or, held or
+    interrupted, may fly again): its executor would lose the rows it writes."""
     record = get_map_record(session, map_id)
+    in_use = session.scalars(
+        select(MissionRecord.id)
+        .where(MissionRecord.map_id == map_id, MissionRecord.state.in_([*ACTIVE, MissionState.INTERRUPTED]))
+        .order_by(MissionRecord.id)
+    ).all()
+    if in_use:
+        listed = ", ".join(f"#{m}" for m in in_use[:5])
+        raise Conflict(f"map {map_id} is in use by mission(s) {listed}: abort them before deleting the map")
     session.delete(record)
 
 
