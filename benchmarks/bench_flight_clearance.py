@@ -16,6 +16,7 @@ import dataclasses
 import time
 
 import numpy as np
+from plan_big_map import big_map  # this folder is on the path of a script run from it
 
 from fleet.commands import commands_from_route
 from fleet.sim.team import SimTeam, start_pose_for_route
@@ -23,22 +24,6 @@ from fleet.sim.world import SimWorld
 from planner.flight import air_clearance_m
 from planner.plan import Planner, plan
 from planner.synthetic import conifer_band, scene_map, wall_field, world_points
-from planner.terrain import TerrainMap
-
-
-def big_map(n=1000, res=0.1, seed=0):
-    rng = np.random.default_rng(seed)
-    z = np.cumsum(rng.normal(0, 0.002, (n, n)), axis=1)
-    surface = z.copy()
-    for _ in range(60):  # trees and sheds: 3-12 m
-        i, j, r = rng.integers(0, n), rng.integers(0, n), rng.integers(5, 30)
-        surface[max(0, i - r) : i + r, max(0, j - r) : j + r] += rng.uniform(3, 12)
-    obstacle = surface - z > 0.2
-    return TerrainMap(
-        elevation=z, roughness=np.full((n, n), 0.01), count=np.full((n, n), 5, np.int32),
-        observed=np.ones((n, n), bool), obstacle=obstacle, unsafe_landing=obstacle, slope=np.zeros((n, n)),
-        resolution=res, origin=(0.0, 0.0), surface=surface,
-    )  # fmt: skip
 
 
 def clearances() -> None:

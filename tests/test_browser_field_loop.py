@@ -140,9 +140,10 @@ def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, pa
     page.screenshot(path=str(SHOTS / "4-replay-mid-flight.png"))
     page.select_option("#replay-speed", "64")
     page.click("#replay-play")
-    until(page, "() => document.querySelector('#replay-play').textContent === 'Pause'")
-    until(page, "() => document.querySelector('#replay-play').textContent === 'Play'", timeout=30_000)  # at its end
-    assert page.locator("#events li.future").count() == 0
+    # played to its end: stopped again, nothing left in the future (at 64x the playing itself lasts under a
+    # second, which a page busy beside a CPU burner may never be polled in)
+    ended = "document.querySelector('#replay-play').textContent === 'Play'"
+    until(page, f"() => {ended} && document.querySelectorAll('#events li.future').length === 0", timeout=30_000)
     assert page.locator("#timeline li[data-status=done]").count() == page.locator("#timeline li").count()
     assert page.errors == []
 
