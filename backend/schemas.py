@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import re
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from backend.missions.state import MissionState
 
@@ -23,6 +24,17 @@ LayerName = Literal[
     "cost_to_go_air",
 ]
 
+
+def _iso_8601(value: Any) -> Any:
+    """A time as ISO 8601 text: a bare number (pydantic would read it as seconds since 1970) is refused."""
+    if isinstance(value, int | float) or (isinstance(value, str) and _NUMBER.fullmatch(value.strip())):
+        raise ValueError("give a time in ISO 8601, such as 2026-12-24T15:00:00Z, not a number")
+    return value
+
+
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+IsoTime = Annotated[datetime, BeforeValidator(_iso_8601)]
+"""A query's time, ISO 8601 only."""
 
 DbId = Annotated[int, Field(ge=1, le=2**31 - 1, examples=[1])]
 """A row id as clients send it (PostgreSQL ``integer``)."""

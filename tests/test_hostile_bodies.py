@@ -124,3 +124,13 @@ def test_ids_beyond_a_database_integer_in_the_viewer_get_422(api_factory):
     for field in ("map_id", "plan_id", "mission_id"):
         response = client.put("/api/v1/viewer", json={field: 2**63})
         assert response.status_code == 422, (field, response.text)
+
+
+def test_a_number_is_not_a_time(api_factory):
+    """``until=0.5`` would be read as half a second after 1970: a time is ISO 8601 or refused."""
+    client, _ = api_factory()
+    for path in ("/api/v1/missions", "/api/v1/exports/missions"):
+        for value in ("0.5", "1e9", "1735000000"):
+            response = client.get(path, params={"until": value})
+            assert response.status_code == 422 and "ISO 8601" in response.text, (path, value, response.text)
+    assert client.get("/api/v1/missions", params={"since": "2026-12-24T15:00:00Z"}).status_code == 200

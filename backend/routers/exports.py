@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-from datetime import datetime
 from typing import Annotated, Literal
 
 import numpy as np
@@ -15,7 +14,7 @@ from fastapi.responses import StreamingResponse
 from backend.auth import access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import InvalidInput
-from backend.schemas import STREAM_DOC, ErrorBody, MissionState, SurveyRequest, TableName
+from backend.schemas import STREAM_DOC, ErrorBody, IsoTime, MissionState, SurveyRequest, TableName
 from backend.services import field_files as service
 from backend.services.maps import get_map_record, load_terrain
 from backend.services.surveys import survey_request
@@ -49,8 +48,8 @@ def export_table(
     table: TableName,
     ctx: ContextDep,
     format: Literal["csv", "jsonl"] = "csv",
-    since: Annotated[datetime | None, Query(description="at or after (ISO 8601)")] = None,
-    until: Annotated[datetime | None, Query(description="before (ISO 8601)")] = None,
+    since: Annotated[IsoTime | None, Query(description="at or after (ISO 8601)")] = None,
+    until: Annotated[IsoTime | None, Query(description="before (ISO 8601)")] = None,
     map_id: QueryId = None,
     state: MissionState | None = None,
     mission_id: QueryId = None,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import AsyncIterator
-from datetime import datetime
 from typing import Annotated, Any, Literal
 
 import msgspec
@@ -28,6 +27,7 @@ from backend.schemas import (
     GoalChanged,
     InterventionAction,
     InterventionRead,
+    IsoTime,
     MissionList,
     MissionMetricsRead,
     MissionRead,
@@ -93,8 +93,8 @@ def list_missions(
     ctx: ContextDep,
     state: MissionState | None = None,
     map_id: QueryId = None,
-    since: Annotated[datetime | None, Query(description="created at or after (ISO 8601)")] = None,
-    until: Annotated[datetime | None, Query(description="created before (ISO 8601)")] = None,
+    since: Annotated[IsoTime | None, Query(description="created at or after (ISO 8601)")] = None,
+    until: Annotated[IsoTime | None, Query(description="created before (ISO 8601)")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> MissionList:
     records = service.list_missions(session, state=state, map_id=map_id, since=since, until=until, limit=limit)
