@@ -905,7 +905,8 @@ class MavlinkFleetAdapter(FleetAdapter):
         bodies = []
         for name, client in self.clients.items():
             p = client.position
-            if p is not None and client.heartbeat_wall is not None:
+            parked_scout = name == "scout" and not client.flying  # as the simulated team: judged when it flies
+            if p is not None and client.heartbeat_wall is not None and not parked_scout:
                 x, y, z = (float(v) for v in p)
                 bodies.append((name, x, y, z, self.ground_z(x, y)))
         breach = self._fence_watch.check(self.t_s, bodies)
