@@ -10,6 +10,8 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 MIN_BOOTSTRAP_CHARS = 32
 """Shortest bootstrap admin token accepted: the generated ones are 48 characters of 256 random bits."""
+MIN_BOOTSTRAP_DISTINCT = 12
+"""Fewest different characters in it: 32 of one letter, or a short word repeated, is long but guessable."""
 
 
 class Settings(BaseSettings):
@@ -71,9 +73,17 @@ class Settings(BaseSettings):
     @field_validator("bootstrap_token")
     @classmethod
     def _long_enough(cls, token: SecretStr | None) -> SecretStr | None:
-        if token is not None and len(token.get_secret_value()) < MIN_BOOTSTRAP_CHARS:
-            length = len(token.get_secret_value())
-            raise ValueError(f"HARP_BOOTSTRAP_TOKEN must be {MIN_BOOTSTRAP_CHARS} characters or more, not {length}")
+        if token is None:
+            return None
+        text = token.get_secret_value()
+        if len(text) < MIN_BOOTSTRAP_CHARS:
+            raise ValueError(f"HARP_BOOTSTRAP_TOKEN must be {MIN_BOOTSTRAP_CHARS} characters or more, not {len(text)}")
+        if len(set(text)) < MIN_BOOTSTRAP_DISTINCT:
+            raise ValueError(
+                f"HARP_BOOTSTRAP_TOKEN has only {len(set(text))} different characters, fewer than "
+                f"{MIN_BOOTSTRAP_DISTINCT}: a guessable token is an open door (use a random one, for example "
+                "python3 -c 'import secrets; print(secrets.token_urlsafe(32))')"
+            )
         return token
 
     @field_validator("basemap_url")

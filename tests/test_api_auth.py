@@ -113,6 +113,12 @@ def test_a_short_bootstrap_token_is_refused_at_start(tmp_path):
     )
     assert result.returncode == 2 and "32 characters or more, not 3" in result.stderr
     assert "Traceback" not in result.stderr
+    env["HARP_BOOTSTRAP_TOKEN"] = "a" * 40  # long enough, and guessable
+    result = subprocess.run(
+        [sys.executable, "-m", "backend.cli", "serve", "--port", "1"], capture_output=True, text=True, env=env
+    )
+    assert result.returncode == 2 and "only 1 different characters" in result.stderr
+    assert "Traceback" not in result.stderr
 
 
 def test_the_page_logs_in_with_a_cookie(api):
