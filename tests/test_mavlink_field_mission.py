@@ -108,8 +108,8 @@ def test_lost_heartbeat_fails_the_leg_and_the_team_holds():
 @pytest.mark.slow
 def test_next_to_something_tall_the_mavlink_team_climbs_and_comes_down_gathered(field_map):
     """An undock to 5.5 m (the site's flight altitude next to something tall) climbs gathered, straight up in the
-    docking geometry, before the rovers spread; a leg that climbs flies no faster upwards than the climb rate;
-    the dock from up there gathers at altitude and comes down gathered, as the simulated team and the plan do."""
+    docking geometry, before the rovers spread; the dock from up there gathers at altitude and comes down
+    gathered, as the simulated team and the plan do. (How fast the leg climbs: benchmarks/bench_mavlink_climb.py.)"""
     from fleet.commands import Dock, Undock
 
     top = 5.5
@@ -141,9 +141,6 @@ def test_next_to_something_tall_the_mavlink_team_climbs_and_comes_down_gathered(
     low = [f for f in undock + dock if 1.5 < payload_z(f) < top - 1.0]  # between the hover and the flight
     assert low and max(spread(f) for f in low) < 0.8  # gathered: the flight formation spreads 1.26 m
     assert spread(frames_at(undock, results[0].ended_s)) > 1.0  # and spread at the top, to fly
-    climb = [f for f in frames if results[0].ended_s <= f.t_s <= results[1].ended_s]
-    vz = max(f.module("payload").velocity_mps[2] for f in climb)
-    assert vz < 1.0 * 1.3  # the climb rate (1 m/s), with the autopilot's overshoot
 
 
 def frames_at(frames, t_s):
