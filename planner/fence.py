@@ -117,8 +117,9 @@ class Fence:
             if zone.contains(x, y):
                 raise InputError(f"{what} ({x:g}, {y:g}) is inside the fence's {zone.label}")
 
-    def ceiling_at(self, x: float, y: float) -> float:
-        """The keep-in's ceiling over ``(x, y)`` (m above ground; inf if none)."""
+    @property
+    def keep_in_ceiling_m(self) -> float:
+        """The keep-in's ceiling (m above ground; inf if none)."""
         c = None if self.keep_in is None else self.keep_in.ceiling_m
         return math.inf if c is None else c
 
@@ -156,19 +157,13 @@ def polygon_problem(vertices: FloatArray) -> str | None:
     if len(v) < 3:
         return f"a polygon needs at least 3 distinct vertices, got {len(v)}"
     crossing = _first_crossing(v)
-    x, y = v[:, 0], v[:, 1]
-    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-    if crossing is not None and area > 0:
+    if crossing is not None:  # before the area: a figure of eight's two lobes can cancel it out
         a, b = crossing
         return f"the polygon crosses itself (edges {a + 1} and {b + 1})"
-    if not area > 0 or crossing is not None:
-        return "the polygon has no area" if crossing is None or _collinear(v) else "the polygon crosses itself"
+    x, y = v[:, 0], v[:, 1]
+    if not 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))) > 0:
+        return "the polygon has no area"
     return None
-
-
-def _collinear(v: FloatArray) -> bool:
-    d = v - v[0]
-    return bool(np.all(np.abs(d[:, 0] * d[-1, 1] - d[:, 1] * d[-1, 0]) <= 1e-12 * (1 + np.abs(d).max() ** 2)))
 
 
 def _first_crossing(v: FloatArray) -> tuple[int, int] | None:

@@ -118,7 +118,7 @@ class Planner:
         if self.fence is not None:
             self.fence.check_position(xy, what)
         if self.model.flies:
-            ceiling = min(self.model.lattice.ceiling_m, self.fence.ceiling_at(*xy) if self.fence else math.inf)
+            ceiling = min(self.model.lattice.ceiling_m, self.fence.keep_in_ceiling_m if self.fence else math.inf)
             standing = float(self.terrain.surface[i, j] - self.terrain.elevation[i, j])
             if standing > ceiling:
                 raise InputError(
