@@ -196,6 +196,8 @@ def test_an_operator_types_a_keep_in_draws_a_keep_out_on_the_terrain_and_the_vie
     page.click("#tabs button[data-tab=map]")
     page.select_option("#map-select", "1")
     until(view, f"() => ({TREE})().includes('/map/terrain')", timeout=30_000)
+    # the editor is filled from the map's stored fence as the map is chosen: type only once it has been
+    until(page, "() => document.querySelector('#fence-form').dataset.map === '1'", timeout=30_000)
     page.fill("#fence-keep-in", "0.3,0.3; 17.7,0.3; 17.7,7.7; 0.3,7.7")
     page.fill("#fence-ceiling", "25")
     page.fill("#fence-keep-out", "")

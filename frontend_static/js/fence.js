@@ -40,6 +40,7 @@ async function loadFence(mapId) {
     return ringText(f.geometry.coordinates[0]) + (c != null ? ` | ${c}` : "");
   }).join("\n");
   renderSummary(zones);
+  $("#fence-form").dataset.map = String(mapId);  // the editor holds this map's fence now
 }
 
 function renderSummary(zones) {
