@@ -444,12 +444,13 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel, fence: Fence | None
     k = math.ceil(lat.min_flight_leg_m / res - 1e-9) if lat.min_flight_leg_m > 0 else 0
     departure, diagonal = departure_offsets(k)
     heights = _flight_heights(terrain, model, raster)
-    air_in = _air_arrivals(heights.altitude, model, res)
     flyable = heights.flyable[:, :, None]
     # the aerial platform's parked payload may take off wherever it stands
     undock_ok = (ground_valid if model.lands_only_at_goal else transition_safe) & flies & flyable
     # no transition happens where flight is closed (dock_ok and undock_ok need flyable cells): price none there
     rise = np.where(np.isfinite(heights.rise), heights.rise, 0.0)
+    undock_rise = np.asarray(model.transition_rise("undock", rise).team_wh)
+    air_in, climb_in = _arrivals(heights.altitude, undock_ok, undock_rise, departure, model, res)
     return Lattice(
         grid=grid,
         model=model,
@@ -471,9 +472,7 @@ def build_lattice(terrain: TerrainMap, model: PlatformModel, fence: Fence | None
         layers=(lat.max_flight_legs + 1) if lat.max_flight_legs is not None else 1,
         heights=heights,
         dock_extra=np.asarray(model.transition_rise("dock", rise).team_wh),
-        climb_in=_climb_arrivals(
-            air_in, undock_ok, np.asarray(model.transition_rise("undock", rise).team_wh), departure, model, res
-        ),
+        climb_in=climb_in,
     )
 
 
@@ -493,68 +492,92 @@ def _flight_heights(terrain: TerrainMap, model: PlatformModel, fence: FenceRaste
     )
 
 
-def _air_arrivals(altitude: FloatArray, model: PlatformModel, resolution_m: float) -> FloatArray:
-    """:attr:`Lattice.air_in`: ``(rows, cols, 8)`` team energy (Wh) of the air step arriving at each cell in
-    each direction, its climb or descent between the cells' altitudes included
-    (:meth:`PlatformModel.air_profile`); inf from off the grid or where either end is above the ceiling (or
-    the platform never flies)."""
-    rows, cols = altitude.shape
-    cost = np.full((rows, cols, 8), np.inf)
-    if not np.isfinite(altitude).any():
-        return cost
-    known = np.where(np.isfinite(altitude), altitude, np.nan)
-    for d in range(8):
-        di, dj = (int(v) for v in DIRECTIONS[d])
-        with np.errstate(invalid="ignore"):
-            rise = known - _shifted(known, -di, -dj)  # from the cell one step back
-        ok = np.isfinite(rise)
-        cost[:, :, d][ok] = model.air_profile_team_wh(direction_length(d, resolution_m), rise[ok])
-    return cost
-
-
-def _climb_arrivals(
-    air_in: FloatArray,
+def _arrivals(
+    altitude: FloatArray,
     undock_ok: BoolArray,
     undock_rise: FloatArray,
     departure: IntArray,
     model: PlatformModel,
     resolution_m: float,
-) -> FloatArray:
-    """:attr:`Lattice.climb_in`: ``(rows, cols, M)`` team energy (Wh) climb-out ``m`` arriving at each cell
-    costs beyond its level cruise: the undock up to its takeoff cell's own altitude (``undock_rise``), plus
-    what its ``K`` straight steps cost beyond level flight (the arrivals ``air_in`` of its last ``K`` cells,
-    less the cruise; ``O(log K)`` shifted sums); inf where its takeoff cell cannot undock or is off the grid."""
-    rows, cols = air_in.shape[:2]
-    out = np.empty((rows, cols, departure.shape[0]))
+) -> tuple[FloatArray, FloatArray]:
+    """:attr:`Lattice.air_in` and :attr:`Lattice.climb_in`, a direction at a time (climb-out ``m`` flies
+    direction ``m``, so each direction's steps are priced once and summed while at hand).
+
+    ``air_in`` ``(rows, cols, 8)``: team energy (Wh) of the air step arriving at each cell in each direction,
+    its climb or descent included (:meth:`PlatformModel.air_profile`); inf from off the grid or where either
+    end is above the ceiling (or the platform never flies). ``climb_in`` ``(rows, cols, M)``: what climb-out
+    ``m`` arriving at each cell costs beyond its level cruise: the undock up to its takeoff cell's own
+    altitude (``undock_rise``), plus what its ``K`` straight steps cost beyond level flight (the arrivals of
+    its last ``K`` cells, less the cruise; ``O(log K)`` shifted sums); inf where its takeoff cell cannot
+    undock or is off the grid."""
+    rows, cols = altitude.shape
+    if not np.isfinite(altitude).any():  # a platform that never flies
+        return np.full((rows, cols, 8), np.inf), np.full((rows, cols, departure.shape[0]), np.inf)
+    air_in = np.empty((rows, cols, 8))  # every plane written below
+    climb_in = np.empty((rows, cols, departure.shape[0]))
+    known = np.where(np.isfinite(altitude), altitude, np.nan)
     rise_at_takeoff = np.where(undock_ok.any(axis=2), undock_rise, np.inf)
-    for m, (oi, oj) in enumerate(departure):
-        oi, oj = int(oi), int(oj)
-        steps = max(abs(oi), abs(oj))
-        takeoff = _shifted(rise_at_takeoff, -oi, -oj, outside=np.inf)
-        if steps == 0:
-            out[:, :, m] = takeoff
-            continue
-        di, dj = int(np.sign(oi)), int(np.sign(oj))
-        d = int(m)  # a climb-out's index is its direction (departure_offsets)
-        level = float(model.air(direction_length(d, resolution_m)).team_wh)
-        out[:, :, m] = takeoff + _run_sum(air_in[:, :, d] - level, -di, -dj, steps)
-    return out
+    # planes reused for every direction (fresh pages cost a large map more than the arithmetic)
+    rise, extra, scratch = np.empty((rows, cols)), np.empty((rows, cols)), np.empty((2, rows, cols))
+    for d in range(8):
+        di, dj = (int(v) for v in DIRECTIONS[d])
+        here, back = _overlap(known.shape, -di, -dj)  # back: the cell one step back, where there is one
+        rise.fill(np.nan)
+        with np.errstate(invalid="ignore"):
+            np.subtract(known[here], known[back], out=rise[here])
+            energy = model.air_profile_team_wh(direction_length(d, resolution_m), rise)
+        energy[np.isnan(energy)] = np.inf
+        air_in[:, :, d] = energy
+        if d >= departure.shape[0]:
+            continue  # K = 0: one climb-out, the takeoff cell itself
+        oi, oj = int(departure[d, 0]), int(departure[d, 1])
+        extra.fill(0.0)
+        if oi or oj:
+            np.subtract(energy, float(model.air(direction_length(d, resolution_m)).team_wh), out=scratch[0])
+            _add_run_sum(extra, scratch, -di, -dj, max(abs(oi), abs(oj)))
+        _add_shifted(extra, rise_at_takeoff, -oi, -oj)
+        climb_in[:, :, d] = extra
+    return air_in, climb_in
 
 
-def _run_sum(step: FloatArray, di: int, dj: int, n: int) -> FloatArray:
-    """``sum_{k < n} step[i + k di, j + k dj]`` for every cell (inf where the run leaves the grid)."""
-    total = np.zeros_like(step)
-    offset = 0
-    block, span = step, 1  # block[i, j] = sum of ``span`` steps from (i, j)
+def _overlap(shape: tuple[int, int], di: int, dj: int) -> tuple[tuple[slice, slice], tuple[slice, slice]]:
+    """Slices ``(here, there)`` of a ``shape`` grid: ``there`` are the cells ``(i + di, j + dj)`` of the cells
+    ``here``, every cell whose offset stays on the grid."""
+
+    def axis(n: int, d: int) -> tuple[slice, slice]:
+        d = max(-n, min(n, d))  # a step longer than the grid: no cell stays on it
+        return (slice(0, n - d), slice(d, n)) if d >= 0 else (slice(-d, n), slice(0, n + d))
+
+    (hi, ti), (hj, tj) = axis(shape[0], di), axis(shape[1], dj)
+    return (hi, hj), (ti, tj)
+
+
+def _add_shifted(total: FloatArray, values: FloatArray, di: int, dj: int) -> None:
+    """``total[i, j] += values[i + di, j + dj]`` in place; inf where that cell is off the grid."""
+    here, there = _overlap(values.shape, di, dj)
+    total[here] += values[there]
+    rows, cols = values.shape
+    if di:  # the rows (columns) whose offset leaves the grid
+        total[slice(max(rows - di, 0), rows) if di > 0 else slice(0, -di), :] = np.inf
+    if dj:
+        total[:, slice(max(cols - dj, 0), cols) if dj > 0 else slice(0, -dj)] = np.inf
+
+
+def _add_run_sum(total: FloatArray, scratch: FloatArray, di: int, dj: int, n: int) -> None:
+    """``total += sum_{k < n} step[i + k di, j + k dj]`` for every cell (inf where the run leaves the grid),
+    ``step`` given in ``scratch[0]`` (``scratch`` ``(2, rows, cols)`` is overwritten): binary doubling, so
+    ``O(log n)`` passes over the grid."""
+    block, spare = scratch[0], scratch[1]  # block[i, j] = sum of ``span`` steps from (i, j)
+    offset, span = 0, 1
     while n:
         if n & 1:
-            total = total + _shifted(block, offset * di, offset * dj, outside=np.inf)
+            _add_shifted(total, block, offset * di, offset * dj)
             offset += span
         n >>= 1
         if n:
-            block = block + _shifted(block, span * di, span * dj, outside=np.inf)
+            np.copyto(spare, block)
+            _add_shifted(block, spare, span * di, span * dj)
             span *= 2
-    return total
 
 
 def _ground_states(terrain: TerrainMap, model: PlatformModel, headings: int) -> tuple[BoolArray, BoolArray]:

@@ -40,6 +40,7 @@ from planner.errors import InputError, overridden
 from planner.manoeuvres import DriveParams, FlightParams
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 PLATFORMS: tuple[str, ...] = ("harp", "monolithic", "aerial", "ground")
 MODES: tuple[str, ...] = ("ground", "air")
 SECTIONS: tuple[str, ...] = ("energy", "lattice", "flight", "drive", "terms")
@@ -471,9 +472,12 @@ class PlatformModel:
     def air_profile_team_wh(self, length_m: ArrayLike, rise_m: ArrayLike) -> FloatArray:
         """The team's energy (Wh) of :meth:`air_profile`, without the per-module arrays (the lattice prices every
         air step of a map with it)."""
-        seconds, phase = self._profile_timing(length_m, rise_m)
-        team_w = sum(n * self._phase_powers_w(name) for name, n in self.modules.items())
-        return np.asarray(np.take(team_w, phase) * seconds / en.SECONDS_PER_HOUR, np.float64)
+        seconds, climbing, descending = self._profile_parts(length_m, rise_m)
+        team_w = np.sum([n * self._phase_powers_w(name) for name, n in self.modules.items()], axis=0)
+        cruise_w, takeoff_w, landing_w = (float(w) for w in team_w)
+        energy = np.where(climbing, takeoff_w, np.where(descending, landing_w, cruise_w))
+        energy *= seconds / en.SECONDS_PER_HOUR
+        return np.asarray(energy, np.float64)
 
     def _phase_powers_w(self, module: str) -> FloatArray:
         """A module's cruise, takeoff and landing power (W), in the phase order of :meth:`_profile_timing`."""
@@ -481,17 +485,22 @@ class PlatformModel:
 
     def _profile_timing(self, length_m: ArrayLike, rise_m: ArrayLike) -> tuple[FloatArray, NDArray[np.intp]]:
         """Seconds of air steps and their phase (0 cruise, 1 takeoff, 2 landing): see :meth:`air_profile`."""
+        seconds, climbing, descending = self._profile_parts(length_m, rise_m)
+        return seconds, np.where(climbing, 1, np.where(descending, 2, 0)).astype(np.intp)
+
+    def _profile_parts(self, length_m: ArrayLike, rise_m: ArrayLike) -> tuple[FloatArray, BoolArray, BoolArray]:
+        """Seconds of air steps, and whether each climbs (descends) fast enough to draw takeoff (landing) power.
+
+        A climb is no faster than its rate, so its vertical speed passes ``f`` times the rate exactly when the
+        rise passes ``f`` times what the rate climbs in the cruise time: no division by the step's time. NaN
+        rises give NaN seconds, neither climbing nor descending."""
         p = self.energy
-        length = np.asarray(length_m, np.float64)
+        cruise_s = np.asarray(length_m, np.float64) / p.air_speed_m_s
         rise = np.asarray(rise_m, np.float64) * self.params.terms.climbs
-        up = rise > 0
-        t_v = np.where(up, rise / p.climb_rate_m_s, -rise / p.descent_rate_m_s)
-        seconds = np.maximum(length / p.air_speed_m_s, t_v)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            vz = np.where(seconds > 0, np.abs(rise) / seconds, 0.0)
         f = en.PHASE_SPEED_FRACTION
-        phase = np.where(up & (vz > f * p.climb_rate_m_s), 1, np.where(~up & (vz > f * p.descent_rate_m_s), 2, 0))
-        return seconds, phase.astype(np.intp)
+        with np.errstate(invalid="ignore"):
+            seconds = np.maximum(np.maximum(rise / p.climb_rate_m_s, -rise / p.descent_rate_m_s), cruise_s)
+            return seconds, rise > f * p.climb_rate_m_s * cruise_s, -rise > f * p.descent_rate_m_s * cruise_s
 
     def departure(self, length_m: ArrayLike) -> EdgeEnergy:
         """The first ``length_m`` of a flight leg: :meth:`air` plus the leg's acceleration and braking

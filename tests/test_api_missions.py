@@ -397,13 +397,19 @@ def test_an_object_that_appeared_after_the_map_is_hit_unless_reported_and_then_g
     fault = {"kind": "new_object", "box": OBJECT, "height_m": 0.45}
     mission = create(client, seed_plan(ctx), speed=40.0, faults=[fault])
     mid = mission["id"]
-    if reported:  # an operator sees it on the camera while the team drives its first leg
+    if reported:  # an operator sees it on the camera while the team drives its first leg, pauses, reports it
         deadline = time.monotonic() + 30
         while client.get(f"/api/v1/missions/{mid}").json()["current_segment"] is None and time.monotonic() < deadline:
             time.sleep(0.02)
+        assert client.post(f"/api/v1/missions/{mid}/pause").status_code == 200
+        # The running command is flown to its end before the new route: paused before the last drive (into the
+        # object), as a slow machine at 40x could otherwise pass it while the report is searched.
+        held_at = client.get(f"/api/v1/missions/{mid}").json()["current_segment"]
+        assert held_at < 4, f"the team was already on the last drive (command {held_at}) when paused"
         answer = client.post(f"/api/v1/missions/{mid}/objects", json={"box": OBJECT, "height_m": 0.45})
         assert answer.status_code == 200, answer.text
         assert answer.json()["applies_from_command"] >= 1
+        assert client.post(f"/api/v1/missions/{mid}/resume").status_code == 200
     body = wait_for(client, mid, {"completed", "failed", "paused"}, timeout_s=120.0)
     with ctx.sessions() as session:
         kinds = [e.kind for e in session.scalars(select(EventRecord).where(EventRecord.mission_id == mid))]

@@ -399,8 +399,9 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     assert f"Coverage\n{100 * quality['coverage']:.1f} % of the scanned area" in summary
     assert page.locator("#map-summary .map-warnings li").count() == len(quality["warnings"])
     until(view, f"() => ({TREE})().includes('/map/terrain')", timeout=20_000)
-    context = {"/map/grid", "/map/scale", "/map/scale/label", "/map/north", "/map/north/label"}
-    assert context <= set(view.evaluate(TREE))  # ground context: grid, scale bar, north (+y: no geo origin)
+    context = ["/map/grid", "/map/scale", "/map/scale/label", "/map/north", "/map/north/label"]
+    # ground context: grid, scale bar, north (+y: no geo origin); the view applies its messages as it draws
+    until(view, f"() => {json.dumps(context)}.every((name) => ({TREE})().includes(name))", timeout=20_000)
     assert "/map/basemap" not in view.evaluate(TREE)  # and no imagery without one
     steps.shot("map-uploaded")
 

@@ -167,3 +167,20 @@ def test_state_numbering_round_trips():
     s = lattice.state(5, 3, 4, 2)
     assert [int(v[0]) for v in lattice.decode(np.array([s]))] == [2, 5, 3, 4]
     assert lattice.n_states == 3 * 4 * 5 * 8
+
+
+def test_run_sums_along_a_direction_are_exact_and_inf_where_the_run_leaves_the_grid():
+    from planner.lattice import _add_run_sum
+
+    steps = np.array([[1.0, 2.0, 3.0, 4.0, 5.0], [10.0, 20.0, 30.0, 40.0, 50.0]])
+    total = np.full(steps.shape, 0.5)
+    scratch = np.empty((2, *steps.shape))
+    scratch[0] = steps
+    _add_run_sum(total, scratch, 0, 1, 3)  # three steps east of each cell, its own included
+    assert total.tolist() == [[6.5, 9.5, 12.5, np.inf, np.inf], [60.5, 90.5, 120.5, np.inf, np.inf]]
+    total, scratch[0] = np.zeros(steps.shape), steps
+    _add_run_sum(total, scratch, -1, -1, 2)  # north-west, two steps: the second row but its first cell
+    assert total.tolist() == [[np.inf] * 5, [np.inf, 21.0, 32.0, 43.0, 54.0]]
+    total, scratch[0] = np.zeros(steps.shape), steps
+    _add_run_sum(total, scratch, 0, 1, 7)  # longer than the grid
+    assert np.isinf(total).all()

@@ -93,6 +93,8 @@ further) suits a pilot with sticks; a module of a team whose adapter went silent
 fly a fallback of its own through its teammates."""
 FloatArray = NDArray[np.float64]
 Behaviour = Callable[[Any, Any], Awaitable[dict[str, Any]]]
+ASK_AGAIN_S = 3.0
+"""While connecting, how often (wall s) a module's EKF origin and home are asked for again until it says them."""
 DEFAULT_SOURCE_SYSTEM = 245
 """This adapter's MAVLink system id (a ground-control system; QGroundControl uses 255)."""
 _BEHAVIOURS: dict[type[Command], Behaviour] = {
@@ -686,20 +688,25 @@ class MavlinkFleetAdapter(FleetAdapter):
             client.receive(msg)
 
     async def _await_modules(self) -> None:
-        """Wait (at most ``connect_timeout_s``) for every module's heartbeat, position, state and EKF origin."""
+        """Wait (at most ``connect_timeout_s``) for every module's heartbeat, position, state, EKF origin and home."""
         deadline = time.monotonic() + self.connect_timeout_s
-        asked: set[str] = set()
+        asked_at: dict[str, float] = {}
         while time.monotonic() < deadline:
+            now = time.monotonic()
             for name, client in self.clients.items():
-                if client.heartbeat_wall is not None and client.local is None and name not in asked:
-                    asked.add(name)
-                    task = asyncio.get_running_loop().create_task(self._ask_origin(client))
-                    task.add_done_callback(lambda t: t.exception() if not t.cancelled() else None)
+                heard = client.heartbeat_wall is not None
+                unknown = client.local is None or client.home is None
+                if not heard or not unknown or now < asked_at.get(name, now):
+                    continue
+                asked_at[name] = now + ASK_AGAIN_S
+                task = asyncio.get_running_loop().create_task(self._ask_origin(client))
+                task.add_done_callback(lambda t: t.exception() if not t.cancelled() else None)
             ready = all(
                 c.heartbeat_wall is not None
                 and c.position is not None
                 and c.landed_state != MAV.MAV_LANDED_STATE_UNDEFINED
                 and c.local is not None
+                and c.home is not None
                 for c in self.clients.values()
             )
             if ready:
@@ -821,8 +828,13 @@ class MavlinkFleetAdapter(FleetAdapter):
         )
 
     async def _ask_origin(self, client: ModuleClient) -> None:
+        """GPS_GLOBAL_ORIGIN and HOME_POSITION, whichever is still unknown: a vehicle whose estimator has no
+        global position yet refuses both (PX4 under load can take a minute), so they are asked again."""
         with contextlib.suppress(CommandFailure):
-            await client.request_message(MAV.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+            if client.local is None:
+                await client.request_message(MAV.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+            if client.home is None:
+                await client.request_message(MAV.MAVLINK_MSG_ID_HOME_POSITION)
 
     def _read_assembly(self) -> None:
         """Assembled at start when told so, or when every module is down and the rovers sit in the docking
