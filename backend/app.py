@@ -107,12 +107,17 @@ def prepare_database(settings: Settings, engine: Engine, sessions: sessionmaker[
         if settings.demo_map:
             load_demo_map(sessions, store)
         first_admin = ensure_admin(sessions, settings)
-    if first_admin is not None:  # printed once, on the terminal only (never logged)
-        print(
-            f"HARP: first admin token (also in {settings.data_dir / 'admin-token'}, readable by you alone):\n"
-            f"    {first_admin}\nLog in on the page with it, or send 'Authorization: Bearer <token>'.",
-            file=sys.stderr,
-        )
+    if first_admin is not None:
+        print(first_admin_notice(first_admin, settings.data_dir / "admin-token", sys.stderr.isatty()), file=sys.stderr)
+
+
+def first_admin_notice(token: str, saved: Path, terminal: bool) -> str:
+    """What a first start says about its admin token: the token itself on a terminal only. A container's or a
+    service manager's stderr is a log that others read and keep, so there it names the file alone."""
+    use = "Log in on the page with it, or send 'Authorization: Bearer <token>'."
+    if terminal:
+        return f"HARP: first admin token (also in {saved}, readable by you alone):\n    {token}\n{use}"
+    return f"HARP: first admin token written to {saved} (readable by the server's user alone; not logged). {use}"
 
 
 def private_sqlite_files(engine: Engine) -> None:

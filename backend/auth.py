@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import os
 import secrets
 import threading
@@ -18,14 +19,14 @@ from collections import deque
 from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import Depends, WebSocketException
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.requests import HTTPConnection
 
-from backend.errors import DomainError
+from backend.errors import DomainError, TooManyRequests
 from backend.settings import Settings
 from storage.models import ApiToken, utcnow
 
@@ -33,6 +34,8 @@ log = logging.getLogger("harp.auth")
 
 Role = Literal["viewer", "analyst", "operator", "admin"]
 ROLES: tuple[str, ...] = ("viewer", "analyst", "operator", "admin")
+MAP_WRITE_ROLE: Role = "operator"
+"""Who may upload, change and delete maps (the request guard checks uploads before their bodies)."""
 COOKIE = "harp_token"
 CALLER_SCOPE_KEY = "harp.caller"
 """Where a request's authenticated caller is kept in its ASGI scope (a dict of that one request)."""
@@ -143,6 +146,13 @@ class FailedLogins:
         return recent
 
 
+def failed_logins(ctx: Any) -> FailedLogins:
+    """The process's count of failed logins and invalid tokens, per client address (one for both: a guess is
+    a guess, wherever it is sent)."""
+    failures: FailedLogins = ctx.extras.setdefault("failed_logins", FailedLogins())
+    return failures
+
+
 def presented_token(connection: HTTPConnection) -> str | None:
     header = connection.headers.get("authorization", "")
     scheme, _, value = header.partition(" ")
@@ -165,11 +175,19 @@ def lookup_caller(connection: HTTPConnection) -> Caller:
     token = presented_token(connection)
     if not token:
         raise Unauthorized("authentication required: send Authorization: Bearer <token> (or log in on the page)")
-    sessions = connection.app.state.ctx.sessions
-    with sessions() as session:
+    ctx = connection.app.state.ctx
+    failures, client = failed_logins(ctx), connection.client.host if connection.client else "unknown"
+    wait = failures.wait_s(client)
+    if wait > 0:  # guessing tokens on any endpoint is limited as on the login
+        raise TooManyRequests(
+            f"too many invalid tokens from {client}: try again in {math.ceil(wait)} s",
+            headers={"Retry-After": str(math.ceil(wait))},
+        )
+    with ctx.sessions() as session:
         row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
         parent = session.get(ApiToken, row.session_of) if row is not None and row.session_of is not None else None
     if not usable(row):
+        failures.record(client)
         raise Unauthorized("the token is not valid (unknown, revoked or expired)")
     assert row is not None
     return Caller(row.id, row.name, row.role, parent.name if parent is not None else row.name)
@@ -196,11 +214,16 @@ def require(role: Role) -> object:
     """A dependency that lets through callers with ``role`` or a higher one (403 otherwise)."""
 
     def check(caller: Annotated[Caller, Depends(authenticate)]) -> Caller:
-        if not caller.allows(role):
-            raise Forbidden(f"this needs the {role} role; the token {caller.name!r} is {caller.role}")
+        check_role(caller, role)
         return caller
 
     return Depends(check)
+
+
+def check_role(caller: Caller, role: Role) -> None:
+    """:class:`Forbidden` unless ``caller`` has ``role`` or a higher one."""
+    if not caller.allows(role):
+        raise Forbidden(f"this needs the {role} role; the token {caller.name!r} is {caller.role}")
 
 
 def revoke(session: Session, token_id: int) -> ApiToken | None:

@@ -11,8 +11,9 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match, Mount
 
 from planner.errors import InputError
 
@@ -80,10 +81,31 @@ def install_error_handlers(app: FastAPI) -> None:
         return _body(422, _validation_message(errors), errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def http_error(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        if exc.status_code == 405 and request.url.path.startswith("/api/"):
+            return _method_not_allowed(request)
         return _body(exc.status_code, str(exc.detail), headers=exc.headers)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         return _body(500, "internal server error; the server log has the details")
+
+
+def _method_not_allowed(request: Request) -> Response:
+    """A method an API path does not take: 405 naming every method it does take (Starlette names those of
+    the first route that matched, and FastAPI makes a route per method), 204 with them for ``OPTIONS``, and
+    404 for a path no route has (the page's static files would answer it as a file's path)."""
+    methods = {
+        method
+        for method in ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE")
+        for route in request.app.routes
+        if not isinstance(route, Mount)  # the page's files, mounted at /, take any path
+        and route.matches({**request.scope, "method": method})[0] == Match.FULL
+    }
+    if not methods:
+        return _body(404, f"no API path {request.url.path}")
+    allow = ", ".join(sorted(methods | {"OPTIONS"}))
+    if request.method == "OPTIONS":
+        return Response(status_code=204, headers={"Allow": allow})
+    return _body(405, f"{request.method} is not allowed here; allowed: {allow}", headers={"Allow": allow})

@@ -3,7 +3,8 @@
 FastAPI parses a body before any dependency runs: without this guard an anonymous 60 MB upload is spooled in
 full before its 401, and a 300 MB JSON body is held in memory. This ASGI middleware answers 401 for a missing
 or invalid token as soon as the headers arrive, 413 when ``Content-Length`` is over the limit, and 413 as soon
-as a streamed body passes it. Roles are still checked by each router (the caller is known by then).
+as a streamed body passes it, and 403 for an upload from a role that may not send one. Other roles are
+checked by each router (the caller is known by then; their JSON bodies are small).
 """
 
 from __future__ import annotations
@@ -18,14 +19,15 @@ from starlette.exceptions import HTTPException
 from starlette.requests import HTTPConnection
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from backend.auth import COOKIE, authenticate, lookup_caller, presented_token
+from backend.auth import COOKIE, MAP_WRITE_ROLE, Role, authenticate, check_role, lookup_caller, presented_token
 from backend.errors import DomainError
 
 API_PREFIX = "/api/v1"
 PUBLIC = {f"{API_PREFIX}/auth/login", f"{API_PREFIX}/auth/logout"}
 """Requests with a body that need no token: logging in (the body is the token) and out."""
-UPLOADS = {f"{API_PREFIX}/maps"}
-"""Paths whose bodies are point clouds (``HARP_MAX_UPLOAD_MB``); every other body is JSON."""
+UPLOADS: dict[str, Role] = {f"{API_PREFIX}/maps": MAP_WRITE_ROLE}
+"""Paths whose bodies are point clouds (``HARP_MAX_UPLOAD_MB``), with the role that may send one: checked
+here, so a viewer's 300 MB upload is refused before it is read; every other body is JSON."""
 BODY_METHODS = {"POST", "PUT", "PATCH", "DELETE"}
 
 
@@ -62,13 +64,16 @@ class RequestGuard:
         if refusal:
             await _reply(send, 403, refusal)
             return
+        upload_role = UPLOADS.get(scope["path"].rstrip("/"))
         if scope["path"] not in PUBLIC:
             try:
-                await run_in_threadpool(authenticate, HTTPConnection(scope))
+                caller = await run_in_threadpool(authenticate, HTTPConnection(scope))
+                if upload_role is not None:
+                    check_role(caller, upload_role)
             except DomainError as exc:
                 await _reply(send, exc.status_code, exc.message)
                 return
-        limit = self.max_upload_bytes if scope["path"].rstrip("/") in UPLOADS else self.max_json_bytes
+        limit = self.max_upload_bytes if upload_role is not None else self.max_json_bytes
         declared = _content_length(scope)
         if declared is not None and declared > limit:
             await _reply(send, 413, f"the request body ({_size(declared)}) is larger than the limit of {_size(limit)}")

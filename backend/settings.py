@@ -50,6 +50,13 @@ class Settings(BaseSettings):
         10.0, gt=0, le=300, description="How long a worker waits for the worker owning a mission to take a command."
     )
     cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; none by default.")
+    forwarded_allow_ips: str = Field(
+        "",
+        max_length=2000,
+        description="Comma-separated addresses of reverse proxies whose X-Forwarded-For and X-Forwarded-Proto "
+        "are believed (e.g. '127.0.0.1' for a proxy on this machine, '*' for any); none by default, so a "
+        "client cannot pick the address the login limit counts, nor the scheme the cookie is made for.",
+    )
     mavlink_allow: list[str] = Field(
         default_factory=lambda: ["udpin:127.0.0.1:*", "udpout:127.0.0.1:*", "udpin:localhost:*", "udpout:localhost:*"],
         description="Connection strings a mavlink mission may open (fnmatch patterns, e.g. 'udpin:0.0.0.0:*' or "

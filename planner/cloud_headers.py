@@ -178,26 +178,32 @@ def _pcd_claim(name: str, head: bytes, size: int) -> int:
 
 
 def _ply_claim(name: str, head: bytes, size: int) -> int:
+    """The vertex count a PLY header claims, checked against the bytes after it: in a binary file every
+    element's rows take at least their scalar properties' bytes (a list at least its count's), whatever the
+    elements' order (a ``face 0`` declared before the vertices must not hide them)."""
     lines, data_offset = _lines(name, head, b"end_header", "PLY")
     fmt = next((words[1] for words in lines if words[0] == "format" and len(words) > 1), "")
-    vertices, vertex_bytes, values, in_vertex, elements_before = 0, 0, 0, False, False
+    vertices, values, in_vertex = 0, 0, False
+    rows: list[list[int]] = []  # per element: its count, then the least bytes of one of its rows
     for words in lines:
         if words[0] == "element" and len(words) >= 3:
             in_vertex = words[1] == "vertex"
+            rows.append([_integer(name, words[2], f"the {words[1]} count"), 0])
             if in_vertex:
-                vertices = _integer(name, words[2], "the vertex count")
-            elif not vertices:
-                elements_before = True
-        elif words[0] == "property" and in_vertex and len(words) >= 3:
+                vertices = rows[-1][0]
+        elif words[0] == "property" and rows and len(words) >= 3:
             if words[1] == "list":
-                raise CloudReadError(f"{name}: a PLY vertex with list properties is not a point cloud")
+                if in_vertex:
+                    raise CloudReadError(f"{name}: a PLY vertex with list properties is not a point cloud")
+                rows[-1][1] += PLY_SIZES.get(words[2], 1)  # the list's count; its items may be none
+                continue
             if words[1] not in PLY_SIZES:
                 raise CloudReadError(f"{name}: unknown PLY property type {words[1]!r}")
-            vertex_bytes += PLY_SIZES[words[1]]
-            values += 1
+            rows[-1][1] += PLY_SIZES[words[1]]
+            values += in_vertex
     room = size - data_offset
-    if fmt.startswith("binary") and not elements_before:
-        need = vertices * vertex_bytes
+    if fmt.startswith("binary"):
+        need = sum(count * row_bytes for count, row_bytes in rows)
     else:
         need = vertices * max(values, 3) * MIN_TEXT_BYTES_PER_VALUE - 1 if fmt == "ascii" else 0
     if need > room:

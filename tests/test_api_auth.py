@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import stat
+from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
@@ -153,11 +154,34 @@ def test_first_start_makes_an_admin_token_printed_once(tmp_path, capfd):
         pass
     first = capfd.readouterr().err
     saved = (tmp_path / "data" / "admin-token").read_text().strip()
-    assert saved in first and saved.startswith("harp_")
+    # stderr here is a pipe, as a container's log is: the file is named, the token itself is not written there
+    assert saved.startswith("harp_") and saved not in first and str(tmp_path / "data" / "admin-token") in first
     assert stat.S_IMODE((tmp_path / "data" / "admin-token").stat().st_mode) == 0o600
     with TestClient(create_app(settings)) as client:
         assert client.get("/api/v1/auth/me", headers={"Authorization": f"Bearer {saved}"}).json()["role"] == "admin"
-    assert saved not in capfd.readouterr().err  # not printed again
+    assert "admin token" not in capfd.readouterr().err  # not announced again
+
+
+def test_the_first_admin_token_is_shown_on_a_terminal_only():
+    from backend.app import first_admin_notice
+
+    token, saved = "harp_" + "k" * 43, Path("/srv/harp/admin-token")
+    assert token in first_admin_notice(token, saved, terminal=True)
+    logged = first_admin_notice(token, saved, terminal=False)
+    assert token not in logged and str(saved) in logged
+
+
+def test_a_method_a_path_does_not_take_names_every_method_it_does(api):
+    """OPTIONS lists a path's methods (all of them, not one route's); another method gets 405 with them;
+    a path no route has is 404, not the page's files' 405."""
+    client, _ = api
+    options = client.options("/api/v1/maps")
+    assert options.status_code == 204 and options.headers["allow"] == "GET, OPTIONS, POST"
+    assert client.options("/api/v1/maps/1").headers["allow"] == "DELETE, GET, OPTIONS"
+    refused = client.delete("/api/v1/maps")
+    assert refused.status_code == 405 and refused.headers["allow"] == "GET, OPTIONS, POST"
+    assert "DELETE is not allowed here" in refused.json()["error"]
+    assert client.post("/api/v1/no-such-thing", json={}).status_code == 404
 
 
 def test_health_tells_anonymous_callers_up_or_down_only(api):

@@ -33,6 +33,14 @@ def cloud(n: int = 500) -> np.ndarray:
             "claims 4,000,000,000 vertices",
         ),
         ("e.ply", "ply\nformat ascii 1.0\nelement vertex 100\nproperty float x\nend_header\n0 0 0\n", "100 vertices"),
+        (  # 12 KB declaring 49 M vertices behind an empty face element: open3d would zero-fill 3.4 GB
+            "h.ply",
+            "ply\nformat binary_little_endian 1.0\nelement face 0\nproperty list uchar int vertex_indices\n"
+            "element vertex 49000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+            + "\0"
+            * 12_000,
+            "claims 49,000,000 vertices",
+        ),
         ("f.pts", "1000000000\n0 0 0\n", "claims 1,000,000,000 points"),
         ("g.pcd", PCD_HEAD.format(n=-5, kind="ascii"), "negative"),
     ],
@@ -59,6 +67,10 @@ def test_honest_files_of_every_kind_still_read(tmp_path):
         assert read_point_cloud(tmp_path / name).xyz.shape == points.shape, name
     write_point_cloud(points, tmp_path / "b.pcd")
     assert read_point_cloud(tmp_path / "b.pcd").xyz.shape == points.shape
+    # a binary mesh's faces after its vertices are data too: counted, and the file still reads as its vertices
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(points), o3d.utility.Vector3iVector([[0, 1, 2]] * 9))
+    assert o3d.io.write_triangle_mesh(str(tmp_path / "mesh.ply"), mesh)
+    assert read_point_cloud(tmp_path / "mesh.ply").xyz.shape == points.shape
 
 
 def las_file(path, points):

@@ -61,6 +61,17 @@ def test_an_anonymous_upload_is_refused_before_its_body(server):
     assert reply.startswith("HTTP/1.1 401") and "authentication required" in reply
 
 
+def test_a_viewer_s_upload_is_refused_before_its_body(server):
+    url, port, _ = server
+    viewer = httpx.post(f"{url}/api/v1/tokens", json={"name": "wall screen", "role": "viewer"}, headers=AUTH)
+    head = (
+        "POST /api/v1/maps HTTP/1.1\r\nHost: x\r\nContent-Type: multipart/form-data; boundary=b\r\n"
+        f"Authorization: Bearer {viewer.json()['token']}\r\nContent-Length: {7 * 2**20}\r\n\r\n"
+    )
+    reply = raw_request(port, head, b"--b\r\n" + b"x" * 1024)  # 1 kB of the 7 MiB it announced
+    assert reply.startswith("HTTP/1.1 403") and "needs the operator role" in reply, reply[:300]
+
+
 def test_a_body_over_the_limit_is_413_declared_or_streamed(server):
     url, port, _ = server
     head = (
@@ -134,3 +145,46 @@ def test_a_number_is_not_a_time(api_factory):
             response = client.get(path, params={"until": value})
             assert response.status_code == 422 and "ISO 8601" in response.text, (path, value, response.text)
     assert client.get("/api/v1/missions", params={"since": "2026-12-24T15:00:00Z"}).status_code == 200
+
+
+def _logins(url: str, forwarded_for: list[str], **headers: str) -> list[httpx.Response]:
+    return [
+        httpx.post(f"{url}/api/v1/auth/login", json={"token": f"guess-{k}"}, headers={"X-Forwarded-For": ip, **headers})
+        for k, ip in enumerate(forwarded_for)
+    ]
+
+
+@pytest.mark.parametrize("proxy", [None, "127.0.0.1"], ids=["no-proxy", "trusted-proxy"])
+def test_forwarded_headers_count_only_from_a_configured_proxy(tmp_path, proxy):
+    """Without HARP_FORWARDED_ALLOW_IPS a client rotating X-Forwarded-For is still one address, and guessing
+    tokens on any endpoint counts as on the login; behind a configured proxy the forwarded address is the
+    client (another one is not held back) and X-Forwarded-Proto: https makes the cookie Secure."""
+    port = free_port()
+    process = start_server(tmp_path / "data", port, env={"HARP_FORWARDED_ALLOW_IPS": proxy})
+    url = f"http://127.0.0.1:{port}"
+    try:
+        rotating = [f"203.0.113.{k}" for k in range(6)]
+        _logins(url, rotating)
+        guesses = [
+            httpx.get(f"{url}/api/v1/maps", headers={"Authorization": f"Bearer guess-{k}", "X-Forwarded-For": ip})
+            for k, ip in enumerate(rotating)
+        ]
+        if proxy is None:  # six logins and four tokens reach the limit of ten; every later guess is held back
+            assert [r.status_code for r in guesses] == [401] * 4 + [429] * 2
+            assert int(guesses[-1].headers["Retry-After"]) > 0
+            assert "too many invalid tokens from 127.0.0.1" in guesses[-1].json()["error"]
+            return
+        assert [r.status_code for r in guesses] == [401] * 6  # six addresses, two guesses each
+        signed_in = httpx.post(
+            f"{url}/api/v1/auth/login",
+            json={"token": AUTH["Authorization"].split()[1]},
+            headers={"X-Forwarded-For": "198.51.100.7", "X-Forwarded-Proto": "https"},
+        )
+        assert signed_in.status_code == 200
+        cookie = signed_in.headers["set-cookie"].lower()
+        assert "secure" in cookie and "httponly" in cookie
+        plain = httpx.post(f"{url}/api/v1/auth/login", json={"token": AUTH["Authorization"].split()[1]})
+        assert "secure" not in plain.headers["set-cookie"].lower()  # plain http: a Secure cookie would be lost
+    finally:
+        process.terminate()
+        process.wait(timeout=30)

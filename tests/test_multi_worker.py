@@ -155,7 +155,7 @@ def test_harp_serve_with_two_workers_on_one_port(shared, database_url):
         log = server_log(data, port).read_text()
         assert log.count("first admin token") == 1  # made and printed once, not once per worker
         token = (data / "admin-token").read_text().strip()
-        assert token in log
+        assert token not in log  # the log names the file; the token stays out of it
         auth = {"Authorization": f"Bearer {token}"}
 
         with ThreadPoolExecutor(8) as pool:  # a new connection per request: the kernel spreads them

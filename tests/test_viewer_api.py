@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 
 import msgspec
@@ -77,6 +78,26 @@ def test_the_viser_page_and_bridge_go_through_the_api_port(api):
         ws.send_bytes(CAMERA)  # browser -> viser: viser counts a client once it reports its camera
         wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 1, what="viser to count the client")
     wait_until(lambda: client.get("/api/v1/viewer").json()["clients"] == 0, what="the bridge to close upstream")
+
+
+@pytest.mark.parametrize("frame", [b"\xc1junk", msgspec.msgpack.encode({"type": "NoSuchMessage"}), "text"])
+def test_a_malformed_frame_closes_its_connection_with_one_line_in_the_log(api, caplog, frame):
+    from starlette.websockets import WebSocketDisconnect
+
+    client, _ = api
+    protocol = f"viser-v{viser.__version__}"
+    with caplog.at_level(logging.WARNING), client.websocket_connect("/viser", subprotocols=[protocol]) as ws:
+        ws.receive_bytes()
+        ws.send_bytes(frame) if isinstance(frame, bytes) else ws.send_text(frame)
+        with pytest.raises(WebSocketDisconnect) as closed:
+            while True:
+                ws.receive_bytes()
+    assert closed.value.code == 1007
+    said = [r for r in caplog.records if "malformed frame" in r.getMessage()]
+    assert len(said) == 1 and said[0].exc_info is None  # one line, no traceback
+    assert not [r for r in caplog.records if r.exc_info]  # and viser wrote none either: it never saw the frame
+    with client.websocket_connect("/viser", subprotocols=[protocol]) as ws:  # the view serves the next browser
+        assert len(ws.receive_bytes()) > 100
 
 
 def test_a_pick_on_the_terrain_reaches_the_page(demo):

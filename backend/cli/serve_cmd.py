@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -53,7 +53,9 @@ def serve_command(
         )
     _prepare_database(settings)
     if settings.workers == 1:
-        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+        uvicorn.run(
+            create_app(settings), host=settings.host, port=settings.port, log_level="info", **_proxies(settings)
+        )
         return
     # The workers read the same settings from the environment.
     os.environ.update({f"HARP_{k.upper()}": str(v) for k, v in overrides.items()})
@@ -64,7 +66,15 @@ def serve_command(
         port=settings.port,
         workers=settings.workers,
         log_level="info",
+        **_proxies(settings),
     )
+
+
+def _proxies(settings: Settings) -> dict[str, Any]:
+    """uvicorn's proxy headers, from the configured proxies only: uvicorn believes loopback's by default,
+    and then any local client can claim to be anyone (HARP_FORWARDED_ALLOW_IPS)."""
+    trusted = settings.forwarded_allow_ips.strip()
+    return {"proxy_headers": bool(trusted), "forwarded_allow_ips": trusted or None}
 
 
 def _prepare_database(settings: Settings) -> None:

@@ -14,9 +14,9 @@ from backend.auth import (
     COOKIE,
     ROLES,
     CallerDep,
-    FailedLogins,
     Unauthorized,
     add_token,
+    failed_logins,
     hash_token,
     open_session,
     require,
@@ -73,7 +73,7 @@ def me(caller: CallerDep) -> Me:
 def login(body: Login, request: Request, response: Response, ctx: ContextDep) -> Me:
     """The page's login: a valid token opens a page session, kept in an HttpOnly cookie, that expires after
     ``HARP_SESSION_HOURS`` and ends at logout or when the token is revoked."""
-    failures: FailedLogins = ctx.extras.setdefault("failed_logins", FailedLogins())
+    failures = failed_logins(ctx)
     client = request.client.host if request.client else "unknown"
     wait = failures.wait_s(client)
     if wait > 0:
@@ -90,7 +90,9 @@ def login(body: Login, request: Request, response: Response, ctx: ContextDep) ->
         page_token = open_session(session, row, ctx.settings.session_hours)
         me = Me(name=row.name, role=row.role, roles=[r for r in ROLES if ROLES.index(r) <= ROLES.index(row.role)])  # type: ignore[arg-type]
     max_age = int(ctx.settings.session_hours * 3600)
-    response.set_cookie(COOKIE, page_token, httponly=True, samesite="strict", path="/", max_age=max_age)
+    # Secure behind TLS (the scheme a trusted proxy forwards, HARP_FORWARDED_ALLOW_IPS), so it never goes in clear
+    secure = request.url.scheme == "https"
+    response.set_cookie(COOKIE, page_token, httponly=True, samesite="strict", path="/", max_age=max_age, secure=secure)
     return me
 
 

@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, File, Form, Query, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 
-from backend.auth import access
+from backend.auth import MAP_WRITE_ROLE, access
 from backend.context import AppContext
 from backend.deps import MAX_ID, ContextDep, PathId, SessionDep
 from backend.errors import InvalidInput
@@ -22,7 +22,7 @@ from planner.ingest import CloudFilters
 from planner.terrain import TerrainParams, parse_resolution
 from storage.models import PlanRecord
 
-router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer", "operator")])
+router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer", MAP_WRITE_ROLE)])
 ERRORS = {code: {"model": ErrorBody} for code in (404, 409, 413, 422, 503)}
 _T = TerrainParams()
 """The form's defaults."""

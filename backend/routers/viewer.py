@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any
@@ -21,6 +22,7 @@ from fastapi import APIRouter, Depends, WebSocket, WebSocketDisconnect
 from fastapi.concurrency import run_in_threadpool
 from fastapi.requests import HTTPConnection
 from fastapi.responses import HTMLResponse
+from viser._messages import Message as ViserMessage  # viser's wire format (viser is pinned)
 from websockets.asyncio.client import ClientConnection, connect
 
 from backend.auth import CallerDep, access
@@ -30,6 +32,8 @@ from backend.viewer.colors import palette
 from backend.viewer.gate import BRIDGE_HEADER, CALLER_HEADER
 from backend.viewer.schemas import ViewerPalette, ViewerPick, ViewerRead, ViewerReplay, ViewerShow
 from backend.viewer.service import ViewerService
+
+log = logging.getLogger(__name__)
 
 VISER_CLIENT = Path(viser.__file__).resolve().parent / "client" / "build" / "index.html"
 RELAY_ENDS = (asyncio.CancelledError, WebSocketDisconnect, websockets.exceptions.ConnectionClosed, RuntimeError)
@@ -105,6 +109,23 @@ def watcher_may_send(frame: bytes | None) -> bool:
     return kind in WATCHER_MESSAGES
 
 
+def viser_message(frame: bytes | None) -> bool:
+    """Whether a browser's frame is a message viser can read. viser's reader raises on anything else, and
+    the traceback it writes, once per connection, lets one client flood the server's log."""
+    if frame is None:  # viser speaks binary frames only
+        return False
+    try:
+        ViserMessage.deserialize(frame)
+    except Exception:  # whatever a hostile frame makes viser's decoder raise
+        return False
+    return True
+
+
+def _peer(websocket: WebSocket) -> str:
+    client = websocket.client
+    return f"{client.host}:{client.port}" if client is not None else "an unknown peer"
+
+
 async def _relay(websocket: WebSocket, upstream: ClientConnection, *, read_only: bool) -> None:
     async def browser_to_viser() -> None:
         while True:
@@ -112,9 +133,13 @@ async def _relay(websocket: WebSocket, upstream: ClientConnection, *, read_only:
             if message["type"] == "websocket.disconnect":
                 return
             data = message.get("bytes")
+            if not viser_message(data):
+                log.warning("3-D view: a malformed frame from %s; its connection is closed", _peer(websocket))
+                await websocket.close(code=1007, reason="not a 3-D view message")
+                return
             if read_only and not watcher_may_send(data):
                 continue  # a viewer's GUI change or click: dropped
-            await upstream.send(data if data is not None else message.get("text") or "")
+            await upstream.send(data)
 
     async def viser_to_browser() -> None:
         async for data in upstream:
