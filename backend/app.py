@@ -160,6 +160,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         max_upload_bytes=int(settings.max_upload_mb * 2**20),
         max_json_bytes=int(settings.max_json_kb * 1024),
         cors_origins=tuple(settings.cors_origins),
+        body_timeout_s=settings.body_timeout_s,
     )
     app.add_middleware(SocketTokenWatch)  # open WebSockets end when their token is revoked
     app.add_middleware(SecurityHeaders)

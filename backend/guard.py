@@ -2,9 +2,9 @@
 
 FastAPI parses a body before any dependency runs: without this guard an anonymous 60 MB upload is spooled in
 full before its 401, and a 300 MB JSON body is held in memory. This ASGI middleware answers 401 for a missing
-or invalid token as soon as the headers arrive, 413 when ``Content-Length`` is over the limit, and 413 as soon
-as a streamed body passes it, and 403 for an upload from a role that may not send one. Other roles are
-checked by each router (the caller is known by then; their JSON bodies are small).
+or invalid token as soon as the headers arrive, 413 when ``Content-Length`` is over the limit, 413 as soon
+as a streamed body passes it, 408 when it pauses too long, and 403 for an upload from a role that may not
+send one. Other roles are checked by each router (the caller is known by then; their JSON bodies are small).
 """
 
 from __future__ import annotations
@@ -39,13 +39,28 @@ class BodyTooLarge(HTTPException):
         super().__init__(413, f"the request body is larger than the limit of {_size(limit)}")
 
 
+class BodyTooSlow(HTTPException):
+    """Raised from ``receive`` when a body pauses longer than allowed (a client trickling it holds a
+    connection, and the upload's worker, for as long as it likes)."""
+
+    def __init__(self, pause_s: float) -> None:
+        super().__init__(408, f"the request body paused for more than {pause_s:g} s; send it again")
+
+
 class RequestGuard:
     def __init__(
-        self, app: ASGIApp, *, max_upload_bytes: int, max_json_bytes: int, cors_origins: tuple[str, ...] = ()
+        self,
+        app: ASGIApp,
+        *,
+        max_upload_bytes: int,
+        max_json_bytes: int,
+        cors_origins: tuple[str, ...] = (),
+        body_timeout_s: float = 30.0,
     ) -> None:
         self.app = app
         self.max_upload_bytes = max_upload_bytes
         self.max_json_bytes = max_json_bytes
+        self.body_timeout_s = body_timeout_s
         self.cors_hosts = {_host_of(o) for o in cors_origins}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
@@ -78,7 +93,7 @@ class RequestGuard:
         if declared is not None and declared > limit:
             await _reply(send, 413, f"the request body ({_size(declared)}) is larger than the limit of {_size(limit)}")
             return
-        await self.app(scope, _counting(receive, limit), send)
+        await self.app(scope, _counting(receive, limit, self.body_timeout_s), send)
 
     def _foreign_origin(self, scope: Scope) -> str | None:
         """Why a request's ``Origin`` is not this server (or a configured CORS origin); None if it is, or absent.
@@ -118,16 +133,24 @@ def _host_of(origin: str) -> str:
     return origin.split("://", 1)[-1].rstrip("/")
 
 
-def _counting(receive: Receive, limit: int) -> Receive:
-    received = 0
+def _counting(receive: Receive, limit: int, pause_s: float) -> Receive:
+    """``receive`` that counts the body against ``limit`` and times each of its parts; once the body is in,
+    the plain ``receive`` (a streamed response waits on it for the client's disconnect, however long)."""
+    received, complete = 0, False
 
     async def guarded() -> Message:
-        nonlocal received
-        message = await receive()
+        nonlocal received, complete
+        if complete:
+            return await receive()
+        try:
+            message = await asyncio.wait_for(receive(), pause_s)
+        except TimeoutError:
+            raise BodyTooSlow(pause_s) from None
         if message["type"] == "http.request":
             received += len(message.get("body", b""))
             if received > limit:
                 raise BodyTooLarge(limit)
+            complete = not message.get("more_body", False)
         return message
 
     return guarded

@@ -50,6 +50,15 @@ class Settings(BaseSettings):
         10.0, gt=0, le=300, description="How long a worker waits for the worker owning a mission to take a command."
     )
     cors_origins: list[str] = Field(default_factory=list, description="Origins allowed by CORS; none by default.")
+    header_timeout_s: float = Field(
+        10.0,
+        gt=0,
+        le=300,
+        description="How long a request's head may take to arrive; then 408 and the connection closes.",
+    )
+    body_timeout_s: float = Field(
+        30.0, gt=0, le=600, description="How long a request's body may pause between two parts; then 408."
+    )
     forwarded_allow_ips: str = Field(
         "",
         max_length=2000,

@@ -7,7 +7,9 @@ stays up throughout.
 
 from __future__ import annotations
 
+import os
 import socket
+import time
 
 import httpx
 import pytest
@@ -20,8 +22,13 @@ def server(tmp_path_factory):
     data = tmp_path_factory.mktemp("hostile") / "data"
     port = free_port()
     process = start_server(
-        data, port, env={"HARP_MAX_UPLOAD_MB": "8", "HARP_MAX_JSON_KB": "64", "HARP_MAX_POINTS": "1000"}
-    )
+        data,
+        port,
+        env={
+            "HARP_MAX_UPLOAD_MB": "8", "HARP_MAX_JSON_KB": "64", "HARP_MAX_POINTS": "1000",
+            "HARP_HEADER_TIMEOUT_S": "2", "HARP_BODY_TIMEOUT_S": "2",
+        },
+    )  # fmt: skip
     yield f"http://127.0.0.1:{port}", port, process
     process.terminate()
     process.wait(timeout=30)
@@ -188,3 +195,42 @@ def test_forwarded_headers_count_only_from_a_configured_proxy(tmp_path, proxy):
     finally:
         process.terminate()
         process.wait(timeout=30)
+
+
+def _open_fds(process) -> int:
+    return len(os.listdir(f"/proc/{process.pid}/fd"))
+
+
+def test_half_open_requests_are_closed_and_their_descriptors_freed(server):
+    """200 anonymous connections that send part of a request head, and 50 that send nothing: each is closed
+    (408 for a started head) once the head timeout passes, and the server's descriptors come back down."""
+    url, port, process = server
+    before = _open_fds(process)
+    started = [socket.create_connection(("127.0.0.1", port)) for _ in range(200)]
+    silent = [socket.create_connection(("127.0.0.1", port)) for _ in range(50)]
+    for s in started:
+        s.sendall(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n")  # and never the blank line
+    try:
+        for s in started + silent:
+            s.settimeout(60)
+            reply = s.recv(4096)  # the server ends it: 408 or a bare close, never a wait for ever
+            assert reply in (b"",) or reply.startswith(b"HTTP/1.1 408"), reply[:100]
+        assert started[0].recv(1) == b""  # closed after its answer
+    finally:
+        for s in started + silent:
+            s.close()
+    deadline = time.monotonic() + 30
+    while _open_fds(process) > before + 10 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _open_fds(process) <= before + 10, (before, _open_fds(process))
+    assert httpx.get(f"{url}/api/v1/health").status_code == 200
+
+
+def test_a_body_that_stops_coming_is_408(server):
+    _, port, _ = server
+    head = (
+        "POST /api/v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+        f"Authorization: {AUTH['Authorization']}\r\nContent-Length: 1000\r\n\r\n"
+    )
+    reply = raw_request(port, head, b'{"map_id": ', timeout_s=60)  # 11 of its 1000 bytes, then nothing
+    assert reply.startswith("HTTP/1.1 408") and "paused for more than 2 s" in reply, reply[:300]

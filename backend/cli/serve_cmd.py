@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -54,7 +55,7 @@ def serve_command(
     _prepare_database(settings)
     if settings.workers == 1:
         uvicorn.run(
-            create_app(settings), host=settings.host, port=settings.port, log_level="info", **_proxies(settings)
+            create_app(settings), host=settings.host, port=settings.port, log_level="info", **_uvicorn_options(settings)
         )
         return
     # The workers read the same settings from the environment.
@@ -66,15 +67,22 @@ def serve_command(
         port=settings.port,
         workers=settings.workers,
         log_level="info",
-        **_proxies(settings),
+        **_uvicorn_options(settings),
     )
 
 
-def _proxies(settings: Settings) -> dict[str, Any]:
-    """uvicorn's proxy headers, from the configured proxies only: uvicorn believes loopback's by default,
-    and then any local client can claim to be anyone (HARP_FORWARDED_ALLOW_IPS)."""
+def _uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """uvicorn's proxy headers from the configured proxies only (uvicorn believes loopback's by default, and
+    then any local client can claim to be anyone: HARP_FORWARDED_ALLOW_IPS), and an HTTP protocol that times
+    out a request head that does not come (HARP_HEADER_TIMEOUT_S)."""
+    from backend.serving import TimedHttpToolsProtocol
+
     trusted = settings.forwarded_allow_ips.strip()
-    return {"proxy_headers": bool(trusted), "forwarded_allow_ips": trusted or None}
+    return {
+        "proxy_headers": bool(trusted),
+        "forwarded_allow_ips": trusted or None,
+        "http": functools.partial(TimedHttpToolsProtocol, header_timeout_s=settings.header_timeout_s),
+    }
 
 
 def _prepare_database(settings: Settings) -> None:
