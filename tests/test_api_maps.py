@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 import pytest
 from sqlalchemy import func, select
@@ -23,7 +25,7 @@ def upload(client, path, **form):
         return client.post("/api/v1/maps", files={"file": (path.name, fh)}, data={"resolution": "0.25", **form})
 
 
-def test_upload_list_get_layers_delete(api, case_cloud):
+def test_upload_list_get_layers_delete(api, case_cloud, monkeypatch):
     client, ctx = api
     response = upload(client, case_cloud, name="rolling")
     assert response.status_code == 201, response.text
@@ -46,6 +48,19 @@ def test_upload_list_get_layers_delete(api, case_cloud):
         assert layer["values"][ui][uj] is None
     obstacle = client.get(f"/api/v1/maps/{map_id}/layers/obstacle").json()
     assert sum(map(sum, obstacle["values"])) == int(stored.obstacle.sum())
+    # the same layer as a float32 array, with the map's frame in its headers
+    binary = client.get(f"/api/v1/maps/{map_id}/layers/elevation", params={"format": "npy"})
+    assert binary.status_code == 200 and binary.headers["content-type"] == "application/x-npy"
+    array = np.load(io.BytesIO(binary.content), allow_pickle=False)
+    assert array.dtype == np.float32 and array.shape == (120, 120)
+    assert np.array_equal(np.isnan(array), ~stored.observed)
+    assert np.allclose(array[stored.observed], stored.elevation[stored.observed], atol=1e-4)
+    assert float(binary.headers["x-harp-resolution-m"]) == 0.25
+    assert [float(v) for v in binary.headers["x-harp-origin-m"].split(",")] == body["origin"]
+    monkeypatch.setattr("backend.routers.maps.MAX_JSON_LAYER_CELLS", 10_000)  # a layer too large for JSON
+    refused = client.get(f"/api/v1/maps/{map_id}/layers/elevation")
+    assert refused.status_code == 413 and "14,400 cells" in refused.json()["error"] and "format=npy" in refused.text
+    assert client.get(f"/api/v1/maps/{map_id}/layers/elevation", params={"format": "npy"}).status_code == 200
 
     assert client.delete(f"/api/v1/maps/{map_id}").status_code == 204
     assert client.get(f"/api/v1/maps/{map_id}").status_code == 404

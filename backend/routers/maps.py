@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import io
 from typing import Annotated, Literal
 
 import numpy as np
-from fastapi import APIRouter, File, Form, Query, UploadFile, status
+from fastapi import APIRouter, File, Form, Query, Response, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 
 from backend.auth import MAP_WRITE_ROLE, access
 from backend.context import AppContext
 from backend.deps import MAX_ID, ContextDep, PathId, SessionDep
-from backend.errors import InvalidInput
+from backend.errors import InvalidInput, TooLarge
 from backend.schemas import ErrorBody, FenceBody, FenceRead, LayerName, LayerRead, MapList, MapRead
 from backend.services import maps as service
 from backend.services import surveys
@@ -26,6 +27,8 @@ router = APIRouter(prefix="/maps", tags=["maps"], dependencies=[access("viewer",
 ERRORS = {code: {"model": ErrorBody} for code in (404, 409, 413, 422, 503)}
 _T = TerrainParams()
 """The form's defaults."""
+MAX_JSON_LAYER_CELLS = 1_000_000
+"""Largest layer served as JSON (about 10 MB of text); a larger one is refused, pointing to format=npy."""
 
 
 @router.post(
@@ -143,36 +146,66 @@ def get_map(map_id: PathId, session: SessionDep) -> MapRead:
     return MapRead.model_validate(service.map_read(service.get_map_record(session, map_id)))
 
 
+NPY = "application/x-npy"
+
+
 @router.get(
     "/{map_id}/layers/{name}",
     response_model=LayerRead,
-    responses=ERRORS,
-    summary="One layer of a map (or a plan's cost-to-go on it) as rows of values",
+    responses={
+        **ERRORS,
+        200: {
+            "description": "The layer: JSON rows (format=json), or a float32 NumPy .npy array (format=npy) with "
+            "the map's frame in the X-Harp-Resolution-M and X-Harp-Origin-M headers",
+            "content": {NPY: {"schema": {"type": "string", "format": "binary"}}},
+        },
+    },
+    summary="One layer of a map (or a plan's cost-to-go on it) as rows of values, or as a float32 array",
 )
-def get_layer(
+async def get_layer(
     map_id: PathId,
     name: LayerName,
-    session: SessionDep,
     ctx: ContextDep,
     plan_id: Annotated[int | None, Query(ge=1, le=MAX_ID, description="for cost_to_go_ground / cost_to_go_air")] = None,
-) -> LayerRead:
-    record = service.get_map_record(session, map_id)
-    plan = None
-    if plan_id is not None:
-        plan = session.get(PlanRecord, plan_id)
-        if plan is None:
-            raise service.NotFound(f"plan {plan_id} not found")
-    values = service.layer_values(ctx.store, record, name, plan)
+    layer_format: Annotated[
+        Literal["json", "npy"],
+        Query(
+            alias="format",
+            description=f"json: rows of values, up to {MAX_JSON_LAYER_CELLS:,} cells; npy: float32, any size",
+        ),
+    ] = "json",
+) -> LayerRead | Response:
+    # A large map's layer is megabytes, read and encoded in the bounded pool of heavy work, off the event loop
+    return await ctx.heavy.run(_layer, ctx, map_id, name, plan_id, layer_format)
+
+
+def _layer(ctx: AppContext, map_id: int, name: str, plan_id: int | None, layer_format: str) -> LayerRead | Response:
+    with ctx.sessions() as session:
+        record = service.get_map_record(session, map_id)
+        plan = None
+        if plan_id is not None:
+            plan = session.get(PlanRecord, plan_id)
+            if plan is None:
+                raise service.NotFound(f"plan {plan_id} not found")
+        values = service.layer_values(ctx.store, record, name, plan)
+        frame = {"resolution": record.resolution_m, "origin": [record.origin_x, record.origin_y]}
+    if layer_format == "npy":
+        buffer = io.BytesIO()
+        np.save(buffer, values.astype(np.float32), allow_pickle=False)
+        headers = {
+            "X-Harp-Resolution-M": repr(frame["resolution"]),
+            "X-Harp-Origin-M": ",".join(repr(float(v)) for v in frame["origin"]),
+            "Content-Disposition": f'attachment; filename="map-{map_id}-{name}.npy"',
+        }
+        return Response(buffer.getvalue(), media_type=NPY, headers=headers)
+    if values.size > MAX_JSON_LAYER_CELLS:
+        raise TooLarge(
+            f"layer {name} has {values.size:,} cells, more than {MAX_JSON_LAYER_CELLS:,} as JSON: "
+            "ask for format=npy (float32), or the map's GeoTIFF"
+        )
     rows = np.where(np.isfinite(values), np.round(values, 5), np.nan).tolist()
     cleaned = [[None if v != v else v for v in row] for row in rows]  # NaN -> null
-    return LayerRead(
-        map_id=map_id,
-        name=name,
-        shape=list(values.shape),
-        resolution=record.resolution_m,
-        origin=[record.origin_x, record.origin_y],
-        values=cleaned,
-    )
+    return LayerRead(map_id=map_id, name=name, shape=list(values.shape), values=cleaned, **frame)  # type: ignore[arg-type]
 
 
 FenceFrame = Annotated[
