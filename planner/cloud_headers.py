@@ -71,10 +71,11 @@ def _check_las_layout(name: str, head: bytes, size: int) -> None:
             raise CloudReadError(f"{name}: corrupt LAS header: {evlrs:,} extended records cannot fit in the file")
 
 
-def check_las_claim(name: str, claimed: int, offset: int, record_bytes: int, size: int, compressed: bool) -> None:
-    """An uncompressed LAS must hold ``claimed`` records of ``record_bytes`` after ``offset``; a LAZ at least
-    a bit per point (LAZ packs a point into 2 to 10 bytes)."""
-    room = max(size - offset, 0)
+def check_las_claim(name: str, claimed: int, point_bytes: int, record_bytes: int, compressed: bool) -> None:
+    """An uncompressed LAS must hold ``claimed`` records of ``record_bytes`` in its ``point_bytes`` of point
+    data; a LAZ at least a bit per point in its compressed chunks (LAZ packs a real scan's point into 2 to 10
+    bytes: 20 M identical points in 135 KB, padded to pass a check on the file's size, took 2 GB to read)."""
+    room = max(point_bytes, 0)
     need = claimed // 8 if compressed else claimed * record_bytes
     if need > room:
         kind = "LAZ" if compressed else "LAS"
@@ -83,10 +84,13 @@ def check_las_claim(name: str, claimed: int, offset: int, record_bytes: int, siz
         )
 
 
-def check_laz_chunk_table(path: Path, points_offset: int, claimed: int) -> None:
-    """The chunk table a LAZ file points to must lie inside the file and count no more chunks than there
-    are points (or bytes): the decompressor sizes its table from that count, and a damaged one made it ask
-    for 31 GB and abort the process."""
+def check_laz_chunk_table(path: Path, points_offset: int, claimed: int, laszip_vlr: bytes) -> int:
+    """The bytes of compressed points a LAZ file holds: the sum of its chunk table's chunk sizes (padding
+    after the points, or around the table, holds none). The table must lie inside the file and count no more
+    chunks than there are points (or bytes) before it is read: the decompressor sizes its table from that
+    count, and a damaged one made it ask for 31 GB and abort the process."""
+    import lazrs
+
     size = path.stat().st_size
     with path.open("rb") as f:
         f.seek(points_offset)
@@ -98,10 +102,16 @@ def check_laz_chunk_table(path: Path, points_offset: int, claimed: int) -> None:
             raise CloudReadError(f"{path.name}: corrupt LAZ file: its chunk table offset {table_offset:,} is outside")
         f.seek(table_offset)
         _version, chunks = _unpack(path.name, "<II", f.read(8))
-    if chunks > min(claimed + 1, size):
-        raise CloudReadError(
-            f"{path.name}: corrupt LAZ file: its chunk table counts {chunks:,} chunks for {claimed:,} points"
-        )
+        if chunks > min(claimed + 1, size):
+            raise CloudReadError(
+                f"{path.name}: corrupt LAZ file: its chunk table counts {chunks:,} chunks for {claimed:,} points"
+            )
+        f.seek(table_offset)
+        try:
+            table = lazrs.read_chunk_table_only(f, lazrs.LazVlr(laszip_vlr))
+        except lazrs.LazrsError as exc:
+            raise CloudReadError(f"{path.name}: corrupt LAZ file: its chunk table cannot be read ({exc})") from None
+    return min(sum(int(entry[-1]) for entry in table), table_offset - points_offset - 8)
 
 
 def _unpack(name: str, layout: str, data: bytes) -> tuple[int, ...]:

@@ -121,6 +121,16 @@ def _read_open3d(path: Path, fmt: str) -> PointCloud:
     return PointCloud(xyz.reshape(-1, 3))
 
 
+def _laszip_vlr(path: Path, header: Any) -> bytes:
+    """The LASzip VLR's record data (how the points are compressed), which laspy has parsed."""
+    from laspy.vlrs.known import LasZipVlr
+
+    for vlr in header.vlrs:
+        if isinstance(vlr, LasZipVlr):
+            return bytes(vlr.record_data_bytes())
+    raise CloudReadError(f"{path.name}: a compressed LAS without its LASzip record")
+
+
 def _read_las(path: Path, max_points: int | None) -> PointCloud:
     import laspy
     from laspy.errors import LaspyException
@@ -131,16 +141,13 @@ def _read_las(path: Path, max_points: int | None) -> PointCloud:
             header = reader.header
             total = int(header.point_count)
             check_point_limit(path.name, total, max_points)
-            check_las_claim(
-                path.name,
-                total,
-                int(header.offset_to_point_data),
-                int(header.point_format.size),
-                path.stat().st_size,
-                compressed=header.are_points_compressed,
-            )
+            offset = int(header.offset_to_point_data)
+            point_bytes = path.stat().st_size - offset
             if header.are_points_compressed:
-                check_laz_chunk_table(path, int(header.offset_to_point_data), total)
+                point_bytes = check_laz_chunk_table(path, offset, total, _laszip_vlr(path, header))
+            check_las_claim(
+                path.name, total, point_bytes, int(header.point_format.size), compressed=header.are_points_compressed
+            )
             xyz = np.empty((total, 3), dtype=np.float64)
             classes = np.empty(total, dtype=np.uint8)
             filled = 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import struct
+from pathlib import Path
 
 import laspy
 import numpy as np
@@ -10,6 +11,8 @@ import pytest
 
 from planner.errors import CloudReadError, CloudTooLargeError, InputError
 from planner.ingest import CloudFilters, clean_points, read_point_cloud, write_point_cloud
+
+SHARED_LIDAR = Path(__file__).resolve().parents[2] / "shared" / "data" / "lidar"
 
 PCD_HEAD = (
     "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nPOINTS {n}\nDATA {kind}\n"
@@ -94,6 +97,22 @@ def test_a_las_header_claiming_more_points_than_its_bytes_is_refused(tmp_path, s
     with pytest.raises(CloudTooLargeError, match="the limit is 100"):
         read_point_cloud(honest, max_points=100)  # before a point is decompressed
     assert read_point_cloud(honest, max_points=500).xyz.shape == (500, 3)
+
+
+def test_a_padded_laz_bomb_is_counted_by_its_compressed_points_not_its_file(tmp_path):
+    """Two million identical points compress to a few KB; padded at the end past a bit per point, the file
+    passed a check on its size and its reader would allocate for every point. Its chunks are what count."""
+    bomb = tmp_path / "bomb.laz"
+    las_file(bomb, np.zeros((2_000_000, 3)))
+    packed = bomb.stat().st_size
+    assert packed < 2_000_000 // 8  # far less than a bit per point
+    with bomb.open("ab") as f:
+        f.write(b"\0" * (2_000_000 // 8))
+    with pytest.raises(CloudReadError, match=r"claims 2,000,000 points, more than its [\d,]+ bytes of point data"):
+        read_point_cloud(bomb)
+    real = next(iter(sorted(SHARED_LIDAR.glob("*.laz"))), None) if SHARED_LIDAR.is_dir() else None
+    if real is not None:  # a real scan, about 7 bytes a point, reads as before
+        assert read_point_cloud(real).xyz.shape[0] > 10_000
 
 
 def test_a_point_limit_is_checked_on_the_header_of_every_format(tmp_path):

@@ -264,6 +264,8 @@ class MissionRun:
                     break
             if await self._reserves_short(self.next_index):
                 continue  # the team holds until an operator hands back (or aborts)
+            if self.abort_requested:  # asked for while re-planning: no command was running to abort
+                return MissionState.ABORTED, None
             index = self.next_index
             command = self.commands[index]
             self.phase = phase_of(command)
