@@ -89,23 +89,45 @@ def geodetic_to_local(
 def projected_to_local(xyz: FloatArray, crs_wkt: str) -> tuple[FloatArray, GeoOrigin]:
     """Re-express points given in a coordinate reference system in a local ENU frame.
 
-    ``xyz`` is ``(N, 3)`` in the CRS's horizontal units with heights in metres. The geo origin is placed at
-    the centre of the points' horizontal bounding box with altitude 0, so local ``z`` keeps the file's
-    heights (a height datum offset, if any, is not modelled). Returns the ``(N, 3)`` local points and the
-    origin.
+    ``xyz`` is ``(N, 3)`` in the CRS's horizontal units, heights in its vertical unit
+    (:func:`vertical_unit`: feet are feet, not metres). The geo origin is placed at the centre of the points'
+    horizontal bounding box with altitude 0, so local ``z`` keeps the file's heights, in metres (a height
+    datum offset, if any, is not modelled). Returns the ``(N, 3)`` local points (m) and the origin.
     """
-    from pyproj import CRS, Transformer
-    from pyproj.exceptions import CRSError
+    from pyproj import Transformer
 
-    try:
-        crs = CRS.from_wkt(crs_wkt)
-    except CRSError as exc:
-        raise InputError(f"the file's coordinate reference system is not understood: {exc}") from None
+    crs = _parse_crs(crs_wkt)
     to_wgs84 = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     cx = 0.5 * (xyz[:, 0].min() + xyz[:, 0].max())
     cy = 0.5 * (xyz[:, 1].min() + xyz[:, 1].max())
     lon0, lat0 = to_wgs84.transform(cx, cy)
     origin = GeoOrigin(float(lat0), float(lon0), 0.0)
     lon, lat = to_wgs84.transform(xyz[:, 0], xyz[:, 1])
-    e, n, u = geodetic_to_local(lat, lon, xyz[:, 2], origin)
+    _, metres_per_unit = vertical_unit(crs_wkt)
+    e, n, u = geodetic_to_local(lat, lon, xyz[:, 2] * metres_per_unit, origin)
     return np.column_stack([e, n, u]), origin
+
+
+def vertical_unit(crs_wkt: str) -> tuple[str, float]:
+    """The unit of a CRS's heights and its length in metres: its vertical axis's (a compound CRS's vertical
+    part, or a 3-D CRS's up axis); else, for a projected CRS, its horizontal unit (a LAS file in a US state
+    plane CRS in feet gives its heights in feet too); else metres."""
+    crs = _parse_crs(crs_wkt)
+    for part in crs.sub_crs_list or [crs]:
+        for axis in part.axis_info:
+            if axis.direction.lower() == "up":
+                return axis.unit_name, float(axis.unit_conversion_factor)
+    if crs.is_projected and crs.axis_info:
+        axis = crs.axis_info[0]
+        return axis.unit_name, float(axis.unit_conversion_factor)
+    return "metre", 1.0
+
+
+def _parse_crs(crs_wkt: str) -> Any:
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    try:
+        return CRS.from_wkt(crs_wkt)
+    except CRSError as exc:
+        raise InputError(f"the file's coordinate reference system is not understood: {exc}") from None

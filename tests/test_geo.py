@@ -52,3 +52,46 @@ def test_parse_and_validate():
     for bad in ("91,0", "0,181", "a,b", "1", "nan,0"):
         with pytest.raises(InputError):
             GeoOrigin.parse(bad)
+
+
+@pytest.mark.parametrize(
+    ("crs", "unit", "metres"),
+    [
+        ("EPSG:2264", "US survey foot", 1200 / 3937),  # NC state plane (ftUS), 2-D: heights follow the feet
+        ("EPSG:2264+6360", "US survey foot", 1200 / 3937),  # + NAVD88 height (ftUS)
+        ("EPSG:2264+5703", "metre", 1.0),  # feet across, NAVD88 height in metres
+        ("EPSG:2222", "foot", 0.3048),  # Arizona East (international foot)
+        ("EPSG:32617", "metre", 1.0),
+        ("EPSG:4326", "metre", 1.0),
+    ],
+)
+def test_heights_are_read_in_the_crs_s_vertical_unit(crs, unit, metres):
+    from pyproj import CRS
+
+    from planner.geo import vertical_unit
+
+    assert vertical_unit(CRS.from_user_input(crs).to_wkt()) == (unit, pytest.approx(metres, rel=1e-12))
+
+
+def test_a_las_file_in_us_survey_feet_is_mapped_in_metres(tmp_path):
+    """Ground at 400 ftUS (121.92 m) in a North Carolina state plane LAS: the map is at 121.9 m, not 400."""
+    import laspy
+    from pyproj import CRS
+
+    from planner.ingest import prepare_points
+
+    to_plane = Transformer.from_crs("EPSG:4326", "EPSG:2264", always_xy=True)
+    x0, y0 = to_plane.transform(-78.9382, 36.0014)
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, 100, (4000, 2)) + np.array([x0, y0])  # 100 ft square
+    header = laspy.LasHeader(point_format=3, version="1.4")
+    header.scales, header.offsets = np.full(3, 0.01), np.array([x0, y0, 0.0])
+    header.add_crs(CRS.from_epsg(2264))
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xy[:, 0], xy[:, 1], np.full(len(xy), 400.0)
+    las.write(tmp_path / "feet.las")
+    cloud = prepare_points(tmp_path / "feet.las")
+    assert cloud.metadata["source_height_unit"] == "US survey foot"
+    assert np.median(cloud.xyz[:, 2]) == pytest.approx(400 * 1200 / 3937, abs=0.02)
+    span = cloud.xyz[:, :2].max(axis=0) - cloud.xyz[:, :2].min(axis=0)
+    assert span == pytest.approx([100 * 1200 / 3937] * 2, rel=0.01)  # 100 ft across is 30.5 m
