@@ -329,6 +329,15 @@ def ground_surface(stats: CellStats, params: TerrainParams) -> GroundSurface:
     return GroundSurface(observed, inferred, ground, elevation, slope_degrees(elevation, stats.grid.resolution))
 
 
+def holes_at_most(cells: BoolArray, max_cells: float) -> BoolArray:
+    """The ``cells`` in 8-connected groups of at most ``max_cells`` cells."""
+    if max_cells < 1 or not cells.any():
+        return np.zeros_like(cells)
+    labels, _ = ndimage.label(cells, structure=np.ones((3, 3)))
+    sizes = np.bincount(labels.ravel())
+    return cells & (sizes[labels] <= max_cells)
+
+
 def cell_roughness(stats: CellStats, observed: BoolArray) -> FloatArray:
     """IQR (m) where a cell has its own quartiles, else the largest of its 8 neighbours'; NaN if neither."""
     own = stats.q75 - stats.q25
@@ -350,7 +359,7 @@ def classify(
     """
     s = surface or ground_surface(stats, params)
     observed = s.observed
-    roughness = np.where(s.inferred, np.nan, cell_roughness(stats, observed))
+    roughness = cell_roughness(stats, observed)  # an inferred cell has no quartiles: its rim's roughness
     # Steps use the unsmoothed ground: smoothing would spread a wall over several small steps.
     steps = step_obstacle(s.ground, stats.grid.resolution, params.max_step_m, params.max_slope_deg)
     obstacle = observed & (steps | (s.slope > params.max_slope_deg))
@@ -358,7 +367,9 @@ def classify(
         obstacle |= observed & (body_returns >= params.min_obstacle_returns)
     with np.errstate(invalid="ignore"):
         rough = ~(roughness <= params.max_landing_roughness_m)  # unknown roughness is no landing site
-    unsafe = obstacle | ~observed | s.inferred | rough
+    landing_hole_cells = params.max_landing_hole_m2 / stats.grid.resolution**2 + 1e-9  # 0.04 m² at 0.1 m: 4
+    too_wide = s.inferred & ~holes_at_most(s.inferred, landing_hole_cells)
+    unsafe = obstacle | ~observed | too_wide | rough
     grid = stats.grid
     return TerrainMap(
         elevation=s.elevation,

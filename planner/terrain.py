@@ -6,7 +6,8 @@ Per grid cell (see :mod:`planner.grid` for the convention):
   measured ground. A cell's confidence comes from its count: one return gives an elevation, three or more
   also a roughness.
 - ``inferred``: cells without returns inside a small hole of locally planar observed ground, filled from the
-  plane through the hole's rim: drivable, never a landing or docking site. Larger holes stay unobserved.
+  plane through the hole's rim: drivable; a landing or docking site only where the hole is no larger than
+  ``max_landing_hole_m2`` (a foot or a track spans it) and its rim is smooth. Larger holes stay unobserved.
 - ``observed``: cells whose ground is known, measured or inferred.
 - ``elevation`` ``h`` (m): the 10th-percentile ground-return height, smoothed as a mean over the observed cells
   within ``smoothing_radius_m``; NaN where unobserved.
@@ -18,8 +19,8 @@ Per grid cell (see :mod:`planner.grid` for the convention):
   above ``max_step_m`` plus the drivable grade over the cells' distance, a slope above ``max_slope_deg``, or
   objects standing in the vehicle's body band (returns between ``obstacle_height_m`` plus the slope's own rise
   across the cell and ``overhead_clearance_m`` above the cell's ground).
-- ``unsafe_landing`` ``L``: ``O``, plus roughness above ``max_landing_roughness_m`` or unknown, plus inferred
-  and unobserved cells.
+- ``unsafe_landing`` ``L``: ``O``, plus roughness above ``max_landing_roughness_m`` or unknown, plus
+  unobserved cells and inferred ones of holes larger than ``max_landing_hole_m2``.
 - ``surface`` (m): the top of what stands in the cell (ground, a wall, a crown), from every return of every
   class but noise and water; a lone return more than ``surface_spike_m`` above every other return of its cell
   and its 8 neighbours is noise too (a bird, multipath). NaN where a cell holds no return. Flight clears it
@@ -150,6 +151,12 @@ class TerrainParams:
     inferred: a few cells, the gaps a sparse scan leaves on open ground, not the shadow of an object. The rim
     must be planar within the rise the tracks take between neighbours (``max_step_m`` plus the drivable grade
     over one cell), so no step or ditch the vehicle could not cross hides in a filled hole."""
+    max_landing_hole_m2: float = 0.04
+    """Largest filled hole (m²) a module may land or dock over, its rim smooth: a skid, a foot or a track
+    spans it (four 0.1 m cells). A flat field scanned at 400 returns/m² and mapped at 0.1 m leaves about one
+    cell in fifty without a return (Poisson); refusing every one of them left almost no 1 m square to land
+    on. 0 lands on measured cells only. An inferred cell's roughness is its rim's (the largest of its
+    neighbours')."""
     max_cells: int = 50_000_000
     """Largest grid accepted (rows x cols); a bigger one asks for a coarser resolution."""
     use_classes: bool = True
@@ -190,7 +197,7 @@ class TerrainParams:
                 f"overhead_clearance_m must exceed obstacle_height_m ({self.obstacle_height_m}), "
                 f"got {self.overhead_clearance_m}"
             )
-        for name in ("max_landing_roughness_m", "smoothing_radius_m", "overhead_margin_m"):
+        for name in ("max_landing_roughness_m", "smoothing_radius_m", "overhead_margin_m", "max_landing_hole_m2"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be >= 0, got {value}")

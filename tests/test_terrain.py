@@ -257,15 +257,25 @@ def test_a_small_hole_in_planar_ground_is_filled_from_its_rim_and_marked_inferre
     assert not fill_small_holes(bumpy, measured, max_cells=1, planarity_m=1.0)[1].any()  # too big a hole
 
 
-def test_inferred_cells_are_drivable_but_never_a_landing_site():
+def test_inferred_cells_are_drivable_and_a_landing_site_only_in_a_hole_a_foot_spans():
     res = 0.1
     zs = tilted_cells(9, res)
     del zs[(4, 4)]
     terrain = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False))
     assert terrain.inferred[4, 4] and terrain.inferred.sum() == 1
-    assert terrain.observed[4, 4] and not terrain.obstacle[4, 4] and terrain.unsafe_landing[4, 4]
-    assert terrain.count[4, 4] == 0 and np.isnan(terrain.roughness[4, 4])
+    assert terrain.observed[4, 4] and not terrain.obstacle[4, 4] and not terrain.unsafe_landing[4, 4]
+    rim = [terrain.roughness[4 + di, 4 + dj] for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+    assert terrain.count[4, 4] == 0 and terrain.roughness[4, 4] == max(rim)  # its rim's roughness
     assert terrain.summary()["inferred_fraction"] == pytest.approx(1 / 81)
+    for gone in ((4, 5), (5, 4), (5, 5)):  # four cells, 0.04 m²: still spanned
+        del zs[gone]
+    four = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False))
+    assert four.inferred.sum() == 4 and not four.unsafe_landing[four.inferred].any()
+    del zs[(3, 4)]  # five: filled and drivable, but no landing site
+    five = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False))
+    assert five.inferred.sum() == 5 and five.unsafe_landing[five.inferred].all()
+    measured_only = TerrainParams(resolution_m=res, ground_filter=False, max_landing_hole_m2=0.0)
+    assert build_terrain_map(cell_cloud(zs, res), measured_only).unsafe_landing[four.inferred].all()
     kept = build_terrain_map(
         cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False, max_hole_cells=0)
     )
