@@ -114,6 +114,9 @@ def write_private(path: Path, text: str) -> None:
     os.chmod(path, 0o600)
 
 
+MAX_VOUCHED_TOKENS, MAX_VOUCHED_CLIENTS = 64, 10_000
+
+
 class FailedLogins:
     """Failed logins per client address in a sliding window: past ``limit`` the client waits (429).
 
@@ -124,7 +127,24 @@ class FailedLogins:
     def __init__(self, limit: int = 10, window_s: float = 60.0) -> None:
         self.limit, self.window_s = limit, window_s
         self._failures: dict[str, deque[float]] = {}
+        self._vouched: dict[str, dict[str, None]] = {}  # per client: hashes of tokens it used validly, newest last
         self._lock = threading.Lock()  # logins are answered on the thread pool
+
+    def vouch(self, client: str, token_hash: str) -> None:
+        """``client`` used this token validly: it keeps working while the client's address is held back (a page
+        or a script at work must not be locked out by a bad client behind the same address or proxy)."""
+        with self._lock:
+            known = self._vouched.setdefault(client, {})
+            known.pop(token_hash, None)
+            known[token_hash] = None
+            while len(known) > MAX_VOUCHED_TOKENS:
+                del known[next(iter(known))]
+            while len(self._vouched) > MAX_VOUCHED_CLIENTS:
+                del self._vouched[next(iter(self._vouched))]
+
+    def vouched(self, client: str, token_hash: str) -> bool:
+        with self._lock:
+            return token_hash in self._vouched.get(client, {})
 
     def wait_s(self, client: str) -> float:
         """Seconds ``client`` must wait before its next attempt (0: go ahead)."""
@@ -177,18 +197,20 @@ def lookup_caller(connection: HTTPConnection) -> Caller:
         raise Unauthorized("authentication required: send Authorization: Bearer <token> (or log in on the page)")
     ctx = connection.app.state.ctx
     failures, client = failed_logins(ctx), connection.client.host if connection.client else "unknown"
+    hashed = hash_token(token)
     wait = failures.wait_s(client)
-    if wait > 0:  # guessing tokens on any endpoint is limited as on the login
+    if wait > 0 and not failures.vouched(client, hashed):  # guessing is limited on every endpoint, as on login
         raise TooManyRequests(
             f"too many invalid tokens from {client}: try again in {math.ceil(wait)} s",
             headers={"Retry-After": str(math.ceil(wait))},
         )
     with ctx.sessions() as session:
-        row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
+        row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hashed))
         parent = session.get(ApiToken, row.session_of) if row is not None and row.session_of is not None else None
     if not usable(row):
         failures.record(client)
         raise Unauthorized("the token is not valid (unknown, revoked or expired)")
+    failures.vouch(client, hashed)
     assert row is not None
     return Caller(row.id, row.name, row.role, parent.name if parent is not None else row.name)
 

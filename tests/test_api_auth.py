@@ -96,12 +96,18 @@ def test_the_last_admin_token_cannot_be_revoked(api):
 def test_failed_logins_are_throttled_per_client(api):
     client, _ = api
     page = TestClient(client.app)
+    assert client.get("/api/v1/maps").status_code == 200  # a script at work from this address
+    fresh = client.post("/api/v1/tokens", json={"name": "not used yet", "role": "viewer"}).json()["token"]
     codes = [page.post("/api/v1/auth/login", json={"token": f"guess-{k}"}).status_code for k in range(12)]
     assert codes[:10] == [401] * 10 and codes[10:] == [429, 429]
     throttled = page.post("/api/v1/auth/login", json={"token": ADMIN_TOKEN})  # even the right one, for now
     assert throttled.status_code == 429 and 0 < int(throttled.headers["retry-after"]) <= 60
     assert "too many failed logins" in throttled.json()["error"]
-    assert client.get("/api/v1/maps").status_code == 200  # bearer clients are not affected
+    assert client.get("/api/v1/maps").status_code == 200  # a token this address used validly goes on working
+    held = client.get("/api/v1/maps", headers={"Authorization": f"Bearer {fresh}"})  # a new one waits: a guess?
+    assert held.status_code == 429 and "too many invalid tokens" in held.json()["error"]
+    elsewhere = TestClient(client.app, client=("192.0.2.9", 50000), headers={"Authorization": f"Bearer {fresh}"})
+    assert elsewhere.get("/api/v1/maps").status_code == 200  # another address is not held back
 
 
 def test_a_short_bootstrap_token_is_refused_at_start(tmp_path):

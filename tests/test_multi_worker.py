@@ -180,7 +180,7 @@ def test_harp_serve_with_two_workers_on_one_port(shared, database_url):
         assert session.scalars(select(MissionRecord.state)).all() == ["aborted"]
         pauses = session.execute(select(EventRecord.kind).where(EventRecord.kind == "paused_by_operator")).all()
         assert len(pauses) == 3
-    assert server_log(data, port).read_text().count(token) == 1  # the first-start print; never logged after
+    assert token not in server_log(data, port).read_text()  # named by its file at the first start; never logged
 
 
 def test_several_workers_refuse_sqlite(tmp_path):
