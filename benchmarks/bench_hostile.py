@@ -2,10 +2,12 @@
 
 A real ``harp serve`` process (as ``bench_server.py`` starts it). First an honest 2 MB cloud is uploaded and
 mapped: the baseline. Then, one after the other, hostile clients send: an anonymous 300 MB JSON body
-(streamed, no length), an anonymous 60 MB upload, an authorised 600 MB upload past ``HARP_MAX_UPLOAD_MB``, clouds whose
-headers lie (10⁹ points in 13 kB, a LAZ counting 671 million records), ``--broken`` damaged clouds of every
-format, and junk WebSocket frames. The server's RSS is sampled every 20 ms (psutil). Printed: the answers by
-status, the peak RSS over the idle server for the baseline and for the hostile phase, and their ratio.
+(streamed, no length), an anonymous 60 MB upload, an authorised 600 MB upload past ``HARP_MAX_UPLOAD_MB``,
+clouds whose headers lie (10⁹ points in 13 kB, a LAZ counting 671 million records, 49 M PLY vertices behind
+an empty face element, 20 M identical LAZ points padded past a bit per point), a viewer's 60 MB upload,
+``--broken`` damaged clouds of every format; then 500 half-open connections and 6 concurrent layer reads.
+The server's RSS is sampled every 20 ms (psutil). Printed: the answers by status, the peak RSS over the idle
+server for the baseline and for the hostile phase, and their ratio.
 
     .venv/bin/python benchmarks/bench_hostile.py [--broken 200]
 """
@@ -14,12 +16,16 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
+import os
 import random
+import socket
 import struct
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
@@ -89,6 +95,55 @@ def damaged(data: bytes, rng: random.Random) -> bytes:
     return bytes(out)
 
 
+def laz_bomb(folder: Path) -> dict[str, tuple[str, bytes]]:
+    """20 M identical points as LAZ (a few hundred KB), padded to pass a bit-per-point check on the file."""
+    import laspy
+
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    las = laspy.LasData(header)
+    zeros = np.zeros(20_000_000)
+    las.x, las.y, las.z = zeros, zeros, zeros
+    las.write(folder / "bomb.laz")
+    data = (folder / "bomb.laz").read_bytes()
+    return {"file": ("bomb.laz", data + b"\0" * (20_000_000 // 8 - len(data) + 4096))}
+
+
+def half_open(port: int, count: int, fds: Callable[[], int]) -> str:
+    """``count`` anonymous connections sending part of a request head: how many descriptors the server held
+    at most, and after how long every one was closed."""
+    before = fds()
+    sockets = [socket.create_connection(("127.0.0.1", port)) for _ in range(count)]
+    for s in sockets:
+        s.sendall(b"GET /api/v1/health HTTP/1.1\r\nHost: x\r\n")
+    held, started = fds(), time.perf_counter()
+    for s in sockets:
+        s.settimeout(120)
+        with contextlib.suppress(OSError):  # a reset is a close too
+            s.recv(256)
+        s.close()
+    closed_s = time.perf_counter() - started
+    time.sleep(0.5)
+    return f"{count} half-open: descriptors {before} -> {held} -> {fds()}, all closed after {closed_s:.1f} s"
+
+
+def layer_reads(base: str, map_id: int, readers: int) -> str:
+    """``readers`` concurrent JSON and npy reads of one layer, and /health's answer time meanwhile."""
+    with ThreadPoolExecutor(readers + 1) as pool:
+        reads = [
+            pool.submit(
+                httpx.get, f"{base}/maps/{map_id}/layers/slope", params={"format": fmt}, headers=AUTH, timeout=300
+            )
+            for fmt in ["json", "npy"] * (readers // 2)
+        ]
+        time.sleep(0.2)
+        t0 = time.perf_counter()
+        health = httpx.get(f"{base}/health", timeout=60).status_code
+        health_s = time.perf_counter() - t0
+        codes = collections.Counter(f.result().status_code for f in reads)
+        sizes = sorted({len(f.result().content) // 1024 for f in reads})
+    return f"{readers} layer reads: answers {dict(codes)}, sizes {sizes} KiB; /health {health} in {health_s:.2f} s"
+
+
 def hostile(base: str, folder: Path, broken: int, watch: PeakRss) -> tuple[collections.Counter[str], dict[str, int]]:
     """The hostile requests; returns the answers by status and the peak RSS of each kind of request."""
     answers: collections.Counter[str] = collections.Counter()
@@ -115,6 +170,19 @@ def hostile(base: str, folder: Path, broken: int, watch: PeakRss) -> tuple[colle
         vlrs[100:104] = struct.pack("<I", 671_088_641)
         sent = {"file": ("v.laz", bytes(vlrs))}
         note("LAZ counting 671M records", http.post(f"{base}/maps", files=sent, headers=AUTH))
+        face_bomb = (
+            b"ply\nformat binary_little_endian 1.0\nelement face 0\nproperty list uchar int vertex_indices\n"
+            b"element vertex 49000000\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+        ) + b"\0" * 12_000
+        sent = {"file": ("f.ply", face_bomb)}
+        note("PLY: 49M vertices behind face 0", http.post(f"{base}/maps", files=sent, headers=AUTH))
+        note("padded LAZ: 20M identical points", http.post(f"{base}/maps", files=laz_bomb(folder), headers=AUTH))
+        viewer = http.post(f"{base}/tokens", json={"name": "wall", "role": "viewer"}, headers=AUTH).json()["token"]
+        sent = {"file": ("a.ply", b"\0" * 60 * MB)}
+        note(
+            "viewer's 60 MB upload",
+            http.post(f"{base}/maps", files=sent, headers={"Authorization": f"Bearer {viewer}"}),
+        )
         rng = random.Random(7)
         for _ in range(broken):
             suffix = rng.choice(sorted(seeds))
@@ -150,6 +218,9 @@ def main() -> None:
             started = time.perf_counter()
             answers, peaks = hostile(base, folder, args.broken, watch)
             hostile_s = time.perf_counter() - started
+            fds = lambda: len(os.listdir(f"/proc/{server.pid}/fd"))  # noqa: E731
+            connections = half_open(port, 500, fds)
+            reads = layer_reads(base, made.json()["id"], 6)
             hostile_peak = max(peaks.values())
             watch.stop.set()
             alive = httpx.get(f"{base}/health", timeout=10).status_code
@@ -165,6 +236,8 @@ def main() -> None:
     for what, peak in peaks.items():
         print(f"  peak over idle, {what + ':':<34} {(peak - idle) / MB:+.0f} MiB")
     print(f"  ratio hostile/honest peak:            {hostile_peak / baseline_peak:.2f}")
+    print(connections)
+    print(reads)
     print(f"/health after: {alive}")
 
 

@@ -51,6 +51,9 @@ def map_command(
     max_hole_cells: Annotated[
         int, typer.Option(help="Largest hole in planar ground filled and marked inferred (cells); 0 for none.")
     ] = _T.max_hole_cells,
+    max_landing_hole: Annotated[
+        float, typer.Option(help="Largest filled hole (m²) a module may land over; 0 lands on measured cells only.")
+    ] = _T.max_landing_hole_m2,
     max_step: Annotated[float, typer.Option(help="Abrupt height step (m) the tracks climb.")] = _T.max_step_m,
     max_slope: Annotated[float, typer.Option(help="Steepest drivable slope (deg).")] = _T.max_slope_deg,
     max_roughness: Annotated[
@@ -112,6 +115,7 @@ def map_command(
             min_returns=min_returns,
             smoothing_radius_m=smoothing_radius,
             max_hole_cells=max_hole_cells,
+            max_landing_hole_m2=max_landing_hole,
             ground_filter=ground_filter,
             ground_cell_m=smrf_cell,
             ground_slope=smrf_slope,

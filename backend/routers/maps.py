@@ -60,6 +60,9 @@ async def upload_map(
     max_hole_cells: Annotated[
         int, Form(ge=0, le=10_000, description="largest hole filled as inferred")
     ] = _T.max_hole_cells,
+    max_landing_hole_m2: Annotated[
+        float, Form(ge=0, le=100, description="largest filled hole (m²) a module may land over; 0: measured cells only")
+    ] = _T.max_landing_hole_m2,
     ground_filter: Annotated[
         bool, Form(description="without ground classes, pick ground returns with SMRF (else canopy lifts h)")
     ] = _T.ground_filter,
@@ -97,6 +100,7 @@ async def upload_map(
             target_returns_per_cell=target_returns_per_cell,
             smoothing_radius_m=smoothing_radius_m,
             max_hole_cells=max_hole_cells,
+            max_landing_hole_m2=max_landing_hole_m2,
             ground_filter=ground_filter,
             ground_cell_m=ground_cell_m,
             ground_slope=ground_slope,
