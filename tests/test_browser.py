@@ -29,7 +29,9 @@ import pytest
 from tests.api_fixtures import ADMIN_TOKEN
 from tests.tile_server import TileServer
 
-pytestmark = pytest.mark.browser
+# One browser at a time, on one worker: each draws the 3-D view in software (a core), and two at once slowed
+# both walks and every test beside them.
+pytestmark = [pytest.mark.browser, pytest.mark.xdist_group("browser")]
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = [

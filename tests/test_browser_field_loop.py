@@ -28,7 +28,7 @@ from tests.test_browser import (
     until,
 )
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow]
+pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.xdist_group("browser")]  # see test_browser
 SHOTS = ARTIFACTS.parent / "browser-field-loop"
 SCRUB = "(t) => { const s = document.querySelector('#replay-scrub'); s.value = t; s.dispatchEvent(new Event('input')) }"
 PAYLOAD_FLYING = "() => [...document.querySelectorAll('#fleet tr')].some((r) => /payload.*flying/s.test(r.textContent))"
