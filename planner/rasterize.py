@@ -415,6 +415,11 @@ class ClassifiedPoints:
     summary: dict[str, Any]
 
 
+def uses_classes(classes: NDArray[np.integer] | None, params: TerrainParams) -> bool:
+    """Whether the cloud's classes pick its ground (:attr:`TerrainParams.use_classes`, and a ground class)."""
+    return classes is not None and params.use_classes and bool((classes == ASPRS_GROUND).any())
+
+
 def split_by_class(
     points: FloatArray,
     classes: NDArray[np.integer] | None,
@@ -427,7 +432,7 @@ def split_by_class(
     ``bounds``: the points' :func:`~planner.cloud_bounds.point_bounds`, when the caller has them already."""
     if classes is not None and classes.shape != (points.shape[0],):
         raise InputError(f"classes must give one code per point: {classes.shape} for {points.shape[0]} points")
-    if classes is None or not params.use_classes or not (classes == ASPRS_GROUND).any():
+    if not uses_classes(classes, params):
         if not params.ground_filter:
             return ClassifiedPoints(points, points, None, {"source": "none", "ground_points": int(points.shape[0])})
         smrf = params.ground_filter_params()
@@ -435,6 +440,7 @@ def split_by_class(
         ground = points[ground_mask(points, smrf, bounds=bounds)]
         summary = {"source": "filter", "ground_points": int(ground.shape[0]), "cell_m": surface_cell_m(bounds, smrf)}
         return ClassifiedPoints(ground, points, None, summary)
+    assert classes is not None  # uses_classes
     noise = np.isin(classes, ASPRS_NOISE)
     is_water = classes == ASPRS_WATER
     ground = points[classes == ASPRS_GROUND]
@@ -483,7 +489,9 @@ def build_terrain_map(
     if not np.isfinite(points).all():
         raise InputError("points must be finite; drop NaN and infinite returns first")
     bounds = point_bounds(points)
-    if classes is None and params.resolution_m is not None:  # too large a grid: say so before any filtering
+    if not uses_classes(classes, params) and params.resolution_m is not None:
+        # every return counts in the extent: too large a grid is said before the ground filter runs (a damaged
+        # file's wild coordinates made it allocate 430 MiB first)
         grid_for_points(points, params.resolution_m, params.max_cells, bounds=bounds)
     split = split_by_class(points, None if classes is None else np.asarray(classes), params, bounds=bounds)
     requested = params.resolution_m

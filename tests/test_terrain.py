@@ -363,3 +363,18 @@ def test_point_queries_read_the_cell_under_a_position_and_fall_back_off_the_map(
     assert terrain.safe_to_land(0.5, 0.5) and not terrain.safe_to_land(0.5, 1.5)
     assert not terrain.safe_to_land(1.5, 0.5)  # unobserved cells are never landing sites
     assert not terrain.safe_to_land(5.0, 5.0)
+
+
+def test_a_classified_cloud_without_ground_too_wide_for_the_grid_is_refused_before_the_ground_filter(monkeypatch):
+    """A damaged file's wild coordinates, classes all 'unclassified': the grid check comes first, as for an
+    unclassified cloud (the ground filter allocated 430 MiB on such a file before the refusal)."""
+    import planner.rasterize as rasterize
+    from planner.errors import GridTooLargeError
+
+    def filter_ran(*_args, **_kwargs):
+        raise AssertionError("the ground filter ran before the grid was checked")
+
+    monkeypatch.setattr(rasterize, "ground_mask", filter_ran)
+    points = np.array([[0.0, 0.0, 0.0], [5.0, 5.0, 1.0], [-1.7e7, 1.7e7, 3.0]])
+    with pytest.raises(GridTooLargeError, match="exceeds the limit"):
+        build_terrain_map(points, TerrainParams(resolution_m=0.1), classes=np.zeros(3, dtype=np.uint8))
