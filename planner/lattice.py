@@ -204,11 +204,11 @@ def support_steps(heading_class: int, length: float, width: float, rover: float,
 
 
 def _shifted(values: FloatArray, di: int, dj: int, outside: float = np.nan) -> FloatArray:
-    """``out[i, j] = values[i + di, j + dj]``, ``outside`` (NaN) beyond the grid (a view into a padded copy)."""
-    rows, cols = values.shape
-    p = max(abs(di), abs(dj))
-    padded = np.pad(values.astype(np.float64, copy=False), p, constant_values=outside) if p else values
-    return padded[p + di : p + di + rows, p + dj : p + dj + cols]
+    """``out[i, j] = values[i + di, j + dj]``, ``outside`` (NaN) beyond the grid."""
+    out = np.full(values.shape, outside)
+    here, there = _overlap(values.shape, di, dj)
+    out[here] = values[there]
+    return out
 
 
 def support_rises(
