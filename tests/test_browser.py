@@ -323,9 +323,10 @@ def _pick_a_start(page, view, live) -> str | None:
     )
 
 
-def until(target, script: str, timeout: float = 15_000) -> None:
+def until(target, script: str, timeout: float = 30_000) -> None:
     """Wait for a page or frame condition, polling on a timer (Playwright's default polls per animation frame,
-    which crawls while the software renderer draws the 3-D view)."""
+    which crawls while the software renderer draws the 3-D view). The default is generous: a shared CI machine
+    runs the page, its software-rendered 3-D view and the server beside the rest of the suite."""
     # a page between loads (a login reloads it) has no elements for a moment: false, not an error
     guarded = f"() => {{ try {{ return ({script})(); }} catch (e) {{ return false; }} }}"
     target.wait_for_function(guarded, timeout=timeout, polling=50)
@@ -343,6 +344,24 @@ def _acknowledge_all(page) -> None:
         except PlaywrightTimeout:
             continue
     raise AssertionError(f"alerts stay unread: {_text(page, '#alert-count')}")
+
+
+def _until_state(page, live, wanted: str, timeout: float = 30_000) -> None:
+    """Wait for the page's mission state; on a timeout, say what the server holds (state, phase, last events),
+    so that a failure tells a page that missed an update from a mission that never got there."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        until(page, f"() => document.querySelector('#top-state').textContent === {json.dumps(wanted)}", timeout=timeout)
+    except PlaywrightTimeout:
+        mission_id = int(_text(page, "#top-mission").lstrip("#"))
+        record = live.get(f"/api/v1/missions/{mission_id}")
+        events = live.get(f"/api/v1/missions/{mission_id}/events?limit=8")["events"]
+        raise AssertionError(
+            f"the page shows {_text(page, '#top-state')!r}, not {wanted!r}; the server has mission {mission_id} "
+            f"{record['state']} (phase {record['phase']}, awaiting {record['awaiting_operator']}); last events: "
+            + "; ".join(f"{e['t_s']:.1f} {e['kind']} {e.get('data')}" for e in events)
+        ) from None
 
 
 def press(page, selector: str) -> None:
@@ -588,7 +607,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     until(page, "() => parseFloat(document.querySelector('#top-ar').textContent) < 100", timeout=10_000)
     until(page, "() => document.querySelector('#top-control').textContent.startsWith('bootstrap admin · payload')")
     steps.shot("taken-over")
-    page.click("#top-mission")  # out of the reason field: keys are shortcuts again
+    page.locator("#intervention-reason").blur()  # out of the reason field: keys are shortcuts again
     page.keyboard.press("t")  # hand back by keyboard
     until(page, "() => document.querySelector('#intervention-button').textContent === 'TAKE OVER'")
     _acknowledge_all(page)
@@ -684,7 +703,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
         until(page, "() => document.querySelector('#top-state').dataset.state === 'running'", timeout=20_000)
         until(view, f"() => ({TREE})().includes('/modules/payload/model')", timeout=30_000)  # the team, live again
         press(page, "#btn-abort")
-        until(page, "() => document.querySelector('#top-state').textContent === 'aborted'", timeout=30_000)
+        _until_state(page, again, "aborted")
 
         # -- a past mission, watched: its own modules and events, not the last one's --------------------------
         page.click("#tabs button[data-tab=analysis]")

@@ -83,7 +83,7 @@ def test_an_operator_surveys_plans_on_the_survey_map_and_flies_the_team(live, pa
     page.fill("#survey-altitude", "3")
     page.fill("#survey-sim-speed", "30")
     press(page, "#survey-button")
-    until(page, "() => !document.querySelector('#tab-mission').hidden")
+    until(page, "() => !document.querySelector('#tab-mission').hidden", timeout=60_000)
     until(page, "() => document.querySelector('#timeline').textContent.includes('survey: 1 line(s) at 3.0 m')")
     until(view, f"() => ({TREE})().includes('/modules/scout')", timeout=30_000)
     until(page, "() => document.querySelector('#survey-plan') !== null", timeout=120_000)
