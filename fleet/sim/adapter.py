@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Self
 
 import numpy as np
+from numpy.typing import NDArray
 
 from fleet.adapter import CommandHandle, CommandProgress, CommandResult, FleetAdapter, MissionSetup
 from fleet.commands import Command, Dock, DriveAssembled, FlyFormation, FlySurvey, Undock
@@ -83,6 +84,8 @@ class SimFleetAdapter(FleetAdapter):
         self._wake: asyncio.Event | None = None
         self._closed = False
         self._broken: str | None = None
+        self._world_points: NDArray[np.float64] | None = None
+        """A mission's world as points, until :meth:`start` indexes them into the team's :class:`SimWorld`."""
         self.team.on_event = self._on_event
         self.team.on_telemetry = self._on_telemetry
         self.team.on_progress = self._on_progress
@@ -118,7 +121,7 @@ class SimFleetAdapter(FleetAdapter):
         )
         if telemetry_hz is not None:
             sim = dataclasses.replace(sim, telemetry_hz=float(telemetry_hz))
-        return cls(
+        adapter = cls(
             **options,
             params=sim,
             speed_factor=float(speed),
@@ -128,13 +131,19 @@ class SimFleetAdapter(FleetAdapter):
             battery_soc=setup.battery_soc,
             start_t_s=setup.start_t_s,
             fence=setup.fence,
-            world=SimWorld(setup.world) if setup.world is not None and len(setup.world) else None,
         )
+        if setup.world is not None and len(setup.world):
+            adapter._world_points = setup.world  # indexed as the adapter starts, off the event loop
+        return adapter
 
     # --- contract -----------------------------------------------------------------------------------------
     async def start(self) -> None:
         if self._closed:
             raise CommandRejected("this simulated fleet was closed; make a new one")
+        if self._world_points is not None:
+            # a site's cloud takes seconds to index; every live page and command waits on this loop meanwhile
+            self.team.world = await asyncio.to_thread(SimWorld, self._world_points)
+            self._world_points = None
         if self._task is None:
             self._wake = asyncio.Event()
             self._task = asyncio.get_running_loop().create_task(self._clock(), name="harp-sim-clock")
