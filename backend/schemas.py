@@ -20,6 +20,7 @@ LayerName = Literal[
     "obstacle",
     "unsafe_landing",
     "surface",
+    "ground_distance",
     "cost_to_go_ground",
     "cost_to_go_air",
 ]
@@ -79,7 +80,12 @@ class MapQuality(Model):
     returns_per_cell: ReturnsPerCell = Field(description="ground returns per cell over the scanned area")
     coverage: float = Field(examples=[0.97], description="share with known ground, measured or inferred")
     measured_fraction: float = Field(examples=[0.95])
-    inferred_fraction: float = Field(examples=[0.02], description="filled from planar rims: drivable, no landing")
+    inferred_fraction: float = Field(
+        examples=[0.02], description="ground without returns, filled from planar rims or interpolated: drivable"
+    )
+    interpolated_fraction: float = Field(
+        0.0, examples=[0.0], description="of it, interpolated between sparse ground returns (a TIN): no landing there"
+    )
     drivable_fraction: float = Field(examples=[0.9])
     landing_fraction: float = Field(examples=[0.6])
     scanned_cells: int = Field(examples=[14400])

@@ -11,6 +11,8 @@ hole filling).
   of the class-2 returns of each cell, the same statistic the map keeps): share of compared cells more than
   0.5 m off, coverage of the scanned area, and recall (share of the cells holding class-2 returns whose
   ground the map knows).
+- lidR's ``MixedConifer.laz`` thinned to an airborne scan's density, classes ignored: ground known with and
+  without the TIN of sparse ground (``max_ground_gap_m``), against a TIN of the full file's ground class.
 - The Mid-360 FAST-LIO map: its quality report.
 
     .venv/bin/python benchmarks/bench_real_scans.py [--lidar ../shared/data/lidar]
@@ -90,6 +92,46 @@ def topography(lidar: Path) -> None:
             )
 
 
+def sparse_canopy(lidar: Path) -> None:
+    """lidR's MixedConifer thinned to an airborne scan's 1.5 returns/m² (0.14 ground returns/m²), classes
+    ignored, against a TIN of the full file's class-2 returns: ground known where the thinned file has none."""
+    import laspy
+    from scipy.interpolate import LinearNDInterpolator
+
+    path = lidar / "lidR_MixedConifer.laz"
+    if not path.is_file():
+        print(f"skipped lidR_MixedConifer.laz: {path} is absent")
+        return
+    las = laspy.read(path)
+    xyz = np.column_stack([las.x, las.y, las.z]).astype(np.float64)
+    ground = np.asarray(las.classification) == 2
+    area = float(np.ptp(xyz[:, 0]) * np.ptp(xyz[:, 1]))
+    rng = np.random.default_rng(0)
+    keep = rng.random(len(xyz)) < np.where(ground, 0.14 * area / ground.sum(), 1.36 * area / (~ground).sum())
+    points, thinned_ground = xyz[keep], ground[keep]
+    tin = LinearNDInterpolator(xyz[ground, :2], xyz[ground, 2])
+    print(
+        f"lidR MixedConifer thinned to {keep.sum() / area:.2f} returns/m² ({thinned_ground.sum() / area:.2f} ground), "
+        "classes ignored, against a TIN of the full file's ground class"
+    )
+    for res in (1.0, 2.0, None):
+        for name, gap in (("measured", 0.0), ("TIN 3 m", 3.0)):
+            terrain = build_terrain_map(points, TerrainParams(resolution_m=res, max_ground_gap_m=gap))
+            i, j = np.indices(terrain.shape)
+            reference = tin(*terrain.grid.cell_centers(i, j))
+            both = terrain.observed & np.isfinite(reference)
+            off = float((np.abs(terrain.elevation - reference)[both] > 0.5).mean())
+            gi, gj = terrain.grid.cell_of(points[thinned_ground, 0], points[thinned_ground, 1])
+            has_ground = np.zeros(terrain.shape, dtype=bool)
+            has_ground[gi, gj] = True
+            label = "auto" if res is None else f"{res} m"
+            known, covered = terrain.observed.mean(), terrain.observed[has_ground].mean()
+            print(
+                f"  {label:<6} ({terrain.grid.resolution:g} m) {name:<9} ground known on {known:6.1%} of cells, "
+                f"> 0.5 m off {off:5.1%}, file's ground cells covered {covered:6.1%}"
+            )
+
+
 def mid360(lidar: Path) -> None:
     path = lidar / "mid360_fastlio_scans.pcd"
     if not path.is_file():
@@ -111,6 +153,7 @@ def main() -> None:
     flat_fields()
     forest()
     topography(args.lidar)
+    sparse_canopy(args.lidar)
     mid360(args.lidar)
 
 

@@ -31,7 +31,7 @@ from fleet.mavlink.protocol import MAV, RELATIVE_ALT_FRAMES, MissionItem
 from planner.geo import GeoOrigin, local_to_geodetic
 from planner.grid import Grid
 from planner.route import Route
-from planner.terrain import ARRAY_NAMES, TerrainMap
+from planner.terrain import LAYER_NAMES, TerrainMap
 
 FloatArray = NDArray[np.float64]
 PLAN_FILE_VERSION = 1
@@ -418,10 +418,10 @@ def map_crs_wkt(origin: GeoOrigin) -> str:
 
 def terrain_layers(terrain: TerrainMap, names: Sequence[str] | None = None) -> dict[str, FloatArray]:
     """The terrain map's layers as float64 ``(rows, cols)`` arrays (booleans 0/1, unobserved NaN)."""
-    chosen = list(names) if names is not None else list(ARRAY_NAMES)
-    unknown = sorted(set(chosen) - set(ARRAY_NAMES))
+    chosen = list(names) if names is not None else list(LAYER_NAMES)
+    unknown = sorted(set(chosen) - set(LAYER_NAMES))
     if unknown:
-        raise ValueError(f"unknown terrain layer(s) {', '.join(unknown)}; layers are {', '.join(ARRAY_NAMES)}")
+        raise ValueError(f"unknown terrain layer(s) {', '.join(unknown)}; layers are {', '.join(LAYER_NAMES)}")
     return {name: np.asarray(getattr(terrain, name), dtype=np.float64) for name in chosen}
 
 

@@ -22,6 +22,9 @@ SPARSE_RETURNS_PER_CELL = 1.0
 SCAN_GAP_M = 1.0
 """Gaps between returns up to twice this (m, at least two cells) are inside the scanned area: the spacing of
 a sparse scan, not an area the sensor never saw (a lake, the grid's corners)."""
+MOSTLY_INTERPOLATED = 0.25
+"""Share of the scanned area whose ground is interpolated (sparse ground, a TIN) above which the report
+says so: coverage alone would read as ground the scan saw."""
 LOW_COVERAGE = 0.8
 """Share of the scanned area with known ground below which the map warns."""
 
@@ -88,13 +91,15 @@ def quality_report(
     points_used: int,
     suggested_resolution_m: float,
     auto: bool = False,
+    interpolated: NDArray[np.bool_] | None = None,
 ) -> dict[str, Any]:
     """Figures and warnings for a terrain map's layers, all ``(rows, cols)`` (see ``harp map --json``).
 
     ``scanned``: cells that hold any return; closed over :data:`SCAN_GAP_M`, the area that shares are taken
     over: the grid's empty corners and a lake that returned nothing are not the map's fault. ``ground``: how
     ground was found (``source``, ``ground_points``). ``suggested_resolution_m``: :func:`auto_resolution` of
-    the ground returns; ``auto``: the map was built at it.
+    the ground returns; ``auto``: the map was built at it. ``interpolated``: the inferred cells whose ground
+    comes from the TIN of sparse ground (none if not given).
     """
     area = scanned_area(scanned | observed, resolution_m)
     cells = max(int(area.sum()), 1)
@@ -105,6 +110,7 @@ def quality_report(
         "coverage": float((observed & area).sum() / cells),
         "measured_fraction": float((observed & ~inferred & area).sum() / cells),
         "inferred_fraction": float((inferred & area).sum() / cells),
+        "interpolated_fraction": float((interpolated & area).sum() / cells) if interpolated is not None else 0.0,
         "drivable_fraction": float((observed & ~obstacle & area).sum() / cells),
         "landing_fraction": float((~unsafe_landing & area).sum() / cells),
         "scanned_cells": int(area.sum()),
@@ -140,6 +146,12 @@ def _warnings(report: dict[str, Any], resolution_m: float, points_used: int, obs
         out.append(
             f"ground is known on {report['coverage']:.1%} of the scanned area: the rest is unobserved, "
             "no ground travel and no landing there"
+        )
+    if report["interpolated_fraction"] > MOSTLY_INTERPOLATED:
+        out.append(
+            f"ground is measured on {report['measured_fraction']:.1%} of the scanned area and interpolated between "
+            f"sparse ground returns on {report['interpolated_fraction']:.1%}: drivable with care, no landing or "
+            "docking there"
         )
     if obstacle_share > 0.5:
         out.append(f"{obstacle_share:.0%} of the known ground is an obstacle to the assembled vehicle")

@@ -14,6 +14,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
+from scipy.interpolate import LinearNDInterpolator
+from scipy.spatial import QhullError
 
 from planner.cloud_bounds import point_bounds
 from planner.errors import InputError
@@ -160,6 +162,20 @@ class SortedReturns:
             spike = top2 - support > spike_m
         return np.where(spike, second2, top2)
 
+    def hide_the_ground(self, high_m: FloatArray, depth_m: float) -> BoolArray:
+        """``(rows, cols)``: cells whose returns say their ground must not be guessed. Either a return lies at
+        or below ``high_m`` (per cell, m: the top of the vehicle's body band over the guessed ground), an
+        object, a ditch or ground the filter left out; or the returns above it all lie within ``depth_m`` of
+        the cell's top, one thin layer as a roof or a wall's top gives from above, where a crown the pulses
+        went through leaves returns down its depth. Cells without returns, or with NaN ``high_m``: False."""
+        high = np.ascontiguousarray(high_m, dtype=np.float64).ravel()
+        judged = np.isfinite(high) & (self.count > 0)
+        out = np.zeros(self.count.size, dtype=bool)
+        start, count = self.start[judged], self.count[judged]
+        lowest, top = self.z[start], self.z[start + count - 1]
+        out[judged] = (lowest <= high[judged]) | (top - lowest <= depth_m)
+        return out.reshape(self.grid.shape)
+
     def statistics(self, min_returns: int = 1) -> CellStats:
         """The 10th percentile where a cell has ``min_returns``; the quartiles where it has enough for an IQR."""
         quartile_returns = max(min_returns, ROUGHNESS_MIN_RETURNS)
@@ -249,13 +265,15 @@ def step_obstacle(ground_m: FloatArray, resolution_m: float, max_step_m: float, 
 
 @dataclass
 class GroundSurface:
-    """Observed and inferred masks, raw (10th-percentile, holes filled) and smoothed ground (m), slope (deg)."""
+    """Observed and inferred masks, raw (10th-percentile, holes filled) and smoothed ground (m), slope (deg);
+    ``interpolated``: the inferred cells whose ground comes from the TIN, not from a small hole's rim."""
 
     observed: BoolArray
     inferred: BoolArray
     ground: FloatArray
     elevation: FloatArray
     slope: FloatArray
+    interpolated: BoolArray
 
 
 def fill_small_holes(
@@ -317,16 +335,66 @@ def _rim_planes(label: NDArray[np.int64], i: FloatArray, j: FloatArray, z: Float
     return np.column_stack([cz - b * ci - c * cj, b, c])
 
 
-def ground_surface(stats: CellStats, params: TerrainParams) -> GroundSurface:
+def interpolate_sparse_ground(
+    ground_m: FloatArray, known: BoolArray, measured: BoolArray, *, max_gap_cells: float
+) -> tuple[FloatArray, BoolArray]:
+    """Ground for the cells outside ``known`` that lie within ``max_gap_cells`` (centre to centre) of a
+    ``measured`` cell: linear interpolation on the Delaunay triangulation (a TIN) of the measured cells
+    next to them, ``ground_m`` at their centres. Returns the ground with them filled, and their mask. Cells
+    outside the triangulation's hull stay as they were, and so does everything when fewer than three
+    measured cells, or only collinear ones, surround them."""
+    filled = ground_m.copy()
+    interpolated = np.zeros(known.shape, dtype=bool)
+    if max_gap_cells <= 0 or known.all() or not measured.any():
+        return filled, interpolated
+    reach = max_gap_cells + 1e-9
+    wanted = ~known & (ndimage.distance_transform_edt(~measured) <= reach)
+    if not wanted.any():
+        return filled, interpolated
+    # the triangles over a gap stand on its rim: the measured cells next to the wanted ones (a dense map's
+    # inner cells would only make the triangulation slow)
+    sources = measured & ndimage.binary_dilation(wanted, np.ones((3, 3), dtype=bool))
+    source_ij = np.argwhere(sources).astype(np.float64)
+    wanted_ij = np.argwhere(wanted)
+    if len(source_ij) < 3:
+        return filled, interpolated
+    try:
+        tin = LinearNDInterpolator(source_ij, ground_m[sources])
+    except QhullError:  # all on one line: no triangle to interpolate in
+        return filled, interpolated
+    z = tin(wanted_ij.astype(np.float64))
+    hit = wanted_ij[np.isfinite(z)]
+    filled[hit[:, 0], hit[:, 1]] = z[np.isfinite(z)]
+    interpolated[hit[:, 0], hit[:, 1]] = True
+    return filled, interpolated
+
+
+def ground_surface(stats: CellStats, params: TerrainParams, solid: SortedReturns | None = None) -> GroundSurface:
+    """The ground: measured cells, small holes filled, sparse ground interpolated, smoothed, its slope.
+
+    ``solid``: every return that may stand on the ground, by cell. Ground is interpolated only under
+    returns the vehicle passes beneath that a scan saw through, a crown's
+    (:meth:`SortedReturns.hide_the_ground`): not under a wall's top or a roof, not where anything stands in
+    the vehicle's way or lies below the guess.
+    """
     measured = stats.count >= params.min_returns
     ground = np.where(measured, stats.q10, np.nan)
     res = stats.grid.resolution
     planarity = params.max_step_m + res * np.tan(np.radians(params.max_slope_deg))
-    ground, inferred = fill_small_holes(ground, measured, max_cells=int(params.max_hole_cells), planarity_m=planarity)
+    ground, holes = fill_small_holes(ground, measured, max_cells=int(params.max_hole_cells), planarity_m=planarity)
+    guess, interpolated = interpolate_sparse_ground(
+        ground, measured | holes, measured, max_gap_cells=params.ground_gap_cells(res)
+    )
+    if solid is not None and interpolated.any():
+        high = np.where(interpolated, guess + params.overhead_clearance_m, np.nan)  # only the cells to judge
+        interpolated &= ~solid.hide_the_ground(high, params.canopy_depth_m)
+    ground = np.where(interpolated, guess, ground)
+    inferred = holes | interpolated
     observed = measured | inferred
     radius = params.smoothing_radius_cells(stats.grid.resolution)
     elevation = smooth_observed(ground, observed, radius)
-    return GroundSurface(observed, inferred, ground, elevation, slope_degrees(elevation, stats.grid.resolution))
+    slope = slope_degrees(elevation, stats.grid.resolution)
+    return GroundSurface(observed, inferred, ground, elevation, slope, interpolated)
 
 
 def holes_at_most(cells: BoolArray, max_cells: float) -> BoolArray:
@@ -368,8 +436,10 @@ def classify(
     with np.errstate(invalid="ignore"):
         rough = ~(roughness <= params.max_landing_roughness_m)  # unknown roughness is no landing site
     landing_hole_cells = params.max_landing_hole_m2 / stats.grid.resolution**2 + 1e-9  # 0.04 m² at 0.1 m: 4
-    too_wide = s.inferred & ~holes_at_most(s.inferred, landing_hole_cells)
-    unsafe = obstacle | ~observed | too_wide | rough
+    holes = s.inferred & ~s.interpolated
+    too_wide = holes & ~holes_at_most(holes, landing_hole_cells)
+    # interpolated ground is good enough to drive on slowly, never to land or dock on
+    unsafe = obstacle | ~observed | too_wide | rough | s.interpolated
     grid = stats.grid
     return TerrainMap(
         elevation=s.elevation,
@@ -503,13 +573,14 @@ def build_terrain_map(
     del extent
     returns = SortedReturns(split.ground, grid)
     stats = returns.statistics(params.min_returns)
-    if progress:
-        progress("rasterize")
-    surface = ground_surface(stats, params)
-    low, high = body_band(surface.ground, surface.slope, grid.resolution, params)
     if split.solid is not split.ground:
+        del returns  # one sorted cloud at a time
         solid_bounds = bounds if split.solid is points else None
         returns = SortedReturns(split.solid, grid, bounds=solid_bounds)  # vegetation, buildings: objects
+    if progress:
+        progress("rasterize")
+    surface = ground_surface(stats, params, returns)
+    low, high = body_band(surface.ground, surface.slope, grid.resolution, params)
     body = returns.count_between(low, high)
     top = returns.top_surface(params.surface_spike_m)
     overhead = returns.count_between(high, np.full(high.shape, np.inf)) >= params.min_obstacle_returns
@@ -552,6 +623,7 @@ def build_terrain_map(
         points_used=int(points.shape[0]),
         suggested_resolution_m=suggested,
         auto=requested is None,
+        interpolated=surface.interpolated,
     )
     terrain.metadata["quality"]["tallest_objects"] = terrain.tallest_objects()
     return terrain

@@ -5,9 +5,13 @@ Per grid cell (see :mod:`planner.grid` for the convention):
 - ``count``: number of ground returns in the cell; cells with fewer than ``min_returns`` (default one) have no
   measured ground. A cell's confidence comes from its count: one return gives an elevation, three or more
   also a roughness.
-- ``inferred``: cells without returns inside a small hole of locally planar observed ground, filled from the
-  plane through the hole's rim: drivable; a landing or docking site only where the hole is no larger than
-  ``max_landing_hole_m2`` (a foot or a track spans it) and its rim is smooth. Larger holes stay unobserved.
+- ``inferred``: cells without ground returns whose ground is estimated. Inside a small hole of locally planar
+  observed ground, from the plane through the hole's rim: drivable; a landing or docking site only where the
+  hole is no larger than ``max_landing_hole_m2`` (a foot or a track spans it) and its rim is smooth. Elsewhere
+  within ``max_ground_gap_m`` of a cell holding ground returns (sparse ground under canopy), from a TIN of
+  the ground around it: drivable, never a landing or docking site. Farther cells stay unobserved.
+- ``ground_distance`` (m): from the cell's centre to the centre of the nearest cell holding ground returns;
+  0 in such a cell, infinite on a map without ground. How far an inferred cell's ground is from a return.
 - ``observed``: cells whose ground is known, measured or inferred.
 - ``elevation`` ``h`` (m): the 10th-percentile ground-return height, smoothed as a mean over the observed cells
   within ``smoothing_radius_m``; NaN where unobserved.
@@ -62,6 +66,8 @@ MAX_RESOLUTION_M = 100.0
 ARRAY_NAMES = (
     "elevation", "roughness", "count", "observed", "inferred", "obstacle", "unsafe_landing", "slope", "surface",
 )  # fmt: skip
+LAYER_NAMES = (*ARRAY_NAMES, "ground_distance")
+"""Every layer a map serves: the stored arrays, and ``ground_distance``, computed from ``count`` on demand."""
 OPTIONAL_ARRAYS = ("inferred", "surface")
 """Layers older maps lack: version 1 has no ``inferred``, versions 1 and 2 no ``surface``."""
 ROUGHNESS_MIN_RETURNS = 3
@@ -157,6 +163,20 @@ class TerrainParams:
     cell in fifty without a return (Poisson); refusing every one of them left almost no 1 m square to land
     on. 0 lands on measured cells only. An inferred cell's roughness is its rim's (the largest of its
     neighbours')."""
+    max_ground_gap_m: float = 3.0
+    """Under canopy a sparse scan leaves ground returns metres apart. A cell still without ground after the
+    holes are filled gets it from a TIN (linear interpolation over a Delaunay triangulation, as lidR's
+    ``tin()`` and PDAL's DTM pipelines do) of the ground around it, where a cell holding ground returns lies
+    within this distance (m, centre to centre). Such a cell is inferred: it may be driven on, never landed or
+    docked on. On an airborne forest scan at 1.5 returns/m² (0.14 ground returns/m²) mapped at 2 m, 3 m
+    takes the ground known from 46 % to 93 % of the cells, 1 % of those interpolated more than 0.5 m off a
+    TIN of the file's full ground class. On a grid coarser than this, a cell's 8 neighbours are within
+    reach (:meth:`ground_gap_cells`): a coarse map must not know less ground than a fine one. 0 interpolates
+    nothing."""
+    canopy_depth_m: float = 1.0
+    """Returns above the body band that all lie within this of their cell's top are one thin layer: the top
+    of a wall or a roof, opaque, not a crown the scan saw through. Ground is never interpolated under it, so
+    a wall's top is no bridge for the tracks."""
     max_cells: int = 50_000_000
     """Largest grid accepted (rows x cols); a bigger one asks for a coarser resolution."""
     use_classes: bool = True
@@ -197,7 +217,10 @@ class TerrainParams:
                 f"overhead_clearance_m must exceed obstacle_height_m ({self.obstacle_height_m}), "
                 f"got {self.overhead_clearance_m}"
             )
-        for name in ("max_landing_roughness_m", "smoothing_radius_m", "overhead_margin_m", "max_landing_hole_m2"):
+        for name in (
+            "max_landing_roughness_m", "smoothing_radius_m", "overhead_margin_m", "max_landing_hole_m2",
+            "max_ground_gap_m", "canopy_depth_m",
+        ):  # fmt: skip
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be >= 0, got {value}")
@@ -207,6 +230,12 @@ class TerrainParams:
         if int(self.max_hole_cells) < 0:
             raise InputError(f"max_hole_cells must be >= 0, got {self.max_hole_cells}")
         self.ground_filter_params()  # validates the SMRF parameters
+
+    def ground_gap_cells(self, resolution_m: float) -> float:
+        """``max_ground_gap_m`` in cells of ``resolution_m``, at least the diagonal neighbour (0 when off)."""
+        if self.max_ground_gap_m <= 0:
+            return 0.0
+        return max(self.max_ground_gap_m / resolution_m, math.sqrt(2.0))
 
     def ground_filter_params(self) -> GroundFilterParams:
         return GroundFilterParams(
@@ -290,6 +319,19 @@ class TerrainMap:
                 "top_m": round(float(self.surface[i, j]), 2), "height_m": round(float(above[i, j]), 2),
             })  # fmt: skip
         return out
+
+    @property
+    def ground_distance(self) -> FloatArray:
+        """Distance (m) from each cell's centre to the centre of the nearest cell holding ground returns (as
+        many as the map's ``min_returns``): 0 there, how far an inferred cell's ground is from a measurement,
+        infinite everywhere on a map without ground."""
+        from scipy import ndimage
+
+        min_returns = int((self.metadata.get("params") or {}).get("min_returns", 1))
+        measured = self.count >= min_returns
+        if not measured.any():
+            return np.full(self.shape, np.inf)
+        return np.asarray(ndimage.distance_transform_edt(~measured), dtype=np.float64) * float(self.resolution)
 
     @property
     def grid(self) -> Grid:

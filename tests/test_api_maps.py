@@ -48,6 +48,9 @@ def test_upload_list_get_layers_delete(api, case_cloud, monkeypatch):
         assert layer["values"][ui][uj] is None
     obstacle = client.get(f"/api/v1/maps/{map_id}/layers/obstacle").json()
     assert sum(map(sum, obstacle["values"])) == int(stored.obstacle.sum())
+    distance = client.get(f"/api/v1/maps/{map_id}/layers/ground_distance").json()  # how far from a return
+    assert np.allclose(np.array(distance["values"], dtype=float), stored.ground_distance, atol=1e-5)
+    assert distance["values"][i][j] == (0.0 if stored.count[i, j] > 0 else pytest.approx(stored.ground_distance[i, j]))
     # the same layer as a float32 array, with the map's frame in its headers
     binary = client.get(f"/api/v1/maps/{map_id}/layers/elevation", params={"format": "npy"})
     assert binary.status_code == 200 and binary.headers["content-type"] == "application/x-npy"

@@ -161,7 +161,14 @@ def test_mid360_fastlio_map_has_unobserved_holes(shared_lidar):
     quality = terrain.metadata["quality"]  # the operator is told why the map is almost empty
     assert quality["ground_source"] == "filter"
     assert any("use --resolution" in w for w in quality["warnings"])
-    assert any("ground is known on" in w for w in quality["warnings"])
+    # most of its ground lies between sparse returns: interpolated, and said to be
+    assert quality["interpolated_fraction"] > 0.5 and quality["measured_fraction"] < 0.25
+    assert any("interpolated between sparse ground returns" in w for w in quality["warnings"])
+    assert terrain.unsafe_landing[terrain.inferred & (terrain.ground_distance > 0.5)].all()
+    measured_only = map_from_file(
+        shared_lidar / "mid360_fastlio_scans.pcd", TerrainParams(resolution_m=0.5, max_ground_gap_m=0.0)
+    )
+    assert any("ground is known on" in w for w in measured_only.metadata["quality"]["warnings"])
 
 
 @pytest.mark.shared_data

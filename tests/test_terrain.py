@@ -276,10 +276,63 @@ def test_inferred_cells_are_drivable_and_a_landing_site_only_in_a_hole_a_foot_sp
     assert five.inferred.sum() == 5 and five.unsafe_landing[five.inferred].all()
     measured_only = TerrainParams(resolution_m=res, ground_filter=False, max_landing_hole_m2=0.0)
     assert build_terrain_map(cell_cloud(zs, res), measured_only).unsafe_landing[four.inferred].all()
+    # no hole filling: the TIN of the ground around still knows the cells, to drive on and never to land on
+    tin = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False, max_hole_cells=0))
+    assert tin.inferred.sum() == 5 and tin.observed[four.inferred].all() and tin.unsafe_landing[tin.inferred].all()
+    assert not tin.obstacle[tin.inferred].any()
     kept = build_terrain_map(
-        cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False, max_hole_cells=0)
+        cell_cloud(zs, res),
+        TerrainParams(resolution_m=res, ground_filter=False, max_hole_cells=0, max_ground_gap_m=0.0),
     )
     assert not kept.observed[4, 4]
+
+
+def test_sparse_ground_is_interpolated_on_a_tin_within_the_gap_and_never_landed_on():
+    from planner.rasterize import interpolate_sparse_ground
+
+    n = 13
+    plane = np.array([[0.02 * i + 0.01 * j for j in range(n)] for i in range(n)])
+    measured = np.zeros((n, n), dtype=bool)
+    measured[::4, ::4] = True  # ground returns every fourth cell: 4 cells apart, as under canopy
+    measured[12, 12] = False  # a far corner with no return near it
+    filled, interpolated = interpolate_sparse_ground(
+        np.where(measured, plane, np.nan), measured, measured, max_gap_cells=2.0
+    )
+    # within 2 cells of a measured centre and inside the triangulation: the plane, exactly (a TIN of a plane)
+    reach = np.array(
+        [[min(np.hypot(i - a, j - b) for a, b in np.argwhere(measured)) for j in range(n)] for i in range(n)]
+    )
+    assert not interpolated[measured].any()
+    inside_hull = ~((np.arange(n)[:, None] > 8) & (np.arange(n)[None, :] > 8) & (np.add.outer(range(n), range(n)) > 20))
+    assert (interpolated == (~measured & (reach <= 2.0) & inside_hull)).all()
+    assert np.allclose(filled[interpolated], plane[interpolated], atol=1e-12)
+    assert np.isnan(filled[~measured & ~interpolated]).all()
+    assert interpolate_sparse_ground(plane, measured, measured, max_gap_cells=0.0)[1].sum() == 0
+    line = np.zeros((n, n), dtype=bool)
+    line[6, ::3] = True  # collinear ground: no triangle, nothing interpolated
+    assert interpolate_sparse_ground(np.where(line, 0.0, np.nan), line, line, max_gap_cells=3.0)[1].sum() == 0
+
+    # in a map: drivable, inferred, no landing; its distance to ground is kept as a layer
+    res = 1.0
+    zs = {(int(i), int(j)): [float(plane[i, j])] * 3 for i, j in np.argwhere(measured)}
+    terrain = build_terrain_map(
+        cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False, max_ground_gap_m=2.0)
+    )
+    tin = terrain.inferred & (terrain.count == 0)
+    assert tin.any() and terrain.observed[tin].all() and terrain.unsafe_landing[tin].all()
+    assert not terrain.obstacle[tin].any()
+    expected = np.array(
+        [
+            [min(np.hypot(i - a, j - b) for a, b in np.argwhere(terrain.count > 0)) for j in range(terrain.shape[1])]
+            for i in range(terrain.shape[0])
+        ]
+    )
+    assert np.allclose(terrain.ground_distance, expected * res)
+    assert terrain.metadata["quality"]["interpolated_fraction"] > 0
+    assert TerrainParams(max_ground_gap_m=3.0).ground_gap_cells(5.0) == pytest.approx(np.sqrt(2.0))  # neighbours
+    assert TerrainParams(max_ground_gap_m=3.0).ground_gap_cells(0.5) == pytest.approx(6.0)
+    with pytest.raises(InputError, match="max_ground_gap_m"):
+        TerrainParams(max_ground_gap_m=-1.0)
 
 
 def test_smoothing_radius_is_in_metres():

@@ -54,6 +54,12 @@ def map_command(
     max_landing_hole: Annotated[
         float, typer.Option(help="Largest filled hole (m²) a module may land over; 0 lands on measured cells only.")
     ] = _T.max_landing_hole_m2,
+    max_ground_gap: Annotated[
+        float,
+        typer.Option(
+            help="Interpolate ground (a TIN) up to this far (m) from ground returns: drive, never land there."
+        ),
+    ] = _T.max_ground_gap_m,
     max_step: Annotated[float, typer.Option(help="Abrupt height step (m) the tracks climb.")] = _T.max_step_m,
     max_slope: Annotated[float, typer.Option(help="Steepest drivable slope (deg).")] = _T.max_slope_deg,
     max_roughness: Annotated[
@@ -116,6 +122,7 @@ def map_command(
             smoothing_radius_m=smoothing_radius,
             max_hole_cells=max_hole_cells,
             max_landing_hole_m2=max_landing_hole,
+            max_ground_gap_m=max_ground_gap,
             ground_filter=ground_filter,
             ground_cell_m=smrf_cell,
             ground_slope=smrf_slope,

@@ -63,6 +63,10 @@ async def upload_map(
     max_landing_hole_m2: Annotated[
         float, Form(ge=0, le=100, description="largest filled hole (m²) a module may land over; 0: measured cells only")
     ] = _T.max_landing_hole_m2,
+    max_ground_gap_m: Annotated[
+        float,
+        Form(ge=0, le=1000, description="interpolate ground this far (m) from ground returns (sparse ground, a TIN)"),
+    ] = _T.max_ground_gap_m,
     ground_filter: Annotated[
         bool, Form(description="without ground classes, pick ground returns with SMRF (else canopy lifts h)")
     ] = _T.ground_filter,
@@ -101,6 +105,7 @@ async def upload_map(
             smoothing_radius_m=smoothing_radius_m,
             max_hole_cells=max_hole_cells,
             max_landing_hole_m2=max_landing_hole_m2,
+            max_ground_gap_m=max_ground_gap_m,
             ground_filter=ground_filter,
             ground_cell_m=ground_cell_m,
             ground_slope=ground_slope,

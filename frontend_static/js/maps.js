@@ -50,7 +50,7 @@ function renderMapSummary(m) {
     dl.append(
       el("dt", { text: "Ground" }), el("dd", { text: `${source}: ${q.ground_points.toLocaleString()} returns` }),
       el("dt", { text: "Returns per cell" }), el("dd", { text: `median ${fmt(q.returns_per_cell.median, 1)}, 5th percentile ${fmt(q.returns_per_cell.p5, 1)}` }),
-      el("dt", { text: "Coverage" }), el("dd", { text: `${pct(q.coverage)} of the scanned area (${pct(q.inferred_fraction)} inferred)` }),
+      el("dt", { text: "Coverage" }), el("dd", { text: `${pct(q.coverage)} of the scanned area (${pct(q.inferred_fraction)} inferred` + (q.interpolated_fraction ? `, ${pct(q.interpolated_fraction)} interpolated under canopy: no landing there)` : ")") }),
     );
   }
   const box = $("#map-summary");
