@@ -2,10 +2,10 @@
 
 A flat 20 x 20 m field at 400 returns/m² (Poisson: positions uniform, 1 cm of noise), mapped at 0.1 m, has
 about one cell in fifty without a return (at 200 returns/m², one in eight: past what filled holes cover).
-For each cloud: the share of cells where a module's 1 x 1 m footprint lies wholly on landable ground, with
-small filled holes landable (``max_landing_hole_m2``, today's default) against measured cells only (0, the
-baseline, in the same process); and whether the aerial-only platform, which must land at the goal, reaches
-a goal in the middle.
+For each cloud (and at 100 returns/m² mapped at 0.2 m): the share of the 1 x 1 m footprints on the map that
+lie wholly on landable ground, with small filled holes landable (``max_landing_hole_m2``, today's default)
+against measured cells only (0, the baseline, in the same process); and whether the aerial-only platform,
+which must land at the goal, reaches a goal in the middle.
 
     .venv/bin/python benchmarks/bench_landing_on_sparse_ground.py
 """
@@ -31,11 +31,15 @@ def flat_field(density_per_m2: float = 400.0, side_m: float = 20.0, seed: int = 
 
 
 def landable_share(terrain, footprint_m: float = 1.0) -> float:
-    """Share of the observed cells where a footprint_m square centred on the cell is all landable."""
+    """Share of the footprints wholly on the map (a ``footprint_m`` square centred on a cell, off no edge)
+    that lie all on landable ground. A footprint over the map's edge is off the field: counting it, as this
+    benchmark did first, charged the scan's border (a tenth of a 20 m field) to the landing rules."""
     k = max(1, round(footprint_m / terrain.resolution))
     ok = (terrain.observed & ~terrain.unsafe_landing).astype(np.float64)
     whole = ndimage.uniform_filter(ok, size=k, mode="constant") > 1 - 1e-9
-    return float(whole[terrain.observed].mean())
+    h = k // 2
+    rows, cols = terrain.shape
+    return float(whole[h : rows - (k - 1 - h), h : cols - (k - 1 - h)].mean())
 
 
 def aerial_reaches(terrain) -> str:
@@ -69,6 +73,7 @@ def compare(name: str, xyz: np.ndarray, params: TerrainParams, classes: np.ndarr
 def main() -> None:
     compare("flat field, 400 returns/m²", flat_field(), TerrainParams(resolution_m=0.1, ground_filter=False))
     compare("flat field, 200 returns/m²", flat_field(200.0), TerrainParams(resolution_m=0.1, ground_filter=False))
+    compare("flat field, 100 returns/m²", flat_field(100.0), TerrainParams(resolution_m=0.2, ground_filter=False))
 
 
 if __name__ == "__main__":

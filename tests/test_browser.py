@@ -364,9 +364,29 @@ def _until_state(page, live, wanted: str, timeout: float = 30_000) -> None:
         ) from None
 
 
-def press(page, selector: str) -> None:
-    """Click a button once it is enabled, without Playwright's per-frame actionability checks."""
-    until(page, f"() => !document.querySelector({json.dumps(selector)}).disabled")
+PRESSABLE = """(selector) => {
+  const button = document.querySelector(selector);
+  if (!button || button.disabled) return "disabled";
+  button.scrollIntoView({ block: "nearest" });
+  const r = button.getBoundingClientRect();
+  const hit = document.elementFromPoint(r.left + r.width / 2, r.top + r.height / 2);
+  if (hit === button || button.contains(hit)) return "";
+  return hit ? `covered by ${hit.tagName.toLowerCase()}#${hit.id}.${hit.className}` : "off screen";
+}"""
+"""Why an operator could not press the button now ("" when they could): disabled, or what lies over it."""
+
+
+def press(page, selector: str, timeout: float = 30_000) -> None:
+    """Click a button once it is enabled and nothing covers it, without Playwright's per-frame actionability
+    checks (a forced click lands on whatever lies over the button: a banner that had just appeared took the
+    Abort press of a walk, and the mission flew on to its end)."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        until(page, f"() => ({PRESSABLE})({json.dumps(selector)}) === ''", timeout=timeout)
+    except PlaywrightTimeout:
+        why = page.evaluate(f"({PRESSABLE})({json.dumps(selector)})")
+        raise AssertionError(f"{selector} could not be pressed: {why}") from None
     page.click(selector, force=True)
 
 
