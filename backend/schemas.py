@@ -101,6 +101,25 @@ class MapQuality(Model):
     warnings: list[str] = Field(examples=[["0.6 ground returns per cell at 0.1 m: use --resolution 0.25 or coarser"]])
 
 
+class VerticalDatum(Model):
+    kind: Literal["gravity-related", "ellipsoidal", "unknown"] = Field(
+        description="gravity-related (a levelling datum such as NAVD88: near mean sea level, as PX4's AMSL "
+        "altitudes are), ellipsoidal (GPS heights: tens of metres from AMSL), unknown (a 2-D CRS says nothing)"
+    )
+    name: str | None = Field(examples=["NAVD88 height (ftUS)"])
+    to_ellipsoid: str | None = Field(
+        None, description="the PROJ grid tying these heights to the ellipsoid, when it is not installed here"
+    )
+
+
+class MapHeights(Model):
+    source_crs: str | None = Field(None, examples=["EPSG:2264+6360"])
+    source_unit: str | None = Field(
+        None, examples=["US survey foot"], description="as the file gave them; the map holds metres"
+    )
+    vertical_datum: VerticalDatum | None = Field(None, description="none for a cloud without a CRS")
+
+
 class MapRead(Model):
     id: int = Field(examples=[1])
     name: str = Field(examples=["field course"])
@@ -117,6 +136,7 @@ class MapRead(Model):
     unsafe_landing_fraction: float = Field(examples=[0.182])
     elevation: ElevationRange
     geo_origin: GeoOriginBody | None = None
+    heights: MapHeights = Field(default_factory=lambda: MapHeights(), description="what the map's heights are")
     params: dict[str, Any] = Field(description="terrain parameters the map was built with")
     quality: MapQuality | None = Field(None, description="map-quality report (none for maps built before it)")
     survey_mission_id: int | None = Field(None, description="the survey mission whose scan this map is")

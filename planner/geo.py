@@ -7,6 +7,7 @@ pyproj for projected coordinate reference systems such as UTM carried by LAS/LAZ
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -121,6 +122,45 @@ def vertical_unit(crs_wkt: str) -> tuple[str, float]:
         axis = crs.axis_info[0]
         return axis.unit_name, float(axis.unit_conversion_factor)
     return "metre", 1.0
+
+
+def vertical_reference(crs_wkt: str) -> dict[str, str | None]:
+    """What a CRS's heights are measured from, as the map's metadata keeps it (``source_vertical_datum``).
+
+    - ``kind``: ``gravity-related`` (a compound CRS's vertical part: NAVD88, EGM2008 height, a national
+      levelling datum; within a metre or so of mean sea level, as PX4's AMSL altitudes are), ``ellipsoidal``
+      (a 3-D CRS: GPS heights, tens of metres from AMSL) or ``unknown`` (a 2-D CRS says nothing).
+    - ``name``: the vertical CRS's or the ellipsoid's name (None when unknown).
+    - ``to_ellipsoid``: for gravity-related heights, the PROJ grid that turns them into ellipsoidal heights
+      when it is not installed (PROJ would otherwise leave them unchanged without a word); None when it is,
+      or nothing is needed.
+    Heights are kept as the file gives them in every case (in metres): this says what they mean.
+    """
+    crs = _parse_crs(crs_wkt)
+    vertical = next((c for c in crs.sub_crs_list if c.is_vertical), None) if crs.is_compound else None
+    if vertical is not None:
+        return {"kind": "gravity-related", "name": vertical.name, "to_ellipsoid": _missing_grid(crs)}
+    if any(axis.direction.lower() == "up" for axis in crs.axis_info):
+        ellipsoid = crs.ellipsoid.name if crs.ellipsoid is not None else None
+        return {"kind": "ellipsoidal", "name": ellipsoid, "to_ellipsoid": None}
+    return {"kind": "unknown", "name": None, "to_ellipsoid": None}
+
+
+def _missing_grid(crs: Any) -> str | None:
+    """The grid PROJ needs, and lacks, to take ``crs``'s heights to WGS84 ellipsoidal ones (None: none)."""
+    from pyproj.transformer import TransformerGroup
+
+    with warnings.catch_warnings():  # pyproj warns of the missing grid; the map's report names it instead
+        warnings.simplefilter("ignore", UserWarning)
+        group = TransformerGroup(crs, "EPSG:4979", always_xy=True)
+    best = group.transformers[0].description.lower() if group.transformers else "ballpark"
+    if group.best_available and "ballpark vertical" not in best:
+        return None
+    for operation in group.unavailable_operations:
+        names = [g.short_name for g in operation.grids if not g.available]
+        if names:
+            return ", ".join(names)
+    return "none that PROJ knows (its ballpark transformation leaves the heights unchanged)"
 
 
 def _parse_crs(crs_wkt: str) -> Any:

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from planner.cloud_headers import check_cloud_file, check_las_claim, check_laz_chunk_table, check_point_limit
 from planner.errors import CloudReadError, CloudTooLargeError, InputError
-from planner.geo import GeoOrigin, projected_to_local, vertical_unit
+from planner.geo import GeoOrigin, projected_to_local, vertical_reference, vertical_unit
 from planner.rasterize import build_terrain_map
 from planner.terrain import FloatArray, Progress, TerrainMap, TerrainParams
 
@@ -255,11 +255,12 @@ def prepare_points(
     if max_points is not None and points_in > max_points:
         raise CloudTooLargeError(f"the cloud has {points_in:,} points; the limit is {max_points:,}")
     xyz, classes = _finite(cloud.xyz, cloud.classes)
-    crs_name = height_unit = None
+    crs_name = height_unit = datum = None
     if cloud.crs_wkt is not None and xyz.shape[0]:
         xyz, geo_origin = projected_to_local(xyz, cloud.crs_wkt)
         crs_name = _crs_name(cloud.crs_wkt)
         height_unit = vertical_unit(cloud.crs_wkt)[0]
+        datum = vertical_reference(cloud.crs_wkt)
     if not xyz.shape[0]:
         xyz, classes = cloud.xyz, None  # clean_points names the problem
     xyz, classes = clean_points(xyz, filters, classes)
@@ -270,6 +271,7 @@ def prepare_points(
         "geo_origin": geo_origin.to_dict() if geo_origin else None,
         "source_crs": crs_name,
         "source_height_unit": height_unit,  # converted to metres
+        "source_vertical_datum": datum,  # what the heights are measured from; they are kept as they are
     }
     return PreparedCloud(xyz, classes, metadata)
 

@@ -158,3 +158,25 @@ def _warnings(report: dict[str, Any], resolution_m: float, points_used: int, obs
     if report["landing_fraction"] == 0.0:
         out.append("no cell is a safe landing or docking site: the team cannot switch between flying and driving")
     return out
+
+
+def datum_warnings(datum: dict[str, Any] | None) -> list[str]:
+    """What the quality report says of a georeferenced file's heights (none for a file without a CRS)."""
+    if datum is None:
+        return []
+    if datum["kind"] == "unknown":
+        return [
+            "the file's CRS names no vertical datum: heights are taken as they come, and altitudes sent to "
+            "vehicles (AMSL) are only as right as they are"
+        ]
+    if datum["kind"] == "ellipsoidal":
+        return [
+            f"heights are above the {datum['name']} ellipsoid, not mean sea level: AMSL altitudes sent to "
+            "vehicles differ from them by the geoid's height here, tens of metres in most places"
+        ]
+    if datum["to_ellipsoid"]:
+        return [
+            f"heights are {datum['name']}; the datum grid that ties them to the ellipsoid is not installed "
+            f"({datum['to_ellipsoid']}), so they are kept as mean-sea-level heights, within a metre or so"
+        ]
+    return []

@@ -21,7 +21,7 @@ from planner.cloud_bounds import point_bounds
 from planner.errors import InputError
 from planner.grid import Grid, grid_for_points
 from planner.ground import ground_mask, surface_cell_m
-from planner.map_quality import auto_resolution, quality_report
+from planner.map_quality import auto_resolution, datum_warnings, quality_report
 from planner.terrain import (
     ROUGHNESS_MIN_RETURNS,
     BoolArray,
@@ -625,5 +625,6 @@ def build_terrain_map(
         auto=requested is None,
         interpolated=surface.interpolated,
     )
+    terrain.metadata["quality"]["warnings"] += datum_warnings(terrain.metadata.get("source_vertical_datum"))
     terrain.metadata["quality"]["tallest_objects"] = terrain.tallest_objects()
     return terrain

@@ -266,6 +266,17 @@ class TerrainParams:
         return cls(**data)
 
 
+def map_heights(metadata: dict[str, Any]) -> dict[str, Any]:
+    """What a map's heights are, from its metadata: the source CRS, the unit the file gave them in (the map
+    holds metres), and the vertical datum they are measured from (:func:`planner.geo.vertical_reference`).
+    All None for a cloud without a CRS."""
+    return {
+        "source_crs": metadata.get("source_crs"),
+        "source_unit": metadata.get("source_height_unit"),
+        "vertical_datum": metadata.get("source_vertical_datum"),
+    }
+
+
 @dataclass
 class TerrainMap:
     """The planner's map. Arrays are ``(rows, cols)``, indexed ``[i, j]`` with ``i`` along y, ``j`` along x."""
@@ -382,6 +393,7 @@ class TerrainMap:
                 "max": float(observed_h.max()) if observed_h.size else None,
             },
             "geo_origin": self.metadata.get("geo_origin"),
+            "heights": map_heights(self.metadata),
             "quality": self.metadata.get("quality"),
         }
 

@@ -179,3 +179,23 @@ def test_temporary_files_a_crash_left_are_removed_at_start(tmp_path):
         os.utime(path, (0, 0))  # 1970: long before any request in progress
     assert store.remove_stale_temporaries() == 3
     assert not any(p.exists() for p in stale) and fresh.exists() and kept.exists()
+
+
+def test_a_maps_heights_say_their_unit_and_datum(api, tmp_path):
+    """A survey in North Carolina state plane feet with NAVD88 heights in feet: the map holds metres and says
+    what they were and what they are measured from; a cloud without a CRS says it has none."""
+    from tests.test_geo import _las_in
+
+    client, _ = api
+    survey = upload(client, _las_in(tmp_path / "survey.las", "EPSG:2264+6360"), resolution="1.0")
+    assert survey.status_code == 201, survey.text
+    heights = survey.json()["heights"]
+    assert heights["source_crs"] == "EPSG:8768"  # EPSG's code for NC state plane (ftUS) + NAVD88 height (ftUS)
+    assert heights["source_unit"] == "US survey foot"
+    assert heights["vertical_datum"]["kind"] == "gravity-related"
+    assert heights["vertical_datum"]["name"] == "NAVD88 height (ftUS)"
+    assert survey.json()["elevation"]["min"] == pytest.approx(100 * 1200 / 3937, abs=0.05)
+    local = tmp_path / "local.xyz"
+    write_point_cloud(planner_case(1).points, local)
+    plain = upload(client, local).json()["heights"]
+    assert plain == {"source_crs": None, "source_unit": None, "vertical_datum": None}

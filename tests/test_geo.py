@@ -8,6 +8,7 @@ from pyproj import Transformer
 
 from planner.errors import InputError
 from planner.geo import GeoOrigin, geodetic_to_local, local_to_geodetic, projected_to_local
+from planner.terrain import TerrainParams
 
 ORIGIN = GeoOrigin(36.0014, -78.9382, 120.0)
 
@@ -95,3 +96,51 @@ def test_a_las_file_in_us_survey_feet_is_mapped_in_metres(tmp_path):
     assert np.median(cloud.xyz[:, 2]) == pytest.approx(400 * 1200 / 3937, abs=0.02)
     span = cloud.xyz[:, :2].max(axis=0) - cloud.xyz[:, :2].min(axis=0)
     assert span == pytest.approx([100 * 1200 / 3937] * 2, rel=0.01)  # 100 ft across is 30.5 m
+
+
+def _las_in(path, crs, z_m: float = 100.0):
+    """A small flat LAS file (30 x 30 units) in ``crs``, near Durham NC, ground at ``z_m`` in its own units."""
+    import laspy
+    from pyproj import CRS
+
+    crs = CRS.from_user_input(crs)
+    x0, y0 = Transformer.from_crs("EPSG:4326", crs, always_xy=True).transform(-78.9382, 36.0014)[:2]
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(0, 30, (3000, 2)) + np.array([x0, y0])
+    header = laspy.LasHeader(point_format=6, version="1.4")  # point format 6: the CRS as WKT, compound or 3-D
+    header.scales, header.offsets = np.full(3, 0.01), np.array([x0, y0, 0.0])
+    header.add_crs(crs)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xy[:, 0], xy[:, 1], np.full(len(xy), z_m)
+    las.write(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("crs", "kind", "name", "says"),
+    [
+        ("EPSG:2264+6360", "gravity-related", "NAVD88 height (ftUS)", None),  # a levelling datum, near AMSL
+        (None, "ellipsoidal", "WGS 84", "above the WGS 84 ellipsoid"),  # UTM 17N with an ellipsoidal up axis
+        ("EPSG:32617", "unknown", None, "names no vertical datum"),  # 2-D: nothing said of the heights
+    ],
+)
+def test_the_map_says_what_its_heights_are_measured_from(tmp_path, crs, kind, name, says):
+    from pyproj import CRS
+
+    from planner.ingest import map_from_file
+
+    crs = crs or CRS.from_epsg(32617).to_3d()
+    terrain = map_from_file(_las_in(tmp_path / "survey.las", crs), TerrainParams(resolution_m=1.0))
+    datum = terrain.metadata["source_vertical_datum"]
+    assert (datum["kind"], datum["name"]) == (kind, name)
+    warnings = terrain.metadata["quality"]["warnings"]
+    if kind == "gravity-related" and datum["to_ellipsoid"]:  # no geoid grid installed here: named, not silent
+        says = datum["to_ellipsoid"]
+        assert "geoid" in says
+    if says:
+        assert any(says in w for w in warnings), warnings
+    else:
+        assert not any("vertical datum" in w or "ellipsoid" in w for w in warnings), warnings
+    assert np.median(terrain.elevation[terrain.observed]) == pytest.approx(
+        100.0 * (1200 / 3937 if "ftUS" in (name or "") else 1.0), abs=0.05
+    )  # the heights are kept as the file gives them, in metres

@@ -22,7 +22,7 @@ from planner.geo import GeoOrigin
 from planner.grid import Grid
 from planner.ingest import SUPPORTED, CloudFilters, prepare_points
 from planner.rasterize import build_terrain_map
-from planner.terrain import TerrainMap, TerrainParams
+from planner.terrain import TerrainMap, TerrainParams, map_heights
 from storage.models import MapRecord, MissionRecord, PlanRecord
 
 DISPLAY_CLOUD_POINTS = 300_000
@@ -123,6 +123,7 @@ def map_read(record: MapRecord) -> dict[str, Any]:
         "unsafe_landing_fraction": s["unsafe_landing_fraction"],
         "elevation": s["elevation"],
         "geo_origin": record.geo_origin,
+        "heights": map_heights(record.meta),
         "params": record.meta.get("params") or {},
         "quality": s.get("quality"),
         "survey_mission_id": record.meta.get("survey_mission_id"),

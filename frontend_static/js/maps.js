@@ -43,6 +43,7 @@ function renderMapSummary(m) {
     el("dt", { text: "Unsafe landing" }), el("dd", { text: pct(m.unsafe_landing_fraction) }),
     el("dt", { text: "Elevation" }), el("dd", { text: `${fmt(m.elevation.min)} to ${fmt(m.elevation.max)} m` }),
     el("dt", { text: "Origin" }), el("dd", { text: `x ${fmt(m.origin[0])} m, y ${fmt(m.origin[1])} m` + (m.geo_origin ? ` · ${m.geo_origin.lat_deg.toFixed(6)}°, ${m.geo_origin.lon_deg.toFixed(6)}°` : "") }),
+    el("dt", { text: "Heights" }), el("dd", { text: heightsText(m.heights) }),
   );
   const q = m.quality;
   if (q) {
@@ -112,4 +113,13 @@ export function uploadMap(event) {
   xhr.open("POST", `${API}/maps`);
   for (const [k, v] of Object.entries(Auth.headers())) xhr.setRequestHeader(k, v);
   xhr.send(form);
+}
+
+/** What the map's heights are: metres, from the file's unit, above the datum its CRS names (or not). */
+function heightsText(h) {
+  if (!h || !h.source_crs) return "m, in the cloud's own frame (no CRS)";
+  const unit = h.source_unit && h.source_unit !== "metre" ? ` (the file's ${h.source_unit}, in metres)` : "";
+  const d = h.vertical_datum;
+  const datum = !d || d.kind === "unknown" ? "no vertical datum named" : d.kind === "ellipsoidal" ? `above the ${d.name} ellipsoid` : d.name;
+  return `m${unit} · ${h.source_crs} · ${datum}`;
 }
