@@ -335,19 +335,32 @@ def _rim_planes(label: NDArray[np.int64], i: FloatArray, j: FloatArray, z: Float
     return np.column_stack([cz - b * ci - c * cj, b, c])
 
 
+GAP_SPACINGS = 3.0
+"""The widest gap interpolated, in spacings of the ground returns around it (the cell side over the square
+root of the measured share of cells nearby): ground under canopy, sampled a few metres apart, is filled up
+to ``max_ground_gap_m``; on a dense scan only gaps a few cells wide are, never an object's shadow."""
+
+
 def interpolate_sparse_ground(
     ground_m: FloatArray, known: BoolArray, measured: BoolArray, *, max_gap_cells: float
 ) -> tuple[FloatArray, BoolArray]:
     """Ground for the cells outside ``known`` that lie within ``max_gap_cells`` (centre to centre) of a
-    ``measured`` cell: linear interpolation on the Delaunay triangulation (a TIN) of the measured cells
-    next to them, ``ground_m`` at their centres. Returns the ground with them filled, and their mask. Cells
-    outside the triangulation's hull stay as they were, and so does everything when fewer than three
-    measured cells, or only collinear ones, surround them."""
+    ``measured`` cell, and within :data:`GAP_SPACINGS` of the local ground spacing: linear interpolation on
+    the Delaunay triangulation (a TIN) of the measured cells next to them, ``ground_m`` at their centres.
+    Returns the ground with them filled, and their mask. Cells outside the triangulation's hull stay as they
+    were, and so does everything when fewer than three measured cells, or only collinear ones, surround
+    them."""
     filled = ground_m.copy()
     interpolated = np.zeros(known.shape, dtype=bool)
     if max_gap_cells <= 0 or known.all() or not measured.any():
         return filled, interpolated
-    reach = max_gap_cells + 1e-9
+    reach = np.full(known.shape, max_gap_cells + 1e-9)
+    # a gap much wider than the ground returns' own spacing around it is a shadow (behind a wall, under a
+    # vehicle) on a dense scan, not the sparse sampling of ground under canopy: it is left unobserved
+    window = int(2 * np.ceil(max_gap_cells) + 1)
+    share = ndimage.uniform_filter(measured.astype(np.float64), size=window)
+    spacing_cells = 1.0 / np.sqrt(np.maximum(share, 1e-12))
+    reach = np.minimum(reach, np.maximum(GAP_SPACINGS * spacing_cells, np.sqrt(2.0) + 1e-9))
     wanted = ~known & (ndimage.distance_transform_edt(~measured) <= reach)
     if not wanted.any():
         return filled, interpolated

@@ -335,6 +335,29 @@ def test_sparse_ground_is_interpolated_on_a_tin_within_the_gap_and_never_landed_
         TerrainParams(max_ground_gap_m=-1.0)
 
 
+def test_a_shadow_on_a_dense_scan_is_not_taken_for_sparse_ground():
+    """A 10 x 10-cell gap in ground measured in every cell around it is the shadow of something, not ground
+    sampled sparsely: only its edge, a few cells in, is interpolated; its middle stays unobserved. The same
+    gap among ground measured every fourth cell is sampling, and is filled."""
+    from planner.rasterize import GAP_SPACINGS, interpolate_sparse_ground
+
+    n = 40
+    plane = np.array([[0.02 * i + 0.01 * j for j in range(n)] for i in range(n)])
+    dense = np.ones((n, n), dtype=bool)
+    dense[15:25, 15:25] = False
+    _, shadow = interpolate_sparse_ground(np.where(dense, plane, np.nan), dense, dense, max_gap_cells=30.0)
+    assert shadow[15, 15:25].all() and not shadow[19:21, 19:21].any()  # the rim's ring, not the middle
+    spacing = np.sqrt(n * n / dense.sum())  # about one cell
+    assert np.argwhere(shadow).min(axis=0).tolist() == [15, 15]
+    depth = max(min(i - 14, 25 - i, j - 14, 25 - j) for i, j in np.argwhere(shadow))
+    assert depth <= GAP_SPACINGS * spacing * 1.2 + 1
+    sparse = np.zeros((n, n), dtype=bool)
+    sparse[::4, ::4] = True
+    sparse[15:25, 15:25] = False
+    _, sampled = interpolate_sparse_ground(np.where(sparse, plane, np.nan), sparse, sparse, max_gap_cells=30.0)
+    assert sampled[19:21, 19:21].all()
+
+
 def test_smoothing_radius_is_in_metres():
     params = TerrainParams(smoothing_radius_m=0.1)
     assert [params.smoothing_radius_cells(r) for r in (0.05, 0.1, 0.2, 0.25, 5.0)] == [2, 1, 1, 0, 0]
