@@ -136,7 +136,7 @@ class MapRead(Model):
     unsafe_landing_fraction: float = Field(examples=[0.182])
     elevation: ElevationRange
     geo_origin: GeoOriginBody | None = None
-    heights: MapHeights = Field(default_factory=lambda: MapHeights(), description="what the map's heights are")
+    heights: MapHeights = Field(default_factory=MapHeights, description="what the map's heights are")
     params: dict[str, Any] = Field(description="terrain parameters the map was built with")
     quality: MapQuality | None = Field(None, description="map-quality report (none for maps built before it)")
     survey_mission_id: int | None = Field(None, description="the survey mission whose scan this map is")

@@ -34,10 +34,16 @@ def health_latencies(base: str, seconds: float, stop: threading.Event | None = N
     return out
 
 
+def p99(samples: list[float]) -> float:
+    """The 99th percentile of ``samples`` (the sample at that rank)."""
+    ordered = sorted(samples)
+    return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+
+
 def figures(name: str, samples: list[float]) -> str:
     ms = sorted(1000 * s for s in samples)
-    p99 = ms[min(len(ms) - 1, int(0.99 * len(ms)))]
-    return f"  {name:<12} n={len(ms):4d}  p50 {statistics.median(ms):7.1f} ms  p99 {p99:7.1f} ms  max {ms[-1]:7.1f} ms"
+    p50 = statistics.median(ms)
+    return f"  {name:<12} n={len(ms):4d}  p50 {p50:7.1f} ms  p99 {p99(ms):7.1f} ms  max {ms[-1]:7.1f} ms"
 
 
 def main() -> None:
@@ -89,7 +95,7 @@ def main() -> None:
     print(f"/health with {args.clients} clients planning on a {shape[0]} x {shape[1]} map ({args.seconds:g} s)")
     print(figures("idle", idle))
     print(figures("under load", loaded))
-    ratio = sorted(loaded)[int(0.99 * len(loaded))] / sorted(idle)[int(0.99 * len(idle))]
+    ratio = p99(loaded) / p99(idle)
     print(
         f"  p99 under load / idle: {ratio:.1f}x; plans answered {counts['201']}, refused 503 {counts['503']}, "
         f"other {counts['other']}"

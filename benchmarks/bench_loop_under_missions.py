@@ -21,7 +21,7 @@ import threading
 from pathlib import Path
 
 import httpx
-from bench_health_under_load import figures, health_latencies  # the script's own folder is on sys.path
+from bench_health_under_load import figures, health_latencies, p99  # the script's own folder is on sys.path
 from bench_server import AUTH, free_port, serve
 
 from planner.synthetic import field_course
@@ -82,7 +82,6 @@ def main() -> None:
     print(f"/health while {args.missions} missions fly at {args.speed:g}x ({args.seconds:g} s)")
     print(figures("idle", idle))
     print(figures("missions", busy))
-    p99 = lambda s: sorted(s)[int(0.99 * len(s))]  # noqa: E731
     print(f"  p99 with missions / idle: {p99(busy) / p99(idle):.1f}x; missions completed {completed}, "
           f"telemetry rows stored {rows:,}")  # fmt: skip
 

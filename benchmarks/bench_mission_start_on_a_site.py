@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 import laspy
 import numpy as np
-from bench_health_under_load import figures, health_latencies  # the script's own folder is on sys.path
+from bench_health_under_load import figures, health_latencies, p99  # the script's own folder is on sys.path
 from bench_server import AUTH, free_port, serve
 
 from planner.synthetic import flat_field
@@ -68,20 +68,20 @@ def main() -> None:
 
                 def start_missions() -> None:
                     body = {"plan_id": plan.json()["id"], "fleet_options": {"speed": 10}, "start": True}
-                    for _ in range(args.starts):
-                        t0 = time.perf_counter()
-                        mission = http.post("/missions", json=body)
-                        mission.raise_for_status()
-                        durations.append(time.perf_counter() - t0)
-                        http.post(f"/missions/{mission.json()['id']}/abort").raise_for_status()
-                        time.sleep(0.5)
-                    stop.set()
+                    try:
+                        for _ in range(args.starts):
+                            t0 = time.perf_counter()
+                            mission = http.post("/missions", json=body)
+                            mission.raise_for_status()
+                            durations.append(time.perf_counter() - t0)
+                            http.post(f"/missions/{mission.json()['id']}/abort").raise_for_status()
+                            time.sleep(0.5)
+                    finally:
+                        stop.set()  # a refused start ends the measuring too
 
                 starter = threading.Thread(target=start_missions)
                 starter.start()
-                busy: list[float] = []
-                while not stop.is_set():
-                    busy += health_latencies(base, 1.0)
+                busy = health_latencies(base, float("inf"), stop)
                 starter.join()
         finally:
             server.terminate()
@@ -89,7 +89,7 @@ def main() -> None:
     print(f"mission starts on the site: median {np.median(durations):.2f} s, max {max(durations):.2f} s")
     print(figures("idle", idle))
     print(figures("starting", busy))
-    print(f"  /health max while starting / idle p99: {max(busy) / sorted(idle)[int(0.99 * len(idle))]:.0f}x")
+    print(f"  /health max while starting / idle p99: {max(busy) / p99(idle):.0f}x")
 
 
 if __name__ == "__main__":

@@ -354,13 +354,12 @@ def interpolate_sparse_ground(
     interpolated = np.zeros(known.shape, dtype=bool)
     if max_gap_cells <= 0 or known.all() or not measured.any():
         return filled, interpolated
-    reach = np.full(known.shape, max_gap_cells + 1e-9)
     # a gap much wider than the ground returns' own spacing around it is a shadow (behind a wall, under a
     # vehicle) on a dense scan, not the sparse sampling of ground under canopy: it is left unobserved
     window = int(2 * np.ceil(max_gap_cells) + 1)
     share = ndimage.uniform_filter(measured.astype(np.float64), size=window)
     spacing_cells = 1.0 / np.sqrt(np.maximum(share, 1e-12))
-    reach = np.minimum(reach, np.maximum(GAP_SPACINGS * spacing_cells, np.sqrt(2.0) + 1e-9))
+    reach = np.minimum(max_gap_cells, np.maximum(GAP_SPACINGS * spacing_cells, np.sqrt(2.0))) + 1e-9
     wanted = ~known & (ndimage.distance_transform_edt(~measured) <= reach)
     if not wanted.any():
         return filled, interpolated
@@ -382,7 +381,7 @@ def interpolate_sparse_ground(
     return filled, interpolated
 
 
-def ground_surface(stats: CellStats, params: TerrainParams, solid: SortedReturns | None = None) -> GroundSurface:
+def ground_surface(stats: CellStats, params: TerrainParams, solid: SortedReturns) -> GroundSurface:
     """The ground: measured cells, small holes filled, sparse ground interpolated, smoothed, its slope.
 
     ``solid``: every return that may stand on the ground, by cell. Ground is interpolated only under
@@ -398,7 +397,7 @@ def ground_surface(stats: CellStats, params: TerrainParams, solid: SortedReturns
     guess, interpolated = interpolate_sparse_ground(
         ground, measured | holes, measured, max_gap_cells=params.ground_gap_cells(res)
     )
-    if solid is not None and interpolated.any():
+    if interpolated.any():
         high = np.where(interpolated, guess + params.overhead_clearance_m, np.nan)  # only the cells to judge
         interpolated &= ~solid.hide_the_ground(high, params.canopy_depth_m)
     ground = np.where(interpolated, guess, ground)
@@ -431,14 +430,14 @@ def cell_roughness(stats: CellStats, observed: BoolArray) -> FloatArray:
 def classify(
     stats: CellStats,
     params: TerrainParams,
-    surface: GroundSurface | None = None,
+    s: GroundSurface,
     body_returns: NDArray[np.int32] | None = None,
 ) -> TerrainMap:
-    """Classify obstacles and unsafe landing from per-cell statistics and the ground surface.
+    """Classify obstacles and unsafe landing from per-cell statistics and the ground surface ``s``
+    (:func:`ground_surface`, which needs the returns standing on the ground to know where not to guess it).
 
     ``body_returns`` (optional, ``(rows, cols)``) counts each cell's returns in the vehicle's body band.
     """
-    s = surface or ground_surface(stats, params)
     observed = s.observed
     roughness = cell_roughness(stats, observed)  # an inferred cell has no quartiles: its rim's roughness
     # Steps use the unsmoothed ground: smoothing would spread a wall over several small steps.

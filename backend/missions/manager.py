@@ -115,8 +115,7 @@ class MissionManager:
                 raise Conflict(f"mission {mission_id} is {record.state}; only a new or interrupted mission starts")
             resumed = record.state == MissionState.INTERRUPTED
             start = _Start(
-                record=record, state=MissionState(record.state), resumed=resumed,
-                start_at=record.last_completed_segment + 1,
+                record=record, state=MissionState(record.state), start_at=record.last_completed_segment + 1,
                 charge=stored_charge(session, mission_id) if resumed else None,
                 start_t_s=stored_end_t(session, mission_id) if resumed else 0.0,  # the clock goes on, not from 0
             )  # fmt: skip
@@ -192,7 +191,6 @@ class _Start:
     record: MissionRecord
     state: MissionState
     """The state it was read in: the claim succeeds only if it is still in it."""
-    resumed: bool
     start_at: int
     charge: dict[str, float] | None
     start_t_s: float
@@ -203,6 +201,10 @@ class _Start:
     params: PlatformParams = field(default_factory=lambda: default_platform_params("harp"))
     fence: Fence | None = None
     world: Any = None
+
+    @property
+    def resumed(self) -> bool:
+        return self.state == MissionState.INTERRUPTED
 
 
 def _stored_fence(geojson: dict[str, Any] | None) -> Fence | None:
