@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.heavy import HeavyWork
+from backend.idempotency import Receipts
 from backend.services.files import ContentStore
 from backend.services.plans import PlannerCache
 from backend.settings import Settings
@@ -29,3 +31,9 @@ class AppContext:
     heavy: HeavyWork = field(default_factory=HeavyWork)
     """The bounded pool that maps, plans, comparisons, surveys and exports run on."""
     extras: dict[str, Any] = field(default_factory=dict)
+
+    @cached_property
+    def receipts(self) -> Receipts:
+        """Operator commands by ``Idempotency-Key``: a repeat waits for its first request's answer as long as a
+        command may wait for the process that executes it, twice over."""
+        return Receipts(self.sessions, wait_s=2 * self.settings.command_timeout_s)

@@ -54,7 +54,7 @@ class OwnerUnavailable(DomainError):
 async def run_command(run: MissionRun, action: str, params: dict[str, Any]) -> dict[str, Any]:
     """Run an operator command on a mission this process executes; the result is JSON-ready."""
     if action == "pause":
-        await run.pause()
+        await run.pause(params.get("operator", ""))
     elif action == "resume":
         await run.resume()
     elif action == "abort":

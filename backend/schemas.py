@@ -346,6 +346,9 @@ class MissionRead(Model):
         examples=[{"operator": "ana", "module": "payload", "reason": "final formation adjustment", "since_t_s": 41.2}],
         description="who holds control now (the open intervention); null while the team runs on its own",
     )
+    paused_by: str | None = Field(
+        None, examples=["ana"], description="who paused the mission, while it is paused by an operator's Pause"
+    )
     battery_wh: dict[str, float] = Field(
         default_factory=dict, description="each module's battery capacity (Wh) as the plan was made with"
     )

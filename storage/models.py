@@ -10,7 +10,19 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Any, ClassVar
 
-from sqlalchemy import JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, String, Text, TypeDecorator
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 
@@ -283,6 +295,26 @@ class MissionCommand(Base):
     requested_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
     handled_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
     handled_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
+
+
+class CommandReceipt(Base):
+    """An operator command sent with an ``Idempotency-Key``: the first answer, given again to every repeat.
+
+    ``state`` is running (the first request is still executing it) or done. ``fingerprint`` is the SHA-256 of
+    the command, its caller and its body: the same key with another request is refused, not replayed."""
+
+    __tablename__ = "command_receipts"
+    __table_args__ = (UniqueConstraint("mission_id", "key", name="uq_command_receipts_mission_key"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"))
+    key: Mapped[str] = mapped_column(String(64))
+    fingerprint: Mapped[str] = mapped_column(String(64))
+    caller: Mapped[str] = mapped_column(String(100))
+    state: Mapped[str] = mapped_column(String(8), default="running")
+    status_code: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    response: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
 
 
 class ViewerSelection(Base):

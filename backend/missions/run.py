@@ -572,11 +572,11 @@ class MissionRun:
 
     # -- operator commands ---------------------------------------------------------------------------------
 
-    async def pause(self) -> None:
+    async def pause(self, operator: str = "") -> None:
         if self.state != MissionState.RUNNING:
             raise Conflict(f"mission {self.mission_id} is {self.state}; only a running mission can be paused")
         await self._hold()
-        self.recorder.note(self.t_s, "paused_by_operator")
+        self.recorder.note(self.t_s, "paused_by_operator", {"operator": operator} if operator else None)
         self._set_state(MissionState.PAUSED)
 
     async def resume(self) -> None:

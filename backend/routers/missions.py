@@ -15,6 +15,7 @@ from backend import mission_feed
 from backend.auth import CallerDep, access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
 from backend.errors import NotFound
+from backend.idempotency import IdempotencyKey
 from backend.missions.run import STREAM_QUEUE, is_telemetry_message
 from backend.missions.state import ACTIVE, describe
 from backend.replay import load_replay
@@ -136,29 +137,70 @@ async def get_replay(mission_id: PathId, ctx: ContextDep) -> Response:
     return Response(await run_in_threadpool(read), media_type="application/json")  # 12,000 frames: no re-validation
 
 
+COMMAND_KEY_DOC = (
+    " Send an `Idempotency-Key` header (a UUID) to make a retry safe: a repeat is answered as the first request."
+)
+
+
 @router.post(
     "/{mission_id}/start",
     response_model=MissionRead,
     responses=ERRORS,
     summary="Start a new mission, or resume an interrupted one from its last completed segment",
+    description=COMMAND_KEY_DOC.strip(),
 )
-async def start_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
-    await ctx.missions.start(mission_id)
-    return _read(ctx, mission_id)
+async def start_mission(
+    mission_id: PathId, ctx: ContextDep, caller: CallerDep, response: Response, key: IdempotencyKey = None
+) -> MissionRead:
+    async def run() -> MissionRead:
+        await ctx.missions.start(mission_id)
+        return _read(ctx, mission_id)
+
+    return await ctx.receipts.once(
+        mission_id, key, action="start", caller=caller.person, body={}, model=MissionRead, response=response, run=run
+    )
 
 
-@router.post("/{mission_id}/pause", response_model=MissionRead, responses=COMMAND_ERRORS, summary="Hold the team")
-async def pause_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
-    await ctx.coordinator.command(mission_id, "pause", {})
-    return _read(ctx, mission_id)
+async def _command(
+    ctx: ContextDep, mission_id: int, action: str, params: dict[str, Any], *, caller: str, key: str | None,
+    response: Response,
+) -> MissionRead:  # fmt: skip
+    """A command whose answer is the mission as it stands after it."""
+
+    async def run() -> MissionRead:
+        await ctx.coordinator.command(mission_id, action, params)
+        return _read(ctx, mission_id)
+
+    return await ctx.receipts.once(
+        mission_id, key, action=action, caller=caller, body=params, model=MissionRead, response=response, run=run
+    )
 
 
 @router.post(
-    "/{mission_id}/resume", response_model=MissionRead, responses=COMMAND_ERRORS, summary="Continue a paused mission"
+    "/{mission_id}/pause",
+    response_model=MissionRead,
+    responses=COMMAND_ERRORS,
+    summary="Hold the team",
+    description=COMMAND_KEY_DOC.strip(),
 )
-async def resume_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
-    await ctx.coordinator.command(mission_id, "resume", {})
-    return _read(ctx, mission_id)
+async def pause_mission(
+    mission_id: PathId, ctx: ContextDep, caller: CallerDep, response: Response, key: IdempotencyKey = None
+) -> MissionRead:
+    params = {"operator": caller.person}
+    return await _command(ctx, mission_id, "pause", params, caller=caller.person, key=key, response=response)
+
+
+@router.post(
+    "/{mission_id}/resume",
+    response_model=MissionRead,
+    responses=COMMAND_ERRORS,
+    summary="Continue a paused mission",
+    description=COMMAND_KEY_DOC.strip(),
+)
+async def resume_mission(
+    mission_id: PathId, ctx: ContextDep, caller: CallerDep, response: Response, key: IdempotencyKey = None
+) -> MissionRead:
+    return await _command(ctx, mission_id, "resume", {}, caller=caller.person, key=key, response=response)
 
 
 @router.post(
@@ -166,10 +208,12 @@ async def resume_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     response_model=MissionRead,
     responses=COMMAND_ERRORS,
     summary="Stop the running command and bring the team to a safe stop",
+    description=COMMAND_KEY_DOC.strip(),
 )
-async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
-    await ctx.coordinator.command(mission_id, "abort", {})
-    return _read(ctx, mission_id)
+async def abort_mission(
+    mission_id: PathId, ctx: ContextDep, caller: CallerDep, response: Response, key: IdempotencyKey = None
+) -> MissionRead:
+    return await _command(ctx, mission_id, "abort", {}, caller=caller.person, key=key, response=response)
 
 
 @router.post(
@@ -177,10 +221,21 @@ async def abort_mission(mission_id: PathId, ctx: ContextDep) -> MissionRead:
     response_model=GoalChanged,
     responses=COMMAND_ERRORS,
     summary="Change the goal in flight: a new search, taken at the end of the running command",
+    description=COMMAND_KEY_DOC.strip(),
 )
-async def change_goal(mission_id: PathId, body: GoalChange, ctx: ContextDep) -> GoalChanged:
-    result = await ctx.coordinator.command(mission_id, "goal", {"goal": list(body.goal)})
-    return GoalChanged.model_validate(result)
+async def change_goal(
+    mission_id: PathId, body: GoalChange, ctx: ContextDep, caller: CallerDep, response: Response,
+    key: IdempotencyKey = None,
+) -> GoalChanged:  # fmt: skip
+    params = {"goal": list(body.goal)}
+
+    async def run() -> GoalChanged:
+        return GoalChanged.model_validate(await ctx.coordinator.command(mission_id, "goal", params))
+
+    return await ctx.receipts.once(
+        mission_id, key, action="goal", caller=caller.person, body=params, model=GoalChanged, response=response,
+        run=run,
+    )  # fmt: skip
 
 
 @router.post(
@@ -188,10 +243,21 @@ async def change_goal(mission_id: PathId, body: GoalChange, ctx: ContextDep) -> 
     response_model=ObjectReported,
     responses=COMMAND_ERRORS,
     summary="Report an object the map does not hold: the team goes round it from the end of the running command",
+    description=COMMAND_KEY_DOC.strip(),
 )
-async def report_object(mission_id: PathId, body: ObjectReport, ctx: ContextDep) -> ObjectReported:
-    result = await ctx.coordinator.command(mission_id, "object", {"box": body.box, "height_m": body.height_m})
-    return ObjectReported.model_validate(result)
+async def report_object(
+    mission_id: PathId, body: ObjectReport, ctx: ContextDep, caller: CallerDep, response: Response,
+    key: IdempotencyKey = None,
+) -> ObjectReported:  # fmt: skip
+    params = {"box": body.box, "height_m": body.height_m}
+
+    async def run() -> ObjectReported:
+        return ObjectReported.model_validate(await ctx.coordinator.command(mission_id, "object", params))
+
+    return await ctx.receipts.once(
+        mission_id, key, action="object", caller=caller.person, body=params, model=ObjectReported,
+        response=response, run=run,
+    )  # fmt: skip
 
 
 @router.post(
@@ -199,18 +265,27 @@ async def report_object(mission_id: PathId, body: ObjectReport, ctx: ContextDep)
     response_model=InterventionRead,
     responses=COMMAND_ERRORS,
     summary="Take over (begin) or hand back (end): autonomy pauses while an intervention is open",
+    description=COMMAND_KEY_DOC.strip(),
 )
 async def intervention(
-    mission_id: PathId, body: InterventionAction, ctx: ContextDep, caller: CallerDep
-) -> InterventionRead:
+    mission_id: PathId, body: InterventionAction, ctx: ContextDep, caller: CallerDep, response: Response,
+    key: IdempotencyKey = None,
+) -> InterventionRead:  # fmt: skip
     params = {"operator": body.operator or caller.person}
     if body.action == "begin":
         params |= {"reason": body.reason, "module": body.module}
-    result = await ctx.coordinator.command(mission_id, f"intervention_{body.action}", params)
-    with ctx.sessions() as session:
-        row = session.get(Intervention, result["intervention_id"])
-        assert row is not None
-        return InterventionRead.model_validate(row, from_attributes=True)
+
+    async def run() -> InterventionRead:
+        result = await ctx.coordinator.command(mission_id, f"intervention_{body.action}", params)
+        with ctx.sessions() as session:
+            row = session.get(Intervention, result["intervention_id"])
+            assert row is not None
+            return InterventionRead.model_validate(row, from_attributes=True)
+
+    return await ctx.receipts.once(
+        mission_id, key, action=f"intervention_{body.action}", caller=caller.person, body=params,
+        model=InterventionRead, response=response, run=run,
+    )  # fmt: skip
 
 
 @router.get(

@@ -21,7 +21,7 @@ from fleet.commands import commands_with_replans
 from planner.platforms import default_platform_params, recorded_params
 from planner.route import Route
 from storage.metrics import autonomy_ratio, stored_holds, stored_replans
-from storage.models import Intervention, MissionRecord, PlanRecord, SegmentExecution
+from storage.models import EventRecord, Intervention, MissionRecord, PlanRecord, SegmentExecution
 
 EXECUTABLE_PLATFORMS = ("harp", "ground")
 
@@ -208,9 +208,24 @@ def mission_read(
         "failure": mission.failure,
         **now,
         "control": _control(taken, now["open_intervention"]),
+        "paused_by": _paused_by(session, mission.id) if now["state"] == MissionState.PAUSED else None,
         "battery_wh": _battery_wh(plan),
         "replans": replans,
     }
+
+
+def _paused_by(session: Session, mission_id: int) -> str | None:
+    """Who paused a paused mission (its latest pause), or None when the team holds by itself."""
+    kinds = ("paused_by_operator", "resumed_by_operator")
+    last = session.scalar(
+        select(EventRecord)
+        .where(EventRecord.mission_id == mission_id, EventRecord.kind.in_(kinds))
+        .order_by(EventRecord.id.desc())
+        .limit(1)
+    )
+    if last is None or last.kind != "paused_by_operator":
+        return None
+    return str(last.data.get("operator") or "an operator")
 
 
 def _control(taken: list[Intervention], open_id: int | None) -> dict[str, Any] | None:
