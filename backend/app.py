@@ -24,7 +24,7 @@ from backend.errors import install_error_handlers
 from backend.guard import RequestGuard, SecurityHeaders, SocketTokenWatch
 from backend.heavy import HeavyWork
 from backend.missions.manager import MissionManager
-from backend.routers import auth, exports, health, maps, metrics, missions, plans
+from backend.routers import alerts, auth, exports, health, maps, metrics, missions, plans
 from backend.routers import viewer as viewer_routes  # the 3-D view and its bridge
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
@@ -169,7 +169,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]
         )
     api = APIRouter(prefix=API_PREFIX)
-    for module in (health, auth, maps, plans, missions, metrics, exports):
+    for module in (health, auth, maps, plans, missions, alerts, metrics, exports):
         api.include_router(module.router)
     api.include_router(viewer_routes.router)  # /api/v1/viewer
     app.include_router(api)

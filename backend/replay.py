@@ -9,7 +9,7 @@ a long mission. A module missing from a frame (its link was down) keeps its last
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -18,11 +18,12 @@ from sqlalchemy import String, cast, select
 from sqlalchemy.orm import Session
 
 from backend.errors import Conflict, NotFound
+from backend.missions.alerts import alert_dict
 from backend.missions.state import ACTIVE
 from fleet.geometry import MODULES
 from fleet.telemetry import ModuleTelemetry, TeamTelemetry
 from storage.metrics import merge_intervals, stored_holds, stored_replans
-from storage.models import EventRecord, Intervention, MissionRecord, SegmentExecution, TelemetrySample
+from storage.models import AlertRecord, EventRecord, Intervention, MissionRecord, SegmentExecution, TelemetrySample
 
 FloatArray = NDArray[np.float64]
 MODES = ("assembled", "flying", "landed")
@@ -49,6 +50,8 @@ class Replay:
     """Spans taken over or held for an operator, merged where they overlap (as the mission's own AR merges
     them): what the autonomy ratio discounts."""
     replans: list[dict[str, Any]]
+    alerts: list[dict[str, Any]] = field(default_factory=list)
+    """The mission's alerts (``AlertRead``), oldest first: a replay shows those raised by its moment."""
 
     def index_at(self, t_s: float) -> int:
         """The last frame at or before ``t_s`` (the first before the first)."""
@@ -133,6 +136,7 @@ class Replay:
             "segments": self.segments,
             "held": [[round(a, 3), round(b, 3)] for a, b in self.held],
             "replans": self.replans,
+            "alerts": self.alerts,
         }
 
 
@@ -168,6 +172,12 @@ def load_replay(session: Session, mission_id: int) -> Replay:
         segments=_segments(session, mission_id),
         held=merge_intervals(held, duration),
         replans=stored_replans(session, mission_id, with_time=True),
+        alerts=[
+            alert_dict(a)
+            for a in session.scalars(
+                select(AlertRecord).where(AlertRecord.mission_id == mission_id).order_by(AlertRecord.id)
+            )
+        ],
     )
 
 

@@ -357,6 +357,35 @@ class MissionRead(Model):
     )
 
 
+class AlertConsequence(Model):
+    t_s: float = Field(description="mission time (s)")
+    text: str
+
+
+class AlertRead(Model):
+    """One root cause of a mission's trouble, with what followed from it; the same on every console."""
+
+    id: int
+    mission_id: int
+    key: str = Field(examples=["fault:rover2:link_lost"], description="the cause: one open alert per key")
+    level: Literal["critical", "warning"]
+    module: str | None = None
+    text: str = Field(examples=["Link lost to rover2"])
+    consequences: list[AlertConsequence] = Field(
+        default_factory=list,
+        examples=[[{"t_s": 12.4, "text": "fly formation failed: no heartbeat from rover2 for 1.5 s"}]],
+    )
+    raised_t_s: float = Field(description="mission time (s) it was raised")
+    raised_at: datetime | None = None
+    cleared_t_s: float | None = Field(None, description="mission time its incident ended (resumed, handed back)")
+    acked_by: str | None = Field(None, description="who acknowledged it")
+    acked_at: datetime | None = None
+
+
+class AlertList(Model):
+    alerts: list[AlertRead]
+
+
 class ReplayModule(Model):
     """One module's columns: entry ``k`` is the module at frame ``k`` (its last report, when it had none then)."""
 
@@ -385,6 +414,7 @@ class ReplayRead(Model):
     segments: list[dict[str, Any]] = Field(description="each command: index, kind, mode, state, started_t_s, ended_t_s")
     held: list[list[float]] = Field(description="[start, end] spans taken over or held for an operator (s)")
     replans: list[ReplanBody] = Field(default_factory=list)
+    alerts: list[AlertRead] = Field(default_factory=list, description="the mission's alerts, oldest first")
 
 
 class MissionList(Model):
@@ -408,6 +438,14 @@ class InterventionAction(Model):
     module: Literal["scout", "rover1", "rover2", "rover3", "rover4", "payload"] | None = Field(
         None, description="the module taken over; null for the whole team"
     )
+
+
+class InterventionReason(Model):
+    """The reason of a take-over, given after it (a take-over is one press; the words may follow)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    reason: str = Field(min_length=1, max_length=2000, examples=["rover2 drifted towards the ditch"])
 
 
 class InterventionRead(Model):
@@ -723,6 +761,7 @@ TableName = Literal[
     "events",
     "telemetry",
     "interventions",
+    "alerts",
     "docking_attempts",
     "mission_metrics",
 ]

@@ -37,10 +37,12 @@ Layouts
   ``/harp/segments``            ``harp.SegmentExecution`` segment execution, at its start
   ``/harp/interventions``       ``harp.Intervention``     intervention, at its start (end inside)
   ``/harp/docking``             ``harp.DockingAttempt``   docking attempt
+  ``/harp/alerts``              ``harp.Alert``            alert, at its raising (consequences inside)
   ``/harp/plan/route``          ``foxglove.PosesInFrame`` the planned route's points, once at the start
   ============================  ========================  ====================================================
 
-  Messages are written in log-time order (ties: route, telemetry, events, segments, interventions, docking).
+  Messages are written in log-time order (ties: route, telemetry, events, segments, interventions, docking,
+  alerts).
   A metadata record ``harp.mission`` holds the mission's ids, fleet, state, times, time origin and the map's
   geo origin.
 
@@ -107,6 +109,7 @@ TABLES: tuple[str, ...] = (
     "segment_executions",
     "docking_attempts",
     "interventions",
+    "alerts",
     "events",
     "telemetry",
     "mission_metrics",
@@ -121,6 +124,7 @@ ORDER_BY: dict[str, tuple[str, ...]] = {
     "segment_executions": ("mission_id", "index", "attempt", "id"),
     "docking_attempts": ("mission_id", "t_s", "id"),
     "interventions": ("mission_id", "started_t_s", "id"),
+    "alerts": ("mission_id", "raised_t_s", "id"),
     "events": ("mission_id", "t_s", "id"),
     "telemetry": ("mission_id", "t_s", "id"),
     "mission_metrics": ("mission_id",),
@@ -682,6 +686,7 @@ def _mission_messages(
         rows_of("segment_executions", "started_t_s", "/harp/segments", "harp.SegmentExecution"),
         rows_of("interventions", "started_t_s", "/harp/interventions", "harp.Intervention"),
         rows_of("docking_attempts", "t_s", "/harp/docking", "harp.DockingAttempt"),
+        rows_of("alerts", "raised_t_s", "/harp/alerts", "harp.Alert"),
         key=lambda message: message[0],
     )
 

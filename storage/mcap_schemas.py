@@ -129,6 +129,24 @@ INTERVENTION = _object(
     ["started_t_s", "reason", "operator"],
 )
 
+ALERT = _object(
+    "harp.Alert",
+    "One root cause of the mission's trouble, at its raising, with what followed (consequences) and who "
+    "acknowledged it",
+    {
+        "raised_t_s": NUMBER,
+        "key": STRING,
+        "level": STRING,
+        "module": NULLABLE_STRING,
+        "text": STRING,
+        "consequences": {"type": "array"},
+        "cleared_t_s": NULLABLE_NUMBER,
+        "acked_by": NULLABLE_STRING,
+        "acked_at": NULLABLE_STRING,
+    },
+    ["raised_t_s", "key", "level", "text"],
+)
+
 DOCKING_ATTEMPT = _object(
     "harp.DockingAttempt",
     "One vertical docking attempt: touchdown error to the rover formation's centre and the locks",
@@ -171,6 +189,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         TELEMETRY,
         EVENT,
         INTERVENTION,
+        ALERT,
         DOCKING_ATTEMPT,
         SEGMENT,
     )

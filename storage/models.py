@@ -317,6 +317,30 @@ class CommandReceipt(Base):
     created_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
 
 
+class AlertRecord(Base):
+    """One alert of a mission: a root cause, with what followed from it (``backend.missions.alerts``).
+
+    ``consequences``: ``[{"t_s", "text"}]`` in order. Cleared (``cleared_t_s``) when its incident ended;
+    acknowledged (``acked_by``, ``acked_at``) by one operator, for every console."""
+
+    __tablename__ = "alerts"
+    __table_args__ = (Index("ix_alerts_mission_cleared", "mission_id", "cleared_t_s"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    mission_id: Mapped[int] = mapped_column(ForeignKey("missions.id", ondelete="CASCADE"))
+    key: Mapped[str] = mapped_column(String(100))
+    level: Mapped[str] = mapped_column(String(8))
+    """critical or warning."""
+    module: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    text: Mapped[str] = mapped_column(Text)
+    consequences: Mapped[list[Any]] = mapped_column(JSON, default=list)
+    raised_t_s: Mapped[float] = mapped_column(Float)
+    raised_at: Mapped[datetime] = mapped_column(UTCDateTime(), default=utcnow)
+    cleared_t_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    acked_by: Mapped[str | None] = mapped_column(String(100), nullable=True)
+    acked_at: Mapped[datetime | None] = mapped_column(UTCDateTime(), nullable=True)
+
+
 class ViewerSelection(Base):
     """What the 3-D view shows, one row shared by every server process (each runs its own viser view and
     follows this row): the last process to change the view or receive a pick bumps ``version``."""

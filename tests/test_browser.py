@@ -390,6 +390,16 @@ def press(page, selector: str, timeout: float = 30_000) -> None:
     page.click(selector, force=True)
 
 
+def hold(page, selector: str, ms: int = 1_200) -> None:
+    """Press and hold a control with the mouse (TAKE OVER takes over only when held), once it can be pressed."""
+    until(page, f"() => ({PRESSABLE})({json.dumps(selector)}) === ''")
+    box = page.locator(selector).bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.wait_for_timeout(ms)
+    page.mouse.up()
+
+
 def _viewer(page, timeout_s: float = 30.0):
     """The 3-D view's iframe, once it has loaded (after a reconnection it is loading again for a moment)."""
     deadline = time.monotonic() + timeout_s
@@ -622,7 +632,7 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     laptop.context.close()
     page.select_option("#intervention-module", "payload")
     page.fill("#intervention-reason", "final formation adjustment before docking")
-    press(page, "#intervention-button")
+    hold(page, "#intervention-button")
     until(page, "() => document.querySelector('#intervention-button').textContent === 'HAND BACK'")
     until(page, "() => parseFloat(document.querySelector('#top-ar').textContent) < 100", timeout=10_000)
     until(page, "() => document.querySelector('#top-control').textContent.startsWith('bootstrap admin · payload')")

@@ -22,6 +22,7 @@ from storage.log_exports import TABLES, ExportFilter, export_mission, export_tab
 from storage.mcap_schemas import SCHEMAS
 from storage.metrics import MissionNotFound, store_mission_metrics
 from storage.models import (
+    AlertRecord,
     Base,
     DockingAttemptRecord,
     EventRecord,
@@ -97,6 +98,13 @@ def write_missions(session, add_mission) -> tuple[int, int]:
         ]
     )
     session.add(Intervention(mission_id=a.id, started_t_s=1.0, ended_t_s=1.5, reason="align", operator="ana"))
+    session.add(
+        AlertRecord(
+            mission_id=a.id, key="docking", level="critical", module="payload", text="Docking is failing",
+            consequences=[{"t_s": 1.0, "text": "the team holds and asks for an operator (align)"}], raised_t_s=0.9,
+            cleared_t_s=1.5, acked_by="ana",
+        )
+    )  # fmt: skip
     session.add_all(
         [
             DockingAttemptRecord(
@@ -282,6 +290,7 @@ EXPECTED_COUNTS = {
     "segment_executions": 3,
     "docking_attempts": 2,
     "interventions": 1,
+    "alerts": 1,
     "events": 4,
     "telemetry": 15,
     "mission_metrics": 1,
@@ -345,6 +354,7 @@ def test_mcap_topics_schemas_and_counts(db_session_factory, missions):
         "/harp/events": ("harp.Event", 4),
         "/harp/segments": ("harp.SegmentExecution", 3),
         "/harp/interventions": ("harp.Intervention", 1),
+        "/harp/alerts": ("harp.Alert", 1),
         "/harp/docking": ("harp.DockingAttempt", 2),
     }
     for module in MODULES:

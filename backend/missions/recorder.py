@@ -14,14 +14,23 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy import insert, update
 from sqlalchemy.orm import Session, sessionmaker
 
+from backend.missions import alerts
 from fleet.commands import Command
 from fleet.telemetry import FleetEvent, TeamTelemetry
-from storage.models import DockingAttemptRecord, EventRecord, MissionRecord, SegmentExecution, TelemetrySample
+from storage.models import (
+    AlertRecord,
+    DockingAttemptRecord,
+    EventRecord,
+    MissionRecord,
+    SegmentExecution,
+    TelemetrySample,
+)
 
 log = logging.getLogger("harp.recorder")
 
@@ -69,11 +78,14 @@ class Recorder:
         self.period_s = 1.0 / telemetry_rate_hz
         self._last_sample_t = -1e9
         self._writer: TelemetryWriter | None = None
+        self.on_alert: Callable[[dict[str, Any]], None] | None = None
+        """Told of every alert an event raised or changed (the run streams them to the page)."""
 
     def events(self, events: list[FleetEvent], command_index: int | None) -> None:
         if not events:
             return
         with self.sessions() as session, session.begin():
+            changed: dict[int, AlertRecord] = {}
             for event in events:
                 session.add(
                     EventRecord(
@@ -84,6 +96,8 @@ class Recorder:
                         data={**event.data, "seq": event.seq, "command_id": event.command_id},
                     )
                 )
+                for row in alerts.apply(session, self.mission_id, event.t_s, event.kind, event.module, event.data):
+                    changed[row.id] = row
                 if event.kind == "docking_attempt":
                     a = event.data
                     session.add(
@@ -97,11 +111,21 @@ class Recorder:
                             success=bool(a.get("success", False)),
                         )
                     )
+            told = [alerts.alert_dict(r) for r in changed.values()]
+        self._tell(told)
 
     def note(self, t_s: float, kind: str, data: dict[str, Any] | None = None, module: str | None = None) -> None:
         """An executor's own event (state changes, operator actions)."""
         with self.sessions() as session, session.begin():
             session.add(EventRecord(mission_id=self.mission_id, t_s=t_s, kind=kind, module=module, data=data or {}))
+            told = [alerts.alert_dict(r) for r in alerts.apply(session, self.mission_id, t_s, kind, module, data or {})]
+        self._tell(told)
+
+    def _tell(self, told: list[dict[str, Any]]) -> None:
+        """The alerts an event changed, once committed, to ``on_alert`` (the run streams them)."""
+        if self.on_alert is not None:
+            for alert in told:
+                self.on_alert(alert)
 
     def telemetry(self, frames: list[TeamTelemetry]) -> None:
         """Queue the frames due at the recording rate for the writer thread."""

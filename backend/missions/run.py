@@ -176,6 +176,7 @@ class MissionRun:
         self.recorder = Recorder(services.sessions, record.id, services.telemetry_rate_hz, services.owner)
         self.stream: Broadcast[str] = Broadcast()
         """Messages for WebSocket clients, serialized once as JSON text however many clients listen."""
+        self.recorder.on_alert = lambda alert: self._publish({"type": "alert", "data": alert})
         self.state = MissionState.RUNNING
         self.phase = "starting"
         self.adapter: FleetAdapter | None = None

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import json
+import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any, Literal
 
@@ -28,6 +32,7 @@ from backend.schemas import (
     GoalChanged,
     InterventionAction,
     InterventionRead,
+    InterventionReason,
     IsoTime,
     MissionList,
     MissionMetricsRead,
@@ -288,6 +293,34 @@ async def intervention(
     )  # fmt: skip
 
 
+@router.patch(
+    "/{mission_id}/interventions/{intervention_id}",
+    response_model=InterventionRead,
+    responses=READ_ERRORS,
+    summary="Give the reason of a take-over after it: recorded on the intervention, and as an event with who gave it",
+)
+def give_reason(
+    mission_id: PathId, intervention_id: PathId, body: InterventionReason, ctx: ContextDep, caller: CallerDep
+) -> InterventionRead:
+    with ctx.sessions() as session, session.begin():
+        row = session.get(Intervention, intervention_id)
+        if row is None or row.mission_id != mission_id:
+            raise NotFound(f"intervention {intervention_id} of mission {mission_id} not found")
+        row.reason = body.reason
+        t = row.ended_t_s if row.ended_t_s is not None else service.mission_time(session, ctx.missions, mission_id)
+        session.add(
+            EventRecord(
+                mission_id=mission_id,
+                t_s=t,
+                kind="intervention_reason",
+                module=row.module,
+                data={"intervention_id": row.id, "reason": body.reason, "by": caller.person},
+            )
+        )
+        session.flush()
+        return InterventionRead.model_validate(row, from_attributes=True)
+
+
 @router.get(
     "/{mission_id}/interventions",
     response_model=list[InterventionRead],
@@ -350,14 +383,40 @@ async def stream(websocket: WebSocket, mission_id: PathId) -> None:
         await websocket.close()
 
 
+STREAM_HEARTBEAT_S = 2.0
+"""A stream silent this long sends ``{"type": "heartbeat"}``: a page tells a quiet mission from a dead link."""
+HEARTBEAT = json.dumps({"type": "heartbeat"})
+
+
 async def _relay(websocket: WebSocket, snapshot: dict[str, Any], messages: AsyncIterator[str]) -> None:
+    sending = asyncio.Lock()
+    last_sent = time.monotonic()
+
+    async def send(text: str) -> None:
+        nonlocal last_sent
+        async with sending:
+            await websocket.send_text(text)
+            last_sent = time.monotonic()
+
+    async def beat() -> None:
+        while True:
+            await asyncio.sleep(STREAM_HEARTBEAT_S / 4)
+            if time.monotonic() - last_sent >= STREAM_HEARTBEAT_S:
+                await send(HEARTBEAT)
+
+    beating = asyncio.create_task(beat())
     try:
-        await websocket.send_json(snapshot)
+        await send(json.dumps(snapshot, default=str))
         async for message in messages:
-            await websocket.send_text(message)
+            await send(message)
+        beating.cancel()
         await websocket.close()
     except WebSocketDisconnect:
         pass
+    finally:
+        beating.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):  # a heartbeat into a closed socket
+            await beating
 
 
 def _snapshot_of(mission: MissionRead) -> dict[str, Any]:

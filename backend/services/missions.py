@@ -214,6 +214,14 @@ def mission_read(
     }
 
 
+def mission_time(session: Session, manager: MissionManager, mission_id: int) -> float:
+    """The mission's clock now: its run's, or as last stored."""
+    run = manager.get(mission_id)
+    if run is not None:
+        return float(run.t_s)
+    return float(session.scalar(select(MissionRecord.mission_time_s).where(MissionRecord.id == mission_id)) or 0.0)
+
+
 def _paused_by(session: Session, mission_id: int) -> str | None:
     """Who paused a paused mission (its latest pause), or None when the team holds by itself."""
     kinds = ("paused_by_operator", "resumed_by_operator")

@@ -1,8 +1,11 @@
 /* What the page tells the operator.
  *
  * Banners: the state of things now (server lost, the team asks for an operator), shown while true.
- * Alerts: every warning and fault, kept until the operator acknowledges it (also across a reload), with its
- * time, module and an unread count; a critical one flashes the alert button and beeps until acknowledged. */
+ * Alerts: every warning and fault, kept until acknowledged, with its time, module and an unread count; a
+ * critical one flashes the alert button and beeps until acknowledged. A mission's alerts are the server's:
+ * one per root cause with what followed from it, acknowledged through the API and the same on every console.
+ * The page keeps its own only for what the server cannot say (the server itself lost, a low battery seen
+ * here), in this browser's storage. */
 import { $, el } from "./dom.js";
 
 export const Banners = {
@@ -39,8 +42,23 @@ export const Alerts = {
   },
   save() {
     this.items = this.items.slice(-KEEP);
-    try { localStorage.setItem(STORE, JSON.stringify(this.items)); } catch { /* storage full or off: keep in memory */ }
+    const local = this.items.filter((a) => !a.server);
+    try { localStorage.setItem(STORE, JSON.stringify(local)); } catch { /* storage full or off: keep in memory */ }
   },
+  /** Acknowledges a server's alert, and whether this caller may (set by main.js: the API module imports this one). */
+  serverAck: async () => {},
+  canAck: () => false,
+  acking: new Set(), // ids of server alerts whose acknowledgement is on its way
+  /** The server's alerts of mission ``missionId``, as it holds them now. */
+  sync(missionId, alerts) {
+    const fresh = new Map(alerts.map((a) => [a.id, a]));
+    this.items = this.items.filter((a) => !(a.server && a.mission === missionId && fresh.has(a.server)));
+    for (const a of alerts) this.items.push({ ...fromServer(a), acked: a.acked_by !== null || this.acking.has(a.id) });
+    this.items.sort((a, b) => a.at - b.at);
+    this.render();
+  },
+  /** One alert the server raised or changed (from the mission stream). */
+  upsert(alert) { this.sync(alert.mission_id, [alert]); },
   /** Raise the alert ``key``: once per occurrence of its condition. While the condition lasts (not cleared), the
    * alert's text follows it until acknowledged, and an acknowledged one stays quiet; once cleared, it can come
    * back as a new alert. */
@@ -66,14 +84,20 @@ export const Alerts = {
   },
   ack(id) {
     const alert = this.items.find((a) => a.id === id);
-    if (alert) alert.acked = true;
+    if (!alert) return;
+    if (alert.server) {
+      if (alert.acked || !this.canAck()) return;
+      const id = alert.server;
+      this.acking.add(id); // a poll answered before the acknowledgement lands does not bring it back
+      this.serverAck(id).then((fresh) => { this.acking.delete(id); if (fresh) this.upsert(fresh); })
+        .catch(() => { this.acking.delete(id); alert.acked = false; this.render(); });
+    }
+    alert.acked = true; // shown at once; for a server's alert its answer says who acknowledged it
     this.save();
     this.render();
   },
   ackAll() {
-    this.items.forEach((a) => { a.acked = true; });
-    this.save();
-    this.render();
+    this.items.filter((a) => !a.acked).forEach((a) => this.ack(a.id));
   },
   unread() { return this.items.filter((a) => !a.acked); },
 
@@ -93,12 +117,24 @@ export const Alerts = {
     el("span", { class: "t", text: new Date(a.at).toLocaleTimeString() }),
     el("span", { class: "lvl", text: a.level === "critical" ? "CRITICAL" : "warning" }),
     el("span", { class: "mod", text: a.module || "team" }),
-    el("span", { class: "txt", text: a.text + (a.cleared ? ` (cleared ${new Date(a.cleared).toLocaleTimeString()})` : "") }),
-    a.acked ? el("span", { class: "muted", text: "acknowledged" }) : el("button", { type: "button", text: "Acknowledge", onclick: () => this.ack(a.id) })));
+    el("span", { class: "txt" }, a.text + (a.cleared ? " (cleared)" : ""),
+      ...(a.consequences || []).map((c) => el("small", { class: "then", text: `→ ${c.t_s.toFixed(1)} s: ${c.text}` }))),
+    a.acked ? el("span", { class: "muted", text: a.ackedBy ? `acknowledged by ${a.ackedBy}` : "acknowledged" })
+      : a.server && !this.canAck() ? el("span", { class: "muted", text: "for an operator", title: "An operator acknowledges the team's alerts, for every console" })
+        : el("button", { type: "button", text: "Acknowledge", onclick: () => this.ack(a.id) })));
     list.replaceChildren(...(rows.length ? rows : [el("li", { class: "muted", text: "No alerts." })]));
     Alarm.set(critical);
   },
 };
+
+/** A server's alert as the panel lists it: ``server`` is its id, ``at`` when it was raised. */
+function fromServer(a) {
+  return {
+    id: `s${a.id}`, server: a.id, mission: a.mission_id, key: a.key, level: a.level, module: a.module, text: a.text,
+    consequences: a.consequences, at: a.raised_at ? Date.parse(a.raised_at) : Date.now(),
+    cleared: a.cleared_t_s === null ? null : a.cleared_t_s, acked: a.acked_by !== null, ackedBy: a.acked_by,
+  };
+}
 
 /** A beep every two seconds while a critical alert waits (only once the operator has used the page: browsers
  * allow sound after a user gesture). */

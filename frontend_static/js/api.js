@@ -45,18 +45,34 @@ export const Auth = {
   },
 };
 
-export async function api(path, { method = "GET", json } = {}) {
-  const headers = { ...Auth.headers() };
+/** Seconds a request may take before the page stops waiting (the heavy ones, maps and plans, pass their own). */
+export const REQUEST_TIMEOUT_S = 15;
+/** Plans, comparisons and mission starts compute on a busy pool: minutes on a big site. */
+export const HEAVY_TIMEOUT_S = 600;
+
+/** ``fetch`` that gives up after ``timeoutS``: an ApiError 0 then, as when the server cannot be reached. */
+export async function fetchWithin(url, init = {}, timeoutS = REQUEST_TIMEOUT_S) {
+  const controller = new AbortController();
+  const timer = setTimeout(() => controller.abort(), timeoutS * 1000);
+  try {
+    return await fetch(url, { ...init, signal: controller.signal });
+  } catch {
+    throw new ApiError(0, controller.signal.aborted ? `no answer from the server within ${timeoutS} s` : "the server cannot be reached");
+  } finally { clearTimeout(timer); }
+}
+
+export async function api(path, { method = "GET", json, headers: extra = {}, timeoutS = REQUEST_TIMEOUT_S } = {}) {
+  const headers = { ...Auth.headers(), ...extra };
   let body;
   if (json !== undefined) { headers["Content-Type"] = "application/json"; body = JSON.stringify(json); }
   let response;
   try {
-    response = await fetch(API + path, { method, headers, body });
-  } catch {
-    Connection.lost();
-    throw new ApiError(0, "the server cannot be reached");
+    response = await fetchWithin(API + path, { method, headers, body }, timeoutS);
+  } catch (err) {
+    if (err.message === "the server cannot be reached") Connection.lost();
+    throw err;
   }
-  Connection.ok();
+  Connection.answered();
   if (response.status === 401) return Auth.ask("Your token is not valid any more: log in again.");
   const text = await response.text();
   let data = null;
@@ -68,37 +84,70 @@ export async function api(path, { method = "GET", json } = {}) {
   return data;
 }
 
-/** The server connection: health polled every 4 s; commands are disabled while it is lost (``harp:connection``
- * tells the rest of the page). */
+const HEALTH_EVERY_S = 1;
+const HEALTH_TIMEOUT_S = 2;
+/** Silence after which the server is degraded (an answer is late), then lost (commands are disabled). */
+export const DEGRADED_AFTER_S = 2.5;
+export const LOST_AFTER_S = 4.5;
+
+/** The server connection, from answers: ``/health`` is asked every second, and any answer counts. Late
+ * answers make it degraded, then lost; a refused connection makes it lost at once. ``harp:connection`` tells
+ * the rest of the page when it is lost or back. */
 export const Connection = {
   up: null,
-  ok() {
-    if (this.up === false) {
-      Banners.flash("Connection to the server is back.", "info");
-      Alerts.clear("server");
-    }
-    if (this.up !== true) this.changed(true);
-    Banners.clear("server");
-    const pill = $("#server-status");
-    pill.className = "pill pill-ok";
-    pill.textContent = "server: connected";
+  level: "connecting", // connected | degraded | lost
+  lastAnswerAt: performance.now(),
+  asking: false,
+  answered() {
+    this.lastAnswerAt = performance.now();
+    this.show("connected");
   },
-  lost() {
-    if (this.up !== false) {
+  lost() { this.show("lost"); },
+  /** Judge the silence since the last answer (called twice a second). */
+  judge() {
+    const silent = (performance.now() - this.lastAnswerAt) / 1000;
+    if (silent > LOST_AFTER_S) this.show("lost");
+    else if (silent > DEGRADED_AFTER_S && this.level === "connected") this.show("degraded");
+    this.renderPill(silent);
+  },
+  show(level) {
+    const was = this.level;
+    this.level = level;
+    if (level === "lost" && was !== "lost") {
       Banners.show("server", "bad", "Lost contact with the mission-control server. Retrying… Commands cannot be sent until it is back.");
       Alerts.raise("server", "critical", "Lost contact with the mission-control server");
       this.changed(false);
     }
+    if (level === "connected" && was !== "connected") {
+      if (was === "lost") { Banners.flash("Connection to the server is back.", "info"); Alerts.clear("server"); }
+      Banners.clear("server");
+      if (this.up !== true) this.changed(true);
+    }
+    document.body.dataset.server = level;
+    this.renderPill((performance.now() - this.lastAnswerAt) / 1000);
+  },
+  renderPill(silent) {
     const pill = $("#server-status");
-    pill.className = "pill pill-bad";
-    pill.textContent = "server: LOST";
+    const late = silent >= 1.5 ? ` · ${silent < 10 ? silent.toFixed(1) : Math.round(silent)} s` : "";
+    pill.className = `pill ${{ connected: "pill-ok", degraded: "pill-wait", lost: "pill-bad" }[this.level] || "pill-wait"}`;
+    pill.textContent = { connected: "server: connected", degraded: `server: slow${late}`, lost: `server: LOST${late}` }[this.level] || "server: connecting…";
+    pill.title = this.level === "connected" ? "The server answers" : `No answer from the server for ${silent.toFixed(1)} s`;
   },
   changed(up) {
     this.up = up;
     document.body.classList.toggle("server-lost", !up);
     document.dispatchEvent(new CustomEvent("harp:connection", { detail: { up } }));
   },
+  /** One health question at a time: a hung server is not asked again and again. */
   async poll() {
-    try { await api("/health"); } catch { /* lost() already said so */ }
+    if (this.asking) return;
+    this.asking = true;
+    try { await api("/health", { timeoutS: HEALTH_TIMEOUT_S }); } catch { /* judge() tells how long it is silent */ }
+    finally { this.asking = false; }
+  },
+  start() {
+    setInterval(() => this.poll(), HEALTH_EVERY_S * 1000);
+    setInterval(() => this.judge(), 500);
+    return this.poll();
   },
 };

@@ -46,13 +46,13 @@ export function renderFleet() {
   body.replaceChildren(...modules.map((x) => fleetRow(x, live)));
   const used = modules.reduce((sum, x) => sum + x.energy_used_wh, 0);
   const against = energyAgainstPlan(state.commands, m ? m.current_segment ?? m.last_completed_segment : null, used);
-  const ahead = live && against !== null && against.ahead;
+  // while the team holds (paused, taken over, waiting) it hovers on the spot: not an overrun of the plan. The
+  // alert is the server's reserve check, which leaves holds out; this line only shows the figure.
+  const ahead = live && m.state === "running" && !m.control && against !== null && against.ahead;
   const warning = $("#fleet-warning");
   warning.hidden = !ahead;
   if (ahead) {
-    const text = `Energy ahead of plan: ${fmt(against.used, 1)} Wh used, ${fmt(against.planned, 1)} Wh planned to the end of this command (${Math.round(100 * against.ratio)} %)`;
-    warning.textContent = text;
-    Alerts.raise(`energy:${m.id}`, "warning", text);
+    warning.textContent = `Energy ahead of plan: ${fmt(against.used, 1)} Wh used, ${fmt(against.planned, 1)} Wh planned to the end of this command (${Math.round(100 * against.ratio)} %)`;
   }
 }
 
@@ -66,14 +66,14 @@ function fleetRow(x, live) {
   const lost = x.link !== "ok";
   return el("tr", { "data-module": x.module, class: lost ? "lost" : "" },
     el("td", { text: x.module }),
-    el("td", { class: x.mode === "flying" ? "mode-air" : "mode-ground", text: x.mode }),
+    el("td", { class: `live ${x.mode === "flying" ? "mode-air" : "mode-ground"}`, text: x.mode }),
     el("td", { class: "live" },
       el("span", { class: `battery${soc < LOW_SOC ? " low" : ""}` }, el("div", { style: `width:${(100 * soc).toFixed(0)}%` })),
       `${(100 * soc).toFixed(0)} %`,
       el("small", { text: left === null ? "" : ` ${fmt(left, 0)} Wh${timeLeft === null ? "" : ` · ${duration(timeLeft)}`}`,
         title: "energy left, and the time it lasts at the present draw" })),
     el("td", { class: "live" }, el("span", { class: lost ? "link-lost" : "link-ok", text: lost ? "LOST" : "ok" })),
-    el("td", {}, x.locks.length ? x.locks.map((on) => el("span", { class: `lock${on ? " on" : ""}`, title: on ? "engaged" : "open" })) : el("span", { class: "muted", text: "–" })));
+    el("td", { class: "live" }, x.locks.length ? x.locks.map((on) => el("span", { class: `lock${on ? " on" : ""}`, title: on ? "engaged" : "open" })) : el("span", { class: "muted", text: "–" })));
 }
 
 function batteryAlerts(module, soc) {

@@ -6,7 +6,7 @@ import { Alerts } from "./alerts.js";
 export const SHORTCUTS = [
   ["P", "pause the mission", "#btn-pause"],
   ["R", "resume the mission", "#btn-resume"],
-  ["T", "take over / hand back", "#intervention-button"],
+  ["T", "take over (hold) / hand back", "#intervention-button"],
   ["A", "acknowledge every alert", null],
   ["?", "show or hide these keys", null],
 ];
@@ -15,10 +15,13 @@ function typing(target) {
   return target instanceof HTMLElement && (target.isContentEditable || ["INPUT", "TEXTAREA", "SELECT"].includes(target.tagName));
 }
 
-export function wireKeys() {
+/** ``holds``: key -> {start, cancel} of a control that acts only while its key is held (take over). */
+export function wireKeys(holds = {}) {
+  document.addEventListener("keyup", (event) => holds[event.key.toUpperCase()]?.cancel(event.timeStamp));
   document.addEventListener("keydown", (event) => {
     if (event.ctrlKey || event.metaKey || event.altKey || typing(event.target) || $("#login").open) return;
     const key = event.key.toUpperCase();
+    if (holds[key]) { event.preventDefault(); if (!event.repeat) holds[key].start(event.timeStamp); return; }
     if (key === "?") { $("#keys").hidden = !$("#keys").hidden; event.preventDefault(); return; }
     if (key === "A") { Alerts.ackAll(); event.preventDefault(); return; }
     const shortcut = SHORTCUTS.find(([k, , selector]) => k === key && selector);

@@ -2,14 +2,16 @@
  * WebSocket API under /api/v1 (and the 3-D view at /viser). This module wires the parts and starts the page. */
 import { $, el } from "./dom.js";
 import { Auth, Connection, api } from "./api.js";
-import { Banners, wireAlerts } from "./alerts.js";
+import { Alerts, Banners, wireAlerts } from "./alerts.js";
 import { loadMissions } from "./analysis.js";
 import { ACTIVE, loadServerConfig } from "./config.js";
 import { wireFence } from "./fence.js";
 import { renderFleet } from "./fleet.js";
 import { SHORTCUTS, wireKeys } from "./keys.js";
 import { chooseMap, loadMaps, uploadMap } from "./maps.js";
-import { changeGoal, createMission, followMission, missionAction, refreshMission, renderMission, toggleIntervention, watchNewMissions } from "./mission.js";
+import {
+  changeGoal, createMission, followMission, missionAction, refreshMission, renderMission, sendReason, refreshAlerts, toggleIntervention, watchNewMissions, watchStream, wireHold,
+} from "./mission.js";
 import { ViewerEvents, addStartRow, renderPlanStatus, showPlan, startPicking, submitPlan } from "./plan.js";
 import { state } from "./state.js";
 import { gateStaticControls, renderTelemetryAge } from "./status.js";
@@ -37,14 +39,18 @@ function wire() {
   $("#btn-resume").addEventListener("click", () => missionAction("resume"));
   $("#btn-abort").addEventListener("click", () => missionAction("abort"));
   $("#goal-change").addEventListener("submit", changeGoal);
-  $("#intervention-button").addEventListener("click", toggleIntervention);
+  const takeOver = wireHold($("#intervention-button"), "t", toggleIntervention);
+  $("#intervention-reason").addEventListener("keydown", (e) => { if (e.key === "Enter") { e.preventDefault(); sendReason(); } });
+  $("#intervention-reason").addEventListener("change", sendReason);
   $("#filter-form").addEventListener("submit", (e) => loadMissions(e).catch(Banners.error));
   $("#viewer").addEventListener("error", () => Banners.show("viewer", "warn", "The 3-D view could not be loaded."));
   for (const list of document.querySelectorAll("[data-keys]")) {
     list.replaceChildren(...SHORTCUTS.map(([key, what]) => el("li", {}, el("kbd", { text: key }), ` ${what}`)));
   }
   wireAlerts();
-  wireKeys();
+  Alerts.serverAck = (id) => api(`/alerts/${id}/ack`, { method: "POST" });
+  Alerts.canAck = () => Auth.can("operator");
+  wireKeys({ T: takeOver });
   wireSurvey();
   wireFence();
   wireReplay();
@@ -59,6 +65,16 @@ function reconnectViewer() {
   if (state.mission && Auth.can("operator")) api("/viewer", { method: "PUT", json: { mission_id: state.mission.id } }).catch(() => {});
 }
 
+/** ``fn`` for a timer: not started again while its last call waits (a hung server is asked once, not 30 times). */
+function single(fn) {
+  let busy = false;
+  return async () => {
+    if (busy) return;
+    busy = true;
+    try { await fn(); } catch { /* the connection pill and banners say what is wrong */ } finally { busy = false; }
+  };
+}
+
 async function main() {
   $("#login-form").addEventListener("submit", (event) => {
     event.preventDefault();
@@ -70,11 +86,11 @@ async function main() {
   gateStaticControls();
   renderMission();
   renderFleet();
-  await Connection.poll();
-  setInterval(() => Connection.poll(), 4000);
-  setInterval(() => { if (state.mission && ACTIVE.has(state.mission.state)) refreshMission().catch(() => {}); }, 1000);
-  setInterval(() => renderTelemetryAge(), 500);
-  setInterval(() => watchNewMissions().catch(() => {}), 5000);
+  await Connection.start();
+  setInterval(single(() => (state.mission && ACTIVE.has(state.mission.state) ? refreshMission() : null)), 1000);
+  setInterval(() => { renderTelemetryAge(); watchStream(); }, 500);
+  setInterval(single(watchNewMissions), 5000);
+  setInterval(single(refreshAlerts), 2000);
   ViewerEvents.open();
   try { await loadMaps(); } catch (err) { Banners.error(err); }
   try {
@@ -82,7 +98,7 @@ async function main() {
     const live = missions.find((m) => ACTIVE.has(m.state));
     if (live) await followMission(live);
   } catch { /* nothing to resume watching */ }
-  window.harp = { state, api, followMission, showPlan }; // for tests and the browser console
+  window.harp = { state, api, followMission, showPlan, Connection }; // for tests and the browser console
 }
 
 main().catch(Banners.error);

@@ -1,7 +1,7 @@
 /* The Mission tab: create and start (confirmed), follow the live stream, the timeline and docking attempts,
  * pause, resume, abort, take over (confirmed, with a reason) and hand back. */
 import { $, el, fmt, wsUrl } from "./dom.js";
-import { API, Auth, api } from "./api.js";
+import { API, Auth, HEAVY_TIMEOUT_S, api, fetchWithin } from "./api.js";
 import { Alerts, Banners } from "./alerts.js";
 import { ACTIVE, ENDED } from "./config.js";
 import { notePower, renderFleet } from "./fleet.js";
@@ -25,7 +25,7 @@ export async function createMission(event) {
   if (!confirm(`Start plan #${planId}, route of start ${route + 1}, on ${team}? The team moves as soon as it starts.`)) return;
   $("#mission-create").disabled = true;
   try {
-    const mission = await api("/missions", { method: "POST", json: { plan_id: planId, route_index: route, fleet, fleet_options, start: true } });
+    const mission = await api("/missions", { method: "POST", json: { plan_id: planId, route_index: route, fleet, fleet_options, start: true }, timeoutS: HEAVY_TIMEOUT_S });
     await followMission(mission);
   } catch (err) { Banners.flash(`The mission could not start: ${err.message}`, "bad"); }
   finally { gate($("#mission-create")); }
@@ -112,8 +112,9 @@ function openStream() {
   state.streamWanted = true;
   const socket = new WebSocket(wsUrl(`${API}/missions/${mission.id}/stream`));
   state.stream = socket;
-  socket.onopen = () => Banners.clear("stream");
-  socket.onmessage = (e) => onStreamMessage(JSON.parse(e.data));
+  state.lastStreamAt = performance.now();
+  socket.onopen = () => { state.lastStreamAt = performance.now(); Banners.clear("stream"); };
+  socket.onmessage = (e) => { state.lastStreamAt = performance.now(); onStreamMessage(JSON.parse(e.data)); };
   socket.onclose = () => {
     if (state.stream !== socket) return;
     state.stream = null;
@@ -123,6 +124,21 @@ function openStream() {
     }
     refreshMission().catch(() => {});
   };
+}
+
+/** Seconds of a silent stream (the server sends a heartbeat every 2 s) before the page drops it and opens a
+ * new one: a half-open connection after a network change never closes by itself. */
+const STREAM_SILENT_S = 6;
+
+/** Called twice a second: a live mission's stream that has gone silent is reopened. */
+export function watchStream() {
+  const socket = state.stream;
+  if (!socket || socket.readyState !== WebSocket.OPEN) return;
+  if ((performance.now() - state.lastStreamAt) / 1000 <= STREAM_SILENT_S) return;
+  Banners.show("stream", "warn", `The live mission stream is silent (${STREAM_SILENT_S} s): reconnecting…`);
+  state.stream = null; // its close may wait for a peer that is gone: do not wait for its onclose
+  socket.close();
+  setTimeout(() => { if (state.streamWanted && !state.stream) openStream(); }, 500);
 }
 
 function closeStream() {
@@ -151,6 +167,7 @@ function onStreamMessage(msg) {
       renderMission();
       break;
     case "event": onEvent(msg.data); break;
+    case "alert": Alerts.upsert(msg.data); break;
     case "state": onState(msg); break;
     default: break;
   }
@@ -161,16 +178,11 @@ function onState(msg) {
   m.state = msg.state;
   if (ENDED.has(msg.state)) {
     if (msg.state === "completed") state.commands.forEach((c) => { if (c.status !== "failed") c.status = "done"; });
-    state.linkLost.forEach((name) => Alerts.clear(`link:${m.id}:${name}`));
     state.linkLost.clear();
     Banners.clear("link");
     Banners.clear("awaiting");
-    Alerts.clear(`awaiting:${m.id}`);
     m.phase = msg.state;
     state.streamWanted = false;
-    if (msg.state === "failed" || msg.state === "aborted") {
-      Alerts.raise(`ended:${m.id}`, msg.state === "failed" ? "critical" : "warning", `Mission #${m.id} ${msg.state}${msg.failure ? `: ${msg.failure.message}` : ""}`);
-    }
   }
   addEvent(msg.t_s, `mission ${msg.state}${msg.failure ? `: ${msg.failure.message}` : ""}`, msg.state === "failed" ? "bad" : "");
   renderMission();
@@ -192,10 +204,7 @@ function onTelemetry(frame) {
   state.lastTelemetryAt = performance.now();
   const lost = [...state.modules.values()].filter((m) => m.link !== "ok").map((m) => m.module);
   if (lost.join(",") !== [...state.linkLost].join(",")) {
-    const id = state.mission.id;
-    for (const name of state.linkLost) if (!lost.includes(name)) Alerts.clear(`link:${id}:${name}`);
-    for (const name of lost) Alerts.raise(`link:${id}:${name}`, "critical", `Link lost to ${name}: the team holds`, { module: name });
-    state.linkLost = new Set(lost);
+    state.linkLost = new Set(lost); // the alert is the server's; the banner says it while it lasts
     if (lost.length) Banners.show("link", "bad", `Link lost to ${lost.join(", ")}: the team holds. Take over if it does not come back.`);
     else Banners.clear("link");
   }
@@ -209,7 +218,6 @@ function onEvent(ev) {
   const m = state.mission;
   if (kind === "docking_attempt") {
     refreshDocking();
-    if (!data.success) Alerts.raise(`dock:${m.id}:${data.attempt}:${ev.t_s}`, "warning", `Docking attempt ${data.attempt} failed: touchdown error ${fmt(data.touchdown_error_m, 3)} m (${data.outcome})`, { module: "payload" });
     addEvent(ev.t_s, `docking attempt ${data.attempt}: touchdown error ${fmt(data.touchdown_error_m, 3)} m, ${data.outcome}`, data.success ? "" : "bad");
     return;
   }
@@ -218,17 +226,11 @@ function onEvent(ev) {
     state.commands[idx].status = kind === "segment_completed" ? "done" : "failed";
     renderTimeline();
   }
-  if (kind === "segment_failed") Alerts.raise(`failed:${m.id}:${idx}`, "critical", `Command ${Number(idx) + 1} failed: ${data.failure ? data.failure.message : ""}`);
-  if (kind === "collision") Alerts.raise(`collision:${m.id}:${ev.module}`, "critical", `${ev.module} hit something standing at ${fmt(data.obstacle[0])}, ${fmt(data.obstacle[1])} m (${fmt(data.obstacle[2])} m high): it is lost, the team stops`, { module: ev.module });
-  if (kind === "fence_breach") Alerts.raise(`fence:${m.id}:${ev.t_s}`, "critical", `${ev.module} ${data.reason}: the team holds for an operator`, { module: ev.module });
-  if (kind === "fault_raised") Alerts.raise(`fault:${m.id}:${ev.module}:${data.code || data.kind || ""}`, "critical", `Fault${ev.module ? ` on ${ev.module}` : ""}: ${data.message || data.code || ""}`, { module: ev.module });
-  if (kind === "replanned") onReplanned(ev.t_s, data);
+  if (kind === "replanned") onReplanned(data); // the alerts of all these are the server's (stream "alert")
   if (kind === "survey_map_ready") {
     Banners.flash(`Survey #${m.id}: map #${data.map_id} is ready to plan on (Mission tab).`, "info");
     refreshMission().catch(() => {});
   }
-  if (kind === "survey_map_failed") Alerts.raise(`survey:${m.id}`, "critical", `Survey #${m.id} made no map: ${data.message}`);
-  if (kind === "replan_failed") Alerts.raise(`replan:${m.id}:${ev.t_s}`, "warning", `No re-plan from here (${why(data.reason)}): ${data.why}`);
   if (kind === "intervention_requested") {
     m.awaiting_operator = true;
     state.awaitingReason = data.message || data.reason || ev.reason;
@@ -242,14 +244,8 @@ const awaitingText = (reason) => `The team is holding and asks for an operator: 
 
 /** The server's word on whether the team waits for an operator (the event comes first; the flag follows). */
 function onAwaiting(awaiting, wasAwaiting) {
-  const key = `awaiting:${state.mission.id}`;
-  if (awaiting) {
-    Banners.show("awaiting", "warn", awaitingText(state.awaitingReason));
-    Alerts.raise(key, "critical", `The team asks for an operator: ${state.awaitingReason || "a command failed"}`);
-  } else if (wasAwaiting) {
-    Banners.clear("awaiting");
-    Alerts.clear(key);
-  }
+  if (awaiting) Banners.show("awaiting", "warn", awaitingText(state.awaitingReason));
+  else if (wasAwaiting) Banners.clear("awaiting");
 }
 
 const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back: "handed back", goal_changed: "new goal", object_reported: "object reported" })[reason] || reason;
@@ -258,13 +254,10 @@ const why = (reason) => ({ docking_failed: "docking failed", operator_hand_back:
 export const pendingCommands = (steps) => steps.map((s) => ({ label: s.label, mode: s.mode, planned_team_wh: s.team_wh, status: "pending" }));
 
 /** The executor re-planned: the commands from its first one on are the new route's. */
-function onReplanned(t, data) {
+function onReplanned(data) {
   const steps = routeSteps(data.route, data.from_state.mode);
   state.commands.splice(data.from_command, Infinity, ...pendingCommands(steps));
   renderTimeline();
-  const text = `Re-planned (${why(data.reason)}) from ${data.from_state.mode === "air" ? "the air" : "the ground"} at (${fmt(data.from_state.x_m)}, ${fmt(data.from_state.y_m)}) m: ` +
-    `${fmt(data.old_remaining_team_wh)} → ${fmt(data.new_remaining_team_wh)} Wh to go`;
-  Alerts.raise(`replanned:${state.mission.id}:${t}`, "warning", text);
 }
 
 function describeEvent(ev) {
@@ -330,16 +323,18 @@ export function renderMission() {
   gate($("#btn-abort"), active, "Abort needs a mission in progress");
   gate($("#btn-goal"), active, "A goal changes in flight only: the mission must be in progress");
   const button = $("#intervention-button");
+  const label = button.querySelector(".label");
   if (m && m.open_intervention) {
-    button.textContent = "HAND BACK";
-    button.className = "big handback";
+    label.textContent = "HAND BACK";
+    button.classList.replace("takeover", "handback");
     button.dataset.title = "End the intervention: autonomy continues (T)";
   } else {
-    button.textContent = "TAKE OVER";
-    button.className = "big takeover";
-    button.dataset.title = "Take the team over from autonomy: pauses it and starts timing the intervention (T)";
+    label.textContent = "TAKE OVER";
+    button.classList.replace("handback", "takeover");
+    button.dataset.title = `Hold for ${HOLD_MS / 1000} s to take the team over from autonomy: it pauses and the intervention is timed (hold T)`;
   }
   gate(button, active, "Take over needs a mission in progress");
+  renderPending();
   const phase = m ? m.phase || (ENDED.has(m.state) ? m.state : "–") : "–";
   for (const li of document.querySelectorAll("#phase-strip li")) {
     li.classList.toggle("now", li.dataset.phase === phase);
@@ -367,7 +362,7 @@ async function refreshDocking() {
   if (!m || !Auth.can("analyst")) return;
   let response;
   try {
-    response = await fetch(`${API}/exports/docking_attempts?format=jsonl&mission_id=${m.id}`, { headers: Auth.headers() });
+    response = await fetchWithin(`${API}/exports/docking_attempts?format=jsonl&mission_id=${m.id}`, { headers: Auth.headers() });
   } catch { return; }
   if (!response.ok || !state.mission || state.mission.id !== m.id) return;
   const rows = (await response.text()).split("\n").filter((l) => l.trim()).map((l) => JSON.parse(l)).map((r) => r.row || r);
@@ -387,17 +382,71 @@ function renderDocking() {
 
 export async function missionAction(action) {
   const m = state.mission;
-  if (!m) return;
+  if (!m || state.pending.has(action)) return;
   if (action === "abort" && !confirm(`Abort mission #${m.id}? The team comes to a safe stop.`)) return;
   const interrupted = action === "resume" && m.state === "interrupted"; // the server stopped: start it again
   if (interrupted && !confirm(`Resume mission #${m.id} from command ${m.last_completed_segment + 2}? The team moves as soon as it starts.`)) return;
   try {
-    const fresh = await api(`/missions/${m.id}/${interrupted ? "start" : action}`, { method: "POST" });
-    Object.assign(state.mission, fresh);
+    const fresh = await sendCommand(action, `/missions/${m.id}/${interrupted ? "start" : action}`);
+    if (state.mission && state.mission.id === fresh.id) Object.assign(state.mission, fresh);
     renderMission();
     if (interrupted) openStream();
   } catch (err) { Banners.flash(`${action} failed: ${err.message}`, "bad"); }
 }
+
+/** Seconds one try of an operator command may take, and how long the page keeps trying before it gives up. */
+const COMMAND_TRY_S = 8;
+const COMMAND_GIVE_UP_S = 20;
+const PENDING_TEXT = { pause: "Pausing…", resume: "Resuming…", abort: "Aborting…", intervention: "SENDING…", goal: "Changing…" };
+const IDLE_TEXT = { pause: "Pause", resume: "Resume", abort: "Abort", goal: "Change goal" };
+const COMMAND_BUTTON = { pause: "#btn-pause", resume: "#btn-resume", abort: "#btn-abort", intervention: "#intervention-button", goal: "#btn-goal" };
+
+/** An id for one command, made here: the server answers a repeat of it as the first (Idempotency-Key). Not
+ * crypto.randomUUID, which a page served over plain http on a LAN does not have. */
+function commandKey() {
+  const bytes = crypto.getRandomValues(new Uint8Array(16));
+  return Array.from(bytes, (b) => b.toString(16).padStart(2, "0")).join("");
+}
+
+/** Send operator command ``action`` once: it shows as pending until answered and cannot be sent again
+ * meanwhile; a try the server does not answer is repeated with the same key, which the server runs once. */
+export async function sendCommand(action, path, json) {
+  if (state.pending.has(action)) throw new Error(`${action} is already on its way`);
+  const key = commandKey();
+  state.pending.set(action, key);
+  renderPending();
+  const giveUp = performance.now() + COMMAND_GIVE_UP_S * 1000;
+  try {
+    for (;;) {
+      try {
+        return await api(path, { method: "POST", json, headers: { "Idempotency-Key": key }, timeoutS: COMMAND_TRY_S });
+      } catch (err) {
+        if (err.status !== 0) throw err; // the server answered: its word stands
+        if (performance.now() > giveUp) throw new Error(`no answer from the server in ${COMMAND_GIVE_UP_S} s; check the mission's state before sending it again`);
+        await new Promise((resolve) => setTimeout(resolve, 1000));
+      }
+    }
+  } finally {
+    state.pending.delete(action);
+    renderMission();
+  }
+}
+
+/** Commands on their way: their buttons say so and stay disabled. */
+function renderPending() {
+  for (const [action, selector] of Object.entries(COMMAND_BUTTON)) {
+    const button = $(selector);
+    const waiting = state.pending.has(action);
+    button.classList.toggle("pending", waiting);
+    button.setAttribute("aria-busy", waiting ? "true" : "false");
+    if (!waiting) { if (IDLE_TEXT[action]) setLabel(button, IDLE_TEXT[action]); continue; } // take over: renderMission's
+    setLabel(button, PENDING_TEXT[action]);
+    button.disabled = true;
+    button.title = "Sent: waiting for the server's answer (it is sent once, whatever the wait)";
+  }
+}
+
+function setLabel(button, text) { (button.querySelector(".label") || button).textContent = text; }
 
 /** A new goal in flight: the server searches again and says what the new route costs, or why not. */
 export async function changeGoal(event) {
@@ -406,41 +455,99 @@ export async function changeGoal(event) {
   if (!m) return;
   const goal = [Number($("#goal-change-x").value), Number($("#goal-change-y").value)];
   try {
-    const done = await api(`/missions/${m.id}/goal`, { method: "POST", json: { goal } });
+    const done = await sendCommand("goal", `/missions/${m.id}/goal`, { goal });
     Banners.flash(`New goal (${fmt(goal[0])}, ${fmt(goal[1])}) m: ${fmt(done.team_energy_wh)} Wh from here, taken from command ${done.applies_from_command + 1}`, "info");
   } catch (err) { Banners.flash(`Goal not changed: ${err.message}`, "bad"); }
 }
 
+/** How long TAKE OVER is held before it takes over: one press, no dialog, no accident. */
+export const HOLD_MS = 800;
+
+/** Take over (held ``HOLD_MS``) or hand back (a press). The reason may come before or after: once taken
+ * over, what the operator types in the reason field is logged with the intervention. */
 export async function toggleIntervention() {
   const m = state.mission;
-  if (!m) return;
+  if (!m || state.pending.has("intervention")) return;
   const reasonInput = $("#intervention-reason");
   const begin = !m.open_intervention;
   const reason = reasonInput.value.trim();
-  if (begin && !reason) {
-    reasonInput.focus();
-    Banners.flash("Say why you take over (the reason is logged with the intervention).", "warn");
-    return;
-  }
   const module = $("#intervention-module").value || null;
-  if (begin && !confirm(`Take over ${module || "the whole team"} of mission #${m.id}? Autonomy pauses until you hand back.`)) return;
-  const button = $("#intervention-button");
-  button.disabled = true;
   try {
-    await api(`/missions/${m.id}/interventions`, { method: "POST", json: { action: begin ? "begin" : "end", reason: begin ? reason : "", module: begin ? module : null } });
+    const row = await sendCommand("intervention", `/missions/${m.id}/interventions`, { action: begin ? "begin" : "end", reason: begin ? reason : "", module: begin ? module : null });
+    state.reasonFor = begin ? row.id : null;
+    state.reasonSent = begin ? reason : "";
     if (!begin) reasonInput.value = "";
-    addEvent(state.mission.mission_time_s, begin ? `${Auth.who.name} took over: ${reason}` : `${Auth.who.name} handed back`, "op");
+    else if (!reason) { reasonInput.classList.add("wanted"); reasonInput.placeholder = "Why? Type it and press Enter: it is logged with the take-over"; }
+    addEvent(state.mission.mission_time_s, begin ? `${Auth.who.name} took over${reason ? `: ${reason}` : ""}` : `${Auth.who.name} handed back`, "op");
     await refreshMission();
   } catch (err) { Banners.flash(`${begin ? "Take over" : "Hand back"} failed: ${err.message}`, "bad"); }
   finally { renderMission(); }
 }
 
+/** The reason of the open take-over, given after it (Enter or leaving the field). */
+export async function sendReason() {
+  const m = state.mission;
+  const input = $("#intervention-reason");
+  const reason = input.value.trim();
+  if (!m || !m.open_intervention || state.reasonFor !== m.open_intervention || !reason || reason === state.reasonSent) return;
+  try {
+    await api(`/missions/${m.id}/interventions/${m.open_intervention}`, { method: "PATCH", json: { reason } });
+    state.reasonSent = reason;
+    input.classList.remove("wanted");
+    input.placeholder = "Reason (now or after)";
+    Banners.flash("Reason logged with the take-over.", "info");
+    refreshMission().catch(() => {});
+  } catch (err) { Banners.flash(`The reason was not logged: ${err.message}`, "bad"); }
+}
+
+/** Press and hold ``button`` (pointer, or the key ``key``) for ``HOLD_MS`` to run ``act``; a press that is
+ * let go sooner does nothing but say how. A hand back needs no hold. */
+export function wireHold(button, key, act) {
+  let timer = null;
+  let since = 0; // the press's own time stamp: a busy page may handle the release before the timer
+  const needsHold = () => button.classList.contains("takeover");
+  const fire = () => { clearTimeout(timer); timer = null; button.classList.remove("holding"); act(); };
+  const start = (stamp = performance.now()) => {
+    if (button.disabled || timer !== null) return;
+    if (!needsHold()) { act(); return; }
+    since = stamp;
+    button.classList.add("holding");
+    timer = setTimeout(fire, HOLD_MS);
+  };
+  const cancel = (stamp = performance.now()) => {
+    if (timer === null) return;
+    if (stamp - since >= HOLD_MS) { fire(); return; } // held long enough: the timer was only late
+    clearTimeout(timer);
+    timer = null;
+    button.classList.remove("holding");
+    Banners.flash(`Hold TAKE OVER (or the key ${key.toUpperCase()}) for ${HOLD_MS / 1000} s to take over.`, "warn");
+  };
+  button.addEventListener("pointerdown", (e) => {
+    if (e.button !== 0) return;
+    button.setPointerCapture(e.pointerId); // the bar's text may move under a finger that holds still
+    start(e.timeStamp);
+  });
+  for (const type of ["pointerup", "pointercancel"]) button.addEventListener(type, (e) => cancel(e.timeStamp));
+  button.addEventListener("keydown", (e) => { if ((e.key === " " || e.key === "Enter") && !e.repeat) { e.preventDefault(); start(e.timeStamp); } });
+  button.addEventListener("keyup", (e) => { if (e.key === " " || e.key === "Enter") cancel(e.timeStamp); });
+  return { start, cancel };
+}
+
+/** The followed mission's alerts as the server keeps them (acknowledgements from other consoles too). */
+export async function refreshAlerts() {
+  const m = state.mission;
+  if (!m) return;
+  const { alerts } = await api(`/alerts?mission_id=${m.id}&limit=100`);
+  if (state.mission && state.mission.id === m.id) Alerts.sync(m.id, alerts);
+}
+
 /** A mission started elsewhere (another operator, a REST client) is followed when none is being watched. */
 export async function watchNewMissions() {
   if (state.mission && ACTIVE.has(state.mission.state)) return;
-  const { missions } = await api("/missions?state=running&limit=1");
-  if (missions.length && (!state.mission || missions[0].id !== state.mission.id)) {
-    await followMission(missions[0], { switchTab: false });
-    Banners.flash(`Mission #${missions[0].id} is running: shown in the Mission tab.`, "info");
+  const { missions } = await api("/missions?limit=5"); // running or paused: one that waits for an operator too
+  const live = missions.find((m) => ACTIVE.has(m.state));
+  if (live && (!state.mission || live.id !== state.mission.id)) {
+    await followMission(live, { switchTab: false });
+    Banners.flash(`Mission #${live.id} is ${live.state}: shown in the Mission tab.`, "info");
   }
 }

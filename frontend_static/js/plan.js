@@ -1,7 +1,7 @@
 /* The Plan tab: goal and starts (kept per map), plan and compare the platforms, the route table, picking goal
  * and starts in the 3-D view. */
 import { $, el, fmt, wsUrl } from "./dom.js";
-import { API, Auth, api } from "./api.js";
+import { API, Auth, HEAVY_TIMEOUT_S, api } from "./api.js";
 import { Banners } from "./alerts.js";
 import { PLATFORM_NAMES, heightProfile, renderEnergyChart } from "./charts.js";
 import { routeColor } from "./config.js";
@@ -97,7 +97,7 @@ export async function submitPlan(event) {
   $("#plan-status").textContent = "planning…";
   try {
     // One comparison plans all four platforms on the same inputs (each kept as a plan); the chosen one is shown.
-    const compare = await api("/plans/compare", { method: "POST", json: { map_id: mapId, goal: inputs.goal, starts: inputs.starts, params: inputs.params } });
+    const compare = await api("/plans/compare", { method: "POST", json: { map_id: mapId, goal: inputs.goal, starts: inputs.starts, params: inputs.params }, timeoutS: HEAVY_TIMEOUT_S });
     if (state.mapId !== mapId) return; // the operator moved to another map meanwhile
     state.compare = compare;
     renderEnergyChart(compare);
@@ -247,7 +247,7 @@ async function onPick(pick) {
   const plan = state.plan;
   if (!plan) { renderPlanStatus(); Banners.flash(`Start added at (${pick.x.toFixed(2)}, ${pick.y.toFixed(2)}) m. Plan to see its route.`, "info"); return; }
   try {
-    const route = await api(`/plans/${plan.id}/starts`, { method: "POST", json: { start: [pick.x, pick.y] } });
+    const route = await api(`/plans/${plan.id}/starts`, { method: "POST", json: { start: [pick.x, pick.y] }, timeoutS: HEAVY_TIMEOUT_S });
     const fresh = await api(`/plans/${plan.id}`).catch(() => ({ ...plan, starts: [...plan.starts, [pick.x, pick.y]], routes: [...plan.routes, route] }));
     state.routeShown = fresh.routes.length - 1;
     await showPlan(fresh);

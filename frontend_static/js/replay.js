@@ -8,6 +8,7 @@ import { renderFleet } from "./fleet.js";
 import { pendingCommands, renderTimeline } from "./mission.js";
 import { routeSteps } from "./plan.js";
 import { state } from "./state.js";
+import { renderStatus } from "./status.js";
 
 const replay = { data: null, loading: null, takeovers: [], stages: [null], t: 0, playing: false, lastWall: 0, viewerBusy: false, viewerWanted: null };
 
@@ -22,7 +23,7 @@ export function wireReplay() {
 async function follow(mission) {
   const card = $("#replay");
   const replayable = mission && ENDED.has(mission.state) && mission.state !== "interrupted";
-  if (!replayable) { pause(); card.hidden = true; replay.data = null; return; }
+  if (!replayable) { pause(); card.hidden = true; replay.data = null; showReplayMode(false); return; }
   // the page announces an ended mission more than once: load its replay once (a second load would jump back
   // to the end while the operator scrubs)
   if ((replay.data && replay.data.mission_id === mission.id) || replay.loading === mission.id) return;
@@ -40,6 +41,7 @@ async function follow(mission) {
   const scrub = $("#replay-scrub");
   scrub.max = String(data.duration_s);
   card.hidden = false;
+  showReplayMode(true);
   seek(data.duration_s, { view: false }); // as it ended: what the page and the view show already
 }
 
@@ -67,6 +69,14 @@ function tick(now) {
   else requestAnimationFrame(tick);
 }
 
+/** The top bar in replay mode: its own colour and badge, its AR and control those of the replayed moment. */
+function showReplayMode(on) {
+  state.replaying = on;
+  document.body.classList.toggle("replay", on);
+  $("#mode-badge").hidden = !on;
+  renderStatus();
+}
+
 /** The last frame at or before ``t`` (binary search). */
 function frameAt(t) {
   const times = replay.data.t_s;
@@ -87,6 +97,7 @@ export function seek(t, { view = true } = {}) {
   const k = frameAt(replay.t);
   $("#replay-scrub").value = String(replay.t);
   $("#replay-time").textContent = `${fmt(replay.t, 1)} of ${fmt(d.duration_s, 1)} s`;
+  $("#mode-badge").textContent = `REPLAY #${d.mission_id} · ${fmt(replay.t, 1)} s`;
   for (const [name, c] of Object.entries(d.modules)) {
     state.modules.set(name, {
       module: name, t_s: d.t_s[k], position_m: [c.x_m[k], c.y_m[k], c.z_m[k]], yaw_deg: c.yaw_deg[k],

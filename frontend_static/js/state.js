@@ -13,6 +13,7 @@ export const state = {
   missionRouteLoaded: Promise.resolve(), // settles once missionRoute is known for the mission followed
   stream: null,
   streamWanted: false,
+  lastStreamAt: 0, // performance.now() of the stream's last message (heartbeats included)
   commands: [], // {label, mode, status, planned_team_wh}
   modules: new Map(), // name -> latest ModuleTelemetry dict
   power: new Map(), // name -> {t_s, wh, w}: draw estimated from successive telemetry (W)
@@ -23,4 +24,8 @@ export const state = {
   lastModuleRender: 0,
   linkLost: new Set(),
   selectedAnalysis: null,
+  replaying: false, // a finished mission's replay owns the top bar's live fields
+  reasonFor: null, // the take-over this page made without a reason yet: its reason may follow
+  reasonSent: "",
+  pending: new Map(), // operator command -> its Idempotency-Key, while it waits for the server's answer
 };

@@ -39,8 +39,10 @@ export function renderStatus() {
   $("#top-mission").textContent = m ? `#${m.id}` : "none";
   const phase = m ? m.phase || (ENDED.has(m.state) ? m.state : "–") : "–";
   $("#top-phase").textContent = PHASE_NAMES[phase] || phase;
-  $("#top-ar").textContent = m && m.autonomy_ratio !== null && m.autonomy_ratio !== undefined ? pct(m.autonomy_ratio, 2) : "–";
-  renderControl();
+  if (!state.replaying) { // a replay shows its moment's AR and control (replay.js)
+    $("#top-ar").textContent = m && m.autonomy_ratio !== null && m.autonomy_ratio !== undefined ? pct(m.autonomy_ratio, 2) : "–";
+    renderControl();
+  }
   renderTelemetryAge();
 }
 
@@ -53,6 +55,12 @@ function renderControl() {
   if (!m || ENDED.has(m.state)) { box.textContent = "–"; box.title = "No mission in progress"; return; }
   box.classList.toggle("wanted", !control && !!m.awaiting_operator);
   if (!control && m.awaiting_operator) { box.textContent = "needs operator"; box.title = "The team holds and waits for an operator to take over"; return; }
+  if (!control && m.state === "paused") {
+    box.textContent = `paused by ${m.paused_by || "an operator"}`;
+    box.title = "An operator paused the mission: the team holds until someone resumes it";
+    box.classList.add("operator");
+    return;
+  }
   if (!control) { box.textContent = "autonomy"; box.title = "The team runs on its own"; return; }
   const since = Math.max(0, (m.mission_time_s || 0) - control.since_t_s);
   box.textContent = `${control.operator}${control.module ? ` · ${control.module}` : " · team"} · ${duration(since)}`;
@@ -67,6 +75,7 @@ export function renderTelemetryAge() {
   const stale = live && (age === null || age > STALE_S || Connection.up === false);
   document.body.classList.toggle("stale", stale);
   const box = $("#top-telemetry");
+  if (state.replaying) { box.textContent = "replay"; box.classList.remove("stale"); box.title = "A replay of stored telemetry"; return; }
   box.textContent = !m ? "–" : age === null ? "no telemetry yet" : `${age < 10 ? age.toFixed(1) : Math.round(age)} s ago`;
   box.classList.toggle("stale", stale);
   box.title = stale ? "No fresh telemetry: the values shown are old" : "Age of the last telemetry frame";

@@ -1,7 +1,7 @@
 /* Survey missions: the scout flies an area of the chosen map; its scan becomes a new map, which the page then
  * offers to plan on (a MAVLink scout's cloud is uploaded for it, linked to its survey). */
 import { $, el, fmt, pct } from "./dom.js";
-import { api } from "./api.js";
+import { HEAVY_TIMEOUT_S, api } from "./api.js";
 import { Banners } from "./alerts.js";
 import { loadMaps } from "./maps.js";
 import { followMission } from "./mission.js";
@@ -49,7 +49,7 @@ async function flySurvey(event) {
   };
   if (!confirm(`Fly the scout's survey of map #${state.mapId} on ${fleet === "sim" ? "the simulated scout" : "the MAVLink scout"}? It takes off as soon as it starts.`)) return;
   $("#survey-button").disabled = true;
-  try { await followMission(await api("/missions", { method: "POST", json: body })); }
+  try { await followMission(await api("/missions", { method: "POST", json: body, timeoutS: HEAVY_TIMEOUT_S })); }
   catch (err) { Banners.flash(`The survey could not start: ${err.message}`, "bad"); }
   finally { $("#survey-button").disabled = false; }
 }
