@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from functools import cached_property
 from typing import Any
 
@@ -31,6 +32,8 @@ class AppContext:
     heavy: HeavyWork = field(default_factory=HeavyWork)
     """The bounded pool that maps, plans, comparisons, surveys and exports run on."""
     extras: dict[str, Any] = field(default_factory=dict)
+    started_at: datetime = field(default_factory=lambda: datetime.now(UTC))
+    """When this app started (``/health`` tells it, so a page knows a restart from a slow answer)."""
 
     @cached_property
     def receipts(self) -> Receipts:

@@ -164,6 +164,9 @@ class Health(Model):
     worker_pid: int | None = Field(
         None, examples=[4242], description="the server process that answered (one of --workers)"
     )
+    started_at: datetime | None = Field(
+        None, description="when that process started: a page that sees it change knows the server restarted"
+    )
 
 
 class FaultSpec(BaseModel):

@@ -81,8 +81,20 @@ def test_one_link_loss_is_one_critical_alert_acknowledged_once_for_every_console
     client.post(f"/api/v1/missions/{mid}/abort")
     wait_for(client, mid, {"aborted"})
     ended = client.get(f"/api/v1/alerts?mission_id={mid}").json()["alerts"]
-    assert len(ended) == 1 and ended[0]["cleared_t_s"] is not None  # the operator's abort added nothing
+    assert len(ended) == 1 and ended[0]["cleared_t_s"] is not None
+    assert [c["text"] for c in ended[0]["consequences"]] == texts  # the operator's abort added nothing
     replay = client.get(f"/api/v1/missions/{mid}/replay").json()
     assert [(a["text"], a["acked_by"]) for a in replay["alerts"]] == [("Link lost to rover2", "ana")]
     exported = client.get(f"/api/v1/exports/alerts?format=jsonl&mission_id={mid}")
     assert exported.status_code == 200 and "Link lost to rover2" in exported.text
+
+
+def test_an_operators_abort_of_a_running_mission_raises_no_alert(api):
+    client, ctx = api
+    mid = create(client, seed_plan(ctx), speed=20)["id"]
+    wait_for(client, mid, {"running"})
+    client.post(f"/api/v1/missions/{mid}/abort")
+    wait_for(client, mid, {"aborted"})
+    events = [e["kind"] for e in client.get(f"/api/v1/missions/{mid}/events").json()["events"]]
+    assert "abort_requested" in events
+    assert client.get(f"/api/v1/alerts?mission_id={mid}").json()["alerts"] == []

@@ -193,9 +193,11 @@ def test_a_method_a_path_does_not_take_names_every_method_it_does(api):
 def test_health_tells_anonymous_callers_up_or_down_only(api):
     client, _ = api
     anonymous = TestClient(client.app).get("/api/v1/health").json()
-    assert anonymous == {"status": "ok", "database": None, "version": None, "worker_pid": None}
+    assert anonymous == {"status": "ok", "database": None, "version": None, "worker_pid": None, "started_at": None}
     detailed = client.get("/api/v1/health").json()
     assert detailed["status"] == "ok" and detailed["worker_pid"] == os.getpid() and detailed["database"]
+    # the same process answers with the same start time: a page tells a restart from a slow answer by it
+    assert detailed["started_at"] and client.get("/api/v1/health").json()["started_at"] == detailed["started_at"]
 
 
 def test_the_page_login_is_a_session_that_logout_and_revocation_end(api):

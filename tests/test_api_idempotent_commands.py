@@ -94,3 +94,27 @@ def test_bad_keys_and_unknown_missions(api):
     assert unknown.status_code == 404 and unknown.json()["error"] == "mission 4242 not found"
     with ctx.sessions() as session:
         assert session.scalar(select(func.count()).select_from(CommandReceipt)) == 0
+
+
+def test_a_take_over_without_a_reason_gets_its_reason_after(api):
+    client, ctx = api
+    mid = create(client, seed_plan(ctx), speed=20)["id"]
+    taken = command(client, mid, "interventions", str(uuid.uuid4()), json={"action": "begin"})
+    assert taken.status_code == 200 and taken.json()["reason"] == ""
+    iid = taken.json()["id"]
+    given = client.patch(f"/api/v1/missions/{mid}/interventions/{iid}", json={"reason": "rover2 drifted"})
+    assert given.status_code == 200 and given.json()["reason"] == "rover2 drifted"
+    assert events(ctx, mid, "intervention_reason") == 1
+    viewer = client.post("/api/v1/tokens", json={"name": "watcher", "role": "viewer"}).json()["token"]
+    for path, body, headers, status in [
+        (f"/api/v1/missions/{mid}/interventions/{iid}", {"reason": ""}, {}, 422),
+        (f"/api/v1/missions/{mid}/interventions/{iid}", {"reason": "x", "extra": 1}, {}, 422),
+        (f"/api/v1/missions/{mid}/interventions/999999", {"reason": "x"}, {}, 404),
+        (f"/api/v1/missions/{mid + 1}/interventions/{iid}", {"reason": "x"}, {}, 404),
+        (f"/api/v1/missions/{mid}/interventions/{iid}", {"reason": "x"}, {"Authorization": f"Bearer {viewer}"}, 403),
+    ]:
+        assert client.patch(path, json=body, headers=headers).status_code == status, (path, body)
+    with ctx.sessions() as session:
+        assert session.get(Intervention, iid).reason == "rover2 drifted"  # nothing refused was written
+    client.post(f"/api/v1/missions/{mid}/abort")
+    wait_for(client, mid, {"aborted"})

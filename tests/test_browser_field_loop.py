@@ -180,6 +180,14 @@ def test_a_replay_lists_the_commands_of_the_replan_in_effect_at_its_moment(live,
     assert before[first:] != after[first:]  # from there on, the route it replaced, then the new one
     page.evaluate(SCRUB, replan["t_s"] + 1.0)
     assert page.evaluate(labels) == after
+    # its alerts as they stood at the moment: none before the first miss, then one, what followed listed on it
+    alerts = live.get(f"/api/v1/missions/{mission['id']}/replay")["alerts"]
+    assert [a["key"] for a in alerts] == ["docking"], alerts
+    page.evaluate(SCRUB, alerts[0]["raised_t_s"] - 0.5)
+    assert _text(page, "#replay-alerts") == "None."
+    page.evaluate(SCRUB, replan["t_s"] + 1.0)
+    shown = _text(page, "#replay-alerts")
+    assert "Docking is failing: attempt 1" in shown and "re-planned (docking_failed)" in shown, shown
     assert page.errors == []
 
 

@@ -163,6 +163,17 @@ def test_an_operator_can_trust_the_strip_the_commands_and_the_connection(live, p
     until(page, f"() => document.querySelector('#top-mission').textContent === '#{mission}'", timeout=60_000)
     until(page, "() => document.querySelector('#top-state').textContent === 'running'", timeout=30_000)
     assert page.locator("#mode-badge").is_hidden() and not page.evaluate("document.body.classList.contains('replay')")
+    # each module's instruments: height above the map's ground, ground speed, heading
+    instruments = "() => document.querySelector('#fleet tr[data-module=payload] .instruments').textContent"
+    until(page, f"() => /^-?[0-9.]+ m AGL · [0-9.]+ m\\/s · [0-9]{{3}}°$/.test(({instruments})())")
+    # the site from above, in this browser: the map's terrain, the route, its markers and the six modules
+    page.click("#view-switch button[data-view='2d']")
+    until(page, "() => !document.querySelector('#map2d').hidden && document.querySelector('#viewer').hidden")
+    drawn = "() => JSON.parse(document.querySelector('#map2d').dataset.drawn || '{}')"
+    until(page, f"() => ({drawn})().modules === 6 && ({drawn})().route === 3")
+    page.screenshot(path=str(SHOTS / "4-map-2d.png"))
+    page.click("#view-switch button[data-view='3d']")
+    until(page, "() => document.querySelector('#map2d').hidden && !document.querySelector('#viewer').hidden")
     held = []
     page.route("**/api/v1/missions/*/pause", lambda route: held.append(route))
     until(page, f"() => ({PRESSABLE})('#btn-pause') === ''")
@@ -195,7 +206,7 @@ def test_an_operator_can_trust_the_strip_the_commands_and_the_connection(live, p
     page.wait_for_timeout(3_000)
     asked = sorted({route.request.url.split("/api/v1")[1].split("?")[0] for route in hung})
     assert len(hung) <= 2 * len(asked) + 4, f"{len(hung)} requests piled up: {asked}"  # each asked once at a time
-    page.screenshot(path=str(SHOTS / "4-server-lost.png"))
+    page.screenshot(path=str(SHOTS / "5-server-lost.png"))
     page.unroute("**/api/v1/**")
     for route in hung:
         with contextlib.suppress(Exception):  # the page gave up on it (timed out): nothing to answer
@@ -204,4 +215,21 @@ def test_an_operator_can_trust_the_strip_the_commands_and_the_connection(live, p
     until(page, f"() => ({PRESSABLE})('#btn-abort') === ''")
     press(page, "#btn-abort")
     until(page, "() => document.querySelector('#top-state').textContent === 'aborted'", timeout=30_000)
+
+    # -- accounts: an admin makes a token on the page (shown once), revokes it, and logs out --------------------
+    page.click("#who")
+    until(page, "() => document.querySelector('#account').open && !document.querySelector('#tokens').hidden")
+    page.fill("#token-name", "bob")
+    page.select_option("#token-role", "viewer")
+    page.click("#token-form button[type=submit]")
+    until(page, "() => !document.querySelector('#token-made').hidden")
+    token = page.locator("#token-made code").inner_text()
+    assert _call(live, "GET", "/api/v1/auth/me", token=token)["role"] == "viewer"
+    row = page.locator("#token-list tr", has_text="bob")
+    row.locator("button").click()  # the dialog is accepted
+    until(page, "() => ![...document.querySelectorAll('#token-list td')].some((td) => td.textContent === 'bob')")
+    bob = next(t for t in _call(live, "GET", "/api/v1/tokens") if t["name"] == "bob")
+    assert bob["revoked_at"] is not None
+    page.click("#logout")
+    until(page, "() => document.querySelector('#login').open")
     assert page.errors == []

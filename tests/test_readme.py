@@ -29,7 +29,7 @@ def _section(command: str) -> str:
 def _readme_paths() -> set[str]:
     """Paths of the README's API table, ``{param}`` written as ``{}`` and ``a\\|b`` alternatives expanded."""
     paths = set()
-    for token in re.findall(r"(?:GET|POST|PUT|DELETE|WS) (/[^\s`?\[(]+)", README):
+    for token in re.findall(r"(?:GET|POST|PUT|PATCH|DELETE|WS) (/[^\s`?\[(]+)", README):
         parts = [p.split("\\|") for p in re.sub(r"\{[^}]*\}", "{}", token).split("/")]
         paths |= {"/".join(choice) for choice in itertools.product(*parts)}
     return paths

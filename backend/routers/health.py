@@ -33,7 +33,13 @@ def health(ctx: ContextDep, request: Request, response: Response) -> Health:
         authenticate(request)
     except DomainError:
         return Health(status="ok")  # an anonymous caller learns up or down, not what runs here
-    return Health(status="ok", database=ctx.engine.dialect.name, version=_version(), worker_pid=os.getpid())
+    return Health(
+        status="ok",
+        database=ctx.engine.dialect.name,
+        version=_version(),
+        worker_pid=os.getpid(),
+        started_at=ctx.started_at,
+    )
 
 
 def _version() -> str:

@@ -85,27 +85,30 @@ export async function api(path, { method = "GET", json, headers: extra = {}, tim
 }
 
 const HEALTH_EVERY_S = 1;
-const HEALTH_TIMEOUT_S = 2;
-/** Silence after which the server is degraded (an answer is late), then lost (commands are disabled). */
-export const DEGRADED_AFTER_S = 2.5;
-export const LOST_AFTER_S = 4.5;
+const HEALTH_TIMEOUT_S = 10;
+/** How long a question may go unanswered before the server is slow, then lost (commands are disabled). */
+export const DEGRADED_AFTER_S = 2;
+export const LOST_AFTER_S = 4;
 
-/** The server connection, from answers: ``/health`` is asked every second, and any answer counts. Late
- * answers make it degraded, then lost; a refused connection makes it lost at once. ``harp:connection`` tells
- * the rest of the page when it is lost or back. */
+/** The server connection, from answers: ``/health`` is asked every second (one question at a time), and any
+ * answer counts. A question unanswered for 2 s makes it slow, for 4 s lost (a hang shows within 5 s); a refused connection makes it
+ * lost at once. ``harp:connection`` tells the rest of the page when it is lost or back, ``harp:restarted``
+ * when the server that answers is a new process (its ``started_at`` changed). */
 export const Connection = {
   up: null,
   level: "connecting", // connected | degraded | lost
-  lastAnswerAt: performance.now(),
+  waitingSince: null, // performance.now() of the oldest question not answered yet
+  startedAt: null,
   asking: false,
   answered() {
-    this.lastAnswerAt = performance.now();
+    this.waitingSince = null;
     this.show("connected");
   },
   lost() { this.show("lost"); },
-  /** Judge the silence since the last answer (called twice a second). */
+  silentS() { return this.waitingSince === null ? 0 : (performance.now() - this.waitingSince) / 1000; },
+  /** Judge the silence of the question waiting longest (called twice a second). */
   judge() {
-    const silent = (performance.now() - this.lastAnswerAt) / 1000;
+    const silent = this.silentS();
     if (silent > LOST_AFTER_S) this.show("lost");
     else if (silent > DEGRADED_AFTER_S && this.level === "connected") this.show("degraded");
     this.renderPill(silent);
@@ -124,7 +127,7 @@ export const Connection = {
       if (this.up !== true) this.changed(true);
     }
     document.body.dataset.server = level;
-    this.renderPill((performance.now() - this.lastAnswerAt) / 1000);
+    this.renderPill(this.silentS());
   },
   renderPill(silent) {
     const pill = $("#server-status");
@@ -138,12 +141,17 @@ export const Connection = {
     document.body.classList.toggle("server-lost", !up);
     document.dispatchEvent(new CustomEvent("harp:connection", { detail: { up } }));
   },
-  /** One health question at a time: a hung server is not asked again and again. */
   async poll() {
     if (this.asking) return;
     this.asking = true;
-    try { await api("/health", { timeoutS: HEALTH_TIMEOUT_S }); } catch { /* judge() tells how long it is silent */ }
-    finally { this.asking = false; }
+    if (this.waitingSince === null) this.waitingSince = performance.now();
+    try {
+      const health = await api("/health", { timeoutS: HEALTH_TIMEOUT_S });
+      if (health && health.started_at) {
+        if (this.startedAt !== null && health.started_at !== this.startedAt) document.dispatchEvent(new CustomEvent("harp:restarted"));
+        this.startedAt = health.started_at;
+      }
+    } catch { /* judge() tells how long it is silent */ } finally { this.asking = false; }
   },
   start() {
     setInterval(() => this.poll(), HEALTH_EVERY_S * 1000);

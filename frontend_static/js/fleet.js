@@ -3,6 +3,7 @@
 import { $, duration, el, fmt } from "./dom.js";
 import { Alerts } from "./alerts.js";
 import { ENDED } from "./config.js";
+import { drawMap2d } from "./map2d.js";
 import { state } from "./state.js";
 
 export const ORDER = ["scout", "rover1", "rover2", "rover3", "rover4", "payload"];
@@ -34,6 +35,7 @@ export function energyAgainstPlan(commands, upTo, usedWh) {
 }
 
 export function renderFleet() {
+  drawMap2d();
   const body = $("#fleet tbody");
   const modules = [...state.modules.values()].sort((a, b) => ORDER.indexOf(a.module) - ORDER.indexOf(b.module));
   const m = state.mission;
@@ -65,7 +67,7 @@ function fleetRow(x, live) {
   if (live) batteryAlerts(x.module, soc);
   const lost = x.link !== "ok";
   return el("tr", { "data-module": x.module, class: lost ? "lost" : "" },
-    el("td", { text: x.module }),
+    el("td", {}, x.module, el("small", { class: "instruments live", text: instruments(x), title: "height above the map's ground, ground speed, heading (map frame: 0° along +x, counter-clockwise, as the plan's headings)" })),
     el("td", { class: `live ${x.mode === "flying" ? "mode-air" : "mode-ground"}`, text: x.mode }),
     el("td", { class: "live" },
       el("span", { class: `battery${soc < LOW_SOC ? " low" : ""}` }, el("div", { style: `width:${(100 * soc).toFixed(0)}%` })),
@@ -74,6 +76,46 @@ function fleetRow(x, live) {
         title: "energy left, and the time it lasts at the present draw" })),
     el("td", { class: "live" }, el("span", { class: lost ? "link-lost" : "link-ok", text: lost ? "LOST" : "ok" })),
     el("td", { class: "live" }, x.locks.length ? x.locks.map((on) => el("span", { class: `lock${on ? " on" : ""}`, title: on ? "engaged" : "open" })) : el("span", { class: "muted", text: "–" })));
+}
+
+/** "2.1 m AGL · 0.8 m/s · 045°": a module's height above the map's ground (when the map's elevation is
+ * loaded), ground speed and heading as the plan states headings (map frame: 0° along +x, counter-clockwise). */
+export function instruments(x) {
+  const [px, py, pz] = x.position_m;
+  const [vx, vy] = x.velocity_mps || [0, 0, 0];
+  const ground = groundAt(px, py);
+  const heading = ((x.yaw_deg % 360) + 360) % 360;
+  const height = ground === null ? "" : `${fmt(pz - ground, 1)} m AGL · `;
+  return `${height}${fmt(Math.hypot(vx, vy), 1)} m/s · ${String(Math.round(heading) % 360).padStart(3, "0")}°`;
+}
+
+/** The elevation (m) of the map's cell under ``(x, y)``, or null (no map loaded, off the map, unobserved). */
+function groundAt(x, y) {
+  const t = state.terrain;
+  if (!t) return null;
+  const i = Math.floor((y - t.origin[1]) / t.resolution);
+  const j = Math.floor((x - t.origin[0]) / t.resolution);
+  if (i < 0 || j < 0 || i >= t.rows || j >= t.cols) return null;
+  const z = t.elevation[i * t.cols + j];
+  return Number.isFinite(z) ? z : null;
+}
+
+/** The map's elevation as a float32 .npy (any size), for the height above ground of each module. */
+export async function loadTerrain(mapId, fetchLayer) {
+  if (mapId === null || mapId === undefined || (state.terrain && state.terrain.mapId === mapId)) return;
+  const response = await fetchLayer(`/maps/${mapId}/layers/elevation?format=npy`);
+  if (!response.ok) return;
+  const bytes = await response.arrayBuffer();
+  const view = new DataView(bytes);
+  const headerLength = view.getUint16(8, true); // .npy version 1: magic (6), version (2), header length (2)
+  const header = new TextDecoder().decode(new Uint8Array(bytes, 10, headerLength));
+  const shape = /'shape': \((\d+), (\d+)\)/.exec(header);
+  if (!shape || !header.includes("'<f4'") || header.includes("'fortran_order': True")) return;
+  const origin = (response.headers.get("X-Harp-Origin-M") || "0,0").split(",").map(Number);
+  state.terrain = {
+    mapId, origin, resolution: Number(response.headers.get("X-Harp-Resolution-M")),
+    rows: Number(shape[1]), cols: Number(shape[2]), elevation: new Float32Array(bytes.slice(10 + headerLength)),
+  };
 }
 
 function batteryAlerts(module, soc) {

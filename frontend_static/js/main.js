@@ -1,6 +1,8 @@
 /* HARP Mission Control page: plain JavaScript modules, no build step. Everything goes through the REST and
  * WebSocket API under /api/v1 (and the 3-D view at /viser). This module wires the parts and starts the page. */
 import { $, el } from "./dom.js";
+import { wireAccount } from "./account.js";
+import { wireMap2d } from "./map2d.js";
 import { Auth, Connection, api } from "./api.js";
 import { Alerts, Banners, wireAlerts } from "./alerts.js";
 import { loadMissions } from "./analysis.js";
@@ -22,12 +24,11 @@ import { showTab } from "./tabs.js";
 function wire() {
   for (const b of document.querySelectorAll("#tabs button")) b.addEventListener("click", () => showTab(b.dataset.tab));
   document.addEventListener("harp:tab", (e) => { if (e.detail.name === "analysis") loadMissions().catch(Banners.error); });
-  let wasDown = false;
   document.addEventListener("harp:connection", (event) => {
     gateStaticControls(); renderMission(); renderTelemetryAge();
-    if (event.detail.up && wasDown) reconnectViewer();
-    wasDown = !event.detail.up;
+    if (event.detail.up) refreshMission().catch(() => {});
   });
+  document.addEventListener("harp:restarted", reconnectViewer);
   $("#upload-form").addEventListener("submit", uploadMap);
   $("#map-select").addEventListener("change", (e) => e.target.value && chooseMap(Number(e.target.value)).catch(Banners.error));
   $("#add-start").addEventListener("click", () => { addStartRow(); renderPlanStatus(); });
@@ -48,6 +49,8 @@ function wire() {
     list.replaceChildren(...SHORTCUTS.map(([key, what]) => el("li", {}, el("kbd", { text: key }), ` ${what}`)));
   }
   wireAlerts();
+  wireAccount();
+  wireMap2d();
   Alerts.serverAck = (id) => api(`/alerts/${id}/ack`, { method: "POST" });
   Alerts.canAck = () => Auth.can("operator");
   wireKeys({ T: takeOver });
@@ -56,8 +59,9 @@ function wire() {
   wireReplay();
 }
 
-/** The server came back (perhaps restarted): the 3-D view's session is gone with it, so load it again; the
- * view-events socket and the mission stream reconnect by themselves. */
+/** The server came back as a new process (restarted): the 3-D view's session is gone with it, so load it
+ * again; the view-events socket and the mission stream reconnect by themselves. A server that was only slow
+ * keeps its view. */
 function reconnectViewer() {
   const frame = $("#viewer");
   frame.src = frame.src;

@@ -4,7 +4,7 @@ import { $, el, fmt, wsUrl } from "./dom.js";
 import { API, Auth, HEAVY_TIMEOUT_S, api, fetchWithin } from "./api.js";
 import { Alerts, Banners } from "./alerts.js";
 import { ACTIVE, ENDED } from "./config.js";
-import { notePower, renderFleet } from "./fleet.js";
+import { loadTerrain, notePower, renderFleet } from "./fleet.js";
 import { routeSteps } from "./plan.js";
 import { state } from "./state.js";
 import { gate, renderStatus, renderTelemetryAge } from "./status.js";
@@ -48,6 +48,8 @@ export async function followMission(mission, { switchTab = true } = {}) {
   Banners.clear("awaiting");
   $("#events").replaceChildren();
   state.missionRoute = null;
+  state.missionPlan = null;
+  loadTerrain(mission.map_id, (path) => fetchWithin(API + path, { headers: Auth.headers() }, HEAVY_TIMEOUT_S)).then(renderFleet).catch(() => {});
   state.missionRouteLoaded = loadMissionRoute(mission);
   await state.missionRouteLoaded;
   const steps = mission.kind === "survey" ? [surveyStep(mission.survey)] : routeSteps(state.missionRoute);
@@ -75,7 +77,7 @@ async function loadMissionRoute(mission) {
   if (mission.plan_id === null) return;
   try {
     const plan = state.plan && state.plan.id === mission.plan_id ? state.plan : await api(`/plans/${mission.plan_id}`);
-    if (state.mission === mission) state.missionRoute = plan.routes[mission.route_index];
+    if (state.mission === mission) { state.missionRoute = plan.routes[mission.route_index]; state.missionPlan = plan; }
   } catch { /* the timeline lists the commands by number */ }
 }
 

@@ -111,7 +111,21 @@ export function seek(t, { view = true } = {}) {
   $("#top-ar").textContent = pct(autonomyAt(replay.t), 2);
   showControl(replay.t);
   drawCurves(k);
+  showAlerts(replay.t);
   if (view) moveView(replay.t);
+}
+
+/** The alerts raised by ``t``, with what had followed from them by then, as the operator saw them. */
+function showAlerts(t) {
+  const raised = (replay.data.alerts || []).filter((a) => a.raised_t_s <= t + 1e-6);
+  const rows = raised.map((a) => el("li", { class: `alert ${a.level}` },
+    el("span", { class: "t", text: `${fmt(a.raised_t_s, 1)} s` }),
+    el("span", { class: "lvl", text: a.level === "critical" ? "CRITICAL" : "warning" }),
+    el("span", { class: "mod", text: a.module || "team" }),
+    el("span", { class: "txt" }, a.text, ...a.consequences.filter((c) => c.t_s <= t + 1e-6)
+      .map((c) => el("small", { class: "then", text: `→ ${fmt(c.t_s, 1)} s: ${c.text}` }))),
+    el("span", { class: "muted", text: a.acked_by ? `acknowledged by ${a.acked_by}` : "" })));
+  $("#replay-alerts").replaceChildren(...(rows.length ? rows : [el("li", { class: "muted", text: "None." })]));
 }
 
 /** AR at ``t`` itself (not its frame): 1 - (time held or taken over up to t) / t; at the end, the mission's. */

@@ -10,11 +10,13 @@ export const state = {
   picking: null, // "goal" | "start" while the next click in the 3-D view sets it
   mission: null, // MissionRead
   missionRoute: null, // the route dict the mission executes
+  missionPlan: null, // the plan it comes from (goal, fence)
   missionRouteLoaded: Promise.resolve(), // settles once missionRoute is known for the mission followed
   stream: null,
   streamWanted: false,
   lastStreamAt: 0, // performance.now() of the stream's last message (heartbeats included)
   commands: [], // {label, mode, status, planned_team_wh}
+  terrain: null, // {mapId, origin, resolution, rows, cols, elevation: Float32Array}: the followed mission's ground
   modules: new Map(), // name -> latest ModuleTelemetry dict
   power: new Map(), // name -> {t_s, wh, w}: draw estimated from successive telemetry (W)
   lastTelemetryAt: null, // performance.now() of the last frame
