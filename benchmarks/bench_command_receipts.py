@@ -26,7 +26,7 @@ def timed(client: httpx.Client, path: str, key: str | None) -> float:
     t0 = time.perf_counter()
     response = client.post(path, headers=headers)
     elapsed = 1000 * (time.perf_counter() - t0)
-    assert response.status_code == 200, response.text
+    assert response.status_code == 200, (path, key, response.text)
     return elapsed
 
 
@@ -47,6 +47,9 @@ def main() -> None:
                 )
                 body = {"plan_id": plan.json()["id"], "fleet_options": {"speed": 0.2, "seed": 1}, "start": True}
                 mission = client.post("/missions", json=body).json()["id"]
+                deadline = time.monotonic() + 30  # commands to a team that flies, not one still connecting
+                while not client.get(f"/missions/{mission}").json()["modules"] and time.monotonic() < deadline:
+                    time.sleep(0.1)
                 plain: list[float] = []
                 keyed: list[float] = []
                 repeats: list[float] = []

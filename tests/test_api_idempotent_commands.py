@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import threading
+import time
 import uuid
 
+import pytest
 from sqlalchemy import func, select
 
 from storage.models import CommandReceipt, EventRecord, Intervention
@@ -118,3 +120,22 @@ def test_a_take_over_without_a_reason_gets_its_reason_after(api):
         assert session.get(Intervention, iid).reason == "rover2 drifted"  # nothing refused was written
     client.post(f"/api/v1/missions/{mid}/abort")
     wait_for(client, mid, {"aborted"})
+
+
+@pytest.mark.parametrize("at", ["at once", "in flight"])
+def test_a_paused_team_runs_no_command_until_resumed(api, at):
+    """Paused right after the start or in flight, the mission makes no progress until an operator resumes, then
+    flies on to its end (the window of the fleet connecting is tested on MAVLink, where it lasts)."""
+    client, ctx = api
+    mid = create(client, seed_plan(ctx), speed=200)["id"]
+    if at == "in flight":
+        wait_for(client, mid, {"running"})
+        time.sleep(0.3)
+    assert command(client, mid, "pause", str(uuid.uuid4())).json()["state"] == "paused"
+    held = client.get(f"/api/v1/missions/{mid}").json()
+    time.sleep(1.5)  # at 200x a command of the field route is done in well under a second
+    now = client.get(f"/api/v1/missions/{mid}").json()
+    assert now["state"] == "paused", now["state"]
+    assert now["last_completed_segment"] == held["last_completed_segment"]
+    assert command(client, mid, "resume", str(uuid.uuid4())).status_code == 200
+    assert wait_for(client, mid, {"completed"}, timeout_s=60.0)["state"] == "completed"

@@ -90,3 +90,42 @@ def test_a_survey_on_the_mavlink_fleet_flies_px4s_mission_and_its_uploaded_cloud
     wrong = upload(team_mission)
     assert wrong.status_code == 422 and "not a survey" in wrong.json()["error"]
     assert len(client.get("/api/v1/maps").json()["maps"]) == 3  # the field, the plan's field, the survey's
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("empty_database_url", ["sqlite"], indirect=True)
+def test_a_pause_while_the_vehicles_connect_holds_the_mission_until_resumed(api):
+    """The adapter takes a while to connect to real vehicles; a Pause sent meanwhile must hold the team when it
+    has connected (before, the executor set the mission running again and flew its first command)."""
+    import time
+
+    client, ctx = api
+    plan_id = seed_plan(ctx)
+    SimTeam(seed=0).advance(0.5)  # compile the kernels before the vehicles' threads need them
+    with sim_vehicles(start=start_pose_for_route(FIELD_ROUTE), terrain=scene_map(field_course())) as (_, base):
+        options = {"connections": adapter_connections(base_port=base), "time_scale": SPEED, "link_timeout_s": 3.0,
+                   "connect_timeout_s": 5.0}  # fmt: skip
+        body = {"plan_id": plan_id, "fleet": "mavlink", "fleet_options": options, "start": True}
+        mid = client.post("/api/v1/missions", json=body).json()["id"]
+        paused = client.post(f"/api/v1/missions/{mid}/pause")
+        assert paused.status_code == 200 and paused.json()["state"] == "paused", paused.text
+        deadline = time.monotonic() + 30
+        while not client.get(f"/api/v1/missions/{mid}").json()["modules"] and time.monotonic() < deadline:
+            time.sleep(0.1)  # connected once the team reports
+        time.sleep(1.5)
+        mission = client.get(f"/api/v1/missions/{mid}").json()
+        with ctx.sessions() as session:
+            started = session.scalars(select(SegmentExecution.kind).where(SegmentExecution.mission_id == mid)).all()
+        assert mission["modules"] and mission["state"] == "paused" and started == [], (mission["state"], started)
+        assert client.post(f"/api/v1/missions/{mid}/resume").json()["state"] == "running"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            with ctx.sessions() as session:
+                if session.scalar(select(SegmentExecution.id).where(SegmentExecution.mission_id == mid)):
+                    break
+            time.sleep(0.1)
+        else:
+            raise AssertionError("no command was sent after the resume")
+        client.post(f"/api/v1/missions/{mid}/abort")
+        assert wait_for(client, mid, {"aborted", "failed"}, timeout_s=60)["state"] == "aborted"
+    assert mavlink_threads() == []

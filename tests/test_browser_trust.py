@@ -25,6 +25,7 @@ from tests.test_browser import (
     PRESSABLE,
     LiveServer,
     _call,
+    _second_page,
     _text,
     _until_state,
     _watched,
@@ -62,26 +63,15 @@ def page():
         context = browser.new_context(viewport={"width": 1280, "height": 720})
         # the page's own controls are under test: an empty 3-D view spares the machine a software renderer
         context.route("**/viser", lambda route: route.fulfill(body="<!doctype html><title>3-D view</title>"))
-        yield _watched(context.new_page())
+        tab = _watched(context.new_page())
+        tab.browser_ = browser  # for _second_page
+        yield tab
         browser.close()
 
 
 def _start(live, plan_id: int, speed: float, faults=()) -> int:
     body = {"plan_id": plan_id, "fleet_options": {"speed": speed, "seed": 3, "faults": list(faults)}, "start": True}
     return int(_call(live, "POST", "/api/v1/missions", body)["id"])
-
-
-def _console(page, live, token: str):
-    """Another operator's browser at 1280 x 720, logged in with ``token`` (an empty 3-D view)."""
-    context = page.context.browser.new_context(viewport={"width": 1280, "height": 720})
-    context.route("**/viser", lambda route: route.fulfill(body="<!doctype html><title>3-D view</title>"))
-    other = _watched(context.new_page())
-    other.goto(live.url + "/")
-    until(other, "() => document.querySelector('#login').open")
-    other.fill("#login-token", token)
-    other.click("#login-submit")
-    until(other, "() => document.querySelector('#server-status').textContent === 'server: connected'")
-    return other
 
 
 def _events(live, mission_id: int, kind: str) -> list[EventRecord]:
@@ -122,7 +112,7 @@ def test_an_operator_can_trust_the_strip_the_commands_and_the_connection(live, p
     assert critical.count() == 1 and "Link lost to rover2" in critical.inner_text(), _text(page, "#alert-list")
     assert "asks for an operator" in critical.inner_text()
     ana = _call(live, "POST", "/api/v1/tokens", {"name": "ana", "role": "operator"})["token"]
-    other = _console(page, live, ana)
+    other = _second_page(page, live, ana, 1280, 720)
     until(other, "() => document.querySelector('#alert-list li.critical button') !== null")
     assert other.locator("#alert-list li.critical").count() == 1
     other.click("#alert-bell")

@@ -185,6 +185,10 @@ class MissionRun:
         self.awaiting_operator = asyncio.Event()
         self.awaiting_operator.set()  # set = not waiting
         self.abort_requested = False
+        self.unpaused = asyncio.Event()
+        """Clear while an operator's pause or take-over holds the team: no command is submitted meanwhile (a pause
+        between two commands, or while the fleet connects, would otherwise be run straight through)."""
+        self.unpaused.set()
         self.open_intervention: int | None = None
         self.task: asyncio.Task[None] | None = None
         self.lease_lost = False
@@ -253,9 +257,9 @@ class MissionRun:
         self._finish(outcome, failure)
 
     async def _execute(self, adapter: FleetAdapter, events: Subscription[FleetEvent]) -> tuple[MissionState, Any]:
-        self._set_state(MissionState.RUNNING)
+        self._set_state(self.state)  # running, or paused by an operator while the fleet connected
         while self.next_index < len(self.commands) or self._replan_reason is not None:
-            await self.awaiting_operator.wait()
+            await self._until_free()
             if self.abort_requested:
                 return MissionState.ABORTED, None
             if self._replan_reason is not None:  # handed back, or a new goal: on from where the team is now
@@ -592,6 +596,7 @@ class MissionRun:
     async def abort(self) -> None:
         self.abort_requested = True
         self.awaiting_operator.set()
+        self.unpaused.set()
         if self.adapter is not None:
             with contextlib.suppress(CommandRejected):
                 await self.adapter.abort()
@@ -637,13 +642,22 @@ class MissionRun:
         self.open_intervention = None
         return row_id
 
+    async def _until_free(self) -> None:
+        """Until neither a call for an operator nor an operator's pause or take-over holds the team (or an abort
+        is asked for)."""
+        while not self.abort_requested and not (self.awaiting_operator.is_set() and self.unpaused.is_set()):
+            await self.awaiting_operator.wait()
+            await self.unpaused.wait()
+
     async def _hold(self) -> None:
+        self.unpaused.clear()
         self._held_in_command = True
         if self.adapter is not None and self.handle is not None and not self.handle.done():
             with contextlib.suppress(CommandRejected):
                 await self.adapter.hold()
 
     async def _release(self) -> None:
+        self.unpaused.set()
         if not self.awaiting_operator.is_set():
             self.awaiting_operator.set()  # the failed segment is tried again
         elif self.adapter is not None and self.handle is not None and not self.handle.done():

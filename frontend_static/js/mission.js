@@ -44,6 +44,8 @@ export async function followMission(mission, { switchTab = true } = {}) {
   state.awaitingReason = null;
   state.docking = [];
   state.linkLost.clear();
+  state.reasonFor = null; // another mission: the last one's take-over reason is not this one's
+  $("#intervention-reason").value = "";
   Banners.clear("link");
   Banners.clear("awaiting");
   $("#events").replaceChildren();
