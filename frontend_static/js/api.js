@@ -88,10 +88,11 @@ const HEALTH_EVERY_S = 1;
 const HEALTH_TIMEOUT_S = 10;
 /** How long a question may go unanswered before the server is slow, then lost (commands are disabled). */
 export const DEGRADED_AFTER_S = 2;
-export const LOST_AFTER_S = 4;
+export const LOST_AFTER_S = 3.5;
 
 /** The server connection, from answers: ``/health`` is asked every second (one question at a time), and any
- * answer counts. A question unanswered for 2 s makes it slow, for 4 s lost (a hang shows within 5 s); a refused connection makes it
+ * answer counts. A question unanswered for 2 s makes it slow, for 3.5 s lost (a hang shows within 5 s: the next
+ * question goes out within 1 s of the last answer); a refused connection makes it
  * lost at once. ``harp:connection`` tells the rest of the page when it is lost or back, ``harp:restarted``
  * when the server that answers is a new process (its ``started_at`` changed). */
 export const Connection = {
@@ -106,7 +107,7 @@ export const Connection = {
   },
   lost() { this.show("lost"); },
   silentS() { return this.waitingSince === null ? 0 : (performance.now() - this.waitingSince) / 1000; },
-  /** Judge the silence of the question waiting longest (called twice a second). */
+  /** Judge the silence of the question waiting longest (called four times a second). */
   judge() {
     const silent = this.silentS();
     if (silent > LOST_AFTER_S) this.show("lost");
@@ -155,7 +156,7 @@ export const Connection = {
   },
   start() {
     setInterval(() => this.poll(), HEALTH_EVERY_S * 1000);
-    setInterval(() => this.judge(), 500);
+    setInterval(() => this.judge(), 250);
     return this.poll();
   },
 };
