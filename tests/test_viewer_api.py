@@ -180,27 +180,6 @@ def test_a_running_mission_moves_the_modules_in_the_view(api):
     assert np.linalg.norm(trail[-1, 1] - payload) < 0.06
 
 
-def test_a_new_mission_is_shown_whatever_the_view_was_left_on_and_an_operator_may_look_away(api):
-    """A viewer cannot change the shared view: one left on another map by an operator still shows a mission
-    that starts, and once it shows it an operator may turn the view elsewhere."""
-    client, ctx = api
-    plan_id = seed_plan(ctx)
-    map_id = client.get(f"/api/v1/plans/{plan_id}").json()["map_id"]
-    left = client.put("/api/v1/viewer", json={"map_id": map_id, "follow_missions": False}).json()
-    assert left["follow_missions"] is False and left["mission_id"] is None
-    mission = client.post(
-        "/api/v1/missions", json={"plan_id": plan_id, "fleet_options": {"speed": 5, "seed": 2}, "start": True}
-    ).json()
-    wait_until(lambda: client.get("/api/v1/viewer").json()["mission_id"] == mission["id"], what="the view to follow")
-    assert client.get("/api/v1/viewer").json()["follow_missions"] is True
-    away = client.put("/api/v1/viewer", json={"map_id": map_id, "follow_missions": False}).json()
-    assert away["mission_id"] is None
-    time.sleep(1.0)  # telemetry of the mission it has met keeps coming: the view stays where it was turned
-    assert client.get("/api/v1/viewer").json()["mission_id"] is None
-    client.post(f"/api/v1/missions/{mission['id']}/abort")
-    wait_until(lambda: client.get(f"/api/v1/missions/{mission['id']}").json()["state"] == "aborted", what="abort")
-
-
 def test_the_page_is_served_at_the_root(api):
     client, _ = api
     page = client.get("/")

@@ -95,9 +95,6 @@ class ViewerService:
         self._last_live = 0.0
         self._following: asyncio.Task[None] | None = None
         self._requested_mission: int | None = None
-        self._met_live: set[int] = set()
-        """Live missions this view has met: a new one is shown whatever the view was left on (a viewer, who may
-        not change the shared view, must not watch an old map while a mission flies)."""
         self._replan_drawn: tuple[int | None, int] | None = None
         """(mission, first command) of the re-plan drawn, so each is drawn once."""
         self._backlog: dict[int, list[TeamTelemetry]] = {}
@@ -189,7 +186,6 @@ class ViewerService:
                 self._scene().clear_replan()
                 self._replan_drawn = None
                 self.view.mission_id, self.view.mission_route = shown
-                self._met_live.add(shown[0])
                 self._replay_backlog()
             if follow_missions is not None:
                 self.view.follow_missions = follow_missions
@@ -350,10 +346,10 @@ class ViewerService:
         selection = await blocking(self.selection.changed_elsewhere)
         if selection is not None:
             await self._apply_selection(selection)
-        newest = await blocking(self.selection.newest_active_mission)
-        elsewhere = newest is not None and newest != self.view.mission_id and self.ctx.missions.get(newest) is None
-        if elsewhere and newest is not None and (self._first_met(newest) or self.view.follow_missions):
-            await self.show(mission_id=newest, follow_missions=True)  # one of this worker's comes by telemetry
+        if self.view.follow_missions:
+            newest = await blocking(self.selection.newest_active_mission)
+            if newest is not None and newest != self.view.mission_id and self.ctx.missions.get(newest) is None:
+                await self.show(mission_id=newest, follow_missions=True)  # one of this worker's comes by telemetry
         mission_id = self.view.mission_id
         if mission_id is not None and self.ctx.missions.get(mission_id) is None and self.scene is not None:
             rows, current, commands, pieces = await blocking(self.selection.new_samples, mission_id)
@@ -386,13 +382,12 @@ class ViewerService:
         if self.scene is None:
             return
         if mission_id != self.view.mission_id:
-            follow = self._first_met(mission_id) or self.view.follow_missions
-            if not follow and mission_id != self._requested_mission:
+            if not self.view.follow_missions and mission_id != self._requested_mission:
                 return
             backlog = self._backlog.setdefault(mission_id, [])
             if len(backlog) < BACKLOG_FRAMES:
                 backlog.append(frame)  # replayed into the trails once the mission is drawn
-            if follow and (self._following is None or self._following.done()):
+            if self.view.follow_missions and (self._following is None or self._following.done()):
                 self._following = asyncio.get_running_loop().create_task(self._follow(mission_id))
             return
         now = time.monotonic()
@@ -401,13 +396,6 @@ class ViewerService:
         self._last_live = now
         self.scene.update_modules(frame)
         self._highlight_current(mission_id)
-
-    def _first_met(self, mission_id: int) -> bool:
-        """Whether this is the first this view hears of live mission ``mission_id``."""
-        if mission_id in self._met_live:
-            return False
-        self._met_live.add(mission_id)
-        return True
 
     async def _follow(self, mission_id: int) -> None:
         try:
