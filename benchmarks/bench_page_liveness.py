@@ -1,7 +1,8 @@
 """How soon the operator's page says the server is lost, and how many requests it leaves waiting, in Chromium.
 
-A real ``harp serve`` (SQLite) flies the demo team at 1x; the page (Debian's Chromium, headless, the 3-D view
-stubbed) follows it. Two faults, each ``--trials`` times:
+A real ``harp serve`` (SQLite) flies the demo team at 1x; the page (Debian's Chromium, headless, with the
+3-D view's iframe served an empty page to spare the machine a software renderer) follows it. Two faults, each
+``--trials`` times:
 
 - **hung**: every ``/api/v1`` answer is withheld in the browser for ``--hang`` seconds (a server that accepts
   and never answers: the worst case, since nothing fails);
