@@ -111,6 +111,10 @@ async def tail(sessions: sessionmaker[Session], mission_id: int) -> AsyncIterato
         final_polls += seen[0] not in ACTIVE
         await asyncio.sleep(TAIL_POLL_S)
         with sessions() as session:
+            # The row first: its owner (or the reaper) commits a state change with its events, and on PostgreSQL
+            # each statement sees what was committed when it began, so events read after the row include the
+            # ones that came with its new state (read before it, they could arrive after the state message).
+            mission = session.get(MissionRecord, mission_id)
             events = list(
                 session.scalars(
                     select(EventRecord)
@@ -120,7 +124,6 @@ async def tail(sessions: sessionmaker[Session], mission_id: int) -> AsyncIterato
                 )
             )
             samples = samples_after(session, mission_id, last_sample, TAIL_TELEMETRY_ROWS)
-            mission = session.get(MissionRecord, mission_id)
         messages: list[dict[str, Any]] = [event_message(e) for e in events]
         messages += [{"type": "telemetry", "data": frame.to_dict()} for frame in frames_of(samples)]
         now = (mission.state, mission.current_segment) if mission is not None else ("deleted", None)
