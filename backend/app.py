@@ -26,6 +26,7 @@ from backend.heavy import HeavyWork
 from backend.missions.manager import MissionManager
 from backend.routers import alerts, auth, exports, health, maps, metrics, missions, plans
 from backend.routers import viewer as viewer_routes  # the 3-D view and its bridge
+from backend.schemas import ErrorBody
 from backend.services.files import ContentStore
 from backend.services.maps import load_demo_map, load_terrain
 from backend.services.plans import PlannerCache, planner_of, prepare_planner_kernels
@@ -135,6 +136,13 @@ def create_app_from_environment() -> FastAPI:
     return create_app(Settings())
 
 
+DATABASE_AWAY: dict[int | str, dict[str, Any]] = {
+    503: {"model": ErrorBody, "description": "the database is away (or the server busy): try again after Retry-After"},
+    507: {"model": ErrorBody, "description": "the database has no space left: nothing was changed"},
+}
+"""What any API operation may answer while its database cannot work (see :func:`backend.errors.database_error`)."""
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
 
@@ -168,7 +176,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(
             CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"], allow_headers=["*"]
         )
-    api = APIRouter(prefix=API_PREFIX)
+    api = APIRouter(prefix=API_PREFIX, responses=DATABASE_AWAY)
     for module in (health, auth, maps, plans, missions, alerts, metrics, exports):
         api.include_router(module.router)
     api.include_router(viewer_routes.router)  # /api/v1/viewer

@@ -23,10 +23,11 @@ from typing import Annotated, Any, Literal
 
 from fastapi import Depends, WebSocketException
 from sqlalchemy import select
+from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 from starlette.requests import HTTPConnection
 
-from backend.errors import DomainError, TooManyRequests
+from backend.errors import DatabaseUnavailable, DomainError, TooManyRequests, database_error
 from backend.settings import Settings
 from storage.models import ApiToken, utcnow
 
@@ -204,9 +205,12 @@ def lookup_caller(connection: HTTPConnection) -> Caller:
             f"too many invalid tokens from {client}: try again in {math.ceil(wait)} s",
             headers={"Retry-After": str(math.ceil(wait))},
         )
-    with ctx.sessions() as session:
-        row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hashed))
-        parent = session.get(ApiToken, row.session_of) if row is not None and row.session_of is not None else None
+    try:
+        with ctx.sessions() as session:
+            row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hashed))
+            parent = session.get(ApiToken, row.session_of) if row is not None and row.session_of is not None else None
+    except SQLAlchemyError as exc:  # the middleware and the socket watch answer it, outside the app's handlers
+        raise database_error(exc) or exc from None
     if not usable(row):
         failures.record(client)
         raise Unauthorized("the token is not valid (unknown, revoked or expired)")
@@ -281,8 +285,9 @@ def access(read: Role, write: Role) -> object:
             if not caller.allows(need):
                 raise Forbidden(f"this needs the {need} role; the token {caller.name!r} is {caller.role}")
         except DomainError as exc:
-            if websocket:
-                raise WebSocketException(code=1008, reason=exc.message[:120]) from None
+            if websocket:  # 1013, try again later, for a database away; else a policy violation
+                code = 1013 if isinstance(exc, DatabaseUnavailable) else 1008
+                raise WebSocketException(code=code, reason=exc.message[:120]) from None
             raise
         return caller
 

@@ -21,6 +21,7 @@ import contextlib
 import logging
 import os
 import socket
+import time
 from collections.abc import Sequence
 from datetime import datetime, timedelta
 from typing import Any
@@ -33,6 +34,7 @@ from backend.heavy import blocking
 from backend.missions.manager import MissionManager
 from backend.missions.run import MissionRun
 from backend.missions.state import ACTIVE, MissionState
+from storage.db import unavailable
 from storage.metrics import stored_end_t
 from storage.models import EventRecord, Intervention, MissionCommand, MissionRecord, utcnow
 
@@ -105,17 +107,27 @@ class Coordinator:
     async def _loop(self) -> None:
         ticks_per_heartbeat = max(1, round(HEARTBEAT_S / POLL_S))
         tick = 0
+        in_contact_since: float | None = time.monotonic()
+        """Since when every step reached the database (None: the last one did not)."""
         while True:
             try:
                 if self.manager.runs:
                     await self.serve_commands()
                 if tick % ticks_per_heartbeat == 0:
                     await self.heartbeat()
-                    interrupted = await blocking(self.reap)
+                    # Another owner's stale lease says it is gone only if this process could have seen it
+                    # renew: after an outage of our own, every lease looks stale until its owner renews.
+                    trusted = in_contact_since is not None and time.monotonic() - in_contact_since >= self.lease_s
+                    interrupted = await blocking(self.reap, trusted)
                     if interrupted:
                         log.warning("missions %s lost their server: marked interrupted", interrupted)
-            except Exception:  # a database hiccup must not end coordination for the life of the process
-                log.exception("coordination step failed; retrying")
+                in_contact_since = in_contact_since or time.monotonic()
+            except Exception as exc:  # a database hiccup must not end coordination for the life of the process
+                if unavailable(exc) is None:
+                    log.exception("coordination step failed; retrying")
+                elif in_contact_since is not None:  # one line per outage, not one a second
+                    log.warning("coordination waits for the database: %s", getattr(exc, "orig", exc))
+                in_contact_since = None
             tick += 1
             await asyncio.sleep(POLL_S)
 
@@ -145,8 +157,9 @@ class Coordinator:
                 renewed.append(bool(result.rowcount))  # type: ignore[attr-defined]
         return renewed
 
-    def reap(self) -> list[int]:
-        """Mark active missions whose owner is gone ``interrupted``; returns their ids."""
+    def reap(self, judge_leases: bool = True) -> list[int]:
+        """Mark active missions whose owner is gone ``interrupted``; returns their ids. Without
+        ``judge_leases``, only owners known to be gone (processes of this host that no longer run)."""
         cutoff = utcnow() - timedelta(seconds=self.lease_s)
         with self.sessions() as session:
             candidates = session.execute(
@@ -158,7 +171,8 @@ class Coordinator:
         for mission_id, owner, seen_at in candidates:
             if owner == self.owner:
                 continue
-            if owner is not None and seen_at is not None and seen_at >= cutoff and not owner_is_gone(owner):
+            fresh = seen_at is not None and (seen_at >= cutoff or not judge_leases)
+            if owner is not None and fresh and not owner_is_gone(owner):
                 continue
             if self._interrupt(mission_id, owner, seen_at):
                 reaped.append(mission_id)

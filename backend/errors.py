@@ -6,16 +6,20 @@ errors their status, and anything unexpected a logged 500 with a generic message
 
 from __future__ import annotations
 
+import itertools
 import logging
+from collections.abc import Iterator
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
+from sqlalchemy.exc import SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match, Mount
 
 from planner.errors import InputError
+from storage.db import unavailable
 
 log = logging.getLogger("harp.api")
 
@@ -47,6 +51,43 @@ class InvalidInput(DomainError):
 
 class TooLarge(DomainError):
     status_code = 413
+
+
+class DatabaseUnavailable(DomainError):
+    """The database cannot take work now (restarting, cut off, locked): 503, try again shortly."""
+
+    status_code = 503
+    RETRY_AFTER_S = 5
+
+
+class StorageFull(DatabaseUnavailable):
+    """The database has no space left: 507 until an administrator frees some."""
+
+    status_code = 507
+    RETRY_AFTER_S = 60
+
+
+def database_error(exc: BaseException) -> DatabaseUnavailable | None:
+    """The client's answer to a database error that waiting may cure (see :func:`storage.db.unavailable`);
+    None for any other error."""
+    why = unavailable(exc)
+    if why is None:
+        return None
+    kind = StorageFull if why == "full" else DatabaseUnavailable
+    message = {
+        "full": "the server's database has no space left: nothing was changed; an administrator must free space",
+        "busy": "the server's database is busy: nothing was changed; try again shortly",
+        "unreachable": "the server cannot reach its database: nothing was changed; try again shortly "
+        "(running missions go on, their records wait)",
+    }[why]
+    return kind(message, headers={"Retry-After": str(kind.RETRY_AFTER_S)})
+
+
+def streamed(chunks: Iterator[bytes]) -> Iterator[bytes]:
+    """``chunks`` with its first one read now, in the handler: a database error before the first byte gets
+    its status (503) and message, where a response already started could only be cut off."""
+    first = next(chunks, None)
+    return chunks if first is None else itertools.chain([first], chunks)
 
 
 def _body(status: int, message: str, detail: Any = None, headers: dict[str, str] | None = None) -> JSONResponse:
@@ -85,6 +126,14 @@ def install_error_handlers(app: FastAPI) -> None:
         if exc.status_code == 405 and request.url.path.startswith("/api/"):
             return _method_not_allowed(request)
         return _body(exc.status_code, str(exc.detail), headers=exc.headers)
+
+    @app.exception_handler(SQLAlchemyError)
+    async def database_failed(request: Request, exc: SQLAlchemyError) -> JSONResponse:
+        answer = database_error(exc)
+        if answer is None:
+            return await unexpected(request, exc)
+        log.warning("%s %s: %s (%s)", request.method, request.url.path, answer.message, exc.orig)
+        return _body(answer.status_code, answer.message, headers=answer.headers)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:

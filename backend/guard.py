@@ -20,7 +20,7 @@ from starlette.requests import HTTPConnection
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.auth import COOKIE, MAP_WRITE_ROLE, Role, authenticate, check_role, lookup_caller, presented_token
-from backend.errors import DomainError
+from backend.errors import DatabaseUnavailable, DomainError
 
 API_PREFIX = "/api/v1"
 PUBLIC = {f"{API_PREFIX}/auth/login", f"{API_PREFIX}/auth/logout"}
@@ -86,7 +86,7 @@ class RequestGuard:
                 if upload_role is not None:
                     check_role(caller, upload_role)
             except DomainError as exc:
-                await _reply(send, exc.status_code, exc.message)
+                await _reply(send, exc.status_code, exc.message, exc.headers)
                 return
         limit = self.max_upload_bytes if upload_role is not None else self.max_json_bytes
         declared = _content_length(scope)
@@ -166,11 +166,12 @@ def _content_length(scope: Scope) -> int | None:
     return None
 
 
-async def _reply(send: Send, status: int, message: str) -> None:
+async def _reply(send: Send, status: int, message: str, extra: dict[str, str] | None = None) -> None:
     body = json.dumps({"error": message}).encode()
     headers: list[Any] = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
     if status == 401:
         headers.append((b"www-authenticate", b"Bearer"))
+    headers += [(k.lower().encode(), v.encode()) for k, v in (extra or {}).items()]
     await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
 
@@ -241,5 +242,7 @@ class SocketTokenWatch:
             await asyncio.sleep(self.interval_s)
             try:
                 await run_in_threadpool(lookup_caller, HTTPConnection(scope))
+            except DatabaseUnavailable:
+                continue  # a database away revokes nothing: the socket (a running mission's stream) stays open
             except DomainError:
                 return

@@ -12,6 +12,8 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).with_name("migrations")
+CONNECT_TIMEOUT_S = 10
+"""Seconds a new PostgreSQL connection may take before it is given up on."""
 
 
 def sqlite_url(path: str | Path) -> str:
@@ -27,6 +29,9 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
         engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30}, **kwargs)
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
+    if parsed.get_backend_name() == "postgresql":
+        # a server cut off (not refusing) would otherwise hold a request's thread for the OS's TCP timeout
+        kwargs["connect_args"] = {"connect_timeout": CONNECT_TIMEOUT_S, **kwargs.get("connect_args", {})}
     return create_engine(url, pool_pre_ping=True, **kwargs)
 
 
@@ -103,3 +108,25 @@ def transaction(factory: sessionmaker[Session]) -> Iterator[Session]:
     """A session whose work is committed on success and rolled back whole on any error."""
     with factory() as session, session.begin():
         yield session
+
+
+def unavailable(exc: BaseException) -> str | None:
+    """Why the database cannot do any work now, for an error that waiting may cure: ``"unreachable"`` (the
+    server is down, restarting or cut off), ``"busy"`` (SQLite locked) or ``"full"`` (no space left); None for
+    an error of the work itself (bad data, a constraint), which no retry mends."""
+    from sqlalchemy.exc import DBAPIError, InterfaceError, OperationalError
+
+    if not isinstance(exc, DBAPIError):
+        return None
+    text = str(exc.orig).lower()
+    if "disk is full" in text or "no space left" in text or getattr(exc.orig, "sqlstate", None) == "53100":
+        return "full"
+    if "database is locked" in text or "database table is locked" in text:
+        return "busy"
+    if exc.connection_invalidated or isinstance(exc, InterfaceError):
+        return "unreachable"
+    if isinstance(exc, OperationalError):
+        # SQLite says "no such table" as an OperationalError too: only its I/O failures are the database's
+        sqlite = exc.orig.__class__.__module__.startswith("sqlite3")
+        return "unreachable" if not sqlite or "i/o" in text or "unable to open" in text else None
+    return None

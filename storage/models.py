@@ -167,6 +167,9 @@ class MissionRecord(Base):
     awaiting_operator: Mapped[bool] = mapped_column(Boolean, default=False)
     """The executor has paused and asks an operator to intervene."""
     failure: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    recorded_batches: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
+    """Transactions the mission's recorder has committed (each counts itself): after a lost connection, the
+    count tells whether the last one went in before its answer was lost."""
 
     plan: Mapped[PlanRecord | None] = relationship(back_populates="missions")
 

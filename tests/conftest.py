@@ -29,7 +29,7 @@ def shared_lidar() -> Path:
 
 
 pytest_plugins = ["tests.api_fixtures"]
-
+pytest_plugins = ["tests.api_fixtures", "tests.pg_cluster"]  # pg_cluster: a PostgreSQL server of a test's own
 
 # --- databases: every storage test runs on SQLite and on PostgreSQL -------------------------------------------
 # PostgreSQL runs when HARP_TEST_DATABASE_URL names a database (scripts/postgres.sh starts a throwaway server

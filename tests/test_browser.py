@@ -86,7 +86,9 @@ def _free_port() -> int:
 class LiveServer:
     """The whole app under uvicorn on a free loopback port, in a thread of this process."""
 
-    def __init__(self, data_dir: Path, port: int | None = None, basemap_url: str | None = None) -> None:
+    def __init__(
+        self, data_dir: Path, port: int | None = None, basemap_url: str | None = None, database_url: str | None = None
+    ) -> None:
         import uvicorn
 
         from backend.app import create_app
@@ -95,7 +97,10 @@ class LiveServer:
         self.data_dir = data_dir
         self.port = port or _free_port()
         self.basemap_url = basemap_url
-        settings = Settings(data_dir=data_dir, demo_map=False, bootstrap_token=ADMIN_TOKEN, basemap_url=basemap_url)
+        settings = Settings(
+            data_dir=data_dir, demo_map=False, bootstrap_token=ADMIN_TOKEN, basemap_url=basemap_url,
+            database_url=database_url,
+        )  # fmt: skip
         self.app = create_app(settings)
         config = uvicorn.Config(
             self.app,

@@ -223,3 +223,37 @@ def test_an_operator_can_trust_the_strip_the_commands_and_the_connection(live, p
     page.click("#logout")
     until(page, "() => document.querySelector('#login').open")
     assert page.errors == []
+
+
+def test_a_server_without_its_database_says_so_while_the_team_flies_on(tmp_path, page, private_postgres):
+    """PostgreSQL stops under a live mission: the page says the server has no database (not that the server is
+    lost, nor that all is well), disables commands, and keeps showing the team; it is back when the database is."""
+    server = LiveServer(tmp_path / "data", database_url=private_postgres.url).start()
+    try:
+        plan_id = seed_plan(server.app.state.ctx)
+        tab = _second_page(page, server, ADMIN_TOKEN, 1280, 720)
+        until(tab, "() => window.harp !== undefined")
+        mission_id = _start(server, plan_id, 2)
+        until(tab, f"() => document.querySelector('#top-mission').textContent === '#{mission_id}'", timeout=60_000)
+        until(tab, "() => (window.harp.state.mission || {}).mission_time_s > 1", timeout=60_000)
+
+        private_postgres.stop()
+        until(tab, "() => document.querySelector('#server-status').textContent === 'server: NO DATABASE'", 15_000)
+        assert "database" in _text(tab, "#banner-server")
+        assert tab.locator("#btn-pause").is_disabled()  # commands are off, and the page says why
+        assert "database" in tab.locator("#btn-pause").get_attribute("title")
+        live_not_stale = (
+            "() => !document.body.classList.contains('server-lost') && !document.body.classList.contains('stale')"
+        )
+        assert tab.evaluate(live_not_stale)  # the stream still runs: what it shows is live
+        shown = tab.evaluate("() => window.harp.state.mission.mission_time_s")
+        until(tab, f"() => window.harp.state.mission.mission_time_s > {shown} + 1", 15_000)  # the team, live
+        tab.screenshot(path=str(SHOTS / "9-no-database-1280x720.png"))
+
+        private_postgres.start()
+        until(tab, "() => document.querySelector('#server-status').textContent === 'server: connected'", 30_000)
+        assert not tab.evaluate("() => document.body.classList.contains('server-lost')")
+        assert tab.errors == []
+        tab.context.close()
+    finally:
+        server.stop()

@@ -3,7 +3,9 @@ and its stream of telemetry, events and state changes for WebSocket clients.
 
 Rules it keeps:
 
-- Every fleet event is committed to the database before the next command is submitted.
+- Every fleet event is committed to the database before the next command is submitted. While the database
+  is away, the running command flies on (its rows wait in the recorder's journal, in order) and the team
+  holds at its end until they are in: a server lost meanwhile resumes from the right command.
 - A docking failure is retried inside the dock command (``settings.docking_retries``: re-ascend, re-align,
   descend); when those are used up, that site is left out for the rest of the mission and the route re-planned
   through the next best one (:mod:`backend.missions.replan`; the team holds during the search). When there
@@ -26,7 +28,6 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from sqlalchemy import update
 from sqlalchemy.orm import Session, sessionmaker
 
 from backend.errors import Conflict, InvalidInput
@@ -49,6 +50,8 @@ from storage.models import Intervention, MissionRecord, utcnow
 
 log = logging.getLogger("harp.executor")
 
+CLOSE_WAIT_S = 10.0
+"""Seconds a run stopped with the server waits for its last rows (a database that is away is not waited out)."""
 STREAM_QUEUE = 4096
 """Messages buffered per WebSocket client; one that falls further behind loses its oldest telemetry frames
 (events and state changes are kept: they are few, and a client must not miss them)."""
@@ -176,7 +179,12 @@ class MissionRun:
         self.recorder = Recorder(services.sessions, record.id, services.telemetry_rate_hz, services.owner)
         self.stream: Broadcast[str] = Broadcast()
         """Messages for WebSocket clients, serialized once as JSON text however many clients listen."""
-        self.recorder.on_alert = lambda alert: self._publish({"type": "alert", "data": alert})
+        self._loop = _running_loop()
+        self.recorder.on_alert = lambda alert: self._on_loop(self._publish, {"type": "alert", "data": alert})
+        self.recorder.on_availability = lambda up, since: self._on_loop(self._database_answers, up, since)
+        self.database_away_since: float | None = None
+        """``time.time()`` the database stopped taking this mission's rows, while it does not (the team flies
+        on; its rows wait, in order)."""
         self.state = MissionState.RUNNING
         self.phase = "starting"
         self.adapter: FleetAdapter | None = None
@@ -241,9 +249,10 @@ class MissionRun:
                     self._persist(events.pending(), telemetry.pending())
                     self._flush_requests()
         except asyncio.CancelledError:
-            await blocking(self.recorder.close)
-            self._finish(
-                MissionState.INTERRUPTED, {"code": "interrupted", "message": "the server stopped during the mission"}
+            await self._finish(
+                MissionState.INTERRUPTED,
+                {"code": "interrupted", "message": "the server stopped during the mission"},
+                wait_s=CLOSE_WAIT_S,
             )
             raise
         except (ValueError, TypeError) as exc:
@@ -253,13 +262,15 @@ class MissionRun:
         except Exception as exc:
             log.exception("mission %s failed unexpectedly", self.mission_id)
             failure = {"code": "internal", "message": f"the executor failed: {exc}"}
-        await blocking(self.recorder.close)  # every telemetry row is stored before the final state
-        self._finish(outcome, failure)
+        await self._finish(outcome, failure)
 
     async def _execute(self, adapter: FleetAdapter, events: Subscription[FleetEvent]) -> tuple[MissionState, Any]:
         self._set_state(self.state)  # running, or paused by an operator while the fleet connected
         while self.next_index < len(self.commands) or self._replan_reason is not None:
             await self._until_free()
+            # The database knows every command done before the next starts (a server lost while it was away
+            # resumes from the right one): with the database away, the team holds at the end of its command.
+            await self.recorder.committed()
             if self.abort_requested:
                 return MissionState.ABORTED, None
             if self._replan_reason is not None:  # handed back, or a new goal: on from where the team is now
@@ -441,6 +452,7 @@ class MissionRun:
         self._replan_reason = reason
         data = {**data, "team_energy_wh": round(route.team_energy_wh, 4)}
         self._note(self.t_s, reason, data)
+        await self.recorder.committed()
         return {**data, "applies_from_command": self.next_index + (self.handle is not None)}
 
     async def _current_planner(self) -> Planner | None:
@@ -552,11 +564,14 @@ class MissionRun:
         )
         self._publish({"type": "state", "state": state.value, "t_s": self.t_s})
 
-    def _finish(self, outcome: MissionState, failure: dict[str, Any] | None) -> None:
+    async def _finish(self, outcome: MissionState, failure: dict[str, Any] | None, wait_s: float | None = None) -> None:
+        """Write the final state after everything else, wait until it is all committed (at most ``wait_s``: a
+        stopping server does not wait for a database that is away), then report it."""
         checked(self.state, outcome)
         t = self.t_s
         if self.open_intervention is not None:
             self._close_intervention(t)
+        self.recorder.note(t, f"mission_{outcome}", {"failure": failure} if failure else {})
         self.recorder.mission(
             state=outcome,
             ended_at=utcnow(),
@@ -567,10 +582,10 @@ class MissionRun:
             awaiting_operator=False,
             owner=None,
         )
+        await blocking(self.recorder.close, wait_s)
         # only now: a reader on another thread that sees the final state finds its row committed too
         self.state = outcome
         self.phase = outcome.value
-        self.recorder.note(t, f"mission_{outcome}", {"failure": failure} if failure else {})
         self._publish({"type": "state", "state": outcome.value, "t_s": t, "failure": failure})
         self.services.finished(self.mission_id)
         self.stream.close()
@@ -583,6 +598,7 @@ class MissionRun:
         await self._hold()
         self.recorder.note(self.t_s, "paused_by_operator", {"operator": operator} if operator else None)
         self._set_state(MissionState.PAUSED)
+        await self.recorder.committed()  # the answer's reader finds what the command did
 
     async def resume(self) -> None:
         if self.state != MissionState.PAUSED:
@@ -592,6 +608,7 @@ class MissionRun:
         await self._release()
         self.recorder.note(self.t_s, "resumed_by_operator")
         self._set_state(MissionState.RUNNING)
+        await self.recorder.committed()
 
     async def abort(self) -> None:
         self.abort_requested = True
@@ -601,15 +618,15 @@ class MissionRun:
             with contextlib.suppress(CommandRejected):
                 await self.adapter.abort()
         self.recorder.note(self.t_s, "abort_requested")
+        await self.recorder.committed()
 
     async def begin_intervention(self, reason: str, operator: str, module: str | None) -> int:
         if self.open_intervention is not None:
             raise Conflict("an intervention is already open on this mission")
         if not self.state.active:
             raise Conflict(f"mission {self.mission_id} is {self.state}; there is nothing to take over")
-        await self._hold()
         t = self.t_s
-        with self.services.sessions() as session, session.begin():
+        with self.services.sessions() as session, session.begin():  # first: a database that is away holds nothing
             row = Intervention(
                 mission_id=self.mission_id,
                 started_t_s=t,
@@ -621,8 +638,10 @@ class MissionRun:
             session.add(row)
             session.flush()
             self.open_intervention = row.id
+        await self._hold()
         self.recorder.note(t, "intervention_begin", {"reason": reason, "operator": operator}, module)
         self._set_state(MissionState.PAUSED)
+        await self.recorder.committed()
         return self.open_intervention
 
     async def end_intervention(self, operator: str) -> int:
@@ -632,15 +651,29 @@ class MissionRun:
         self.recorder.note(self.t_s, "intervention_end", {"operator": operator})
         await self._release()
         self._set_state(MissionState.RUNNING)
+        await self.recorder.committed()
         return row_id
 
     def _close_intervention(self, t: float) -> int:
         row_id = self.open_intervention
         assert row_id is not None
-        with self.services.sessions() as session, session.begin():
-            session.execute(update(Intervention).where(Intervention.id == row_id).values(ended_t_s=t))
+        self.recorder.intervention_ended(row_id, t)
         self.open_intervention = None
         return row_id
+
+    def _on_loop(self, fn: Callable[..., None], *args: Any) -> None:
+        """``fn(*args)`` on the event loop's thread (the recorder's journal calls from its own)."""
+        if self._loop is None:
+            fn(*args)
+        else:
+            self._loop.call_soon_threadsafe(fn, *args)
+
+    def _database_answers(self, up: bool, since: float) -> None:
+        """The journal lost or regained the database: noted (it goes in, in its place, once the database is
+        back) and streamed, so the page can say so while the API cannot answer."""
+        self.database_away_since = None if up else since
+        data = {"away_s": round(time.time() - since, 3)} if up else {}
+        self._note(self.t_s, "database_back" if up else "database_away", data)
 
     async def _until_free(self) -> None:
         """Until neither a call for an operator nor an operator's pause or take-over holds the team (or an abort
@@ -676,6 +709,13 @@ class MissionRun:
             "awaiting_operator": not self.awaiting_operator.is_set(),
             "telemetry": frame.to_dict() if frame is not None else None,
         }
+
+
+def _running_loop() -> asyncio.AbstractEventLoop | None:
+    try:
+        return asyncio.get_running_loop()
+    except RuntimeError:
+        return None
 
 
 def phase_of(command: Command) -> str:

@@ -13,7 +13,7 @@ from fastapi.responses import StreamingResponse
 
 from backend.auth import access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
-from backend.errors import InvalidInput
+from backend.errors import InvalidInput, streamed
 from backend.schemas import STREAM_DOC, ErrorBody, IsoTime, MissionState, SurveyRequest, TableName
 from backend.services import field_files as service
 from backend.services.maps import get_map_record, load_terrain
@@ -56,7 +56,7 @@ def export_table(
 ) -> StreamingResponse:
     try:
         filters = log_exports.ExportFilter(since=since, until=until, map_id=map_id, state=state, mission_id=mission_id)
-        chunks = log_exports.export_table(ctx.sessions, table, format, filters)
+        chunks = streamed(log_exports.export_table(ctx.sessions, table, format, filters))
     except ValueError as exc:
         raise InvalidInput(str(exc)) from None
     filename = log_exports.table_export_filename(table, format)

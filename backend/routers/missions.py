@@ -14,11 +14,12 @@ from fastapi import APIRouter, Query, WebSocket, WebSocketDisconnect, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response, StreamingResponse
 from sqlalchemy import select
+from sqlalchemy.exc import SQLAlchemyError
 
 from backend import mission_feed
 from backend.auth import CallerDep, access
 from backend.deps import ContextDep, PathId, QueryId, SessionDep
-from backend.errors import NotFound
+from backend.errors import NotFound, database_error, streamed
 from backend.idempotency import IdempotencyKey
 from backend.missions.run import STREAM_QUEUE, is_telemetry_message
 from backend.missions.state import ACTIVE, describe
@@ -365,6 +366,12 @@ async def stream(websocket: WebSocket, mission_id: PathId) -> None:
         await websocket.send_json({"type": "error", "error": exc.message})
         await websocket.close(code=4404)
         return
+    except SQLAlchemyError as exc:
+        if (away := database_error(exc)) is None:
+            raise
+        await websocket.send_json({"type": "error", "error": away.message})
+        await websocket.close(code=1013)  # try again later
+        return
     run = ctx.missions.get(mission_id)
     if run is not None:
         subscription = run.stream.subscribe(maxsize=STREAM_QUEUE, droppable=is_telemetry_message)
@@ -447,7 +454,7 @@ def export_mission(
     format: Literal["csv", "jsonl", "mcap"] = "jsonl",
 ) -> StreamingResponse:
     try:
-        chunks = log_exports.export_mission(ctx.sessions, mission_id, format)
+        chunks = streamed(log_exports.export_mission(ctx.sessions, mission_id, format))
     except MissionNotFound as exc:
         raise NotFound(str(exc)) from None
     filename = log_exports.mission_export_filename(mission_id, format)

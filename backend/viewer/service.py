@@ -45,6 +45,7 @@ from planner.fence import Fence
 from planner.geo import GeoOrigin
 from planner.grid import Grid
 from planner.route import Route
+from storage.db import unavailable
 from storage.models import MissionRecord, PlanRecord
 
 log = logging.getLogger("harp.viewer")
@@ -334,12 +335,18 @@ class ViewerService:
         self.selection.publish(values, pick)
 
     async def _follow_other_workers(self) -> None:
+        in_contact = True
         while True:
             await asyncio.sleep(SYNC_S)
             try:
                 await self.sync_step()
-            except Exception:  # keep the view alive through a database hiccup or a deleted record
-                log.exception("the view could not follow the shared selection; retrying")
+                in_contact = True
+            except Exception as exc:  # keep the view alive through a database hiccup or a deleted record
+                if unavailable(exc) is None:
+                    log.exception("the view could not follow the shared selection; retrying")
+                elif in_contact:  # one line per outage
+                    log.warning("the view waits for the database to follow the shared selection: %s", exc)
+                    in_contact = False
 
     async def sync_step(self) -> None:
         """Show what another worker chose, follow a mission started anywhere, draw one run elsewhere."""

@@ -72,16 +72,22 @@ export async function api(path, { method = "GET", json, headers: extra = {}, tim
     if (err.message === "the server cannot be reached") Connection.lost();
     throw err;
   }
-  Connection.answered();
-  if (response.status === 401) return Auth.ask("Your token is not valid any more: log in again.");
+  if (response.status === 401) { Connection.answered(false); return Auth.ask("Your token is not valid any more: log in again."); }
   const text = await response.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch { data = null; }
+  Connection.answered(databaseAway(response.status, data));
   if (!response.ok) {
     const message = (data && (data.error || data.detail)) || `${response.status} ${response.statusText}`;
     throw new ApiError(response.status, typeof message === "string" ? message : JSON.stringify(message));
   }
   return data;
+}
+
+/** Whether an answer says the server cannot reach its database (``/health`` down, or a 503 that says so). */
+function databaseAway(status, data) {
+  if (status !== 503 || !data) return false;
+  return data.status === "down" || /database/.test(String(data.error || ""));
 }
 
 const HEALTH_EVERY_S = 1;
@@ -101,9 +107,10 @@ export const Connection = {
   waitingSince: null, // performance.now() of the oldest question not answered yet
   startedAt: null,
   asking: false,
-  answered() {
+  /** An answer came: the server is there, with its database (``databaseAway`` false) or without. */
+  answered(databaseAway) {
     this.waitingSince = null;
-    this.show("connected");
+    this.show(databaseAway ? "nodb" : "connected");
   },
   lost() { this.show("lost"); },
   silentS() { return this.waitingSince === null ? 0 : (performance.now() - this.waitingSince) / 1000; },
@@ -120,10 +127,18 @@ export const Connection = {
     if (level === "lost" && was !== "lost") {
       Banners.show("server", "bad", "Lost contact with the mission-control server. Retrying… Commands cannot be sent until it is back.");
       Alerts.raise("server", "critical", "Lost contact with the mission-control server");
+      if (was === "nodb") Alerts.clear("database");
+      this.changed(false);
+    }
+    if (level === "nodb" && was !== "nodb") {
+      Banners.show("server", "bad", "The server cannot reach its database. Running missions fly on and their records wait; commands, plans and uploads are refused until it is back.");
+      Alerts.raise("database", "critical", "The server cannot reach its database");
+      if (was === "lost") Alerts.clear("server");
       this.changed(false);
     }
     if (level === "connected" && was !== "connected") {
       if (was === "lost") { Banners.flash("Connection to the server is back.", "info"); Alerts.clear("server"); }
+      if (was === "nodb") { Banners.flash("The server reaches its database again.", "info"); Alerts.clear("database"); }
       Banners.clear("server");
       if (this.up !== true) this.changed(true);
     }
@@ -133,13 +148,14 @@ export const Connection = {
   renderPill(silent) {
     const pill = $("#server-status");
     const late = silent >= 1.5 ? ` · ${silent < 10 ? silent.toFixed(1) : Math.round(silent)} s` : "";
-    pill.className = `pill ${{ connected: "pill-ok", degraded: "pill-wait", lost: "pill-bad" }[this.level] || "pill-wait"}`;
-    pill.textContent = { connected: "server: connected", degraded: `server: slow${late}`, lost: `server: LOST${late}` }[this.level] || "server: connecting…";
-    pill.title = this.level === "connected" ? "The server answers" : `No answer from the server for ${silent.toFixed(1)} s`;
+    pill.className = `pill ${{ connected: "pill-ok", degraded: "pill-wait", lost: "pill-bad", nodb: "pill-bad" }[this.level] || "pill-wait"}`;
+    pill.textContent = { connected: "server: connected", degraded: `server: slow${late}`, lost: `server: LOST${late}`, nodb: "server: NO DATABASE" }[this.level] || "server: connecting…";
+    pill.title = { connected: "The server answers", nodb: "The server answers but cannot reach its database" }[this.level] || `No answer from the server for ${silent.toFixed(1)} s`;
   },
   changed(up) {
     this.up = up;
-    document.body.classList.toggle("server-lost", !up);
+    // stale data is greyed only when the server is silent: without its database, its stream still runs
+    document.body.classList.toggle("server-lost", !up && this.level === "lost");
     document.dispatchEvent(new CustomEvent("harp:connection", { detail: { up } }));
   },
   async poll() {

@@ -15,7 +15,11 @@ const PHASE_NAMES = {
 export function gate(node, ok = true, why = "", role = node.dataset.role || "operator") {
   let reason = ok ? "" : why;
   if (!Auth.can(role)) reason = `Needs the ${role} role: you are logged in as ${Auth.who ? Auth.who.role : "nobody"}.`;
-  else if (Connection.up === false) reason = "The server is lost: commands cannot be sent until it is back.";
+  else if (Connection.up === false) {
+    reason = Connection.level === "nodb"
+      ? "The server cannot reach its database: commands cannot be sent until it is back."
+      : "The server is lost: commands cannot be sent until it is back.";
+  }
   node.disabled = reason !== "";
   if (reason) node.title = reason;
   else if (node.dataset.title) node.title = node.dataset.title;
@@ -72,7 +76,8 @@ export function renderTelemetryAge() {
   const m = state.mission;
   const live = !!m && !ENDED.has(m.state);
   const age = state.lastTelemetryAt === null ? null : (performance.now() - state.lastTelemetryAt) / 1000;
-  const stale = live && (age === null || age > STALE_S || Connection.up === false);
+  // without its database the server still streams the team: only silence (or a lost server) makes it stale
+  const stale = live && (age === null || age > STALE_S || Connection.level === "lost");
   document.body.classList.toggle("stale", stale);
   const box = $("#top-telemetry");
   if (state.replaying) { box.textContent = "replay"; box.classList.remove("stale"); box.title = "A replay of stored telemetry"; return; }
