@@ -6,6 +6,7 @@ errors their status, and anything unexpected a logged 500 with a generic message
 
 from __future__ import annotations
 
+import errno
 import itertools
 import logging
 from collections.abc import Iterator
@@ -65,6 +66,11 @@ class StorageFull(DatabaseUnavailable):
 
     status_code = 507
     RETRY_AFTER_S = 60
+
+
+def disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is a write refused for want of space (or of quota)."""
+    return isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)
 
 
 def database_error(exc: BaseException) -> DatabaseUnavailable | None:
@@ -134,6 +140,14 @@ def install_error_handlers(app: FastAPI) -> None:
             return await unexpected(request, exc)
         log.warning("%s %s: %s (%s)", request.method, request.url.path, answer.message, exc.orig)
         return _body(answer.status_code, answer.message, headers=answer.headers)
+
+    @app.exception_handler(OSError)
+    async def os_error(request: Request, exc: OSError) -> JSONResponse:
+        if not disk_full(exc):
+            return await unexpected(request, exc)
+        log.error("%s %s: the data disk is full (%s)", request.method, request.url.path, exc)
+        message = "the server's disk is full: nothing was stored; an administrator must free space"
+        return _body(StorageFull.status_code, message, headers={"Retry-After": str(StorageFull.RETRY_AFTER_S)})
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:

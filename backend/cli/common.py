@@ -8,7 +8,26 @@ from typing import Any, NoReturn
 
 import typer
 
-app = typer.Typer(
+
+class _Harp(typer.Typer):
+    """The Typer app, with the errors of the machine rather than of the input (a database that cannot be
+    used, a full disk) said in one line with exit code 2, whichever command met them."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().__call__(*args, **kwargs)
+        except OSError as exc:
+            where = f" ({exc.filename})" if exc.filename else ""
+            typer.echo(f"harp: error: {exc.strerror or exc}{where}", err=True)
+        except Exception as exc:
+            database = sys.modules.get("sqlalchemy.exc")  # not imported here: harp map and plan never load it
+            if database is None or not isinstance(exc, database.SQLAlchemyError):
+                raise
+            typer.echo(f"harp: error: the database cannot be used: {getattr(exc, 'orig', None) or exc}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+
+
+app = _Harp(
     name="harp",
     help=(
         "HARP mission control: build terrain maps from scout LiDAR, plan energy-aware air-ground routes, "

@@ -13,6 +13,8 @@ from planner.errors import InputError
 
 
 def _write(files: list[Any], output: Path, *, folder: bool) -> list[str]:
+    from storage.log_exports import write_chunks
+
     written = []
     try:
         if folder:
@@ -20,7 +22,7 @@ def _write(files: list[Any], output: Path, *, folder: bool) -> list[str]:
         for f in files:
             target = output / f.filename if folder else output
             target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(f.content)
+            write_chunks([f.content], target)  # atomic: a full disk leaves no half file
             written.append(str(target))
     except OSError as exc:
         fail(f"cannot write {output}: {exc.strerror or exc}")

@@ -99,6 +99,8 @@ def _prepare_database(settings: Settings) -> None:
         prepare_database(settings, engine, session_factory(engine), ContentStore(settings.data_dir))
     except SQLAlchemyError as exc:
         fail(f"the database at {_safe_url(settings)} cannot be used: {exc.__class__.__name__}: {exc.args[0]}")
+    except OSError as exc:  # the data folder: not writable, or its disk full
+        fail(f"the data folder {settings.data_dir} cannot be used: {exc.strerror or exc} ({exc.filename or ''})")
     finally:
         engine.dispose()
 

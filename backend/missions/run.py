@@ -50,6 +50,8 @@ from storage.models import Intervention, MissionRecord, utcnow
 
 log = logging.getLogger("harp.executor")
 
+COMMAND_RECORD_WAIT_S = 2.0
+"""Seconds an operator command's answer waits for its record to be stored."""
 CLOSE_WAIT_S = 10.0
 """Seconds a run stopped with the server waits for its last rows (a database that is away is not waited out)."""
 STREAM_QUEUE = 4096
@@ -452,7 +454,7 @@ class MissionRun:
         self._replan_reason = reason
         data = {**data, "team_energy_wh": round(route.team_energy_wh, 4)}
         self._note(self.t_s, reason, data)
-        await self.recorder.committed()
+        await self._recorded()
         return {**data, "applies_from_command": self.next_index + (self.handle is not None)}
 
     async def _current_planner(self) -> Planner | None:
@@ -598,7 +600,7 @@ class MissionRun:
         await self._hold()
         self.recorder.note(self.t_s, "paused_by_operator", {"operator": operator} if operator else None)
         self._set_state(MissionState.PAUSED)
-        await self.recorder.committed()  # the answer's reader finds what the command did
+        await self._recorded()
 
     async def resume(self) -> None:
         if self.state != MissionState.PAUSED:
@@ -608,7 +610,7 @@ class MissionRun:
         await self._release()
         self.recorder.note(self.t_s, "resumed_by_operator")
         self._set_state(MissionState.RUNNING)
-        await self.recorder.committed()
+        await self._recorded()
 
     async def abort(self) -> None:
         self.abort_requested = True
@@ -618,7 +620,7 @@ class MissionRun:
             with contextlib.suppress(CommandRejected):
                 await self.adapter.abort()
         self.recorder.note(self.t_s, "abort_requested")
-        await self.recorder.committed()
+        await self._recorded()
 
     async def begin_intervention(self, reason: str, operator: str, module: str | None) -> int:
         if self.open_intervention is not None:
@@ -641,7 +643,7 @@ class MissionRun:
         await self._hold()
         self.recorder.note(t, "intervention_begin", {"reason": reason, "operator": operator}, module)
         self._set_state(MissionState.PAUSED)
-        await self.recorder.committed()
+        await self._recorded()
         return self.open_intervention
 
     async def end_intervention(self, operator: str) -> int:
@@ -651,7 +653,7 @@ class MissionRun:
         self.recorder.note(self.t_s, "intervention_end", {"operator": operator})
         await self._release()
         self._set_state(MissionState.RUNNING)
-        await self.recorder.committed()
+        await self._recorded()
         return row_id
 
     def _close_intervention(self, t: float) -> int:
@@ -660,6 +662,13 @@ class MissionRun:
         self.recorder.intervention_ended(row_id, t)
         self.open_intervention = None
         return row_id
+
+    async def _recorded(self) -> None:
+        """Until what an operator's command did is stored, so its answer's reader finds it; not longer than
+        :data:`COMMAND_RECORD_WAIT_S` (a command acts on the team whether or not the database can take its
+        record now: a pause or abort is never held back by a full disk)."""
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self.recorder.committed(), COMMAND_RECORD_WAIT_S)
 
     def _on_loop(self, fn: Callable[..., None], *args: Any) -> None:
         """``fn(*args)`` on the event loop's thread (the recorder's journal calls from its own)."""
