@@ -71,16 +71,26 @@ def test_connection_strings():
             Endpoint.parse(bad)
 
 
-def test_sequence_check_drops_duplicates_and_late_packets_and_counts_gaps():
+def test_sequence_check_drops_repeats_hands_on_late_packets_and_counts_what_never_came():
     check = _SequenceCheck()
     key = (6, 1)
     assert check.verdict(key, 10) == ("ok", 0)
     assert check.verdict(key, 10) == ("duplicate", 0)
-    assert check.verdict(key, 5) == ("out_of_order", 0)
-    assert check.verdict(key, 14) == ("ok", 3)
-    assert check.verdict(key, 255) == ("out_of_order", 0)  # 14 - 255 wraps to "behind"
-    assert check.verdict(key, 2) == ("out_of_order", 0)
-    assert check.verdict(key, 3) == ("ok", 0)  # third late packet in a row: the sender restarted
+    assert check.verdict(key, 5) == ("late", 0)  # before the count began: nothing was counted lost for it
+    assert check.verdict(key, 14) == ("ok", 3)  # 11, 12, 13 lost so far
+    assert check.verdict(key, 12) == ("late", -1)  # ...but 12 came late: handed on, off the lost count
+    assert check.verdict(key, 12) == ("duplicate", 0)  # and once is enough
+    assert check.verdict(key, 100) == ("ok", 85)
+    assert check.verdict(key, 200) == ("ok", 99)
+    assert check.verdict(key, 5) == ("ok", 60)  # 8 bits wrap: 5 comes 61 numbers after 200
+    assert check.verdict(key, 201) == ("late", -1)  # late across the wrap, and off the lost count
+    assert check.verdict(key, 201) == ("duplicate", 0)
+    assert check.verdict(key, 6) == ("ok", 0)
+    # far behind three times in a row (a reordering link scatters late packets among new ones): a new count
+    assert [check.verdict(key, s) for s in (150, 151)] == [("late", -1)] * 2
+    assert check.verdict(key, 152) == ("ok", 0)
+    assert check.verdict(key, 153) == ("ok", 0)
+    assert [check.verdict(key, s)[0] for s in (140, 154, 141, 155, 142)] == ["late", "ok"] * 2 + ["late"]
 
 
 def test_a_sender_that_reconnects_with_the_same_ids_loses_nothing():
@@ -90,7 +100,7 @@ def test_a_sender_that_reconnects_with_the_same_ids_loses_nothing():
     assert all(check.verdict(key, seq) == ("ok", 0) for seq in range(100, 140))
     assert check.verdict(key, 0, silent=True) == ("ok", 0)  # back after a silence, counting from 0
     assert [check.verdict(key, seq) for seq in (1, 2)] == [("ok", 0)] * 2
-    assert check.verdict(key, 1) == ("out_of_order", 0)  # ... and a late packet right after is still one
+    assert check.verdict(key, 1) == ("duplicate", 0)  # ... and a repeat right after is still one
 
 
 def test_consensus_setpoints_are_the_paper_law_as_positions():

@@ -409,7 +409,8 @@ class ModuleClient:
                 try:  # IN_PROGRESS (PX4's gripper answers so, then its result after PD_GRIPPER_TO)
                     return await asyncio.wait_for(asyncio.shield(future), IN_PROGRESS_TIMEOUT_S)
                 except TimeoutError:
-                    break
+                    # the result may be what a lossy link lost: asked again, the vehicle answers again
+                    self._in_progress.discard(command)
         finally:
             self._in_progress.discard(command)
             if self._pending.get(command) is future:

@@ -20,9 +20,10 @@ What the link drops, and counts in :class:`LinkStats`, before anyone sees it: by
 fail their checksum (``malformed``), messages of an id neither pymavlink nor :mod:`fleet.mavlink.events` knows
 (``unknown``), packets from another address
 than the peer's or another system than the expected one (``foreign``), and packets whose sequence number
-repeats (``duplicate``) or runs backwards (``out_of_order``, an old packet delivered late). Gaps in the
-sequence are counted as ``lost`` (the packets after a gap are kept); a message of an unknown id from the
-peer still takes its place in the count, so the dialects we do not speak are not counted as lost.
+repeats (``duplicate``). A packet that runs backwards (``out_of_order``: it comes late, as a radio reorders)
+is counted and handed on. Gaps in the sequence are counted as ``lost`` (the packets after a gap are kept,
+and one of the gap that comes late is taken off the count); a message of an unknown id from the peer still
+takes its place in the count, so the dialects we do not speak are not counted as lost.
 """
 
 from __future__ import annotations
@@ -112,7 +113,9 @@ class LinkStats:
     foreign: int = 0
     duplicate: int = 0
     out_of_order: int = 0
+    """Packets that came late (behind the newest): handed on, not dropped."""
     lost: int = 0
+    """Packets the sequence numbers say never came."""
     ignored: dict[str, int] = field(default_factory=dict)
     """Counted by the link's user: valid messages it could not use (unexpected, stale, wrong mission seq...)."""
 
@@ -122,14 +125,7 @@ class LinkStats:
     @property
     def dropped(self) -> int:
         """Everything dropped, by the link and by its user."""
-        return (
-            self.malformed
-            + self.unknown
-            + self.foreign
-            + self.duplicate
-            + self.out_of_order
-            + sum(self.ignored.values())
-        )
+        return self.malformed + self.unknown + self.foreign + self.duplicate + sum(self.ignored.values())
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "dropped": self.dropped}
@@ -294,17 +290,29 @@ def open_transport(endpoint: Endpoint, *, connect_timeout_s: float = 5.0) -> _Tr
 
 
 class _SequenceCheck:
-    """MAVLink packet sequence numbers per sending component: duplicates and late packets are dropped."""
+    """MAVLink packet sequence numbers per sending component: repeats are dropped, gaps counted as lost, and a
+    packet that comes late (a radio or a mesh reorders) is handed on and taken off the lost count, since it
+    came after all. Dropping it would lose what only it carries: the acknowledgement a command waits for
+    (a position or attitude a late packet carries is judged by its own timestamp downstream)."""
 
     RESYNC_AFTER = 3
-    """Consecutive 'late' packets after which the sender is taken to have restarted (its counter reset)."""
+    """Consecutive packets far behind (more than :data:`REORDER_DEPTH`) after which the sender is taken to
+    have restarted (its counter reset)."""
+    REORDER_DEPTH = 32
+    """How far behind the newest a packet that a link reordered may come: never a restart."""
     RESYNC_SILENCE_S = 0.5
     """After this long without a packet from its sender, a packet that runs backwards, or that numbers one of
     the first 16 of a count, starts a new count: the sender restarted or reconnected (a late packet is late by
     milliseconds, and every sender heartbeats). Packets lost in such a silence are then not counted."""
+    WINDOW = 128
+    """Sequence numbers remembered behind the newest: half the 8-bit count, beyond which 'behind' is 'ahead'."""
 
     def __init__(self) -> None:
         self._last: dict[tuple[int, int], int] = {}
+        self._seen: dict[tuple[int, int], int] = {}
+        """Bit ``d`` set: packet ``last - d`` arrived (bit 0 is ``last`` itself)."""
+        self._counted: dict[tuple[int, int], int] = {}
+        """How many numbers behind ``last`` belong to this count (a gap in them was counted as lost)."""
         self._late: dict[tuple[int, int], int] = {}
         self._heard: dict[tuple[int, int], float] = {}
 
@@ -315,24 +323,34 @@ class _SequenceCheck:
         return silent
 
     def verdict(self, key: tuple[int, int], seq: int, silent: bool = False) -> tuple[str, int]:
-        """``("ok", lost)``, ``("duplicate", 0)`` or ``("out_of_order", 0)`` for packet ``seq`` of ``key``;
-        ``silent``: its sender had been silent (:meth:`heard`)."""
+        """``("ok", lost)`` for a packet ahead (``lost``: the numbers it skipped), ``("late", -1 or 0)`` for one
+        behind that had not come (-1: it had been counted lost), ``("duplicate", 0)`` for one that had; ``silent``:
+        its sender had been silent (:meth:`heard`)."""
         last = self._last.get(key)
         if last is None or (silent and seq < 16):
-            self._last[key] = seq
-            self._late[key] = 0
-            return "ok", 0
+            return self._start(key, seq)
         step = (seq - last) & 0xFF
         if step == 0 and not silent:
             return "duplicate", 0
-        if step >= 128 and not silent:
-            late = self._late.get(key, 0) + 1
-            self._late[key] = late
-            if late < self.RESYNC_AFTER:
-                return "out_of_order", 0
-        self._late[key] = 0
-        self._last[key] = seq
-        return "ok", (step - 1) if 0 < step < 128 else 0
+        if step < self.WINDOW or silent:
+            self._late[key] = 0
+            self._last[key] = seq
+            self._seen[key] = ((self._seen[key] << step) | 1) & ((1 << self.WINDOW) - 1)
+            self._counted[key] = min(self.WINDOW - 1, self._counted[key] + step)
+            return "ok", step - 1 if step < self.WINDOW else 0
+        behind = 256 - step
+        if self._seen[key] >> behind & 1:
+            return "duplicate", 0
+        far = behind > self.REORDER_DEPTH
+        self._late[key] = self._late.get(key, 0) + 1 if far else 0
+        if self._late[key] >= self.RESYNC_AFTER:  # only packets far behind, one after another: a new count
+            return self._start(key, seq)
+        self._seen[key] |= 1 << behind
+        return "late", -1 if behind <= self._counted[key] else 0
+
+    def _start(self, key: tuple[int, int], seq: int) -> tuple[str, int]:
+        self._last[key], self._seen[key], self._counted[key], self._late[key] = seq, 1, 0, 0
+        return "ok", 0
 
 
 class MavlinkLink:
@@ -524,9 +542,8 @@ class MavlinkLink:
         if verdict == "duplicate":
             self.stats.duplicate += 1
             return False
-        if verdict == "out_of_order":
-            self.stats.out_of_order += 1
-            return False
+        if verdict == "late":
+            self.stats.out_of_order += 1  # handed on: see _SequenceCheck
         self.stats.lost += lost
         return True
 
