@@ -122,3 +122,47 @@ def test_a_mission_flies_through_a_postgresql_outage_and_loses_nothing(tmp_path,
         times = sorted(t for m, t in samples if m == module)
         gaps = [b - a for a, b in itertools.pairwise(times)]
         assert max(gaps) <= 1.5 / TELEMETRY_HZ, (module, max(gaps))  # no hole, outage or not
+
+
+@pytest.mark.slow
+def test_a_server_stopped_while_postgresql_is_away_stops_and_its_mission_is_resumable(tmp_path, private_postgres):
+    """The operator stops `harp serve` during the outage: it stops within seconds (it does not wait for the
+    database), and once both are back the mission is interrupted, to be resumed, with what was stored kept."""
+    cluster = private_postgres
+    data = tmp_path / "data"
+    engine = make_engine(cluster.url)
+    migrate(engine)
+    settings = Settings(data_dir=data, database_url=cluster.url, demo_map=False)
+    ctx = AppContext(settings=settings, engine=engine, sessions=session_factory(engine), store=ContentStore(data))
+    plan_id = seed_plan(ctx)
+    port = free_port()
+    env = {"HARP_DATABASE_URL": cluster.url}
+    server = start_server(data, port, env=env)
+    base = f"http://127.0.0.1:{port}/api/v1"
+    try:
+        body = {"plan_id": plan_id, "fleet_options": {"speed": 4, "seed": 1}, "start": True}
+        mid = httpx.post(f"{base}/missions", json=body, headers=AUTH).json()["id"]
+        poll(f"{base}/missions/{mid}", lambda b: b["last_completed_segment"] >= 0)
+        cluster.stop()
+        time.sleep(1.0)
+        stopping = time.monotonic()
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=60)
+        stopped_s = time.monotonic() - stopping
+    finally:
+        if server.poll() is None:
+            server.kill()
+    assert stopped_s < 30, stopped_s  # the run's last rows are waited for 10 s at most, not for the database
+    assert "Traceback" not in server_log(data, port).read_text()
+    cluster.start()
+    server = start_server(data, port, env=env)
+    try:
+        mission = poll(f"{base}/missions/{mid}", lambda b: b["state"] == "interrupted", 30)
+        assert mission["last_completed_segment"] >= 0
+        assert httpx.post(f"{base}/missions/{mid}/start", headers=AUTH).status_code == 200
+        final = poll(f"{base}/missions/{mid}", lambda b: b["state"] in ("completed", "failed", "paused"), 120)
+        assert final["state"] == "completed", final
+    finally:
+        server.send_signal(signal.SIGINT)
+        server.wait(timeout=30)
+    engine.dispose()

@@ -98,6 +98,9 @@ def mission_on(client, plan_id: int, adapter_base: int, **more: object) -> int:
         "time_scale": SPEED,
         "link_timeout_s": 3.0,
         "connect_timeout_s": 20.0,
+        # PX4's offboard-loss timeout is 1 s of its time; at 3x that is a third of a wall second, which a
+        # busy test machine can leave without a setpoint: 1 s of wall time, as on real vehicles
+        "parameters": {"COM_OBL_RC_ACT": 5, "COM_OF_LOSS_T": SPEED},
         **more,
     }
     body = {"plan_id": plan_id, "fleet": "mavlink", "fleet_options": options, "start": True}

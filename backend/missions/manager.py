@@ -30,6 +30,7 @@ from fleet.telemetry import TeamTelemetry
 from planner.fence import Fence, fence_from_geojson
 from planner.platforms import PlatformParams, default_platform_params, recorded_params
 from planner.route import Route
+from storage.db import unavailable
 from storage.metrics import stored_charge, stored_end_t, stored_replans
 from storage.models import MapRecord, MissionRecord, PlanRecord, utcnow
 
@@ -165,8 +166,11 @@ class MissionManager:
         try:
             with self.sessions() as session, session.begin():
                 store_mission_metrics(session, mission_id)
-        except Exception:
-            log.exception("metrics of mission %s could not be computed", mission_id)
+        except Exception as exc:
+            if unavailable(exc) is None:
+                log.exception("metrics of mission %s could not be computed", mission_id)
+            else:  # a server stopping while its database is away: the mission is measured when it ends
+                log.warning("metrics of mission %s wait for the database: %s", mission_id, getattr(exc, "orig", exc))
 
     def notify_telemetry(self, mission_id: int, frame: TeamTelemetry) -> None:
         for listener in list(self.telemetry_listeners):

@@ -171,14 +171,23 @@ class Journal:
             self._waiters.append((self._records_made, loop, future))
         await future
 
-    def close(self, timeout_s: float | None = None) -> int:
-        """Commit everything queued, then stop the thread (blocks: call it off the event loop). With a timeout
-        (a server stopping while the database is away), what is still waiting then is given up; returns how
-        many rows were."""
+    def finish(self) -> None:
+        """No more writes: the thread commits what is queued, then stops (see :meth:`wait`)."""
         with self._lock:
             self._closing = True
             self._lock.notify_all()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Whether everything queued is committed and the thread stopped, within ``timeout_s`` (blocks)."""
         self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    def close(self, timeout_s: float | None = None) -> int:
+        """:meth:`finish`, then :meth:`wait` (blocks: call it off the event loop). With a timeout (a server
+        stopping while the database is away), what is still waiting then is given up; returns how many rows
+        were."""
+        self.finish()
+        self.wait(timeout_s)
         with self._lock:
             lost = self.backlog_rows
         if lost:

@@ -584,7 +584,7 @@ class MissionRun:
             awaiting_operator=False,
             owner=None,
         )
-        await blocking(self.recorder.close, wait_s)
+        await self._stored(wait_s)
         # only now: a reader on another thread that sees the final state finds its row committed too
         self.state = outcome
         self.phase = outcome.value
@@ -662,6 +662,18 @@ class MissionRun:
         self.recorder.intervention_ended(row_id, t)
         self.open_intervention = None
         return row_id
+
+    async def _stored(self, wait_s: float | None) -> None:
+        """Until the recorder has committed everything (the final state last) and stopped: as long as the
+        database is away, or at most ``wait_s``. Waited a second at a time, so a server that stops meanwhile
+        is not held by a database that is away (the mission is then found interrupted at the next start)."""
+        journal = self.recorder.journal
+        journal.finish()
+        deadline = None if wait_s is None else time.monotonic() + wait_s
+        while not await blocking(journal.wait, 1.0):
+            if deadline is not None and time.monotonic() > deadline:
+                self.recorder.close(0)  # says what is given up
+                return
 
     async def _recorded(self) -> None:
         """Until what an operator's command did is stored, so its answer's reader finds it; not longer than

@@ -6,6 +6,8 @@ import { api } from "./api.js";
 export const ACTIVE = new Set();
 export const ENDED = new Set();
 export const STARTABLE = new Set();
+/** FINAL states are never left (completed, failed, aborted). */
+export const FINAL = new Set();
 export const PALETTE = { routes: ["#e61e1e"], cost_to_go: [], elevation: [], infeasible: "#969696", goal: "#ffffff" };
 
 export const routeColor = (k) => PALETTE.routes[k % PALETTE.routes.length];
@@ -15,5 +17,6 @@ export async function loadServerConfig() {
   machine.active.forEach((s) => ACTIVE.add(s));
   machine.states.filter((s) => !ACTIVE.has(s) && s !== "created").forEach((s) => ENDED.add(s));
   (machine.startable || []).forEach((s) => STARTABLE.add(s));
+  (machine.final || []).forEach((s) => FINAL.add(s));
   if (palette) Object.assign(PALETTE, palette);
 }

@@ -3,7 +3,7 @@
 import { $, el, fmt, wsUrl } from "./dom.js";
 import { API, Auth, HEAVY_TIMEOUT_S, api, fetchWithin } from "./api.js";
 import { Alerts, Banners } from "./alerts.js";
-import { ACTIVE, ENDED } from "./config.js";
+import { ACTIVE, ENDED, FINAL } from "./config.js";
 import { loadTerrain, notePower, renderFleet } from "./fleet.js";
 import { routeSteps } from "./plan.js";
 import { state } from "./state.js";
@@ -304,6 +304,8 @@ export async function refreshMission() {
   if (!state.mission) return;
   const fresh = await api(`/missions/${state.mission.id}`);
   if (!state.mission || fresh.id !== state.mission.id) return; // another mission is followed now
+  // an answer the server sent before the mission ended, read after the stream said so: older than the page
+  if (FINAL.has(state.mission.state) && !FINAL.has(fresh.state)) return;
   const wasAwaiting = state.serverAwaiting === fresh.id;
   const telemetryT = state.mission.mission_time_s;
   const justEnded = ENDED.has(fresh.state) && !ENDED.has(state.mission.state);
