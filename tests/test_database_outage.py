@@ -25,6 +25,9 @@ from storage.models import EventRecord, TelemetrySample
 from tests.mission_fixtures import seed_plan
 from tests.server_process import AUTH, free_port, poll, server_log, start_server
 
+# Beside the browser walks, never at the same time: a server, its own PostgreSQL (or link relay and vehicles)
+# and a mission take a core or more, and the walks' pages read a starved server as lost.
+pytestmark = pytest.mark.xdist_group("browser")
 OUTAGE_S = 10.0
 TELEMETRY_HZ = 5.0
 

@@ -30,7 +30,9 @@ from storage.models import EventRecord, TelemetrySample
 from tests.mission_fixtures import seed_plan
 from tests.server_process import AUTH, ROOT, free_port, poll, server_log, start_server
 
-pytestmark = pytest.mark.slow
+# Beside the browser walks, never at the same time: a server, its own PostgreSQL (or link relay and vehicles)
+# and a mission take a core or more, and the walks' pages read a starved server as lost.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("browser")]
 
 TELEMETRY_HZ = 5.0
 

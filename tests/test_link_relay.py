@@ -30,6 +30,9 @@ from tests.mavlink_fixtures import free_udp_base
 from tests.mission_fixtures import FIELD_ROUTE, seed_plan, wait_for
 from tests.server_process import ROOT
 
+# Beside the browser walks, never at the same time: a server, its own PostgreSQL (or link relay and vehicles)
+# and a mission take a core or more, and the walks' pages read a starved server as lost.
+pytestmark = pytest.mark.xdist_group("browser")
 SPEED = 3.0
 """Simulated seconds per wall second: the link's delays are wall time, so they are 0.6 s of the team's time."""
 
@@ -153,7 +156,12 @@ def test_a_ten_second_outage_holds_the_team_asks_an_operator_and_the_mission_goe
         mission_id = mission_on(client, plan_id, adapter_base)
         body = wait_for(client, mission_id, {"paused", "completed", "failed", "aborted"}, timeout_s=120)
         assert body["state"] == "paused" and body["awaiting_operator"], why_not(ctx, mission_id, body)
-        time.sleep(max(0.0, started + 38 - time.monotonic()))  # the link is back
+        time.sleep(max(0.0, started + 36 - time.monotonic()))  # the relay's outage is over
+        linked = lambda: all(m["link"] == "ok" for m in client.get(f"/api/v1/missions/{mission_id}").json()["modules"])  # noqa: E731
+        deadline = time.monotonic() + 60
+        while not linked() and time.monotonic() < deadline:  # an operator hands back once every link is back
+            time.sleep(0.2)
+        time.sleep(1.0)
         handed = client.post(f"/api/v1/missions/{mission_id}/interventions", json={"action": "begin", "reason": "link"})
         assert handed.status_code == 200, handed.text
         back = client.post(f"/api/v1/missions/{mission_id}/interventions", json={"action": "end"})

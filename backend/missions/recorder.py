@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import dataclasses
 import itertools
 import logging
@@ -229,7 +230,8 @@ class Journal:
         waiting = []
         for target, loop, future in self._waiters:
             if target <= self._records_done:
-                loop.call_soon_threadsafe(_resolve, future)
+                with contextlib.suppress(RuntimeError):  # its loop closed (the server stopped): nobody waits
+                    loop.call_soon_threadsafe(_resolve, future)
             else:
                 waiting.append((target, loop, future))
         self._waiters = waiting

@@ -687,7 +687,8 @@ class MissionRun:
         if self._loop is None:
             fn(*args)
         else:
-            self._loop.call_soon_threadsafe(fn, *args)
+            with contextlib.suppress(RuntimeError):  # the loop closed (the server stopped): nobody listens
+                self._loop.call_soon_threadsafe(fn, *args)
 
     def _database_answers(self, up: bool, since: float) -> None:
         """The journal lost or regained the database: noted (it goes in, in its place, once the database is
