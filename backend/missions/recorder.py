@@ -398,14 +398,30 @@ class Recorder:
         self.journal.record(Write(lambda s: s.execute(insert(SegmentExecution), [row])))
         return SegmentKey(index, t_s)
 
-    def segment_finished(self, key: SegmentKey, state: str, t_s: float, energy: dict[str, float], failure: Any) -> None:
+    def segment_finished(
+        self,
+        key: SegmentKey,
+        state: str,
+        t_s: float,
+        energy: dict[str, float],
+        failure: Any,
+        mission: dict[str, Any] | None = None,
+    ) -> None:
+        """The segment's end, and with it (one transaction) the mission row's ``mission`` values."""
         which = (
             SegmentExecution.mission_id == self.mission_id,
             SegmentExecution.index == key.index,
             SegmentExecution.started_t_s == key.started_t_s,
         )
         values = {"state": state, "ended_t_s": t_s, "energy_wh": energy, "failure": failure}
-        self.journal.record(Write(lambda s: s.execute(update(SegmentExecution).where(*which).values(**values))))
+        fenced = (MissionRecord.id == self.mission_id, MissionRecord.owner == self.owner)
+
+        def apply(session: Session) -> None:
+            session.execute(update(SegmentExecution).where(*which).values(**values))
+            if mission:
+                session.execute(update(MissionRecord).where(*fenced).values(**mission))
+
+        self.journal.record(Write(apply))
 
     def intervention_ended(self, row_id: int, t_s: float) -> None:
         self.journal.record(

@@ -304,7 +304,10 @@ class MissionRun:
             self._persist(events.pending(), [])
             state = "succeeded" if result.ok else "failed"
             fail = result.failure.to_dict() if result.failure else None
-            self.recorder.segment_finished(row, state, result.ended_s, result.energy_wh, fail)
+            # a command done and the count of commands done go in together: a server killed between the two
+            # would resume by flying the command again
+            done = {"last_completed_segment": index, "mission_time_s": self.t_s} if result.ok else None
+            self.recorder.segment_finished(row, state, result.ended_s, result.energy_wh, fail, mission=done)
             if result.ok:
                 if isinstance(command, FlySurvey):
                     self._scan = result.data.get("scan")
@@ -312,7 +315,6 @@ class MissionRun:
                     executed = sum(wh for module, wh in result.energy_wh.items() if module != "scout")
                     self._flown.append((self.expected[index].team_energy_wh, executed))
                 self.next_index = index + 1
-                self.recorder.mission(last_completed_segment=index, mission_time_s=self.t_s)
                 continue
             if isinstance(result.failure, CommandAborted) or self.abort_requested:
                 return MissionState.ABORTED, fail
