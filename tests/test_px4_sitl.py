@@ -24,7 +24,9 @@ PX4 = ROOT.parent / "shared" / "tools" / "px4-sitl" / "px4-sitl"
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.px4,
-    pytest.mark.xdist_group("px4"),  # one namespace and one set of PX4 instances: these run in one worker
+    # one namespace and one set of PX4 instances: these run in one worker, the browser walks' and the heavy
+    # fault tests' (a PX4 beside a server on its own PostgreSQL missed its takeoff altitude in time)
+    pytest.mark.xdist_group("browser"),
     pytest.mark.skipif(not PX4.exists(), reason=f"PX4 SITL not found at {PX4} (a clone on its own has no ../shared)"),
     pytest.mark.skipif(os.geteuid() != 0, reason="PX4 SITL's private network namespace needs root"),
     pytest.mark.skipif(shutil.which("unshare") is None, reason="PX4 SITL needs unshare and nsenter (util-linux)"),
