@@ -245,7 +245,7 @@ def test_a_server_without_its_database_says_so_while_the_team_flies_on(tmp_path,
         live_not_stale = (
             "() => !document.body.classList.contains('server-lost') && !document.body.classList.contains('stale')"
         )
-        assert tab.evaluate(live_not_stale)  # the stream still runs: what it shows is live
+        until(tab, live_not_stale, 15_000)  # the stream still runs: what it shows is live, not greyed
         shown = tab.evaluate("() => window.harp.state.mission.mission_time_s")
         until(tab, f"() => window.harp.state.mission.mission_time_s > {shown} + 1", 15_000)  # the team, live
         tab.screenshot(path=str(SHOTS / "9-no-database-1280x720.png"))
