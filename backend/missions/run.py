@@ -184,9 +184,6 @@ class MissionRun:
         self._loop = _running_loop()
         self.recorder.on_alert = lambda alert: self._on_loop(self._publish, {"type": "alert", "data": alert})
         self.recorder.on_availability = lambda up, since: self._on_loop(self._database_answers, up, since)
-        self.database_away_since: float | None = None
-        """``time.time()`` the database stopped taking this mission's rows, while it does not (the team flies
-        on; its rows wait, in order)."""
         self.state = MissionState.RUNNING
         self.phase = "starting"
         self.adapter: FleetAdapter | None = None
@@ -695,7 +692,6 @@ class MissionRun:
     def _database_answers(self, up: bool, since: float) -> None:
         """The journal lost or regained the database: noted (it goes in, in its place, once the database is
         back) and streamed, so the page can say so while the API cannot answer."""
-        self.database_away_since = None if up else since
         data = {"away_s": round(time.time() - since, 3)} if up else {}
         self._note(self.t_s, "database_back" if up else "database_away", data)
 
