@@ -12,10 +12,11 @@ from sqlalchemy import event, insert, select
 from sqlalchemy.exc import OperationalError
 
 from backend.missions.recorder import Recorder, Write
+from fleet.commands import Dock
 from fleet.geometry import MODULES
 from fleet.telemetry import FleetEvent, ModuleTelemetry, TeamTelemetry
 from storage.db import make_engine, migrate, session_factory, sqlite_url
-from storage.models import EventRecord, MissionRecord, TelemetrySample
+from storage.models import EventRecord, MissionRecord, SegmentExecution, TelemetrySample
 
 
 def frame(t_s: float) -> TeamTelemetry:
@@ -143,3 +144,27 @@ def test_a_commit_whose_answer_was_lost_is_not_written_twice(locked_sqlite):
     assert lost["answers"] == 0
     _, seqs = stored(sessions, 1)
     assert seqs == [1, 2, 3]
+
+
+def test_a_command_flown_again_after_a_resume_ends_its_own_row_only(db_session_factory, add_mission):
+    """A server killed just after command 2 started leaves its row running; the resumed run starts command 2
+    again at the same mission time. Only the new row may end as succeeded, the old one as interrupted."""
+    with db_session_factory() as session, session.begin():
+        mission_id = add_mission(session, state="running").id
+    command = Dock(x=1.0, y=0.0, heading_deg=0.0)
+    first = Recorder(db_session_factory, mission_id, telemetry_rate_hz=10.0, owner="first")
+    first.segment_started(2, command, 12.5, 3.0, 4.0)
+    first.close()  # killed here: no end for command 2
+
+    second = Recorder(db_session_factory, mission_id, telemetry_rate_hz=10.0, owner="first")
+    second.segments_cut_short(12.5)
+    key = second.segment_started(2, command, 12.5, 3.0, 4.0)
+    second.segment_finished(key, "succeeded", 14.0, {"rover1": 1.0}, None)
+    second.close()
+    with db_session_factory() as session:
+        rows = session.execute(
+            select(SegmentExecution.state, SegmentExecution.ended_t_s)
+            .where(SegmentExecution.mission_id == mission_id)
+            .order_by(SegmentExecution.id)
+        ).all()
+    assert [tuple(r) for r in rows] == [("interrupted", 12.5), ("succeeded", 14.0)]

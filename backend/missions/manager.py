@@ -101,6 +101,7 @@ class MissionManager:
         self.runs[mission_id] = run
         data: dict[str, Any] = {"from_segment": start.start_at, "owner": self.owner}
         if start.resumed:
+            run.recorder.segments_cut_short(start.start_t_s)
             data["battery_soc"] = {m: round(soc, 4) for m, soc in sorted((start.charge or {}).items())}
         run.recorder.note(start.start_t_s, "mission_resumed" if start.resumed else "mission_started", data)
         run.task = asyncio.create_task(run.run(), name=f"mission-{mission_id}")

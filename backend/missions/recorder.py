@@ -412,6 +412,7 @@ class Recorder:
             SegmentExecution.mission_id == self.mission_id,
             SegmentExecution.index == key.index,
             SegmentExecution.started_t_s == key.started_t_s,
+            SegmentExecution.state == "running",  # not the row of the same command cut short before a resume
         )
         values = {"state": state, "ended_t_s": t_s, "energy_wh": energy, "failure": failure}
         fenced = (MissionRecord.id == self.mission_id, MissionRecord.owner == self.owner)
@@ -422,6 +423,19 @@ class Recorder:
                 session.execute(update(MissionRecord).where(*fenced).values(**mission))
 
         self.journal.record(Write(apply))
+
+    def segments_cut_short(self, t_s: float) -> None:
+        """Close the rows of commands a stopped server left running: a resumed run flies such a command again,
+        from the same mission time, and its end must not be taken for theirs."""
+        running = (SegmentExecution.mission_id == self.mission_id, SegmentExecution.state == "running")
+        failure = {"code": "interrupted", "message": "the server executing the mission stopped"}
+        self.journal.record(
+            Write(
+                lambda s: s.execute(
+                    update(SegmentExecution).where(*running).values(state="interrupted", ended_t_s=t_s, failure=failure)
+                )
+            )
+        )
 
     def intervention_ended(self, row_id: int, t_s: float) -> None:
         self.journal.record(
