@@ -1,11 +1,11 @@
 """Where a module can land on a flat field as a scout's LiDAR samples it.
 
 A flat 20 x 20 m field at 400 returns/m² (Poisson: positions uniform, 1 cm of noise), mapped at 0.1 m, has
-about one cell in fifty without a return (at 200 returns/m², one in eight: past what filled holes cover).
-For each cloud (and at 100 returns/m² mapped at 0.2 m): the share of the 1 x 1 m footprints on the map that
-lie wholly on landable ground, with small filled holes landable (``max_landing_hole_m2``, today's default)
-against measured cells only (0, the baseline, in the same process); and whether the aerial-only platform,
-which must land at the goal, reaches a goal in the middle.
+about one cell in fifty without a return (at 200 returns/m², one in eight). For each cloud (and at 100
+returns/m² mapped at 0.2 m): the share of the 1 x 1 m footprints on the map that lie wholly on landable
+ground with today's rules (gaps a well-covered window of returns vouches for are landable:
+:mod:`planner.landing`) against measured cells only (``max_landing_hole_m2 = 0``, the baseline, in the same
+process); and whether the aerial-only platform, which must land at the goal, reaches a goal in the middle.
 
     .venv/bin/python benchmarks/bench_landing_on_sparse_ground.py
 """

@@ -21,6 +21,7 @@ from planner.cloud_bounds import point_bounds
 from planner.errors import InputError
 from planner.grid import Grid, grid_for_points
 from planner.ground import ground_mask, surface_cell_m
+from planner.landing import fit_windows, vouched_landing
 from planner.map_quality import auto_resolution, datum_warnings, quality_report
 from planner.terrain import (
     ROUGHNESS_MIN_RETURNS,
@@ -44,6 +45,10 @@ class CellStats:
     q10: FloatArray
     q25: FloatArray
     q75: FloatArray
+    sum_z: FloatArray
+    """Per cell, the sum of the returns' heights above the lowest return of the grid (m)."""
+    sum_zz: FloatArray
+    """Per cell, the sum of their squares (m²): with ``sum_z``, a plane fits a window's returns."""
 
 
 @numba.njit(cache=True, nogil=True)
@@ -92,6 +97,20 @@ def _count_between(
                 n += 1
         out[c] = n
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _height_sums(
+    z: FloatArray, start: NDArray[np.int64], count: NDArray[np.int64], z_ref: float
+) -> tuple[FloatArray, FloatArray]:
+    total = np.zeros(count.size, dtype=np.float64)
+    squares = np.zeros(count.size, dtype=np.float64)
+    for c in range(count.size):
+        for k in range(start[c], start[c] + count[c]):
+            dz = z[k] - z_ref
+            total[c] += dz
+            squares[c] += dz * dz
+    return total, squares
 
 
 class SortedReturns:
@@ -176,15 +195,23 @@ class SortedReturns:
         out[judged] = (lowest <= high[judged]) | (top - lowest <= depth_m)
         return out.reshape(self.grid.shape)
 
+    def height_sums(self, z_ref_m: float) -> tuple[FloatArray, FloatArray]:
+        """``(rows, cols)`` sums of each cell's heights above ``z_ref_m`` (m) and of their squares (m²)."""
+        total, squares = _height_sums(self.z, self.start, self.count, z_ref_m)
+        return total.reshape(self.grid.shape), squares.reshape(self.grid.shape)
+
     def statistics(self, min_returns: int = 1) -> CellStats:
         """The 10th percentile where a cell has ``min_returns``; the quartiles where it has enough for an IQR."""
         quartile_returns = max(min_returns, ROUGHNESS_MIN_RETURNS)
+        sum_z, sum_zz = self.height_sums(float(self.z.min()) if self.z.size else 0.0)
         return CellStats(
             grid=self.grid,
             count=self.count.astype(np.int32).reshape(self.grid.shape),
             q10=self.quantile(0.10, min_returns),
             q25=self.quantile(0.25, quartile_returns),
             q75=self.quantile(0.75, quartile_returns),
+            sum_z=sum_z,
+            sum_zz=sum_zz,
         )
 
 
@@ -445,13 +472,7 @@ def classify(
     obstacle = observed & (steps | (s.slope > params.max_slope_deg))
     if body_returns is not None:
         obstacle |= observed & (body_returns >= params.min_obstacle_returns)
-    with np.errstate(invalid="ignore"):
-        rough = ~(roughness <= params.max_landing_roughness_m)  # unknown roughness is no landing site
-    landing_hole_cells = params.max_landing_hole_m2 / stats.grid.resolution**2 + 1e-9  # 0.04 m² at 0.1 m: 4
-    holes = s.inferred & ~s.interpolated
-    too_wide = holes & ~holes_at_most(holes, landing_hole_cells)
-    # interpolated ground is good enough to drive on slowly, never to land or dock on
-    unsafe = obstacle | ~observed | too_wide | rough | s.interpolated
+    unsafe = obstacle | ~observed | landing_hazards(stats, params, s, roughness, obstacle)
     grid = stats.grid
     return TerrainMap(
         elevation=s.elevation,
@@ -465,6 +486,35 @@ def classify(
         origin=grid.origin,
         inferred=s.inferred,
     )
+
+
+def landing_hazards(
+    stats: CellStats, params: TerrainParams, s: GroundSurface, roughness: FloatArray, obstacle: BoolArray
+) -> BoolArray:
+    """Observed cells a module must not land or dock on, besides obstacles.
+
+    A cell is judged by its own returns where it has enough for a roughness (its own or its neighbours'):
+    too rough, or steeper than ``max_landing_slope_deg``. Where it has not (no ground return, or too few and
+    no neighbour with quartiles), the footprint-sized window around it judges (:mod:`planner.landing`): well
+    covered, one gentle plane, no obstacle in it. A cell without ground returns must also lie in a gap of at
+    most ``max_landing_hole_m2``: a wide gap in a well-covered window is a puddle or a shadow.
+    """
+    res = stats.grid.resolution
+    with np.errstate(invalid="ignore"):
+        too_rough = roughness > params.max_landing_roughness_m
+        too_steep = s.slope > params.max_landing_slope_deg
+    judged_by_window = s.inferred | ~np.isfinite(roughness)
+    fit = fit_windows(stats.count, stats.sum_z, stats.sum_zz, res, params.landing_window_m, judged_by_window)
+    vouched = vouched_landing(
+        fit,
+        obstacle,
+        min_coverage=params.min_landing_coverage,
+        max_roughness_m=params.max_landing_roughness_m,
+        max_slope_deg=params.max_landing_slope_deg,
+    )
+    gap_cells = params.max_landing_hole_m2 / res**2 + 1e-9  # 0.16 m² at 0.1 m: 16 cells
+    wide_gap = s.inferred & ~holes_at_most(s.inferred, gap_cells)
+    return too_rough | too_steep | wide_gap | (judged_by_window & ~vouched)
 
 
 def body_band(
@@ -594,6 +644,10 @@ def build_terrain_map(
     surface = ground_surface(stats, params, returns)
     low, high = body_band(surface.ground, surface.slope, grid.resolution, params)
     body = returns.count_between(low, high)
+    # below the body band but above a step: nothing the belly hits, but a stone under a foot or a guide (in a
+    # classified file a stone is often not ground, and the gap it leaves in the ground looks like bare earth)
+    underfoot = returns.count_between(low - params.obstacle_height_m + params.max_step_m, low)
+    underfoot_objects = underfoot >= params.min_obstacle_returns
     top = returns.top_surface(params.surface_spike_m)
     overhead = returns.count_between(high, np.full(high.shape, np.inf)) >= params.min_obstacle_returns
     scanned = returns.count > 0
@@ -609,7 +663,7 @@ def build_terrain_map(
     margin = round(params.overhead_margin_m / grid.resolution)
     if margin > 0 and overhead.any():
         overhead = ndimage.binary_dilation(overhead, np.ones((2 * margin + 1, 2 * margin + 1), bool))
-    terrain.unsafe_landing |= overhead
+    terrain.unsafe_landing |= overhead | underfoot_objects
     water = water_cells(split.water, stats.count, grid, params.min_returns)
     terrain.obstacle |= water & terrain.observed  # unobserved cells stay apart from obstacles
     terrain.unsafe_landing |= water

@@ -6,10 +6,10 @@ Per grid cell (see :mod:`planner.grid` for the convention):
   measured ground. A cell's confidence comes from its count: one return gives an elevation, three or more
   also a roughness.
 - ``inferred``: cells without ground returns whose ground is estimated. Inside a small hole of locally planar
-  observed ground, from the plane through the hole's rim: drivable; a landing or docking site only where the
-  hole is no larger than ``max_landing_hole_m2`` (a foot or a track spans it) and its rim is smooth. Elsewhere
-  within ``max_ground_gap_m`` of a cell holding ground returns (sparse ground under canopy), from a TIN of
-  the ground around it: drivable, never a landing or docking site. Farther cells stay unobserved.
+  observed ground, from the plane through the hole's rim. Elsewhere within ``max_ground_gap_m`` of a cell
+  holding ground returns (sparse ground under canopy), from a TIN of the ground around it. Both are drivable;
+  a landing or docking site only in a small gap of well-covered ground (see ``unsafe_landing``). Farther
+  cells stay unobserved.
 - ``ground_distance`` (m): from the cell's centre to the centre of the nearest cell holding ground returns;
   0 in such a cell, infinite on a map without ground. How far an inferred cell's ground is from a return.
 - ``observed``: cells whose ground is known, measured or inferred.
@@ -23,8 +23,12 @@ Per grid cell (see :mod:`planner.grid` for the convention):
   above ``max_step_m`` plus the drivable grade over the cells' distance, a slope above ``max_slope_deg``, or
   objects standing in the vehicle's body band (returns between ``obstacle_height_m`` plus the slope's own rise
   across the cell and ``overhead_clearance_m`` above the cell's ground).
-- ``unsafe_landing`` ``L``: ``O``, plus roughness above ``max_landing_roughness_m`` or unknown, plus
-  unobserved cells and inferred ones of holes larger than ``max_landing_hole_m2``.
+- ``unsafe_landing`` ``L``: ``O``, plus unobserved cells, roughness above ``max_landing_roughness_m``, slope
+  above ``max_landing_slope_deg``, inferred cells of gaps larger than ``max_landing_hole_m2``, and cells that
+  cannot judge themselves (inferred, or roughness unknown) where the footprint-sized window of returns around
+  them does not vouch for them (:mod:`planner.landing`: coverage, one gentle plane, no obstacle near), and
+  cells with objects under a foot (returns between ``max_step_m`` above the ground and the body band: a
+  stone a classified file did not call ground).
 - ``surface`` (m): the top of what stands in the cell (ground, a wall, a crown), from every return of every
   class but noise and water; a lone return more than ``surface_spike_m`` above every other return of its cell
   and its 8 neighbours is noise too (a bird, multipath). NaN where a cell holds no return. Flight clears it
@@ -157,12 +161,23 @@ class TerrainParams:
     inferred: a few cells, the gaps a sparse scan leaves on open ground, not the shadow of an object. The rim
     must be planar within the rise the tracks take between neighbours (``max_step_m`` plus the drivable grade
     over one cell), so no step or ditch the vehicle could not cross hides in a filled hole."""
-    max_landing_hole_m2: float = 0.04
-    """Largest filled hole (m²) a module may land or dock over, its rim smooth: a skid, a foot or a track
-    spans it (four 0.1 m cells). A flat field scanned at 400 returns/m² and mapped at 0.1 m leaves about one
-    cell in fifty without a return (Poisson); refusing every one of them left almost no 1 m square to land
-    on. 0 lands on measured cells only. An inferred cell's roughness is its rim's (the largest of its
-    neighbours')."""
+    max_landing_hole_m2: float = 0.16
+    """Largest gap (m², 8-connected cells without ground returns) a module may land or dock over, where the
+    window around it vouches for it (``landing_window_m``): a skid, a foot or a track spans a gap of a few
+    cells, and a flat field scanned at 400 returns/m² and mapped at 0.1 m leaves about one cell in fifty
+    without a return (Poisson; one in seven at 200 returns/m²). A wider gap in well-covered ground is a
+    puddle the pulses did not come back from, or a shadow: no landing site. 0 lands on measured cells only."""
+    landing_window_m: float = 1.0
+    """Side (m, rounded to an odd number of cells) of the square window whose returns judge a cell that cannot
+    judge itself (no ground return, or too few for a roughness): a rover's footprint with its landing
+    tolerance. See :mod:`planner.landing`."""
+    min_landing_coverage: float = 0.75
+    """Share of a window's cells that must hold ground returns for it to vouch for the cells without: a
+    scan's random gaps leave far more (98 % at 400 returns/m² and 0.1 m, 87 % at 200), a pond, a shadow or
+    the ground under canopy far less."""
+    max_landing_slope_deg: float = 10.0
+    """Steepest ground a module lands or docks on (the cell's slope, and a window's plane): the rovers' guides
+    must meet the payload square, and a 15 degree slope the tracks drive is not a landing site."""
     max_ground_gap_m: float = 3.0
     """Under canopy a sparse scan leaves ground returns metres apart. A cell still without ground after the
     holes are filled gets it from a TIN (linear interpolation over a Delaunay triangulation, as lidR's
@@ -224,6 +239,12 @@ class TerrainParams:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be >= 0, got {value}")
+        if not (np.isfinite(self.landing_window_m) and self.landing_window_m > 0):
+            raise InputError(f"landing_window_m must be a positive number, got {self.landing_window_m}")
+        if not (0.0 <= self.min_landing_coverage <= 1.0):
+            raise InputError(f"min_landing_coverage must be between 0 and 1, got {self.min_landing_coverage}")
+        if not (0.0 < self.max_landing_slope_deg < 90.0):
+            raise InputError(f"max_landing_slope_deg must be in (0, 90) degrees, got {self.max_landing_slope_deg}")
         for name in ("min_returns", "min_obstacle_returns", "max_cells"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"{name} must be at least 1, got {getattr(self, name)}")

@@ -28,7 +28,6 @@ def shared_lidar() -> Path:
     return SHARED_LIDAR
 
 
-pytest_plugins = ["tests.api_fixtures"]
 pytest_plugins = ["tests.api_fixtures", "tests.pg_cluster"]  # pg_cluster: a PostgreSQL server of a test's own
 
 # --- databases: every storage test runs on SQLite and on PostgreSQL -------------------------------------------

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -257,34 +259,45 @@ def test_a_small_hole_in_planar_ground_is_filled_from_its_rim_and_marked_inferre
     assert not fill_small_holes(bumpy, measured, max_cells=1, planarity_m=1.0)[1].any()  # too big a hole
 
 
-def test_inferred_cells_are_drivable_and_a_landing_site_only_in_a_hole_a_foot_spans():
+def gentle_cells(n: int, res: float, per_cell: int = 3, grade: tuple[float, float] = (0.05, 0.025)) -> dict:
+    """Cells of a plane rising ``grade`` (m/m) along rows and columns (3.2 degrees by default)."""
+    return {(i, j): [res * (grade[0] * i + grade[1] * j)] * per_cell for i in range(n) for j in range(n)}
+
+
+def test_a_gap_in_well_covered_gentle_ground_is_a_landing_site_and_a_wide_or_steep_one_is_not():
     res = 0.1
-    zs = tilted_cells(9, res)
-    del zs[(4, 4)]
-    terrain = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False))
-    assert terrain.inferred[4, 4] and terrain.inferred.sum() == 1
-    assert terrain.observed[4, 4] and not terrain.obstacle[4, 4] and not terrain.unsafe_landing[4, 4]
-    rim = [terrain.roughness[4 + di, 4 + dj] for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
-    assert terrain.count[4, 4] == 0 and terrain.roughness[4, 4] == max(rim)  # its rim's roughness
-    assert terrain.summary()["inferred_fraction"] == pytest.approx(1 / 81)
-    for gone in ((4, 5), (5, 4), (5, 5)):  # four cells, 0.04 m²: still spanned
-        del zs[gone]
-    four = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False))
-    assert four.inferred.sum() == 4 and not four.unsafe_landing[four.inferred].any()
-    del zs[(3, 4)]  # five: filled and drivable, but no landing site
-    five = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False))
-    assert five.inferred.sum() == 5 and five.unsafe_landing[five.inferred].all()
-    measured_only = TerrainParams(resolution_m=res, ground_filter=False, max_landing_hole_m2=0.0)
-    assert build_terrain_map(cell_cloud(zs, res), measured_only).unsafe_landing[four.inferred].all()
-    # no hole filling: the TIN of the ground around still knows the cells, to drive on and never to land on
-    tin = build_terrain_map(cell_cloud(zs, res), TerrainParams(resolution_m=res, ground_filter=False, max_hole_cells=0))
-    assert tin.inferred.sum() == 5 and tin.observed[four.inferred].all() and tin.unsafe_landing[tin.inferred].all()
-    assert not tin.obstacle[tin.inferred].any()
-    kept = build_terrain_map(
-        cell_cloud(zs, res),
-        TerrainParams(resolution_m=res, ground_filter=False, max_hole_cells=0, max_ground_gap_m=0.0),
-    )
-    assert not kept.observed[4, 4]
+    params = TerrainParams(resolution_m=res, ground_filter=False)
+    zs = gentle_cells(15, res)
+    del zs[(7, 7)]
+    terrain = build_terrain_map(cell_cloud(zs, res), params)
+    assert terrain.inferred[7, 7] and terrain.inferred.sum() == 1
+    assert terrain.observed[7, 7] and not terrain.obstacle[7, 7] and not terrain.unsafe_landing[7, 7]
+    rim = [terrain.roughness[7 + di, 7 + dj] for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+    assert terrain.count[7, 7] == 0 and terrain.roughness[7, 7] == max(rim)  # its rim's roughness
+    assert terrain.summary()["inferred_fraction"] == pytest.approx(1 / 225)
+    assert not terrain.unsafe_landing.any()  # the whole plane is a landing site
+
+    square = {(i, j) for i in range(6, 10) for j in range(6, 10)}  # 16 cells, 0.16 m²: a foot still spans it
+    for gone in square:
+        zs.pop(gone, None)
+    sixteen = build_terrain_map(cell_cloud(zs, res), params)
+    assert sixteen.inferred.sum() == 16 and not sixteen.unsafe_landing[sixteen.inferred].any()
+    del zs[(5, 7)]  # seventeen: a wide gap, a puddle or a shadow; still drivable (a TIN of the ground around)
+    wide = build_terrain_map(cell_cloud(zs, res), params)
+    assert wide.inferred.sum() == 17 and wide.unsafe_landing[wide.inferred].all()
+    assert not wide.obstacle[wide.inferred].any()
+    assert not wide.unsafe_landing[~wide.inferred & (wide.count > 0)].any()  # the measured ground around is fine
+
+    measured_only = replace(params, max_landing_hole_m2=0.0)
+    assert build_terrain_map(cell_cloud(zs, res), measured_only).unsafe_landing[wide.inferred].all()
+    kept = build_terrain_map(cell_cloud(zs, res), replace(params, max_hole_cells=0, max_ground_gap_m=0.0))
+    assert not kept.observed[7, 7] and kept.unsafe_landing[7, 7]
+
+    # the same ground tilted to 15 degrees: drivable (the tracks take 20), no landing site measured or not
+    steep = gentle_cells(15, res, grade=(float(np.tan(np.radians(15.0))), 0.0))
+    del steep[(7, 7)]
+    tilted = build_terrain_map(cell_cloud(steep, res), params)
+    assert not tilted.obstacle[2:-2, 2:-2].any() and tilted.unsafe_landing[2:-2, 2:-2].all()
 
 
 def test_sparse_ground_is_interpolated_on_a_tin_within_the_gap_and_never_landed_on():

@@ -18,6 +18,7 @@ CLI = {
     "max_step": "max_step_m",
     "max_slope": "max_slope_deg",
     "max_roughness": "max_landing_roughness_m",
+    "max_landing_slope": "max_landing_slope_deg",
     "max_cells": "max_cells",
     "smrf_cell": "ground_cell_m",
     "smrf_slope": "ground_slope",
@@ -42,6 +43,7 @@ FORM = [
     "max_step_m",
     "max_slope_deg",
     "max_landing_roughness_m",
+    "max_landing_slope_deg",
 ]
 
 

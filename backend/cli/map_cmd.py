@@ -52,12 +52,17 @@ def map_command(
         int, typer.Option(help="Largest hole in planar ground filled and marked inferred (cells); 0 for none.")
     ] = _T.max_hole_cells,
     max_landing_hole: Annotated[
-        float, typer.Option(help="Largest filled hole (m²) a module may land over; 0 lands on measured cells only.")
+        float,
+        typer.Option(
+            help="Largest gap without ground returns (m²) a module may land over, in well-covered gentle ground; "
+            "0 lands on measured cells only."
+        ),
     ] = _T.max_landing_hole_m2,
     max_ground_gap: Annotated[
         float,
         typer.Option(
-            help="Interpolate ground (a TIN) up to this far (m) from ground returns: drive, never land there."
+            help="Interpolate ground (a TIN) up to this far (m) from ground returns: drive there; land only in a "
+            "small gap of well-covered ground."
         ),
     ] = _T.max_ground_gap_m,
     max_step: Annotated[float, typer.Option(help="Abrupt height step (m) the tracks climb.")] = _T.max_step_m,
@@ -65,6 +70,9 @@ def map_command(
     max_roughness: Annotated[
         float, typer.Option(help="Roughest safe landing cell: IQR of z (m).")
     ] = _T.max_landing_roughness_m,
+    max_landing_slope: Annotated[
+        float, typer.Option(help="Steepest ground (deg) a module lands or docks on.")
+    ] = _T.max_landing_slope_deg,
     voxel: Annotated[float | None, typer.Option(help="Voxel down-sampling size (m); off by default.")] = None,
     remove_outliers: Annotated[
         bool,
@@ -132,6 +140,7 @@ def map_command(
             max_step_m=max_step,
             max_slope_deg=max_slope,
             max_landing_roughness_m=max_roughness,
+            max_landing_slope_deg=max_landing_slope,
             max_cells=max_cells,
             use_classes=not ignore_classes,
         )

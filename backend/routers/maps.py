@@ -61,7 +61,8 @@ async def upload_map(
         int, Form(ge=0, le=10_000, description="largest hole filled as inferred")
     ] = _T.max_hole_cells,
     max_landing_hole_m2: Annotated[
-        float, Form(ge=0, le=100, description="largest filled hole (m²) a module may land over; 0: measured cells only")
+        float,
+        Form(ge=0, le=100, description="largest gap without ground returns (m²) to land over; 0: measured cells only"),
     ] = _T.max_landing_hole_m2,
     max_ground_gap_m: Annotated[
         float,
@@ -82,6 +83,9 @@ async def upload_map(
     max_step_m: Annotated[float, Form(gt=0)] = _T.max_step_m,
     max_slope_deg: Annotated[float, Form(gt=0, lt=90)] = _T.max_slope_deg,
     max_landing_roughness_m: Annotated[float, Form(ge=0)] = _T.max_landing_roughness_m,
+    max_landing_slope_deg: Annotated[
+        float, Form(gt=0, lt=90, description="steepest ground (deg) a module lands or docks on")
+    ] = _T.max_landing_slope_deg,
     voxel_size_m: Annotated[float | None, Form(gt=0)] = None,
     remove_outliers: Annotated[bool, Form()] = False,
     use_classes: Annotated[
@@ -115,6 +119,7 @@ async def upload_map(
             max_step_m=max_step_m,
             max_slope_deg=max_slope_deg,
             max_landing_roughness_m=max_landing_roughness_m,
+            max_landing_slope_deg=max_landing_slope_deg,
             max_cells=ctx.settings.max_cells,
             use_classes=use_classes,
         )
