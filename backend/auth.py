@@ -167,6 +167,49 @@ class FailedLogins:
         return recent
 
 
+OUTAGE_GRACE_S = 300.0
+"""How recently a token must have been verified to be taken on trust, to read, while the database is away. A
+token cannot be revoked meanwhile (revoking writes to the database), so a page that reconnects its stream in
+an outage keeps following its team; a command still waits for the database (it must be recorded), and so
+does a token verified longer ago."""
+MAX_VERIFIED_TOKENS = 1024
+
+
+class VerifiedCallers:
+    """The callers this process verified lately, by token hash: what an outage may take on trust."""
+
+    def __init__(self) -> None:
+        self._callers: dict[str, tuple[Caller, float]] = {}  # oldest first
+        self._lock = threading.Lock()
+
+    def remember(self, token_hash: str, caller: Caller) -> None:
+        with self._lock:
+            self._callers.pop(token_hash, None)
+            self._callers[token_hash] = (caller, time.monotonic())
+            while len(self._callers) > MAX_VERIFIED_TOKENS:
+                del self._callers[next(iter(self._callers))]
+
+    def forget(self, token_hash: str | None = None) -> None:
+        """Forget one token (found invalid), or all of them (one was revoked here: its page sessions too)."""
+        with self._lock:
+            if token_hash is None:
+                self._callers.clear()
+            else:
+                self._callers.pop(token_hash, None)
+
+    def recent(self, token_hash: str) -> Caller | None:
+        with self._lock:
+            known = self._callers.get(token_hash)
+        if known is None or time.monotonic() - known[1] > OUTAGE_GRACE_S:
+            return None
+        return known[0]
+
+
+def verified_callers(ctx: Any) -> VerifiedCallers:
+    callers: VerifiedCallers = ctx.extras.setdefault("verified_callers", VerifiedCallers())
+    return callers
+
+
 def failed_logins(ctx: Any) -> FailedLogins:
     """The process's count of failed logins and invalid tokens, per client address (one for both: a guess is
     a guess, wherever it is sent)."""
@@ -210,13 +253,20 @@ def lookup_caller(connection: HTTPConnection) -> Caller:
             row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hashed))
             parent = session.get(ApiToken, row.session_of) if row is not None and row.session_of is not None else None
     except SQLAlchemyError as exc:  # the middleware and the socket watch answer it, outside the app's handlers
-        raise database_error(exc) or exc from None
+        away = database_error(exc)
+        reading = connection.scope["type"] == "websocket" or connection.scope.get("method") in READ_METHODS
+        if away is not None and reading and (trusted := verified_callers(ctx).recent(hashed)) is not None:
+            return trusted  # to read: most reads need the database too, but a live run's stream does not
+        raise away or exc from None
     if not usable(row):
         failures.record(client)
+        verified_callers(ctx).forget(hashed)  # revoked by another process, or expired
         raise Unauthorized("the token is not valid (unknown, revoked or expired)")
     failures.vouch(client, hashed)
     assert row is not None
-    return Caller(row.id, row.name, row.role, parent.name if parent is not None else row.name)
+    caller = Caller(row.id, row.name, row.role, parent.name if parent is not None else row.name)
+    verified_callers(ctx).remember(hashed, caller)
+    return caller
 
 
 def usable(row: ApiToken | None) -> bool:

@@ -83,6 +83,8 @@ def test_a_mission_flies_through_a_postgresql_outage_and_loses_nothing(tmp_path,
 
         cluster.stop()
         away = time.monotonic()
+        time.sleep(1.0)
+        late = Stream(f"ws://127.0.0.1:{port}/api/v1/missions/{mid}/stream")  # a page reconnecting meanwhile
         answers = []
         while time.monotonic() - away < OUTAGE_S:
             answers.append(httpx.get(f"{base}/missions/{mid}", headers=AUTH, timeout=15))
@@ -96,6 +98,10 @@ def test_a_mission_flies_through_a_postgresql_outage_and_loses_nothing(tmp_path,
         assert answers and all(a.status_code == 503 for a in answers), [(a.status_code, a.text) for a in answers]
         assert all(int(a.headers["Retry-After"]) > 0 and "database" in a.json()["error"] for a in answers)
         assert stream.telemetry_between(away + 1, back - 1) > 0  # the page still saw the team fly
+        late.close()
+        snapshot = late.messages[0][1]
+        assert snapshot["type"] == "snapshot" and snapshot["state"] == "running" and "mission" not in snapshot
+        assert late.telemetry_between(away + 1, back - 1) > 0  # and so did the page that joined in the outage
         final = poll(f"{base}/missions/{mid}", lambda b: b["state"] in ("completed", "failed", "paused"), 120)
         assert final["state"] == "completed", final
     finally:

@@ -22,6 +22,7 @@ from backend.auth import (
     require,
     revoke,
     usable,
+    verified_callers,
 )
 from backend.deps import ContextDep, PathId, SessionDep
 from backend.errors import Conflict, NotFound, TooManyRequests
@@ -104,6 +105,7 @@ def logout(request: Request, response: Response, ctx: ContextDep) -> None:
             row = session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
             if row is not None and row.expires_at is not None:  # a page session, never an API token
                 revoke(session, row.id)
+        verified_callers(ctx).forget()
     response.delete_cookie(COOKIE, path="/")
 
 
@@ -140,7 +142,7 @@ def create_token(body: TokenCreate, session: SessionDep, response: Response) -> 
     dependencies=[require("admin")],
     summary="Revoke a token (it stops working at once)",
 )
-def revoke_token(token_id: PathId, session: SessionDep) -> None:
+def revoke_token(token_id: PathId, session: SessionDep, ctx: ContextDep) -> None:
     row = session.get(ApiToken, token_id)
     if row is None:
         raise NotFound(f"token {token_id} not found")
@@ -154,3 +156,4 @@ def revoke_token(token_id: PathId, session: SessionDep) -> None:
         if set(session.scalars(admins.with_for_update())) <= {token_id}:
             raise Conflict("this is the last admin token: make another admin token before revoking it")
     revoke(session, token_id)
+    verified_callers(ctx).forget()

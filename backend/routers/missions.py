@@ -360,8 +360,9 @@ async def stream(websocket: WebSocket, mission_id: PathId) -> None:
     """First the current snapshot, then every telemetry frame, event and state change until the mission ends."""
     ctx = websocket.app.state.ctx
     await websocket.accept()
+    mission: MissionRead | None = None
     try:
-        mission = _read(ctx, mission_id)
+        mission = await run_in_threadpool(_read, ctx, mission_id)  # off the loop: the database may be slow
     except NotFound as exc:
         await websocket.send_json({"type": "error", "error": exc.message})
         await websocket.close(code=4404)
@@ -369,16 +370,22 @@ async def stream(websocket: WebSocket, mission_id: PathId) -> None:
     except SQLAlchemyError as exc:
         if (away := database_error(exc)) is None:
             raise
-        await websocket.send_json({"type": "error", "error": away.message})
-        await websocket.close(code=1013)  # try again later
-        return
+        if ctx.missions.get(mission_id) is None:  # nothing to show but what the database holds
+            await websocket.send_json({"type": "error", "error": away.message})
+            await websocket.close(code=1013)  # try again later
+            return
     run = ctx.missions.get(mission_id)
     if run is not None:
+        # a page that reconnects while the database is away still follows the team this process flies: the
+        # snapshot then carries the run's own state, without the stored mission record
         subscription = run.stream.subscribe(maxsize=STREAM_QUEUE, droppable=is_telemetry_message)
+        stored = {"mission": mission.model_dump(mode="json")} if mission is not None else {}
         try:
-            await _relay(websocket, {**run.snapshot(), "mission": mission.model_dump(mode="json")}, subscription)
+            await _relay(websocket, {**run.snapshot(), **stored}, subscription)
         finally:
             subscription.close()
+    elif mission is None:
+        await websocket.close(code=1013)  # the run ended while the database was being asked
     elif mission.state in ACTIVE:  # executed by another worker process: follow what it commits
         tail = mission_feed.tail(ctx.sessions, mission_id)
         try:

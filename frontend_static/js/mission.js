@@ -155,7 +155,8 @@ function onStreamMessage(msg) {
   switch (msg.type) {
     case "snapshot": {
       const ended = ENDED.has(msg.state) && !ENDED.has(state.mission.state); // it ended before we joined
-      Object.assign(state.mission, msg.mission || msg);
+      const { type, telemetry, mission_id, ...run } = msg; // without the stored record (the database away): the run's own state
+      Object.assign(state.mission, msg.mission || run);
       if (ended) refreshMission().then(() => showStoredEvents(state.mission)).catch(() => {});
       if (msg.phase) state.mission.phase = msg.phase;
       if (msg.telemetry) onTelemetry(msg.telemetry);
