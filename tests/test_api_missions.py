@@ -439,3 +439,34 @@ def test_a_map_in_use_by_a_mission_is_not_deleted(api):
     wait_for(client, mid, {"aborted"})
     assert client.delete(f"/api/v1/maps/{map_id}").status_code == 204
     assert client.get(f"/api/v1/missions/{mid}").status_code == 404
+
+
+def test_a_command_done_while_the_database_goes_away_says_it_was_done(api):
+    """The database stops answering reads after the pause reached the team: the answer must not say "nothing
+    was changed", or the operator sends it again into a 409."""
+    import sqlite3
+
+    from sqlalchemy import event
+    from sqlalchemy.exc import OperationalError
+
+    client, ctx = api
+    mid = create(client, seed_plan(ctx), speed=50)["id"]
+    wait_for(client, mid, {"running"})
+    failing = {"on": False}
+
+    def after_pause(conn, cursor, statement, parameters, context, executemany):
+        text = statement.lstrip().upper()
+        if text.startswith("UPDATE MISSIONS") and "paused" in str(parameters):
+            failing["on"] = True  # the pause is recorded: from now on the database is gone
+        elif failing["on"] and text.startswith("SELECT") and "FROM MISSIONS" in text:
+            raise OperationalError(statement, parameters, sqlite3.OperationalError("disk I/O error"))
+
+    event.listen(ctx.engine, "before_cursor_execute", after_pause)
+    try:
+        answer = client.post(f"/api/v1/missions/{mid}/pause")
+    finally:
+        event.remove(ctx.engine, "before_cursor_execute", after_pause)
+    assert answer.status_code == 503 and int(answer.headers["Retry-After"]) > 0
+    assert "pause was done" in answer.json()["error"] and "nothing was changed" not in answer.json()["error"]
+    assert client.get(f"/api/v1/missions/{mid}").json()["state"] == "paused"
+    client.post(f"/api/v1/missions/{mid}/abort")

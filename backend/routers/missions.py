@@ -175,7 +175,16 @@ async def _command(
 
     async def run() -> MissionRead:
         await ctx.coordinator.command(mission_id, action, params)
-        return _read(ctx, mission_id)
+        try:
+            return await run_in_threadpool(_read, ctx, mission_id)
+        except SQLAlchemyError as exc:  # the database went away while the command ran: it was still done
+            if (away := database_error(exc)) is None:
+                raise
+            done = f"the {action.replace('_', ' ')} was done, but the server cannot read the mission back from its "
+            raise type(away)(
+                done + "database: read the mission again shortly rather than sending the command again",
+                headers=away.headers,
+            ) from None
 
     return await ctx.receipts.once(
         mission_id, key, action=action, caller=caller, body=params, model=MissionRead, response=response, run=run
