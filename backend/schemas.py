@@ -112,12 +112,28 @@ class VerticalDatum(Model):
     )
 
 
+class AmslTieRead(Model):
+    offset_m: float | None = Field(
+        examples=[-32.73],
+        description="subtracted from a map height (taken as above the ellipsoid) gives AMSL, PX4's altitudes: "
+        "EGM96's geoid height N for ellipsoidal heights, 0 for gravity-related ones; null when unknown here",
+    )
+    basis: str = Field(examples=["heights above the WGS 84 ellipsoid, less EGM96's N at the origin"])
+    geoid_height_m: float | None = Field(None, description="EGM96's N at the geo origin (null: grid not installed)")
+    origin_alt_amsl_m: float | None = Field(None, description="the geo origin's altitude above mean sea level")
+    origin_alt_ellipsoid_m: float | None = Field(None, description="the geo origin's altitude above the ellipsoid")
+    geoid_model: str = "EGM96"
+
+
 class MapHeights(Model):
     source_crs: str | None = Field(None, examples=["EPSG:2264+6360"])
     source_unit: str | None = Field(
         None, examples=["US survey foot"], description="as the file gave them; the map holds metres"
     )
     vertical_datum: VerticalDatum | None = Field(None, description="none for a cloud without a CRS")
+    amsl: AmslTieRead | None = Field(
+        None, description="how the heights stand to mean sea level; none without a geo origin"
+    )
 
 
 class MapRead(Model):

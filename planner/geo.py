@@ -7,8 +7,11 @@ pyproj for projected coordinate reference systems such as UTM carried by LAS/LAZ
 
 from __future__ import annotations
 
+import os
 import warnings
 from dataclasses import asdict, dataclass
+from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,6 +21,12 @@ from numpy.typing import ArrayLike, NDArray
 from planner.errors import InputError
 
 FloatArray = NDArray[np.float64]
+
+SYSTEM_PROJ_GRIDS = Path("/usr/share/proj")
+"""Debian's ``proj-data`` (installed by ``scripts/setup.sh``): PROJ's transformation grids, among them the
+EGM96 geoid (``egm96_15.gtx``). pyproj's wheel ships PROJ without grids, and nothing is downloaded."""
+GEOID_MODEL = "EGM96"
+"""The geoid of GPS receivers' and PX4's altitudes above mean sea level (AMSL)."""
 
 
 @dataclass(frozen=True)
@@ -150,6 +159,7 @@ def _missing_grid(crs: Any) -> str | None:
     """The grid PROJ needs, and lacks, to take ``crs``'s heights to WGS84 ellipsoidal ones (None: none)."""
     from pyproj.transformer import TransformerGroup
 
+    _use_system_grids()  # the same grids, whichever conversion asks first
     with warnings.catch_warnings():  # pyproj warns of the missing grid; the map's report names it instead
         warnings.simplefilter("ignore", UserWarning)
         group = TransformerGroup(crs, "EPSG:4979", always_xy=True)
@@ -171,3 +181,83 @@ def _parse_crs(crs_wkt: str) -> Any:
         return CRS.from_wkt(crs_wkt)
     except CRSError as exc:
         raise InputError(f"the file's coordinate reference system is not understood: {exc}") from None
+
+
+def _use_system_grids() -> None:
+    """Let PROJ find the system's grids after the wheel's own data (its ``proj.db`` stays first)."""
+    import pyproj.datadir
+
+    if SYSTEM_PROJ_GRIDS.is_dir() and str(SYSTEM_PROJ_GRIDS) not in pyproj.datadir.get_data_dir().split(os.pathsep):
+        pyproj.datadir.append_data_dir(str(SYSTEM_PROJ_GRIDS))
+
+
+@lru_cache(maxsize=1)
+def _to_egm96() -> Any:
+    """WGS84 ellipsoidal heights to EGM96 heights, or None where PROJ lacks the grid (it would otherwise fall
+    back to a "ballpark" transformation that leaves heights unchanged without a word)."""
+    from pyproj.transformer import TransformerGroup
+
+    _use_system_grids()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        group = TransformerGroup("EPSG:4979", "EPSG:4326+5773", always_xy=True)
+    if not group.transformers or "ballpark" in group.transformers[0].description.lower():
+        return None
+    return group.transformers[0]
+
+
+def geoid_height_m(lat_deg: float, lon_deg: float) -> float | None:
+    """EGM96's geoid height ``N`` (m) at a WGS84 position: ``h_ellipsoid = H_amsl + N`` (17.16 m at 0 N 0 E,
+    -34 m in North Carolina, 40 to 50 m in central Europe). None where PROJ lacks the EGM96 grid."""
+    transformer = _to_egm96()
+    if transformer is None:
+        return None
+    _, _, height = transformer.transform(lon_deg, lat_deg, 0.0)
+    return -float(height) if np.isfinite(height) else None
+
+
+@dataclass(frozen=True)
+class AmslTie:
+    """How a map's heights stand to mean sea level, for PX4's AMSL altitudes (:func:`amsl_tie`).
+
+    ``offset_m``: what to subtract from a map height, taken as above the ellipsoid (as the map frame's ENU
+    conversion takes it), to get AMSL; None when it cannot be known here (``basis`` says why).
+    ``origin_alt_amsl_m``, ``origin_alt_ellipsoid_m``: the geo origin's altitude above each, where known.
+    """
+
+    offset_m: float | None
+    basis: str
+    geoid_height_m: float | None
+    origin_alt_amsl_m: float | None
+    origin_alt_ellipsoid_m: float | None
+    geoid_model: str = GEOID_MODEL
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def amsl_tie(origin: GeoOrigin, datum: dict[str, Any] | None) -> AmslTie:
+    """The tie of a map's heights to AMSL, from its geo origin and the vertical datum of the file it came from
+    (:func:`vertical_reference`; None for a cloud without a CRS).
+
+    - Ellipsoidal heights (a 3-D CRS: GPS heights): AMSL is the height less EGM96's ``N`` at the origin; without
+      the grid, unknown (never silently equal: ``N`` is tens of metres).
+    - Gravity-related heights (NAVD88, a national levelling datum, EGM2008): AMSL within a metre or so.
+    - A file that names no vertical datum, or a cloud without a CRS whose geo origin was given: the heights
+      are taken as AMSL, as the vehicles report theirs (a survey's origin is the scout's home).
+    """
+    n = geoid_height_m(origin.lat_deg, origin.lon_deg)
+    kind = (datum or {}).get("kind")
+    alt = origin.alt_m
+    plus_n = alt + n if n is not None else None
+    if kind == "ellipsoidal":
+        if n is None:
+            basis = "heights above the WGS 84 ellipsoid; the EGM96 grid (egm96_15) is not installed: AMSL unknown"
+            return AmslTie(None, basis, None, None, alt)
+        return AmslTie(n, f"heights above the WGS 84 ellipsoid, less {GEOID_MODEL}'s N at the origin", n, alt - n, alt)
+    if kind == "gravity-related":
+        name = (datum or {}).get("name") or "a levelling datum"
+        return AmslTie(0.0, f"gravity-related heights ({name}): AMSL within a metre or so", n, alt, plus_n)
+    if kind == "unknown":
+        return AmslTie(0.0, "the file names no vertical datum: its heights are taken as AMSL", n, alt, plus_n)
+    return AmslTie(0.0, "the geo origin's altitude is taken as AMSL, as the vehicles report theirs", n, alt, plus_n)

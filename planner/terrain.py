@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.errors import InputError, MapFormatError
-from planner.geo import GeoOrigin
+from planner.geo import AmslTie, GeoOrigin, amsl_tie
 from planner.grid import Grid
 
 FloatArray = NDArray[np.float64]
@@ -290,11 +290,15 @@ class TerrainParams:
 def map_heights(metadata: dict[str, Any]) -> dict[str, Any]:
     """What a map's heights are, from its metadata: the source CRS, the unit the file gave them in (the map
     holds metres), and the vertical datum they are measured from (:func:`planner.geo.vertical_reference`).
-    All None for a cloud without a CRS."""
+    All None for a cloud without a CRS. ``amsl``: with a geo origin, how the heights stand to mean sea level
+    (:func:`planner.geo.amsl_tie`), else None."""
+    origin = metadata.get("geo_origin")
+    datum = metadata.get("source_vertical_datum")
     return {
         "source_crs": metadata.get("source_crs"),
         "source_unit": metadata.get("source_height_unit"),
-        "vertical_datum": metadata.get("source_vertical_datum"),
+        "vertical_datum": datum,
+        "amsl": amsl_tie(GeoOrigin.from_dict(origin), datum).to_dict() if origin else None,
     }
 
 
@@ -379,6 +383,12 @@ class TerrainMap:
     def geo_origin(self) -> GeoOrigin | None:
         data = self.metadata.get("geo_origin")
         return GeoOrigin.from_dict(data) if data else None
+
+    @property
+    def amsl(self) -> AmslTie | None:
+        """How the map's heights stand to mean sea level (None without a geo origin)."""
+        origin = self.geo_origin
+        return amsl_tie(origin, self.metadata.get("source_vertical_datum")) if origin is not None else None
 
     # -- point queries: the one way fleet, executor and viewer read the map at a position (m, map frame) ----
 

@@ -6,8 +6,9 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${HARP_VENV:-$ROOT/.venv}"
 PYTHON="${PYTHON:-python3}"
 
-# Debian packages the project needs at run time (open3d needs libusb to import).
-SYSTEM_PACKAGES=(libusb-1.0-0 libgomp1)
+# Debian packages the project needs at run time (open3d needs libusb to import; proj-data holds the EGM96
+# geoid grid that ties map heights to the AMSL altitudes PX4 flies by: pyproj's wheel ships no grids).
+SYSTEM_PACKAGES=(libusb-1.0-0 libgomp1 proj-data)
 
 missing=()
 for pkg in "${SYSTEM_PACKAGES[@]}"; do

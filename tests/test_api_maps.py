@@ -195,7 +195,9 @@ def test_a_maps_heights_say_their_unit_and_datum(api, tmp_path):
     assert heights["vertical_datum"]["kind"] == "gravity-related"
     assert heights["vertical_datum"]["name"] == "NAVD88 height (ftUS)"
     assert survey.json()["elevation"]["min"] == pytest.approx(100 * 1200 / 3937, abs=0.05)
+    amsl = heights["amsl"]  # NAVD88 lies within a metre or so of mean sea level: PX4's altitudes are the map's
+    assert amsl["offset_m"] == 0.0 and amsl["origin_alt_amsl_m"] == 0.0 and -35 < amsl["geoid_height_m"] < -30
     local = tmp_path / "local.xyz"
     write_point_cloud(planner_case(1).points, local)
     plain = upload(client, local).json()["heights"]
-    assert plain == {"source_crs": None, "source_unit": None, "vertical_datum": None}
+    assert plain == {"source_crs": None, "source_unit": None, "vertical_datum": None, "amsl": None}

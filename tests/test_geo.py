@@ -144,3 +144,55 @@ def test_the_map_says_what_its_heights_are_measured_from(tmp_path, crs, kind, na
     assert np.median(terrain.elevation[terrain.observed]) == pytest.approx(
         100.0 * (1200 / 3937 if "ftUS" in (name or "") else 1.0), abs=0.05
     )  # the heights are kept as the file gives them, in metres
+
+
+@pytest.mark.parametrize(
+    ("lat", "lon", "low_m", "high_m"),
+    [
+        (0.0, 0.0, 17.1, 17.2),  # EGM96's often-quoted 17.16 m at 0 N 0 E
+        (36.0014, -78.9382, -35.0, -30.0),  # the US east coast lies 30 to 35 m below the ellipsoid
+        (47.3977, 8.5456, 45.0, 50.0),  # PX4's default home (Zurich): central Europe is 40 to 50 m above
+    ],
+)
+def test_the_geoid_height_comes_from_the_packaged_egm96_grid(lat, lon, low_m, high_m):
+    from planner.geo import geoid_height_m
+
+    assert low_m <= geoid_height_m(lat, lon) <= high_m
+
+
+def test_each_map_says_how_its_heights_stand_to_mean_sea_level():
+    from planner.geo import amsl_tie, geoid_height_m
+
+    durham = GeoOrigin(36.0014, -78.9382, 0.0)
+    n = geoid_height_m(durham.lat_deg, durham.lon_deg)
+    ellipsoidal = amsl_tie(durham, {"kind": "ellipsoidal", "name": "WGS 84"})
+    assert ellipsoidal.offset_m == n and ellipsoidal.origin_alt_amsl_m == pytest.approx(-n)  # 0 m on the ellipsoid
+    navd88 = amsl_tie(GeoOrigin(36.0014, -78.9382, 120.0), {"kind": "gravity-related", "name": "NAVD88 height"})
+    assert navd88.offset_m == 0.0 and navd88.origin_alt_amsl_m == 120.0
+    assert navd88.origin_alt_ellipsoid_m == pytest.approx(120.0 + n)
+    given = amsl_tie(GeoOrigin(47.3977, 8.5456, 488.0), None)  # a survey's origin: the scout's home, AMSL
+    assert given.offset_m == 0.0 and given.origin_alt_amsl_m == 488.0 and "AMSL" in given.basis
+
+
+def test_an_ellipsoidal_map_flies_px4_at_amsl_and_an_unknown_tie_is_refused(tmp_path, monkeypatch):
+    from pyproj import CRS
+
+    import planner.geo
+    from fleet.mavlink.adapter import MavlinkFleetAdapter
+    from planner.geo import geoid_height_m
+    from planner.ingest import map_from_file
+
+    terrain = map_from_file(
+        _las_in(tmp_path / "gps.las", CRS.from_epsg(32617).to_3d()), TerrainParams(resolution_m=1.0)
+    )
+    tie = terrain.summary()["heights"]["amsl"]
+    n = geoid_height_m(terrain.geo_origin.lat_deg, terrain.geo_origin.lon_deg)
+    assert tie["offset_m"] == n and -35.0 < n < -30.0
+    adapter = MavlinkFleetAdapter(terrain=terrain)
+    ground = float(np.median(terrain.elevation[terrain.observed]))  # 100 m above the ellipsoid
+    assert adapter.frame.to_global((0.0, 0.0, ground))[2] == pytest.approx(100.0 - n, abs=0.01)  # AMSL
+    assert MavlinkFleetAdapter(terrain=terrain, geoid_height_m=0.0).frame.geoid_height_m == 0.0  # as told
+
+    monkeypatch.setattr(planner.geo, "_to_egm96", lambda: None)  # a machine without the grid
+    with pytest.raises(ValueError, match=r"egm96_15.*give geoid_height_m"):
+        MavlinkFleetAdapter(terrain=terrain)

@@ -127,6 +127,20 @@ def _geo_origin(value: GeoOrigin | dict[str, Any] | str | None, terrain: Terrain
     raise ValueError("the MAVLink adapter needs the map's geo origin: pass geo_origin=, or terrain= with one")
 
 
+def _geoid_height(value: float | None, geo_origin: object, terrain: TerrainMap | None) -> float:
+    """The map heights' offset from PX4's AMSL altitudes: ``value`` if given, else the map's own tie
+    (:attr:`TerrainMap.amsl`: EGM96's N for ellipsoidal heights, 0 for gravity-related ones), else 0 (a geo
+    origin given by its altitude above mean sea level, as the vehicles report it)."""
+    if value is not None:
+        return float(value)
+    tie = terrain.amsl if terrain is not None and geo_origin is None else None
+    if tie is None:
+        return 0.0
+    if tie.offset_m is None:
+        raise ValueError(f"the map's heights cannot be tied to PX4's AMSL altitudes ({tie.basis}): give geoid_height_m")
+    return tie.offset_m
+
+
 class MavlinkFleetAdapter(FleetAdapter):
     """Fleet adapter over MAVLink vehicles; see the module docstring.
 
@@ -153,7 +167,7 @@ class MavlinkFleetAdapter(FleetAdapter):
         systems: Mapping[str, int] | None = None,
         geo_origin: GeoOrigin | dict[str, Any] | str | None = None,
         terrain: TerrainMap | None = None,
-        geoid_height_m: float = 0.0,
+        geoid_height_m: float | None = None,
         time_scale: float = 1.0,
         setpoint_hz: float = 20.0,
         telemetry_hz: float = 10.0,
@@ -203,7 +217,7 @@ class MavlinkFleetAdapter(FleetAdapter):
             raise ValueError(f"connections must include every team module; missing {', '.join(missing)}")
         for url in chosen.values():
             Endpoint.parse(url)  # a bad connection string is a configuration error, found before anything opens
-        self.frame = MapFrame(_geo_origin(geo_origin, terrain), float(geoid_height_m))
+        self.frame = MapFrame(_geo_origin(geo_origin, terrain), _geoid_height(geoid_height_m, geo_origin, terrain))
         self.terrain = terrain
         self.time_scale = float(time_scale)
         self.setpoint_hz = float(setpoint_hz)

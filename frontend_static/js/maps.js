@@ -117,9 +117,18 @@ export function uploadMap(event) {
 
 /** What the map's heights are: metres, from the file's unit, above the datum its CRS names (or not). */
 function heightsText(h) {
-  if (!h || !h.source_crs) return "m, in the cloud's own frame (no CRS)";
+  const amsl = amslText(h && h.amsl);
+  if (!h || !h.source_crs) return `m, in the cloud's own frame (no CRS)${amsl}`;
   const unit = h.source_unit && h.source_unit !== "metre" ? ` (the file's ${h.source_unit}, in metres)` : "";
   const d = h.vertical_datum;
   const datum = !d || d.kind === "unknown" ? "no vertical datum named" : d.kind === "ellipsoidal" ? `above the ${d.name} ellipsoid` : d.name;
-  return `m${unit} · ${h.source_crs} · ${datum}`;
+  return `m${unit} · ${h.source_crs} · ${datum}${amsl}`;
+}
+
+/** The geo origin's altitude above mean sea level (what PX4 flies by) and above the ellipsoid, where known. */
+function amslText(tie) {
+  if (!tie) return "";
+  if (tie.offset_m === null) return ` · AMSL unknown: ${tie.basis}`;
+  const fmt = (v) => (v === null ? "?" : `${v.toFixed(2)} m`);
+  return ` · origin ${fmt(tie.origin_alt_amsl_m)} AMSL, ${fmt(tie.origin_alt_ellipsoid_m)} above the ellipsoid`;
 }
