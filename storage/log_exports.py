@@ -585,7 +585,25 @@ def _dumps(value: Any) -> bytes:
     return _JSON.encode(value).encode()
 
 
-def _telemetry_messages(rows: Iterable[Row[Any]], origin_ns: int) -> Iterator[Message]:
+def _ellipsoid_lift_m(connection: Connection, mission: Row[Any]) -> float:
+    """What to add to a telemetry altitude (the map's heights, as the fleets report them) for one above the
+    WGS 84 ellipsoid, as ``foxglove.LocationFix`` (after ROS's NavSatFix) means it: EGM96's N less the map's
+    own offset (:func:`planner.geo.amsl_tie`); 0 where the map's tie is not known here."""
+    from planner.geo import GeoOrigin, amsl_tie
+
+    if mission.map_id is None:
+        return 0.0
+    maps = Base.metadata.tables["maps"]
+    found = connection.execute(select(maps.c.geo_origin, maps.c.meta).where(maps.c.id == mission.map_id)).one_or_none()
+    if found is None or not found.geo_origin:
+        return 0.0
+    tie = amsl_tie(GeoOrigin.from_dict(found.geo_origin), (found.meta or {}).get("source_vertical_datum"))
+    if tie.geoid_height_m is None or tie.offset_m is None:
+        return 0.0
+    return tie.geoid_height_m - tie.offset_m
+
+
+def _telemetry_messages(rows: Iterable[Row[Any]], origin_ns: int, lift_m: float = 0.0) -> Iterator[Message]:
     for r in rows:
         log_time = _log_time(origin_ns, r.t_s)
         stamp = _stamp(log_time)
@@ -593,7 +611,8 @@ def _telemetry_messages(rows: Iterable[Row[Any]], origin_ns: int) -> Iterator[Me
         yield log_time, f"/harp/telemetry/{r.module}", "harp.ModuleTelemetry", _dumps(_telemetry_frame(r, has_geo))
         yield log_time, f"/harp/pose/{r.module}", "foxglove.PoseInFrame", _dumps(_pose(r, stamp))
         if has_geo:
-            yield log_time, f"/harp/location/{r.module}", "foxglove.LocationFix", _dumps(_location(r, stamp))
+            fix = _location(r, stamp, lift_m)
+            yield log_time, f"/harp/location/{r.module}", "foxglove.LocationFix", _dumps(fix)
 
 
 def _telemetry_frame(r: Row[Any], has_geo: bool) -> dict[str, Any]:
@@ -626,14 +645,15 @@ def _pose(r: Row[Any], stamp: dict[str, int]) -> dict[str, Any]:
     }
 
 
-def _location(r: Row[Any], stamp: dict[str, int]) -> dict[str, Any]:
-    """``foxglove.LocationFix`` of the module (altitude 0 when unknown; covariance unknown)."""
+def _location(r: Row[Any], stamp: dict[str, int], lift_m: float) -> dict[str, Any]:
+    """``foxglove.LocationFix`` of the module: altitude above the ellipsoid (``lift_m`` added to the map's;
+    0 when unknown); covariance unknown."""
     return {
         "timestamp": stamp,
         "frame_id": r.module,
         "latitude": r.lat_deg,
         "longitude": r.lon_deg,
-        "altitude": 0.0 if r.alt_m is None else r.alt_m,
+        "altitude": 0.0 if r.alt_m is None else r.alt_m + lift_m,
         "position_covariance": [0.0] * 9,
         "position_covariance_type": 0,
     }
@@ -681,7 +701,9 @@ def _mission_messages(
 
     return heapq.merge(
         _route_message(_mission_route(connection, mission), origin_ns),
-        _telemetry_messages(_ordered(stack, connection, "telemetry", mission.id), origin_ns),
+        _telemetry_messages(
+            _ordered(stack, connection, "telemetry", mission.id), origin_ns, _ellipsoid_lift_m(connection, mission)
+        ),
         rows_of("events", "t_s", "/harp/events", "harp.Event"),
         rows_of("segment_executions", "started_t_s", "/harp/segments", "harp.SegmentExecution"),
         rows_of("interventions", "started_t_s", "/harp/interventions", "harp.Intervention"),

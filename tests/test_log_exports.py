@@ -16,6 +16,7 @@ from mcap.decoder import DecoderFactory
 from mcap.reader import make_reader
 from sqlalchemy import Float, case, cast, event, insert, literal, select
 
+from planner.geo import geoid_height_m
 from storage import log_exports
 from storage.db import transaction
 from storage.log_exports import TABLES, ExportFilter, export_mission, export_table, write_chunks
@@ -398,7 +399,11 @@ def test_mcap_poses_locations_and_telemetry_frames(db_session_factory, missions)
     assert (q["x"], q["y"]) == (0.0, 0.0)
     assert (q["z"], q["w"]) == pytest.approx((math.sqrt(0.5), math.sqrt(0.5)))
     fix = by_topic["/harp/location/payload"][4]
-    assert fix["latitude"] == pytest.approx(47.00002) and fix["longitude"] == 8.0 and fix["altitude"] == 401.0
+    assert fix["latitude"] == pytest.approx(47.00002) and fix["longitude"] == 8.0
+    # above the ellipsoid, as LocationFix means it: the map's heights are AMSL (a geo origin as the vehicles
+    # give it), so EGM96's N at the origin is added to the stored 401 m
+    n = geoid_height_m(GEO_ORIGIN["lat_deg"], GEO_ORIGIN["lon_deg"])
+    assert 45.0 < n < 52.0 and fix["altitude"] == pytest.approx(401.0 + n)
     frame = by_topic["/harp/telemetry/rover1"][0]
     assert frame["position_m"] == [0.0, 1.0, 0.5] and frame["link"] == "lost" and frame["battery_soc"] == 0.9
     assert by_topic["/harp/telemetry/scout"][0]["geo"] is None
