@@ -9,15 +9,15 @@ cell), a slope as the plane's tilt, water or a large shadow as cells without ret
 
 Each window is a ``k x k`` square of cells centred on a cell (``k`` odd). Returns count at their cell's centre;
 on a plane of slope ``s`` that adds ``s * resolution / sqrt(12)`` to the spread (5 mm at 10° and 0.1 m).
-The least-squares plane and its residual come from the returns' moments summed over the window, only for
-the cells that need it (those that cannot judge themselves): ``O(k²)`` each, a compiled loop.
+The least-squares plane and its residual come from the returns' moments summed over the window (running box
+sums: the same few passes over the grid whatever the window's size).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -31,18 +31,21 @@ the same roughness limit (an IQR) as a cell's own returns."""
 
 @dataclass(frozen=True)
 class WindowFit:
-    """Per cell, the plane fitted to the ground returns of the window centred on it (``(rows, cols)`` arrays,
-    NaN where no fit was asked for).
+    """Per cell, the plane fitted to the ground returns of the window centred on it (``(rows, cols)`` arrays).
 
     ``coverage``: share (0..1) of the window's cells on the map that hold a return.
     ``rms_m``: root-mean-square residual (m) of the window's returns about the plane; NaN where the plane is
     not determined (fewer than three cells with returns, or all of them on one line).
     ``slope_deg``: the plane's tilt (deg); NaN where ``rms_m`` is.
+    ``step_m``: how far the cell's own returns (their mean) lie from the plane, up or down (m): a stone or a
+    ditch's floor under a foot, which a 1 m window's spread hardly shows; NaN where the cell has no return or
+    no plane fits.
     """
 
     coverage: FloatArray
     rms_m: FloatArray
     slope_deg: FloatArray
+    step_m: FloatArray
     window_cells: int
 
 
@@ -53,93 +56,79 @@ def window_cells(window_m: float, resolution_m: float) -> int:
     return max(3, cells if cells % 2 else cells + 1)
 
 
+TILE_CELLS = 512
+"""Tiles the fit works in: coordinates and heights taken from each tile's corner keep the moments' sums small
+(running sums over a whole site in its own coordinates would cancel away the spread of a 1 m window)."""
+
+
 def fit_windows(
-    count: NDArray[np.integer],
-    sum_z: FloatArray,
-    sum_zz: FloatArray,
-    resolution_m: float,
-    window_m: float,
-    where: NDArray[np.bool_] | None = None,
+    count: NDArray[np.integer], sum_z: FloatArray, sum_zz: FloatArray, resolution_m: float, window_m: float
 ) -> WindowFit:
     """The plane through the returns of the window of side ``window_m`` (m, :func:`window_cells`) centred on
-    each cell of ``where`` (default: every cell); the other cells' fit is NaN.
+    each cell.
 
     ``count``: returns per cell; ``sum_z``, ``sum_zz`` (m, m²): per cell, the sum of the returns' heights and of
     their squares, each height taken from one reference common to the whole grid (a cell without returns
-    holds 0). Heights near the reference keep the sums exact: the caller subtracts e.g. the lowest return.
+    holds 0). Window sums are running box sums: a few passes over the grid, whatever the window's size.
     """
     k = window_cells(window_m, resolution_m)
-    wanted = np.ones(count.shape, dtype=bool) if where is None else where
-    ci, cj = np.nonzero(wanted)
-    coverage, rms, slope = (np.full(count.shape, np.nan) for _ in range(3))
-    fitted = _fit_at(
-        np.ascontiguousarray(count, dtype=np.int64),
-        np.ascontiguousarray(sum_z, dtype=np.float64),
-        np.ascontiguousarray(sum_zz, dtype=np.float64),
-        ci.astype(np.int64),
-        cj.astype(np.int64),
-        k // 2,
-        float(resolution_m),
-    )
-    coverage[ci, cj], rms[ci, cj], slope[ci, cj] = fitted
-    return WindowFit(coverage=coverage, rms_m=rms, slope_deg=slope, window_cells=k)
-
-
-@numba.njit(cache=True, nogil=True)
-def _fit_at(
-    count: NDArray[np.int64],
-    sum_z: FloatArray,
-    sum_zz: FloatArray,
-    cells_i: NDArray[np.int64],
-    cells_j: NDArray[np.int64],
-    half: int,
-    res: float,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Coverage, RMS residual (m) and tilt (deg) of the least-squares plane of each window centred on
-    ``(cells_i[q], cells_j[q])``, offsets in metres from the centre (x along columns, y along rows)."""
+    h = k // 2
     rows, cols = count.shape
-    coverage = np.full(cells_i.size, np.nan)
-    rms = np.full(cells_i.size, np.nan)
-    slope = np.full(cells_i.size, np.nan)
-    for q in range(cells_i.size):
-        c_i, c_j = cells_i[q], cells_j[q]
-        n = sx = sy = sxx = syy = sxy = sz = sxz = syz = szz = 0.0
-        covered = on_map = 0
-        for i in range(max(0, c_i - half), min(rows, c_i + half + 1)):
-            y = (i - c_i) * res
-            for j in range(max(0, c_j - half), min(cols, c_j + half + 1)):
-                on_map += 1  # a window over the map's edge is judged on what it holds
-                m = count[i, j]
-                if m == 0:
-                    continue
-                covered += 1
-                x = (j - c_j) * res
-                z = sum_z[i, j]
-                n += m
-                sx += m * x
-                sy += m * y
-                sxx += m * x * x
-                syy += m * y * y
-                sxy += m * x * y
-                sz += z
-                sxz += x * z
-                syz += y * z
-                szz += sum_zz[i, j]
-        coverage[q] = covered / on_map
-        if n == 0:
-            continue
-        mx, my, mz = sx / n, sy / n, sz / n
-        cxx, cyy, cxy = sxx / n - mx * mx, syy / n - my * my, sxy / n - mx * my
-        cxz, cyz, czz = sxz / n - mx * mz, syz / n - my * mz, szz / n - mz * mz
+    nan = np.full(count.shape, np.nan)
+    out = WindowFit(coverage=nan.copy(), rms_m=nan.copy(), slope_deg=nan.copy(), step_m=nan, window_cells=k)
+    for i0 in range(0, rows, TILE_CELLS):
+        for j0 in range(0, cols, TILE_CELLS):
+            i1, j1 = min(i0 + TILE_CELLS, rows), min(j0 + TILE_CELLS, cols)
+            a, b = max(i0 - h, 0), max(j0 - h, 0)  # the tile with the halo its windows reach
+            c, d = min(i1 + h, rows), min(j1 + h, cols)
+            fit = _fit_tile(count[a:c, b:d], sum_z[a:c, b:d], sum_zz[a:c, b:d], resolution_m, k)
+            inner = (slice(i0 - a, i1 - a), slice(j0 - b, j1 - b))
+            for name in ("coverage", "rms_m", "slope_deg", "step_m"):
+                getattr(out, name)[i0:i1, j0:j1] = getattr(fit, name)[inner]
+    return out
+
+
+def _fit_tile(count: NDArray[np.integer], sum_z: FloatArray, sum_zz: FloatArray, res: float, k: int) -> WindowFit:
+    n = count.astype(np.float64)
+    has = count > 0
+    z_ref = float((sum_z[has] / n[has]).min()) if has.any() else 0.0
+    z = sum_z - n * z_ref  # heights from the tile's lowest cell mean
+    zz = sum_zz - 2.0 * z_ref * sum_z + n * z_ref * z_ref
+    x = np.broadcast_to((np.arange(n.shape[1], dtype=np.float64) * res)[None, :], n.shape)
+    y = np.broadcast_to((np.arange(n.shape[0], dtype=np.float64) * res)[:, None], n.shape)
+    window = _window_sums(k)
+    total = window(n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx, my, mz = window(n * x) / total, window(n * y) / total, window(z) / total
+        cxx = window(n * x * x) / total - mx * mx
+        cyy = window(n * y * y) / total - my * my
+        cxy = window(n * x * y) / total - mx * my
+        cxz = window(z * x) / total - mx * mz
+        cyz = window(z * y) / total - my * mz
+        czz = window(zz) / total - mz * mz
         det = cxx * cyy - cxy * cxy
-        if det <= 1e-6 * res**4:  # returns on one line (or one cell): no plane
-            continue
-        gx = (cxz * cyy - cyz * cxy) / det
-        gy = (cyz * cxx - cxz * cxy) / det
+        # a plane needs returns spread over both axes: returns on one line (or in one cell) determine none
+        determined = det > 1e-6 * res**4
+        gx = np.where(determined, (cxz * cyy - cyz * cxy) / det, np.nan)
+        gy = np.where(determined, (cyz * cxx - cxz * cxy) / det, np.nan)
         residual = czz - gx * cxz - gy * cyz
-        rms[q] = np.sqrt(max(residual, 0.0))  # rounding may leave a perfect plane a hair below zero
-        slope[q] = np.degrees(np.arctan(np.hypot(gx, gy)))
-    return coverage, rms, slope
+        plane = mz + gx * (x - mx) + gy * (y - my)  # the plane's height at the cell's own centre
+        step = np.abs(np.where(has, z / n, np.nan) - plane)
+    rms = np.sqrt(np.clip(residual, 0.0, None))  # rounding may leave a perfect plane a hair below zero
+    slope = np.degrees(np.arctan(np.hypot(gx, gy)))
+    on_map = window(np.ones(n.shape))  # a window over the map's edge is judged on what it holds
+    coverage = window(has.astype(np.float64)) / on_map
+    return WindowFit(coverage=coverage, rms_m=rms, slope_deg=slope, step_m=step, window_cells=k)
+
+
+def _window_sums(k: int) -> Callable[[FloatArray], FloatArray]:
+    """A function summing an array over the ``k x k`` window centred on each cell (cells off the grid: 0):
+    scipy's running box filter, whatever ``k``."""
+
+    def window(values: FloatArray) -> FloatArray:
+        return ndimage.uniform_filter(values, size=k, mode="constant", cval=0.0) * float(k * k)
+
+    return window
 
 
 def vouched_landing(

@@ -493,18 +493,32 @@ def landing_hazards(
 ) -> BoolArray:
     """Observed cells a module must not land or dock on, besides obstacles.
 
-    A cell is judged by its own returns where it has enough for a roughness (its own or its neighbours'):
-    too rough, or steeper than ``max_landing_slope_deg``. Where it has not (no ground return, or too few and
-    no neighbour with quartiles), the footprint-sized window around it judges (:mod:`planner.landing`): well
-    covered, one gentle plane, no obstacle in it. A cell without ground returns must also lie in a gap of at
+    The plane through the returns of the footprint-sized window around each cell (:mod:`planner.landing`)
+    judges its tilt (``max_landing_slope_deg``; the cell's own slope where no plane fits) and how far the
+    cell's own returns lie off it (``max_landing_step_m``: a stone, a ditch's floor). A cell is too rough by
+    its own returns where it has enough for a roughness (its own or its neighbours'). Where it has not (no
+    ground return, or too few and no neighbour with quartiles), the window judges: well covered, one gentle
+    plane, no obstacle in it. A cell without ground returns must also lie in a gap of at
     most ``max_landing_hole_m2``: a wide gap in a well-covered window is a puddle or a shadow.
     """
     res = stats.grid.resolution
+    # the plane of the ground around, obstacles left out: they are no landing site anyway, and a wall's top in
+    # a window would tilt its plane and put the open ground beside the wall off it
+    ground = ~obstacle
+    fit = fit_windows(
+        np.where(ground, stats.count, 0),
+        np.where(ground, stats.sum_z, 0.0),
+        np.where(ground, stats.sum_zz, 0.0),
+        res,
+        params.landing_window_m,
+    )
+    # the tilt of the footprint's plane, not of one cell (a cell's slope wanders by degrees with the noise)
+    tilt = np.where(np.isfinite(fit.slope_deg), fit.slope_deg, s.slope)
     with np.errstate(invalid="ignore"):
         too_rough = roughness > params.max_landing_roughness_m
-        too_steep = s.slope > params.max_landing_slope_deg
+        too_steep = tilt > params.max_landing_slope_deg
+        off_plane = fit.step_m > params.max_landing_step_m  # a stone, a ditch's floor: under a foot
     judged_by_window = s.inferred | ~np.isfinite(roughness)
-    fit = fit_windows(stats.count, stats.sum_z, stats.sum_zz, res, params.landing_window_m, judged_by_window)
     vouched = vouched_landing(
         fit,
         obstacle,
@@ -514,7 +528,7 @@ def landing_hazards(
     )
     gap_cells = params.max_landing_hole_m2 / res**2 + 1e-9  # 0.16 m² at 0.1 m: 16 cells
     wide_gap = s.inferred & ~holes_at_most(s.inferred, gap_cells)
-    return too_rough | too_steep | wide_gap | (judged_by_window & ~vouched)
+    return too_rough | too_steep | off_plane | wide_gap | (judged_by_window & ~vouched)
 
 
 def body_band(

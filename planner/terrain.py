@@ -175,9 +175,16 @@ class TerrainParams:
     """Share of a window's cells that must hold ground returns for it to vouch for the cells without: a
     scan's random gaps leave far more (98 % at 400 returns/m² and 0.1 m, 87 % at 200), a pond, a shadow or
     the ground under canopy far less."""
-    max_landing_slope_deg: float = 10.0
-    """Steepest ground a module lands or docks on (the cell's slope, and a window's plane): the rovers' guides
-    must meet the payload square, and a 15 degree slope the tracks drive is not a landing site."""
+    max_landing_slope_deg: float = 14.0
+    """Steepest ground a module lands or docks on: the tilt of the plane through the returns of the window
+    around a cell (``landing_window_m``; the cell's own slope where no plane fits), not one cell's slope, which
+    wanders by degrees with the noise. 14 degrees takes the rolling ground of the paper's case 2 (10 to 14
+    degrees around its goal) and refuses a 15 degree slope the tracks still drive: a chosen margin, to be
+    measured on the real modules (the rovers' pitch hinges take the slope, the payload comes down vertically)."""
+    max_landing_step_m: float = 0.05
+    """Farthest a cell's returns may lie off the plane of the window around it, up or down, for a module to
+    land or dock over it: a 10 cm stone or a 12 cm ditch's floor under a foot tilts the payload past its guides
+    (half their 10 cm tolerance), though a 1 m window's spread hardly shows it and the tracks drive over it."""
     max_ground_gap_m: float = 3.0
     """Under canopy a sparse scan leaves ground returns metres apart. A cell still without ground after the
     holes are filled gets it from a TIN (linear interpolation over a Delaunay triangulation, as lidR's
@@ -234,6 +241,7 @@ class TerrainParams:
             )
         for name in (
             "max_landing_roughness_m", "smoothing_radius_m", "overhead_margin_m", "max_landing_hole_m2",
+            "max_landing_step_m",
             "max_ground_gap_m", "canopy_depth_m",
         ):  # fmt: skip
             value = getattr(self, name)
