@@ -21,7 +21,7 @@ from backend.auth import ensure_admin
 from backend.context import AppContext
 from backend.coordination import Coordinator
 from backend.errors import install_error_handlers
-from backend.guard import RequestGuard, SecurityHeaders, SocketTokenWatch
+from backend.guard import RequestGuard, SecurityHeaders, SocketTokenWatch, documented_answers
 from backend.heavy import HeavyWork
 from backend.missions.manager import MissionManager
 from backend.routers import alerts, auth, exports, health, maps, metrics, missions, plans
@@ -143,6 +143,31 @@ DATABASE_AWAY: dict[int | str, dict[str, Any]] = {
 """What any API operation may answer while its database cannot work (see :func:`backend.errors.database_error`)."""
 
 
+def _document_the_guard(app: FastAPI) -> None:
+    """Add the guard's answers (401, 403, 413...) to each operation of the OpenAPI document: the guard gives
+    them before any route runs, so no route declares them, yet a client gets them."""
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = build()
+        for path, operations in schema.get("paths", {}).items():
+            for method, operation in operations.items():
+                responses = operation.setdefault("responses", {})
+                for code, description in documented_answers(path, method).items():
+                    responses.setdefault(
+                        str(code),
+                        {
+                            "description": description,
+                            "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}},
+                        },
+                    )
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
 
@@ -182,6 +207,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     api.include_router(viewer_routes.router)  # /api/v1/viewer
     app.include_router(api)
     app.include_router(viewer_routes.page_router)  # /viser page and WebSocket bridge
+    _document_the_guard(app)
     # mounted last: every path the API and the view do not claim is the page
     app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True, check_dir=False), name="frontend")
     return app

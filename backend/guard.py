@@ -47,6 +47,32 @@ class BodyTooSlow(HTTPException):
         super().__init__(408, f"the request body paused for more than {pause_s:g} s; send it again")
 
 
+GUARD_ANSWERS = {
+    401: "no token, or one unknown, revoked or expired",
+    403: "the token's role may not do this, or a cross-site request",
+    429: "too many invalid tokens from this address: try again after Retry-After",
+}
+"""What the guard (and the token check behind it) may answer any API operation that needs a token."""
+BODY_ANSWERS = {
+    400: "the body could not be parsed",
+    403: "the token's role may not do this, or a cross-site request (another Origin, or the login cookie without one)",
+    408: "the body paused too long on its way",
+    413: "the body is larger than the limit",
+}
+"""What the guard may answer any API operation with a body, before the body reaches it."""
+
+
+def documented_answers(path: str, method: str) -> dict[int, str]:
+    """The guard's answers an operation may get, for its OpenAPI document (the guard answers before any
+    route does, so the routes cannot declare them)."""
+    if not path.startswith(API_PREFIX) or path == f"{API_PREFIX}/health":
+        return {}
+    answers = {} if path in PUBLIC else dict(GUARD_ANSWERS)
+    if method.upper() in BODY_METHODS:
+        answers |= BODY_ANSWERS
+    return answers
+
+
 class RequestGuard:
     def __init__(
         self,

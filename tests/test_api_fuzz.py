@@ -1,8 +1,9 @@
-"""Every endpoint, fed what its OpenAPI schema allows and what it does not (schemathesis): never a 5xx, and
-every error a JSON body with a message."""
+"""Every endpoint, fed what its OpenAPI schema allows and what it does not (schemathesis): never a 5xx, every
+error a JSON body with a message, and every answer what the schema documents (all of schemathesis's checks)."""
 
 from __future__ import annotations
 
+import httpx
 import msgspec
 import pytest
 import schemathesis
@@ -63,6 +64,12 @@ def test_no_input_makes_a_server_error(client, operation):
         assert response.status_code < 500, (case.as_curl_command(), response.text[:500])
         if response.status_code >= 400:
             assert response.json()["error"], response.text
+        # and every check schemathesis has (--checks all): documented status codes, content types, headers and
+        # bodies, invalid data rejected and valid data accepted
+        try:
+            case.validate_response(response)
+        except httpx.RequestNotRead:  # a check re-reading a streamed upload's body: the test client's, not ours
+            pass
 
     check()
 
