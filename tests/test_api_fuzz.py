@@ -3,6 +3,8 @@ error a JSON body with a message, and every answer what the schema documents (al
 
 from __future__ import annotations
 
+import contextlib
+
 import httpx
 import msgspec
 import pytest
@@ -66,10 +68,8 @@ def test_no_input_makes_a_server_error(client, operation):
             assert response.json()["error"], response.text
         # and every check schemathesis has (--checks all): documented status codes, content types, headers and
         # bodies, invalid data rejected and valid data accepted
-        try:
+        with contextlib.suppress(httpx.RequestNotRead):  # a check re-reading a streamed upload: the test client's
             case.validate_response(response)
-        except httpx.RequestNotRead:  # a check re-reading a streamed upload's body: the test client's, not ours
-            pass
 
     check()
 
