@@ -139,7 +139,7 @@ class Coordinator:
         runs = list(self.manager.runs.values())
         renewed = await blocking(self._renew, [(run.mission_id, run.t_s) for run in runs])
         for run, kept in zip(runs, renewed, strict=True):
-            if not kept and run.task is not None and not run.task.done():
+            if not kept and not run.finishing and run.task is not None and not run.task.done():
                 log.error("mission %s was taken over by another process: stopping this run", run.mission_id)
                 run.lease_lost = True
                 run.task.cancel()

@@ -215,11 +215,13 @@ def test_an_operator_types_a_keep_in_draws_a_keep_out_on_the_terrain_and_the_vie
     for corner in [(1.0, 5.0), (3.0, 5.0), (3.0, 7.0), (1.0, 7.0)]:
         vertices = page.input_value("#fence-keep-out").count(",")
         u, v = _on_screen(live, corner)
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 30  # a software-rendered view on a loaded machine answers picks slowly
         while page.input_value("#fence-keep-out").count(",") == vertices and time.monotonic() < deadline:
             if live.get("/api/v1/viewer")["pick_target"] == "fence":  # armed again after the last vertex
                 page.mouse.click(box["x"] + u, box["y"] + v)
             time.sleep(0.3)
+        added = page.input_value("#fence-keep-out").count(",") - vertices
+        assert added == 1, f"the click at {corner} added {added} vertices: {page.input_value('#fence-keep-out')!r}"
     press(page, "#fence-pick-out")  # done drawing: clicks on the terrain pick nothing any more
     until(page, "() => document.querySelector('#fence-pick-out').getAttribute('aria-pressed') === 'false'")
     deadline = time.monotonic() + 5

@@ -144,3 +144,36 @@ def test_a_command_for_a_mission_that_ends_before_its_owner_takes_it_is_refused(
     with ctx.sessions() as session:
         (command,) = session.scalars(select(MissionCommand).where(MissionCommand.mission_id == mid))
         assert command.state == "expired"
+
+
+def test_a_run_writing_its_own_end_is_not_taken_for_a_takeover(api):
+    """A run's final write clears the mission's owner; a heartbeat that renews in between finds no owner. That
+    is the run ending, not another process: cancelling it there left it in the manager forever (the soak test
+    found a completed mission 1 still held)."""
+    from types import SimpleNamespace
+
+    client, ctx = api
+    mid = create(client, seed_plan(ctx), speed=1)["id"]
+    wait_for(client, mid, ("running",))
+    ctx.missions.get(mid).task.cancel()  # the real run out of the way: the test plays its last moments
+    deadline = time.monotonic() + 10
+    while ctx.missions.get(mid) is not None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    with ctx.sessions() as session, session.begin():
+        session.execute(update(MissionRecord).where(MissionRecord.id == mid).values(state="completed", owner=None))
+    coordinator = probe(ctx, lease_s=30.0)
+
+    async def heartbeat(finishing: bool) -> SimpleNamespace:
+        never = asyncio.get_running_loop().create_future()
+        run = SimpleNamespace(mission_id=mid, t_s=1.0, finishing=finishing, lease_lost=False)
+        run.task = asyncio.ensure_future(never)
+        coordinator.manager.runs[mid] = run
+        await coordinator.heartbeat()
+        run.cancelled = run.task.cancelled() or never.cancelled()
+        run.task.cancel()
+        return run
+
+    ending = asyncio.run(heartbeat(finishing=True))
+    assert not ending.lease_lost and not ending.cancelled
+    stalled = asyncio.run(heartbeat(finishing=False))  # a run that is not ending, whose owner is gone: stopped
+    assert stalled.lease_lost

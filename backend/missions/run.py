@@ -200,6 +200,9 @@ class MissionRun:
         self.task: asyncio.Task[None] | None = None
         self.lease_lost = False
         """Another process took the mission over (this one stalled past its lease): stop, write nothing more."""
+        self.finishing = False
+        """The final state is being written: the mission row's owner is cleared with it, so a lease renewal
+        that finds no owner now is this run's own ending, not another process taking the mission over."""
 
     def _expected(self, index: int, command: Command) -> SegmentPlan:
         """What the route priced command ``index`` at: a segment's length and energy, a transition's energy (a
@@ -569,6 +572,7 @@ class MissionRun:
         """Write the final state after everything else, wait until it is all committed (at most ``wait_s``: a
         stopping server does not wait for a database that is away), then report it."""
         checked(self.state, outcome)
+        self.finishing = True
         t = self.t_s
         if self.open_intervention is not None:
             self._close_intervention(t)
