@@ -646,7 +646,10 @@ def test_an_operator_plans_runs_takes_over_and_downloads_the_log(live, page, tmp
     page.keyboard.press("t")  # hand back by keyboard
     until(page, "() => document.querySelector('#intervention-button').textContent === 'TAKE OVER'")
     _acknowledge_all(page)
-    assert not page.locator("#alert-bell").evaluate("b => b.classList.contains('critical')")
+    critical = page.evaluate(
+        "() => [...document.querySelectorAll('#alert-list li.critical:not(.acked)')].map((li) => li.textContent)"
+    )
+    assert not page.locator("#alert-bell").evaluate("b => b.classList.contains('critical')"), critical
     until(page, "() => document.querySelector('#top-state').textContent === 'completed'", timeout=60_000)
     mission_id = int(_text(page, "#top-mission").lstrip("#"))
     ar = live.get(f"/api/v1/missions/{mission_id}")["autonomy_ratio"]
