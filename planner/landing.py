@@ -137,16 +137,15 @@ def vouched_landing(
     *,
     min_coverage: float,
     max_roughness_m: float,
-    max_slope_deg: float,
 ) -> NDArray[np.bool_]:
     """``(rows, cols)``: cells whose window says the ground there is fit to land on, though the cell itself
     cannot (no return, or too few for its own roughness): well covered, its returns within the roughness
-    limit of one plane no steeper than ``max_slope_deg``, and no obstacle anywhere in it."""
+    limit of one plane (whose tilt every cell is judged by, :func:`planner.rasterize.landing_hazards`), and no
+    obstacle anywhere in it."""
     near_obstacle = ndimage.maximum_filter(obstacle, size=fit.window_cells, mode="constant", cval=False)
     with np.errstate(invalid="ignore"):
         return (
             (fit.coverage >= min_coverage)
-            & (fit.rms_m * IQR_PER_SIGMA <= max_roughness_m)
-            & (fit.slope_deg <= max_slope_deg)
+            & (fit.rms_m * IQR_PER_SIGMA <= max_roughness_m)  # NaN where no plane fits: no
             & ~near_obstacle
         )

@@ -524,7 +524,6 @@ def landing_hazards(
         obstacle,
         min_coverage=params.min_landing_coverage,
         max_roughness_m=params.max_landing_roughness_m,
-        max_slope_deg=params.max_landing_slope_deg,
     )
     gap_cells = params.max_landing_hole_m2 / res**2 + 1e-9  # 0.16 m² at 0.1 m: 16 cells
     wide_gap = s.inferred & ~holes_at_most(s.inferred, gap_cells)

@@ -45,7 +45,7 @@ def test_a_window_whose_returns_lie_on_one_line_fits_no_plane_and_vouches_for_no
     count[2, :] = 1
     fit = fit_windows(count, np.zeros((5, 5)), np.zeros((5, 5)), 1.0, 3.0)
     assert np.isnan(fit.rms_m).all() and np.isnan(fit.slope_deg).all()
-    ok = vouched_landing(fit, np.zeros((5, 5), bool), min_coverage=0.0, max_roughness_m=1.0, max_slope_deg=45.0)
+    ok = vouched_landing(fit, np.zeros((5, 5), bool), min_coverage=0.0, max_roughness_m=1.0)
     assert not ok.any()
 
 
@@ -55,7 +55,7 @@ def test_a_window_near_an_obstacle_or_poorly_covered_vouches_for_nothing():
     fit = fit_windows(count, np.zeros((7, 7)), np.zeros((7, 7)), 1.0, 3.0)
     obstacle = np.zeros((7, 7), bool)
     obstacle[6, 6] = True
-    ok = vouched_landing(fit, obstacle, min_coverage=0.75, max_roughness_m=0.05, max_slope_deg=10.0)
+    ok = vouched_landing(fit, obstacle, min_coverage=0.75, max_roughness_m=0.05)
     assert not ok[0, 0] and not ok[1, 1]  # the gap's own windows hold too few returns
     assert not ok[5, 5] and not ok[6, 5] and ok[4, 4]  # next to the obstacle, then clear of it
     assert ok[3, 3]  # 7 of 9 covered (78 %)
